@@ -1,0 +1,131 @@
+"""Permanent magnets on the manipulators: point-dipole field with an analytic gradient.
+
+Each manipulator carries an axially magnetised N52 cylinder whose centre sits ``height_um`` above the phantom
+plane. Its magnetisation axis is tilted ``tilt_deg`` from the vertical (0 = pointing straight down at the sample)
+towards the azimuth ``azimuth_deg`` in the plane. The far field of a uniformly magnetised cylinder is that of a
+point dipole with moment ``|m| = Br * V / mu0``; ``tests/sim/test_magnets.py`` checks it against magpylib's exact
+cylinder solution within 5 % at distances >= 2x the magnet size.
+
+Conventions: SI inside this module (metres, tesla, A m^2, newtons). Positions passed in are (N, 3) arrays.
+
+    B(r)      = mu0 / (4 pi) * (3 r_hat (r_hat . m) - m) / |r|^3
+    dB_i/dr_j = 3 mu0 / (4 pi |r|^5) * (m_i r_j + m_j r_i + (m . r) d_ij - 5 (m . r) r_i r_j / |r|^2)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+MU0 = 4e-7 * math.pi  # vacuum permeability, T m / A
+_K = MU0 / (4.0 * math.pi)  # 1e-7
+
+
+@dataclass(frozen=True)
+class MagnetConfig:
+    """One axially magnetised permanent magnet carried by a manipulator.
+
+    Args:
+        diameter_mm: Cylinder diameter in millimetres.
+        length_mm: Cylinder length along its magnetisation axis in millimetres.
+        remanence_t: Remanent flux density Br in tesla (N52 ~ 1.43 T).
+        height_um: Height of the magnet centre above the phantom plane in micrometres.
+        tilt_deg: Angle between the magnetisation and the downward vertical, degrees (0 = points at the sample).
+        azimuth_deg: In-plane direction the magnetisation tilts towards, degrees from +x.
+    """
+
+    diameter_mm: float = 3.0
+    length_mm: float = 3.0
+    remanence_t: float = 1.43
+    height_um: float = 3000.0
+    tilt_deg: float = 0.0
+    azimuth_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("diameter_mm", "length_mm", "remanence_t", "height_um"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"MagnetConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.tilt_deg <= 180.0:
+            raise ValueError(f"MagnetConfig.tilt_deg must be in [0, 180], got {self.tilt_deg!r}")
+
+    @property
+    def size_m(self) -> float:
+        """The larger of diameter and length, metres (the 'magnet size' of the validity rule)."""
+        return max(self.diameter_mm, self.length_mm) * 1e-3
+
+    @property
+    def volume_m3(self) -> float:
+        return math.pi * (self.diameter_mm * 1e-3 / 2.0) ** 2 * self.length_mm * 1e-3
+
+    @property
+    def moment_am2(self) -> np.ndarray:
+        """Dipole moment vector (3,) in A m^2: |m| = Br V / mu0 along the tilted axis."""
+        magnitude = self.remanence_t * self.volume_m3 / MU0
+        tilt, az = math.radians(self.tilt_deg), math.radians(self.azimuth_deg)
+        direction = np.array([math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), -math.cos(tilt)])
+        return magnitude * direction
+
+
+def dipole_field(points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray) -> np.ndarray:
+    """Flux density B (N, 3) in tesla at ``points_m`` (N, 3) from a dipole at ``source_m`` (3,)."""
+    r = np.atleast_2d(points_m) - source_m  # (N, 3)
+    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
+    r_norm = np.sqrt(r2)
+    m_dot_r = r @ moment_am2  # (N,)
+    inv_r3 = 1.0 / (r2 * r_norm)
+    return _K * (3.0 * r * (m_dot_r / r2)[:, None] - moment_am2[None, :]) * inv_r3[:, None]
+
+
+def dipole_field_and_gradient(
+    points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """B (N, 3) in T and its Jacobian dB_i/dr_j (N, 3, 3) in T/m from a point dipole."""
+    r = np.atleast_2d(points_m) - source_m  # (N, 3)
+    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
+    r_norm = np.sqrt(r2)
+    m = moment_am2
+    m_dot_r = r @ m  # (N,)
+    inv_r3 = 1.0 / (r2 * r_norm)
+    field = _K * (3.0 * r * (m_dot_r / r2)[:, None] - m[None, :]) * inv_r3[:, None]
+    inv_r5 = inv_r3 / r2
+    eye = np.eye(3)
+    grad = (
+        np.einsum("i,nj->nij", m, r)
+        + np.einsum("ni,j->nij", r, m)
+        + m_dot_r[:, None, None] * eye[None]
+        - 5.0 * (m_dot_r / r2)[:, None, None] * np.einsum("ni,nj->nij", r, r)
+    )
+    return field, 3.0 * _K * inv_r5[:, None, None] * grad
+
+
+def field_and_gradient_at(
+    point_m: np.ndarray, sources_m: np.ndarray, moments_am2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Superposed B (3,) and dB/dr (3, 3) at one point from K dipoles (sources (K, 3), moments (K, 3)).
+
+    Written out by hand for the hot path of the simulator (one robot, two magnets, 240+ Hz).
+    """
+    r = point_m[None, :] - sources_m  # (K, 3)
+    r2 = np.einsum("ki,ki->k", r, r)  # (K,)
+    inv_r2 = 1.0 / r2
+    inv_r3 = inv_r2 / np.sqrt(r2)
+    m_dot_r = np.einsum("ki,ki->k", moments_am2, r)  # (K,)
+    field = _K * np.einsum("k,ki->i", inv_r3, 3.0 * r * (m_dot_r * inv_r2)[:, None] - moments_am2)
+    w = 3.0 * _K * inv_r3 * inv_r2  # (K,)
+    grad = (
+        np.einsum("k,ki,kj->ij", w, moments_am2, r)
+        + np.einsum("k,ki,kj->ij", w, r, moments_am2)
+        + np.eye(3) * np.dot(w, m_dot_r)
+        - 5.0 * np.einsum("k,ki,kj->ij", w * m_dot_r * inv_r2, r, r)
+    )
+    return field, grad
+
+
+def force_on_moment(moment_am2: np.ndarray, grad_t_per_m: np.ndarray) -> np.ndarray:
+    """Force F = grad(m . B) (3,) in newtons on a fixed moment m (3,) given dB_i/dr_j (3, 3).
+
+    F_j = sum_i m_i dB_i/dr_j.
+    """
+    return moment_am2 @ grad_t_per_m

@@ -1,0 +1,191 @@
+"""Haptic displacement (mm) -> manipulator translation (ticks), with the safety limits every command passes.
+
+One mapping per arm, used unchanged by the hardware recorder and the simulated rig:
+
+    hand (3,) mm ─ clutch? ─► displacement from the clutch anchor ─ deadband ─► axis matrix (2x3) * scale
+        ─► target = anchor target + translation ─► clamp to workspace ─► rate-limit to max speed ─► command
+
+- Clutch: while the clutch button is held the arm follows the hand; releasing freezes the arm; re-engaging
+  re-centres (the hand's new position becomes the anchor, the arm continues from where it is).
+- Deadband: hand motion smaller than ``deadband_mm`` from the last accepted hand position is ignored (tremor).
+- Limits: every commanded position lies inside ``workspace_min_ticks``..``workspace_max_ticks`` and no step
+  exceeds ``max_speed_ticks_s * dt``. ``tests/test_teleop.py`` checks both with hypothesis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from magvla_data.rig.interfaces import DeviceLostError, HapticDevice, HapticSample, Manipulator
+
+
+@dataclass(frozen=True)
+class ArmMappingConfig:
+    """Mapping and limits of one arm.
+
+    Args:
+        scale_ticks_per_mm: Manipulator ticks per millimetre of hand displacement.
+        axis_matrix: 2x3 matrix from hand (x, y, z) mm to manipulator (x, y); default: hand x -> x, hand z -> y
+            (pushing the stylus away from you moves the magnet up on screen).
+        clutch_button: Bitmask of the button that engages the arm (0 = always engaged).
+        deadband_mm: Hand motion below this is ignored, mm.
+        workspace_min_ticks: Lower (x, y) bound for commanded positions, ticks.
+        workspace_max_ticks: Upper (x, y) bound for commanded positions, ticks.
+        max_speed_ticks_s: Largest commanded speed, ticks/s.
+    """
+
+    scale_ticks_per_mm: float = 100.0
+    axis_matrix: tuple[tuple[float, float, float], tuple[float, float, float]] = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    clutch_button: int = 1
+    deadband_mm: float = 0.05
+    workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
+    workspace_max_ticks: tuple[float, float] = (19500.0, 19500.0)
+    max_speed_ticks_s: float = 1500.0
+
+    def __post_init__(self) -> None:
+        if not self.scale_ticks_per_mm > 0:
+            raise ValueError(f"ArmMappingConfig.scale_ticks_per_mm must be > 0, got {self.scale_ticks_per_mm!r}")
+        a = np.asarray(self.axis_matrix, dtype=float)
+        if a.shape != (2, 3) or not np.isfinite(a).all() or np.linalg.matrix_rank(a) < 2:
+            raise ValueError("ArmMappingConfig.axis_matrix must be a finite 2x3 matrix of rank 2")
+        if self.clutch_button < 0:
+            raise ValueError(f"ArmMappingConfig.clutch_button must be >= 0, got {self.clutch_button!r}")
+        if self.deadband_mm < 0:
+            raise ValueError(f"ArmMappingConfig.deadband_mm must be >= 0, got {self.deadband_mm!r}")
+        lo, hi = np.asarray(self.workspace_min_ticks), np.asarray(self.workspace_max_ticks)
+        if lo.shape != (2,) or hi.shape != (2,) or not (lo < hi).all():
+            raise ValueError("ArmMappingConfig.workspace_min_ticks must be below workspace_max_ticks on both axes")
+        if not self.max_speed_ticks_s > 0:
+            raise ValueError(f"ArmMappingConfig.max_speed_ticks_s must be > 0, got {self.max_speed_ticks_s!r}")
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(2, 3) ticks per mm."""
+        return self.scale_ticks_per_mm * np.asarray(self.axis_matrix, dtype=float)
+
+
+@dataclass
+class ArmCommand:
+    """What the mapping asks the manipulator to do at one control tick."""
+
+    target_ticks: np.ndarray  # (2,) absolute commanded (x, y)
+    delta_ticks: np.ndarray  # (2,) relative step from the previous command
+    engaged: bool
+
+
+@dataclass
+class ArmMapping:
+    """Stateful haptic -> manipulator mapping of one arm."""
+
+    config: ArmMappingConfig
+    command_ticks: np.ndarray  # (2,) last commanded position
+    _anchor_hand_mm: np.ndarray | None = field(default=None, repr=False)
+    _anchor_cmd_ticks: np.ndarray | None = field(default=None, repr=False)
+    _last_hand_mm: np.ndarray | None = field(default=None, repr=False)
+
+    @classmethod
+    def start(cls, config: ArmMappingConfig, position_ticks: np.ndarray) -> ArmMapping:
+        """A mapping that starts from the arm's current (x, y) position (clamped into the workspace)."""
+        lo, hi = np.asarray(config.workspace_min_ticks), np.asarray(config.workspace_max_ticks)
+        return cls(config=config, command_ticks=np.clip(np.asarray(position_ticks[:2], dtype=float), lo, hi))
+
+    def engaged(self, buttons: int) -> bool:
+        return self.config.clutch_button == 0 or bool(buttons & self.config.clutch_button)
+
+    def update(self, hand_mm: np.ndarray, buttons: int, dt_s: float) -> ArmCommand:
+        """Map one hand sample to the next command; ``dt_s`` is the time since the previous update."""
+        cfg = self.config
+        hand = np.asarray(hand_mm, dtype=float)
+        if not self.engaged(buttons) or not np.isfinite(hand).all():
+            self._anchor_hand_mm = None
+            return ArmCommand(self.command_ticks.copy(), np.zeros(2), engaged=False)
+        if self._anchor_hand_mm is None or self._anchor_cmd_ticks is None or self._last_hand_mm is None:
+            # (re-)engage: re-centre on the current hand position
+            self._anchor_hand_mm = hand.copy()
+            self._anchor_cmd_ticks = self.command_ticks.copy()
+            self._last_hand_mm = hand.copy()
+        if np.linalg.norm(hand - self._last_hand_mm) >= cfg.deadband_mm:
+            self._last_hand_mm = hand.copy()
+        target = self._anchor_cmd_ticks + cfg.gain @ (self._last_hand_mm - self._anchor_hand_mm)
+        return self._limited(target, dt_s)
+
+    def _limited(self, target_ticks: np.ndarray, dt_s: float) -> ArmCommand:
+        cfg = self.config
+        lo, hi = np.asarray(cfg.workspace_min_ticks), np.asarray(cfg.workspace_max_ticks)
+        target = np.clip(target_ticks, lo, hi)
+        step = target - self.command_ticks
+        max_step = cfg.max_speed_ticks_s * max(dt_s, 0.0)
+        norm = float(np.linalg.norm(step))
+        if norm > max_step:
+            step *= max_step / norm
+        # the previous command is inside the (convex) workspace and so is the target: the step stays inside
+        new = np.clip(self.command_ticks + step, lo, hi)
+        delta = new - self.command_ticks
+        self.command_ticks = new
+        return ArmCommand(new.copy(), delta, engaged=True)
+
+    def hand_target_for(self, command_ticks: np.ndarray, hand_mm: np.ndarray) -> np.ndarray:
+        """Where the hand must go (3,) mm for the arm to reach ``command_ticks`` (2,), given the current hand.
+
+        This is the inverse an experienced operator has learnt; the scripted operator uses it. It is exact for
+        the current clutch anchor and keeps the hand's out-of-plane component where it is.
+        """
+        gain = self.config.gain
+        pinv = np.linalg.pinv(gain)  # (3, 2)
+        if self._anchor_hand_mm is None or self._anchor_cmd_ticks is None:
+            anchor_hand, anchor_cmd = np.asarray(hand_mm, dtype=float), self.command_ticks
+        else:
+            anchor_hand, anchor_cmd = self._anchor_hand_mm, self._anchor_cmd_ticks
+        return anchor_hand + pinv @ (np.asarray(command_ticks, dtype=float) - anchor_cmd)
+
+
+@dataclass
+class TeleopTick:
+    """What one control tick read and commanded, per arm (left, right)."""
+
+    haptic: tuple[HapticSample, HapticSample]
+    commands: tuple[ArmCommand, ArmCommand]
+
+
+class TeleopLoop:
+    """Reads both haptic devices, maps them and streams relative moves to both manipulators.
+
+    The same loop runs on the hardware and on the simulated rig. A DeviceLostError from any device stops both
+    manipulators at once and is re-raised for the caller to end the episode.
+    """
+
+    def __init__(
+        self,
+        haptics: tuple[HapticDevice, HapticDevice],
+        manipulators: tuple[Manipulator, Manipulator],
+        mappings: tuple[ArmMapping, ArmMapping],
+    ) -> None:
+        self.haptics = haptics
+        self.manipulators = manipulators
+        self.mappings = mappings
+
+    def tick(self, dt_s: float) -> TeleopTick:
+        try:
+            samples = (self.haptics[0].read(), self.haptics[1].read())
+            commands = []
+            for sample, mapping, manip in zip(samples, self.mappings, self.manipulators, strict=True):
+                cmd = mapping.update(sample.position_mm, sample.buttons, dt_s)
+                if cmd.engaged and np.any(cmd.delta_ticks != 0.0):
+                    delta = np.array([cmd.delta_ticks[0], cmd.delta_ticks[1], np.nan])
+                    speed = mapping.config.max_speed_ticks_s * manip.um_per_tick
+                    manip.move_relative(delta, speed)
+                commands.append(cmd)
+        except DeviceLostError:
+            self.stop_all()
+            raise
+        return TeleopTick(haptic=samples, commands=(commands[0], commands[1]))
+
+    def stop_all(self) -> None:
+        """Stop every manipulator, ignoring ones that are already gone."""
+        for manip in self.manipulators:
+            try:
+                manip.stop()
+            except DeviceLostError:
+                pass
