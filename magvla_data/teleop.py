@@ -36,7 +36,7 @@ class ArmMappingConfig:
         max_speed_ticks_s: Largest commanded speed, ticks/s.
     """
 
-    scale_ticks_per_mm: float = 100.0
+    scale_ticks_per_mm: float = 200.0
     axis_matrix: tuple[tuple[float, float, float], tuple[float, float, float]] = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
     clutch_button: int = 1
     deadband_mm: float = 0.05

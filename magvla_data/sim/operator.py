@@ -102,13 +102,15 @@ class OperatorParams:
         perception_noise_um: Standard deviation of the seen positions, um.
         engage_gap_um: Robot-to-cargo-surface gap at which the operator starts pushing, um.
         lost_gap_um: Gap at which the operator decides it lost the cargo, um.
+        max_turn_deg_s: Fastest the operator turns the line of the two magnets, degrees per second.
     """
 
-    push_gap_um: float = 2200.0
-    d_pull_range_um: tuple[float, float] = (2800.0, 6800.0)
+    push_gap_um: float = 1800.0
+    d_pull_range_um: tuple[float, float] = (2800.0, 6000.0)
     perception_noise_um: float = 4.0
     engage_gap_um: float = 40.0
     lost_gap_um: float = 220.0
+    max_turn_deg_s: float = 20.0
 
 
 class ScriptedOperator:
@@ -130,6 +132,9 @@ class ScriptedOperator:
         self._slip_until = -1.0
         self._reclutch_until = [-1.0, -1.0]
         self._speed_gain = 1.0
+        self._puller = 1  # the right magnet starts downstream
+        robot0 = np.array(rig.world.robot.position)
+        self._axis = _unit(rig.magnets_xy_um()[1] - robot0)
         self._delay_s = style.reaction_delay_s * float(self.rng.uniform(0.8, 1.2))
         cal = rig.world.calibration
         self._speed_curve = self._build_speed_curve(cal)
@@ -186,8 +191,35 @@ class ScriptedOperator:
                 u = _unit(to_b) if dist > 150.0 else _unit(push_dir + to_b / 150.0)
                 return u, speed
         contact_point = cargo - push_dir * (w.cargo_radius_um + w.robot_length_um / 2.0 - 10.0)
-        u = _unit(push_dir + (contact_point - robot) / 120.0)
-        return u, self.style.speed_um_s
+        correction = (contact_point - robot) / 150.0
+        norm = float(np.linalg.norm(correction))
+        if norm > 0.7:  # never steer more than ~35 degrees off the pushing direction
+            correction *= 0.7 / norm
+        return _unit(push_dir + correction), self.style.speed_um_s
+
+    def _magnet_targets(
+        self, robot: np.ndarray, u: np.ndarray, d_pull: float, dt_s: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Both magnets on one line through the robot: the puller ahead along u, the pusher behind.
+
+        The magnet already on u's side pulls (with hysteresis), so reversing needs only a change of distances,
+        not a swing of both magnets around the robot; the line itself turns at a limited rate.
+        """
+        magnets = self.rig.magnets_xy_um()
+        ahead = [float(np.dot(m - robot, u)) for m in magnets]
+        other = 1 - self._puller
+        if ahead[other] > ahead[self._puller] + 1500.0:
+            self._puller = other
+            self._axis = -self._axis
+        # rotate the line towards u by at most max_turn
+        ang = math.atan2(self._axis[0] * u[1] - self._axis[1] * u[0], float(np.dot(self._axis, u)))
+        max_turn = math.radians(self.params.max_turn_deg_s) * dt_s
+        ang = float(np.clip(ang, -max_turn, max_turn))
+        c, s = math.cos(ang), math.sin(ang)
+        self._axis = np.array([c * self._axis[0] - s * self._axis[1], s * self._axis[0] + c * self._axis[1]])
+        pull = robot + self._axis * d_pull
+        push = robot - self._axis * (d_pull + self.params.push_gap_um)
+        return (push, pull) if self._puller == 1 else (pull, push)
 
     # -- acting ----------------------------------------------------------------------------------------------
     def act(self, dt_s: float) -> None:
@@ -205,9 +237,12 @@ class ScriptedOperator:
             if seen_speed > 1.0:
                 err = (v_des - seen_speed) / v_des
                 self._speed_gain = float(np.clip(self._speed_gain + 0.6 * err * dt_s, 0.6, 3.0))
+            # slow down while the magnet line still has to turn (bends, corrections)
+            misalign = float(np.dot(self._axis, u))
+            v_des *= float(np.clip(misalign, 0.3, 1.0)) ** 2
             d_pull = self._d_pull_for(v_des * self._speed_gain)
-            magnet_right = robot + u * d_pull
-            magnet_left = robot - u * (d_pull + self.params.push_gap_um)
+            magnet_left, magnet_right = self._magnet_targets(robot, u, d_pull, dt_s)
+            self.debug = (magnet_left, magnet_right, u, d_pull)
             targets = []
             for arm, magnet in enumerate((magnet_left, magnet_right)):
                 ticks = rig.ticks_for_magnet(arm, magnet)
@@ -227,7 +262,8 @@ class ScriptedOperator:
                 self._hands[arm] = self._hands[arm] * (1.0 - 4.0 * dt_s)
                 haptic.set(self._hands[arm], buttons=0)
                 continue
-            if np.linalg.norm(self._hands[arm][[0, 2]]) > st.reclutch_radius_mm and not paused:
+            far = np.abs(self._hands[arm]) > np.minimum(st.reclutch_radius_mm, TOUCH_WORKSPACE_MM - 6.0)
+            if far[[0, 2]].any() and not paused:
                 self._reclutch_until[arm] = t + float(self.rng.uniform(0.3, 0.6))
                 haptic.set(self._hands[arm], buttons=0)
                 continue

@@ -68,7 +68,7 @@ class PhantomConfig:
         arc_step_deg: Angular resolution of the bend polyline, degrees.
     """
 
-    channel_width_um: float = 700.0
+    channel_width_um: float = 450.0
     wall_thickness_um: float = 40.0
     goal_length_um: float = 650.0
     arc_step_deg: float = 3.0

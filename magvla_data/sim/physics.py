@@ -54,11 +54,11 @@ class WorldConfig:
     """
 
     physics_hz: float = 240.0
-    robot_length_um: float = 320.0
-    robot_width_um: float = 110.0
+    robot_length_um: float = 300.0
+    robot_width_um: float = 100.0
     robot_thickness_um: float = 60.0
     magnetisation_a_per_m: float = 1.0e5
-    cargo_radius_um: float = 130.0
+    cargo_radius_um: float = 195.0
     calib_distance_um: float = 3000.0
     calib_speed_um_s: float = 400.0
     friction_distance_um: float = 7500.0
@@ -168,6 +168,7 @@ class World:
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.space.iterations = 20
+        self.space.collision_bias = 0.5**60  # correct half of any overlap every 1/60 s (stiff walls)
         half = (config.robot_length_um - config.robot_width_um) / 2.0
         radius = config.robot_width_um / 2.0
         mass = 1.0
