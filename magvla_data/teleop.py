@@ -14,6 +14,7 @@ One mapping per arm, used unchanged by the hardware recorder and the simulated r
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,7 +38,10 @@ class ArmMappingConfig:
     """
 
     scale_ticks_per_mm: float = 200.0
-    axis_matrix: tuple[tuple[float, float, float], tuple[float, float, float]] = ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    axis_matrix: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (1.0, 0.0, 0.0),
+        (0.0, 0.0, 1.0),
+    )
     clutch_button: int = 1
     deadband_mm: float = 0.05
     workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
@@ -185,7 +189,5 @@ class TeleopLoop:
     def stop_all(self) -> None:
         """Stop every manipulator, ignoring ones that are already gone."""
         for manip in self.manipulators:
-            try:
+            with contextlib.suppress(DeviceLostError):
                 manip.stop()
-            except DeviceLostError:
-                pass

@@ -11,7 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magvla_data.rig.interfaces import CAMERA_FPS, CameraFrame, DeviceLostError, HapticSample, ManipulatorState
+from magvla_data.rig.interfaces import (
+    CAMERA_FPS,
+    CameraFrame,
+    DeviceLostError,
+    HapticSample,
+    ManipulatorState,
+)
 
 
 class SimClock:
@@ -81,7 +87,13 @@ class SimManipulatorConfig:
     travel_ticks: float = 20000.0
 
     def __post_init__(self) -> None:
-        for f in ("um_per_tick", "max_speed_um_s", "max_acceleration_um_s2", "update_period_s", "travel_ticks"):
+        for f in (
+            "um_per_tick",
+            "max_speed_um_s",
+            "max_acceleration_um_s2",
+            "update_period_s",
+            "travel_ticks",
+        ):
             if not getattr(self, f) > 0:
                 raise ValueError(f"SimManipulatorConfig.{f} must be > 0, got {getattr(self, f)!r}")
         if not 0.015 <= self.update_period_s <= 0.05:
@@ -92,7 +104,11 @@ class SimManipulator:
     """A simulated uMp: speed- and acceleration-limited motion towards the commanded target."""
 
     def __init__(
-        self, name: str, clock: SimClock, position_ticks: np.ndarray, config: SimManipulatorConfig | None = None
+        self,
+        name: str,
+        clock: SimClock,
+        position_ticks: np.ndarray,
+        config: SimManipulatorConfig | None = None,
     ) -> None:
         self.name = name
         self.config = config or SimManipulatorConfig()

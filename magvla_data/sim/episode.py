@@ -58,9 +58,9 @@ def run_episode(
         if on_frame is not None and rig.frame_due:
             on_frame(rig.camera.read())
             frames += 1
-        if gt.transport_success and gt.approach_time_s is not None and gt.transport_time_s is not None:
-            if rig.t_s - (gt.approach_time_s + gt.transport_time_s) >= hold_s:
-                break
+        done_at = gt.success_time_s
+        if done_at is not None and rig.t_s - done_at >= hold_s:
+            break
     return EpisodeSummary(
         task=config.task,
         seed=config.seed,

@@ -125,7 +125,7 @@ class ScriptedOperator:
         self.finished = False
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._hands = [h.position_mm.copy() for h in rig.haptics]
-        self._tremor = [np.zeros(3), np.zeros(3)]
+        self._tremor: list[np.ndarray] = [np.zeros(3), np.zeros(3)]
         self._pause_until = -1.0
         self._slip = np.zeros(3)
         self._slip_arm = 0

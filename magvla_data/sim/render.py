@@ -61,8 +61,14 @@ CARGO_RIM_RGB = (120, 100, 40)
 class Renderer:
     """Renders one phantom; call ``render(robot_xy, angle, cargo_xy)`` per frame."""
 
-    def __init__(self, phantom: Phantom, config: RenderConfig, robot_length_um: float, robot_width_um: float,
-                 cargo_radius_um: float) -> None:
+    def __init__(
+        self,
+        phantom: Phantom,
+        config: RenderConfig,
+        robot_length_um: float,
+        robot_width_um: float,
+        cargo_radius_um: float,
+    ) -> None:
         self.config = config
         self.phantom = phantom
         self._robot_half_len_px = robot_length_um / 2.0 / config.um_per_px
@@ -149,5 +155,12 @@ class Renderer:
         outline = np.round(np.array(cap_front + cap_back) * _SUB).astype(np.int32)
         cv2.fillPoly(img, [outline], ROBOT_RGB, cv2.LINE_AA, _SHIFT)
         mark = np.array([cx, cy]) + axis * (hl - 1.2 * hw)
-        cv2.circle(img, tuple(int(v) for v in np.round(mark * _SUB)), round(0.55 * hw * _SUB), ROBOT_MARK_RGB, -1,
-                   cv2.LINE_AA, _SHIFT)
+        cv2.circle(
+            img,
+            tuple(int(v) for v in np.round(mark * _SUB)),
+            round(0.55 * hw * _SUB),
+            ROBOT_MARK_RGB,
+            -1,
+            cv2.LINE_AA,
+            _SHIFT,
+        )

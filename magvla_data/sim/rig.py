@@ -70,6 +70,13 @@ class GroundTruth:
     _last_contact_s: float = -math.inf
     _cargo_at_contact: np.ndarray | None = None
 
+    @property
+    def success_time_s(self) -> float | None:
+        """Time from the episode start at which the cargo first entered the goal, or None."""
+        if self.approach_time_s is None or self.transport_time_s is None:
+            return None
+        return self.approach_time_s + self.transport_time_s
+
     def update(self, t_s: float, contact: bool, cargo_xy_um: np.ndarray, cargo_in_goal: bool) -> None:
         cfg = self.config
         self.contact = contact
@@ -79,7 +86,9 @@ class GroundTruth:
                 self._cargo_at_contact = cargo_xy_um.copy()
             self._last_contact_s = t_s
         if self.phase == APPROACH and self._contact_since_s is not None and self._cargo_at_contact is not None:
-            held = t_s - self._contact_since_s >= cfg.engage_hold_s and t_s - self._last_contact_s <= cfg.contact_break_s
+            held = (
+                t_s - self._contact_since_s >= cfg.engage_hold_s and t_s - self._last_contact_s <= cfg.contact_break_s
+            )
             moved = float(np.linalg.norm(cargo_xy_um - self._cargo_at_contact)) >= cfg.engage_cargo_move_um
             if held and moved:
                 self.phase = TRANSPORT
@@ -115,7 +124,10 @@ class SimRigConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
     magnet: MagnetConfig = field(default_factory=MagnetConfig)
     manipulator: SimManipulatorConfig = field(default_factory=SimManipulatorConfig)
-    mount_origin_um: tuple[tuple[float, float], tuple[float, float]] = ((-9000.0, -7600.0), (-4000.0, -7600.0))
+    mount_origin_um: tuple[tuple[float, float], tuple[float, float]] = (
+        (-9000.0, -7600.0),
+        (-4000.0, -7600.0),
+    )
     mapping: tuple[ArmMappingConfig, ArmMappingConfig] = (ArmMappingConfig(), ArmMappingConfig())
     render: RenderConfig = field(default_factory=RenderConfig)
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
@@ -217,8 +229,10 @@ class SimRig:
         self.steps += 1
         cargo = np.array(self.world.cargo.position)
         self.ground_truth.update(
-            self.t_s, self.world.robot_cargo_gap_um() <= self.config.ground_truth.contact_tol_um,
-            cargo, self.phantom.in_goal(cargo),
+            self.t_s,
+            self.world.robot_cargo_gap_um() <= self.config.ground_truth.contact_tol_um,
+            cargo,
+            self.phantom.in_goal(cargo),
         )
 
     @property
@@ -241,5 +255,7 @@ class SimRig:
 
     def render(self) -> np.ndarray:
         return self.renderer.render(
-            np.array(self.world.robot.position), float(self.world.robot.angle), np.array(self.world.cargo.position)
+            np.array(self.world.robot.position),
+            float(self.world.robot.angle),
+            np.array(self.world.cargo.position),
         )

@@ -1,0 +1,46 @@
+# magvla: `make demo` and `make test` work on a fresh machine (they create .venv with Python 3.12 if missing).
+SHELL := /bin/bash
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+# python3.12 from PATH, else the usual pyenv / system locations
+PY312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
+	if $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1; then echo $$p; break; fi; done)
+DEMO_OUT ?= demo
+
+.PHONY: install test lint typecheck unit demo bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@if [ ! -x $(BIN)/python ]; then \
+		if [ -z "$(PY312)" ]; then echo "magvla needs Python 3.12: install python3.12 and retry" >&2; exit 1; fi; \
+		echo "creating $(VENV) with $(PY312)"; $(PY312) -m venv $(VENV); fi
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+unit: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q
+
+test: lint typecheck unit
+
+demo: $(STAMP)
+	@mkdir -p $(DEMO_OUT)
+	@for task in A B C; do \
+		$(BIN)/magvla sim preview --task $$task --seed 0 --out $(DEMO_OUT)/preview_$$task.mp4 || exit 1; \
+	done
+	@echo "previews written to $(DEMO_OUT)/preview_{A,B,C}.mp4"
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/sim_speed.py
+
+clean:
+	rm -rf $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,28 @@
+"""The ``magvla`` command line: thin over ``magvla_data`` and ``magvla_model``."""
+
+from __future__ import annotations
+
+import typer
+
+from cli import sim
+
+app = typer.Typer(
+    name="magvla",
+    help=(
+        "magvla turns teleoperated sessions of a bimanual magnetic microrobot rig (two magnets on two Sensapex "
+        "manipulators, two Geomagic Touch devices, a top-down microscope) into a trained Mag-VLA policy. "
+        "No hardware? Everything runs on the built-in simulated rig."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(sim.app, name="sim")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

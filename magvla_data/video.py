@@ -1,0 +1,70 @@
+"""MP4 writing with PyAV, atomically: the file appears under its name only once it is complete."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from types import TracebackType
+
+import av
+import numpy as np
+
+
+class VideoWriter:
+    """Encode RGB uint8 frames (H, W, 3) to an MP4 at ``path``; ``close()`` renames the finished file into place.
+
+    Args:
+        path: Output file (.mp4).
+        fps: Frame rate.
+        codec: An FFmpeg encoder available in PyAV (libx264 by default: fast, plays everywhere).
+        crf: Constant rate factor (quality; lower is better).
+        preset: Encoder speed preset (x264).
+    """
+
+    def __init__(self, path: Path, fps: float, codec: str = "libx264", crf: int = 23, preset: str = "veryfast"):
+        self.path = Path(path)
+        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self.fps = fps
+        self._container = av.open(str(self._tmp), mode="w", format="mp4")
+        stream = self._container.add_stream(codec, rate=round(fps))
+        if not isinstance(stream, av.VideoStream):
+            raise ValueError(f"{codec!r} is not a video encoder")
+        self._stream: av.VideoStream = stream
+        self._stream.pix_fmt = "yuv420p"
+        if codec == "libx264":
+            self._stream.options = {"crf": str(crf), "preset": preset}
+        self._opened = False
+        self.frames = 0
+
+    def write(self, frame_rgb: np.ndarray) -> None:
+        if not self._opened:
+            self._stream.height, self._stream.width = frame_rgb.shape[:2]
+            self._opened = True
+        vf = av.VideoFrame.from_ndarray(frame_rgb, format="rgb24")
+        for packet in self._stream.encode(vf):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> None:
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+        os.replace(self._tmp, self.path)
+
+    def abort(self) -> None:
+        """Drop the partial file."""
+        try:
+            self._container.close()
+        finally:
+            self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
