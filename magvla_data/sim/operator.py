@@ -202,13 +202,14 @@ class ScriptedOperator:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Both magnets on one line through the robot: the puller ahead along u, the pusher behind.
 
-        The magnet already on u's side pulls (with hysteresis), so reversing needs only a change of distances,
-        not a swing of both magnets around the robot; the line itself turns at a limited rate.
+        While approaching, the magnet already on u's side pulls (with hysteresis), so reversing needs only a change
+        of distances, not a swing of both magnets around the robot. While pushing the roles stay fixed (a swap
+        mid-bend would drag the robot off the cargo). The line itself turns at a limited rate.
         """
         magnets = self.rig.magnets_xy_um()
         ahead = [float(np.dot(m - robot, u)) for m in magnets]
         other = 1 - self._puller
-        if ahead[other] > ahead[self._puller] + 1500.0:
+        if not self.pushing and ahead[other] > ahead[self._puller] + 1500.0:
             self._puller = other
             self._axis = -self._axis
         # rotate the line towards u by at most max_turn
