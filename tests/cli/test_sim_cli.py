@@ -20,12 +20,21 @@ def test_help_explains_the_tool_and_lists_only_real_commands() -> None:
 
 def test_preview_writes_a_video_and_a_json_summary(tmp_path: Path) -> None:
     out = tmp_path / "preview.mp4"
-    result = runner.invoke(app, ["sim", "preview", "--task", "B", "--seed", "3", "--out", str(out), "--json",
-                                 "--max-duration", "4"])
+    result = runner.invoke(
+        app, ["sim", "preview", "--task", "B", "--seed", "3", "--out", str(out), "--json", "--max-duration", "4"]
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
-    for key in ("task", "seed", "approach_success", "transport_success", "approach_time_s", "transport_time_s",
-                "duration_s", "frames"):
+    for key in (
+        "task",
+        "seed",
+        "approach_success",
+        "transport_success",
+        "approach_time_s",
+        "transport_time_s",
+        "duration_s",
+        "frames",
+    ):
         assert key in summary
     assert summary["task"] == "B" and summary["seed"] == 3
     with av.open(str(out)) as container:

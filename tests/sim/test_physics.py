@@ -20,7 +20,7 @@ def test_calibrated_speeds_span_the_realistic_range() -> None:
     cal = Calibration.from_config(cfg, magnet)
     speeds = [cal.speed_um_s(single_magnet_force_n(d, magnet, cfg.robot_moment_am2)) for d in (2800, 4000, 6000)]
     assert speeds[0] == pytest.approx(cfg.calib_speed_um_s, rel=0.1)
-    assert 50.0 <= min(speeds) and max(speeds) <= 1000.0
+    assert min(speeds) >= 50.0 and max(speeds) <= 1000.0
     assert speeds[0] > speeds[1] > speeds[2]
     # beyond the friction distance the robot does not move
     assert cal.speed_um_s(single_magnet_force_n(8000, magnet, cfg.robot_moment_am2)) == 0.0
