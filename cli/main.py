@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import sim
+from cli import record, sim
 
 app = typer.Typer(
     name="magvla",
@@ -18,6 +18,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(sim.app, name="sim")
+app.command("record")(record.record)
+app.command("recover")(record.recover)
 
 
 def main() -> None:

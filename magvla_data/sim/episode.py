@@ -1,4 +1,8 @@
-"""Run one simulated episode with the scripted operator and summarise it."""
+"""Run one simulated episode with the scripted operator and summarise it.
+
+``EpisodeRunner`` advances one physics step at a time (the recorder drives it and logs what it needs);
+``run_episode`` runs it to the end with optional callbacks.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ from dataclasses import asdict, dataclass
 from magvla_data.rig.interfaces import CameraFrame
 from magvla_data.sim.operator import OperatorStyle, ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
+from magvla_data.teleop import TeleopTick
 
 
 @dataclass(frozen=True)
@@ -29,6 +34,61 @@ class EpisodeSummary:
         return asdict(self)
 
 
+class EpisodeRunner:
+    """One episode of the simulated rig driven by the scripted operator, one physics step per ``advance``."""
+
+    def __init__(
+        self,
+        config: SimRigConfig,
+        style: OperatorStyle | None = None,
+        max_duration_s: float = 60.0,
+        hold_s: float = 0.5,
+    ) -> None:
+        if max_duration_s <= 0:
+            raise ValueError(f"max_duration_s must be > 0, got {max_duration_s!r}")
+        self.rig = SimRig(config)
+        self.style = style or style_for(config.seed)
+        self.operator = ScriptedOperator(self.rig, config.seed, self.style)
+        self.max_duration_s = max_duration_s
+        self.hold_s = hold_s
+        self.dt_control_s = self.rig.steps_per_control * self.rig.world.dt_s
+
+    @property
+    def done(self) -> bool:
+        """The cargo has been in the goal for ``hold_s``, or time is up."""
+        rig = self.rig
+        success_at = rig.ground_truth.success_time_s
+        return rig.t_s >= self.max_duration_s or (success_at is not None and rig.t_s - success_at >= self.hold_s)
+
+    def advance(self) -> TeleopTick | None:
+        """One physics step, preceded by the operator and the teleop loop when a control tick is due.
+
+        Returns what the teleop loop read and commanded on a control tick, else None. A lost device raises
+        ``DeviceLostError`` after the teleop loop has stopped both manipulators.
+        """
+        tick = None
+        if self.rig.control_due:
+            self.operator.act(self.dt_control_s)
+            tick = self.rig.teleop.tick(self.dt_control_s)
+        self.rig.step()
+        return tick
+
+    def summary(self, frames: int | None = None) -> EpisodeSummary:
+        rig, gt = self.rig, self.rig.ground_truth
+        return EpisodeSummary(
+            task=rig.config.task,
+            seed=rig.config.seed,
+            style=self.style.name,
+            approach_success=gt.approach_success,
+            transport_success=gt.transport_success,
+            approach_time_s=gt.approach_time_s,
+            transport_time_s=gt.transport_time_s,
+            duration_s=rig.t_s,
+            frames=frames if frames is not None else rig.steps // rig.steps_per_frame,
+            physics_steps=rig.steps,
+        )
+
+
 def run_episode(
     config: SimRigConfig,
     style: OperatorStyle | None = None,
@@ -42,34 +102,14 @@ def run_episode(
     ``on_frame`` receives each 30 Hz camera frame (rendering happens only if it is given); ``on_step`` sees the
     rig after every physics step.
     """
-    rig = SimRig(config)
-    style = style or style_for(config.seed)
-    operator = ScriptedOperator(rig, config.seed, style)
-    dt_control = rig.steps_per_control * rig.world.dt_s
+    runner = EpisodeRunner(config, style, max_duration_s, hold_s)
+    rig = runner.rig
     frames = 0
-    gt = rig.ground_truth
-    while rig.t_s < max_duration_s:
-        if rig.control_due:
-            operator.act(dt_control)
-            rig.teleop.tick(dt_control)
-        rig.step()
+    while not runner.done:
+        runner.advance()
         if on_step is not None:
             on_step(rig)
         if on_frame is not None and rig.frame_due:
             on_frame(rig.camera.read())
             frames += 1
-        done_at = gt.success_time_s
-        if done_at is not None and rig.t_s - done_at >= hold_s:
-            break
-    return EpisodeSummary(
-        task=config.task,
-        seed=config.seed,
-        style=style.name,
-        approach_success=gt.approach_success,
-        transport_success=gt.transport_success,
-        approach_time_s=gt.approach_time_s,
-        transport_time_s=gt.transport_time_s,
-        duration_s=rig.t_s,
-        frames=frames if on_frame is not None else round(rig.t_s * 30.0),
-        physics_steps=rig.steps,
-    )
+    return runner.summary(frames if on_frame is not None else None)

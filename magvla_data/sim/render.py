@@ -38,7 +38,7 @@ class RenderConfig:
     width_px: int = FRAME_WIDTH_PX
     height_px: int = FRAME_HEIGHT_PX
     vignette: float = 0.35
-    noise_sigma: float = 4.0
+    noise_sigma: float = 2.5
     seed: int = 0
 
     def __post_init__(self) -> None:

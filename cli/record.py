@@ -1,0 +1,147 @@
+"""``magvla record`` and ``magvla recover``: crash-safe teleoperation recording."""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from cli.errors import UserError, user_errors
+from magvla_data.record.session import Session
+from magvla_data.record.sim_recorder import FAULT_KINDS, FaultPlan, SimRecordConfig, record_sim_session
+from magvla_data.record.writer import DiskFullError
+
+
+class Backend(StrEnum):
+    sim = "sim"
+    hardware = "hardware"
+
+
+def _parse_fault(text: str) -> FaultPlan:
+    """KIND@SECONDS[:ARM][/EPISODE], e.g. manipulator_lost@3.5:1 or camera_stall@2/1."""
+    try:
+        head, _, episode = text.partition("/")
+        kind, _, rest = head.partition("@")
+        at, _, arm = rest.partition(":")
+        return FaultPlan(kind=kind, at_s=float(at or 2.0), arm=int(arm or 0), episode=int(episode or 0))
+    except ValueError as exc:
+        raise UserError(f"--inject-fault {text!r}: {exc} (format KIND@SECONDS[:ARM][/EPISODE])") from None
+
+
+def _episodes_table(session: Session, title: str) -> Table:
+    table = Table(title=title)
+    for col in ("episode", "task", "seed", "status", "frames", "duration (s)", "transport", "reason"):
+        table.add_column(col)
+    for e in session.episodes:
+        transport = "" if not e.summary else ("yes" if e.summary.get("transport_success") else "no")
+        table.add_row(
+            str(e.index), e.task, str(e.seed), e.status, str(e.frames), f"{e.duration_s:.1f}", transport, e.reason or ""
+        )
+    return table
+
+
+@user_errors
+def record(
+    out: Annotated[Path, typer.Option(help="Session folder (created, or appended to).")],
+    backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
+    task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
+    episodes: Annotated[int, typer.Option(help="Episodes to record (sim).")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the first simulated episode (episode k uses seed + k).")] = 0,
+    realtime: Annotated[bool, typer.Option(help="Pace the simulation to the wall clock.")] = False,
+    config: Annotated[Path | None, typer.Option(help="Rig config file (YAML or TOML), for --backend hardware.")] = None,
+    style: Annotated[
+        str | None, typer.Option(help="Scripted operator style (sim); drawn per episode if omitted.")
+    ] = None,
+    max_duration: Annotated[float, typer.Option(help="Longest episode in seconds.")] = 60.0,
+    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored microscope frames.")] = 85,
+    inject_fault: Annotated[
+        list[str] | None,
+        typer.Option(help=f"Simulate a fault: KIND@SECONDS[:ARM][/EPISODE], KIND one of {', '.join(FAULT_KINDS)}."),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
+) -> None:
+    """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
+
+    With --backend sim a scripted operator drives the simulated rig unattended (faster than real time unless
+    --realtime). Every episode is one append-only MCAP file, fsynced every 0.5 s; a crash or a kill loses at
+    most the last moments of the episode in flight, and the next command that opens the session recovers it.
+
+    Example: magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW
+    """
+    if backend is Backend.hardware:
+        from cli.record_hardware import record_hardware
+
+        if config is None:
+            raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
+        record_hardware(config, out, task, max_duration, jpeg_quality, as_json)
+        return
+    faults = tuple(_parse_fault(f) for f in inject_fault or [])
+    cfg = SimRecordConfig(
+        task=task,
+        episodes=episodes,
+        seed=seed,
+        realtime=realtime,
+        style=style,
+        max_duration_s=max_duration,
+        jpeg_quality=jpeg_quality,
+        faults=faults,
+    )
+    console = Console(stderr=True)
+    try:
+        with Progress(
+            TextColumn("[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"),
+            BarColumn(),
+            TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
+            TimeElapsedColumn(),
+            console=console,
+            transient=True,
+            disable=not console.is_terminal,
+        ) as progress:
+            bar = progress.add_task("rec", total=max_duration, ep=1, n=episodes)
+            record_sim_session(
+                out, cfg, on_progress=lambda k, t, total: progress.update(bar, completed=t, total=total, ep=k + 1)
+            )
+    except DiskFullError as exc:
+        print(
+            f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact",
+            file=sys.stderr,
+        )
+        raise typer.Exit(1) from None
+    session = Session.open(out)
+    if as_json:
+        print(json.dumps([e.__dict__ for e in session.episodes]))
+    else:
+        Console().print(_episodes_table(session, f"Session {out}"))
+
+
+@user_errors
+def recover(
+    raw: Annotated[Path, typer.Argument(help="Session folder to recover.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the recovered episodes as JSON.")] = False,
+) -> None:
+    """Rebuild episodes that a crash or a kill left unfinished, keeping everything that reached the disk.
+
+    Any command that opens a session does this first; run it by hand to see what was recovered.
+
+    Example: magvla recover RAW
+    """
+    session = Session._load(raw) if (raw / "session.json").is_file() else None
+    if session is None:
+        raise UserError(f"{raw}: no recording session here (no session.json)")
+    recovered = session.recover()
+    if as_json:
+        print(json.dumps([e.__dict__ for e in recovered]))
+        return
+    console = Console()
+    if not recovered:
+        print(f"{raw}: nothing to recover; every episode is finished")
+    else:
+        print(f"{raw}: recovered {len(recovered)} episode(s)")
+    console.print(_episodes_table(session, f"Session {raw}"))

@@ -1,0 +1,330 @@
+"""``magvla record --backend sim``: unattended recording of the scripted operator on the simulated rig.
+
+Per episode (seed = session seed + episode index):
+
+    EpisodeRunner.advance()            one physics step (operator + teleop loop on control ticks)
+      ├─ control tick  -> /haptic/{left,right}, /command/{left,right}
+      ├─ new manipulator report (25 ms) -> /manipulator/{left,right}
+      ├─ every step    -> /sim/ground_truth
+      └─ frame due (30 Hz) -> /microscope/image (JPEG)
+
+On the simulated clock the session runs faster than real time and the files are deterministic; with
+``realtime=True`` the loop is paced to the wall clock, host times come from ``time.monotonic_ns()`` (the master
+clock of a real rig) and the writer runs on its own thread, exactly as with hardware.
+
+Faults (``FaultPlan``) are injected at a time of one episode: a lost manipulator or haptic device (all motion stops,
+the episode is kept and marked aborted), a camera stall (marked when longer than 0.5 s) or a full disk (the
+session ends with a clear error; earlier episodes are untouched).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from magvla_data import __version__
+from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.sink import RecordSink, lag_stats_ms
+from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
+from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.sim.episode import EpisodeRunner
+from magvla_data.sim.operator import style_for
+from magvla_data.sim.rig import ARMS, SimRigConfig
+
+FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "disk_full")
+CAMERA_STALL_S = 0.5
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """A fault injected into one simulated episode.
+
+    Args:
+        kind: One of ``FAULT_KINDS``.
+        episode: Index (within this run) of the episode it hits.
+        at_s: Episode time at which it happens, s.
+        arm: 0 left, 1 right (device faults).
+        duration_s: How long a camera stall lasts, s.
+    """
+
+    kind: str
+    episode: int = 0
+    at_s: float = 2.0
+    arm: int = 0
+    duration_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"unknown fault {self.kind!r}; choose one of {', '.join(FAULT_KINDS)}")
+        if self.arm not in (0, 1):
+            raise ValueError(f"FaultPlan.arm must be 0 (left) or 1 (right), got {self.arm!r}")
+        if self.at_s < 0 or self.duration_s <= 0:
+            raise ValueError("FaultPlan.at_s must be >= 0 and duration_s > 0")
+
+
+@dataclass(frozen=True)
+class SimRecordConfig:
+    """An unattended simulated recording.
+
+    Args:
+        task: "A", "B" or "C".
+        episodes: Number of episodes to record.
+        seed: Seed of the first episode (episode k uses seed + k).
+        realtime: Pace to the wall clock (master clock ``time.monotonic_ns()``, threaded writer).
+        style: Operator style, or None to draw one per episode from its seed.
+        operator: Name recorded as the operator.
+        max_duration_s: Longest episode, s.
+        hold_s: The episode ends this long after the cargo enters the goal, s.
+        jpeg_quality: JPEG quality of the stored frames.
+        faults: Faults to inject.
+    """
+
+    task: str = "A"
+    episodes: int = 1
+    seed: int = 0
+    realtime: bool = False
+    style: str | None = None
+    operator: str = "scripted"
+    max_duration_s: float = 60.0
+    hold_s: float = 0.5
+    jpeg_quality: int = 85
+    faults: tuple[FaultPlan, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if self.task not in ("A", "B", "C"):
+            raise ValueError(f"task must be A, B or C, got {self.task!r}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
+        if self.max_duration_s <= 0:
+            raise ValueError(f"max_duration_s must be > 0, got {self.max_duration_s!r}")
+
+
+@dataclass
+class EpisodeResult:
+    entry: EpisodeEntry
+    frame_lag_ms: dict[str, float]
+    loop_overruns: int
+
+
+class _Clock:
+    """Master clock: the simulated clock, or the wall clock that the simulation is paced to."""
+
+    def __init__(self, runner: EpisodeRunner, realtime: bool) -> None:
+        self.runner = runner
+        self.realtime = realtime
+        self.t0_ns = time.monotonic_ns()
+        self.overruns = 0
+
+    def host_ns(self) -> int:
+        return time.monotonic_ns() if self.realtime else self.runner.rig.clock.now_ns
+
+    def start_ns(self) -> int:
+        return self.t0_ns if self.realtime else 0
+
+    def pace(self) -> None:
+        """Wait until the wall clock reaches the simulated time of the next step."""
+        if not self.realtime:
+            return
+        target = self.t0_ns + self.runner.rig.clock.now_ns
+        lag = target - time.monotonic_ns()
+        if lag > 200_000:
+            time.sleep((lag - 100_000) / 1e9)  # sleep coarse, spin the last 0.1 ms
+        while time.monotonic_ns() < target:
+            pass
+        if lag < -5_000_000:
+            self.overruns += 1
+
+
+def record_sim_session(
+    out: Path, config: SimRecordConfig, on_progress: Callable[[int, float, float], None] | None = None
+) -> list[EpisodeResult]:
+    """Record ``config.episodes`` episodes into the session at ``out`` (created or appended to).
+
+    ``on_progress(episode, t_s, max_duration_s)`` is called every 0.25 s of simulated time, after the data up to
+    ``t_s`` has been handed to the writer.
+    Raises DiskFullError when the disk fills (after marking the in-flight episode).
+    """
+    session = Session.open(out, backend="sim")
+    results = []
+    for k in range(config.episodes):
+        faults = [f for f in config.faults if f.episode == k]
+        results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress))
+    return results
+
+
+def _episode_meta(
+    entry: EpisodeEntry, config: SimRecordConfig, rig_config: SimRigConfig, style: str, clock: _Clock
+) -> dict[str, Any]:
+    return {
+        "format_version": FORMAT_VERSION,
+        "episode_index": entry.index,
+        "task": config.task,
+        "operator": f"{config.operator}:{style}",
+        "seed": entry.seed,
+        "backend": "sim-realtime" if config.realtime else "sim",
+        "software_version": __version__,
+        "position_unit": "tick",
+        "um_per_tick": rig_config.manipulator.um_per_tick,
+        "rig_config": dataclasses.asdict(rig_config),
+        "clock_offsets": {
+            "wall_minus_master_ns": time.time_ns() - clock.host_ns(),
+            "master_clock": "time.monotonic_ns" if config.realtime else "simulated",
+            "sim_minus_master_ns": -clock.start_ns(),
+        },
+        "start_host_ns": clock.host_ns(),
+    }
+
+
+def _record_episode(
+    session: Session,
+    config: SimRecordConfig,
+    seed: int,
+    k: int,
+    faults: list[FaultPlan],
+    on_progress: Callable[[int, float, float], None] | None,
+) -> EpisodeResult:
+    rig_config = SimRigConfig(task=config.task, seed=seed)
+    style = style_for(seed, config.style)
+    runner = EpisodeRunner(rig_config, style, config.max_duration_s, config.hold_s)
+    rig = runner.rig
+    clock = _Clock(runner, config.realtime)
+    entry = session.begin(config.task, seed, clock.host_ns())
+    writer = EpisodeWriter(
+        session.path_of(entry), _episode_meta(entry, config, rig_config, style.name, clock), with_ground_truth=True
+    )
+    disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
+    sink = RecordSink(writer, threaded=config.realtime, jpeg_quality=config.jpeg_quality)
+    last_report = [-1, -1]
+    stall_from: float | None = None
+    stalls = 0
+    status, reason = "complete", None
+    try:
+        sink.event(clock.host_ns(), "episode_start", task=config.task, seed=seed, style=style.name)
+        while not runner.done:
+            t = rig.t_s
+            for f in faults:
+                if f.kind in ("manipulator_lost", "haptic_lost") and t >= f.at_s:
+                    (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
+            if disk_full_at is not None and t >= disk_full_at:
+                raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(writer.path))
+            clock.pace()
+            tick = runner.advance()
+            host = clock.host_ns()
+            if tick is not None:
+                for arm, name in enumerate(ARMS):
+                    h, c = tick.haptic[arm], tick.commands[arm]
+                    sink.json(
+                        f"/haptic/{name}",
+                        {
+                            "host_ns": host,
+                            "seq": h.seq,
+                            "device_time_s": h.device_time_s,
+                            "position_mm": h.position_mm.tolist(),
+                            "buttons": h.buttons,
+                        },
+                        seq=h.seq,
+                        device_time_s=h.device_time_s,
+                    )
+                    sink.json(
+                        f"/command/{name}",
+                        {
+                            "host_ns": host,
+                            "target_ticks": c.target_ticks.tolist(),
+                            "delta_ticks": c.delta_ticks.tolist(),
+                            "engaged": c.engaged,
+                        },
+                    )
+            for arm, name in enumerate(ARMS):
+                report = rig.manipulators[arm].read()
+                if report.seq != last_report[arm]:
+                    last_report[arm] = report.seq
+                    sink.json(
+                        f"/manipulator/{name}",
+                        {
+                            "host_ns": host,
+                            "seq": report.seq,
+                            "device_time_s": report.device_time_s,
+                            "position_ticks": report.position_ticks.tolist(),
+                            "busy": report.busy,
+                        },
+                        seq=report.seq,
+                        device_time_s=report.device_time_s,
+                    )
+            world, gt = rig.world, rig.ground_truth
+            sink.json(
+                "/sim/ground_truth",
+                {
+                    "host_ns": host,
+                    "robot_xy_um": [world.robot.position.x, world.robot.position.y],
+                    "robot_angle_rad": float(world.robot.angle),
+                    "cargo_xy_um": [world.cargo.position.x, world.cargo.position.y],
+                    "magnets_xy_um": rig.magnets_xy_um().tolist(),
+                    "contact": gt.contact,
+                    "phase": gt.phase,
+                },
+                device_time_s=rig.t_s,
+            )
+            if rig.frame_due:
+                stalled = any(f.kind == "camera_stall" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults)
+                if stalled:
+                    stall_from = rig.t_s if stall_from is None else stall_from
+                else:
+                    if stall_from is not None:
+                        gap = rig.t_s - stall_from
+                        if gap > CAMERA_STALL_S:
+                            stalls += 1
+                            sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
+                        stall_from = None
+                    frame = rig.camera.read()
+                    sink.frame(dataclasses.replace(frame, host_ns=host))
+            if on_progress is not None and rig.steps % 60 == 0:
+                on_progress(k, rig.t_s, config.max_duration_s)
+    except DeviceLostError as exc:
+        rig.teleop.stop_all()
+        status, reason = "aborted", str(exc)
+        sink.event(clock.host_ns(), "abort", reason=reason)
+    except DiskFullError:
+        _abandon(sink, writer)
+        session.finish(entry, "aborted", "disk full", frames=writer.frames, end_host_ns=clock.host_ns())
+        raise
+    except BaseException:
+        _abandon(sink, writer)  # the file stays 'recording'; the next open recovers it
+        raise
+    summary = runner.summary(writer.frames).to_dict()
+    sink.event(clock.host_ns(), "episode_end", status=status)
+    try:
+        sink.close()
+        end_ns = clock.host_ns()
+        writer.close(
+            {
+                "status": status,
+                "reason": reason,
+                "end_host_ns": end_ns,
+                "frames": writer.frames,
+                "dropped_frames": sink.dropped_frames,
+                "camera_stalls": stalls,
+                "summary": summary,
+            }
+        )
+    except OSError as exc:
+        writer.abandon()
+        if exc.errno == errno.ENOSPC:
+            session.finish(entry, "aborted", "disk full", frames=writer.frames)
+            raise DiskFullError(errno.ENOSPC, "disk full", str(writer.path)) from exc
+        raise
+    session.finish(entry, status, reason, frames=writer.frames, end_host_ns=end_ns, duration_s=rig.t_s, summary=summary)
+    return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
+
+
+def _abandon(sink: RecordSink, writer: EpisodeWriter) -> None:
+    with contextlib.suppress(Exception):  # we are already handling a failure
+        sink.close()
+    writer.abandon()

@@ -1,0 +1,113 @@
+"""The path from acquisition to disk: a single writer, inline or on its own thread behind a bounded queue.
+
+Acquisition never blocks on the disk in threaded mode: a full queue drops the FRAME (counted, never silent) while
+the small state messages always go through. In inline mode (the faster-than-real-time simulator) everything is
+written in order on the caller's thread, which makes the files deterministic.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from magvla_data.record.writer import EpisodeWriter, encode_jpeg
+from magvla_data.rig.interfaces import CameraFrame
+
+_STOP = object()
+
+
+class RecordSink:
+    """Serialises every write to one ``EpisodeWriter``.
+
+    Args:
+        writer: The episode file.
+        threaded: Write on a background thread (real time) instead of the caller's (simulated time).
+        jpeg_quality: JPEG quality of the microscope frames.
+        max_queued_frames: Frames that may wait for the writer before new ones are dropped (threaded mode).
+    """
+
+    def __init__(
+        self, writer: EpisodeWriter, threaded: bool, jpeg_quality: int = 85, max_queued_frames: int = 60
+    ) -> None:
+        self.writer = writer
+        self.threaded = threaded
+        self.jpeg_quality = jpeg_quality
+        self.dropped_frames = 0
+        self.error: BaseException | None = None
+        self.frame_lag_s: list[float] = []  # time from hand-over to fsync-able write, per frame
+        self._frames_waiting = threading.BoundedSemaphore(max_queued_frames)
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="magvla-writer", daemon=True)
+            self._thread.start()
+
+    # -- producer side ---------------------------------------------------------------------------------------
+    def frame(self, frame: CameraFrame) -> None:
+        self.raise_if_failed()
+        if not self.threaded:
+            self._write_frame(frame, time.monotonic())
+            return
+        if not self._frames_waiting.acquire(blocking=False):
+            self.dropped_frames += 1
+            return
+        self._queue.put(("frame", frame, time.monotonic()))
+
+    def json(self, topic: str, payload: dict[str, Any], seq: int = 0, device_time_s: float | None = None) -> None:
+        self.raise_if_failed()
+        if self.threaded:
+            self._queue.put(("json", topic, payload, seq, device_time_s))
+        else:
+            self.writer.write_json(topic, payload, seq, device_time_s)
+
+    def event(self, host_ns: int, kind: str, **detail: Any) -> None:
+        self.json("/events", {"host_ns": host_ns, "kind": kind, "detail": detail})
+
+    def raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        """Drain the queue and stop the writer thread (the caller then closes the writer)."""
+        if self._thread is not None:
+            self._queue.put(_STOP)
+            self._thread.join()
+            self._thread = None
+        self.raise_if_failed()
+
+    # -- writer side -----------------------------------------------------------------------------------------
+    def _write_frame(self, frame: CameraFrame, handed_over: float) -> None:
+        jpeg = encode_jpeg(frame.image, self.jpeg_quality)
+        self.writer.write_frame(frame, jpeg)
+        self.frame_lag_s.append(time.monotonic() - handed_over)
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            if self.error is not None:  # keep draining so producers never block
+                if item[0] == "frame":
+                    self._frames_waiting.release()
+                continue
+            try:
+                if item[0] == "frame":
+                    try:
+                        self._write_frame(item[1], item[2])
+                    finally:
+                        self._frames_waiting.release()
+                else:
+                    self.writer.write_json(item[1], item[2], item[3], item[4])
+            except BaseException as exc:  # noqa: BLE001 - handed to the producer thread
+                self.error = exc
+
+
+def lag_stats_ms(lags_s: list[float]) -> dict[str, float]:
+    if not lags_s:
+        return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+    arr = np.asarray(lags_s) * 1e3
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max())}

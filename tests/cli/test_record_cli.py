@@ -1,0 +1,97 @@
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from cli.main import app
+from magvla_data.record.session import Session
+
+runner = CliRunner()
+
+
+def test_record_sim_writes_episodes_and_a_json_summary(tmp_path: Path) -> None:
+    out = tmp_path / "RAW"
+    result = runner.invoke(
+        app,
+        [
+            "record",
+            "--backend",
+            "sim",
+            "--task",
+            "A",
+            "--episodes",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--max-duration",
+            "2",
+            "--jpeg-quality",
+            "50",
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    episodes = json.loads(result.stdout)
+    assert [e["status"] for e in episodes] == ["complete", "complete"]
+    assert [e["seed"] for e in episodes] == [0, 1]
+    assert (out / "episode_000000.mcap").is_file() and (out / "episode_000001.mcap").is_file()
+
+
+def test_recover_reports_nothing_to_do_then_recovers_a_cut_file(tmp_path: Path) -> None:
+    out = tmp_path / "RAW"
+    runner.invoke(app, ["record", "--out", str(out), "--max-duration", "2", "--jpeg-quality", "50"])
+    result = runner.invoke(app, ["recover", str(out)])
+    assert result.exit_code == 0 and "nothing to recover" in result.stdout
+    session = Session.open(out)
+    path = session.path_of(session.episodes[0])
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    session.episodes[0].status = "recording"
+    session.save()
+    result = runner.invoke(app, ["recover", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    recovered = json.loads(result.stdout)
+    assert len(recovered) == 1 and recovered[0]["status"] == "recovered" and recovered[0]["frames"] > 0
+
+
+def test_record_bad_input_gives_one_line_and_exit_2(tmp_path: Path) -> None:
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "x.txt").write_text("x")
+    cases = [
+        (["record", "--out", str(tmp_path / "r"), "--task", "Z"], "task must be A, B or C"),
+        (["record", "--out", str(tmp_path / "r"), "--episodes", "0"], "episodes must be >= 1"),
+        (["record", "--out", str(tmp_path / "foreign")], "has no session.json"),
+        (["record", "--out", str(tmp_path / "r"), "--inject-fault", "meteor@1"], "unknown fault"),
+        (["record", "--backend", "hardware", "--out", str(tmp_path / "r")], "needs --config"),
+        (["recover", str(tmp_path / "nowhere")], "no recording session here"),
+    ]
+    for args, message in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and message in lines[0], (args, result.stderr)
+
+
+def test_disk_full_is_one_clear_line(tmp_path: Path) -> None:
+    out = tmp_path / "RAW"
+    result = runner.invoke(
+        app,
+        [
+            "record",
+            "--out",
+            str(out),
+            "--episodes",
+            "2",
+            "--max-duration",
+            "2",
+            "--jpeg-quality",
+            "50",
+            "--inject-fault",
+            "disk_full@1/1",
+        ],
+    )
+    assert result.exit_code == 1
+    assert "disk full; the session stopped, earlier episodes are intact" in result.stderr
+    assert "Traceback" not in result.output

@@ -1,0 +1,61 @@
+"""A recorder killed with SIGKILL at random moments loses at most 1 s of the episode in flight and nothing else."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.record.reader import read_episode
+from magvla_data.record.session import Session
+
+CHILD = Path(__file__).with_name("_child.py")
+
+
+def _run_and_kill(out: Path, kill_episode: int, kill_at_s: float) -> tuple[int, float]:
+    """Start the recorder, SIGKILL it once it reports (kill_episode, >= kill_at_s); returns the last report."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
+    proc = subprocess.Popen([sys.executable, str(CHILD), str(out), "3"], stdout=subprocess.PIPE, text=True, env=env)
+    last = (-1, 0.0)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if line.startswith("done"):
+            break
+        k, t = line.split()
+        last = (int(k), float(t))
+        if last[0] == kill_episode and last[1] >= kill_at_s:
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "the recorder finished before it could be killed"
+    return last
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("trial", range(4))
+def test_sigkill_loses_at_most_one_second_of_the_episode_in_flight(tmp_path: Path, trial: int) -> None:
+    rng = np.random.default_rng(trial)
+    kill_episode = int(rng.integers(0, 2))
+    kill_at = float(rng.uniform(0.3, 5.5))
+    out = tmp_path / "raw"
+    k, t_reported = _run_and_kill(out, kill_episode, kill_at)
+
+    session = Session.open(out)  # opening recovers
+    statuses = [e.status for e in session.episodes]
+    assert statuses[:k] == ["complete"] * k
+    for entry in session.episodes[:k]:  # earlier episodes are intact and finished
+        episode = read_episode(session.path_of(entry), with_frames=False)
+        assert episode.complete and len(episode.frames) == entry.frames == 180
+    inflight = session.episodes[k]
+    assert inflight.status == "recovered"
+    episode = read_episode(session.path_of(inflight), with_frames=True)
+    assert episode.complete  # rebuilt with an index
+    kept_until_s = (episode.last_log_ns - episode.meta["start_host_ns"]) / 1e9
+    assert kept_until_s >= t_reported - 1.0, (kept_until_s, t_reported)
+    frames_kept = len(episode.frames)
+    assert frames_kept >= int((t_reported - 1.0) * 30) - 1
+    episode.frames[-1].decode()  # the last kept frame is whole
+    assert len(statuses) == k + 1

@@ -1,0 +1,89 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.record.reader import read_episode
+from magvla_data.record.session import Session
+from magvla_data.record.sim_recorder import FaultPlan, SimRecordConfig, record_sim_session
+from magvla_data.record.writer import DiskFullError
+from magvla_data.sim.episode import run_episode
+from magvla_data.sim.rig import SimRigConfig
+
+
+def _record(tmp_path: Path, **kw) -> tuple[Session, list]:
+    cfg = SimRecordConfig(**({"task": "A", "episodes": 1, "seed": 0, "max_duration_s": 5.0, "jpeg_quality": 50} | kw))
+    results = record_sim_session(tmp_path / "raw", cfg)
+    return Session.open(tmp_path / "raw"), results
+
+
+def test_recording_does_not_change_the_simulation(tmp_path: Path) -> None:
+    session, _ = _record(tmp_path, seed=4, max_duration_s=60.0)
+    plain = run_episode(SimRigConfig(task="A", seed=4)).to_dict()
+    recorded = session.episodes[0].summary
+    assert recorded is not None
+    assert {k: recorded[k] for k in plain if k != "frames"} == {k: v for k, v in plain.items() if k != "frames"}
+    assert recorded["transport_success"]
+
+
+@pytest.mark.parametrize(("kind", "arm"), [("manipulator_lost", 1), ("haptic_lost", 0)])
+def test_lost_device_stops_all_motion_and_keeps_the_episode_as_aborted(tmp_path: Path, kind: str, arm: int) -> None:
+    session, _ = _record(tmp_path, episodes=2, faults=(FaultPlan(kind, episode=0, at_s=3.0, arm=arm),))
+    first, second = session.episodes
+    assert first.status == "aborted" and "lost" in (first.reason or "")
+    assert second.status == "complete"  # the session goes on with a fresh rig
+    episode = read_episode(session.path_of(first), with_frames=False)
+    assert episode.complete and episode.end is not None and episode.end["status"] == "aborted"
+    assert episode.last_log_ns / 1e9 == pytest.approx(3.0, abs=0.05)
+    kinds = [e["kind"] for e in episode.topics["/events"]]
+    assert "abort" in kinds
+    # after the fault, no further commands: the last manipulator reports show both arms at rest
+    other = "left" if arm == 1 else "right"
+    last = episode.topics[f"/manipulator/{other}"][-1]
+    assert last["host_ns"] / 1e9 <= 3.0 + 1e-6
+
+
+def test_camera_stall_longer_than_half_a_second_is_marked(tmp_path: Path) -> None:
+    session, _ = _record(
+        tmp_path,
+        faults=(
+            FaultPlan("camera_stall", at_s=1.0, duration_s=0.8),
+            FaultPlan("camera_stall", at_s=3.0, duration_s=0.3),
+        ),
+    )
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    stalls = [e for e in episode.topics["/events"] if e["kind"] == "camera_stall"]
+    assert len(stalls) == 1 and stalls[0]["detail"]["duration_s"] == pytest.approx(0.8, abs=0.04)
+    assert episode.end is not None and episode.end["camera_stalls"] == 1
+    t = np.array([f.host_ns for f in episode.frames]) / 1e9
+    assert np.diff(t).max() == pytest.approx(0.8 + 1 / 30, abs=0.04)
+
+
+def test_disk_full_ends_the_session_with_earlier_episodes_intact(tmp_path: Path) -> None:
+    cfg = SimRecordConfig(
+        task="A",
+        episodes=3,
+        seed=0,
+        max_duration_s=2.0,
+        jpeg_quality=50,
+        faults=(FaultPlan("disk_full", episode=1, at_s=1.0),),
+    )
+    with pytest.raises(DiskFullError):
+        record_sim_session(tmp_path / "raw", cfg)
+    session = Session.open(tmp_path / "raw")
+    assert [e.status for e in session.episodes] == ["complete", "aborted"]
+    assert session.episodes[1].reason == "disk full"
+    assert read_episode(session.path_of(session.episodes[0])).complete
+
+
+def test_realtime_pacing_follows_the_wall_clock(tmp_path: Path) -> None:
+    import time
+
+    start = time.monotonic()
+    session, results = _record(tmp_path, realtime=True, max_duration_s=1.5)
+    assert time.monotonic() - start >= 1.5
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    assert episode.meta["clock_offsets"]["master_clock"] == "time.monotonic_ns"
+    t = np.array([f.host_ns for f in episode.frames]) / 1e9
+    assert np.median(np.diff(t)) == pytest.approx(1 / 30, abs=2e-3)
+    assert episode.end is not None and episode.end["dropped_frames"] == 0
