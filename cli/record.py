@@ -65,6 +65,8 @@ def record(
         list[str] | None,
         typer.Option(help=f"Simulate a fault: KIND@SECONDS[:ARM][/EPISODE], KIND one of {', '.join(FAULT_KINDS)}."),
     ] = None,
+    operator: Annotated[str, typer.Option(help="Who operates (recorded with every episode).")] = "unknown",
+    live: Annotated[bool, typer.Option(help="Show a live view in Rerun while recording (hardware).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
 ) -> None:
     """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
@@ -73,14 +75,19 @@ def record(
     --realtime). Every episode is one append-only MCAP file, fsynced every 0.5 s; a crash or a kill loses at
     most the last moments of the episode in flight, and the next command that opens the session recovers it.
 
-    Example: magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW
+    With --backend hardware the two Touch devices drive the two uMp manipulators (hold the clutch button to
+    move an arm); keys in the terminal: s start, n next episode, r re-record, e end episode, q quit.
+
+    Examples:
+      magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW
+      magvla record --backend hardware --config rig.yaml --task B --out RAW
     """
     if backend is Backend.hardware:
         from cli.record_hardware import record_hardware
 
         if config is None:
             raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
-        record_hardware(config, out, task, max_duration, jpeg_quality, as_json)
+        record_hardware(config, out, task, max_duration, jpeg_quality, operator, live)
         return
     faults = tuple(_parse_fault(f) for f in inject_fault or [])
     cfg = SimRecordConfig(
@@ -89,6 +96,7 @@ def record(
         seed=seed,
         realtime=realtime,
         style=style,
+        operator="scripted" if operator == "unknown" else operator,
         max_duration_s=max_duration,
         jpeg_quality=jpeg_quality,
         faults=faults,

@@ -30,7 +30,7 @@ from typing import Any
 
 from magvla_data import __version__
 from magvla_data.record.session import EpisodeEntry, Session
-from magvla_data.record.sink import RecordSink, lag_stats_ms
+from magvla_data.record.sink import RecordSink, command_payload, haptic_payload, lag_stats_ms, manipulator_payload
 from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
@@ -220,41 +220,16 @@ def _record_episode(
             host = clock.host_ns()
             if tick is not None:
                 for arm, name in enumerate(ARMS):
-                    h, c = tick.haptic[arm], tick.commands[arm]
-                    sink.json(
-                        f"/haptic/{name}",
-                        {
-                            "host_ns": host,
-                            "seq": h.seq,
-                            "device_time_s": h.device_time_s,
-                            "position_mm": h.position_mm.tolist(),
-                            "buttons": h.buttons,
-                        },
-                        seq=h.seq,
-                        device_time_s=h.device_time_s,
-                    )
-                    sink.json(
-                        f"/command/{name}",
-                        {
-                            "host_ns": host,
-                            "target_ticks": c.target_ticks.tolist(),
-                            "delta_ticks": c.delta_ticks.tolist(),
-                            "engaged": c.engaged,
-                        },
-                    )
+                    h = tick.haptic[arm]
+                    sink.json(f"/haptic/{name}", haptic_payload(h, host), seq=h.seq, device_time_s=h.device_time_s)
+                    sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
             for arm, name in enumerate(ARMS):
                 report = rig.manipulators[arm].read()
                 if report.seq != last_report[arm]:
                     last_report[arm] = report.seq
                     sink.json(
                         f"/manipulator/{name}",
-                        {
-                            "host_ns": host,
-                            "seq": report.seq,
-                            "device_time_s": report.device_time_s,
-                            "position_ticks": report.position_ticks.tolist(),
-                            "busy": report.busy,
-                        },
+                        manipulator_payload(report, host),
                         seq=report.seq,
                         device_time_s=report.device_time_s,
                     )

@@ -111,3 +111,33 @@ def lag_stats_ms(lags_s: list[float]) -> dict[str, float]:
         return {"p50": 0.0, "p99": 0.0, "max": 0.0}
     arr = np.asarray(lags_s) * 1e3
     return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max())}
+
+
+# -- payloads of the state streams (shared by the simulated and the hardware recorder) --------------------------
+def haptic_payload(sample: Any, host_ns: int) -> dict[str, Any]:
+    return {
+        "host_ns": host_ns,
+        "seq": sample.seq,
+        "device_time_s": sample.device_time_s,
+        "position_mm": [float(v) for v in sample.position_mm],
+        "buttons": int(sample.buttons),
+    }
+
+
+def manipulator_payload(state: Any, host_ns: int) -> dict[str, Any]:
+    return {
+        "host_ns": host_ns,
+        "seq": state.seq,
+        "device_time_s": state.device_time_s,
+        "position_ticks": [float(v) for v in state.position_ticks],
+        "busy": bool(state.busy),
+    }
+
+
+def command_payload(command: Any, host_ns: int) -> dict[str, Any]:
+    return {
+        "host_ns": host_ns,
+        "target_ticks": [float(v) for v in command.target_ticks],
+        "delta_ticks": [float(v) for v in command.delta_ticks],
+        "engaged": bool(command.engaged),
+    }

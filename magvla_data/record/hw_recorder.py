@@ -1,0 +1,297 @@
+"""``magvla record --backend hardware``: teleoperation on the lab rig, recorded crash-safely.
+
+Threads (one master clock, ``time.monotonic_ns()``):
+
+    Touch servo (SDK, ~1 kHz)  ─► samples kept per device ─┐
+    camera thread (30 Hz)      ─► frames ──────────────────┼─► RecordSink (writer thread) ─► episode_NNNNNN.mcap
+    control loop (control_hz)  ─► teleop mapping ─► take_step to both uMp; commands, uMp reports, keys ─┘
+
+The control loop runs whether or not an episode is being recorded (the operator can reposition between episodes
+with the clutch). Keys: ``s`` start an episode, ``n`` end it and start the next, ``r`` re-record (the current one is
+kept, marked aborted "re-recorded"), ``e`` end it, ``q`` quit. The configured Touch button toggles start/end.
+A lost device stops both manipulators at once, keeps the episode marked aborted and ends the session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from magvla_data import __version__
+from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.sink import RecordSink, command_payload, haptic_payload, manipulator_payload
+from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
+from magvla_data.rig.config import RigConfig, rig_config_dict
+from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.rig.opencv_camera import OpenCVCamera
+from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+from magvla_data.rig.touch import TouchPair
+from magvla_data.teleop import ArmMapping, TeleopLoop
+
+ARMS = ("left", "right")
+CAMERA_STALL_S = 0.5
+KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit"
+
+
+class KeySource(Protocol):
+    def poll(self) -> str | None:
+        """The next key pressed, if any (never blocks)."""
+        ...
+
+
+class TerminalKeys:
+    """Single key presses from the terminal (cbreak mode while recording)."""
+
+    def __init__(self) -> None:
+        self._fd = sys.stdin.fileno() if sys.stdin.isatty() else None
+        self._saved: Any = None
+
+    def __enter__(self) -> TerminalKeys:
+        if self._fd is not None:
+            import termios
+            import tty
+
+            self._saved = termios.tcgetattr(self._fd)
+            tty.setcbreak(self._fd)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None and self._saved is not None:
+            import termios
+
+            termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
+
+    def poll(self) -> str | None:
+        if self._fd is None or not select.select([self._fd], [], [], 0)[0]:
+            return None
+        return os.read(self._fd, 1).decode(errors="ignore").lower() or None
+
+
+@dataclass(frozen=True)
+class HardwareRecordConfig:
+    """A recording on the lab rig.
+
+    Args:
+        task: "A", "B" or "C".
+        operator: Who operates (recorded).
+        max_duration_s: An episode ends by itself after this long, s.
+        jpeg_quality: JPEG quality of the stored frames.
+    """
+
+    task: str = "A"
+    operator: str = "unknown"
+    max_duration_s: float = 120.0
+    jpeg_quality: int = 85
+
+    def __post_init__(self) -> None:
+        if self.task not in ("A", "B", "C"):
+            raise ValueError(f"task must be A, B or C, got {self.task!r}")
+        if self.max_duration_s <= 0:
+            raise ValueError("max_duration_s must be > 0")
+
+
+class HardwareRig:
+    """The opened devices of a real rig."""
+
+    def __init__(self, config: RigConfig) -> None:
+        self.config = config
+        opened: list[Any] = []
+        try:
+            ump = open_ump(config.sensapex_address, config.sensapex_group)
+            self.manipulators = tuple(
+                SensapexManipulator(f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick)
+                for i, arm in enumerate(ARMS)
+            )
+            opened.extend(self.manipulators)
+            self.touch = TouchPair((config.haptics[0].name, config.haptics[1].name), stale_s=config.haptic_timeout_s)
+            opened.append(self.touch)
+            self.camera = OpenCVCamera(config.camera)
+            opened.append(self.camera)
+        except BaseException:
+            for device in reversed(opened):
+                with contextlib.suppress(Exception):
+                    device.close()
+            raise
+        self.mappings = tuple(
+            ArmMapping.start(config.mapping[i], self.manipulators[i].read().position_ticks) for i in range(2)
+        )
+        self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
+
+    def close(self) -> None:
+        self.teleop.stop_all()
+        devices: list[Any] = [self.camera, self.touch, *self.manipulators]
+        for device in devices:
+            with contextlib.suppress(Exception):
+                device.close()
+
+
+class _Episode:
+    """The episode being recorded: its writer, sink and counters."""
+
+    def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
+        now = time.monotonic_ns()
+        self.entry: EpisodeEntry = session.begin(cfg.task, None, now)
+        meta = {
+            "format_version": FORMAT_VERSION,
+            "episode_index": self.entry.index,
+            "task": cfg.task,
+            "operator": cfg.operator,
+            "seed": None,
+            "backend": "hardware",
+            "software_version": __version__,
+            "position_unit": "tick",
+            "um_per_tick": rig.config.um_per_tick,
+            "rig_config": rig_config_dict(rig.config),
+            "clock_offsets": {
+                "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
+                "master_clock": "time.monotonic_ns",
+                "camera_clock": "CLOCK_MONOTONIC",
+            },
+            "start_host_ns": now,
+        }
+        self.writer = EpisodeWriter(session.path_of(self.entry), meta)
+        self.sink = RecordSink(self.writer, threaded=True, jpeg_quality=cfg.jpeg_quality)
+        self.start_ns = now
+        self.stalls = 0
+        self.last_frame_ns = now
+        self.in_stall = False
+        self.last_report = [-1, -1]
+
+    def finish(self, session: Session, status: str, reason: str | None) -> None:
+        end = time.monotonic_ns()
+        self.sink.event(end, "episode_end", status=status, reason=reason)
+        self.sink.close()
+        self.writer.close(
+            {
+                "status": status,
+                "reason": reason,
+                "end_host_ns": end,
+                "frames": self.writer.frames,
+                "dropped_frames": self.sink.dropped_frames,
+                "camera_stalls": self.stalls,
+                "summary": None,
+            }
+        )
+        session.finish(
+            self.entry,
+            status,
+            reason,
+            frames=self.writer.frames,
+            end_host_ns=end,
+            duration_s=(end - self.start_ns) / 1e9,
+        )
+
+
+def record_hardware_session(
+    out: Path,
+    rig: HardwareRig,
+    cfg: HardwareRecordConfig,
+    keys: KeySource,
+    on_status: Callable[[str], None] = lambda _msg: None,
+    live: Any = None,
+) -> Session:
+    """Run the control loop and record episodes until ``q`` (or a lost device). Returns the session."""
+    session = Session.open(out, backend="hardware")
+    period_ns = int(1e9 / rig.config.control_hz)
+    episode: _Episode | None = None
+    lock = threading.Lock()
+    stop = threading.Event()
+    camera_error: list[BaseException] = []
+
+    def camera_loop() -> None:
+        while not stop.is_set():
+            try:
+                frame = rig.camera.read()
+            except DeviceLostError as exc:
+                camera_error.append(exc)
+                return
+            with lock:
+                if episode is not None:
+                    episode.last_frame_ns = frame.host_ns
+                    episode.sink.frame(frame)
+            if live is not None:
+                live.frame(frame)
+
+    camera_thread = threading.Thread(target=camera_loop, name="magvla-camera", daemon=True)
+    camera_thread.start()
+    on_status(KEYS_HELP)
+    button_was_down = False
+    next_tick = time.monotonic_ns()
+    try:
+        while True:
+            now = time.monotonic_ns()
+            if now < next_tick:
+                time.sleep((next_tick - now) / 1e9)
+            next_tick += period_ns
+            if camera_error:
+                raise camera_error[0]
+            tick = rig.teleop.tick(period_ns / 1e9)
+            host = time.monotonic_ns()
+            key = keys.poll()
+            button = rig.config.episode_button
+            down = bool(button and any(s.buttons & button for s in tick.haptic))
+            if down and not button_was_down:
+                key = "e" if episode is not None else "s"
+            button_was_down = down
+            with lock:
+                ep = episode
+            if ep is not None:
+                for arm, name in enumerate(ARMS):
+                    for sample in rig.touch.devices[arm].drain():
+                        ep.sink.json(f"/haptic/{name}", haptic_payload(sample, sample.host_ns), seq=sample.seq)
+                    ep.sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
+                    report = rig.manipulators[arm].read()
+                    if report.seq != ep.last_report[arm]:
+                        ep.last_report[arm] = report.seq
+                        ep.sink.json(
+                            f"/manipulator/{name}", manipulator_payload(report, report.host_ns), seq=report.seq
+                        )
+                stalled = host - ep.last_frame_ns > CAMERA_STALL_S * 1e9
+                if stalled and not ep.in_stall:
+                    ep.stalls += 1
+                    ep.sink.event(host, "camera_stall", since_ns=ep.last_frame_ns)
+                ep.in_stall = stalled
+                if host - ep.start_ns >= cfg.max_duration_s * 1e9:
+                    key = "n" if key is None else key
+            else:
+                for device in rig.touch.devices:
+                    device.drain()
+            if key in ("e", "n", "r", "q") and ep is not None:
+                status, reason = ("aborted", "re-recorded by the operator") if key == "r" else ("complete", None)
+                with lock:
+                    episode = None
+                ep.finish(session, status, reason)
+                on_status(f"episode {ep.entry.index} {status} ({ep.writer.frames} frames)")
+            if key in ("s", "n", "r") and episode is None:
+                new = _Episode(session, rig, cfg)
+                new.sink.event(host, "episode_start", task=cfg.task)
+                with lock:
+                    episode = new
+                on_status(f"recording episode {new.entry.index} (task {cfg.task})")
+            if key == "q":
+                return session
+    except DeviceLostError as exc:
+        rig.teleop.stop_all()
+        with lock:
+            ep, episode = episode, None
+        if ep is not None:
+            ep.sink.event(time.monotonic_ns(), "abort", reason=str(exc))
+            ep.finish(session, "aborted", str(exc))
+        on_status(f"stopped: {exc}")
+        raise
+    finally:
+        stop.set()
+        camera_thread.join(timeout=2.0)
+        with lock:
+            ep, episode = episode, None
+        if ep is not None:  # an unexpected error: keep what was recorded
+            with contextlib.suppress(Exception):
+                ep.finish(session, "aborted", "recorder stopped unexpectedly")

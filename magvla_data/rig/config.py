@@ -1,0 +1,227 @@
+"""The rig config file (YAML or TOML): devices, mapping and limits of a real rig.
+
+Example (``docs/hardware.md`` explains every field)::
+
+    um_per_tick: 1.0
+    control_hz: 120
+    sensapex: {address: 169.254.255.255, group: 0}
+    manipulators:
+      left:  {device_id: 1, max_speed_um_s: 1500, max_acceleration_um_s2: 10000,
+              workspace_min_ticks: [500, 500, 0], workspace_max_ticks: [19500, 19500, 20000]}
+      right: {device_id: 2, ...}
+    haptics:
+      left:  {name: Left Touch}
+      right: {name: Right Touch}
+    camera: {source: 0, width: 1280, height: 960, fps: 30, fourcc: MJPG}
+    mapping:
+      left:  {scale_ticks_per_mm: 200, axis_matrix: [[1, 0, 0], [0, 0, 1]], clutch_button: 1, deadband_mm: 0.05,
+              workspace_min_ticks: [500, 500], workspace_max_ticks: [19500, 19500], max_speed_ticks_s: 1500}
+      right: {...}
+    episode_button: 2        # a Touch button that starts / ends an episode (0 = keyboard only)
+
+Every problem is reported as one line naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from magvla_data.teleop import ArmMappingConfig
+
+
+class RigConfigError(ValueError):
+    """A bad rig config file; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class ManipulatorConfig:
+    """One Sensapex uMp.
+
+    Args:
+        device_id: The uMp's device id (as listed by the Sensapex SDK).
+        max_speed_um_s: Speed limit applied to every command, um/s.
+        max_acceleration_um_s2: Acceleration limit passed to the device, um/s^2.
+        workspace_min_ticks: Lowest (x, y, z) position any command may reach, ticks.
+        workspace_max_ticks: Highest (x, y, z) position any command may reach, ticks.
+    """
+
+    device_id: int
+    max_speed_um_s: float = 1500.0
+    max_acceleration_um_s2: float = 10000.0
+    workspace_min_ticks: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    workspace_max_ticks: tuple[float, float, float] = (20000.0, 20000.0, 20000.0)
+
+    def __post_init__(self) -> None:
+        if self.device_id < 0:
+            raise ValueError("device_id must be >= 0")
+        if not self.max_speed_um_s > 0 or not self.max_acceleration_um_s2 > 0:
+            raise ValueError("max_speed_um_s and max_acceleration_um_s2 must be > 0")
+        if len(self.workspace_min_ticks) != 3 or len(self.workspace_max_ticks) != 3:
+            raise ValueError("workspace_min_ticks and workspace_max_ticks need 3 values (x, y, z)")
+        if not all(lo < hi for lo, hi in zip(self.workspace_min_ticks, self.workspace_max_ticks, strict=True)):
+            raise ValueError("workspace_min_ticks must be below workspace_max_ticks on every axis")
+
+
+@dataclass(frozen=True)
+class HapticConfig:
+    """One Geomagic Touch.
+
+    Args:
+        name: The device name configured in the Touch Setup utility (e.g. "Left Touch").
+    """
+
+    name: str
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("name must not be empty")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The microscope camera (OpenCV / V4L2).
+
+    Args:
+        source: Camera index (0) or device path (/dev/video2).
+        width: Frame width in pixels.
+        height: Frame height in pixels.
+        fps: Frame rate.
+        fourcc: Pixel format requested from the driver (MJPG lets USB cameras reach 1280x960 at 30 Hz).
+    """
+
+    source: int | str = 0
+    width: int = 1280
+    height: int = 960
+    fps: float = 30.0
+    fourcc: str = "MJPG"
+
+    def __post_init__(self) -> None:
+        if self.width < 16 or self.height < 16 or not self.fps > 0:
+            raise ValueError("width, height must be >= 16 and fps > 0")
+        if len(self.fourcc) != 4:
+            raise ValueError(f"fourcc must have 4 characters, got {self.fourcc!r}")
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """A real rig.
+
+    Args:
+        manipulators: (left, right) manipulators.
+        haptics: (left, right) haptic devices.
+        mapping: (left, right) haptic -> manipulator mappings and their limits.
+        camera: The microscope camera.
+        um_per_tick: Micrometres per position tick (recorded in every episode).
+        control_hz: Rate of the teleoperation control loop (>= 100).
+        sensapex_address: Broadcast address of the Sensapex network.
+        sensapex_group: Sensapex device group.
+        episode_button: Touch button bitmask that starts and ends an episode (0 = keyboard only).
+        haptic_timeout_s: A Touch whose last servo sample is older than this counts as lost, s.
+    """
+
+    manipulators: tuple[ManipulatorConfig, ManipulatorConfig]
+    haptics: tuple[HapticConfig, HapticConfig]
+    mapping: tuple[ArmMappingConfig, ArmMappingConfig]
+    camera: CameraConfig = dataclasses.field(default_factory=CameraConfig)
+    um_per_tick: float = 1.0
+    control_hz: float = 120.0
+    sensapex_address: str = "169.254.255.255"
+    sensapex_group: int = 0
+    episode_button: int = 2
+    haptic_timeout_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        if not 0.01 <= self.haptic_timeout_s <= 2.0:
+            raise ValueError("haptic_timeout_s must be within 0.01-2 s")
+        if not self.um_per_tick > 0:
+            raise ValueError("um_per_tick must be > 0")
+        if self.control_hz < 100:
+            raise ValueError("control_hz must be >= 100")
+        if self.episode_button < 0:
+            raise ValueError("episode_button must be >= 0")
+        for m in self.mapping:
+            if self.episode_button and m.clutch_button & self.episode_button:
+                raise ValueError("episode_button must differ from the clutch buttons")
+        if self.manipulators[0].device_id == self.manipulators[1].device_id:
+            raise ValueError("the left and right manipulators need different device ids")
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise RigConfigError(f"{where}: expected a mapping")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise RigConfigError(f"{where}: unknown field {unknown[0]!r} (known: {', '.join(sorted(names))})")
+    kwargs = {
+        k: tuple(tuple(r) if isinstance(r, list) else r for r in v) if isinstance(v, list) else v
+        for k, v in data.items()
+    }
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise RigConfigError(f"{where}: {exc}") from None
+    except ValueError as exc:
+        raise RigConfigError(f"{where}: {exc}") from None
+
+
+def _pair(data: dict[str, Any], key: str, cls: type, path: Path) -> tuple[Any, Any]:
+    section = data.get(key)
+    if not isinstance(section, dict) or set(section) != {"left", "right"}:
+        raise RigConfigError(f"{path}: {key}: needs exactly 'left' and 'right'")
+    return (_build(cls, section["left"], f"{path}: {key}.left"), _build(cls, section["right"], f"{path}: {key}.right"))
+
+
+def load_rig_config(path: Path) -> RigConfig:
+    """Read and validate a rig config (.yaml / .yml / .toml)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RigConfigError(f"{path}: no such rig config file")
+    text = path.read_text()
+    try:
+        if path.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+        elif path.suffix.lower() in (".yaml", ".yml"):
+            data = yaml.safe_load(text)
+        else:
+            raise RigConfigError(f"{path}: rig configs are .yaml, .yml or .toml files")
+    except (tomllib.TOMLDecodeError, yaml.YAMLError) as exc:
+        first = str(exc).splitlines()[0]
+        raise RigConfigError(f"{path}: not valid {path.suffix[1:].upper()}: {first}") from None
+    if not isinstance(data, dict):
+        raise RigConfigError(f"{path}: expected a mapping at the top level")
+    top = dict(data)
+    sensapex = top.pop("sensapex", {}) or {}
+    kwargs: dict[str, Any] = {
+        "manipulators": _pair(top, "manipulators", ManipulatorConfig, path),
+        "haptics": _pair(top, "haptics", HapticConfig, path),
+        "mapping": _pair(top, "mapping", ArmMappingConfig, path),
+    }
+    for key in ("manipulators", "haptics", "mapping"):
+        top.pop(key, None)
+    if "camera" in top:
+        kwargs["camera"] = _build(CameraConfig, top.pop("camera"), f"{path}: camera")
+    if "address" in sensapex:
+        kwargs["sensapex_address"] = str(sensapex["address"])
+    if "group" in sensapex:
+        kwargs["sensapex_group"] = int(sensapex["group"])
+    for key in ("um_per_tick", "control_hz", "episode_button", "haptic_timeout_s"):
+        if key in top:
+            kwargs[key] = top.pop(key)
+    if top:
+        raise RigConfigError(f"{path}: unknown field {sorted(top)[0]!r}")
+    try:
+        return RigConfig(**kwargs)
+    except ValueError as exc:
+        raise RigConfigError(f"{path}: {exc}") from None
+
+
+def rig_config_dict(config: RigConfig) -> dict[str, Any]:
+    """JSON-ready copy (recorded in every raw episode)."""
+    return dataclasses.asdict(config)

@@ -1,0 +1,135 @@
+"""Two Geomagic Touch devices through ``pyOpenHaptics`` (extra ``hardware``; needs the OpenHaptics SDK).
+
+``pyOpenHaptics`` wraps one device: its callback decorator begins and ends a frame only on the current device, and
+an unknown error code raises KeyError inside the callback, which silently unschedules it. So this driver opens both
+named devices with ``hdInitDevice``, starts ONE scheduler and schedules its own servo callback, which for each
+device makes it current, begins a frame, reads the transform (position in mm: T[3][0..2]) and the buttons, and ends
+the frame. Every exception in the callback is caught and turns into ``DeviceLostError`` for the reader, as does a
+sample older than ``stale_s``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import threading
+import time
+from collections import deque
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from magvla_data.rig.interfaces import DeviceLostError, HapticSample
+from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
+
+
+def import_openhaptics() -> tuple[ModuleType, ModuleType]:
+    """``pyOpenHaptics.hd`` and ``pyOpenHaptics.hd_define``, or a one-line error saying what to install."""
+    try:
+        hd = importlib.import_module("pyOpenHaptics.hd")
+        hd_define = importlib.import_module("pyOpenHaptics.hd_define")
+    except ImportError:
+        raise HardwareSDKMissing("pyOpenHaptics is missing: pip install 'magvla[hardware]'") from None
+    except OSError:
+        raise HardwareSDKMissing(
+            "the OpenHaptics SDK (libHD.so) is not installed: install 3D Systems' OpenHaptics for Linux and the "
+            "Touch device driver, then run Touch_Setup to name the two devices"
+        ) from None
+    return hd, hd_define
+
+
+class TouchPair:
+    """Both Touch devices, one scheduler; ``device(i)`` gives the ``HapticDevice`` of arm i (0 left, 1 right)."""
+
+    def __init__(self, names: tuple[str, str], stale_s: float = 0.1, keep_samples: int = 4096) -> None:
+        hd, hd_define = import_openhaptics()
+        self._hd = hd
+        self._names = names
+        self._ids: list[int] = []
+        for name in names:
+            handle = hd.init_device(name)
+            if handle is None or handle == hd_define.HD_BAD_HANDLE:
+                self._close_ids()
+                raise DeviceLostError(f"haptic device {name!r} could not be opened (check Touch_Setup names)")
+            self._ids.append(handle)
+        self._lock = threading.Lock()
+        self._latest: list[HapticSample | None] = [None, None]
+        self._samples: list[deque[HapticSample]] = [deque(maxlen=keep_samples), deque(maxlen=keep_samples)]
+        self._seq = [0, 0]
+        self._failure: str | None = None
+        self._stale_ns = int(stale_s * 1e9)
+        callback_type = ctypes.CFUNCTYPE(hd_define.HDCallbackCode, ctypes.POINTER(ctypes.c_void_p))
+        self._continue, self._done = hd_define.HD_CALLBACK_CONTINUE, hd_define.HD_CALLBACK_DONE
+        self._callback = callback_type(self._servo)  # keep a reference: the SDK holds only the pointer
+        self._user_data = ctypes.c_void_p()
+        hd.start_scheduler()
+        hd._lib_hd.hdScheduleAsynchronous(
+            self._callback, ctypes.byref(self._user_data), hd_define.HD_MAX_SCHEDULER_PRIORITY
+        )
+        self.devices = (TouchDevice(self, 0), TouchDevice(self, 1))
+
+    def _servo(self, _user_data: Any) -> int:
+        hd = self._hd
+        try:
+            now = time.monotonic_ns()
+            for i, handle in enumerate(self._ids):
+                hd.make_current_device(handle)
+                hd.begin_frame(handle)
+                transform = hd.get_transform()
+                buttons = int(hd.get_buttons())
+                hd.end_frame(handle)
+                position = np.array([transform[3][0], transform[3][1], transform[3][2]], dtype=float)
+                with self._lock:
+                    self._seq[i] += 1
+                    sample = HapticSample(host_ns=now, seq=self._seq[i], position_mm=position, buttons=buttons)
+                    self._latest[i] = sample
+                    self._samples[i].append(sample)
+            return self._continue
+        except Exception as exc:  # noqa: BLE001 - the SDK thread must never see an exception
+            with self._lock:
+                self._failure = f"haptic servo loop failed: {type(exc).__name__}: {exc}"
+            return self._done
+
+    def latest(self, i: int) -> HapticSample:
+        with self._lock:
+            sample, failure = self._latest[i], self._failure
+        if failure is not None:
+            raise DeviceLostError(f"haptic device {self._names[i]!r} lost: {failure}")
+        if sample is None or time.monotonic_ns() - sample.host_ns > self._stale_ns:
+            raise DeviceLostError(f"haptic device {self._names[i]!r} lost: no update for {self._stale_ns / 1e6:.0f} ms")
+        return sample
+
+    def drain(self, i: int) -> list[HapticSample]:
+        """Every sample of device i since the last drain (native ~1 kHz rate)."""
+        with self._lock:
+            out = list(self._samples[i])
+            self._samples[i].clear()
+        return out
+
+    def _close_ids(self) -> None:
+        for handle in self._ids:
+            self._hd.close_device(handle)
+        self._ids = []
+
+    def close(self) -> None:
+        self._hd.stop_scheduler()
+        self._close_ids()
+
+
+class TouchDevice:
+    """One Touch of a ``TouchPair`` behind the ``HapticDevice`` interface."""
+
+    def __init__(self, pair: TouchPair, index: int) -> None:
+        self._pair = pair
+        self._index = index
+        self.name = pair._names[index]
+
+    def read(self) -> HapticSample:
+        return self._pair.latest(self._index)
+
+    def drain(self) -> list[HapticSample]:
+        return self._pair.drain(self._index)
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,37 @@
+"""Shared fixtures: fakes of the hardware SDKs at their boundary (tests/mocks)."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from tests.mocks import fake_cv2_capture, fake_openhaptics, fake_sensapex
+
+
+@pytest.fixture
+def sensapex_sdk(monkeypatch: pytest.MonkeyPatch):
+    """A fake ``sensapex`` with devices 1 and 2 at (10000, 10000, 5000) um; yields the device dict."""
+    module = fake_sensapex.make_module({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
+    monkeypatch.setitem(sys.modules, "sensapex", module)
+    return module.UMP.devices
+
+
+@pytest.fixture
+def openhaptics_sdk(monkeypatch: pytest.MonkeyPatch):
+    """A fake ``pyOpenHaptics`` knowing 'Left Touch' and 'Right Touch'; yields its state."""
+    fake, modules = fake_openhaptics.make_modules(["Left Touch", "Right Touch"])
+    for name, module in modules.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    yield fake
+    fake.stop_scheduler()
+
+
+@pytest.fixture
+def fake_camera(monkeypatch: pytest.MonkeyPatch):
+    """``cv2.VideoCapture`` replaced in the camera driver; yields the FakeCapture class."""
+    import magvla_data.rig.opencv_camera as camera_module
+
+    fake_cv2_capture.FakeCapture.instances = []
+    monkeypatch.setattr(camera_module.cv2, "VideoCapture", fake_cv2_capture.FakeCapture)
+    return fake_cv2_capture.FakeCapture

@@ -1,0 +1,142 @@
+"""The hardware recorder against fakes of the three SDKs (sensapex, pyOpenHaptics, cv2.VideoCapture)."""
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
+from magvla_data.record.reader import read_episode
+from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.interfaces import DeviceLostError
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+
+
+class ScriptedKeys:
+    """Key presses at given times after the first poll."""
+
+    def __init__(self, script: list[tuple[float, str]]) -> None:
+        self.script = list(script)
+        self.t0: float | None = None
+
+    def poll(self) -> str | None:
+        now = time.monotonic()
+        self.t0 = self.t0 or now
+        if self.script and now - self.t0 >= self.script[0][0]:
+            return self.script.pop(0)[1]
+        return None
+
+
+def _move_hands(fake, stop: threading.Event) -> None:
+    t0 = time.monotonic()
+    while not stop.is_set():
+        t = time.monotonic() - t0
+        held = {name: fake.buttons[h] & ~1 for name, h in fake.handles.items()}  # keep other buttons
+        fake.set("Left Touch", [5.0 * np.sin(t), 0.0, 3.0 * np.cos(t)], 1 | held["Left Touch"])  # clutch held
+        fake.set("Right Touch", [-4.0 * t, 0.0, 0.0], 1 | held["Right Touch"])
+        time.sleep(0.002)
+
+
+@pytest.fixture
+def rig(sensapex_sdk, openhaptics_sdk, fake_camera):
+    stop = threading.Event()
+    mover = threading.Thread(target=_move_hands, args=(openhaptics_sdk, stop), daemon=True)
+    mover.start()
+    rig = HardwareRig(load_rig_config(EXAMPLE))
+    yield rig, sensapex_sdk, openhaptics_sdk, fake_camera
+    stop.set()
+    rig.close()
+
+
+def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> None:
+    hw, devices, _, _ = rig
+    keys = ScriptedKeys([(0.1, "s"), (1.1, "n"), (1.8, "r"), (2.4, "e"), (2.6, "q")])
+    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(task="B", operator="ana"), keys)
+    assert [e.status for e in session.episodes] == ["complete", "aborted", "complete"]
+    assert session.episodes[1].reason == "re-recorded by the operator"
+    episode = read_episode(session.path_of(session.episodes[0]))
+    assert episode.complete and episode.meta["backend"] == "hardware" and episode.meta["operator"] == "ana"
+    assert episode.meta["rig_config"]["um_per_tick"] == 1.0
+    assert 25 <= len(episode.frames) <= 33  # ~1 s at 30 Hz
+    assert episode.frames[0].decode().shape == (960, 1280, 3)
+    haptic = episode.topics["/haptic/left"]
+    assert len(haptic) > 500  # native ~1 kHz servo rate, not the control rate
+    commands = episode.topics["/command/left"]
+    assert 90 <= len(commands) <= 130  # control loop at 120 Hz
+    assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
+    steps = devices[2].commands("take_step")
+    assert steps and all(s[2] <= 1500.0 for s in steps)  # speed limit on every command
+    assert not list((tmp_path / "raw").glob(".*"))
+
+
+def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> None:
+    hw, _, fake, _ = rig
+    stop = threading.Event()
+
+    def press() -> None:
+        time.sleep(0.2)
+        for _ in range(2):
+            for _ in range(30):
+                fake.buttons[fake.handles["Right Touch"]] |= 2
+                time.sleep(0.002)
+            fake.buttons[fake.handles["Right Touch"]] &= ~2
+            time.sleep(0.6)
+        stop.set()
+
+    threading.Thread(target=press, daemon=True).start()
+
+    class UntilDone:
+        def poll(self):
+            return "q" if stop.is_set() else None
+
+    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), UntilDone())
+    assert [e.status for e in session.episodes] == ["complete"]
+
+
+def test_lost_manipulator_stops_both_arms_and_keeps_the_episode(tmp_path: Path, rig) -> None:
+    hw, devices, _, _ = rig
+
+    class LoseAfterStart:
+        def __init__(self):
+            self.t0 = None
+
+        def poll(self):
+            self.t0 = self.t0 or time.monotonic()
+            elapsed = time.monotonic() - self.t0
+            if elapsed > 0.6:
+                devices[1].lost = True
+            return "s" if elapsed < 0.01 else None
+
+    with pytest.raises(DeviceLostError):
+        record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), LoseAfterStart())
+    from magvla_data.record.session import Session
+
+    session = Session.open(tmp_path / "raw")
+    assert session.episodes[0].status == "aborted" and "lost" in (session.episodes[0].reason or "")
+    assert devices[2].commands("stop"), "the other manipulator was stopped at once"
+    assert read_episode(session.path_of(session.episodes[0])).complete
+
+
+def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
+    hw, _, _, capture_cls = rig
+
+    class StallKeys:
+        def __init__(self):
+            self.t0 = None
+
+        def poll(self):
+            self.t0 = self.t0 or time.monotonic()
+            elapsed = time.monotonic() - self.t0
+            if 0.3 < elapsed < 0.32 and capture_cls.instances[-1].stall_until == 0.0:
+                capture_cls.instances[-1].stall_until = time.monotonic() + 0.8
+            if elapsed < 0.01:
+                return "s"
+            return "q" if elapsed > 1.6 else None
+
+    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), StallKeys())
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    assert [e["kind"] for e in episode.topics["/events"]].count("camera_stall") == 1
+    assert episode.end is not None and episode.end["camera_stalls"] == 1
