@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -123,6 +124,10 @@ class _Clock:
         self.t0_ns = time.monotonic_ns()
         self.overruns = 0
 
+    def restart(self) -> None:
+        """Start pacing now (after the set-up work of the episode)."""
+        self.t0_ns = time.monotonic_ns() - self.runner.rig.clock.now_ns
+
     def host_ns(self) -> int:
         return time.monotonic_ns() if self.realtime else self.runner.rig.clock.now_ns
 
@@ -206,6 +211,12 @@ def _record_episode(
     stall_from: float | None = None
     stalls = 0
     status, reason = "complete", None
+    if config.realtime:
+        rig.renderer  # draw the static scene before the clock starts
+        clock.restart()
+    switch_interval = sys.getswitchinterval()
+    if config.realtime:  # hand the GIL back to the capture loop quickly when the writer thread holds it
+        sys.setswitchinterval(0.0005)
     try:
         sink.event(clock.host_ns(), "episode_start", task=config.task, seed=seed, style=style.name)
         while not runner.done:
@@ -273,6 +284,8 @@ def _record_episode(
     except BaseException:
         _abandon(sink, writer)  # the file stays 'recording'; the next open recovers it
         raise
+    finally:
+        sys.setswitchinterval(switch_interval)
     summary = runner.summary(writer.frames).to_dict()
     sink.event(clock.host_ns(), "episode_end", status=status)
     try:

@@ -68,6 +68,18 @@ class TouchPair:
             self._callback, ctypes.byref(self._user_data), hd_define.HD_MAX_SCHEDULER_PRIORITY
         )
         self.devices = (TouchDevice(self, 0), TouchDevice(self, 1))
+        self._wait_for_first_samples(timeout_s=1.0)
+
+    def _wait_for_first_samples(self, timeout_s: float) -> None:
+        """Block until the servo loop has read both devices once (the scheduler starts asynchronously)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if all(s is not None for s in self._latest) or self._failure is not None:
+                    return
+            time.sleep(0.002)
+        self.close()
+        raise DeviceLostError(f"haptic devices {self._names} sent no sample within {timeout_s:.1f} s")
 
     def _servo(self, _user_data: Any) -> int:
         hd = self._hd
