@@ -212,7 +212,7 @@ def _record_episode(
     stalls = 0
     status, reason = "complete", None
     if config.realtime:
-        rig.renderer  # draw the static scene before the clock starts
+        _ = rig.renderer  # draw the static scene before the clock starts
         clock.restart()
     switch_interval = sys.getswitchinterval()
     if config.realtime:  # hand the GIL back to the capture loop quickly when the writer thread holds it
