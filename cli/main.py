@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import record, sim
+from cli import dataset, labels, record, sim
 
 app = typer.Typer(
     name="magvla",
@@ -20,6 +20,8 @@ app = typer.Typer(
 app.add_typer(sim.app, name="sim")
 app.command("record")(record.record)
 app.command("recover")(record.recover)
+app.command("label-phases")(labels.label_phases)
+app.command("build-dataset")(dataset.build)
 
 
 def main() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 from types import TracebackType
@@ -68,3 +69,19 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+def quiet_ffmpeg() -> None:
+    """Keep FFmpeg's and SVT-AV1's info chatter (x264 statistics, encoder banners) off the user's terminal.
+
+    LeRobot restores FFmpeg's default log callback while encoding, which prints at INFO level; setting the level of
+    the libavutil that PyAV bundles is what actually silences it.
+    """
+    import ctypes
+    import glob
+
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1: errors only
+    libs = glob.glob(os.path.join(os.path.dirname(av.__file__), os.pardir, "av.libs", "libavutil*"))
+    for path in libs[:1]:
+        with contextlib.suppress(OSError):
+            ctypes.CDLL(path).av_log_set_level(16)  # AV_LOG_ERROR

@@ -1,0 +1,75 @@
+"""``magvla build-dataset``: raw sessions -> LeRobot v3 train / val / test datasets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from cli.errors import user_errors
+from magvla_data.dataset.build import BuildConfig, build_dataset
+from magvla_data.dataset.split import parse_ratio
+
+
+@user_errors
+def build(
+    raw: Annotated[list[Path], typer.Argument(help="Labelled session folders.")],
+    out: Annotated[Path, typer.Option(help="Output folder; gets train/, val/, test/, split.json, README.md.")],
+    split: Annotated[str, typer.Option(help="Episodes in train:val:test.")] = "60:9:6",
+    seed: Annotated[int, typer.Option(help="Seed of the split and of the prompt assignment.")] = 0,
+    vcodec: Annotated[
+        str, typer.Option(help="Video codec: h264 (default, fastest to decode), libsvtav1, hevc.")
+    ] = "h264",
+    holdout_prompts: Annotated[int, typer.Option(help="Prompt variants per task kept out of training.")] = 0,
+    allow_gaps: Annotated[
+        bool, typer.Option(help="Bridge video gaps with the nearest frame instead of refusing.")
+    ] = False,
+    include_recovered: Annotated[bool, typer.Option(help="Also use episodes recovered after a crash.")] = False,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the build summary as JSON.")] = False,
+) -> None:
+    """Resample labelled sessions to 10 Hz and write LeRobot v3 datasets split by episode (60:9:6 by default).
+
+    State is both manipulators' planar position in ticks at each frame's capture time, action the next state minus
+    this one, phase the label, the task string the episode's prompt (one of 70), and capture_time_s the real
+    capture time. The output appears only when complete; bad input is reported before anything is written.
+
+    Example: magvla build-dataset RAW --out DS --split 60:9:6 --seed 0
+    """
+    config = BuildConfig(
+        ratio=parse_ratio(split),
+        seed=seed,
+        vcodec=vcodec,
+        holdout_prompts=holdout_prompts,
+        allow_gaps=allow_gaps,
+        include_recovered=include_recovered,
+        overwrite=overwrite,
+    )
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]building[/]"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} frames"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as bar:
+        task = bar.add_task("build", total=None)
+        summary = build_dataset(
+            raw, out, config, on_progress=lambda done, total: bar.update(task, completed=done, total=total)
+        )
+    if as_json:
+        print(json.dumps(summary))
+        return
+    e, f = summary["episodes"], summary["frames"]
+    print(
+        f"{out}: train {e['train']} episodes / {f['train']} frames, val {e['val']} / {f['val']}, "
+        f"test {e['test']} / {f['test']} ({summary['vcodec']}, {summary['fps']} Hz)"
+    )
+    for note in summary["notes"]:
+        print(f"note: {note}")

@@ -1,0 +1,121 @@
+"""``magvla label-phases``: automatic approach / transport labels."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import Progress
+from rich.table import Table
+
+from cli.errors import UserError, user_errors
+from magvla_data.labels import LabelerConfig, label_file
+from magvla_data.record.session import Session
+
+
+def _episode_files(paths: list[Path]) -> list[tuple[str, Path]]:
+    out = []
+    for p in paths:
+        if p.is_file() and p.suffix == ".mcap":
+            out.append((p.stem, p))
+            continue
+        if not (p / "session.json").is_file():
+            raise UserError(f"{p}: not a recording session (no session.json) or an episode .mcap file")
+        session = Session.open(p, create=False)
+        for e in session.episodes:
+            if e.status in ("complete", "recovered"):
+                out.append((f"{p.name}/{Path(e.file).stem}", session.path_of(e)))
+    if not out:
+        raise UserError(f"no labelable episodes in {', '.join(map(str, paths))}")
+    return out
+
+
+def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
+    summary: dict[str, Any] = {
+        "episodes": results,
+        "low_confidence": [r["episode"] for r in results if r["low_confidence"]],
+    }
+    with_gt = [r for r in results if r.get("ground_truth")]
+    if with_gt:
+        per_task: dict[str, list[float]] = defaultdict(list)
+        frames: dict[str, list[int]] = defaultdict(list)
+        for r in with_gt:
+            per_task[r["task"]].append(r["ground_truth"]["frame_accuracy"])
+            frames[r["task"]].append(r["frames"])
+
+        def weighted(tasks: list[str]) -> float:
+            acc = [a * f for t in tasks for a, f in zip(per_task[t], frames[t], strict=True)]
+            return round(sum(acc) / sum(f for t in tasks for f in frames[t]), 5)
+
+        summary["frame_accuracy"] = weighted(list(per_task))
+        summary["frame_accuracy_per_task"] = {t: weighted([t]) for t in sorted(per_task)}
+        errors = [
+            r["ground_truth"]["switch_time_error_s"]
+            for r in with_gt
+            if r["ground_truth"]["switch_time_error_s"] is not None
+        ]
+        summary["switch_time_error_s"] = {
+            "median": round(float(np.median(errors)), 4) if errors else None,
+            "mean": round(float(np.mean(errors)), 4) if errors else None,
+            "max": round(float(np.max(errors)), 4) if errors else None,
+            "episodes": len(errors),
+        }
+    return summary
+
+
+@user_errors
+def label_phases(
+    raw: Annotated[list[Path], typer.Argument(help="Session folders (or episode .mcap files) to label.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")] = False,
+) -> None:
+    """Label every frame approach (0) or transport (1) from the cargo's motion in the video and the arm states.
+
+    Writes episode_NNNNNN.labels.json next to each episode (the recording is never touched). A manual override,
+    episode_NNNNNN.labels.override.json with {"ranges": [[first_frame, last_frame, phase], ...]}, takes
+    precedence. Episodes with low confidence are listed for review. On simulated sessions the summary includes
+    the frame accuracy against the simulator's ground truth, overall and per task, and the switch-time error.
+
+    Example: magvla label-phases RAW --json
+    """
+    episodes = _episode_files(raw)
+    results = []
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+        bar = progress.add_task("labelling", total=len(episodes))
+        for key, path in episodes:
+            labels = label_file(path, LabelerConfig()).to_json()
+            labels.pop("labels")
+            results.append(labels | {"episode": key})
+            progress.advance(bar)
+    summary = summarise(results)
+    if as_json:
+        print(json.dumps(summary))
+        return
+    table = Table(title="Phase labels")
+    for col in ("episode", "task", "switch (s)", "confidence", "review", "accuracy vs sim", "switch error (s)"):
+        table.add_column(col)
+    for r in results:
+        gt = r.get("ground_truth") or {}
+        table.add_row(
+            r["episode"],
+            r["task"],
+            "-" if r["switch_time_s"] is None else f"{r['switch_time_s']:.2f}",
+            f"{r['confidence']:.2f}",
+            "yes" if r["low_confidence"] else "",
+            f"{gt['frame_accuracy']:.3f}" if gt else "",
+            str(gt.get("switch_time_error_s", "")),
+        )
+    out = Console()
+    out.print(table)
+    if "frame_accuracy" in summary:
+        print(
+            f"frame accuracy {summary['frame_accuracy']:.4f}; per task {summary['frame_accuracy_per_task']}; "
+            f"median switch-time error {summary['switch_time_error_s']['median']} s"
+        )
+    if summary["low_confidence"]:
+        print("review: " + ", ".join(summary["low_confidence"]))

@@ -1,0 +1,339 @@
+"""``magvla build-dataset``: raw sessions -> LeRobot v3 datasets, one per split, built with LeRobot's own API.
+
+    RAW sessions ──► complete episodes + their phase labels ──► validate & resample to 10 Hz (resample.py)
+      ──► stratified, seeded split (split.py) ──► prompt per episode (prompts.py)
+      ──► LeRobotDataset.create / add_frame / save_episode / finalize per split, in DS.partial
+      ──► split.json, README.md, meta/magvla.json ──► rename DS.partial -> DS
+
+The output appears complete or not at all.
+
+Every problem with the input is found BEFORE anything is written and reported as one line naming the episode.
+Frames go to LeRobot's streaming encoder; the builder waits whenever the encoder's queue fills, so no frame is
+dropped (LeRobot drops frames with only a warning when its queue is full), and checks the count afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import time
+import warnings
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from magvla_data import __version__
+from magvla_data.dataset.resample import ACTION_NAMES, STATE_NAMES, EpisodeDataError, Resampled, resample
+from magvla_data.dataset.split import SPLITS, stratified_split
+from magvla_data.labels import read_sidecar
+from magvla_data.prompts import PROMPTS, assign_prompt
+from magvla_data.record.reader import RawEpisode, read_episode
+from magvla_data.record.session import Session, SessionError
+from magvla_data.video import quiet_ffmpeg
+
+IMAGE_KEY = "observation.images.microscope"
+FPS = 10
+VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
+
+
+class DatasetBuildError(ValueError):
+    """Input that cannot be built; the message names the episode or path and the cause."""
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """A dataset build.
+
+    Args:
+        ratio: Episodes in train : val : test.
+        seed: Seed of the split and the prompt assignment.
+        fps: Target rate, Hz.
+        tolerance_s: Largest distance from a grid time to the frame used for it, s.
+        allow_gaps: Build episodes with video gaps (the nearest frame is used) instead of refusing them.
+        vcodec: Video codec (LeRobot encoder name); h264 by default (see docs/dataset.md).
+        crf: Video quality.
+        holdout_prompts: Prompt variants per task kept out of training (val/test use only those).
+        include_recovered: Also use episodes rebuilt after a crash.
+        overwrite: Replace an existing output.
+    """
+
+    ratio: tuple[int, int, int] = (60, 9, 6)
+    seed: int = 0
+    fps: int = FPS
+    tolerance_s: float = 0.02
+    allow_gaps: bool = False
+    vcodec: str = "h264"
+    crf: int = 23
+    holdout_prompts: int = 0
+    include_recovered: bool = False
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if self.vcodec not in VIDEO_CODECS:
+            raise ValueError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
+        if self.fps < 1 or 30 % self.fps:
+            raise ValueError(f"fps must divide the camera's 30 Hz, got {self.fps!r}")
+        if not 0 < self.tolerance_s < 0.5 / self.fps:
+            raise ValueError(f"tolerance_s must be in (0, {0.5 / self.fps}) s")
+
+
+@dataclass
+class SourceEpisode:
+    key: str  # "<session folder name>/episode_000003"
+    path: Path
+    task: str
+    raw: RawEpisode
+    data: Resampled
+    labels_source: str
+
+
+def features() -> dict[str, dict[str, Any]]:
+    return {
+        IMAGE_KEY: {"dtype": "video", "shape": [960, 1280, 3], "names": ["height", "width", "channels"]},
+        "observation.state": {"dtype": "float32", "shape": [4], "names": STATE_NAMES},
+        "action": {"dtype": "float32", "shape": [4], "names": ACTION_NAMES},
+        "phase": {"dtype": "int64", "shape": [1], "names": ["phase"]},
+        "capture_time_s": {"dtype": "float64", "shape": [1], "names": ["capture_time_s"]},
+    }
+
+
+def collect(raw_paths: list[Path], config: BuildConfig) -> tuple[list[SourceEpisode], list[str]]:
+    """Read, validate and resample every usable episode; returns them and notes on what was skipped."""
+    sources: list[SourceEpisode] = []
+    notes: list[str] = []
+    keys: set[str] = set()
+    for root in raw_paths:
+        try:
+            session = Session.open(Path(root), create=False)
+        except SessionError as exc:
+            raise DatasetBuildError(str(exc)) from None
+        for entry in session.episodes:
+            key = f"{Path(root).resolve().name}/{Path(entry.file).stem}"
+            if key in keys:
+                raise DatasetBuildError(f"{key}: given twice (two sessions with the same folder name?)")
+            keys.add(key)
+            allowed = ("complete", "recovered") if config.include_recovered else ("complete",)
+            if entry.status not in allowed:
+                notes.append(f"{key}: skipped ({entry.status}{': ' + entry.reason if entry.reason else ''})")
+                continue
+            path = session.path_of(entry)
+            try:
+                labels = read_sidecar(path)
+            except ValueError as exc:
+                raise DatasetBuildError(f"{key}: {exc}") from None
+            raw = read_episode(path)
+            try:
+                data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
+            except EpisodeDataError as exc:
+                raise DatasetBuildError(str(exc)) from None
+            if data.gaps:
+                notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
+            sources.append(SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto")))
+    if len(sources) < 3:
+        raise DatasetBuildError(
+            f"{len(sources)} usable episode(s) in {', '.join(map(str, raw_paths))}; train, val and test need at least 3"
+        )
+    return sources, notes
+
+
+def _encoder_backlog(ds: Any) -> int:
+    encoder = getattr(getattr(ds, "writer", None), "_streaming_encoder", None)
+    queues = getattr(encoder, "_frame_queues", {}) or {}
+    return max((q.qsize() for q in queues.values()), default=0)
+
+
+def _dropped(ds: Any) -> int:
+    encoder = getattr(getattr(ds, "writer", None), "_streaming_encoder", None)
+    return sum((getattr(encoder, "_dropped_frames", {}) or {}).values())
+
+
+def quiet_lerobot() -> None:
+    """Offline, and no progress bars or INFO chatter from LeRobot, HF datasets and FFmpeg."""
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+    warnings.filterwarnings("ignore", message="Cannot enable progress bars")
+    with contextlib.suppress(ImportError):
+        import datasets
+
+        datasets.disable_progress_bars()
+    logging.getLogger("lerobot").setLevel(logging.ERROR)
+    quiet_ffmpeg()
+
+
+def _write_split(
+    root: Path, split: str, episodes: list[tuple[SourceEpisode, str]], config: BuildConfig, on_frame: Callable[[], None]
+) -> None:
+    quiet_lerobot()
+    from lerobot.configs.video import RGBEncoderConfig
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset.create(
+        f"magvla/{split}",
+        fps=config.fps,
+        features=features(),
+        root=root / split,
+        robot_type="magvla_bimanual",
+        use_videos=True,
+        streaming_encoding=True,
+        encoder_queue_maxsize=64,
+        video_backend="pyav",
+        rgb_encoder=RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf, g=2),
+    )
+    for source, prompt in episodes:
+        frames = source.raw.frames
+        d = source.data
+        for k, idx in enumerate(d.frame_indices):
+            bgr = cv2.imdecode(np.frombuffer(frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise DatasetBuildError(f"{source.key}: frame {int(idx)} is not a decodable JPEG")
+            while _encoder_backlog(ds) > 48:
+                time.sleep(0.002)
+            ds.add_frame(
+                {
+                    IMAGE_KEY: cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+                    "observation.state": d.state_ticks[k],
+                    "action": d.action_ticks[k],
+                    "phase": np.array([d.phase[k]], dtype=np.int64),
+                    "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
+                    "task": prompt,
+                }
+            )
+            on_frame()
+        dropped = _dropped(ds)
+        ds.save_episode()
+        if dropped:
+            raise DatasetBuildError(f"{source.key}: the video encoder dropped {dropped} frame(s)")
+    ds.finalize()
+
+
+def build_dataset(
+    raw_paths: list[Path], out: Path, config: BuildConfig, on_progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
+    """Build ``out`` (train/val/test LeRobot datasets + split.json + README.md); returns the summary."""
+    out = Path(out)
+    if out.exists() and not config.overwrite:
+        raise DatasetBuildError(f"{out}: already exists; pass --overwrite to replace it")
+    sources, notes = collect(raw_paths, config)
+    assignment = stratified_split([s.key for s in sources], [s.task for s in sources], config.ratio, config.seed)
+    plan: dict[str, list[tuple[SourceEpisode, str]]] = {s: [] for s in SPLITS}
+    for source in sorted(sources, key=lambda s: s.key):
+        split = assignment[source.key]
+        prompt = assign_prompt(source.task, source.key, config.seed, split, config.holdout_prompts)
+        plan[split].append((source, prompt.text))
+    total = sum(len(s.data.phase) for s in sources)
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
+        if on_progress is not None and done[0] % 10 == 0:
+            on_progress(done[0], total)
+
+    partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    try:
+        for split in SPLITS:
+            _write_split(partial, split, plan[split], config, tick)
+        summary = _write_side_files(partial, plan, config, notes)
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+            os.replace(partial, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return summary
+
+
+def _write_side_files(
+    root: Path, plan: dict[str, list[tuple[SourceEpisode, str]]], config: BuildConfig, notes: list[str]
+) -> dict[str, Any]:
+    mapping = {}
+    for split, episodes in plan.items():
+        for i, (source, prompt) in enumerate(episodes):
+            mapping[source.key] = {
+                "split": split,
+                "episode_index": i,
+                "task": source.task,
+                "prompt": prompt,
+                "frames": int(len(source.data.phase)),
+                "labels": source.labels_source,
+            }
+    counts = {s: len(plan[s]) for s in SPLITS}
+    frames = {s: int(sum(len(src.data.phase) for src, _ in plan[s])) for s in SPLITS}
+    tasks = {s: dict(sorted(Counter(src.task for src, _ in plan[s]).items())) for s in SPLITS}
+    summary = {
+        "episodes": counts,
+        "frames": frames,
+        "tasks": tasks,
+        "ratio": list(config.ratio),
+        "seed": config.seed,
+        "fps": config.fps,
+        "vcodec": config.vcodec,
+        "notes": notes,
+        "holdout_prompts": config.holdout_prompts,
+    }
+    (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
+    units = {
+        "observation.state": "ticks (manipulator position, x_left y_left x_right y_right)",
+        "action": f"ticks per {1 / config.fps:g} s step (next state - state)",
+        "phase": "0 approach, 1 transport",
+        "capture_time_s": "s since the episode's start (real capture time)",
+        "um_per_tick": sorted({float(src.raw.meta.get("um_per_tick", 1.0)) for eps in plan.values() for src, _ in eps}),
+        "position_unit": "tick",
+    }
+    for split in SPLITS:
+        (root / split / "meta" / "magvla.json").write_text(
+            json.dumps({"software_version": __version__, "units": units, "split": split}, indent=1)
+        )
+    used_prompts = sorted({p for eps in plan.values() for _, p in eps})
+    lines = [
+        "# magvla dataset",
+        "",
+        f"Built by magvla {__version__} from {sum(counts.values())} raw episodes; LeRobot v3 format, "
+        f"{config.fps} Hz, video codec {config.vcodec}.",
+        "",
+        "| split | episodes | frames | tasks |",
+        "|---|---|---|---|",
+        *[
+            f"| {s} | {counts[s]} | {frames[s]} | {', '.join(f'{t}: {n}' for t, n in tasks[s].items())} |"
+            for s in SPLITS
+        ],
+        "",
+        f"Split {':'.join(map(str, config.ratio))} by episode, stratified by task, seed {config.seed}; "
+        "`split.json` maps every source episode to its split.",
+        "",
+        "Features: `observation.images.microscope` (960x1280x3 video), `observation.state` (float32, 4: "
+        f"{', '.join(STATE_NAMES)}; ticks), `action` (float32, 4: {', '.join(ACTION_NAMES)}; ticks per step), "
+        "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `task` (the prompt).",
+        "",
+        f"Prompts used ({len(used_prompts)} of {len(PROMPTS)}):",
+        "",
+        *[f"- {p}" for p in used_prompts],
+        "",
+    ]
+    if notes:
+        lines += ["Notes:", "", *[f"- {n}" for n in notes], ""]
+    (root / "README.md").write_text("\n".join(lines))
+    return summary
+
+
+def load_split(ds_root: Path, split: str, delta_timestamps: dict[str, list[float]] | None = None) -> Any:
+    """Open one split with LeRobot (offline, PyAV decoding: no torchcodec/FFmpeg requirement)."""
+    quiet_lerobot()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(
+        f"magvla/{split}", root=Path(ds_root) / split, delta_timestamps=delta_timestamps, video_backend="pyav"
+    )

@@ -1,0 +1,141 @@
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from magvla_data.dataset.build import BuildConfig, DatasetBuildError, build_dataset, load_split
+from magvla_data.labels import read_sidecar
+from magvla_data.record.session import Session
+from tests.synthetic import regular, write_episode
+
+runner = CliRunner()
+DELTAS = {"observation.images.microscope": [-0.3, -0.2, -0.1, 0.0], "action": [0.0, 0.1, 0.2, 0.3, 0.4]}
+
+
+@pytest.fixture(scope="module")
+def built(sim_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ds") / "DS"
+    result = runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(out), "--seed", "0", "--json"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def _digest(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.suffix in (".parquet", ".mp4")
+    }
+
+
+def test_every_split_loads_with_a_4_frame_history_and_a_5_step_chunk(built: Path) -> None:
+    split = json.loads((built / "split.json").read_text())
+    assert split["summary"]["episodes"] == {"train": 2, "val": 1, "test": 1}
+    for name in ("train", "val", "test"):
+        ds = load_split(built, name, DELTAS)
+        assert len(ds) == split["summary"]["frames"][name]
+        item = ds[len(ds) // 2]
+        assert tuple(item["observation.images.microscope"].shape) == (4, 3, 960, 1280)
+        assert tuple(item["action"].shape) == (5, 4) and tuple(item["observation.state"].shape) == (4,)
+        assert item["task"] in {e["prompt"] for e in split["episodes"].values()}
+        assert int(item["phase"]) in (0, 1)
+
+
+def test_frames_states_actions_and_phases_follow_the_raw_episodes(built: Path, sim_raw: Path) -> None:
+    split = json.loads((built / "split.json").read_text())
+    session = Session.open(sim_raw)
+    for key, info in split["episodes"].items():
+        entry = next(e for e in session.episodes if key.endswith(Path(e.file).stem))
+        labels = read_sidecar(session.path_of(entry))["labels"]
+        data = pd.concat(pd.read_parquet(p) for p in sorted((built / info["split"] / "data").rglob("*.parquet")))
+        ep = data[data["episode_index"] == info["episode_index"]].sort_values("frame_index")
+        assert len(ep) == info["frames"]
+        state = np.stack(ep["observation.state"].to_numpy())
+        action = np.stack(ep["action"].to_numpy())
+        np.testing.assert_allclose(action[:-1], np.diff(state, axis=0), atol=1e-3)
+        capture = np.stack(ep["capture_time_s"].to_numpy()).ravel()
+        np.testing.assert_allclose(np.diff(capture), 0.1, atol=0.02)  # real capture times, ~10 Hz
+        phase = np.stack(ep["phase"].to_numpy()).ravel()
+        assert set(phase) <= {0, 1} and phase.tolist() == sorted(phase.tolist())
+        assert phase.mean() == pytest.approx(np.mean(labels), abs=0.05)
+
+
+def test_side_files_describe_the_dataset(built: Path) -> None:
+    card = (built / "README.md").read_text()
+    assert "| train | 2 |" in card and "Prompts used" in card
+    units = json.loads((built / "train" / "meta" / "magvla.json").read_text())["units"]
+    assert units["position_unit"] == "tick" and units["um_per_tick"] == [1.0]
+    info = json.loads((built / "train" / "meta" / "info.json").read_text())
+    assert info["fps"] == 10 and info["features"]["observation.state"]["names"][0] == "x_left"
+    assert "phase" in info["features"] and not any(k.startswith("observation.phase") for k in info["features"])
+
+
+def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, tmp_path: Path) -> None:
+    with pytest.raises(DatasetBuildError, match="already exists; pass --overwrite"):
+        build_dataset([sim_raw], built, BuildConfig())
+    again = tmp_path / "DS2"
+    build_dataset([sim_raw], again, BuildConfig())
+    assert _digest(again) == _digest(built)
+    assert json.loads((again / "split.json").read_text()) == json.loads((built / "split.json").read_text())
+
+
+def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path) -> None:
+    out = tmp_path / "DS"
+
+    def die(done: int, total: int) -> None:
+        if done > 50:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset([sim_raw], out, BuildConfig(), on_progress=die)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_twelve_episodes_split_10_1_1_stratified(tmp_path: Path) -> None:
+    session = Session.open(tmp_path / "raw")
+    for i in range(12):
+        write_episode(session, "ABC"[i % 3], regular(1.5))
+    from magvla_data.dataset.build import collect
+    from magvla_data.dataset.split import stratified_split
+
+    sources, _ = collect([tmp_path / "raw"], BuildConfig())
+    split = stratified_split([s.key for s in sources], [s.task for s in sources], (60, 9, 6), seed=0)
+    assert sorted(split.values()).count("train") == 10
+    assert list(split.values()).count("val") == 1 and list(split.values()).count("test") == 1
+
+
+@pytest.mark.parametrize(
+    ("setup", "message"),
+    [
+        ("unlabelled", "no phase labels (run magvla label-phases first)"),
+        ("two", "2 usable episode(s)"),
+        ("nan", "NaN or Inf"),
+        ("fps", "camera runs at 20.0 Hz"),
+    ],
+)
+def test_validation_errors_are_one_line_with_exit_2(tmp_path: Path, setup: str, message: str) -> None:
+    session = Session.open(tmp_path / "raw")
+    n = 2 if setup == "two" else 3
+    for i in range(n):
+        bad = i == 1
+        write_episode(
+            session,
+            "A",
+            regular(2.0, fps=20.0 if (setup == "fps" and bad) else 30.0),
+            state_fn=(lambda t: np.array([np.inf, 0, 0, 0])) if (setup == "nan" and bad) else None,
+            with_labels=not (setup == "unlabelled" and bad),
+        )
+    result = runner.invoke(app, ["build-dataset", str(tmp_path / "raw"), "--out", str(tmp_path / "DS")])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr
+    if setup != "two":
+        assert "raw/episode_000001" in lines[0]
+    assert not (tmp_path / "DS").exists()
+    shutil.rmtree(tmp_path / "raw")

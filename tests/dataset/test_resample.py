@@ -1,0 +1,77 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.dataset.resample import EpisodeDataError, resample
+from magvla_data.labels import read_sidecar
+from magvla_data.record.reader import read_episode
+from magvla_data.record.session import Session
+from tests.synthetic import regular, write_episode
+
+
+def _resample(tmp_path: Path, frame_s: np.ndarray, **kw):
+    session = Session.open(tmp_path / "raw")
+    path = write_episode(session, "A", frame_s, **{k: v for k, v in kw.items() if k in ("state_fn", "labels")})
+    raw = read_episode(path)
+    opts = {k: v for k, v in kw.items() if k in ("allow_gaps", "tolerance_s")}
+    return resample(raw, read_sidecar(path)["labels"], "raw/episode_000000", **opts), raw
+
+
+def test_exact_10hz_grid_from_30hz_frames(tmp_path: Path) -> None:
+    data, raw = _resample(tmp_path, regular(3.0))  # frames at 0 .. 2.9667 s
+    assert len(data.phase) == 29  # grid 0.0 .. 2.9 (30 points), the last has no next state
+    np.testing.assert_array_equal(data.frame_indices, np.arange(0, 87, 3))
+    np.testing.assert_allclose(data.capture_time_s, np.arange(29) / 10, atol=1e-9)
+
+
+def test_state_is_interpolated_at_the_capture_time_and_action_is_the_next_difference(tmp_path: Path) -> None:
+    data, _ = _resample(tmp_path, regular(2.0) + 0.004)  # frames slightly after the report times
+    expected = np.stack(
+        [
+            1000 + 100 * data.capture_time_s,
+            np.full(len(data.phase), 2000.0),
+            3000 - 50 * data.capture_time_s,
+            4000 + 10 * data.capture_time_s,
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(data.state_ticks, expected, atol=1e-2)
+    np.testing.assert_allclose(data.action_ticks, np.tile([10.0, 0.0, -5.0, 1.0], (len(data.phase), 1)), atol=1e-2)
+
+
+def test_dropped_frames_use_the_nearest_frame_within_the_tolerance(tmp_path: Path) -> None:
+    frames = np.delete(regular(3.0), [30])  # the frame at 1.0 s is missing; 0.967 and 1.033 are 33 ms away
+    with pytest.raises(EpisodeDataError, match="1 gap"):
+        _resample(tmp_path, frames)
+    frames = np.delete(regular(3.0), [30])
+    data, raw = _resample(tmp_path / "b", frames, tolerance_s=0.035)
+    assert data.gaps == 0 and len(data.phase) == 29
+
+
+def test_gaps_can_be_bridged_when_allowed(tmp_path: Path) -> None:
+    frames = np.concatenate([regular(1.0), regular(1.0) + 1.5])  # half a second without frames
+    data, _ = _resample(tmp_path, frames, allow_gaps=True)
+    assert data.gaps == 5  # grid times 1.0 .. 1.4 s have no frame within 20 ms
+
+
+@pytest.mark.parametrize(
+    ("frames", "message"),
+    [
+        (np.insert(regular(2.0), 10, regular(2.0)[10]), "duplicate frame timestamps"),
+        (np.concatenate([regular(1.0), regular(1.0)]), "not monotonic"),
+        (regular(2.0, fps=15.0), "camera runs at 15.0 Hz"),
+        (regular(0.8), "needs 10 for a 4-frame history plus a 5-step action chunk"),
+    ],
+)
+def test_bad_timelines_are_refused_with_the_cause(tmp_path: Path, frames: np.ndarray, message: str) -> None:
+    with pytest.raises(EpisodeDataError, match=message) as info:
+        _resample(tmp_path, frames)
+    assert "raw/episode_000000" in str(info.value)
+
+
+def test_nan_states_and_label_mismatch(tmp_path: Path) -> None:
+    with pytest.raises(EpisodeDataError, match="NaN or Inf"):
+        _resample(tmp_path, regular(2.0), state_fn=lambda t: np.array([np.nan, 0, 0, 0]))
+    with pytest.raises(EpisodeDataError, match="phase labels for 60 frames"):
+        _resample(tmp_path / "b", regular(2.0), labels=[0] * 10)
