@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import dataset, labels, record, sim
+from cli import dataset, inspect, labels, record, sim
 
 app = typer.Typer(
     name="magvla",
@@ -22,6 +22,7 @@ app.command("record")(record.record)
 app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)
 app.command("build-dataset")(dataset.build)
+app.command("inspect")(inspect.inspect)
 
 
 def main() -> None:

@@ -1,0 +1,182 @@
+"""``magvla inspect``: a raw or a dataset episode in Rerun, laid out for a first look.
+
+Entities (both kinds of episode):
+
+    microscope                  the video, compressed: the raw JPEG frames (raw episodes) or the dataset's MP4
+                                (AssetVideo + one VideoFrameReference per frame, dataset episodes)
+    arms/{left,right}/{x,y}     manipulator positions over time, ticks
+    trajectory/{left,right}     both arms' 2-D paths, ticks
+    phase/label                 the phase labels (0 approach, 1 transport); phase/ground_truth in simulated sessions
+    prompt                      the episode's prompt (dataset) or task (raw)
+    haptic/{left,right}/{x,z}   stylus positions, mm (raw)
+    action/{dx,dy}_{left,right} the recorded actions, ticks per step (dataset)
+
+The timeline ``time`` is seconds since the episode start (real capture times).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magvla_data.labels import ground_truth_phase, sidecar_path
+from magvla_data.record.reader import read_episode
+from magvla_data.record.session import Session
+
+ARMS = ("left", "right")
+
+
+class InspectError(ValueError):
+    """A path or episode that cannot be shown; the message names it and the cause."""
+
+
+def _blueprint(with_haptic: bool) -> Any:
+    import rerun.blueprint as rrb
+
+    plots = [
+        rrb.TimeSeriesView(origin="arms", name="arm positions (ticks)"),
+        rrb.TimeSeriesView(origin="phase", name="phase"),
+    ]
+    plots.append(
+        rrb.TimeSeriesView(
+            origin="haptic" if with_haptic else "action",
+            name="haptic input (mm)" if with_haptic else "actions (ticks/step)",
+        )
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="microscope", name="microscope"),
+                rrb.TextDocumentView(origin="prompt", name="prompt"),
+                row_shares=[5, 1],
+            ),
+            rrb.Vertical(*plots, rrb.Spatial2DView(origin="trajectory", name="arm trajectories (ticks)")),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _series(rr: Any, path: str, t_s: np.ndarray, values: np.ndarray) -> None:
+    rr.send_columns(path, indexes=[rr.TimeColumn("time", duration=t_s)], columns=rr.Scalars.columns(scalars=values))
+
+
+def _log_arms(rr: Any, t_s: np.ndarray, xy: dict[str, np.ndarray]) -> None:
+    colors = {"left": (40, 120, 230), "right": (230, 90, 40)}
+    for arm, pos in xy.items():
+        _series(rr, f"arms/{arm}/x", t_s[arm] if isinstance(t_s, dict) else t_s, pos[:, 0])
+        _series(rr, f"arms/{arm}/y", t_s[arm] if isinstance(t_s, dict) else t_s, pos[:, 1])
+        rr.log(f"trajectory/{arm}", rr.LineStrips2D([pos[:, :2]], colors=[colors[arm]]), static=True)
+
+
+def log_raw_episode(rr: Any, path: Path) -> None:
+    episode = read_episode(path)
+    start = int(episode.meta["start_host_ns"])
+    frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
+    for t, frame in zip(frame_s, episode.frames, strict=True):
+        rr.set_time("time", duration=float(t))
+        rr.log("microscope", rr.EncodedImage(contents=frame.jpeg, media_type="image/jpeg"))
+    times, xy = {}, {}
+    for arm in ARMS:
+        reports = episode.topics.get(f"/manipulator/{arm}", [])
+        if reports:
+            times[arm] = (np.array([r["host_ns"] for r in reports]) - start) / 1e9
+            xy[arm] = np.array([r["position_ticks"][:2] for r in reports], dtype=float)
+        samples = episode.topics.get(f"/haptic/{arm}", [])
+        if samples:
+            ht = (np.array([s["host_ns"] for s in samples]) - start) / 1e9
+            hp = np.array([s["position_mm"] for s in samples], dtype=float)
+            _series(rr, f"haptic/{arm}/x", ht, hp[:, 0])
+            _series(rr, f"haptic/{arm}/z", ht, hp[:, 2])
+    _log_arms(rr, times, xy)  # type: ignore[arg-type]
+    labels_file = sidecar_path(path)
+    if labels_file.is_file():
+        _series(rr, "phase/label", frame_s, np.array(json.loads(labels_file.read_text())["labels"], dtype=float))
+    gt = ground_truth_phase(episode)
+    if gt is not None:
+        _series(rr, "phase/ground_truth", frame_s, gt.astype(float))
+    meta = episode.meta
+    text = f"task {meta.get('task')} · operator {meta.get('operator')} · seed {meta.get('seed')} · {episode.status}"
+    rr.log("prompt", rr.TextDocument(text), static=True)
+
+
+def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
+    import pandas as pd
+
+    info = json.loads((root / "meta" / "info.json").read_text())
+    episodes = pd.concat(pd.read_parquet(p) for p in sorted((root / "meta" / "episodes").rglob("*.parquet")))
+    row = episodes[episodes["episode_index"] == episode_index]
+    if row.empty:
+        raise InspectError(f"{root}: no episode {episode_index} (it has {len(episodes)})")
+    row = row.iloc[0]
+    data = pd.concat(pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet")))
+    ep = data[data["episode_index"] == episode_index].sort_values("frame_index")
+    key = "observation.images.microscope"
+    video = root / info["video_path"].format(
+        video_key=key,
+        chunk_index=int(row[f"videos/{key}/chunk_index"]),
+        file_index=int(row[f"videos/{key}/file_index"]),
+    )
+    offset_s = float(row[f"videos/{key}/from_timestamp"])
+    rr.log("microscope", rr.AssetVideo(path=str(video)), static=True)
+    t_s = np.stack(ep["capture_time_s"].to_numpy()).ravel().astype(float)
+    stamps = ep["timestamp"].to_numpy().astype(float) + offset_s
+    rr.send_columns(
+        "microscope",
+        indexes=[rr.TimeColumn("time", duration=t_s)],
+        columns=rr.VideoFrameReference.columns_nanos(np.round(stamps * 1e9).astype(np.int64)),
+    )
+    state = np.stack(ep["observation.state"].to_numpy()).astype(float)
+    action = np.stack(ep["action"].to_numpy()).astype(float)
+    _log_arms(rr, t_s, {"left": state[:, 0:2], "right": state[:, 2:4]})
+    for i, name in enumerate(info["features"]["action"]["names"]):
+        _series(rr, f"action/{name}", t_s, action[:, i])
+    _series(rr, "phase/label", t_s, np.stack(ep["phase"].to_numpy()).ravel().astype(float))
+    tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
+    task_index = int(ep["task_index"].iloc[0])
+    prompt = next((str(name) for name, r in tasks.iterrows() if int(r["task_index"]) == task_index), "?")
+    rr.log("prompt", rr.TextDocument(prompt), static=True)
+
+
+def resolve(path: Path, episode: int) -> tuple[str, Path]:
+    """('raw', episode file) or ('dataset', split root) for what ``path`` points to."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".mcap":
+        return "raw", path
+    if (path / "session.json").is_file():
+        session = Session.open(path, create=False)
+        matches = [e for e in session.episodes if e.index == episode]
+        if not matches:
+            raise InspectError(f"{path}: no episode {episode} (episodes: {[e.index for e in session.episodes]})")
+        return "raw", session.path_of(matches[0])
+    if (path / "meta" / "info.json").is_file():
+        return "dataset", path
+    if (path / "split.json").is_file():
+        raise InspectError(f"{path}: a dataset folder; point at one split, e.g. {path / 'test'}")
+    raise InspectError(f"{path}: not a raw session, an episode file or a LeRobot dataset")
+
+
+def inspect(path: Path, episode: int, save: Path | None = None, spawn: bool = False, serve: bool = False) -> str:
+    """Log one episode to Rerun (saved to ``save``, a spawned viewer, or a served web viewer); returns its kind."""
+    import rerun as rr
+
+    kind, target = resolve(path, episode)
+    rec = rr.RecordingStream("magvla-inspect")
+    with rec:
+        if save is not None:
+            rec.save(str(save))
+        elif spawn:
+            rec.spawn()
+        elif serve:
+            uri = rec.serve_grpc()
+            rr.serve_web_viewer(connect_to=uri)
+        if kind == "raw":
+            log_raw_episode(rr, target)
+        else:
+            log_dataset_episode(rr, target, episode)
+        rec.send_blueprint(_blueprint(with_haptic=kind == "raw"))
+        rec.flush()
+    return kind
