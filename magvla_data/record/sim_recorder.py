@@ -135,7 +135,7 @@ class _Clock:
         return self.t0_ns if self.realtime else 0
 
     def pace(self) -> None:
-        """Wait until the wall clock reaches the simulated time of the next step."""
+        """Wait until the wall clock reaches the current simulated time."""
         if not self.realtime:
             return
         target = self.t0_ns + self.runner.rig.clock.now_ns
@@ -226,8 +226,8 @@ def _record_episode(
                     (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
             if disk_full_at is not None and t >= disk_full_at:
                 raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(writer.path))
-            clock.pace()
             tick = runner.advance()
+            clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
             host = clock.host_ns()
             if tick is not None:
                 for arm, name in enumerate(ARMS):
