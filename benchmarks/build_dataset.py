@@ -1,0 +1,114 @@
+"""Dataset build: magvla's path vs LeRobot's default path on the same raw session, and the codec choice.
+
+    python benchmarks/build_dataset.py [--episodes 6] [--json]
+
+magvla: ``build_dataset`` (frames decoded from the raw JPEGs straight into LeRobot's streaming encoder, h264).
+LeRobot default: the same 10 Hz frames through ``LeRobotDataset.add_frame`` with its defaults — frames written as
+PNG by the image writer (4 threads, as lerobot-record uses) and encoded with libsvtav1 at ``save_episode``.
+Both write the same features. Then random-access decoding of single frames (what training does) for both
+videos, and an estimate for a paper-scale session (75 episodes, 20,724 frames at 10 Hz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from magvla_data.dataset.build import BuildConfig, build_dataset, collect, features, quiet_lerobot
+from magvla_data.labels import label_file
+from magvla_data.record.session import Session
+from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
+
+PAPER_FRAMES = 20724
+
+
+def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
+    quiet_lerobot()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    sources, _ = collect([raw], BuildConfig())
+    start = time.monotonic()
+    ds = LeRobotDataset.create("bench/default", fps=10, features=features(), root=out, use_videos=True,
+                               image_writer_threads=4)
+    frames = 0
+    for src in sources:
+        for k, idx in enumerate(src.data.frame_indices):
+            bgr = cv2.imdecode(np.frombuffer(src.raw.frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
+            ds.add_frame({"observation.images.microscope": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+                          "observation.state": src.data.state_ticks[k], "action": src.data.action_ticks[k],
+                          "phase": np.array([src.data.phase[k]]), "capture_time_s": np.array([src.data.capture_time_s[k]]),
+                          "task": "bench"})
+            frames += 1
+        ds.save_episode()
+    ds.finalize()
+    return time.monotonic() - start, frames
+
+
+def _random_access_ms(video: Path, n: int = 30) -> float:
+    with av.open(str(video)) as c:
+        stream = c.streams.video[0]
+        duration = float(stream.duration * stream.time_base) if stream.duration else float(c.duration / 1e6)
+    rng = random.Random(0)
+    start = time.perf_counter()
+    for _ in range(n):
+        t = rng.uniform(0, duration * 0.95)
+        with av.open(str(video)) as c:
+            s = c.streams.video[0]
+            c.seek(int(t / s.time_base), stream=s, backward=True)
+            for frame in c.decode(s):
+                if frame.time is not None and frame.time >= t - 0.05:
+                    frame.to_ndarray(format="rgb24")
+                    break
+    return (time.perf_counter() - start) / n * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="magvla-build-"))
+    try:
+        raw = work / "RAW"
+        for k in range(args.episodes):
+            record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
+        session = Session.open(raw)
+        for entry in session.episodes:
+            label_file(session.path_of(entry))
+        start = time.monotonic()
+        summary = build_dataset([raw], work / "DS", BuildConfig())
+        ours_s = time.monotonic() - start
+        frames = sum(summary["frames"].values())
+        theirs_s, theirs_frames = _lerobot_default(raw, work / "LR")
+        ours_video = next((work / "DS" / "train" / "videos").rglob("*.mp4"))
+        theirs_video = next((work / "LR" / "videos").rglob("*.mp4"))
+        result = {
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "episodes": args.episodes, "frames_10hz": frames,
+            "magvla_build_s": round(ours_s, 1), "lerobot_default_build_s": round(theirs_s, 1),
+            "magvla_ms_per_frame": round(ours_s / frames * 1e3, 1),
+            "lerobot_default_ms_per_frame": round(theirs_s / theirs_frames * 1e3, 1),
+            "speedup": round((theirs_s / theirs_frames) / (ours_s / frames), 2),
+            "random_access_decode_ms_h264": round(_random_access_ms(ours_video), 1),
+            "random_access_decode_ms_libsvtav1": round(_random_access_ms(theirs_video), 1),
+            "paper_scale_estimate_min_magvla": round(PAPER_FRAMES * ours_s / frames / 60, 1),
+            "paper_scale_estimate_min_lerobot_default": round(PAPER_FRAMES * theirs_s / theirs_frames / 60, 1),
+        }
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print(json.dumps(result, indent=None if args.json else 2))
+
+
+if __name__ == "__main__":
+    main()

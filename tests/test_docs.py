@@ -1,0 +1,73 @@
+"""Every magvla command shown in README.md and docs/*.md runs as written (with short simulated episodes).
+
+Commands are taken from ```bash blocks, in file order, and run in one scratch folder so that later commands see
+what earlier ones made (RAW, DS, ...). Simulated recordings get ``--max-duration`` appended to keep the suite fast;
+commands that need lab hardware must fail cleanly: exit code 2 and one line naming the problem.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# the order a newcomer reads them in: later pages use what earlier ones made (RAW before DS)
+ORDER = ["README.md", "simulator.md", "recording.md", "hardware.md", "labels.md", "prompts.md", "dataset.md"]
+DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")],
+              key=lambda p: (ORDER.index(p.name) if p.name in ORDER else len(ORDER), p.name))
+MAGVLA = [sys.executable, "-m", "cli.main"]
+
+
+def documented_commands(with_python: bool = False) -> list[tuple[str, str]]:
+    """(doc, command) in reading order; python snippets come as ("doc", "python:<code>")."""
+    out = []
+    for doc in DOCS:
+        for lang, block in re.findall(r"```(bash|python)\n(.*?)```", doc.read_text(), flags=re.S):
+            if lang == "python":
+                if with_python:
+                    out.append((doc.name, "python:" + block))
+                continue
+            for line in block.splitlines():
+                line = line.split("  #")[0].strip()
+                if line.startswith(".venv/bin/magvla "):
+                    out.append((doc.name, line))
+    return out
+
+
+def test_docs_show_commands() -> None:
+    shown = {c.split()[1] for _, c in documented_commands()}
+    assert {"sim", "record", "recover", "label-phases", "build-dataset", "inspect"} <= shown
+
+
+@pytest.mark.slow
+def test_every_documented_command_runs(tmp_path: Path) -> None:
+    shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
+    shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    for doc, command in documented_commands(with_python=True):
+        if command.startswith("python:"):
+            result = subprocess.run([sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True,
+                                    text=True, timeout=600, env=env)
+            assert result.returncode == 0, f"{doc}: python example\n{result.stderr[-2000:]}"
+            continue
+        args = shlex.split(command)[1:]
+        args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
+        hardware = "hardware" in args
+        if args[0] == "record" and not hardware:
+            args += ["--max-duration", "8", "--jpeg-quality", "60"]
+        if args[:2] == ["sim", "preview"]:
+            args += ["--max-duration", "3"]
+        result = subprocess.run([*MAGVLA, *args], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                                env=env, stdin=subprocess.DEVNULL)
+        where = f"{doc}: {command}\n{result.stderr[-2000:]}"
+        if hardware:
+            lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+            assert result.returncode == 2 and len(lines) == 1 and "Traceback" not in result.stderr, where
+        else:
+            assert result.returncode == 0, where
