@@ -39,16 +39,23 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
 
     sources, _ = collect([raw], BuildConfig())
     start = time.monotonic()
-    ds = LeRobotDataset.create("bench/default", fps=10, features=features(), root=out, use_videos=True,
-                               image_writer_threads=4)
+    ds = LeRobotDataset.create(
+        "bench/default", fps=10, features=features(), root=out, use_videos=True, image_writer_threads=4
+    )
     frames = 0
     for src in sources:
         for k, idx in enumerate(src.data.frame_indices):
             bgr = cv2.imdecode(np.frombuffer(src.raw.frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
-            ds.add_frame({"observation.images.microscope": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
-                          "observation.state": src.data.state_ticks[k], "action": src.data.action_ticks[k],
-                          "phase": np.array([src.data.phase[k]]), "capture_time_s": np.array([src.data.capture_time_s[k]]),
-                          "task": "bench"})
+            ds.add_frame(
+                {
+                    "observation.images.microscope": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+                    "observation.state": src.data.state_ticks[k],
+                    "action": src.data.action_ticks[k],
+                    "phase": np.array([src.data.phase[k]]),
+                    "capture_time_s": np.array([src.data.capture_time_s[k]]),
+                    "task": "bench",
+                }
+            )
             frames += 1
         ds.save_episode()
     ds.finalize()
@@ -95,8 +102,10 @@ def main() -> None:
         theirs_video = next((work / "LR" / "videos").rglob("*.mp4"))
         result = {
             "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-            "episodes": args.episodes, "frames_10hz": frames,
-            "magvla_build_s": round(ours_s, 1), "lerobot_default_build_s": round(theirs_s, 1),
+            "episodes": args.episodes,
+            "frames_10hz": frames,
+            "magvla_build_s": round(ours_s, 1),
+            "lerobot_default_build_s": round(theirs_s, 1),
             "magvla_ms_per_frame": round(ours_s / frames * 1e3, 1),
             "lerobot_default_ms_per_frame": round(theirs_s / theirs_frames * 1e3, 1),
             "speedup": round((theirs_s / theirs_frames) / (ours_s / frames), 2),

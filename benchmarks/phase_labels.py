@@ -37,8 +37,9 @@ def main() -> None:
         seed = 100
         for task in "ABC":
             for style in STYLES:
-                record_sim_session(root, SimRecordConfig(task=task, episodes=args.per_style, seed=seed, style=style,
-                                                         jpeg_quality=70))
+                record_sim_session(
+                    root, SimRecordConfig(task=task, episodes=args.per_style, seed=seed, style=style, jpeg_quality=70)
+                )
                 seed += args.per_style
         record_s = time.monotonic() - start
         session = Session.open(root)
@@ -46,9 +47,16 @@ def main() -> None:
         for entry in session.episodes:
             labels = label_file(session.path_of(entry))
             gt = labels.ground_truth or {}
-            rows.append({"task": entry.task, "style": (entry.summary or {}).get("style"), "frames": labels.frames,
-                         "accuracy": gt.get("frame_accuracy"), "error_s": gt.get("switch_time_error_s"),
-                         "confidence": labels.confidence})
+            rows.append(
+                {
+                    "task": entry.task,
+                    "style": (entry.summary or {}).get("style"),
+                    "frames": labels.frames,
+                    "accuracy": gt.get("frame_accuracy"),
+                    "error_s": gt.get("switch_time_error_s"),
+                    "confidence": labels.confidence,
+                }
+            )
         label_s = time.monotonic() - start
     finally:
         shutil.rmtree(root.parent, ignore_errors=True)
@@ -57,25 +65,34 @@ def main() -> None:
         frames = np.array([r["frames"] for r in group])
         acc = np.array([r["accuracy"] for r in group])
         err = np.array([r["error_s"] for r in group if r["error_s"] is not None])
-        return {"episodes": len(group), "frame_accuracy": round(float((acc * frames).sum() / frames.sum()), 4),
-                "worst_episode_accuracy": round(float(acc.min()), 4),
-                "switch_error_median_s": round(float(np.median(err)), 3) if len(err) else None,
-                "switch_error_max_s": round(float(err.max()), 3) if len(err) else None}
+        return {
+            "episodes": len(group),
+            "frame_accuracy": round(float((acc * frames).sum() / frames.sum()), 4),
+            "worst_episode_accuracy": round(float(acc.min()), 4),
+            "switch_error_median_s": round(float(np.median(err)), 3) if len(err) else None,
+            "switch_error_max_s": round(float(err.max()), 3) if len(err) else None,
+        }
 
     by_task, by_style = defaultdict(list), defaultdict(list)
     for r in rows:
         by_task[r["task"]].append(r)
         by_style[r["style"]].append(r)
-    result = {"overall": stats(rows), "per_task": {t: stats(g) for t, g in sorted(by_task.items())},
-              "per_style": {s: stats(g) for s, g in sorted(by_style.items())},
-              "record_s": round(record_s, 1), "label_s_per_episode": round(label_s / len(rows), 2)}
+    result = {
+        "overall": stats(rows),
+        "per_task": {t: stats(g) for t, g in sorted(by_task.items())},
+        "per_style": {s: stats(g) for s, g in sorted(by_style.items())},
+        "record_s": round(record_s, 1),
+        "label_s_per_episode": round(label_s / len(rows), 2),
+    }
     if args.json:
         print(json.dumps(result))
         return
     print(f"{'group':<12}{'episodes':>9}{'frame acc':>11}{'worst ep':>10}{'median err s':>14}{'max err s':>11}")
     for name, s in [("all", result["overall"]), *result["per_task"].items(), *result["per_style"].items()]:
-        print(f"{name:<12}{s['episodes']:>9}{s['frame_accuracy']:>11.4f}{s['worst_episode_accuracy']:>10.4f}"
-              f"{s['switch_error_median_s']!s:>14}{s['switch_error_max_s']!s:>11}")
+        print(
+            f"{name:<12}{s['episodes']:>9}{s['frame_accuracy']:>11.4f}{s['worst_episode_accuracy']:>10.4f}"
+            f"{s['switch_error_median_s']!s:>14}{s['switch_error_max_s']!s:>11}"
+        )
     print(f"recording {result['record_s']} s; labelling {result['label_s_per_episode']} s per episode")
 
 

@@ -19,8 +19,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # the order a newcomer reads them in: later pages use what earlier ones made (RAW before DS)
 ORDER = ["README.md", "simulator.md", "recording.md", "hardware.md", "labels.md", "prompts.md", "dataset.md"]
-DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")],
-              key=lambda p: (ORDER.index(p.name) if p.name in ORDER else len(ORDER), p.name))
+DOCS = sorted(
+    [ROOT / "README.md", *(ROOT / "docs").glob("*.md")],
+    key=lambda p: (ORDER.index(p.name) if p.name in ORDER else len(ORDER), p.name),
+)
 MAGVLA = [sys.executable, "-m", "cli.main"]
 
 
@@ -52,8 +54,9 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     for doc, command in documented_commands(with_python=True):
         if command.startswith("python:"):
-            result = subprocess.run([sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True,
-                                    text=True, timeout=600, env=env)
+            result = subprocess.run(
+                [sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env
+            )
             assert result.returncode == 0, f"{doc}: python example\n{result.stderr[-2000:]}"
             continue
         args = shlex.split(command)[1:]
@@ -63,8 +66,15 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             args += ["--max-duration", "8", "--jpeg-quality", "60"]
         if args[:2] == ["sim", "preview"]:
             args += ["--max-duration", "3"]
-        result = subprocess.run([*MAGVLA, *args], cwd=tmp_path, capture_output=True, text=True, timeout=600,
-                                env=env, stdin=subprocess.DEVNULL)
+        result = subprocess.run(
+            [*MAGVLA, *args],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=env,
+            stdin=subprocess.DEVNULL,
+        )
         where = f"{doc}: {command}\n{result.stderr[-2000:]}"
         if hardware:
             lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
