@@ -62,29 +62,69 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     return time.monotonic() - start, frames
 
 
-def _random_access_ms(video: Path, n: int = 30) -> float:
-    with av.open(str(video)) as c:
-        stream = c.streams.video[0]
-        duration = float(stream.duration * stream.time_base) if stream.duration else float(c.duration / 1e6)
-    rng = random.Random(0)
-    start = time.perf_counter()
-    for _ in range(n):
-        t = rng.uniform(0, duration * 0.95)
-        with av.open(str(video)) as c:
-            s = c.streams.video[0]
-            c.seek(int(t / s.time_base), stream=s, backward=True)
-            for frame in c.decode(s):
-                if frame.time is not None and frame.time >= t - 0.05:
-                    frame.to_ndarray(format="rgb24")
-                    break
-    return (time.perf_counter() - start) / n * 1e3
+def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
+    """Encode the same simulated 10 Hz frames with each codec (LeRobot's settings: g=2, yuv420p) and time
+    encoding and random-access decoding of single frames (seek to the key frame, decode to the target)."""
+    from magvla_data.sim.episode import EpisodeRunner
+    from magvla_data.sim.rig import SimRigConfig
+
+    runner = EpisodeRunner(SimRigConfig(task="B", seed=0))
+    frames = []
+    while len(frames) < n_frames and not runner.done:
+        runner.advance()
+        if runner.rig.steps % 24 == 0:  # 10 Hz
+            frames.append(runner.rig.render())
+    out: dict[str, dict[str, float]] = {}
+    work = Path(tempfile.mkdtemp(prefix="magvla-codec-"))
+    try:
+        for name, codec, options in (
+            ("h264 (x264 medium)", "libx264", {"crf": "23", "g": "2"}),
+            ("h264 (x264 veryfast)", "libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
+            ("libsvtav1 (LeRobot default)", "libsvtav1", {"crf": "30", "g": "2"}),
+        ):
+            path = work / f"{len(out)}.mp4"
+            start = time.perf_counter()
+            with av.open(str(path), "w") as c:
+                s = c.add_stream(codec, rate=10)
+                s.width, s.height, s.pix_fmt = 1280, 960, "yuv420p"
+                s.options = options
+                for f in frames:
+                    for p in s.encode(av.VideoFrame.from_ndarray(f, format="rgb24")):
+                        c.mux(p)
+                for p in s.encode():
+                    c.mux(p)
+            encode_s = time.perf_counter() - start
+            rng = random.Random(0)
+            targets = [rng.randrange(len(frames)) / 10 for _ in range(40)]
+            with av.open(str(path)) as c:
+                stream = c.streams.video[0]
+                start = time.perf_counter()
+                for t in targets:
+                    c.seek(int(t / stream.time_base), stream=stream, backward=True)
+                    for frame in c.decode(stream):
+                        if frame.time is not None and frame.time >= t - 1e-3:
+                            frame.to_ndarray(format="rgb24")
+                            break
+                decode_ms = (time.perf_counter() - start) / len(targets) * 1e3
+            out[name] = {
+                "encode_fps": round(len(frames) / encode_s, 1),
+                "random_access_decode_ms": round(decode_ms, 1),
+                "kb_per_frame": round(path.stat().st_size / len(frames) / 1e3, 1),
+            }
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--codecs-only", action="store_true", help="only the codec table")
     args = parser.parse_args()
+    if args.codecs_only:
+        print(json.dumps(codec_table(), indent=None if args.json else 2))
+        return
     work = Path(tempfile.mkdtemp(prefix="magvla-build-"))
     try:
         raw = work / "RAW"
@@ -98,8 +138,6 @@ def main() -> None:
         ours_s = time.monotonic() - start
         frames = sum(summary["frames"].values())
         theirs_s, theirs_frames = _lerobot_default(raw, work / "LR")
-        ours_video = next((work / "DS" / "train" / "videos").rglob("*.mp4"))
-        theirs_video = next((work / "LR" / "videos").rglob("*.mp4"))
         result = {
             "machine": f"{platform.machine()}, {os.cpu_count()} cores",
             "episodes": args.episodes,
@@ -109,8 +147,7 @@ def main() -> None:
             "magvla_ms_per_frame": round(ours_s / frames * 1e3, 1),
             "lerobot_default_ms_per_frame": round(theirs_s / theirs_frames * 1e3, 1),
             "speedup": round((theirs_s / theirs_frames) / (ours_s / frames), 2),
-            "random_access_decode_ms_h264": round(_random_access_ms(ours_video), 1),
-            "random_access_decode_ms_libsvtav1": round(_random_access_ms(theirs_video), 1),
+            "codecs": codec_table(),
             "paper_scale_estimate_min_magvla": round(PAPER_FRAMES * ours_s / frames / 60, 1),
             "paper_scale_estimate_min_lerobot_default": round(PAPER_FRAMES * theirs_s / theirs_frames / 60, 1),
         }

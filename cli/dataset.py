@@ -22,8 +22,9 @@ def build(
     split: Annotated[str, typer.Option(help="Episodes in train:val:test.")] = "60:9:6",
     seed: Annotated[int, typer.Option(help="Seed of the split and of the prompt assignment.")] = 0,
     vcodec: Annotated[
-        str, typer.Option(help="Video codec: h264 (default, fastest to decode), libsvtav1, hevc.")
-    ] = "h264",
+        str,
+        typer.Option(help="Video codec: libsvtav1 (default: fastest random-access decoding, smallest), h264, hevc."),
+    ] = "libsvtav1",
     holdout_prompts: Annotated[int, typer.Option(help="Prompt variants per task kept out of training.")] = 0,
     allow_gaps: Annotated[
         bool, typer.Option(help="Bridge video gaps with the nearest frame instead of refusing.")

@@ -1,0 +1,1 @@
+"""magvla model side: the Mag-VLA policy (backbones with LoRA, phase head, action heads), training, metrics."""

@@ -42,6 +42,7 @@ from magvla_data.video import quiet_ffmpeg
 IMAGE_KEY = "observation.images.microscope"
 FPS = 10
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
+DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
 
 
 class DatasetBuildError(ValueError):
@@ -58,8 +59,8 @@ class BuildConfig:
         fps: Target rate, Hz.
         tolerance_s: Largest distance from a grid time to the frame used for it, s.
         allow_gaps: Build episodes with video gaps (the nearest frame is used) instead of refusing them.
-        vcodec: Video codec (LeRobot encoder name); h264 by default (see docs/dataset.md).
-        crf: Video quality.
+        vcodec: Video codec (LeRobot encoder name); libsvtav1 by default, chosen by measurement (docs/dataset.md).
+        crf: Video quality; None takes the codec's usual value (libsvtav1 30, h264 23, hevc 28).
         holdout_prompts: Prompt variants per task kept out of training (val/test use only those).
         include_recovered: Also use episodes rebuilt after a crash.
         overwrite: Replace an existing output.
@@ -70,8 +71,8 @@ class BuildConfig:
     fps: int = FPS
     tolerance_s: float = 0.02
     allow_gaps: bool = False
-    vcodec: str = "h264"
-    crf: int = 23
+    vcodec: str = "libsvtav1"
+    crf: int | None = None
     holdout_prompts: int = 0
     include_recovered: bool = False
     overwrite: bool = False
@@ -185,7 +186,7 @@ def _write_split(
         streaming_encoding=True,
         encoder_queue_maxsize=64,
         video_backend="pyav",
-        rgb_encoder=RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf, g=2),
+        rgb_encoder=RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=2),
     )
     for source, prompt in episodes:
         frames = source.raw.frames

@@ -1,0 +1,79 @@
+"""Per-step inference latency of the policy with and without the frame-feature cache.
+
+    python benchmarks/inference.py [--steps 20] [--json]          # CPU, a mid-size random Qwen2.5-VL
+    python benchmarks/inference.py --config 7b --device cuda       # the real 7B architecture (random weights)
+
+Closed-loop control predicts once per 10 Hz step from the last 4 frames; with the cache only the newest frame
+goes through the vision tower. Both paths give the same output (tests/model/test_cache.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+import torch
+
+from magvla_model.backbones.qwen import QwenVLBackbone
+from magvla_model.cache import FrameFeatureCache
+from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
+from magvla_model.policy import MagVLAPolicy
+
+SIZES = {
+    "mid": ({"hidden": 256, "layers": 4, "vision_hidden": 128, "vision_depth": 4}, 224),
+    "7b": ({"hidden": 3584, "layers": 28, "vision_hidden": 1280, "vision_depth": 32}, 448),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", choices=sorted(SIZES), default="mid")
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    size, image = SIZES[args.config]
+    cfg = PolicyConfig(
+        backbone=BackboneConfig(image_size=image, bf16=args.device != "cpu"), head=HeadConfig(d_model=256, heads=8)
+    )
+    torch.manual_seed(0)
+    policy = MagVLAPolicy(cfg, backbone=QwenVLBackbone(cfg.backbone, tiny_size=size)).to(args.device).eval()
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (args.steps + 4, 960, 1280, 3), dtype=np.uint8)
+    state = torch.full((1, 4), 5000.0, device=args.device)
+    history = torch.full((1, 4, 4), 5000.0, device=args.device)
+    cache = FrameFeatureCache(policy.backbone, capacity=8)
+
+    def run(cached: bool) -> list[float]:
+        times = []
+        for t in range(3, args.steps + 3):
+            window = frames[t - 3 : t + 1]
+            start = time.perf_counter()
+            if cached:
+                feats = [f.to(args.device) for f in cache.window(list(range(t - 3, t + 1)), list(window))]
+                policy.predict(None, ["Push the cargo."], state, history, frame_features=[feats])
+            else:
+                policy.predict(window[None], ["Push the cargo."], state, history)
+            if args.device.startswith("cuda"):
+                torch.cuda.synchronize()
+            times.append((time.perf_counter() - start) * 1e3)
+        return times[2:]  # warm-up
+
+    uncached, cached = run(False), run(True)
+    result = {
+        "machine": f"{platform.machine()}, {args.device}",
+        "config": args.config,
+        "image_size": image,
+        "params_m": round(sum(p.numel() for p in policy.parameters()) / 1e6, 1),
+        "uncached_ms_median": round(float(np.median(uncached)), 1),
+        "cached_ms_median": round(float(np.median(cached)), 1),
+    }
+    result["speedup"] = round(result["uncached_ms_median"] / result["cached_ms_median"], 2)
+    print(json.dumps(result, indent=None if args.json else 2))
+
+
+if __name__ == "__main__":
+    main()

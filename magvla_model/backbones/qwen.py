@@ -1,0 +1,204 @@
+"""Qwen2.5-VL (3B / 7B from the hub or a local path; ``tiny``: random, from a config, offline).
+
+    frames (B, T, H, W, 3) uint8 ──► processor: one <|vision_start|><|image_pad|><|vision_end|> per frame + prompt
+       ├─ vision tower (frozen) per frame ─► (tokens_f, D) each  ◄── or from the frame-feature cache
+       └─ language model (LoRA) with 3-D M-RoPE positions ─► hidden (B, L, D), mask (B, L)
+
+Frames are passed as separate images (not as a video), so each frame's vision features depend on that frame
+alone: a frame encoded once can be reused by every later window that contains it (``encode_frames`` + the
+``frame_features`` argument), with identical results.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from magvla_model.config import BackboneConfig
+
+HUB_IDS = {"qwen2.5-vl-3b": "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2.5-vl-7b": "Qwen/Qwen2.5-VL-7B-Instruct"}
+SPECIAL_TOKENS = [
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+]
+
+
+def tiny_processor(image_size: int) -> Any:
+    """A byte-level tokenizer + image processor that needs no files from a hub."""
+    from transformers import Qwen2_5_VLProcessor, Qwen2Tokenizer, Qwen2VLImageProcessor
+    from transformers.convert_slow_tokenizer import bytes_to_unicode
+    from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
+
+    vocab = {c: i for i, c in enumerate(bytes_to_unicode().values())}
+    tokenizer = Qwen2Tokenizer(vocab=vocab, merges=[])
+    tokenizer.add_tokens(SPECIAL_TOKENS, special_tokens=True)
+    pixels = image_size * image_size
+    image_processor = Qwen2VLImageProcessor(min_pixels=pixels, max_pixels=pixels)
+    return Qwen2_5_VLProcessor(
+        image_processor=image_processor, tokenizer=tokenizer, video_processor=Qwen2VLVideoProcessor()
+    )
+
+
+def tiny_model(
+    processor: Any, hidden: int = 64, layers: int = 2, vision_hidden: int = 32, vision_depth: int = 2
+) -> Any:
+    """A randomly initialised Qwen2.5-VL of the real architecture, small enough for a CPU."""
+    from transformers import Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
+
+    tok = processor.tokenizer
+    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
+    head_dim = hidden // 4
+    quarter = head_dim // 2
+    mrope = [quarter // 4, (quarter - quarter // 4) // 2, quarter - quarter // 4 - (quarter - quarter // 4) // 2]
+    config = Qwen2_5_VLConfig(
+        text_config={
+            "vocab_size": len(tok),
+            "hidden_size": hidden,
+            "intermediate_size": 2 * hidden,
+            "num_hidden_layers": layers,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "rope_parameters": {"rope_type": "default", "rope_theta": 1e6, "mrope_section": mrope},
+            "bos_token_id": ids["<|endoftext|>"],
+            "eos_token_id": ids["<|im_end|>"],
+            "pad_token_id": ids["<|endoftext|>"],
+        },
+        vision_config={
+            "depth": vision_depth,
+            "hidden_size": vision_hidden,
+            "num_heads": 4,
+            "out_hidden_size": hidden,
+            "intermediate_size": 2 * vision_hidden,
+            "patch_size": 14,
+            "spatial_merge_size": 2,
+            "temporal_patch_size": 2,
+            "window_size": 112,
+            "fullatt_block_indexes": [vision_depth - 1],
+        },
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+    torch.manual_seed(0)
+    return Qwen2_5_VLForConditionalGeneration(config)
+
+
+class QwenVLBackbone(nn.Module):
+    """Qwen2.5-VL as a Mag-VLA backbone."""
+
+    def __init__(self, config: BackboneConfig, tiny_size: dict[str, int] | None = None) -> None:
+        super().__init__()
+        self.config = config
+        if config.name == "qwen2.5-vl-tiny":
+            self.processor = tiny_processor(config.image_size)
+            full = tiny_model(self.processor, **(tiny_size or {}))
+        else:
+            from transformers import AutoProcessor, Qwen2_5_VLForConditionalGeneration
+
+            source = config.model_id or HUB_IDS[config.name]
+            pixels = config.image_size * config.image_size
+            self.processor = AutoProcessor.from_pretrained(source, min_pixels=pixels, max_pixels=pixels)
+            dtype = torch.bfloat16 if config.bf16 else torch.float32
+            full = Qwen2_5_VLForConditionalGeneration.from_pretrained(source, dtype=dtype)
+        self.vlm = full.model  # skip the 152k-vocabulary lm_head: we need hidden states only
+        if config.bf16:
+            self.vlm.to(torch.bfloat16)
+        self.hidden_size = int(full.config.text_config.hidden_size)
+        self.vlm.visual.requires_grad_(False)
+        self.vlm.language_model.requires_grad_(False)
+        self.vlm.get_input_embeddings().requires_grad_(False)
+        self.lora_enabled = False
+        if config.lora is not None:
+            self._add_lora()
+        tok = self.processor.tokenizer
+        self._frame_text = "<|vision_start|><|image_pad|><|vision_end|>"
+        self._pad_id = tok.convert_tokens_to_ids("<|endoftext|>")
+
+    def _add_lora(self) -> None:
+        from peft import LoraConfig, inject_adapter_in_model
+
+        lora = self.config.lora
+        assert lora is not None
+        targets = "|".join(lora.targets)
+        cfg = LoraConfig(
+            r=lora.r,
+            lora_alpha=lora.alpha,
+            lora_dropout=lora.dropout,
+            target_modules=rf".*language_model.*\.({targets})",
+        )
+        self.vlm = inject_adapter_in_model(cfg, self.vlm)
+        self.lora_enabled = True
+
+    # -- inputs ----------------------------------------------------------------------------------------------
+    def _resize(self, frames: np.ndarray) -> list[np.ndarray]:
+        import cv2
+
+        s = self.config.image_size
+        return [cv2.resize(f, (s, s), interpolation=cv2.INTER_AREA) if f.shape[:2] != (s, s) else f for f in frames]
+
+    def pixel_inputs(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(pixel_values, image_grid_thw) of N frames (N, H, W, 3) uint8, each frame its own image."""
+        out = self.processor.image_processor(images=self._resize(frames), return_tensors="pt")
+        return out["pixel_values"], out["image_grid_thw"]
+
+    def text_inputs(self, prompts: list[str], frames_per_sample: int, grid_thw: torch.Tensor) -> dict[str, Any]:
+        """input_ids / attention_mask / mm_token_type_ids with the image placeholders expanded."""
+        tokens_per_frame = int(grid_thw[0].prod()) // 4
+        tok = self.processor.tokenizer
+        pad = self._frame_text.replace("<|image_pad|>", "<|image_pad|>" * tokens_per_frame)
+        texts = [pad * frames_per_sample + p for p in prompts]
+        enc = tok(texts, return_tensors="pt", padding=True, padding_side="left")
+        image_id = tok.convert_tokens_to_ids("<|image_pad|>")
+        enc["mm_token_type_ids"] = (enc["input_ids"] == image_id).to(torch.int32)
+        return dict(enc)
+
+    # -- encoding --------------------------------------------------------------------------------------------
+    def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
+        """Vision features of each frame (tokens_per_frame, D), computed independently per frame."""
+        pixel_values, grid = self.pixel_inputs(frames)
+        with torch.no_grad():
+            out = self.vlm.get_image_features(pixel_values.to(self._dtype()), grid, return_dict=True)
+        return list(out.pooler_output)
+
+    def _dtype(self) -> torch.dtype:
+        return next(self.vlm.visual.parameters()).dtype
+
+    def forward(
+        self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hidden states (B, L, D) and the mask (B, L) for frames (B, T, H, W, 3) uint8 or their features."""
+        if frame_features is None:
+            assert frames is not None
+            b, t = frames.shape[:2]
+            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
+            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        b, t = len(frame_features), len(frame_features[0])
+        tokens = frame_features[0][0].shape[0]
+        side = int(round((tokens * 4) ** 0.5))
+        grid = torch.tensor([[1, side, side]] * (b * t))
+        enc = self.text_inputs(prompts, t, grid)
+        pooled = tuple(f for sample in frame_features for f in sample)
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+        out = self.vlm(
+            input_ids=enc["input_ids"],
+            attention_mask=enc["attention_mask"],
+            mm_token_type_ids=enc["mm_token_type_ids"],
+            image_grid_thw=grid,
+            # a per-image tuple, as get_image_features returns it (the type hint says Tensor)
+            mm_encoder_outputs={"image": BaseModelOutputWithPooling(pooler_output=pooled)},  # type: ignore[arg-type]
+        )
+        return out.last_hidden_state, enc["attention_mask"].bool()
+
+
+def build_backbone(config: BackboneConfig) -> QwenVLBackbone:
+    return QwenVLBackbone(config)

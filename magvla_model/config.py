@@ -1,0 +1,156 @@
+"""One config dataclass per component of the Mag-VLA policy; every field documented and validated."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+BACKBONES = ("qwen2.5-vl-tiny", "qwen2.5-vl-3b", "qwen2.5-vl-7b")
+HEADS = ("act", "mlp", "diffusion", "flow")
+
+
+@dataclass(frozen=True)
+class LoRAConfig:
+    """LoRA on the language model only (the vision tower stays frozen).
+
+    Args:
+        r: Rank.
+        alpha: Scale (alpha / r multiplies the update).
+        dropout: Dropout on the LoRA path.
+        targets: Projections of the language model that get adapters.
+    """
+
+    r: int = 16
+    alpha: int = 32
+    dropout: float = 0.1
+    targets: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+    def __post_init__(self) -> None:
+        if self.r < 1 or self.alpha < 1:
+            raise ValueError("LoRAConfig.r and alpha must be >= 1")
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"LoRAConfig.dropout must be in [0, 1), got {self.dropout!r}")
+        if not self.targets:
+            raise ValueError("LoRAConfig.targets must name at least one projection")
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """The vision-language backbone.
+
+    Args:
+        name: One of ``BACKBONES``; ``*-tiny`` builds a small random model from a config, offline.
+        model_id: Hub id or local path of the pretrained weights (ignored by tiny variants).
+        image_size: Frames are resized to image_size x image_size (448 in the paper).
+        history: Frames per observation (4 in the paper).
+        bf16: Run the backbone in bfloat16.
+        lora: LoRA settings, or None to freeze the language model too.
+    """
+
+    name: str = "qwen2.5-vl-tiny"
+    model_id: str | None = None
+    image_size: int = 56
+    history: int = 4
+    bf16: bool = False
+    lora: LoRAConfig | None = field(default_factory=LoRAConfig)
+
+    def __post_init__(self) -> None:
+        if self.name not in BACKBONES:
+            raise ValueError(f"BackboneConfig.name must be one of {', '.join(BACKBONES)}, got {self.name!r}")
+        if self.image_size < 28 or self.image_size % 28:
+            raise ValueError(
+                f"BackboneConfig.image_size must be a multiple of 28 (patch 14 x merge 2), got {self.image_size}"
+            )
+        if self.history < 1:
+            raise ValueError("BackboneConfig.history must be >= 1")
+
+
+@dataclass(frozen=True)
+class PhaseHeadConfig:
+    """Motion-aware phase head.
+
+    Args:
+        motion_window: States in the short history window the motion feature is computed from.
+        hidden: Width of the MLP.
+        teacher_forcing: Probability of conditioning the decoder on the ground-truth phase during training
+            (the rest of the time the predicted phase is used, as at inference).
+        loss_weight: lambda_phase of the training objective.
+    """
+
+    motion_window: int = 4
+    hidden: int = 256
+    teacher_forcing: float = 0.5
+    loss_weight: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.motion_window < 2:
+            raise ValueError("PhaseHeadConfig.motion_window must be >= 2 (a motion feature needs two states)")
+        if self.hidden < 1:
+            raise ValueError("PhaseHeadConfig.hidden must be >= 1")
+        if not 0 <= self.teacher_forcing <= 1:
+            raise ValueError("PhaseHeadConfig.teacher_forcing must be in [0, 1]")
+        if self.loss_weight < 0:
+            raise ValueError("PhaseHeadConfig.loss_weight must be >= 0")
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """The action head on the phase-conditioned memory.
+
+    Args:
+        kind: act (the paper's), mlp, diffusion or flow.
+        chunk: Actions per chunk (5 in the paper).
+        action_dim: Action dimension (4: dx, dy of both arms).
+        d_model: Width of the head's transformer / MLP.
+        layers: Decoder layers (ACT: 2 in the paper) or denoiser layers.
+        heads: Attention heads.
+        dropout: Dropout inside the head.
+        diffusion_steps: DDPM training steps (diffusion).
+        inference_steps: Sampling steps at inference (DDIM for diffusion, Euler for flow).
+    """
+
+    kind: str = "act"
+    chunk: int = 5
+    action_dim: int = 4
+    d_model: int = 256
+    layers: int = 2
+    heads: int = 8
+    dropout: float = 0.1
+    diffusion_steps: int = 100
+    inference_steps: int = 10
+
+    def __post_init__(self) -> None:
+        if self.kind not in HEADS:
+            raise ValueError(f"HeadConfig.kind must be one of {', '.join(HEADS)}, got {self.kind!r}")
+        if self.chunk < 1 or self.action_dim < 1 or self.layers < 1:
+            raise ValueError("HeadConfig.chunk, action_dim and layers must be >= 1")
+        if self.d_model % self.heads:
+            raise ValueError("HeadConfig.d_model must be divisible by heads")
+        if not 0 <= self.dropout < 1:
+            raise ValueError("HeadConfig.dropout must be in [0, 1)")
+        if self.inference_steps < 1 or self.diffusion_steps < self.inference_steps:
+            raise ValueError("HeadConfig.inference_steps must be in 1..diffusion_steps")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """The whole Mag-VLA policy.
+
+    Args:
+        backbone: Vision-language backbone.
+        phase: Phase head.
+        head: Action head.
+        state_dim: State dimension (4: x, y of both arms).
+        smooth_l1_beta: Transition point of the SmoothL1 chunk loss (1 in the paper).
+    """
+
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    phase: PhaseHeadConfig = field(default_factory=PhaseHeadConfig)
+    head: HeadConfig = field(default_factory=HeadConfig)
+    state_dim: int = 4
+    smooth_l1_beta: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.state_dim < 1:
+            raise ValueError("PolicyConfig.state_dim must be >= 1")
+        if not self.smooth_l1_beta > 0:
+            raise ValueError("PolicyConfig.smooth_l1_beta must be > 0")

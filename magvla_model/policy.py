@@ -1,0 +1,202 @@
+"""The Mag-VLA policy.
+
+    frames (B, 4, H, W, 3) + prompt ──► backbone (LoRA) ──► H (B, L, D), mask
+    state s_t (B, 4) ──normalise──► state token e_s ──► H~ = [H; e_s]                      (B, L+1, D)
+    H~, s_t, state history (B, W, 4) ──► phase head ──► logits (B, 2) ──► phase token z      (B, 1, D)
+    memory = [z; H~] ──► action head (ACT by default) ──► chunk (B, 5, 4), normalised ──► ticks
+
+Training: SmoothL1(beta 1) on the normalised chunk (ACT, MLP) or the generative head's own objective
+(diffusion: noise MSE; flow: velocity MSE), + lambda_phase * CE(phase logits, phase).
+The phase token during training is the ground truth with probability ``teacher_forcing`` and the predicted phase
+otherwise (per sample): the ground truth gives the decoder a clean signal early on, the predicted phase makes it
+robust to the head's mistakes, which is what it sees at inference.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from magvla_model.backbones.qwen import QwenVLBackbone
+from magvla_model.config import BackboneConfig, HeadConfig, LoRAConfig, PhaseHeadConfig, PolicyConfig
+from magvla_model.heads.action import build_head
+from magvla_model.heads.phase import PhaseHead, StateToken
+
+
+@dataclass
+class NormStats:
+    """Mean / std of states and actions (ticks), from the train split only."""
+
+    state_mean: list[float]
+    state_std: list[float]
+    action_mean: list[float]
+    action_std: list[float]
+
+    @staticmethod
+    def identity(dim: int = 4) -> NormStats:
+        return NormStats([0.0] * dim, [1.0] * dim, [0.0] * dim, [1.0] * dim)
+
+
+class MagVLAPolicy(nn.Module):
+    def __init__(
+        self, config: PolicyConfig, stats: NormStats | None = None, backbone: QwenVLBackbone | None = None
+    ) -> None:
+        super().__init__()
+        self.config = config
+        self.backbone = backbone or QwenVLBackbone(config.backbone)
+        d = self.backbone.hidden_size
+        self.state_token = StateToken(config.state_dim, d)
+        self.phase_head = PhaseHead(config.phase, d, config.state_dim)
+        self.head = build_head(config.head, d)
+        stats = stats or NormStats.identity(config.state_dim)
+        self.stats = stats
+        self.state_mean: torch.Tensor
+        self.state_std: torch.Tensor
+        self.action_mean: torch.Tensor
+        self.action_std: torch.Tensor
+        for name in ("state_mean", "state_std", "action_mean", "action_std"):
+            self.register_buffer(name, torch.tensor(getattr(stats, name), dtype=torch.float32), persistent=False)
+
+    # -- normalisation ---------------------------------------------------------------------------------------
+    def norm_state(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self.state_mean) / self.state_std
+
+    def norm_action(self, a: torch.Tensor) -> torch.Tensor:
+        return (a - self.action_mean) / self.action_std
+
+    def denorm_action(self, a: torch.Tensor) -> torch.Tensor:
+        return a * self.action_std + self.action_mean
+
+    # -- memory ----------------------------------------------------------------------------------------------
+    def encode(
+        self,
+        frames: np.ndarray | None,
+        prompts: list[str],
+        state: torch.Tensor,
+        history: torch.Tensor,
+        frame_features: list[list[torch.Tensor]] | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(conditioned memory H~ (B, L+1, D) float32, its mask (B, L+1), phase logits (B, 2))."""
+        hidden, mask = self.backbone(frames, prompts, frame_features)
+        hidden = hidden.float()
+        s = self.norm_state(state)
+        h = torch.cat([hidden, self.state_token(s)], dim=1)  # (B, L+1, D)
+        m = torch.cat([mask, torch.ones_like(mask[:, :1])], dim=1)
+        logits = self.phase_head(h, m, s, self.norm_state(history))
+        return h, m, logits
+
+    def _with_phase(self, h: torch.Tensor, m: torch.Tensor, phase: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        memory = torch.cat([self.phase_head.token(phase), h], dim=1)  # (B, L+2, D)
+        return memory, torch.cat([torch.ones_like(m[:, :1]), m], dim=1)
+
+    # -- training --------------------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """Losses for a batch: frames or frame_features, prompts, state (B, 4), state_history (B, W, 4),
+        actions (B, K, 4) in ticks, phase (B,)."""
+        h, m, logits = self.encode(
+            batch.get("frames"), batch["prompts"], batch["state"], batch["state_history"], batch.get("frame_features")
+        )
+        phase = batch["phase"].long()
+        predicted = logits.argmax(-1)
+        use_gt = torch.rand(phase.shape, device=phase.device) < self.config.phase.teacher_forcing
+        chosen = torch.where(use_gt, phase, predicted) if self.training else predicted
+        memory, mask = self._with_phase(h, m, chosen)
+        action_loss = self.head.loss(memory, mask, self.norm_action(batch["actions"]), self.config.smooth_l1_beta)
+        phase_loss = F.cross_entropy(logits, phase)
+        return {
+            "loss": action_loss + self.config.phase.loss_weight * phase_loss,
+            "action_loss": action_loss,
+            "phase_loss": phase_loss,
+            "phase_logits": logits,
+        }
+
+    @torch.no_grad()
+    def predict(
+        self,
+        frames: np.ndarray | None,
+        prompts: list[str],
+        state: torch.Tensor,
+        history: torch.Tensor,
+        frame_features: list[list[torch.Tensor]] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action chunk (B, K, 4) in ticks, phase probabilities (B, 2))."""
+        h, m, logits = self.encode(frames, prompts, state, history, frame_features)
+        memory, mask = self._with_phase(h, m, logits.argmax(-1))
+        chunk = self.head.sample(memory, mask, generator)
+        return self.denorm_action(chunk), logits.softmax(-1)
+
+    # -- parameters ------------------------------------------------------------------------------------------
+    def trainable_parameters(self) -> dict[str, int]:
+        counts = {"lora": 0, "heads": 0, "frozen": 0}
+        for name, p in self.named_parameters():
+            if not p.requires_grad:
+                counts["frozen"] += p.numel()
+            elif "lora_" in name:
+                counts["lora"] += p.numel()
+            else:
+                counts["heads"] += p.numel()
+        counts["trainable"] = counts["lora"] + counts["heads"]
+        return counts
+
+    # -- persistence -----------------------------------------------------------------------------------------
+    def save(self, directory: Path) -> None:
+        """config.json, stats.json, heads.safetensors, the LoRA adapter, the processor (and a tiny base model)."""
+        from peft import get_peft_model_state_dict
+
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(asdict(self.config), indent=1))
+        (out / "stats.json").write_text(json.dumps(asdict(self.stats), indent=1))
+        heads = {k: v.detach().contiguous() for k, v in self.state_dict().items() if not k.startswith("backbone.")}
+        save_file(heads, str(out / "heads.safetensors"))
+        if self.backbone.lora_enabled:
+            lora = get_peft_model_state_dict(self.backbone.vlm)
+            save_file({k: v.contiguous() for k, v in lora.items()}, str(out / "adapter_model.safetensors"))
+            lora_cfg = self.config.backbone.lora
+            (out / "adapter_config.json").write_text(json.dumps(asdict(lora_cfg) if lora_cfg else {}))
+        if self.config.backbone.name.endswith("-tiny"):  # no hub has these weights: keep the base model too
+            base = {k: v.contiguous() for k, v in self.backbone.vlm.state_dict().items() if "lora_" not in k}
+            save_file(base, str(out / "backbone.safetensors"))
+        self.backbone.processor.save_pretrained(str(out / "processor"))
+
+    @classmethod
+    def from_pretrained(cls, directory: Path) -> MagVLAPolicy:
+        from peft import set_peft_model_state_dict
+
+        src = Path(directory)
+        if not (src / "config.json").is_file():
+            raise ValueError(f"{src}: not a saved Mag-VLA policy (no config.json)")
+        config = _policy_config(json.loads((src / "config.json").read_text()))
+        stats = NormStats(**json.loads((src / "stats.json").read_text()))
+        policy = cls(config, stats)
+        if (src / "backbone.safetensors").is_file():
+            policy.backbone.vlm.load_state_dict(load_file(str(src / "backbone.safetensors")), strict=False)
+        if (src / "adapter_model.safetensors").is_file():
+            set_peft_model_state_dict(policy.backbone.vlm, load_file(str(src / "adapter_model.safetensors")))
+        missing = policy.load_state_dict(load_file(str(src / "heads.safetensors")), strict=False)
+        unexpected = [k for k in missing.unexpected_keys if not k.startswith("backbone.")]
+        if unexpected:
+            raise ValueError(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
+        return policy
+
+
+def _policy_config(d: dict[str, Any]) -> PolicyConfig:
+    bb = dict(d["backbone"])
+    lora = bb.pop("lora")
+    backbone = BackboneConfig(**bb, lora=LoRAConfig(**(lora | {"targets": tuple(lora["targets"])})) if lora else None)
+    return PolicyConfig(
+        backbone=backbone,
+        phase=PhaseHeadConfig(**d["phase"]),
+        head=HeadConfig(**d["head"]),
+        state_dim=d["state_dim"],
+        smooth_l1_beta=d["smooth_l1_beta"],
+    )

@@ -1,0 +1,72 @@
+from pathlib import Path
+
+import pytest
+import torch
+
+from magvla_model.policy import MagVLAPolicy
+from tests.model.conftest import make_policy
+
+
+@pytest.mark.parametrize("kind", ["act", "mlp", "diffusion", "flow"])
+def test_each_head_lowers_its_loss_on_a_small_batch(kind: str, batch: dict) -> None:
+    policy = make_policy(kind)
+    policy.train()
+    features = [policy.backbone.encode_frames(batch["frames"][i]) for i in range(3)]
+    b = dict(batch, frames=None, frame_features=features)
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=3e-3)
+    torch.manual_seed(1)
+    losses = []
+    for _ in range(30):
+        out = policy(b)
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+        losses.append(out["loss"].item())
+    first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5  # generative objectives are noisy step to step
+    assert last < 0.7 * first, (kind, first, last)
+
+
+def test_gradients_reach_only_lora_heads_state_projection_and_phase(batch: dict) -> None:
+    policy = make_policy("act")
+    policy.train()
+    policy(batch)["loss"].backward()
+    with_grad = {n for n, p in policy.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert any("lora_" in n for n in with_grad)
+    assert any(n.startswith("state_token.") for n in with_grad)
+    assert any(n.startswith("phase_head.mlp") for n in with_grad)
+    assert any(n.startswith("phase_head.phase_tokens") for n in with_grad)
+    assert any(n.startswith("head.") for n in with_grad)
+    allowed = ("state_token.", "phase_head.", "head.")
+    assert all("lora_" in n or n.startswith(allowed) for n in with_grad)
+    assert not any("visual" in n for n, p in policy.named_parameters() if p.requires_grad)
+
+
+def test_outputs_are_chunks_in_ticks_and_phase_probabilities(batch: dict) -> None:
+    policy = make_policy("act").eval()
+    chunk, probs = policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
+    assert chunk.shape == (3, 5, 4) and probs.shape == (3, 2)
+    torch.testing.assert_close(probs.sum(-1), torch.ones(3))
+    counts = policy.trainable_parameters()
+    assert counts["trainable"] == counts["lora"] + counts["heads"] and counts["frozen"] > 0
+
+
+@pytest.mark.parametrize("kind", ["act", "diffusion"])
+def test_save_and_load_reproduce_outputs_exactly(kind: str, batch: dict, tmp_path: Path) -> None:
+    policy = make_policy(kind).eval()
+    with torch.no_grad():  # make the LoRA weights non-trivial (lora_B starts at zero)
+        for n, p in policy.named_parameters():
+            if "lora_B" in n:
+                p.add_(0.01)
+    args = (batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
+    chunk, probs = policy.predict(*args, generator=torch.Generator().manual_seed(3))
+    policy.save(tmp_path / "policy")
+    for name in ("config.json", "stats.json", "heads.safetensors", "adapter_model.safetensors", "processor"):
+        assert (tmp_path / "policy" / name).exists(), name
+    loaded = MagVLAPolicy.from_pretrained(tmp_path / "policy").eval()
+    chunk2, probs2 = loaded.predict(*args, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(chunk, chunk2) and torch.equal(probs, probs2)
+
+
+def test_loading_something_else_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="not a saved Mag-VLA policy"):
+        MagVLAPolicy.from_pretrained(tmp_path)
