@@ -1,7 +1,6 @@
 """Per-step inference latency of the policy with and without the frame-feature cache.
 
-    python benchmarks/inference.py [--steps 20] [--json]          # CPU, a mid-size random Qwen2.5-VL
-    python benchmarks/inference.py --config 7b --device cuda       # the real 7B architecture (random weights)
+    python benchmarks/inference.py [--steps 20] [--device cpu] [--json]   # a mid-size random Qwen2.5-VL
 
 Closed-loop control predicts once per 10 Hz step from the last 4 frames; with the cache only the newest frame
 goes through the vision tower. Both paths give the same output (tests/model/test_cache.py).
@@ -24,7 +23,6 @@ from magvla_model.policy import MagVLAPolicy
 
 SIZES = {
     "mid": ({"hidden": 256, "layers": 4, "vision_hidden": 128, "vision_depth": 4}, 224),
-    "7b": ({"hidden": 3584, "layers": 28, "vision_hidden": 1280, "vision_depth": 32}, 448),
 }
 
 
