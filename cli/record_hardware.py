@@ -38,3 +38,5 @@ def record_hardware(
         raise typer.Exit(1) from None
     finally:
         rig.close()
+        if view is not None:
+            view.close()

@@ -179,4 +179,6 @@ def inspect(path: Path, episode: int, save: Path | None = None, spawn: bool = Fa
             log_dataset_episode(rr, target, episode)
         rec.send_blueprint(_blueprint(with_haptic=kind == "raw"))
         rec.flush()
+    if save is not None:
+        rec.disconnect()  # completes the .rrd file (footer)
     return kind
