@@ -45,7 +45,11 @@ class LabelerConfig:
         sustain_s: Window in which the displacement must keep growing, s.
         sustain_um: ...by this much, um.
         arm_speed_ticks_s: A manipulator moving faster than this counts as driving, ticks/s.
-        min_track_score: 5th-percentile template-match score below which the track is doubtful.
+        min_track_score: Template-match score at which the track counts as lost (confidence 0); the confidence
+            reaches 1 at ``good_track_score``. Matches stay near 0.45-0.6 while the robot pushes (it covers part of
+            the template and the channel behind the cargo changes), far above a lost track (~0.1-0.2).
+        good_track_score: 1st-percentile score that counts as a sound track.
+        max_step_um: Largest plausible cargo motion between two frames, um (a bigger jump means a lost track).
         low_confidence: Episodes below this confidence are listed for review.
     """
 
@@ -57,7 +61,9 @@ class LabelerConfig:
     sustain_s: float = 1.0
     sustain_um: float = 60.0
     arm_speed_ticks_s: float = 30.0
-    min_track_score: float = 0.4
+    min_track_score: float = 0.25
+    good_track_score: float = 0.4
+    max_step_um: float = 80.0
     low_confidence: float = 0.6
 
     def __post_init__(self) -> None:
@@ -71,8 +77,12 @@ class LabelerConfig:
         for f in ("hold_s", "sustain_s", "sustain_um", "arm_speed_ticks_s"):
             if getattr(self, f) < 0:
                 raise ValueError(f"LabelerConfig.{f} must be >= 0")
-        if not 0 <= self.low_confidence <= 1 or not 0 <= self.min_track_score <= 1:
-            raise ValueError("LabelerConfig.low_confidence and min_track_score must be in [0, 1]")
+        if not 0 <= self.low_confidence <= 1 or not 0 <= self.min_track_score < self.good_track_score <= 1:
+            raise ValueError(
+                "LabelerConfig needs 0 <= min_track_score < good_track_score <= 1, low_confidence in [0, 1]"
+            )
+        if not self.max_step_um > 0:
+            raise ValueError("LabelerConfig.max_step_um must be > 0")
 
 
 @dataclass
@@ -240,8 +250,14 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
     else:
         positions, scores = track
         d_um = np.linalg.norm(positions - positions[0], axis=1) * _SCALE * um_per_px
-        score = float(np.percentile(scores, 5))  # the robot partly covers the cargo while pushing
-        cues |= {"cargo_found": True, "track_score_p5": round(score, 3), "cargo_travel_um": round(float(d_um.max()), 1)}
+        score = float(np.percentile(scores, 1))
+        max_step = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).max(initial=0.0)) * _SCALE * um_per_px
+        cues |= {
+            "cargo_found": True,
+            "track_score_p1": round(score, 3),
+            "max_step_um": round(max_step, 1),
+            "cargo_travel_um": round(float(d_um.max()), 1),
+        }
         for i in np.flatnonzero(d_um >= cfg.move_um):
             later = np.flatnonzero((frame_s > frame_s[i]) & (frame_s <= frame_s[i] + cfg.sustain_s))
             reached_end = frame_s[-1] - frame_s[i] < cfg.sustain_s
@@ -252,7 +268,10 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
                 switch = int(np.searchsorted(frame_s, t_switch - 1e-9))
                 cues["onset_time_s"] = round(float(frame_s[onset]), 3)
                 break
-        track_term = float(np.clip((score - cfg.min_track_score) / (1 - cfg.min_track_score), 0, 1))
+        span = cfg.good_track_score - cfg.min_track_score
+        track_term = float(np.clip((score - cfg.min_track_score) / span, 0, 1))
+        if max_step > cfg.max_step_um:
+            track_term = 0.0
         if switch is None:
             # no transport seen: confident when the cargo never moved at all
             confidence = track_term * (1.0 if d_um.max() < cfg.onset_um * 2 else 0.5)

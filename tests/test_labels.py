@@ -81,3 +81,11 @@ def test_labeler_config_validates() -> None:
     with pytest.raises(ValueError, match="onset_um"):
         LabelerConfig(onset_um=50.0, move_um=40.0)
     assert np.isclose(LabelerConfig().move_um, 40.0)
+
+
+def test_confident_on_clean_sim_episodes_and_not_after_a_track_jump(sim_raw: Path) -> None:
+    episode = read_episode(_episodes(sim_raw)[1])
+    clean = label_episode(episode)
+    assert clean.confidence > 0.9 and not clean.low_confidence
+    jumpy = label_episode(episode, LabelerConfig(max_step_um=1.0))  # every real motion now looks like a jump
+    assert jumpy.low_confidence
