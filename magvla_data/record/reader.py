@@ -7,6 +7,7 @@ last complete chunk; ``complete`` says whether the file was finished (footer and
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,8 +107,8 @@ def iter_records(path: Path) -> Iterator[Any]:
         reader = StreamReader(f, skip_magic=False, emit_chunks=False)
         try:
             yield from reader.records
-        except (McapError, EOFError, ValueError, OSError, IndexError):
-            return
+        except (McapError, EOFError, ValueError, OSError, IndexError, struct.error):
+            return  # a file cut short (crash, kill): everything before the cut has been yielded
 
 
 def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:

@@ -63,7 +63,8 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     assert 25 <= len(episode.frames) <= 33  # ~1 s at 30 Hz
     assert episode.frames[0].decode().shape == (960, 1280, 3)
     haptic = episode.topics["/haptic/left"]
-    assert len(haptic) > 300  # the servo's native rate (~1 kHz; the fake's Python thread is slower), not 120 Hz
+    seqs = [h["seq"] for h in haptic]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every servo sample is kept: the native rate
     commands = episode.topics["/command/left"]
     assert 90 <= len(commands) <= 130  # control loop at 120 Hz
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)

@@ -65,3 +65,15 @@ def test_broken_manifest_is_reported_with_its_path(tmp_path: Path) -> None:
     (tmp_path / MANIFEST).write_text("{not json")
     with pytest.raises(SessionError, match="session.json: not a valid session manifest"):
         Session.open(tmp_path)
+
+
+def test_reader_survives_a_cut_at_any_byte(finished: Path, tmp_path: Path) -> None:
+    from magvla_data.record.reader import iter_records
+
+    source = (finished / "episode_000000.mcap").read_bytes()
+    counts = []
+    for cut in np.linspace(10, len(source) - 1, 150).astype(int):
+        path = tmp_path / "cut.mcap"
+        path.write_bytes(source[:cut])
+        counts.append(sum(1 for _ in iter_records(path)))  # never raises, whatever the cut
+    assert counts == sorted(counts) and counts[-1] > counts[0]
