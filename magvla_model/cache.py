@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Hashable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
-
-from magvla_model.backbones.qwen import QwenVLBackbone
 
 
 class FrameFeatureCache:
@@ -24,7 +23,7 @@ class FrameFeatureCache:
         capacity: Frames kept (a few more than the history is enough for closed-loop control).
     """
 
-    def __init__(self, backbone: QwenVLBackbone, capacity: int = 16) -> None:
+    def __init__(self, backbone: Any, capacity: int = 16) -> None:
         if capacity < 1:
             raise ValueError("FrameFeatureCache capacity must be >= 1")
         self.backbone = backbone

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-BACKBONES = ("qwen2.5-vl-tiny", "qwen2.5-vl-3b", "qwen2.5-vl-7b")
+BACKBONES = ("qwen2.5-vl-tiny", "qwen2.5-vl-3b", "qwen2.5-vl-7b", "gemma3-tiny", "gemma3-4b")
 HEADS = ("act", "mlp", "diffusion", "flow")
 
 
@@ -38,7 +38,8 @@ class BackboneConfig:
     """The vision-language backbone.
 
     Args:
-        name: One of ``BACKBONES``; ``*-tiny`` builds a small random model from a config, offline.
+        name: One of ``BACKBONES``; ``*-tiny`` builds a small random model of that architecture from a config,
+            offline.
         model_id: Hub id or local path of the pretrained weights (ignored by tiny variants).
         image_size: Frames are resized to image_size x image_size (448 in the paper).
         history: Frames per observation (4 in the paper).

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from magvla_model.backbones.qwen import QwenVLBackbone
+from magvla_model.backbones import build_backbone
 from magvla_model.config import BackboneConfig, HeadConfig, LoRAConfig, PhaseHeadConfig, PolicyConfig
 from magvla_model.heads.action import build_head
 from magvla_model.heads.phase import PhaseHead, StateToken
@@ -46,12 +46,10 @@ class NormStats:
 
 
 class MagVLAPolicy(nn.Module):
-    def __init__(
-        self, config: PolicyConfig, stats: NormStats | None = None, backbone: QwenVLBackbone | None = None
-    ) -> None:
+    def __init__(self, config: PolicyConfig, stats: NormStats | None = None, backbone: Any = None) -> None:
         super().__init__()
         self.config = config
-        self.backbone = backbone or QwenVLBackbone(config.backbone)
+        self.backbone = backbone or build_backbone(config.backbone)
         d = self.backbone.hidden_size
         self.state_token = StateToken(config.state_dim, d)
         self.phase_head = PhaseHead(config.phase, d, config.state_dim)

@@ -1,5 +1,22 @@
-"""Vision-language backbones: a batch of frame histories + prompts -> hidden states (B, L, D) and a mask."""
+"""Vision-language backbones: a batch of frame histories + prompts -> hidden states (B, L, D) and a mask.
 
-from magvla_model.backbones.qwen import QwenVLBackbone, build_backbone
+Every backbone offers ``encode_frames(frames) -> per-frame features`` and ``forward(frames, prompts,
+frame_features=None) -> (hidden, mask)``, plus ``hidden_size``, ``processor`` and ``lora_enabled``.
+"""
 
-__all__ = ["QwenVLBackbone", "build_backbone"]
+from __future__ import annotations
+
+from typing import Any
+
+from magvla_model.backbones.gemma import GemmaVLBackbone
+from magvla_model.backbones.qwen import QwenVLBackbone
+from magvla_model.config import BackboneConfig
+
+
+def build_backbone(config: BackboneConfig) -> Any:
+    if config.name.startswith("gemma3"):
+        return GemmaVLBackbone(config)
+    return QwenVLBackbone(config)
+
+
+__all__ = ["GemmaVLBackbone", "QwenVLBackbone", "build_backbone"]

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from magvla_model.config import BackboneConfig
+from magvla_model.config import BackboneConfig, LoRAConfig
 
 HUB_IDS = {"qwen2.5-vl-3b": "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2.5-vl-7b": "Qwen/Qwen2.5-VL-7B-Instruct"}
 SPECIAL_TOKENS = [
@@ -31,15 +31,38 @@ SPECIAL_TOKENS = [
 ]
 
 
-def tiny_processor(image_size: int) -> Any:
-    """A byte-level tokenizer + image processor that needs no files from a hub."""
-    from transformers import Qwen2_5_VLProcessor, Qwen2Tokenizer, Qwen2VLImageProcessor
+def byte_tokenizer(special_tokens: list[str]) -> Any:
+    """A byte-level BPE tokenizer with no merges (256 byte tokens + the specials): no files from a hub."""
+    from transformers import Qwen2Tokenizer
     from transformers.convert_slow_tokenizer import bytes_to_unicode
-    from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
 
     vocab = {c: i for i, c in enumerate(bytes_to_unicode().values())}
     tokenizer = Qwen2Tokenizer(vocab=vocab, merges=[])
-    tokenizer.add_tokens(SPECIAL_TOKENS, special_tokens=True)
+    tokenizer.add_tokens(special_tokens, special_tokens=True)
+    return tokenizer
+
+
+def lora_language_model(vlm: nn.Module, lora: LoRAConfig) -> nn.Module:
+    """Inject LoRA adapters into the language model's projections only.
+
+    The vision towers have projections of the same names (Qwen's vision MLP, SigLIP's attention), so the targets
+    are a regex anchored on ``language_model``.
+    """
+    from peft import LoraConfig, inject_adapter_in_model
+
+    targets = "|".join(lora.targets)
+    cfg = LoraConfig(
+        r=lora.r, lora_alpha=lora.alpha, lora_dropout=lora.dropout, target_modules=rf".*language_model.*\.({targets})"
+    )
+    return inject_adapter_in_model(cfg, vlm)
+
+
+def tiny_processor(image_size: int) -> Any:
+    """A byte-level tokenizer + image processor that needs no files from a hub."""
+    from transformers import Qwen2_5_VLProcessor, Qwen2VLImageProcessor
+    from transformers.models.qwen2_vl.video_processing_qwen2_vl import Qwen2VLVideoProcessor
+
+    tokenizer = byte_tokenizer(SPECIAL_TOKENS)
     pixels = image_size * image_size
     image_processor = Qwen2VLImageProcessor(min_pixels=pixels, max_pixels=pixels)
     return Qwen2_5_VLProcessor(
@@ -124,18 +147,8 @@ class QwenVLBackbone(nn.Module):
         self._pad_id = tok.convert_tokens_to_ids("<|endoftext|>")
 
     def _add_lora(self) -> None:
-        from peft import LoraConfig, inject_adapter_in_model
-
-        lora = self.config.lora
-        assert lora is not None
-        targets = "|".join(lora.targets)
-        cfg = LoraConfig(
-            r=lora.r,
-            lora_alpha=lora.alpha,
-            lora_dropout=lora.dropout,
-            target_modules=rf".*language_model.*\.({targets})",
-        )
-        self.vlm = inject_adapter_in_model(cfg, self.vlm)
+        assert self.config.lora is not None
+        self.vlm = lora_language_model(self.vlm, self.config.lora)
         self.lora_enabled = True
 
     # -- inputs ----------------------------------------------------------------------------------------------
@@ -198,7 +211,3 @@ class QwenVLBackbone(nn.Module):
             mm_encoder_outputs={"image": BaseModelOutputWithPooling(pooler_output=pooled)},  # type: ignore[arg-type]
         )
         return out.last_hidden_state, enc["attention_mask"].bool()
-
-
-def build_backbone(config: BackboneConfig) -> QwenVLBackbone:
-    return QwenVLBackbone(config)

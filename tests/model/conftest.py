@@ -2,15 +2,19 @@ import numpy as np
 import pytest
 import torch
 
-from magvla_model.config import HeadConfig, PolicyConfig
+from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
 from magvla_model.policy import MagVLAPolicy, NormStats
 
 STATS = NormStats([5000.0] * 4, [100.0] * 4, [0.0] * 4, [20.0] * 4)
 
 
-def make_policy(kind: str = "act") -> MagVLAPolicy:
+TINY_BACKBONES = ["qwen2.5-vl-tiny", "gemma3-tiny"]
+
+
+def make_policy(kind: str = "act", backbone: str = "qwen2.5-vl-tiny") -> MagVLAPolicy:
     torch.manual_seed(0)
-    return MagVLAPolicy(PolicyConfig(head=HeadConfig(kind=kind, d_model=64, heads=4)), STATS)
+    config = PolicyConfig(backbone=BackboneConfig(name=backbone), head=HeadConfig(kind=kind, d_model=64, heads=4))
+    return MagVLAPolicy(config, STATS)
 
 
 @pytest.fixture(scope="module")

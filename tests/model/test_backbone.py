@@ -1,27 +1,40 @@
 import numpy as np
+import pytest
 
 from magvla_model.backbones import build_backbone
 from magvla_model.config import BackboneConfig
+from tests.model.conftest import TINY_BACKBONES
 
 
-def test_hidden_states_and_mask_shapes_with_left_padded_prompts() -> None:
-    bb = build_backbone(BackboneConfig(image_size=56))
-    frames = np.zeros((2, 4, 80, 100, 3), np.uint8)
+@pytest.mark.parametrize("name", TINY_BACKBONES)
+def test_hidden_states_and_mask_shapes_with_left_padded_prompts(name: str) -> None:
+    bb = build_backbone(BackboneConfig(name=name, image_size=56))
+    frames = np.zeros((2, 4, 56, 56, 3), np.uint8)
     hidden, mask = bb(frames, ["short", "a much longer prompt than the other one"])
     assert hidden.shape[0] == 2 and hidden.shape[2] == bb.hidden_size and mask.shape == hidden.shape[:2]
-    image_tokens = 4 * (56 // 28) ** 2
     assert int(mask[1].sum()) == hidden.shape[1]  # the longest prompt has no padding
     assert int(mask[0].sum()) < hidden.shape[1] and not bool(mask[0, 0])  # padding on the left
-    assert int(mask[0].sum()) > image_tokens
+    assert int(mask[0].sum()) > 4 * 4  # at least the image tokens of 4 frames
 
 
-def test_lora_goes_into_the_language_model_only() -> None:
-    bb = build_backbone(BackboneConfig())
+@pytest.mark.parametrize("name", TINY_BACKBONES)
+def test_lora_goes_into_the_language_model_only(name: str) -> None:
+    bb = build_backbone(BackboneConfig(name=name))
     lora = [n for n, _ in bb.named_parameters() if "lora_" in n]
     assert lora and all("language_model" in n for n in lora)
-    assert not any("visual" in n for n in lora)
+    assert not any("visual" in n or "vision" in n for n in lora)
     trainable = [n for n, p in bb.named_parameters() if p.requires_grad]
     assert set(trainable) == set(lora)  # the base weights and the vision tower are frozen
+
+
+@pytest.mark.parametrize("name", TINY_BACKBONES)
+def test_frames_are_encoded_independently(name: str) -> None:
+    bb = build_backbone(BackboneConfig(name=name))
+    frames = np.random.default_rng(0).integers(0, 255, (3, 56, 56, 3), dtype=np.uint8)
+    together = bb.encode_frames(frames)
+    alone = [bb.encode_frames(frames[i : i + 1])[0] for i in range(3)]
+    for a, b in zip(together, alone, strict=True):
+        assert (a - b).abs().max() < 1e-5
 
 
 def test_without_lora_everything_is_frozen() -> None:

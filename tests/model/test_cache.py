@@ -1,12 +1,14 @@
 import numpy as np
+import pytest
 import torch
 
 from magvla_model.cache import FrameFeatureCache
-from tests.model.conftest import make_policy
+from tests.model.conftest import TINY_BACKBONES, make_policy
 
 
-def test_cached_windows_equal_the_uncached_path() -> None:
-    policy = make_policy("act").eval()
+@pytest.mark.parametrize("backbone", TINY_BACKBONES)
+def test_cached_windows_equal_the_uncached_path(backbone: str) -> None:
+    policy = make_policy("act", backbone).eval()
     rng = np.random.default_rng(1)
     frames = rng.integers(0, 255, (8, 56, 56, 3), dtype=np.uint8)
     cache = FrameFeatureCache(policy.backbone, capacity=6)

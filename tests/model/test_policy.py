@@ -4,12 +4,21 @@ import pytest
 import torch
 
 from magvla_model.policy import MagVLAPolicy
-from tests.model.conftest import make_policy
+from tests.model.conftest import TINY_BACKBONES, make_policy
 
 
-@pytest.mark.parametrize("kind", ["act", "mlp", "diffusion", "flow"])
-def test_each_head_lowers_its_loss_on_a_small_batch(kind: str, batch: dict) -> None:
-    policy = make_policy(kind)
+@pytest.mark.parametrize(
+    ("kind", "backbone"),
+    [
+        ("act", "qwen2.5-vl-tiny"),
+        ("mlp", "qwen2.5-vl-tiny"),
+        ("diffusion", "qwen2.5-vl-tiny"),
+        ("flow", "qwen2.5-vl-tiny"),
+        ("act", "gemma3-tiny"),
+    ],
+)
+def test_each_head_lowers_its_loss_on_a_small_batch(kind: str, backbone: str, batch: dict) -> None:
+    policy = make_policy(kind, backbone)
     policy.train()
     features = [policy.backbone.encode_frames(batch["frames"][i]) for i in range(3)]
     b = dict(batch, frames=None, frame_features=features)
@@ -26,8 +35,9 @@ def test_each_head_lowers_its_loss_on_a_small_batch(kind: str, batch: dict) -> N
     assert last < 0.7 * first, (kind, first, last)
 
 
-def test_gradients_reach_only_lora_heads_state_projection_and_phase(batch: dict) -> None:
-    policy = make_policy("act")
+@pytest.mark.parametrize("backbone", TINY_BACKBONES)
+def test_gradients_reach_only_lora_heads_state_projection_and_phase(backbone: str, batch: dict) -> None:
+    policy = make_policy("act", backbone)
     policy.train()
     policy(batch)["loss"].backward()
     with_grad = {n for n, p in policy.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
@@ -38,7 +48,7 @@ def test_gradients_reach_only_lora_heads_state_projection_and_phase(batch: dict)
     assert any(n.startswith("head.") for n in with_grad)
     allowed = ("state_token.", "phase_head.", "head.")
     assert all("lora_" in n or n.startswith(allowed) for n in with_grad)
-    assert not any("visual" in n for n, p in policy.named_parameters() if p.requires_grad)
+    assert not any("visual" in n or "vision" in n for n, p in policy.named_parameters() if p.requires_grad)
 
 
 def test_outputs_are_chunks_in_ticks_and_phase_probabilities(batch: dict) -> None:
@@ -50,9 +60,11 @@ def test_outputs_are_chunks_in_ticks_and_phase_probabilities(batch: dict) -> Non
     assert counts["trainable"] == counts["lora"] + counts["heads"] and counts["frozen"] > 0
 
 
-@pytest.mark.parametrize("kind", ["act", "diffusion"])
-def test_save_and_load_reproduce_outputs_exactly(kind: str, batch: dict, tmp_path: Path) -> None:
-    policy = make_policy(kind).eval()
+@pytest.mark.parametrize(
+    ("kind", "backbone"), [("act", "qwen2.5-vl-tiny"), ("diffusion", "qwen2.5-vl-tiny"), ("flow", "gemma3-tiny")]
+)
+def test_save_and_load_reproduce_outputs_exactly(kind: str, backbone: str, batch: dict, tmp_path: Path) -> None:
+    policy = make_policy(kind, backbone).eval()
     with torch.no_grad():  # make the LoRA weights non-trivial (lora_B starts at zero)
         for n, p in policy.named_parameters():
             if "lora_B" in n:

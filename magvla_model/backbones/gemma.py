@@ -1,0 +1,147 @@
+"""Gemma-3-4B (hub id or local path; ``tiny``: random, from a config, offline) as a Mag-VLA backbone.
+
+    frames ──► SigLIP vision tower + projector (frozen), per frame ──► mm_tokens_per_image tokens each
+    [<start_of_image> <image_soft_token> x N <end_of_image>] x 4 + prompt ──► language model (LoRA)
+    token_type_ids mark the image tokens (Gemma 3 attends bidirectionally within an image)
+
+Each frame is its own image, so the frame-feature cache is exact here too. The real Gemma-3 vision tower has a
+fixed input size (896 px, 256 tokens per image); ``image_size`` applies to the tiny variant only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from magvla_model.backbones.qwen import byte_tokenizer, lora_language_model
+from magvla_model.config import BackboneConfig
+
+HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
+SPECIAL_TOKENS = ["<pad>", "<bos>", "<start_of_image>", "<end_of_image>", "<image_soft_token>"]
+
+
+def tiny_gemma(image_size: int) -> tuple[Any, Any, Any]:
+    """(model, tokenizer, image processor): a randomly initialised Gemma 3 of the real architecture."""
+    from transformers import Gemma3Config, Gemma3ForConditionalGeneration, Gemma3ImageProcessor
+
+    tok = byte_tokenizer(SPECIAL_TOKENS)
+    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
+    patches = image_size // 14
+    config = Gemma3Config(
+        text_config={
+            "vocab_size": len(tok),
+            "hidden_size": 64,
+            "intermediate_size": 128,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "head_dim": 16,
+            "sliding_window": 64,
+            "pad_token_id": ids["<pad>"],
+            "bos_token_id": ids["<bos>"],
+            "eos_token_id": ids["<pad>"],
+        },
+        vision_config={
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "image_size": image_size,
+            "patch_size": 14,
+        },
+        mm_tokens_per_image=(patches // 2) ** 2,
+        boi_token_index=ids["<start_of_image>"],
+        eoi_token_index=ids["<end_of_image>"],
+        image_token_index=ids["<image_soft_token>"],
+    )
+    torch.manual_seed(0)
+    model = Gemma3ForConditionalGeneration(config)
+    processor = Gemma3ImageProcessor(size={"height": image_size, "width": image_size}, do_pan_and_scan=False)
+    return model, tok, processor
+
+
+class _Processor:
+    """Tokenizer + image processor saved together, like an HF processor."""
+
+    def __init__(self, tokenizer: Any, image_processor: Any) -> None:
+        self.tokenizer, self.image_processor = tokenizer, image_processor
+
+    def save_pretrained(self, directory: str) -> None:
+        self.tokenizer.save_pretrained(directory)
+        self.image_processor.save_pretrained(directory)
+
+
+class GemmaVLBackbone(nn.Module):
+    """Gemma 3 behind the same interface as ``QwenVLBackbone``."""
+
+    def __init__(self, config: BackboneConfig) -> None:
+        super().__init__()
+        self.config = config
+        if config.name == "gemma3-tiny":
+            full, self.tokenizer, self.image_processor = tiny_gemma(config.image_size)
+        else:
+            from transformers import AutoProcessor, Gemma3ForConditionalGeneration
+
+            source = config.model_id or HUB_IDS[config.name]
+            processor = AutoProcessor.from_pretrained(source)
+            self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
+            full = Gemma3ForConditionalGeneration.from_pretrained(
+                source, dtype=torch.bfloat16 if config.bf16 else torch.float32
+            )
+        self.vlm = full.model
+        self.hidden_size = int(full.config.text_config.hidden_size)
+        self.tokens_per_frame = int(full.config.mm_tokens_per_image)
+        self._ids = {
+            t: self.tokenizer.convert_tokens_to_ids(t)
+            for t in ("<start_of_image>", "<end_of_image>", "<image_soft_token>")
+        }
+        self.vlm.requires_grad_(False)
+        self.lora_enabled = False
+        if config.lora is not None:
+            self.vlm = lora_language_model(self.vlm, config.lora)
+            self.lora_enabled = True
+        self.processor = _Processor(self.tokenizer, self.image_processor)
+
+    def _dtype(self) -> torch.dtype:
+        return next(self.vlm.vision_tower.parameters()).dtype
+
+    def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
+        """Vision features of each frame (tokens_per_frame, D), computed independently per frame."""
+        pixels = self.image_processor(images=list(frames), return_tensors="pt")["pixel_values"]
+        with torch.no_grad():
+            out = self.vlm.get_image_features(pixels.to(self._dtype()), return_dict=True)
+        return list(out.pooler_output)
+
+    def forward(
+        self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        if frame_features is None:
+            assert frames is not None
+            b, t = frames.shape[:2]
+            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
+            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        t = len(frame_features[0])
+        image = (
+            [self._ids["<start_of_image>"]]
+            + [self._ids["<image_soft_token>"]] * self.tokens_per_frame
+            + [self._ids["<end_of_image>"]]
+        )
+        rows = [image * t + self.tokenizer(p, add_special_tokens=False)["input_ids"] for p in prompts]
+        width = max(len(r) for r in rows)
+        pad = self.tokenizer.pad_token_id if self.tokenizer.pad_token_id is not None else 0
+        input_ids = torch.tensor([[pad] * (width - len(r)) + r for r in rows])
+        mask = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
+        token_type = (input_ids == self._ids["<image_soft_token>"]).long()
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+        pooled = torch.stack([f for sample in frame_features for f in sample])  # (B*T, tokens, D)
+        out = self.vlm(
+            input_ids=input_ids,
+            attention_mask=mask,
+            token_type_ids=token_type,
+            mm_encoder_outputs={"image": BaseModelOutputWithPooling(pooler_output=pooled)},
+        )
+        return out.last_hidden_state, mask.bool()
