@@ -55,7 +55,7 @@ def preview(
         TimeElapsedColumn(),
         console=console,
         transient=True,
-        disable=as_json and not console.is_terminal,
+        disable=not console.is_terminal,
     ) as progress:
         bar = progress.add_task("sim", total=max_duration, task=task)
         summary = run_preview(

@@ -26,7 +26,10 @@ class VideoWriter:
         self.path = Path(path)
         self._tmp = self.path.with_name(f".{self.path.name}.partial")
         self.fps = fps
-        self._container = av.open(str(self._tmp), mode="w", format="mp4")
+        try:
+            self._container = av.open(str(self._tmp), mode="w", format="mp4")
+        except OSError as exc:  # name the user's path, not the temporary one
+            raise OSError(exc.errno, exc.strerror or "cannot write", str(self.path)) from None
         stream = self._container.add_stream(codec, rate=round(fps))
         if not isinstance(stream, av.VideoStream):
             raise ValueError(f"{codec!r} is not a video encoder")
@@ -42,15 +45,22 @@ class VideoWriter:
             self._stream.height, self._stream.width = frame_rgb.shape[:2]
             self._opened = True
         vf = av.VideoFrame.from_ndarray(frame_rgb, format="rgb24")
-        for packet in self._stream.encode(vf):
-            self._container.mux(packet)
+        try:  # FFmpeg opens the file at the first packet
+            for packet in self._stream.encode(vf):
+                self._container.mux(packet)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror or "cannot write", str(self.path)) from None
         self.frames += 1
 
     def close(self) -> None:
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()
-        os.replace(self._tmp, self.path)
+        try:
+            for packet in self._stream.encode():
+                self._container.mux(packet)
+            self._container.close()
+            os.replace(self._tmp, self.path)
+        except OSError as exc:
+            self._tmp.unlink(missing_ok=True)
+            raise OSError(exc.errno, exc.strerror or "cannot write", str(self.path)) from None
 
     def abort(self) -> None:
         """Drop the partial file."""

@@ -59,3 +59,9 @@ def test_preview_rejects_bad_input_with_one_line_and_exit_2(tmp_path: Path) -> N
         assert len(lines) == 1 and message in lines[0], (args, result.stderr)
         assert "Traceback" not in result.output
     assert not list(tmp_path.glob("*.mp4")) and not list(tmp_path.glob(".*partial"))
+
+
+def test_unwritable_output_names_the_file() -> None:
+    result = runner.invoke(app, ["sim", "preview", "--out", "/proc/nope.mp4", "--max-duration", "1"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "magvla: error: /proc/nope.mp4: No such file or directory"
