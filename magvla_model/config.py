@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-BACKBONES = ("qwen2.5-vl-tiny", "qwen2.5-vl-3b", "qwen2.5-vl-7b", "gemma3-tiny", "gemma3-4b")
+BACKBONES = (
+    "qwen2.5-vl-tiny",
+    "qwen2.5-vl-3b",
+    "qwen2.5-vl-7b",
+    "gemma3-tiny",
+    "gemma3-4b",
+    "minicpm-v-tiny",
+    "minicpm-v-4.6",
+)
 HEADS = ("act", "mlp", "diffusion", "flow")
 
 

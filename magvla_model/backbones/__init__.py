@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from magvla_model.backbones.gemma import GemmaVLBackbone
+from magvla_model.backbones.minicpm import MiniCPMVBackbone
 from magvla_model.backbones.qwen import QwenVLBackbone
 from magvla_model.config import BackboneConfig
 
@@ -16,7 +17,9 @@ from magvla_model.config import BackboneConfig
 def build_backbone(config: BackboneConfig) -> Any:
     if config.name.startswith("gemma3"):
         return GemmaVLBackbone(config)
+    if config.name.startswith("minicpm-v"):
+        return MiniCPMVBackbone(config)
     return QwenVLBackbone(config)
 
 
-__all__ = ["GemmaVLBackbone", "QwenVLBackbone", "build_backbone"]
+__all__ = ["GemmaVLBackbone", "MiniCPMVBackbone", "QwenVLBackbone", "build_backbone"]

@@ -8,7 +8,7 @@ from magvla_model.policy import MagVLAPolicy, NormStats
 STATS = NormStats([5000.0] * 4, [100.0] * 4, [0.0] * 4, [20.0] * 4)
 
 
-TINY_BACKBONES = ["qwen2.5-vl-tiny", "gemma3-tiny"]
+TINY_BACKBONES = ["qwen2.5-vl-tiny", "gemma3-tiny", "minicpm-v-tiny"]
 
 
 def make_policy(kind: str = "act", backbone: str = "qwen2.5-vl-tiny") -> MagVLAPolicy:

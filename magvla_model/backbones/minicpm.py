@@ -1,0 +1,134 @@
+"""MiniCPM-V 4.6 (transformers-native ``MiniCPMV4_6*``; ``tiny``: random, from a config, offline).
+
+The paper does not say which MiniCPM-V it used; older MiniCPM-V releases need ``trust_remote_code`` and cannot run
+offline, so magvla uses the version transformers ships natively (4.6: SigLIP-style NaViT vision tower with a
+window merger, Qwen3.5 language model).
+
+    frames ──► NaViT-packed patches, one image per frame (no slicing) ──► vision tower + mergers (frozen)
+       ──► (S/56)^2 tokens per frame at the default 16x downsampling
+    [<image> <|image_pad|> x N </image>] x 4 + prompt ──► language model (LoRA) ──► hidden (B, L, D)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from magvla_model.backbones.qwen import byte_tokenizer, lora_language_model
+from magvla_model.config import BackboneConfig
+
+HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
+SPECIAL_TOKENS = ["<pad>", "<image>", "</image>", "<|image_pad|>"]
+
+
+def tiny_minicpm(image_size: int) -> tuple[Any, Any, Any]:
+    """(model, tokenizer, image processor): a randomly initialised MiniCPM-V 4.6 of the real architecture."""
+    from transformers.models.minicpmv4_6.configuration_minicpmv4_6 import MiniCPMV4_6Config
+    from transformers.models.minicpmv4_6.image_processing_minicpmv4_6 import MiniCPMV4_6ImageProcessor
+    from transformers.models.minicpmv4_6.modeling_minicpmv4_6 import MiniCPMV4_6ForConditionalGeneration
+
+    tok = byte_tokenizer(SPECIAL_TOKENS)
+    config = MiniCPMV4_6Config(
+        text_config={
+            "model_type": "qwen3_5_text",
+            "vocab_size": len(tok),
+            "hidden_size": 64,
+            "intermediate_size": 128,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "num_key_value_heads": 2,
+            "head_dim": 16,
+            "layer_types": ["full_attention"] * 2,
+        },
+        vision_config={
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "num_hidden_layers": 2,
+            "num_attention_heads": 4,
+            "image_size": image_size,
+            "patch_size": 14,
+        },
+        insert_layer_id=0,
+        image_size=image_size,
+        image_token_id=tok.convert_tokens_to_ids("<|image_pad|>"),
+    )
+    torch.manual_seed(0)
+    model = MiniCPMV4_6ForConditionalGeneration(config)
+    return model, tok, MiniCPMV4_6ImageProcessor(slice_mode=False, scale_resolution=image_size)
+
+
+class _Processor:
+    def __init__(self, tokenizer: Any, image_processor: Any) -> None:
+        self.tokenizer, self.image_processor = tokenizer, image_processor
+
+    def save_pretrained(self, directory: str) -> None:
+        self.tokenizer.save_pretrained(directory)
+        self.image_processor.save_pretrained(directory)
+
+
+class MiniCPMVBackbone(nn.Module):
+    """MiniCPM-V 4.6 behind the same interface as ``QwenVLBackbone``."""
+
+    def __init__(self, config: BackboneConfig) -> None:
+        super().__init__()
+        self.config = config
+        if config.name == "minicpm-v-tiny":
+            full, self.tokenizer, self.image_processor = tiny_minicpm(config.image_size)
+        else:
+            from transformers import AutoModelForImageTextToText, AutoProcessor
+
+            source = config.model_id or HUB_IDS[config.name]
+            processor = AutoProcessor.from_pretrained(source)
+            self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
+            full = AutoModelForImageTextToText.from_pretrained(
+                source, dtype=torch.bfloat16 if config.bf16 else torch.float32
+            )
+        self.vlm = full.model
+        self.hidden_size = int(full.config.text_config.hidden_size)
+        self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}
+        self.vlm.requires_grad_(False)
+        self.lora_enabled = False
+        if config.lora is not None:
+            self.vlm = lora_language_model(self.vlm, config.lora)
+            self.lora_enabled = True
+        self.processor = _Processor(self.tokenizer, self.image_processor)
+
+    def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
+        """Vision features of each frame (tokens, D); frames are separate NaViT images, so independent."""
+        out = self.image_processor(images=list(frames), slice_mode=False, return_tensors="pt")
+        dtype = next(self.vlm.vision_tower.parameters()).dtype
+        with torch.no_grad():
+            features = self.vlm.get_image_features(out["pixel_values"].to(dtype), out["target_sizes"])
+        return list(features.pooler_output)
+
+    def forward(
+        self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        if frame_features is None:
+            assert frames is not None
+            b, t = frames.shape[:2]
+            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
+            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        rows = []
+        for sample, prompt in zip(frame_features, prompts, strict=True):
+            ids: list[int] = []
+            for f in sample:
+                ids += [self._ids["<image>"]] + [self._ids["<|image_pad|>"]] * int(f.shape[0]) + [self._ids["</image>"]]
+            rows.append(ids + self.tokenizer(prompt, add_special_tokens=False)["input_ids"])
+        width = max(len(r) for r in rows)
+        pad = self.tokenizer.convert_tokens_to_ids("<pad>") if "<pad>" in self.tokenizer.get_vocab() else 0
+        input_ids = torch.tensor([[pad] * (width - len(r)) + r for r in rows])
+        mask = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
+        from transformers.modeling_outputs import BaseModelOutputWithPooling
+
+        pooled = [f for sample in frame_features for f in sample]
+        out = self.vlm(
+            input_ids=input_ids,
+            attention_mask=mask,
+            # a per-image list, as get_image_features returns it (the type hint says Tensor)
+            mm_encoder_outputs={"image": BaseModelOutputWithPooling(pooler_output=pooled)},  # type: ignore[arg-type]
+        )
+        return out.last_hidden_state, mask.bool()
