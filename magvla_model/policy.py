@@ -83,6 +83,17 @@ class MagVLAPolicy(nn.Module):
         frame_features: list[list[torch.Tensor]] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(conditioned memory H~ (B, L+1, D) float32, its mask (B, L+1), phase logits (B, 2))."""
+        frames_given = (
+            len(frame_features[0]) if frame_features is not None else (frames.shape[1] if frames is not None else 0)
+        )
+        if frames_given != self.config.backbone.history:
+            raise ValueError(
+                f"the policy takes {self.config.backbone.history}-frame histories, got {frames_given} frames"
+            )
+        if history.shape[1] != self.config.phase.motion_window:
+            raise ValueError(
+                f"the phase head takes {self.config.phase.motion_window} past states, got {history.shape[1]}"
+            )
         hidden, mask = self.backbone(frames, prompts, frame_features)
         hidden = hidden.float()
         s = self.norm_state(state)

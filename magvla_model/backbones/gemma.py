@@ -92,6 +92,8 @@ class GemmaVLBackbone(nn.Module):
                 source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
         self.vlm = full.model
+        if config.bf16:
+            self.vlm.to(torch.bfloat16)
         self.hidden_size = int(full.config.text_config.hidden_size)
         self.tokens_per_frame = int(full.config.mm_tokens_per_image)
         self._ids = {

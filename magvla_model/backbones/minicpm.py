@@ -87,6 +87,8 @@ class MiniCPMVBackbone(nn.Module):
                 source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
         self.vlm = full.model
+        if config.bf16:
+            self.vlm.to(torch.bfloat16)
         self.hidden_size = int(full.config.text_config.hidden_size)
         self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}
         self.vlm.requires_grad_(False)

@@ -82,3 +82,22 @@ def test_save_and_load_reproduce_outputs_exactly(kind: str, backbone: str, batch
 def test_loading_something_else_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not a saved Mag-VLA policy"):
         MagVLAPolicy.from_pretrained(tmp_path)
+
+
+def test_history_lengths_are_checked(batch: dict) -> None:
+    policy = make_policy("act").eval()
+    with pytest.raises(ValueError, match="4-frame histories, got 3"):
+        policy.predict(batch["frames"][:, :3], batch["prompts"], batch["state"], batch["state_history"])
+    with pytest.raises(ValueError, match="4 past states, got 2"):
+        policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"][:, :2])
+
+
+@pytest.mark.parametrize("backbone", TINY_BACKBONES)
+def test_bf16_backbones_run(backbone: str, batch: dict) -> None:
+    from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
+
+    config = PolicyConfig(backbone=BackboneConfig(name=backbone, bf16=True), head=HeadConfig(d_model=64, heads=4))
+    policy = MagVLAPolicy(config).eval()
+    assert next(policy.backbone.vlm.parameters()).dtype == torch.bfloat16
+    chunk, _ = policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
+    assert chunk.dtype == torch.float32 and torch.isfinite(chunk).all()
