@@ -1,6 +1,7 @@
 """Per-step inference latency of the policy with and without the frame-feature cache.
 
-    python benchmarks/inference.py [--steps 20] [--device cpu] [--json]   # a mid-size random Qwen2.5-VL
+    python benchmarks/inference.py [--steps 20] [--json]              # CPU, a mid-size random Qwen2.5-VL
+    python benchmarks/inference.py --config 7b --device cuda          # GPU, the real 7B architecture, bf16
 
 Closed-loop control predicts once per 10 Hz step from the last 4 frames; with the cache only the newest frame
 goes through the vision tower. Both paths give the same output (tests/model/test_cache.py).
@@ -23,7 +24,26 @@ from magvla_model.policy import MagVLAPolicy
 
 SIZES = {
     "mid": ({"hidden": 256, "layers": 4, "vision_hidden": 128, "vision_depth": 4}, 224),
+    "7b": ({}, 448),  # the published Qwen2.5-VL-7B architecture, random weights (no download)
 }
+
+
+def _backbone(name: str, size: dict[str, int], cfg: BackboneConfig, device: str) -> QwenVLBackbone:
+    if name != "7b":
+        return QwenVLBackbone(cfg, tiny_size=size)
+    from transformers import Qwen2_5_VLForConditionalGeneration
+
+    from magvla_model.backbones.qwen import qwen25_vl_7b_config, tiny_processor
+
+    processor = tiny_processor(cfg.image_size)
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.bfloat16)
+    try:
+        with torch.device(device):
+            model = Qwen2_5_VLForConditionalGeneration(qwen25_vl_7b_config(processor))
+    finally:
+        torch.set_default_dtype(previous)
+    return QwenVLBackbone(cfg, prebuilt=(processor, model))
 
 
 def main() -> None:
@@ -38,7 +58,8 @@ def main() -> None:
         backbone=BackboneConfig(image_size=image, bf16=args.device != "cpu"), head=HeadConfig(d_model=256, heads=8)
     )
     torch.manual_seed(0)
-    policy = MagVLAPolicy(cfg, backbone=QwenVLBackbone(cfg.backbone, tiny_size=size)).to(args.device).eval()
+    backbone = _backbone(args.config, size, cfg.backbone, args.device)
+    policy = MagVLAPolicy(cfg, backbone=backbone).to(args.device).eval()
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 255, (args.steps + 4, 960, 1280, 3), dtype=np.uint8)
     state = torch.full((1, 4), 5000.0, device=args.device)

@@ -115,13 +115,62 @@ def tiny_model(
     return Qwen2_5_VLForConditionalGeneration(config)
 
 
+QWEN25_VL_7B = {
+    # the published Qwen2.5-VL-7B-Instruct architecture (config.json), for benchmarks with random weights
+    "text": {
+        "hidden_size": 3584,
+        "intermediate_size": 18944,
+        "num_hidden_layers": 28,
+        "num_attention_heads": 28,
+        "num_key_value_heads": 4,
+        "vocab_size": 152064,
+        "mrope_section": [16, 24, 24],
+    },
+    "vision": {
+        "depth": 32,
+        "hidden_size": 1280,
+        "num_heads": 16,
+        "intermediate_size": 3420,
+        "out_hidden_size": 3584,
+        "fullatt_block_indexes": [7, 15, 23, 31],
+    },
+}
+
+
+def qwen25_vl_7b_config(processor: Any) -> Any:
+    """The real 7B configuration (random weights when instantiated): for latency measurements on a GPU."""
+    from transformers import Qwen2_5_VLConfig
+
+    tok = processor.tokenizer
+    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
+    t, v = QWEN25_VL_7B["text"], QWEN25_VL_7B["vision"]
+    return Qwen2_5_VLConfig(
+        text_config={k: t[k] for k in t if k != "mrope_section"}
+        | {
+            "rope_parameters": {"rope_type": "default", "rope_theta": 1e6, "mrope_section": t["mrope_section"]},
+            "rms_norm_eps": 1e-6,
+        },
+        vision_config=v | {"patch_size": 14, "spatial_merge_size": 2, "temporal_patch_size": 2, "window_size": 112},
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+
+
 class QwenVLBackbone(nn.Module):
     """Qwen2.5-VL as a Mag-VLA backbone."""
 
-    def __init__(self, config: BackboneConfig, tiny_size: dict[str, int] | None = None) -> None:
+    def __init__(
+        self, config: BackboneConfig, tiny_size: dict[str, int] | None = None, prebuilt: tuple[Any, Any] | None = None
+    ) -> None:
+        """``tiny_size`` sizes the tiny model; ``prebuilt`` = (processor, model) uses a model built elsewhere
+        (e.g. the real 7B architecture with random weights for a latency benchmark)."""
         super().__init__()
         self.config = config
-        if config.name == "qwen2.5-vl-tiny":
+        if prebuilt is not None:
+            self.processor, full = prebuilt
+        elif config.name == "qwen2.5-vl-tiny":
             self.processor = tiny_processor(config.image_size)
             full = tiny_model(self.processor, **(tiny_size or {}))
         else:

@@ -40,3 +40,16 @@ def test_frames_are_encoded_independently(name: str) -> None:
 def test_without_lora_everything_is_frozen() -> None:
     bb = build_backbone(BackboneConfig(lora=None))
     assert not any(p.requires_grad for p in bb.parameters())
+
+
+def test_the_7b_benchmark_configuration_is_the_published_architecture() -> None:
+    import torch
+    from transformers import Qwen2_5_VLForConditionalGeneration
+
+    from magvla_model.backbones.qwen import qwen25_vl_7b_config, tiny_processor
+
+    with torch.device("meta"):  # shapes only: no memory, no weights
+        model = Qwen2_5_VLForConditionalGeneration(qwen25_vl_7b_config(tiny_processor(448)))
+    total = sum(p.numel() for p in model.parameters())
+    vision = sum(p.numel() for p in model.model.visual.parameters())
+    assert round(total / 1e9, 2) == 8.29 and round(vision / 1e6) == 677
