@@ -14,9 +14,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
-from magvla_model.backbones.qwen import byte_tokenizer, lora_language_model
+from magvla_model.backbones.base import FrameBackbone, SavedProcessor, byte_tokenizer, left_pad, lora_language_model
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
@@ -63,18 +62,7 @@ def tiny_gemma(image_size: int) -> tuple[Any, Any, Any]:
     return model, tok, processor
 
 
-class _Processor:
-    """Tokenizer + image processor saved together, like an HF processor."""
-
-    def __init__(self, tokenizer: Any, image_processor: Any) -> None:
-        self.tokenizer, self.image_processor = tokenizer, image_processor
-
-    def save_pretrained(self, directory: str) -> None:
-        self.tokenizer.save_pretrained(directory)
-        self.image_processor.save_pretrained(directory)
-
-
-class GemmaVLBackbone(nn.Module):
+class GemmaVLBackbone(FrameBackbone):
     """Gemma 3 behind the same interface as ``QwenVLBackbone``."""
 
     def __init__(self, config: BackboneConfig) -> None:
@@ -105,7 +93,7 @@ class GemmaVLBackbone(nn.Module):
         if config.lora is not None:
             self.vlm = lora_language_model(self.vlm, config.lora)
             self.lora_enabled = True
-        self.processor = _Processor(self.tokenizer, self.image_processor)
+        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
 
     def _dtype(self) -> torch.dtype:
         return next(self.vlm.vision_tower.parameters()).dtype
@@ -120,11 +108,7 @@ class GemmaVLBackbone(nn.Module):
     def forward(
         self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        if frame_features is None:
-            assert frames is not None
-            b, t = frames.shape[:2]
-            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
-            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        frame_features = self.window_features(frames, frame_features)
         t = len(frame_features[0])
         image = (
             [self._ids["<start_of_image>"]]
@@ -132,10 +116,8 @@ class GemmaVLBackbone(nn.Module):
             + [self._ids["<end_of_image>"]]
         )
         rows = [image * t + self.tokenizer(p, add_special_tokens=False)["input_ids"] for p in prompts]
-        width = max(len(r) for r in rows)
         pad = self.tokenizer.pad_token_id if self.tokenizer.pad_token_id is not None else 0
-        input_ids = torch.tensor([[pad] * (width - len(r)) + r for r in rows])
-        mask = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
+        input_ids, mask = left_pad(rows, pad)
         token_type = (input_ids == self._ids["<image_soft_token>"]).long()
         from transformers.modeling_outputs import BaseModelOutputWithPooling
 

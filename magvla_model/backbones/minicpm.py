@@ -15,9 +15,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
-from magvla_model.backbones.qwen import byte_tokenizer, lora_language_model
+from magvla_model.backbones.base import FrameBackbone, SavedProcessor, byte_tokenizer, left_pad, lora_language_model
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
@@ -60,16 +59,7 @@ def tiny_minicpm(image_size: int) -> tuple[Any, Any, Any]:
     return model, tok, MiniCPMV4_6ImageProcessor(slice_mode=False, scale_resolution=image_size)
 
 
-class _Processor:
-    def __init__(self, tokenizer: Any, image_processor: Any) -> None:
-        self.tokenizer, self.image_processor = tokenizer, image_processor
-
-    def save_pretrained(self, directory: str) -> None:
-        self.tokenizer.save_pretrained(directory)
-        self.image_processor.save_pretrained(directory)
-
-
-class MiniCPMVBackbone(nn.Module):
+class MiniCPMVBackbone(FrameBackbone):
     """MiniCPM-V 4.6 behind the same interface as ``QwenVLBackbone``."""
 
     def __init__(self, config: BackboneConfig) -> None:
@@ -96,7 +86,7 @@ class MiniCPMVBackbone(nn.Module):
         if config.lora is not None:
             self.vlm = lora_language_model(self.vlm, config.lora)
             self.lora_enabled = True
-        self.processor = _Processor(self.tokenizer, self.image_processor)
+        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
 
     def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
         """Vision features of each frame (tokens, D); frames are separate NaViT images, so independent."""
@@ -109,21 +99,15 @@ class MiniCPMVBackbone(nn.Module):
     def forward(
         self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        if frame_features is None:
-            assert frames is not None
-            b, t = frames.shape[:2]
-            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
-            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        frame_features = self.window_features(frames, frame_features)
         rows = []
         for sample, prompt in zip(frame_features, prompts, strict=True):
             ids: list[int] = []
             for f in sample:
                 ids += [self._ids["<image>"]] + [self._ids["<|image_pad|>"]] * int(f.shape[0]) + [self._ids["</image>"]]
             rows.append(ids + self.tokenizer(prompt, add_special_tokens=False)["input_ids"])
-        width = max(len(r) for r in rows)
         pad = self.tokenizer.convert_tokens_to_ids("<pad>") if "<pad>" in self.tokenizer.get_vocab() else 0
-        input_ids = torch.tensor([[pad] * (width - len(r)) + r for r in rows])
-        mask = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
+        input_ids, mask = left_pad(rows, pad)
         from transformers.modeling_outputs import BaseModelOutputWithPooling
 
         pooled = [f for sample in frame_features for f in sample]

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
-from magvla_model.config import BackboneConfig, LoRAConfig
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, lora_language_model
+from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"qwen2.5-vl-3b": "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2.5-vl-7b": "Qwen/Qwen2.5-VL-7B-Instruct"}
 SPECIAL_TOKENS = [
@@ -29,32 +29,6 @@ SPECIAL_TOKENS = [
     "<|image_pad|>",
     "<|video_pad|>",
 ]
-
-
-def byte_tokenizer(special_tokens: list[str]) -> Any:
-    """A byte-level BPE tokenizer with no merges (256 byte tokens + the specials): no files from a hub."""
-    from transformers import Qwen2Tokenizer
-    from transformers.convert_slow_tokenizer import bytes_to_unicode
-
-    vocab = {c: i for i, c in enumerate(bytes_to_unicode().values())}
-    tokenizer = Qwen2Tokenizer(vocab=vocab, merges=[])
-    tokenizer.add_tokens(special_tokens, special_tokens=True)
-    return tokenizer
-
-
-def lora_language_model(vlm: nn.Module, lora: LoRAConfig) -> nn.Module:
-    """Inject LoRA adapters into the language model's projections only.
-
-    The vision towers have projections of the same names (Qwen's vision MLP, SigLIP's attention), so the targets
-    are a regex anchored on ``language_model``.
-    """
-    from peft import LoraConfig, inject_adapter_in_model
-
-    targets = "|".join(lora.targets)
-    cfg = LoraConfig(
-        r=lora.r, lora_alpha=lora.alpha, lora_dropout=lora.dropout, target_modules=rf".*language_model.*\.({targets})"
-    )
-    return inject_adapter_in_model(cfg, vlm)
 
 
 def tiny_processor(image_size: int) -> Any:
@@ -158,7 +132,7 @@ def qwen25_vl_7b_config(processor: Any) -> Any:
     )
 
 
-class QwenVLBackbone(nn.Module):
+class QwenVLBackbone(FrameBackbone):
     """Qwen2.5-VL as a Mag-VLA backbone."""
 
     def __init__(
@@ -238,11 +212,7 @@ class QwenVLBackbone(nn.Module):
         self, frames: np.ndarray | None, prompts: list[str], frame_features: list[list[torch.Tensor]] | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Hidden states (B, L, D) and the mask (B, L) for frames (B, T, H, W, 3) uint8 or their features."""
-        if frame_features is None:
-            assert frames is not None
-            b, t = frames.shape[:2]
-            flat = self.encode_frames(frames.reshape(b * t, *frames.shape[2:]))
-            frame_features = [flat[i * t : (i + 1) * t] for i in range(b)]
+        frame_features = self.window_features(frames, frame_features)
         b, t = len(frame_features), len(frame_features[0])
         tokens = frame_features[0][0].shape[0]
         side = int(round((tokens * 4) ** 0.5))
