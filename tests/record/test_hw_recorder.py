@@ -125,17 +125,21 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     hw, _, _, capture_cls = rig
 
     class StallKeys:
+        """Start, stall the camera for 0.8 s once 0.3 s have passed, quit 1.3 s after the stall began."""
+
         def __init__(self):
             self.t0 = None
+            self.stalled_at = None
 
         def poll(self):
-            self.t0 = self.t0 or time.monotonic()
-            elapsed = time.monotonic() - self.t0
-            if 0.3 < elapsed < 0.32 and capture_cls.instances[-1].stall_until == 0.0:
-                capture_cls.instances[-1].stall_until = time.monotonic() + 0.8
-            if elapsed < 0.01:
+            now = time.monotonic()
+            self.t0 = self.t0 or now
+            if self.stalled_at is None and now - self.t0 > 0.3:
+                self.stalled_at = now
+                capture_cls.instances[-1].stall_until = now + 0.8
+            if now - self.t0 < 0.01:
                 return "s"
-            return "q" if elapsed > 1.6 else None
+            return "q" if self.stalled_at is not None and now - self.stalled_at > 1.3 else None
 
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), StallKeys())
     episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
