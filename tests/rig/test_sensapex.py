@@ -71,7 +71,9 @@ def test_watchdog_notices_a_silent_disconnect(sensapex_sdk) -> None:
 
     m = SensapexManipulator("left", open_ump("169.254.255.255", 0), CFG, 1.0, watchdog_s=0.02)
     sensapex_sdk[1].lost = True
-    time.sleep(0.1)
+    deadline = time.monotonic() + 5.0
+    while m._lost is None and time.monotonic() < deadline:  # the watchdog polls every 20 ms
+        time.sleep(0.01)
     sensapex_sdk[1].lost = False  # even if reads would work again, the device was lost
     with pytest.raises(DeviceLostError):
         m.read()

@@ -32,7 +32,7 @@ def test_two_named_devices_one_scheduler_per_device_frames(openhaptics_sdk) -> N
     frames = list(openhaptics_sdk.frames)
     # each device gets its own begin/end frame in the one callback
     assert ("begin", 1) in frames and ("end", 2) in frames
-    time.sleep(0.05)
+    time.sleep(0.2)
     samples = pair.devices[0].drain()
     assert len(samples) > 10 and all(b.seq == a.seq + 1 for a, b in zip(samples, samples[1:], strict=False))
     pair.close()
