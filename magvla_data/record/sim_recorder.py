@@ -135,17 +135,25 @@ class _Clock:
         return self.t0_ns if self.realtime else 0
 
     def pace(self) -> None:
-        """Wait until the wall clock reaches the current simulated time."""
+        """Wait until the wall clock reaches the current simulated time.
+
+        A loop that fell behind by more than ``_MAX_LAG_NS`` does not race to catch up (that would deliver frames
+        faster than a camera can): like a real rig it loses that time, re-anchors and carries on at 30 Hz.
+        """
         if not self.realtime:
             return
         target = self.t0_ns + self.runner.rig.clock.now_ns
         lag = target - time.monotonic_ns()
+        if lag < -self._MAX_LAG_NS:
+            self.overruns += 1
+            self.t0_ns -= lag
+            return
         if lag > 200_000:
             time.sleep((lag - 100_000) / 1e9)  # sleep coarse, spin the last 0.1 ms
         while time.monotonic_ns() < target:
             pass
-        if lag < -5_000_000:
-            self.overruns += 1
+
+    _MAX_LAG_NS = 5_000_000
 
 
 def record_sim_session(
