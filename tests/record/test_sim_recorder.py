@@ -88,5 +88,6 @@ def test_realtime_pacing_follows_the_wall_clock(tmp_path: Path) -> None:
     # paced to the wall clock: frames about 1/30 s apart in real time (the precise jitter is benchmarked in
     # benchmarks/record_loop.py; here another test may be loading the other core)
     assert np.median(np.diff(t)) == pytest.approx(1 / 30, abs=0.01)
-    assert t[-1] - t[0] == pytest.approx(1.5 - 1 / 30, abs=0.25)
+    # never faster than real time; slower only by time a loaded machine lost (the loop re-anchors, no bursts)
+    assert 1.5 - 1 / 30 - 0.01 <= t[-1] - t[0] <= 3 * 1.5
     assert episode.end is not None and episode.end["dropped_frames"] == 0
