@@ -52,6 +52,18 @@ class SavedProcessor:
 class FrameBackbone(nn.Module, ABC):
     """Base of the backbones: subclasses implement ``encode_frames``; the window batching lives here."""
 
+    def _adopt(self, full: Any, config: Any) -> None:
+        """Keep the multimodal model without its LM head, apply bf16, freeze it and add LM-only LoRA."""
+        self.vlm = full.model
+        if config.bf16:
+            self.vlm.to(torch.bfloat16)
+        self.hidden_size = int(full.config.text_config.hidden_size)
+        self.vlm.requires_grad_(False)
+        self.lora_enabled = config.lora is not None
+        if config.lora is not None:
+            self.vlm = lora_language_model(self.vlm, config.lora)
+        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
+
     @abstractmethod
     def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
         """Vision features (tokens, D) of each of N frames (N, H, W, 3), each encoded independently."""

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, SavedProcessor, byte_tokenizer, left_pad, lora_language_model
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
@@ -79,21 +79,12 @@ class GemmaVLBackbone(FrameBackbone):
             full = Gemma3ForConditionalGeneration.from_pretrained(
                 source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
-        self.vlm = full.model
-        if config.bf16:
-            self.vlm.to(torch.bfloat16)
-        self.hidden_size = int(full.config.text_config.hidden_size)
+        self._adopt(full, config)
         self.tokens_per_frame = int(full.config.mm_tokens_per_image)
         self._ids = {
             t: self.tokenizer.convert_tokens_to_ids(t)
             for t in ("<start_of_image>", "<end_of_image>", "<image_soft_token>")
         }
-        self.vlm.requires_grad_(False)
-        self.lora_enabled = False
-        if config.lora is not None:
-            self.vlm = lora_language_model(self.vlm, config.lora)
-            self.lora_enabled = True
-        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
 
     def _dtype(self) -> torch.dtype:
         return next(self.vlm.vision_tower.parameters()).dtype

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, SavedProcessor, byte_tokenizer, left_pad, lora_language_model
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
@@ -76,17 +76,8 @@ class MiniCPMVBackbone(FrameBackbone):
             full = AutoModelForImageTextToText.from_pretrained(
                 source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
-        self.vlm = full.model
-        if config.bf16:
-            self.vlm.to(torch.bfloat16)
-        self.hidden_size = int(full.config.text_config.hidden_size)
+        self._adopt(full, config)
         self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}
-        self.vlm.requires_grad_(False)
-        self.lora_enabled = False
-        if config.lora is not None:
-            self.vlm = lora_language_model(self.vlm, config.lora)
-            self.lora_enabled = True
-        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
 
     def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
         """Vision features of each frame (tokens, D); frames are separate NaViT images, so independent."""
