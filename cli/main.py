@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import dataset, inspect, labels, record, sim
+from cli import dataset, evaluate, inspect, labels, record, rollout, sim, train
 
 app = typer.Typer(
     name="magvla",
@@ -23,6 +23,10 @@ app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)
 app.command("build-dataset")(dataset.build)
 app.command("inspect")(inspect.inspect)
+app.command("train")(train.train)
+app.command("evaluate")(evaluate.evaluate)
+app.command("replay")(rollout.replay)
+app.command("rollout")(rollout.rollout)
 
 
 def main() -> None:

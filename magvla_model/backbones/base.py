@@ -64,6 +64,11 @@ class FrameBackbone(nn.Module, ABC):
             self.vlm = lora_language_model(self.vlm, config.lora)
         self.processor = SavedProcessor(self.tokenizer, self.image_processor)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the model's weights are (inputs are moved there)."""
+        return next(self.vlm.parameters()).device
+
     @abstractmethod
     def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:
         """Vision features (tokens, D) of each of N frames (N, H, W, 3), each encoded independently."""

@@ -93,7 +93,7 @@ class GemmaVLBackbone(FrameBackbone):
         """Vision features of each frame (tokens_per_frame, D), computed independently per frame."""
         pixels = self.image_processor(images=list(frames), return_tensors="pt")["pixel_values"]
         with torch.no_grad():
-            out = self.vlm.get_image_features(pixels.to(self._dtype()), return_dict=True)
+            out = self.vlm.get_image_features(pixels.to(self.device, self._dtype()), return_dict=True)
         return list(out.pooler_output)
 
     def forward(
@@ -113,6 +113,7 @@ class GemmaVLBackbone(FrameBackbone):
         from transformers.modeling_outputs import BaseModelOutputWithPooling
 
         pooled = torch.stack([f for sample in frame_features for f in sample])  # (B*T, tokens, D)
+        input_ids, mask, token_type = input_ids.to(self.device), mask.to(self.device), token_type.to(self.device)
         out = self.vlm(
             input_ids=input_ids,
             attention_mask=mask,

@@ -83,8 +83,10 @@ class MiniCPMVBackbone(FrameBackbone):
         """Vision features of each frame (tokens, D); frames are separate NaViT images, so independent."""
         out = self.image_processor(images=list(frames), slice_mode=False, return_tensors="pt")
         dtype = next(self.vlm.vision_tower.parameters()).dtype
+        sizes = out["target_sizes"]
+        sizes = sizes.to(self.device) if isinstance(sizes, torch.Tensor) else sizes
         with torch.no_grad():
-            features = self.vlm.get_image_features(out["pixel_values"].to(dtype), out["target_sizes"])
+            features = self.vlm.get_image_features(out["pixel_values"].to(self.device, dtype), sizes)
         return list(features.pooler_output)
 
     def forward(
@@ -102,6 +104,7 @@ class MiniCPMVBackbone(FrameBackbone):
         from transformers.modeling_outputs import BaseModelOutputWithPooling
 
         pooled = [f for sample in frame_features for f in sample]
+        input_ids, mask = input_ids.to(self.device), mask.to(self.device)
         out = self.vlm(
             input_ids=input_ids,
             attention_mask=mask,

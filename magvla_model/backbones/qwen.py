@@ -202,7 +202,9 @@ class QwenVLBackbone(FrameBackbone):
         """Vision features of each frame (tokens_per_frame, D), computed independently per frame."""
         pixel_values, grid = self.pixel_inputs(frames)
         with torch.no_grad():
-            out = self.vlm.get_image_features(pixel_values.to(self._dtype()), grid, return_dict=True)
+            out = self.vlm.get_image_features(
+                pixel_values.to(self.device, self._dtype()), grid.to(self.device), return_dict=True
+            )
         return list(out.pooler_output)
 
     def _dtype(self) -> torch.dtype:
@@ -221,12 +223,13 @@ class QwenVLBackbone(FrameBackbone):
         pooled = tuple(f for sample in frame_features for f in sample)
         from transformers.modeling_outputs import BaseModelOutputWithPooling
 
+        dev = self.device
         out = self.vlm(
-            input_ids=enc["input_ids"],
-            attention_mask=enc["attention_mask"],
-            mm_token_type_ids=enc["mm_token_type_ids"],
-            image_grid_thw=grid,
+            input_ids=enc["input_ids"].to(dev),
+            attention_mask=enc["attention_mask"].to(dev),
+            mm_token_type_ids=enc["mm_token_type_ids"].to(dev),
+            image_grid_thw=grid.to(dev),
             # a per-image tuple, as get_image_features returns it (the type hint says Tensor)
             mm_encoder_outputs={"image": BaseModelOutputWithPooling(pooler_output=pooled)},  # type: ignore[arg-type]
         )
-        return out.last_hidden_state, enc["attention_mask"].bool()
+        return out.last_hidden_state, enc["attention_mask"].to(dev).bool()

@@ -1,0 +1,84 @@
+"""``magvla evaluate``: the paper's offline metrics of one or more runs on a dataset split."""
+
+from __future__ import annotations
+
+import json
+from functools import partial
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import Progress
+
+from cli.errors import UserError, user_errors
+
+
+def evaluate_runs(
+    runs: list[Path], dataset: Path, names: list[str] | None = None, progress: bool = True
+) -> dict[str, dict[str, Any]]:
+    from magvla_model.data import SplitData
+    from magvla_model.evaluate import per_task, policy_dir, predict_split
+    from magvla_model.policy import MagVLAPolicy
+
+    if not (dataset / "meta" / "info.json").is_file():
+        raise UserError(f"{dataset}: not a dataset split (expected e.g. DS/test with meta/info.json)")
+    labels = names or [r.name for r in runs]
+    if len(set(labels)) != len(labels):
+        labels = [str(r) for r in runs]
+    results: dict[str, dict[str, Any]] = {}
+    for run, label in zip(runs, labels, strict=True):
+        try:
+            folder = policy_dir(run)
+        except FileNotFoundError as exc:
+            raise UserError(str(exc)) from None
+        policy = MagVLAPolicy.from_pretrained(folder)
+        bb = policy.config.backbone
+        data = SplitData(
+            dataset, bb.image_size, bb.history, policy.config.head.chunk, policy.config.phase.motion_window
+        )
+        with Progress(disable=not progress, transient=True) as bar:
+            task = bar.add_task(f"evaluate {label}", total=len(data))
+            pred = predict_split(policy, data, on_batch=partial(bar.advance, task))
+        results[label] = pred.metrics() | {
+            "run": str(run),
+            "head": policy.config.head.kind,
+            "backbone": bb.name,
+            "per_task": per_task(pred, data),
+        }
+    return results
+
+
+@user_errors
+def evaluate(
+    runs: Annotated[list[Path], typer.Argument(help="Run folders (or saved policy folders), one or more.")],
+    dataset: Annotated[Path, typer.Option(help="The split to evaluate on, e.g. DS/test.")],
+    out: Annotated[Path | None, typer.Option(help="Folder for metrics.json, table.md, direction.png.")] = None,
+    name: Annotated[list[str] | None, typer.Option(help="Column name per run (default: the folder names).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
+) -> None:
+    """Every metric of the paper on a held-out split: RMSE overall / approach / transport and per axis (ticks,
+    de-normalised), endpoint error mean / median (last chunk step), direction accuracy and mean cosine (moving
+    steps: ||true action|| >= 5 ticks per step), phase accuracy overall / approach / transport. Several runs give
+    a side-by-side table in the layout of the paper's Tables I / II and a direction bar chart.
+
+      magvla evaluate RUN --dataset DS/test
+      magvla evaluate RUN_act RUN_flow --dataset DS/test --out EVAL --json
+    """
+    from magvla_model.metrics import direction_chart, markdown_table
+
+    if name and len(name) != len(runs):
+        raise UserError(f"--name given {len(name)} times for {len(runs)} runs")
+    results = evaluate_runs(runs, dataset, name, progress=not as_json)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(results, indent=1))
+        (out / "table.md").write_text(markdown_table(results) + "\n")
+        direction_chart(results, str(out / "direction.png"))
+    if as_json:
+        print(json.dumps(results if len(results) > 1 else next(iter(results.values())), indent=1))
+        return
+    console = Console()
+    console.print(markdown_table(results))
+    if out is not None:
+        console.print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, {out / 'direction.png'}")

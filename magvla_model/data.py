@@ -1,0 +1,251 @@
+"""Training samples from a magvla LeRobot split, with every frame decoded and resized once.
+
+    DS/<split>/videos/*.mp4 ──► decode each file once (PyAV, in order) ──► resize to S x S ──► frames (N, S, S, 3)
+        cached as DS/<split>/.magvla_cache/frames_<S>.npy (memory-mapped; rebuilt when the videos change)
+    DS/<split>/data/*.parquet ──► state (N, 4), action (N, 4) ticks, phase (N,), episode (N,), prompt per episode
+
+A sample at row t of episode e (rows e0..e1):
+    frames      rows max(t-3, e0) .. t                (history 4; the first frames repeat at an episode's start)
+    state       row t, and the state history rows max(t-W+1, e0) .. t (W = motion window)
+    actions     rows t .. t+4 (chunk 5); steps past the episode's end are zero (the arms stop) and masked out of
+                the metrics (``action_valid``)
+    phase       row t
+
+LeRobot's ``LeRobotDataset(delta_timestamps=...)`` gives the same windows but decodes the 4 history frames of
+every sample from the video at full resolution, each time (``benchmarks/loader.py`` measures both).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+
+IMAGE_KEY = "observation.images.microscope"
+
+
+class DataError(ValueError):
+    """A split that cannot be used for training; the message names the path and the cause."""
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Photometric augmentation of the frames (the paper's; actions and prompts stay unchanged).
+
+    Args:
+        brightness: Range of the brightness factor.
+        brightness_p: Probability of scaling the brightness of a sample.
+        contrast: Range of the contrast factor (about the frame's mean).
+        contrast_p: Probability of scaling the contrast of a sample.
+    """
+
+    brightness: tuple[float, float] = (0.85, 1.15)
+    brightness_p: float = 0.5
+    contrast: tuple[float, float] = (0.90, 1.10)
+    contrast_p: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("brightness", "contrast"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"AugmentConfig.{name} must be a range 0 < lo <= hi, got {(lo, hi)!r}")
+        for name in ("brightness_p", "contrast_p"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"AugmentConfig.{name} must be in [0, 1]")
+
+
+def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """One factor pair per sample, applied to all its frames alike: (T, H, W, 3) uint8 -> same."""
+    x = frames_u8.astype(np.float32)
+    if rng.random() < config.brightness_p:
+        x *= rng.uniform(*config.brightness)
+    if rng.random() < config.contrast_p:
+        mean = x.mean()
+        x = (x - mean) * rng.uniform(*config.contrast) + mean
+    return np.clip(x, 0, 255).astype(np.uint8)
+
+
+def _video_files(split_root: Path) -> list[Path]:
+    return sorted((split_root / "videos" / IMAGE_KEY).rglob("*.mp4"))
+
+
+def _fingerprint(files: list[Path]) -> list[list[Any]]:
+    return [[str(f.name), f.stat().st_size, f.stat().st_mtime_ns] for f in files]
+
+
+def _decode_resized(path: Path, size: int) -> np.ndarray:
+    import av
+    import cv2
+
+    out = []
+    with av.open(str(path)) as container:
+        for frame in container.decode(video=0):
+            rgb = frame.to_ndarray(format="rgb24")
+            out.append(cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA))
+    return np.stack(out)
+
+
+class SplitData:
+    """One split: tabular arrays in memory, frames (N, S, S, 3) uint8 memory-mapped from the cache.
+
+    Args:
+        split_root: DS/<split> (a LeRobot v3 dataset written by ``magvla build-dataset``).
+        image_size: S, the side the frames are resized to (the backbone's image_size).
+        history: Frames per sample.
+        chunk: Actions per sample.
+        motion_window: States in the state history.
+        cache_dir: Where the decoded frames are kept (default DS/<split>/.magvla_cache).
+    """
+
+    def __init__(
+        self,
+        split_root: Path,
+        image_size: int,
+        history: int = 4,
+        chunk: int = 5,
+        motion_window: int = 4,
+        cache_dir: Path | None = None,
+    ) -> None:
+        self.root = Path(split_root)
+        self.image_size, self.history, self.chunk, self.motion_window = image_size, history, chunk, motion_window
+        info_path = self.root / "meta" / "info.json"
+        if not info_path.is_file():
+            raise DataError(f"{self.root}: not a LeRobot dataset split (no meta/info.json)")
+        data_files = sorted((self.root / "data").rglob("*.parquet"))
+        if not data_files:
+            raise DataError(f"{self.root}: no data parquet files")
+        table = _concat(data_files)
+        missing = {"observation.state", "action", "phase", "episode_index", "frame_index"} - set(table.column_names)
+        if missing:
+            raise DataError(f"{self.root}: not a magvla dataset (no {', '.join(sorted(missing))} column)")
+        self.state = np.asarray(table.column("observation.state").to_pylist(), dtype=np.float32)
+        self.action = np.asarray(table.column("action").to_pylist(), dtype=np.float32)
+        self.phase = np.asarray(table.column("phase").to_pylist(), dtype=np.int64).reshape(-1)
+        self.episode = np.asarray(table.column("episode_index").to_pylist(), dtype=np.int64)
+        self.frame_index = np.asarray(table.column("frame_index").to_pylist(), dtype=np.int64)
+        order = np.lexsort((self.frame_index, self.episode))
+        if not (order == np.arange(len(order))).all():
+            raise DataError(f"{self.root}: rows are not ordered by episode and frame")
+        episodes = _concat(sorted((self.root / "meta" / "episodes").rglob("*.parquet"))).to_pylist()
+        self.episodes = sorted(episodes, key=lambda e: e["episode_index"])
+        self.prompts = {int(e["episode_index"]): str(e["tasks"][0]) for e in self.episodes}
+        self.tasks = self._task_letters()
+        starts = {int(e["episode_index"]): int(e["dataset_from_index"]) for e in self.episodes}
+        ends = {int(e["episode_index"]): int(e["dataset_to_index"]) for e in self.episodes}
+        self.ep_start = np.array([starts[e] for e in self.episode], dtype=np.int64)
+        self.ep_end = np.array([ends[e] for e in self.episode], dtype=np.int64)  # exclusive
+        self.frames = self._cached_frames(cache_dir or self.root / ".magvla_cache")
+
+    def __len__(self) -> int:
+        return len(self.phase)
+
+    def _task_letters(self) -> dict[int, str]:
+        """Episode -> task letter, from the dataset's split.json (the prompt's task otherwise unknown: '?')."""
+        split_json = self.root.parent / "split.json"
+        letters: dict[int, str] = {}
+        if split_json.is_file():
+            mapping = json.loads(split_json.read_text())["episodes"]
+            for entry in mapping.values():
+                if entry["split"] == self.root.name:
+                    letters[int(entry["episode_index"])] = entry["task"]
+        return {int(e["episode_index"]): letters.get(int(e["episode_index"]), "?") for e in self.episodes}
+
+    # -- frames ----------------------------------------------------------------------------------------------
+    def _cached_frames(self, cache_dir: Path) -> np.ndarray:
+        files = _video_files(self.root)
+        if not files:
+            raise DataError(f"{self.root}: no videos under videos/{IMAGE_KEY}")
+        s = self.image_size
+        npy, meta = cache_dir / f"frames_{s}.npy", cache_dir / f"frames_{s}.json"
+        stamp = {"videos": _fingerprint(files), "rows": len(self)}
+        if npy.is_file() and meta.is_file() and json.loads(meta.read_text()) == stamp:
+            return np.load(npy, mmap_mode="r")
+        frames = self._decode_all(files)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        tmp = npy.with_suffix(f".tmp{os.getpid()}.npy")
+        np.save(tmp, frames)
+        os.replace(tmp, npy)
+        meta.write_text(json.dumps(stamp))
+        return np.load(npy, mmap_mode="r")
+
+    def _decode_all(self, files: list[Path]) -> np.ndarray:
+        """Decode each video file once, in order, and place its frames at their dataset rows."""
+        fps = float(json.loads((self.root / "meta" / "info.json").read_text())["fps"])
+        key = f"videos/{IMAGE_KEY}"
+        by_file: dict[tuple[int, int], np.ndarray] = {}
+        out = np.zeros((len(self), self.image_size, self.image_size, 3), np.uint8)
+        for e in self.episodes:
+            where = (int(e[f"{key}/chunk_index"]), int(e[f"{key}/file_index"]))
+            if where not in by_file:
+                path = self.root / "videos" / IMAGE_KEY / f"chunk-{where[0]:03d}" / f"file-{where[1]:03d}.mp4"
+                if not path.is_file():
+                    raise DataError(f"{path}: video of episode {e['episode_index']} is missing")
+                by_file = {where: _decode_resized(path, self.image_size)}  # files are visited in order: keep one
+            video = by_file[where]
+            first = int(round(float(e[f"{key}/from_timestamp"]) * fps))
+            lo, hi = int(e["dataset_from_index"]), int(e["dataset_to_index"])
+            if first + (hi - lo) > len(video):
+                raise DataError(f"{self.root}: episode {e['episode_index']} has fewer video frames than rows")
+            out[lo:hi] = video[first : first + (hi - lo)]
+        return out
+
+    # -- samples ---------------------------------------------------------------------------------------------
+    def window_rows(self, t: int, length: int) -> np.ndarray:
+        """Rows t-length+1 .. t, clamped at the episode's first row."""
+        return np.maximum(np.arange(t - length + 1, t + 1), self.ep_start[t])
+
+    def action_chunk(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """(actions (K, 4) ticks, valid (K,) bool) from row t; zero past the episode's end."""
+        rows = np.arange(t, t + self.chunk)
+        valid = rows < self.ep_end[t]
+        actions = np.zeros((self.chunk, self.action.shape[1]), np.float32)
+        actions[valid] = self.action[rows[valid]]
+        return actions, valid
+
+    def batch(
+        self,
+        rows: np.ndarray,
+        augment_config: AugmentConfig | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> dict[str, Any]:
+        """A batch for ``MagVLAPolicy.forward`` / ``predict``: frames (B, T, S, S, 3) uint8 and tensors."""
+        import torch
+
+        frames = np.stack([self.frames[self.window_rows(int(t), self.history)] for t in rows])
+        if augment_config is not None:
+            gen = rng or np.random.default_rng(0)
+            frames = np.stack([augment(f, augment_config, gen) for f in frames])
+        chunks = [self.action_chunk(int(t)) for t in rows]
+        return {
+            "rows": np.asarray(rows),
+            "frames": frames,
+            "frame_ids": [[int(r) for r in self.window_rows(int(t), self.history)] for t in rows],
+            "prompts": [self.prompts[int(self.episode[t])] for t in rows],
+            "state": torch.from_numpy(self.state[rows]),
+            "state_history": torch.from_numpy(
+                np.stack([self.state[self.window_rows(int(t), self.motion_window)] for t in rows])
+            ),
+            "actions": torch.from_numpy(np.stack([c[0] for c in chunks])),
+            "action_valid": torch.from_numpy(np.stack([c[1] for c in chunks])),
+            "phase": torch.from_numpy(self.phase[rows]),
+        }
+
+    def stats(self) -> dict[str, list[float]]:
+        """Mean / std of states and actions over this split (use the train split's only)."""
+        return {
+            "state_mean": self.state.mean(0).tolist(),
+            "state_std": np.maximum(self.state.std(0), 1e-3).tolist(),
+            "action_mean": self.action.mean(0).tolist(),
+            "action_std": np.maximum(self.action.std(0), 1e-3).tolist(),
+        }
+
+
+def _concat(files: list[Path]) -> Any:
+    import pyarrow as pa
+
+    return pa.concat_tables([pq.read_table(f) for f in files]) if len(files) > 1 else pq.read_table(files[0])

@@ -1,0 +1,152 @@
+"""Named training presets: the paper's set-up per backbone, and CPU presets that train in minutes on 2 cores.
+
+``magvla train DS --out RUN --preset magvla-7b`` is the paper: Qwen2.5-VL-7B with LoRA r16/alpha32/dropout 0.1,
+448x448 frames, 4-frame history, chunk 5, AdamW (weight decay 0.01), cosine schedule over 5000 steps, effective
+batch 64, bf16, brightness x[0.85, 1.15] (p 0.5) and contrast x[0.90, 1.10] (p 0.3). The paper gives no learning
+rate or warm-up; the presets use 1e-4 with 100 warm-up steps (LoRA fine-tuning's usual range).
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field, replace
+
+from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
+from magvla_model.data import AugmentConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The optimisation.
+
+    Args:
+        steps: Optimiser steps.
+        batch_size: Effective batch (summed over processes and accumulation).
+        micro_batch: Samples per process per forward pass; batch_size / (micro_batch x processes) micro-batches
+            are accumulated per step.
+        lr: Peak learning rate (AdamW).
+        weight_decay: AdamW weight decay.
+        warmup_steps: Linear warm-up before the cosine decay to 0.
+        grad_clip: Largest gradient norm (0 = no clipping).
+        eval_every: Steps between validations on the val split (and at the end).
+        val_samples: Val samples used per validation (evenly spaced over the split; 0 = all).
+        save_every: Steps between checkpoints (and at the end).
+        log_every: Steps between train-loss lines in metrics.jsonl.
+        seed: Seed of the sample order, augmentation, dropout and the heads' initialisation.
+        augment: Photometric augmentation, or None.
+    """
+
+    steps: int = 5000
+    batch_size: int = 64
+    micro_batch: int = 4
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    warmup_steps: int = 100
+    grad_clip: float = 1.0
+    eval_every: int = 500
+    val_samples: int = 512
+    save_every: int = 1000
+    log_every: int = 10
+    seed: int = 0
+    augment: AugmentConfig | None = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "micro_batch", "eval_every", "save_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.batch_size % self.micro_batch:
+            raise ValueError(f"TrainConfig.batch_size {self.batch_size} must be a multiple of micro_batch")
+        if not self.lr > 0 or self.weight_decay < 0 or self.grad_clip < 0:
+            raise ValueError("TrainConfig.lr must be > 0, weight_decay and grad_clip >= 0")
+        if self.warmup_steps < 0:
+            raise ValueError("TrainConfig.warmup_steps must be >= 0")
+        if self.val_samples < 0:
+            raise ValueError("TrainConfig.val_samples must be >= 0")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named policy + training configuration."""
+
+    name: str
+    description: str
+    policy: PolicyConfig
+    train: TrainConfig
+
+
+def _paper(backbone: str, image_size: int = 448) -> PolicyConfig:
+    return PolicyConfig(backbone=BackboneConfig(name=backbone, image_size=image_size, history=4, bf16=True))
+
+
+_PAPER_TRAIN = TrainConfig()
+_CPU_TRAIN = TrainConfig(
+    steps=400,
+    batch_size=32,
+    micro_batch=32,
+    lr=1e-3,
+    warmup_steps=20,
+    eval_every=100,
+    val_samples=256,
+    save_every=200,
+    log_every=5,
+)
+_CPU_POLICY = PolicyConfig(
+    backbone=BackboneConfig(name="qwen2.5-vl-tiny", image_size=112, history=4),
+    head=HeadConfig(d_model=128, heads=4),
+)
+
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset(
+            "magvla-7b",
+            "the paper: Qwen2.5-VL-7B + LoRA, 448 px, ACT head, 5000 steps, batch 64, bf16",
+            _paper("qwen2.5-vl-7b"),
+            _PAPER_TRAIN,
+        ),
+        Preset(
+            "magvla-3b",
+            "as magvla-7b with Qwen2.5-VL-3B (the paper's backbone ablation)",
+            _paper("qwen2.5-vl-3b"),
+            _PAPER_TRAIN,
+        ),
+        Preset("gemma3-4b", "as magvla-7b with Gemma-3-4B (backbone ablation)", _paper("gemma3-4b"), _PAPER_TRAIN),
+        Preset(
+            "minicpm-v", "as magvla-7b with MiniCPM-V 4.6 (backbone ablation)", _paper("minicpm-v-4.6"), _PAPER_TRAIN
+        ),
+        Preset(
+            "cpu",
+            "tiny random Qwen2.5-VL (offline), 112 px, 400 steps, batch 32: minutes on 2 CPU cores",
+            _CPU_POLICY,
+            _CPU_TRAIN,
+        ),
+        Preset(
+            "cpu-tiny",
+            "as cpu with 56 px frames and 60 steps: a smoke test of the whole pipeline",
+            replace(_CPU_POLICY, backbone=replace(_CPU_POLICY.backbone, image_size=56)),
+            replace(
+                _CPU_TRAIN,
+                steps=60,
+                batch_size=16,
+                micro_batch=16,
+                warmup_steps=5,
+                eval_every=30,
+                save_every=30,
+                val_samples=64,
+            ),
+        ),
+    )
+}
+
+
+class PresetError(ValueError):
+    """An unknown preset name."""
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called ``name``; an unknown name raises with the closest matches."""
+    if name in PRESETS:
+        return PRESETS[name]
+    close = difflib.get_close_matches(name, PRESETS, n=2, cutoff=0.4)
+    hint = f"did you mean {' or '.join(close)}? " if close else ""
+    raise PresetError(f"unknown preset {name!r}: {hint}presets are {', '.join(PRESETS)}")

@@ -1,0 +1,178 @@
+"""Closed-loop rollouts of a trained policy on the simulated rig.
+
+Per trial: a fresh ``SimRig`` (task, seed: seeds from 10000 up are layouts no recorded episode used); physics at
+240 Hz; every 0.1 s the microscope frame and both arm positions go to ``PolicyController`` and its action, limited by
+``SafetyLimits`` (the rig's teleoperation limits), becomes each manipulator's next target, reached at the speed
+that takes one control period. Success is the simulator's ground truth (``GroundTruth``): approach = robot engaged
+with the cargo, transport = cargo in the goal region. A trial ends ``hold_s`` after transport or at
+``max_duration_s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magvla_data.prompts import assign_prompt
+from magvla_data.sim.rig import SimRig, SimRigConfig
+from magvla_model.policy import MagVLAPolicy
+from magvla_model.runtime import PolicyController, SafetyLimits
+
+FIRST_ROLLOUT_SEED = 10_000
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Closed-loop trials on the simulated rig.
+
+    Args:
+        task: A, B or C.
+        trials: Number of trials (seeds first_seed, first_seed + 1, ...).
+        first_seed: Layout seed of the first trial (recordings use small seeds; 10000+ are unseen layouts).
+        control_hz: Policy rate, Hz (the dataset's 10 Hz).
+        max_duration_s: Longest trial, s.
+        hold_s: A trial ends this long after the cargo reaches the goal, s.
+        decay: Temporal-ensembling lambda.
+        ensemble: Temporal ensembling on (off: each chunk's first action).
+        prompt_seed: Seed of the prompt drawn per trial (from the task's 70-prompt pool).
+    """
+
+    task: str = "A"
+    trials: int = 20
+    first_seed: int = FIRST_ROLLOUT_SEED
+    control_hz: float = 10.0
+    max_duration_s: float = 60.0
+    hold_s: float = 0.5
+    decay: float = 0.01
+    ensemble: bool = True
+    prompt_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.task not in ("A", "B", "C"):
+            raise ValueError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
+        if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
+            raise ValueError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
+
+
+@dataclass
+class TrialResult:
+    task: str
+    seed: int
+    prompt: str
+    approach_success: bool
+    transport_success: bool
+    approach_time_s: float | None
+    transport_time_s: float | None
+    duration_s: float
+    steps: int
+    clipped_steps: int  # control steps where the safety limits changed the policy's action
+    states_ticks: list[list[float]] = field(default_factory=list, repr=False)
+    phase_transport_prob: list[float] = field(default_factory=list, repr=False)
+
+    def to_dict(self, trajectory: bool = False) -> dict[str, Any]:
+        d = asdict(self)
+        if not trajectory:
+            d.pop("states_ticks")
+            d.pop("phase_transport_prob")
+        return d
+
+
+def limits_of(rig: SimRig) -> SafetyLimits:
+    m = rig.config.mapping[0]
+    return SafetyLimits(m.workspace_min_ticks, m.workspace_max_ticks, m.max_speed_ticks_s)
+
+
+def run_trial(
+    policy: MagVLAPolicy,
+    config: RolloutConfig,
+    seed: int,
+    on_frame: Callable[[np.ndarray, np.ndarray], None] | None = None,
+) -> TrialResult:
+    """One closed-loop trial; ``on_frame(frame_rgb, phase_prob)`` sees every control step's frame."""
+    rig = SimRig(SimRigConfig(task=config.task, seed=seed))
+    prompt = assign_prompt(config.task, f"rollout-{seed}", config.prompt_seed, split="test").text
+    controller = PolicyController(policy, prompt, config.decay, config.ensemble, seed)
+    limits = limits_of(rig)
+    dt = 1.0 / config.control_hz
+    per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
+    upt = rig.config.manipulator.um_per_tick
+    result = TrialResult(config.task, seed, prompt, False, False, None, None, 0.0, 0, 0)
+    while True:
+        if rig.steps % per_control == 0:
+            state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
+            frame = rig.render()
+            action = controller.step(frame, state)
+            targets = limits.limit(state, action, dt)  # (2, 2)
+            if not np.allclose(targets.reshape(-1), state + action, atol=1e-6):
+                result.clipped_steps += 1
+            for arm, m in enumerate(rig.manipulators):
+                distance = float(np.linalg.norm(targets[arm] - state[2 * arm : 2 * arm + 2]))
+                m.move_absolute(np.array([*targets[arm], np.nan]), speed_um_s=distance * upt / dt)
+            result.steps += 1
+            result.states_ticks.append(state.tolist())
+            result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
+            if on_frame is not None:
+                on_frame(frame, controller.last_phase_prob)
+        rig.step()
+        gt = rig.ground_truth
+        success_at = gt.success_time_s
+        if rig.t_s >= config.max_duration_s or (success_at is not None and rig.t_s - success_at >= config.hold_s):
+            break
+    gt = rig.ground_truth
+    result.approach_success, result.transport_success = gt.approach_success, gt.transport_success
+    result.approach_time_s, result.transport_time_s = gt.approach_time_s, gt.transport_time_s
+    result.duration_s = rig.t_s
+    return result
+
+
+def rollout(
+    policy: MagVLAPolicy,
+    config: RolloutConfig,
+    video_dir: Path | None = None,
+    on_trial: Callable[[TrialResult], None] | None = None,
+) -> dict[str, Any]:
+    """``config.trials`` trials; returns per-trial results and the success rates."""
+    trials = []
+    for k in range(config.trials):
+        seed = config.first_seed + k
+        writer = None
+        if video_dir is not None:
+            from magvla_data.video import VideoWriter
+
+            Path(video_dir).mkdir(parents=True, exist_ok=True)
+            writer = VideoWriter(Path(video_dir) / f"rollout_{config.task}_{seed}.mp4", fps=config.control_hz)
+        try:
+            trial = run_trial(policy, config, seed, _video_sink(writer) if writer else None)
+        finally:
+            if writer is not None:
+                writer.close()
+        trials.append(trial)
+        if on_trial is not None:
+            on_trial(trial)
+    return summarise(config, trials)
+
+
+def _video_sink(writer: Any) -> Callable[[np.ndarray, np.ndarray], None]:
+    def sink(frame: np.ndarray, _phase_prob: np.ndarray) -> None:
+        writer.write(frame)
+
+    return sink
+
+
+def summarise(config: RolloutConfig, trials: list[TrialResult]) -> dict[str, Any]:
+    n = len(trials)
+    done = [t.transport_time_s for t in trials if t.transport_success and t.transport_time_s is not None]
+    return {
+        "task": config.task,
+        "trials": n,
+        "approach_success_rate": sum(t.approach_success for t in trials) / n,
+        "transport_success_rate": sum(t.transport_success for t in trials) / n,
+        "median_transport_time_s": float(np.median(done)) if done else None,
+        "clipped_step_fraction": sum(t.clipped_steps for t in trials) / max(1, sum(t.steps for t in trials)),
+        "config": asdict(config),
+        "results": [t.to_dict() for t in trials],
+    }

@@ -1,0 +1,152 @@
+"""Closed-loop execution: temporal ensembling, safety limits, and the 10 Hz policy controller.
+
+Every control step t (10 Hz, as the dataset):
+    microscope frame + arm states ──► 4-frame history (frame-feature cache: one new frame encoded per step)
+      ──► policy ──► chunk (5, 4) ticks ──► ensembler.add(t, chunk) ──► a_t = ensembler.action(t)
+      ──► per arm: target = position + a_t, limited (workspace box, speed) ──► manipulators
+
+Temporal ensembling follows the paper's equation exactly: a chunk predicted at step t_r covers t_r .. t_r+K-1;
+at step t every active chunk r contributes its action i = t - t_r with weight w_i = exp(-lambda i), lambda 0.01,
+normalised over the active chunks; chunks that no longer cover t leave the buffer. The newest chunk (i = 0) weighs
+most. (LeRobot's ACT ensembler weights the OLDEST prediction most, exp(-m i) with i = 0 the oldest: the opposite.)
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from magvla_model.cache import FrameFeatureCache
+from magvla_model.policy import MagVLAPolicy
+
+
+class TemporalEnsembler:
+    """The paper's receding-horizon ensemble of overlapping chunks.
+
+    Args:
+        decay: lambda of w_i = exp(-lambda i) (0.01 in the paper).
+    """
+
+    def __init__(self, decay: float = 0.01) -> None:
+        if decay < 0:
+            raise ValueError("TemporalEnsembler decay must be >= 0")
+        self.decay = decay
+        self._chunks: deque[tuple[int, np.ndarray]] = deque()
+
+    def reset(self) -> None:
+        self._chunks.clear()
+
+    def add(self, t_r: int, chunk: np.ndarray) -> None:
+        """A chunk (K, D) predicted at global step t_r."""
+        if self._chunks and t_r <= self._chunks[-1][0]:
+            raise ValueError(f"chunks must arrive in step order (got t_r={t_r} after {self._chunks[-1][0]})")
+        self._chunks.append((t_r, np.asarray(chunk, dtype=np.float64)))
+
+    def action(self, t: int) -> np.ndarray:
+        """The executed action at step t: the weighted mean over the chunks that cover t."""
+        while self._chunks and t - self._chunks[0][0] >= len(self._chunks[0][1]):  # outdated: leaves the buffer
+            self._chunks.popleft()
+        active = [(t - t_r, c) for t_r, c in self._chunks if 0 <= t - t_r < len(c)]
+        if not active:
+            raise ValueError(f"no active chunk covers step {t}")
+        w = np.array([math.exp(-self.decay * i) for i, _ in active])
+        a = np.stack([c[i] for i, c in active])
+        return (w[:, None] * a).sum(0) / w.sum()
+
+    @property
+    def active(self) -> int:
+        return len(self._chunks)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The limits every policy action passes (the same numbers as teleoperation's ``ArmMappingConfig``).
+
+    Args:
+        workspace_min_ticks: Lower (x, y) bound of commanded positions, per arm the same.
+        workspace_max_ticks: Upper (x, y) bound.
+        max_speed_ticks_s: Largest commanded speed of one arm.
+    """
+
+    workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
+    workspace_max_ticks: tuple[float, float] = (19500.0, 19500.0)
+    max_speed_ticks_s: float = 1500.0
+
+    def __post_init__(self) -> None:
+        if not (np.asarray(self.workspace_min_ticks) < np.asarray(self.workspace_max_ticks)).all():
+            raise ValueError("SafetyLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
+        if not self.max_speed_ticks_s > 0:
+            raise ValueError("SafetyLimits.max_speed_ticks_s must be > 0")
+
+    def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
+        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2): speed-clipped, then inside the box."""
+        lo, hi = np.asarray(self.workspace_min_ticks), np.asarray(self.workspace_max_ticks)
+        d = np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
+        norm = np.linalg.norm(d, axis=1, keepdims=True)
+        max_step = self.max_speed_ticks_s * dt_s
+        d = np.where(norm > max_step, d * max_step / np.maximum(norm, 1e-12), d)
+        return np.clip(np.asarray(position_ticks, dtype=float).reshape(2, 2) + d, lo, hi)
+
+
+class PolicyController:
+    """The 10 Hz loop's policy side: histories, the frame-feature cache, ensembling.
+
+    Args:
+        policy: A trained policy (eval mode is set).
+        prompt: The instruction.
+        decay: Ensembling lambda.
+        ensemble: Off: execute the newest chunk's first action (for the ablation).
+        seed: Seed of generative heads' sampling.
+    """
+
+    def __init__(
+        self, policy: MagVLAPolicy, prompt: str, decay: float = 0.01, ensemble: bool = True, seed: int = 0
+    ) -> None:
+        self.policy = policy.eval()
+        self.prompt = prompt
+        self.history = policy.config.backbone.history
+        self.window = policy.config.phase.motion_window
+        self.cache = FrameFeatureCache(policy.backbone, capacity=self.history + 2)
+        self.ensembler = TemporalEnsembler(decay)
+        self.ensemble = ensemble
+        self.generator = torch.Generator(device=policy.state_mean.device).manual_seed(seed)
+        self.frames: deque[tuple[int, np.ndarray]] = deque(maxlen=self.history)
+        self.states: deque[np.ndarray] = deque(maxlen=self.window)
+        self.t = 0
+        self.last_phase_prob = np.array([1.0, 0.0])
+        self.last_chunk = np.zeros((policy.config.head.chunk, 4))
+
+    def step(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> np.ndarray:
+        """One control step: the frame (H, W, 3) and state (4,) now -> the action (4,) ticks to execute."""
+        if not self.frames:  # the first step: repeat, as training samples repeat at an episode's start
+            for _ in range(self.history):
+                self.frames.append((self.t, frame_rgb))
+            for _ in range(self.window):
+                self.states.append(np.asarray(state_ticks, np.float32))
+        else:
+            self.frames.append((self.t, frame_rgb))
+            self.states.append(np.asarray(state_ticks, np.float32))
+        ids = [fid for fid, _ in self.frames]
+        features = self.cache.window(ids, [f for _, f in self.frames])
+        dev = self.policy.state_mean.device
+        chunk, prob = self.policy.predict(
+            None,
+            [self.prompt],
+            torch.as_tensor(np.asarray(state_ticks, np.float32)[None], device=dev),
+            torch.as_tensor(np.stack(self.states)[None], device=dev),
+            frame_features=[features],
+            generator=self.generator,
+        )
+        self.last_chunk = chunk[0].float().cpu().numpy()
+        self.last_phase_prob = prob[0].float().cpu().numpy()
+        if self.ensemble:
+            self.ensembler.add(self.t, self.last_chunk)
+            action = self.ensembler.action(self.t)
+        else:
+            action = self.last_chunk[0].astype(np.float64)
+        self.t += 1
+        return action
