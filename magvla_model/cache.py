@@ -34,13 +34,17 @@ class FrameFeatureCache:
 
     def window(self, ids: Sequence[Hashable], frames: Sequence[np.ndarray]) -> list[torch.Tensor]:
         """Features of one window of frames (ids[i] names frames[i]); only unseen frames are encoded."""
-        missing = [i for i, key in enumerate(ids) if key not in self._store]
+        first: dict[Hashable, int] = {}
+        for i, key in enumerate(ids):  # a window may repeat a frame (an episode's start): encode it once
+            if key not in self._store:
+                first.setdefault(key, i)
+        missing = list(first.values())
         if missing:
             encoded = self.backbone.encode_frames(np.stack([frames[i] for i in missing]))
             for i, features in zip(missing, encoded, strict=True):
                 self._store[ids[i]] = features
         self.misses += len(missing)
-        self.hits += len(ids) - len(missing)
+        self.hits += len(ids) - len(missing)  # repeats within the window count as hits
         out = []
         for key in ids:
             self._store.move_to_end(key)

@@ -53,3 +53,28 @@ def sim_raw(tmp_path_factory: pytest.TempPathFactory):
     for entry in session.episodes:
         label_file(session.path_of(entry))
     return root
+
+
+@pytest.fixture(scope="session")
+def sim_ds(sim_raw, tmp_path_factory: pytest.TempPathFactory):
+    """``sim_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+
+    out = tmp_path_factory.mktemp("simds") / "DS"
+    build_dataset([sim_raw], out, BuildConfig(seed=0))
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
+    """A run of the cpu-tiny preset trained for a few steps on ``sim_ds``."""
+    from dataclasses import replace
+
+    from magvla_model.presets import get_preset
+    from magvla_model.train import train
+
+    preset = get_preset("cpu-tiny")
+    run = tmp_path_factory.mktemp("runs") / "RUN"
+    cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
+    train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny", progress=False)
+    return run

@@ -1,0 +1,80 @@
+"""The cached split loader: the windows LeRobot's delta_timestamps would give, frames decoded once."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.dataset.build import load_split
+from magvla_model.data import AugmentConfig, DataError, SplitData, augment
+
+
+def test_windows_match_lerobot_delta_timestamps(sim_ds: Path) -> None:
+    data = SplitData(sim_ds / "train", 56)
+    ds = load_split(sim_ds, "train", {"observation.state": [-0.3, -0.2, -0.1, 0.0], "action": [0, 0.1, 0.2, 0.3, 0.4]})
+    first_ep_end = int(data.ep_end[0])
+    for t in (0, 2, 10, first_ep_end - 2, first_ep_end - 1, first_ep_end, len(data) - 1):
+        item = ds[t]
+        b = data.batch(np.array([t]))
+        np.testing.assert_allclose(b["state_history"][0].numpy(), item["observation.state"].numpy())
+        valid = ~item["action_is_pad"].numpy()
+        np.testing.assert_array_equal(b["action_valid"][0].numpy(), valid)
+        np.testing.assert_allclose(b["actions"][0].numpy()[valid], item["action"].numpy()[valid])
+        assert (b["actions"][0].numpy()[~valid] == 0).all()  # past the end the arms stop
+        assert int(b["phase"][0]) == int(item["phase"])
+        assert b["prompts"][0] == item["task"]
+
+
+def test_history_repeats_the_first_frame_at_an_episode_start(sim_ds: Path) -> None:
+    data = SplitData(sim_ds / "train", 56)
+    second = int(data.ep_end[0])  # the second episode's first row
+    assert data.window_rows(second + 1, 4).tolist() == [second, second, second, second + 1]
+    assert data.window_rows(second + 5, 4).tolist() == list(range(second + 2, second + 6))
+
+
+def test_frames_are_the_decoded_video_resized(sim_ds: Path) -> None:
+    import cv2
+
+    data = SplitData(sim_ds / "val", 56)
+    ds = load_split(sim_ds, "val")
+    for t in (0, len(data) // 2, len(data) - 1):
+        full = (ds[t]["observation.images.microscope"].numpy().transpose(1, 2, 0) * 255).round().astype(np.uint8)
+        expected = cv2.resize(full, (56, 56), interpolation=cv2.INTER_AREA)
+        assert np.abs(data.frames[t].astype(int) - expected.astype(int)).max() <= 2
+
+
+def test_decoded_frames_are_cached_and_rebuilt_when_the_video_changes(sim_ds: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    first = SplitData(sim_ds / "test", 56, cache_dir=cache)
+    stamp = (cache / "frames_56.npy").stat().st_mtime_ns
+    again = SplitData(sim_ds / "test", 56, cache_dir=cache)
+    assert (cache / "frames_56.npy").stat().st_mtime_ns == stamp  # reused, not decoded again
+    np.testing.assert_array_equal(np.asarray(first.frames), np.asarray(again.frames))
+    meta = cache / "frames_56.json"
+    meta.write_text(meta.read_text().replace('"rows"', '"rows_old"'))
+    SplitData(sim_ds / "test", 56, cache_dir=cache)
+    assert (cache / "frames_56.npy").stat().st_mtime_ns != stamp
+
+
+def test_stats_come_from_the_split_itself(sim_ds: Path) -> None:
+    data = SplitData(sim_ds / "train", 56)
+    s = data.stats()
+    np.testing.assert_allclose(s["state_mean"], data.state.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(s["action_std"], data.action.std(0), rtol=1e-6)
+
+
+def test_augmentation_is_seeded_and_scales_whole_samples() -> None:
+    frames = np.full((4, 8, 8, 3), 100, np.uint8)
+    cfg = AugmentConfig(brightness=(1.1, 1.1), brightness_p=1.0, contrast_p=0.0)
+    out = augment(frames, cfg, np.random.default_rng(0))
+    assert (out == 110).all()
+    a = augment(frames, AugmentConfig(), np.random.default_rng(3))
+    b = augment(frames, AugmentConfig(), np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="brightness"):
+        AugmentConfig(brightness=(1.2, 1.1))
+
+
+def test_not_a_dataset_is_one_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match=r"no meta/info.json"):
+        SplitData(tmp_path, 56)

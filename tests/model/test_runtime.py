@@ -1,0 +1,66 @@
+"""Temporal ensembling (the paper's equation), the safety limits, and the 10 Hz controller."""
+
+import math
+
+import numpy as np
+import pytest
+
+from magvla_model.runtime import PolicyController, SafetyLimits, TemporalEnsembler
+from tests.model.conftest import make_policy
+
+
+def test_ensembling_matches_a_hand_computed_case() -> None:
+    ens = TemporalEnsembler(decay=0.01)
+    a = np.arange(10.0).reshape(5, 2)  # chunk at t_r = 0: a_i = (2i, 2i+1)
+    b = 100 + np.arange(10.0).reshape(5, 2)  # chunk at t_r = 2
+    ens.add(0, a)
+    np.testing.assert_allclose(ens.action(0), a[0])
+    np.testing.assert_allclose(ens.action(1), a[1])
+    ens.add(2, b)
+    # t = 3: chunk a contributes a_3 with i = 3, chunk b contributes b_1 with i = 1
+    w_a, w_b = math.exp(-0.01 * 3), math.exp(-0.01 * 1)
+    np.testing.assert_allclose(ens.action(3), (w_a * a[3] + w_b * b[1]) / (w_a + w_b))
+    # the newest chunk weighs most (the opposite of LeRobot's ACT ensembler)
+    assert w_b > w_a
+    # t = 5: chunk a covered 0..4 and leaves the buffer; only b_3 remains
+    np.testing.assert_allclose(ens.action(5), b[3])
+    assert ens.active == 1
+
+
+def test_ensembling_with_a_large_decay_follows_the_newest_chunk() -> None:
+    ens = TemporalEnsembler(decay=50.0)
+    ens.add(0, np.zeros((5, 1)))
+    ens.add(1, np.ones((5, 1)))
+    assert ens.action(1)[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_no_chunk_or_out_of_order_is_an_error() -> None:
+    ens = TemporalEnsembler()
+    with pytest.raises(ValueError, match="no active chunk"):
+        ens.action(0)
+    ens.add(3, np.zeros((5, 4)))
+    with pytest.raises(ValueError, match="step order"):
+        ens.add(2, np.zeros((5, 4)))
+
+
+def test_safety_limits_clip_speed_and_workspace() -> None:
+    lim = SafetyLimits((500.0, 500.0), (19500.0, 19500.0), max_speed_ticks_s=1000.0)
+    pos = np.array([[1000.0, 1000.0], [19400.0, 5000.0]])
+    delta = np.array([[300.0, 400.0], [90.0, 0.0]])  # 500 ticks in 0.1 s = 5000 ticks/s: too fast
+    out = lim.limit(pos, delta, 0.1)
+    np.testing.assert_allclose(out[0], [1060.0, 1080.0])  # scaled to 100 ticks
+    np.testing.assert_allclose(out[1], [19490.0, 5000.0])
+    out = lim.limit(pos, np.array([[0.0, 0.0], [100.0, 0.0]]), 1.0)
+    np.testing.assert_allclose(out[1], [19500.0, 5000.0])  # the workspace edge
+    assert np.isfinite(lim.limit(pos, np.full((2, 2), np.nan), 0.1)).all()
+
+
+def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
+    policy = make_policy("act")
+    ctl = PolicyController(policy, "Push the cargo into the top outlet.")
+    rng = np.random.default_rng(0)
+    state = np.array([5000.0, 5000.0, 5000.0, 5000.0])
+    actions = [ctl.step(rng.integers(0, 255, (56, 56, 3), dtype=np.uint8), state + k) for k in range(6)]
+    assert all(a.shape == (4,) and np.isfinite(a).all() for a in actions)
+    assert ctl.cache.misses == 6  # one new frame encoded per step
+    assert ctl.ensembler.active == 5  # chunks predicted at t = 1..5 still cover t = 5

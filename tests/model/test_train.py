@@ -1,0 +1,109 @@
+"""Training: presets, exact resume, 2-process DDP (gloo), metrics / plots / checkpoints in the run folder."""
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from magvla_model.presets import PRESETS, PresetError, get_preset
+from magvla_model.train import TrainError, step_rows, train
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cfg(steps: int = 4):
+    preset = get_preset("cpu-tiny")
+    return preset.policy, replace(
+        preset.train, steps=steps, batch_size=4, micro_batch=2, eval_every=2, save_every=2, val_samples=8, log_every=1
+    )
+
+
+def _trainable(policy) -> dict[str, torch.Tensor]:
+    return {n: p.detach().clone() for n, p in policy.named_parameters() if p.requires_grad}
+
+
+def test_presets_and_a_typo() -> None:
+    assert {"magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v", "cpu"} <= set(PRESETS)
+    paper = get_preset("magvla-7b")
+    assert paper.policy.backbone.name == "qwen2.5-vl-7b" and paper.policy.backbone.image_size == 448
+    assert paper.policy.backbone.bf16 and paper.policy.head.kind == "act" and paper.policy.head.chunk == 5
+    lora = paper.policy.backbone.lora
+    assert lora is not None and (lora.r, lora.alpha, lora.dropout) == (16, 32, 0.1)
+    t = paper.train
+    assert (t.steps, t.batch_size, t.weight_decay) == (5000, 64, 0.01)
+    assert t.augment is not None and t.augment.brightness == (0.85, 1.15) and t.augment.contrast_p == 0.3
+    with pytest.raises(PresetError, match="did you mean magvla-7b"):
+        get_preset("magvla-7")
+
+
+def test_step_draws_do_not_depend_on_the_process_count() -> None:
+    a = step_rows(0, 7, 100, 8)
+    np.testing.assert_array_equal(a, step_rows(0, 7, 100, 8))
+    assert len(set(a.tolist())) == 8
+    assert not np.array_equal(a, step_rows(0, 8, 100, 8))
+
+
+def test_a_resumed_run_matches_an_uninterrupted_one(sim_ds: Path, tmp_path: Path) -> None:
+    policy_cfg, cfg = _cfg(4)
+    _, full = train(sim_ds, tmp_path / "full", policy_cfg, cfg, progress=False)
+    _, first = train(sim_ds, tmp_path / "cut", policy_cfg, replace(cfg, steps=2), progress=False)
+    # "stop": only the checkpoint at step 2 remains; then resume to step 4
+    result, resumed = train(sim_ds, tmp_path / "cut", policy_cfg, cfg, resume=True, progress=False)
+    assert result.resumed_from == 2
+    a, b = _trainable(full), _trainable(resumed)
+    assert a.keys() == b.keys()
+    for name in a:
+        torch.testing.assert_close(a[name], b[name], rtol=0, atol=1e-6, msg=name)
+    assert any(not torch.equal(v, _trainable(first)[k]) for k, v in b.items())  # training moved the weights
+    steps = [json.loads(x)["step"] for x in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()]
+    full_steps = [json.loads(x)["step"] for x in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    assert steps == full_steps
+
+
+def test_run_folder_has_config_metrics_plot_checkpoints_and_policy(tiny_run: Path) -> None:
+    config = json.loads((tiny_run / "config.json").read_text())
+    assert config["preset"] == "cpu-tiny" and config["train"]["steps"] == 6
+    records = [json.loads(x) for x in (tiny_run / "metrics.jsonl").read_text().splitlines()]
+    val = [r for r in records if r["split"] == "val"]
+    assert [r["step"] for r in val] == [3, 6]
+    assert {"rmse_overall", "direction_accuracy", "phase_accuracy_overall"} <= set(val[-1])
+    assert (tiny_run / "loss.png").read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in (tiny_run / "checkpoints").iterdir()) == ["step-000003", "step-000006"]
+    assert (tiny_run / "policy" / "config.json").is_file()
+    stats = json.loads((tiny_run / "policy" / "stats.json").read_text())
+    from magvla_model.data import SplitData
+
+    train_split = SplitData(Path(config["dataset"]) / "train", 56)
+    np.testing.assert_allclose(stats["action_mean"], train_split.action.mean(0), rtol=1e-5)  # train split only
+
+
+def test_an_existing_run_is_not_overwritten(tiny_run: Path) -> None:
+    policy_cfg, cfg = _cfg(2)
+    config = json.loads((tiny_run / "config.json").read_text())
+    with pytest.raises(TrainError, match="already exists"):
+        train(Path(config["dataset"]), tiny_run, policy_cfg, cfg, progress=False)
+
+
+@pytest.mark.slow
+def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path: Path) -> None:
+    worker = ROOT / "tests" / "model" / "ddp_worker.py"
+    env = os.environ | {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(worker),
+           str(sim_ds), str(tmp_path / "RUN")]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    r0, r1 = (load_file(str(tmp_path / f"rank{r}.safetensors")) for r in (0, 1))
+    assert r0.keys() == r1.keys() and len(r0) > 10
+    for name in r0:
+        assert torch.equal(r0[name], r1[name]), name
+    init = load_file(str(tmp_path / "init.safetensors"))
+    assert any(not torch.equal(init[k], r0[k]) for k in r0)
+    summary = json.loads((tmp_path / "RUN" / "train_summary.json").read_text())
+    assert summary["processes"] == 2 and summary["accumulation"] == 2
