@@ -1,0 +1,87 @@
+"""train / evaluate / replay / rollout from the command line: outputs, JSON keys, one-line errors."""
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+
+runner = CliRunner()
+
+
+def _one_line_error(result, text: str) -> None:  # noqa: ANN001
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("magvla: error: ") and text in lines[0], result.output
+
+
+def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
+    run = tmp_path / "RUN"
+    args = ["train", str(sim_ds), "--out", str(run), "--preset", "cpu-tiny", "--steps", "2", "--batch-size", "4",
+            "--eval-every", "2", "--head", "mlp", "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["steps"] == 2 and summary["val"]["step"] == 2
+    config = json.loads((run / "config.json").read_text())
+    assert config["policy"]["head"]["kind"] == "mlp" and config["train"]["batch_size"] == 4
+    _one_line_error(runner.invoke(app, args), "already exists")
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [
+        (["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tni"], "did you mean cpu-tiny"),
+        (["train", "{tmp}", "--out", "{tmp}/R"], "no train split"),
+        (["train", "{ds}", "--out", "{tmp}/R", "--head", "transformer"], "--head 'transformer'"),
+        (["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tiny", "--batch-size", "6", "--micro-batch", "4"],
+         "multiple of micro_batch"),
+        (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
+        (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
+        (["rollout", "{run}", "--task", "D"], "--task 'D'"),
+        (["rollout", "{run}", "--backend", "hardware"], "needs --config"),
+        (["replay", "{run}", "--dataset", "{ds}/test", "--episode", "9"], "no episode 9"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, text, sim_ds: Path, tiny_run: Path, tmp_path: Path) -> None:  # noqa: ANN001
+    filled = [a.format(ds=sim_ds, tmp=tmp_path, run=tiny_run) for a in args]
+    _one_line_error(runner.invoke(app, filled), text)
+
+
+def test_evaluate_json_has_the_paper_metrics(tiny_run: Path, sim_ds: Path) -> None:
+    result = runner.invoke(app, ["evaluate", str(tiny_run), "--dataset", str(sim_ds / "test"), "--json"])
+    assert result.exit_code == 0, result.output
+    m = json.loads(result.output)
+    for key in ("rmse_overall", "rmse_approach", "rmse_transport", "rmse_x_left", "rmse_y_right", "endpoint_mean",
+                "endpoint_median", "direction_accuracy", "mean_cosine", "phase_accuracy_overall",
+                "phase_accuracy_approach", "phase_accuracy_transport"):
+        assert key in m
+    assert m["head"] == "act" and set(m["per_task"]) <= {"A", "B", "C"}
+
+
+def test_evaluate_several_runs_side_by_side(tiny_run: Path, sim_ds: Path, tmp_path: Path) -> None:
+    out = tmp_path / "EVAL"
+    args = ["evaluate", str(tiny_run), str(tiny_run / "policy"), "--name", "ACT", "--name", "again",
+            "--dataset", str(sim_ds / "test"), "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    table = (out / "table.md").read_text()
+    assert table.startswith("| Metric | ACT | again |") and "Phase Acc. (transport)" in table
+    assert (out / "direction.png").read_bytes()[:4] == b"\x89PNG"
+    assert set(json.loads((out / "metrics.json").read_text())) == {"ACT", "again"}
+
+
+def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path: Path) -> None:
+    rrd = tmp_path / "replay.rrd"
+    result = runner.invoke(app, ["replay", str(tiny_run), "--dataset", str(sim_ds / "test"), "--save", str(rrd),
+                                 "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)["episode"] == 0 and rrd.stat().st_size > 0
+    result = runner.invoke(app, ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1",
+                                 "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["task"] == "C" and summary["trials"] == 1
+    assert {"approach_success_rate", "transport_success_rate"} <= set(summary)

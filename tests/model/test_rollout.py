@@ -1,0 +1,130 @@
+"""Closed loop on the simulated rig, open-loop replay, and the hardware loop's dead man against fakes."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.rig.interfaces import DeviceLostError
+from magvla_model.data import SplitData
+from magvla_model.evaluate import policy_dir
+from magvla_model.hw_rollout import control_loop
+from magvla_model.policy import MagVLAPolicy
+from magvla_model.replay import phase_timeline_plot, replay, save_rerun
+from magvla_model.rollout import RolloutConfig, rollout, run_trial
+from magvla_model.runtime import PolicyController, SafetyLimits
+
+
+@pytest.fixture(scope="module")
+def policy(tiny_run: Path) -> MagVLAPolicy:
+    return MagVLAPolicy.from_pretrained(policy_dir(tiny_run))
+
+
+def test_short_rollout_reports_success_rates_and_respects_the_limits(policy: MagVLAPolicy, tmp_path: Path) -> None:
+    cfg = RolloutConfig(task="A", trials=2, max_duration_s=3.0)
+    summary = rollout(policy, cfg, video_dir=tmp_path / "videos")
+    assert summary["trials"] == 2
+    assert 0.0 <= summary["approach_success_rate"] <= 1.0 and 0.0 <= summary["transport_success_rate"] <= 1.0
+    assert [r["seed"] for r in summary["results"]] == [10_000, 10_001]
+    assert all(r["steps"] == 30 for r in summary["results"])  # 10 Hz for 3 s
+    assert sorted(p.name for p in (tmp_path / "videos").iterdir()) == ["rollout_A_10000.mp4", "rollout_A_10001.mp4"]
+    json.dumps(summary)  # machine-readable
+
+
+def test_policy_actions_pass_the_safety_limits(policy: MagVLAPolicy, monkeypatch: pytest.MonkeyPatch) -> None:
+    from magvla_model import rollout as rollout_module
+
+    real = rollout_module.limits_of
+    monkeypatch.setattr(rollout_module, "limits_of", lambda rig: SafetyLimits(max_speed_ticks_s=1.0))
+    trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0), seed=10_000)
+    steps = np.array(trial.states_ticks)
+    # 1 tick/s allows 0.1 tick per step: the arms barely move and every step was clipped
+    assert np.abs(np.diff(steps, axis=0)).max() < 1.0 and trial.clipped_steps == trial.steps
+    monkeypatch.setattr(rollout_module, "limits_of", real)
+
+
+def test_replay_gives_episode_metrics_a_rerun_file_and_a_plot(policy: MagVLAPolicy, sim_ds: Path, tmp_path: Path):
+    from rerun.experimental import RrdReader
+
+    data = SplitData(sim_ds / "test", policy.config.backbone.image_size)
+    pred, metrics = replay(policy, data, 0)
+    assert metrics["samples"] == len(data) and metrics["episode"] == 0
+    assert {"rmse_overall", "endpoint_mean", "direction_accuracy", "phase_accuracy_overall"} <= set(metrics)
+    save_rerun(pred, data, tmp_path / "replay.rrd")
+    paths = set(RrdReader(str(tmp_path / "replay.rrd")).store().schema().entity_paths())
+    assert {"/trajectory/left/predicted", "/trajectory/right/recorded", "/action/x_left/predicted"} <= paths
+    phase_timeline_plot(pred, tmp_path / "phase.png")
+    assert (tmp_path / "phase.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="no episode 7"):
+        replay(policy, data, 7)
+
+
+class FakeArm:
+    def __init__(self, x: float, lose_after: int | None = None) -> None:
+        self.position = np.array([x, 5000.0, 5000.0])
+        self.moves: list[np.ndarray] = []
+        self.stops = 0
+        self.reads = 0
+        self.lose_after = lose_after
+
+    def read(self):  # noqa: ANN201
+        self.reads += 1
+        if self.lose_after is not None and self.reads > self.lose_after:
+            raise DeviceLostError("left_manipulator: no reply")
+        return type("S", (), {"position_ticks": self.position})()
+
+    def move_absolute(self, position_ticks: np.ndarray, speed_um_s: float) -> None:
+        self.moves.append(np.asarray(position_ticks))
+
+    def stop(self) -> None:
+        self.stops += 1
+
+
+class FakeCamera:
+    def read(self):  # noqa: ANN201
+        return type("F", (), {"image": np.zeros((960, 1280, 3), np.uint8)})()
+
+
+class ScriptedKeys:
+    def __init__(self, keys_per_step: list[list[str]]) -> None:
+        self.steps, self.k = keys_per_step, -1
+        self.pending: list[str] = []
+
+    def poll(self) -> str | None:
+        if not self.pending:
+            self.k += 1
+            self.pending = list(self.steps[self.k]) + [None] if self.k < len(self.steps) else [None]  # type: ignore[list-item]
+        return self.pending.pop(0)
+
+
+def _loop(policy: MagVLAPolicy, keys: ScriptedKeys, arms: list[FakeArm], steps: int):  # noqa: ANN202
+    t = [0.0]
+
+    def clock() -> float:
+        return t[0]
+
+    def sleep(s: float) -> None:
+        t[0] += 0.1
+
+    return control_loop(arms, FakeCamera(), PolicyController(policy, "go"), SafetyLimits(), keys,  # type: ignore[arg-type]
+                        max_duration_s=steps * 0.1 - 1e-9, clock=clock, sleep=sleep)
+
+
+def test_hardware_loop_moves_only_while_the_dead_man_key_is_held(policy: MagVLAPolicy) -> None:
+    arms = [FakeArm(4000.0), FakeArm(6000.0)]
+    keys = ScriptedKeys([[], [" "], [" "], [], [], [], [" "]])  # held at steps 1-2, released, again at 6
+    result = _loop(policy, keys, arms, 8)
+    assert result.ended_by == "time" and result.steps == 8
+    # commanded at 1, 2 and 3, 4 (within the 0.25 s timeout), stopped at 5, commanded at 6, 7, stopped at the end
+    assert result.commanded_steps == 6 and len(arms[0].moves) == 6
+    assert arms[0].stops == 2 and arms[1].stops == 2
+
+
+def test_hardware_loop_emergency_stop_and_lost_device(policy: MagVLAPolicy) -> None:
+    arms = [FakeArm(4000.0), FakeArm(6000.0)]
+    result = _loop(policy, ScriptedKeys([[" "], [" "], ["q"]]), arms, 10)
+    assert result.ended_by == "emergency_stop" and result.steps == 2 and arms[0].stops == 1
+    arms = [FakeArm(4000.0, lose_after=3), FakeArm(6000.0)]
+    result = _loop(policy, ScriptedKeys([[" "]] * 10), arms, 10)
+    assert result.ended_by == "device_lost" and "no reply" in result.reason and arms[1].stops == 1
