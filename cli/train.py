@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
@@ -94,6 +95,8 @@ def train(
         )
     except (DataError, TrainError) as exc:
         raise UserError(str(exc)) from None
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun / accelerate: the main process reports
+        return
     if as_json:
         print(json.dumps(result.to_dict(), indent=1))
         return

@@ -22,8 +22,8 @@ class TrainConfig:
     Args:
         steps: Optimiser steps.
         batch_size: Effective batch (summed over processes and accumulation).
-        micro_batch: Samples per process per forward pass; batch_size / (micro_batch x processes) micro-batches
-            are accumulated per step.
+        micro_batch: Most samples per process per forward pass (lowered to batch_size / processes when that is
+            smaller); batch_size / (micro_batch x processes) micro-batches are accumulated per step.
         lr: Peak learning rate (AdamW).
         weight_decay: AdamW weight decay.
         warmup_steps: Linear warm-up before the cosine decay to 0.

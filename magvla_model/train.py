@@ -107,11 +107,12 @@ def train(
         kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],
     )
     world, rank = accelerator.num_processes, accelerator.process_index
-    if cfg.batch_size % (cfg.micro_batch * world):
+    micro_batch = min(cfg.micro_batch, max(1, cfg.batch_size // world))  # micro_batch is an upper bound
+    if cfg.batch_size % (micro_batch * world):
         raise TrainError(
-            f"batch size {cfg.batch_size} is not a multiple of micro batch {cfg.micro_batch} x {world} processes"
+            f"batch size {cfg.batch_size} is not a multiple of micro batch {micro_batch} x {world} processes"
         )
-    accumulation = cfg.batch_size // (cfg.micro_batch * world)
+    accumulation = cfg.batch_size // (micro_batch * world)
     main = accelerator.is_main_process
     ckpt = latest_checkpoint(run) if resume else None
     if main:
@@ -232,7 +233,7 @@ def train(
             totals = {"loss": 0.0, "action_loss": 0.0, "phase_loss": 0.0}
             for m_i in range(accumulation):
                 k = m_i * world + rank
-                micro = rows[k * cfg.micro_batch : (k + 1) * cfg.micro_batch]
+                micro = rows[k * micro_batch : (k + 1) * micro_batch]
                 rng = np.random.default_rng([cfg.seed, step, rank, m_i])
                 torch.manual_seed(_seed_of(cfg.seed, step, rank, m_i))
                 batch = _to(train_data.batch(micro, cfg.augment, rng), device)
@@ -251,7 +252,7 @@ def train(
             done = step + 1
             if done % cfg.log_every == 0 or done == cfg.steps:
                 write({"step": done, "split": "train", "lr": scheduler.get_last_lr()[0], **totals})
-            if done % cfg.eval_every == 0 or done == cfg.steps:
+            if main and (done % cfg.eval_every == 0 or done == cfg.steps):  # other ranks wait at the next step
                 val = validate(done)
                 write(val)
                 if log and main:

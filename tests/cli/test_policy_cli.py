@@ -19,8 +19,23 @@ def _one_line_error(result, text: str) -> None:  # noqa: ANN001
 
 def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
     run = tmp_path / "RUN"
-    args = ["train", str(sim_ds), "--out", str(run), "--preset", "cpu-tiny", "--steps", "2", "--batch-size", "4",
-            "--eval-every", "2", "--head", "mlp", "--json"]
+    args = [
+        "train",
+        str(sim_ds),
+        "--out",
+        str(run),
+        "--preset",
+        "cpu-tiny",
+        "--steps",
+        "2",
+        "--batch-size",
+        "4",
+        "--eval-every",
+        "2",
+        "--head",
+        "mlp",
+        "--json",
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
@@ -36,8 +51,10 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
         (["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tni"], "did you mean cpu-tiny"),
         (["train", "{tmp}", "--out", "{tmp}/R"], "no train split"),
         (["train", "{ds}", "--out", "{tmp}/R", "--head", "transformer"], "--head 'transformer'"),
-        (["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tiny", "--batch-size", "6", "--micro-batch", "4"],
-         "multiple of micro_batch"),
+        (
+            ["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tiny", "--batch-size", "6", "--micro-batch", "4"],
+            "multiple of micro_batch",
+        ),
         (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
         (["rollout", "{run}", "--task", "D"], "--task 'D'"),
@@ -54,17 +71,39 @@ def test_evaluate_json_has_the_paper_metrics(tiny_run: Path, sim_ds: Path) -> No
     result = runner.invoke(app, ["evaluate", str(tiny_run), "--dataset", str(sim_ds / "test"), "--json"])
     assert result.exit_code == 0, result.output
     m = json.loads(result.output)
-    for key in ("rmse_overall", "rmse_approach", "rmse_transport", "rmse_x_left", "rmse_y_right", "endpoint_mean",
-                "endpoint_median", "direction_accuracy", "mean_cosine", "phase_accuracy_overall",
-                "phase_accuracy_approach", "phase_accuracy_transport"):
+    for key in (
+        "rmse_overall",
+        "rmse_approach",
+        "rmse_transport",
+        "rmse_x_left",
+        "rmse_y_right",
+        "endpoint_mean",
+        "endpoint_median",
+        "direction_accuracy",
+        "mean_cosine",
+        "phase_accuracy_overall",
+        "phase_accuracy_approach",
+        "phase_accuracy_transport",
+    ):
         assert key in m
     assert m["head"] == "act" and set(m["per_task"]) <= {"A", "B", "C"}
 
 
 def test_evaluate_several_runs_side_by_side(tiny_run: Path, sim_ds: Path, tmp_path: Path) -> None:
     out = tmp_path / "EVAL"
-    args = ["evaluate", str(tiny_run), str(tiny_run / "policy"), "--name", "ACT", "--name", "again",
-            "--dataset", str(sim_ds / "test"), "--out", str(out)]
+    args = [
+        "evaluate",
+        str(tiny_run),
+        str(tiny_run / "policy"),
+        "--name",
+        "ACT",
+        "--name",
+        "again",
+        "--dataset",
+        str(sim_ds / "test"),
+        "--out",
+        str(out),
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     table = (out / "table.md").read_text()
@@ -75,12 +114,14 @@ def test_evaluate_several_runs_side_by_side(tiny_run: Path, sim_ds: Path, tmp_pa
 
 def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path: Path) -> None:
     rrd = tmp_path / "replay.rrd"
-    result = runner.invoke(app, ["replay", str(tiny_run), "--dataset", str(sim_ds / "test"), "--save", str(rrd),
-                                 "--json"])
+    result = runner.invoke(
+        app, ["replay", str(tiny_run), "--dataset", str(sim_ds / "test"), "--save", str(rrd), "--json"]
+    )
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["episode"] == 0 and rrd.stat().st_size > 0
-    result = runner.invoke(app, ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1",
-                                 "--json"])
+    result = runner.invoke(
+        app, ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1", "--json"]
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert summary["task"] == "C" and summary["trials"] == 1

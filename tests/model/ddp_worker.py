@@ -23,8 +23,10 @@ def main() -> None:
 
         torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
         init = MagVLAPolicy(preset.policy, NormStats.identity())
-        save_file({n: p.detach().contiguous() for n, p in init.named_parameters() if p.requires_grad},
-                  str(run.parent / "init.safetensors"))
+        save_file(
+            {n: p.detach().contiguous() for n, p in init.named_parameters() if p.requires_grad},
+            str(run.parent / "init.safetensors"),
+        )
     _, policy = train(ds, run, preset.policy, cfg, progress=False)
     weights = {n: p.detach().contiguous() for n, p in policy.named_parameters() if p.requires_grad}
     save_file(weights, str(run.parent / f"rank{rank}.safetensors"))

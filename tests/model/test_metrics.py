@@ -74,8 +74,15 @@ def test_table_has_the_paper_rows_and_bolds_the_best() -> None:
     assert any(line.startswith("| RMSE (overall) ↓ | **") for line in lines)
     assert "| Phase Acc. (overall) ↑ | **100.00%** | 0.00% |" in lines
     assert [line.split(" |")[0] for line in lines[2:11]] == [
-        "| RMSE (overall) ↓", "| RMSE (approach) ↓", "| RMSE (transport) ↓", "| Endpoint mean ↓",
-        "| Endpoint median ↓", "| RMSE ($x_L$) ↓", "| RMSE ($y_L$) ↓", "| RMSE ($x_R$) ↓", "| RMSE ($y_R$) ↓",
+        "| RMSE (overall) ↓",
+        "| RMSE (approach) ↓",
+        "| RMSE (transport) ↓",
+        "| Endpoint mean ↓",
+        "| Endpoint median ↓",
+        "| RMSE ($x_L$) ↓",
+        "| RMSE ($y_L$) ↓",
+        "| RMSE ($x_R$) ↓",
+        "| RMSE ($y_R$) ↓",
     ]
 
 

@@ -107,8 +107,16 @@ def _loop(policy: MagVLAPolicy, keys: ScriptedKeys, arms: list[FakeArm], steps: 
     def sleep(s: float) -> None:
         t[0] += 0.1
 
-    return control_loop(arms, FakeCamera(), PolicyController(policy, "go"), SafetyLimits(), keys,  # type: ignore[arg-type]
-                        max_duration_s=steps * 0.1 - 1e-9, clock=clock, sleep=sleep)
+    return control_loop(
+        arms,
+        FakeCamera(),
+        PolicyController(policy, "go"),
+        SafetyLimits(),
+        keys,  # type: ignore[arg-type]
+        max_duration_s=steps * 0.1 - 1e-9,
+        clock=clock,
+        sleep=sleep,
+    )
 
 
 def test_hardware_loop_moves_only_while_the_dead_man_key_is_held(policy: MagVLAPolicy) -> None:

@@ -95,8 +95,16 @@ def test_an_existing_run_is_not_overwritten(tiny_run: Path) -> None:
 def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path: Path) -> None:
     worker = ROOT / "tests" / "model" / "ddp_worker.py"
     env = os.environ | {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(worker),
-           str(sim_ds), str(tmp_path / "RUN")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        str(worker),
+        str(sim_ds),
+        str(tmp_path / "RUN"),
+    ]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     r0, r1 = (load_file(str(tmp_path / f"rank{r}.safetensors")) for r in (0, 1))
