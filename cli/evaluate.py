@@ -37,7 +37,8 @@ def evaluate_runs(
         data = SplitData(
             dataset, bb.image_size, bb.history, policy.config.head.chunk, policy.config.phase.motion_window
         )
-        with Progress(disable=not progress, transient=True) as bar:
+        console = Console(stderr=True)
+        with Progress(console=console, disable=not (progress and console.is_terminal), transient=True) as bar:
             task = bar.add_task(f"evaluate {label}", total=len(data))
             pred = predict_split(policy, data, on_batch=partial(bar.advance, task))
         results[label] = pred.metrics() | {
@@ -69,7 +70,7 @@ def evaluate(
 
     if name and len(name) != len(runs):
         raise UserError(f"--name given {len(name)} times for {len(runs)} runs")
-    results = evaluate_runs(runs, dataset, name, progress=not as_json)
+    results = evaluate_runs(runs, dataset, name)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "metrics.json").write_text(json.dumps(results, indent=1))

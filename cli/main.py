@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import dataset, evaluate, inspect, labels, record, rollout, sim, train
+from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
 
 app = typer.Typer(
     name="magvla",
@@ -27,6 +27,7 @@ app.command("train")(train.train)
 app.command("evaluate")(evaluate.evaluate)
 app.command("replay")(rollout.replay)
 app.command("rollout")(rollout.rollout)
+app.command("demo")(demo.demo)
 
 
 def main() -> None:

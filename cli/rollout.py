@@ -109,7 +109,8 @@ def rollout(
     cfg = RolloutConfig(
         task=task, trials=trials, first_seed=first_seed, max_duration_s=max_duration, ensemble=not no_ensemble
     )
-    with Progress(disable=as_json, transient=True) as bar:
+    console = Console(stderr=True)
+    with Progress(console=console, disable=not console.is_terminal, transient=True) as bar:
         job = bar.add_task(f"rollout task {task}", total=trials)
         summary = run_rollout(policy, cfg, videos, on_trial=lambda _t: bar.advance(job))
     if out is not None:

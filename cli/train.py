@@ -90,7 +90,7 @@ def train(
             cfg,
             preset=preset,
             resume=resume,
-            progress=not as_json,
+            progress=True,
             log=None if as_json else console.print,
         )
     except (DataError, TrainError) as exc:

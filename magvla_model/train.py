@@ -215,8 +215,10 @@ def train(
     val: dict[str, Any] = {}
     bar = None
     if main and progress:
+        from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+        console = Console(stderr=True)
         bar = Progress(
             TextColumn("train"),
             BarColumn(),
@@ -224,6 +226,8 @@ def train(
             TextColumn("loss {task.fields[loss]}"),
             TimeElapsedColumn(),
             TimeRemainingColumn(),
+            console=console,
+            disable=not console.is_terminal,
         )
         bar.start()
         task_id = bar.add_task("train", total=cfg.steps, completed=start, loss="-")

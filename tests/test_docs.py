@@ -18,7 +18,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # the order a newcomer reads them in: later pages use what earlier ones made (RAW before DS)
-ORDER = ["README.md", "simulator.md", "recording.md", "hardware.md", "labels.md", "prompts.md", "dataset.md"]
+ORDER = [
+    "README.md",
+    "getting-started.md",
+    "simulator.md",
+    "recording.md",
+    "hardware.md",
+    "labels.md",
+    "prompts.md",
+    "dataset.md",
+    "training.md",
+    "evaluation.md",
+    "results.md",
+]
 DOCS = sorted(
     [ROOT / "README.md", *(ROOT / "docs").glob("*.md")],
     key=lambda p: (ORDER.index(p.name) if p.name in ORDER else len(ORDER), p.name),
@@ -42,9 +54,38 @@ def documented_commands(with_python: bool = False) -> list[tuple[str, str]]:
     return out
 
 
+def _set(args: list[str], flag: str, value: str) -> list[str]:
+    """args with ``flag value`` (replaced when present)."""
+    if flag in args:
+        i = args.index(flag)
+        return [*args[: i + 1], value, *args[i + 2 :]]
+    return [*args, flag, value]
+
+
+def small(args: list[str]) -> list[str]:
+    """A documented command at test size: short episodes, few of them, a few training steps, short trials."""
+    args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
+    if "hardware" in args:
+        return args
+    if args[0] == "record":
+        args = _set(_set(args, "--max-duration", "8"), "--jpeg-quality", "60")
+        if "--episodes" in args:
+            args = _set(args, "--episodes", "1")
+    if args[:2] == ["sim", "preview"]:
+        args = _set(args, "--max-duration", "3")
+    if args[0] == "train":
+        args = _set(_set(_set(args, "--steps", "2"), "--batch-size", "4"), "--eval-every", "2")
+    if args[0] == "rollout":
+        args = _set(_set(args, "--trials", "1"), "--max-duration", "2")
+    if args[0] == "demo":
+        args = [*args, "--quick", "--overwrite"]
+    return args
+
+
 def test_docs_show_commands() -> None:
     shown = {c.split()[1] for _, c in documented_commands()}
-    assert {"sim", "record", "recover", "label-phases", "build-dataset", "inspect"} <= shown
+    assert {"sim", "record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay",
+            "rollout", "demo"} <= shown
 
 
 @pytest.mark.slow
@@ -59,13 +100,8 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             )
             assert result.returncode == 0, f"{doc}: python example\n{result.stderr[-2000:]}"
             continue
-        args = shlex.split(command)[1:]
-        args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
+        args = small(shlex.split(command)[1:])
         hardware = "hardware" in args
-        if args[0] == "record" and not hardware:
-            args += ["--max-duration", "8", "--jpeg-quality", "60"]
-        if args[:2] == ["sim", "preview"]:
-            args += ["--max-duration", "3"]
         result = subprocess.run(
             [*MAGVLA, *args],
             cwd=tmp_path,

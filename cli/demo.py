@@ -1,0 +1,242 @@
+"""``magvla demo``: the whole pipeline on the simulated rig, chaining the real commands, and a report.
+
+    record (A, B, C) ──► label-phases ──► build-dataset ──► train (cpu preset) ──► evaluate (DS/test)
+      ──► replay (a test episode: .rrd + phase timeline) ──► rollout (A, B, C) ──► OUT/report.md
+
+Each stage runs the same command a user would type (the Typer app, in this process, with --json so the numbers
+can go into the report; progress bars go to stderr).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from cli.errors import UserError, user_errors
+
+TASKS = ("A", "B", "C")
+
+
+class Stages:
+    """Runs commands of the app, timing them; a failing stage stops the demo with its message."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self.timings: list[tuple[str, float]] = []
+
+    def run(self, title: str, args: list[str]) -> Any:
+        from cli.main import app
+
+        self.console.print(f"[bold]{title}[/]  magvla {' '.join(args)}")
+        out = io.StringIO()
+        start = time.perf_counter()
+        with contextlib.redirect_stdout(out):
+            try:
+                code = app(args, standalone_mode=False)
+            except typer.Exit as exc:
+                code = exc.exit_code
+        self.timings.append((title, time.perf_counter() - start))
+        if code not in (None, 0):
+            raise UserError(f"demo stage '{title}' failed (magvla {' '.join(args)})")
+        text = out.getvalue().strip()
+        return json.loads(text) if text.startswith(("{", "[")) else text
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None or x != x else f"{100 * x:.0f}%"
+
+
+def write_report(out: Path, facts: dict[str, Any], timings: list[tuple[str, float]]) -> Path:
+    from magvla_model.metrics import markdown_table
+
+    rec, labels, ds, tr, ev, rep, roll = (
+        facts[k] for k in ("record", "labels", "dataset", "train", "eval", "replay", "rollout")
+    )
+    operator_ok = sum(1 for e in rec if (e.get("summary") or {}).get("transport_success"))
+    lines = [
+        "# magvla demo report",
+        "",
+        f"Made by `magvla demo --out {out}` on the simulated rig in {sum(t for _, t in timings) / 60:.1f} min. "
+        "Every number below comes from this run.",
+        "",
+        "## Data",
+        "",
+        f"- Recorded {len(rec)} episodes (tasks {', '.join(TASKS)}) with the scripted operator; it completed "
+        f"{operator_ok} of them (cargo in the goal).",
+        f"- Phase labels from motion cues: frame accuracy {labels.get('frame_accuracy', float('nan')):.4f} against "
+        f"the simulator's ground truth, median switch-time error "
+        f"{(labels.get('switch_time_error_s') or {}).get('median')} s.",
+        "- Dataset (LeRobot v3, 10 Hz): "
+        + ", ".join(f"{s} {ds['episodes'][s]} episodes / {ds['frames'][s]} frames" for s in ("train", "val", "test"))
+        + ".",
+        "",
+        "## Training",
+        "",
+        f"`cpu` preset, {tr['steps']} steps; final train loss {tr['final_train_loss']:.4f}; "
+        f"val RMSE {tr['val'].get('rmse_overall', float('nan')):.2f} ticks. Trainable parameters: "
+        f"{tr['trainable']['trainable']:,} (LoRA {tr['trainable']['lora']:,}).",
+        "",
+        "![loss curve](RUN/loss.png)",
+        "",
+        "## Offline metrics on the test split",
+        "",
+        markdown_table({"Mag-VLA (cpu preset)": ev}),
+        "",
+        "![direction accuracy](eval/direction.png)",
+        "",
+        f"Phase timeline of test episode 0 (task {rep['task']}; phase accuracy "
+        f"{100 * rep['phase_accuracy_overall']:.1f}%):",
+        "",
+        "![phase timeline](phase_timeline.png)",
+        "",
+        "Predictions against the recorded episode, in Rerun: `rerun replay_test0.rrd`.",
+        "",
+        "## Closed loop on the simulated rig",
+        "",
+        "| task | trials | approach success | transport success |",
+        "|---|---:|---:|---:|",
+        *[
+            f"| {t} | {r['trials']} | {_pct(r['approach_success_rate'])} | {_pct(r['transport_success_rate'])} |"
+            for t, r in roll.items()
+        ],
+        "",
+        "The paper's real-robot figures (7B backbone, 5000 GPU steps) are 90% approach on every task and "
+        "80 / 70 / 50% transport on A / B / C; this demo trains a tiny random backbone for a few minutes on a CPU, "
+        "so expect far less — docs/results.md has the paper-scale simulated benchmark.",
+        "",
+        "## Stages",
+        "",
+        "| stage | time (s) |",
+        "|---|---:|",
+        *[f"| {name} | {t:.0f} |" for name, t in timings],
+        "",
+    ]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+@user_errors
+def demo(
+    out: Annotated[Path, typer.Option(help="Output folder (RAW, DS, RUN, eval, report.md, ...).")] = Path("demo"),
+    episodes: Annotated[int, typer.Option(help="Simulated episodes per task.")] = 4,
+    steps: Annotated[int, typer.Option(help="Training steps of the cpu preset.")] = 250,
+    trials: Annotated[int, typer.Option(help="Closed-loop trials per task.")] = 2,
+    seed: Annotated[int, typer.Option(help="Seed of the first recorded episode.")] = 0,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
+    quick: Annotated[
+        bool, typer.Option(help="Tiny sizes (1 short episode per task, 2 steps, 2 s trials): a check.")
+    ] = False,
+) -> None:
+    """Run the whole pipeline on the simulated rig — record, label, build the dataset, train the cpu preset,
+    evaluate, replay a test episode, roll the policy out in closed loop — and write OUT/report.md with the
+    metrics table, plots and success rates. No hardware, GPU or downloads; about 12 minutes on 2 cores.
+
+      magvla demo --out demo
+    """
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise UserError(f"{out}: already exists and is not empty; pass --overwrite to replace it")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    console = Console(stderr=True)
+    stages = Stages(console)
+    duration = ["--max-duration", "8"] if quick else []
+    episodes, steps, trials = (1, 2, 1) if quick else (episodes, steps, trials)
+    trial_s = "2" if quick else "45"
+    raw, ds, run = out / "RAW", out / "DS", out / "RUN"
+    recorded: list[dict[str, Any]] = []
+    for k, task in enumerate(TASKS):
+        recorded = stages.run(
+            f"record task {task}",
+            [
+                "record",
+                "--backend",
+                "sim",
+                "--task",
+                task,
+                "--episodes",
+                str(episodes),
+                "--seed",
+                str(seed + 100 * k),
+                "--out",
+                str(raw),
+                *duration,
+                "--json",
+            ],
+        )
+    labels = stages.run("label phases", ["label-phases", str(raw), "--json"])
+    dataset = stages.run("build dataset", ["build-dataset", str(raw), "--out", str(ds), "--json"])
+    train_args = ["train", str(ds), "--out", str(run), "--preset", "cpu", "--steps", str(steps), "--json"]
+    if quick:
+        train_args += ["--batch-size", "4", "--eval-every", "2"]
+    trained = stages.run("train", train_args)
+    evaluated = stages.run(
+        "evaluate", ["evaluate", str(run), "--dataset", str(ds / "test"), "--out", str(out / "eval"), "--json"]
+    )
+    replayed = stages.run(
+        "replay",
+        [
+            "replay",
+            str(run),
+            "--dataset",
+            str(ds / "test"),
+            "--episode",
+            "0",
+            "--save",
+            str(out / "replay_test0.rrd"),
+            "--plot",
+            str(out / "phase_timeline.png"),
+            "--json",
+        ],
+    )
+    rollouts = {}
+    for task in TASKS:
+        rollouts[task] = stages.run(
+            f"rollout task {task}",
+            [
+                "rollout",
+                str(run),
+                "--task",
+                task,
+                "--trials",
+                str(trials),
+                "--max-duration",
+                trial_s,
+                "--out",
+                str(out / f"rollout_{task}.json"),
+                "--json",
+            ],
+        )
+    facts = {
+        "record": recorded if isinstance(recorded, list) else recorded.get("episodes", []),
+        "labels": labels,
+        "dataset": dataset,
+        "train": trained,
+        "eval": evaluated,
+        "replay": replayed,
+        "rollout": rollouts,
+    }
+    report = write_report(out, facts, stages.timings)
+    total = sum(t for _, t in stages.timings)
+    made = [
+        (report, "the report: metrics table, plots, closed-loop success"),
+        (raw, "raw session (MCAP per episode)"),
+        (ds, "LeRobot dataset, train/val/test"),
+        (run, "trained policy, metrics.jsonl, loss.png, checkpoints"),
+        (out / "eval", "metrics.json, table.md, direction.png"),
+        (out / "phase_timeline.png", "phase timeline of test episode 0"),
+        (out / "replay_test0.rrd", "predictions vs recording (open with: rerun FILE)"),
+        *[(out / f"rollout_{t}.json", f"closed-loop trials, task {t}") for t in TASKS],
+    ]
+    console.print(f"\n[bold]demo done in {total / 60:.1f} min[/]; made:")
+    for path, what in made:
+        console.print(f"  {path}  — {what}")
