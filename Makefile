@@ -33,18 +33,7 @@ unit: $(STAMP)
 test: lint typecheck unit
 
 demo: $(STAMP)
-	@rm -rf $(DEMO_OUT) && mkdir -p $(DEMO_OUT)
-	@for task in A B C; do \
-		$(BIN)/magvla sim preview --task $$task --seed 0 --out $(DEMO_OUT)/preview_$$task.mp4 || exit 1; \
-	done
-	@for task in A B C; do \
-		$(BIN)/magvla record --backend sim --task $$task --episodes 1 --seed 0 --out $(DEMO_OUT)/RAW > /dev/null || exit 1; \
-	done
-	$(BIN)/magvla label-phases $(DEMO_OUT)/RAW
-	$(BIN)/magvla build-dataset $(DEMO_OUT)/RAW --out $(DEMO_OUT)/DS
-	$(BIN)/magvla inspect $(DEMO_OUT)/RAW --episode 0 --save $(DEMO_OUT)/raw_episode0.rrd
-	@echo "made: $(DEMO_OUT)/preview_{A,B,C}.mp4 (microscope videos), $(DEMO_OUT)/RAW (raw session),"
-	@echo "      $(DEMO_OUT)/DS (LeRobot dataset, train/val/test), $(DEMO_OUT)/raw_episode0.rrd (open with: rerun FILE)"
+	$(BIN)/magvla demo --out $(DEMO_OUT) --overwrite
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/sim_speed.py

@@ -77,8 +77,6 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(_set(args, "--steps", "2"), "--batch-size", "4"), "--eval-every", "2")
     if args[0] == "rollout":
         args = _set(_set(args, "--trials", "1"), "--max-duration", "2")
-    if args[0] == "demo":
-        args = [*args, "--quick", "--overwrite"]
     return args
 
 
@@ -101,6 +99,8 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             assert result.returncode == 0, f"{doc}: python example\n{result.stderr[-2000:]}"
             continue
         args = small(shlex.split(command)[1:])
+        if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
+            continue
         hardware = "hardware" in args
         result = subprocess.run(
             [*MAGVLA, *args],

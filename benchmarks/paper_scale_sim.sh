@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The simulated benchmark of docs/results.md: a paper-scale session (75 episodes, 60:9:6), the cpu preset with
+# each of the four heads, their offline metrics side by side, and closed-loop success on A, B, C.
+#   bash benchmarks/paper_scale_sim.sh OUT [TRIALS]
+set -euo pipefail
+OUT=${1:?usage: paper_scale_sim.sh OUT [TRIALS]}
+TRIALS=${2:-20}
+M=${MAGVLA:-.venv/bin/magvla}
+mkdir -p "$OUT"
+if [ ! -d "$OUT/DS" ]; then
+  for task in A B C; do $M record --backend sim --task $task --episodes 25 --seed 0 --out "$OUT/RAW" > /dev/null; done
+  $M label-phases "$OUT/RAW" --json > "$OUT/labels.json"
+  $M build-dataset "$OUT/RAW" --out "$OUT/DS" --json > "$OUT/build.json"
+fi
+for head in act mlp diffusion flow; do
+  [ -f "$OUT/RUN_$head/policy/config.json" ] || $M train "$OUT/DS" --out "$OUT/RUN_$head" --preset cpu --head $head --json > "$OUT/train_$head.json"
+done
+$M evaluate "$OUT"/RUN_act "$OUT"/RUN_mlp "$OUT"/RUN_diffusion "$OUT"/RUN_flow --name ACT --name MLP --name Diffusion \
+  --name Flow --dataset "$OUT/DS/test" --out "$OUT/eval" > /dev/null
+for head in ${HEADS:-act}; do
+  for task in A B C; do
+    $M rollout "$OUT/RUN_$head" --task $task --trials "$TRIALS" --out "$OUT/rollout_${head}_$task.json" > /dev/null
+  done
+done
