@@ -115,9 +115,13 @@ def train(
     accumulation = cfg.batch_size // (micro_batch * world)
     main = accelerator.is_main_process
     ckpt = latest_checkpoint(run) if resume else None
+    if run.exists() and not resume and any(run.iterdir()):  # every rank checks, before anyone writes
+        raise TrainError(f"{run}: already exists and is not empty (use --resume to continue it)")
+    if ckpt is not None and (run / "config.json").is_file():
+        saved = json.loads((run / "config.json").read_text())["policy"]
+        if saved != json.loads(json.dumps(asdict(policy_config))):
+            raise TrainError(f"{run}: was trained with another policy configuration; resume it with the same preset")
     if main:
-        if run.exists() and not resume and any(run.iterdir()):
-            raise TrainError(f"{run}: already exists and is not empty (use --resume to continue it)")
         run.mkdir(parents=True, exist_ok=True)
     accelerator.wait_for_everyone()
 

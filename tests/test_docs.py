@@ -70,7 +70,7 @@ def small(args: list[str]) -> list[str]:
     if args[0] == "record":
         args = _set(_set(args, "--max-duration", "8"), "--jpeg-quality", "60")
         if "--episodes" in args:
-            args = _set(args, "--episodes", "1")
+            args = _set(args, "--episodes", str(min(3, int(args[args.index("--episodes") + 1]))))
     if args[:2] == ["sim", "preview"]:
         args = _set(args, "--max-duration", "3")
     if args[0] == "train":
@@ -82,8 +82,19 @@ def small(args: list[str]) -> list[str]:
 
 def test_docs_show_commands() -> None:
     shown = {c.split()[1] for _, c in documented_commands()}
-    assert {"sim", "record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay",
-            "rollout", "demo"} <= shown
+    assert {
+        "sim",
+        "record",
+        "recover",
+        "label-phases",
+        "build-dataset",
+        "inspect",
+        "train",
+        "evaluate",
+        "replay",
+        "rollout",
+        "demo",
+    } <= shown
 
 
 @pytest.mark.slow

@@ -15,8 +15,18 @@ def test_quick_demo_makes_every_artifact_and_a_report(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = runner.invoke(app, ["demo", "--out", str(out), "--quick"])
     assert result.exit_code == 0, result.output
-    for rel in ("RAW/session.json", "DS/split.json", "RUN/policy/config.json", "RUN/loss.png", "eval/table.md",
-                "eval/direction.png", "phase_timeline.png", "replay_test0.rrd", "rollout_A.json", "rollout_C.json"):
+    for rel in (
+        "RAW/session.json",
+        "DS/split.json",
+        "RUN/policy/config.json",
+        "RUN/loss.png",
+        "eval/table.md",
+        "eval/direction.png",
+        "phase_timeline.png",
+        "replay_test0.rrd",
+        "rollout_A.json",
+        "rollout_C.json",
+    ):
         assert (out / rel).is_file(), rel
     report = (out / "report.md").read_text()
     for heading in ("## Data", "## Training", "## Offline metrics on the test split", "## Closed loop"):

@@ -84,11 +84,14 @@ def test_run_folder_has_config_metrics_plot_checkpoints_and_policy(tiny_run: Pat
     np.testing.assert_allclose(stats["action_mean"], train_split.action.mean(0), rtol=1e-5)  # train split only
 
 
-def test_an_existing_run_is_not_overwritten(tiny_run: Path) -> None:
+def test_an_existing_run_is_not_overwritten_or_resumed_with_another_policy(tiny_run: Path) -> None:
     policy_cfg, cfg = _cfg(2)
     config = json.loads((tiny_run / "config.json").read_text())
     with pytest.raises(TrainError, match="already exists"):
         train(Path(config["dataset"]), tiny_run, policy_cfg, cfg, progress=False)
+    other = replace(policy_cfg, head=replace(policy_cfg.head, kind="mlp"))
+    with pytest.raises(TrainError, match="another policy configuration"):
+        train(Path(config["dataset"]), tiny_run, other, cfg, resume=True, progress=False)
 
 
 @pytest.mark.slow
