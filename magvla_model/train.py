@@ -17,6 +17,7 @@ import contextlib
 import json
 import math
 import shutil
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -46,6 +47,7 @@ class TrainResult:
     processes: int
     accumulation: int
     resumed_from: int | None
+    wall_s: float = 0.0  # this call's wall time, including data loading
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self) | {"run": str(self.run)}
@@ -97,6 +99,7 @@ def train(
     """Train a policy on DS/train, validating on DS/val; returns the summary and the (unwrapped) policy."""
     from accelerate import Accelerator, DistributedDataParallelKwargs
 
+    started = time.perf_counter()
     ds_root, run = Path(ds_root), Path(run)
     for split in ("train", "val"):
         if not (ds_root / split / "meta" / "info.json").is_file():
@@ -291,6 +294,7 @@ def train(
         world,
         accumulation,
         start if ckpt is not None else None,
+        time.perf_counter() - started,
     )
     if main:
         (run / "train_summary.json").write_text(json.dumps(result.to_dict(), indent=1))
