@@ -115,6 +115,8 @@ class HeadConfig:
         dropout: Dropout inside the head.
         diffusion_steps: DDPM training steps (diffusion).
         inference_steps: Sampling steps at inference (DDIM for diffusion, Euler for flow).
+        clip_sample: Diffusion: each DDIM step clips its x0 estimate to +-clip_sample (normalised units: the
+            action's z-score), as diffusers' ``clip_sample`` (LeRobot's Diffusion Policy clips too).
     """
 
     kind: str = "act"
@@ -126,6 +128,7 @@ class HeadConfig:
     dropout: float = 0.1
     diffusion_steps: int = 100
     inference_steps: int = 10
+    clip_sample: float = 5.0
 
     def __post_init__(self) -> None:
         if self.kind not in HEADS:
@@ -138,6 +141,8 @@ class HeadConfig:
             raise ValueError("HeadConfig.dropout must be in [0, 1)")
         if self.inference_steps < 1 or self.diffusion_steps < self.inference_steps:
             raise ValueError("HeadConfig.inference_steps must be in 1..diffusion_steps")
+        if not self.clip_sample > 0:
+            raise ValueError("HeadConfig.clip_sample must be > 0")
 
 
 @dataclass(frozen=True)

@@ -147,7 +147,10 @@ class DiffusionHead(ActionHead):
             ab = self.alpha_bar[t]
             ab_prev = self.alpha_bar[timesteps[i + 1]] if i + 1 < len(timesteps) else torch.tensor(1.0)
             eps = self.denoiser(x, torch.full((b,), float(t) / c.diffusion_steps, device=x.device), mem, mask)
-            x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
+            # x0 clipped, and eps made consistent with it (diffusers' clip_sample): at the first, noisiest steps
+            # alpha_bar is ~1e-5 and an unclipped x0 amplifies the denoiser's error ~300x
+            x0 = ((x - (1 - ab).sqrt() * eps) / ab.sqrt()).clamp(-c.clip_sample, c.clip_sample)
+            eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
             x = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
         return x
 

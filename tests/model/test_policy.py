@@ -101,3 +101,14 @@ def test_bf16_backbones_run(backbone: str, batch: dict) -> None:
     assert next(policy.backbone.vlm.parameters()).dtype == torch.bfloat16
     chunk, _ = policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
     assert chunk.dtype == torch.float32 and torch.isfinite(chunk).all()
+
+
+def test_ddim_sampling_stays_bounded_with_an_untrained_denoiser(batch: dict) -> None:
+    """An untrained (or poorly trained) denoiser must not blow up at the noisiest steps (alpha_bar ~ 1e-5)."""
+    policy = make_policy("diffusion").eval()
+    with torch.no_grad():
+        for p in policy.head.parameters():  # a denoiser far off the noise it should predict
+            p.add_(torch.randn_like(p))
+    chunk, _ = policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
+    normalised = policy.norm_action(chunk)
+    assert normalised.abs().max() <= policy.config.head.clip_sample + 1e-4
