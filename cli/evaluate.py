@@ -34,9 +34,7 @@ def evaluate_runs(
             raise UserError(str(exc)) from None
         policy = MagVLAPolicy.from_pretrained(folder)
         bb = policy.config.backbone
-        data = SplitData(
-            dataset, bb.image_size, bb.history, policy.config.head.chunk, policy.config.phase.motion_window
-        )
+        data = SplitData.for_policy(dataset, policy.config)
         console = Console(stderr=True)
         with Progress(console=console, disable=not (progress and console.is_terminal), transient=True) as bar:
             task = bar.add_task(f"evaluate {label}", total=len(data))

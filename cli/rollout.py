@@ -45,11 +45,8 @@ def replay(
     if save is not None and save.suffix != ".rrd":
         raise UserError(f"{save}: Rerun recordings end in .rrd")
     policy = _load(run)
-    bb = policy.config.backbone
     try:
-        data = SplitData(
-            dataset, bb.image_size, bb.history, policy.config.head.chunk, policy.config.phase.motion_window
-        )
+        data = SplitData.for_policy(dataset, policy.config)
     except DataError as exc:
         raise UserError(str(exc)) from None
     pred, metrics = run_replay(policy, data, episode)

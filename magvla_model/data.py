@@ -141,6 +141,12 @@ class SplitData:
         self.ep_end = np.array([ends[e] for e in self.episode], dtype=np.int64)  # exclusive
         self.frames = self._cached_frames(cache_dir or self.root / ".magvla_cache")
 
+    @classmethod
+    def for_policy(cls, split_root: Path, config: Any, cache_dir: Path | None = None) -> SplitData:
+        """The split with the frame size, history, chunk and motion window of a ``PolicyConfig``."""
+        bb = config.backbone
+        return cls(split_root, bb.image_size, bb.history, config.head.chunk, config.phase.motion_window, cache_dir)
+
     def __len__(self) -> int:
         return len(self.phase)
 

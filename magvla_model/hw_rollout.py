@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from magvla_data.rig.interfaces import Camera, DeviceLostError, Manipulator
-from magvla_model.runtime import PolicyController, SafetyLimits
+from magvla_model.runtime import PolicyController, SafetyLimits, command_arms
 
 DEADMAN_KEY = " "
 STOP_KEYS = ("q", "\x1b")
@@ -72,9 +72,7 @@ def control_loop(
             steps += 1
             if tick - last_deadman <= deadman_timeout_s:
                 targets = limits.limit(state, action, dt)
-                for arm, m in enumerate(manipulators):
-                    distance = float(np.linalg.norm(targets[arm] - state[2 * arm : 2 * arm + 2]))
-                    m.move_absolute(np.array([*targets[arm], np.nan]), speed_um_s=max(1.0, distance * um_per_tick / dt))
+                command_arms(manipulators, state, targets, dt, um_per_tick)
                 commanded += 1
                 holding = True
             elif holding:  # the key was released: stop now

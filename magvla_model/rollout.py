@@ -20,7 +20,7 @@ import numpy as np
 from magvla_data.prompts import assign_prompt
 from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import PolicyController, SafetyLimits
+from magvla_model.runtime import PolicyController, SafetyLimits, command_arms
 
 FIRST_ROLLOUT_SEED = 10_000
 
@@ -109,9 +109,7 @@ def run_trial(
             targets = limits.limit(state, action, dt)  # (2, 2)
             if not np.allclose(targets.reshape(-1), state + action, atol=1e-6):
                 result.clipped_steps += 1
-            for arm, m in enumerate(rig.manipulators):
-                distance = float(np.linalg.norm(targets[arm] - state[2 * arm : 2 * arm + 2]))
-                m.move_absolute(np.array([*targets[arm], np.nan]), speed_um_s=distance * upt / dt)
+            command_arms(rig.manipulators, state, targets, dt, upt)
             result.steps += 1
             result.states_ticks.append(state.tolist())
             result.phase_transport_prob.append(float(controller.last_phase_prob[1]))

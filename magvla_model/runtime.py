@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -90,6 +91,15 @@ class SafetyLimits:
         max_step = self.max_speed_ticks_s * dt_s
         d = np.where(norm > max_step, d * max_step / np.maximum(norm, 1e-12), d)
         return np.clip(np.asarray(position_ticks, dtype=float).reshape(2, 2) + d, lo, hi)
+
+
+def command_arms(
+    manipulators: Any, state_ticks: np.ndarray, targets_ticks: np.ndarray, dt_s: float, um_per_tick: float
+) -> None:
+    """Send each arm to its limited target (2, 2) at the speed that reaches it in one control period."""
+    for arm, m in enumerate(manipulators):
+        distance = float(np.linalg.norm(targets_ticks[arm] - state_ticks[2 * arm : 2 * arm + 2]))
+        m.move_absolute(np.array([*targets_ticks[arm], np.nan]), speed_um_s=max(1.0, distance * um_per_tick / dt_s))
 
 
 class PolicyController:

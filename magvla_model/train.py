@@ -128,13 +128,8 @@ def train(
         run.mkdir(parents=True, exist_ok=True)
     accelerator.wait_for_everyone()
 
-    bb = policy_config.backbone
-    train_data = SplitData(
-        ds_root / "train", bb.image_size, bb.history, policy_config.head.chunk, policy_config.phase.motion_window
-    )
-    val_data = SplitData(
-        ds_root / "val", bb.image_size, bb.history, policy_config.head.chunk, policy_config.phase.motion_window
-    )
+    train_data = SplitData.for_policy(ds_root / "train", policy_config)
+    val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
     torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
     policy = MagVLAPolicy(policy_config, stats)
