@@ -1,5 +1,6 @@
 """The hardware recorder against fakes of the three SDKs (sensapex, pyOpenHaptics, cv2.VideoCapture)."""
 
+import dataclasses
 import threading
 import time
 from pathlib import Path
@@ -45,7 +46,11 @@ def rig(sensapex_sdk, openhaptics_sdk, fake_camera):
     stop = threading.Event()
     mover = threading.Thread(target=_move_hands, args=(openhaptics_sdk, stop), daemon=True)
     mover.start()
-    rig = HardwareRig(load_rig_config(EXAMPLE))
+    # The fake Touch scheduler is a Python thread (the real one is OpenHaptics' native servo thread); a 2-core CI
+    # machine running two test workers and the video encoder can starve it past the rig's 0.25 s lost-device
+    # timeout. The timeout itself is tested in tests/rig/test_touch.py; here the devices must stay "alive".
+    config = dataclasses.replace(load_rig_config(EXAMPLE), haptic_timeout_s=2.0)
+    rig = HardwareRig(config)
     yield rig, sensapex_sdk, openhaptics_sdk, fake_camera
     stop.set()
     rig.close()
@@ -79,8 +84,8 @@ def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> N
 
     def press() -> None:
         time.sleep(0.2)
-        for _ in range(2):
-            for _ in range(30):
+        for _ in range(2):  # two presses of ~0.2 s, like a hand's (long enough to survive a starved fake servo)
+            for _ in range(100):
                 fake.buttons[fake.handles["Right Touch"]] |= 2
                 time.sleep(0.002)
             fake.buttons[fake.handles["Right Touch"]] &= ~2
