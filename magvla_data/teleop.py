@@ -70,6 +70,29 @@ class ArmMappingConfig:
         return self.scale_ticks_per_mm * np.asarray(self.axis_matrix, dtype=float)
 
 
+def limit_target(
+    current_ticks: np.ndarray,
+    target_ticks: np.ndarray,
+    workspace_min_ticks: tuple[float, float],
+    workspace_max_ticks: tuple[float, float],
+    max_step_ticks: float,
+) -> np.ndarray:
+    """The next commanded position (..., 2) of each arm toward ``target_ticks`` (..., 2) from ``current_ticks``.
+
+    The one set of limits teleoperation and policy actions both pass: the target is clamped into the workspace
+    box, the step toward it is capped at ``max_step_ticks`` (Euclidean, per arm; = max speed x period), and the
+    result is clamped into the box again (a no-op when the current position is inside the convex box). Clamping
+    the target first lets an arm at the box's edge still slide along it at full speed.
+    """
+    lo, hi = np.asarray(workspace_min_ticks, dtype=float), np.asarray(workspace_max_ticks, dtype=float)
+    current = np.asarray(current_ticks, dtype=float)
+    step = np.clip(np.asarray(target_ticks, dtype=float), lo, hi) - current
+    norm = np.linalg.norm(step, axis=-1, keepdims=True)
+    cap = max(float(max_step_ticks), 0.0)
+    step = np.where(norm > cap, step * (cap / np.maximum(norm, 1e-12)), step)
+    return np.clip(current + step, lo, hi)
+
+
 @dataclass
 class ArmCommand:
     """What the mapping asks the manipulator to do at one control tick."""
@@ -117,15 +140,8 @@ class ArmMapping:
 
     def _limited(self, target_ticks: np.ndarray, dt_s: float) -> ArmCommand:
         cfg = self.config
-        lo, hi = np.asarray(cfg.workspace_min_ticks), np.asarray(cfg.workspace_max_ticks)
-        target = np.clip(target_ticks, lo, hi)
-        step = target - self.command_ticks
         max_step = cfg.max_speed_ticks_s * max(dt_s, 0.0)
-        norm = float(np.linalg.norm(step))
-        if norm > max_step:
-            step *= max_step / norm
-        # the previous command is inside the (convex) workspace and so is the target: the step stays inside
-        new = np.clip(self.command_ticks + step, lo, hi)
+        new = limit_target(self.command_ticks, target_ticks, cfg.workspace_min_ticks, cfg.workspace_max_ticks, max_step)
         delta = new - self.command_ticks
         self.command_ticks = new
         return ArmCommand(new.copy(), delta, engaged=True)

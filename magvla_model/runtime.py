@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from magvla_data.teleop import limit_target
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.policy import MagVLAPolicy
 
@@ -84,13 +85,12 @@ class SafetyLimits:
             raise ValueError("SafetyLimits.max_speed_ticks_s must be > 0")
 
     def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
-        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2): speed-clipped, then inside the box."""
-        lo, hi = np.asarray(self.workspace_min_ticks), np.asarray(self.workspace_max_ticks)
-        d = np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
-        norm = np.linalg.norm(d, axis=1, keepdims=True)
-        max_step = self.max_speed_ticks_s * dt_s
-        d = np.where(norm > max_step, d * max_step / np.maximum(norm, 1e-12), d)
-        return np.clip(np.asarray(position_ticks, dtype=float).reshape(2, 2) + d, lo, hi)
+        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), through teleoperation's own limits
+        (``magvla_data.teleop.limit_target``: into the box, speed-capped, into the box); NaN deltas count as 0."""
+        position = np.asarray(position_ticks, dtype=float).reshape(2, 2)
+        target = position + np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
+        max_step = self.max_speed_ticks_s * max(dt_s, 0.0)
+        return limit_target(position, target, self.workspace_min_ticks, self.workspace_max_ticks, max_step)
 
 
 def command_arms(

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from magvla_data.teleop import ArmMapping, ArmMappingConfig
 from magvla_model.runtime import PolicyController, SafetyLimits, TemporalEnsembler
 from tests.model.conftest import make_policy
 
@@ -53,6 +54,25 @@ def test_safety_limits_clip_speed_and_workspace() -> None:
     out = lim.limit(pos, np.array([[0.0, 0.0], [100.0, 0.0]]), 1.0)
     np.testing.assert_allclose(out[1], [19500.0, 5000.0])  # the workspace edge
     assert np.isfinite(lim.limit(pos, np.full((2, 2), np.nan), 0.1)).all()
+
+
+def test_policy_actions_pass_exactly_the_teleoperation_limits() -> None:
+    """SafetyLimits and the teleop ArmMapping give the same command for the same step, edge cases included."""
+    cfg = ArmMappingConfig(clutch_button=0, deadband_mm=0.0, max_speed_ticks_s=1000.0)
+    lim = SafetyLimits(cfg.workspace_min_ticks, cfg.workspace_max_ticks, cfg.max_speed_ticks_s)
+    rng = np.random.default_rng(0)
+    starts = [np.array([19500.0, 5000.0]), np.array([500.0, 500.0]), *rng.uniform(0, 20000, (20, 2))]
+    for start in starts:
+        for delta in [np.array([300.0, 400.0]), np.array([-900.0, 30.0]), *rng.normal(0, 400, (5, 2))]:
+            mapping = ArmMapping.start(cfg, start)
+            hand = np.linalg.pinv(cfg.gain) @ delta  # the hand motion that asks for exactly this step
+            mapping.update(np.zeros(3), 0, 0.1)
+            teleop = mapping.update(hand, 0, 0.1).target_ticks
+            policy = lim.limit(np.stack([np.clip(start, 500, 19500)] * 2), np.stack([delta] * 2), 0.1)
+            np.testing.assert_allclose(policy[0], teleop, atol=1e-9)
+    # at the box's edge an outward diagonal step slides along the edge with the full speed budget
+    out = lim.limit(np.array([[19500.0, 5000.0]] * 2), np.array([[300.0, 400.0]] * 2), 0.1)
+    np.testing.assert_allclose(out[0], [19500.0, 5100.0])
 
 
 def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
