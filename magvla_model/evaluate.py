@@ -46,8 +46,13 @@ def predict_split(
     batch_size: int = 16,
     seed: int = 0,
     on_batch: Callable[[int], None] | None = None,
+    losses: list[float] | None = None,
 ) -> Predictions:
-    """Predict every row (or ``rows``) of a split in eval mode; generative heads sample with a seeded generator."""
+    """Predict every row (or ``rows``) of a split in eval mode; generative heads sample with a seeded generator.
+
+    With ``losses`` (a list), each batch's training loss is appended too, computed on the same frame features:
+    validation during training runs the vision tower once per frame, not once for the loss and once for metrics.
+    """
     rows = np.arange(len(data)) if rows is None else np.asarray(rows)
     was_training = policy.training
     policy.eval()
@@ -61,6 +66,10 @@ def predict_split(
             features = [
                 cache.window(ids, list(frames)) for ids, frames in zip(b["frame_ids"], b["frames"], strict=True)
             ]
+            if losses is not None:
+                loss_batch = {k: v.to(dev) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
+                with torch.no_grad():
+                    losses.append(float(policy(loss_batch | {"frames": None, "frame_features": features})["loss"]))
             chunk, prob = policy.predict(
                 None,
                 b["prompts"],

@@ -173,13 +173,10 @@ def train(
 
     def validate(step: int) -> dict[str, Any]:
         rows = val_rows(len(val_data), cfg.val_samples)
-        losses = []
-        unwrapped.eval()
+        losses: list[float] = []
+        torch.manual_seed(_seed_of(cfg.seed, step, 0xE7A1))  # the generative heads' loss noise
         with torch.no_grad():
-            torch.manual_seed(_seed_of(cfg.seed, step, 0xE7A1))
-            for i in range(0, len(rows), cfg.micro_batch):
-                losses.append(float(unwrapped(_to(val_data.batch(rows[i : i + cfg.micro_batch]), device))["loss"]))
-        pred = predict_split(unwrapped, val_data, rows, batch_size=cfg.micro_batch, seed=cfg.seed)
+            pred = predict_split(unwrapped, val_data, rows, batch_size=cfg.micro_batch, seed=cfg.seed, losses=losses)
         model.train()
         m = pred.metrics()
         return {"step": step, "split": "val", "loss": float(np.mean(losses))} | {

@@ -118,3 +118,27 @@ def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path
     assert any(not torch.equal(init[k], r0[k]) for k in r0)
     summary = json.loads((tmp_path / "RUN" / "train_summary.json").read_text())
     assert summary["processes"] == 2 and summary["accumulation"] == 2
+
+
+def test_validation_encodes_each_frame_once_and_reports_the_policys_loss(sim_ds: Path) -> None:
+    from magvla_model.data import SplitData
+    from magvla_model.evaluate import predict_split
+    from magvla_model.policy import MagVLAPolicy, NormStats
+
+    preset = get_preset("cpu-tiny")
+    data = SplitData.for_policy(sim_ds / "val", preset.policy)
+    torch.manual_seed(0)
+    policy = MagVLAPolicy(preset.policy, NormStats(**data.stats())).eval()
+    rows = np.arange(0, 24)
+    encoded: list[int] = []
+    encode = policy.backbone.encode_frames
+    policy.backbone.encode_frames = lambda frames: encoded.append(len(frames)) or encode(frames)  # type: ignore[method-assign]
+    losses: list[float] = []
+    with torch.no_grad():
+        pred = predict_split(policy, data, rows, batch_size=8, losses=losses)
+    distinct = {fid for r in rows for fid in data.batch(np.array([r]))["frame_ids"][0]}
+    assert sum(encoded) == len(distinct)  # the loss pass reused the prediction's features
+    assert len(losses) == 3 and len(pred.rows) == 24
+    with torch.no_grad():  # the same loss as the plain forward pass on decoded frames
+        direct = [float(policy(data.batch(rows[i : i + 8]))["loss"]) for i in range(0, 24, 8)]
+    np.testing.assert_allclose(losses, direct, rtol=1e-4)
