@@ -138,7 +138,7 @@ def demo(
 ) -> None:
     """Run the whole pipeline on the simulated rig — record, label, build the dataset, train the cpu preset,
     evaluate, replay a test episode, roll the policy out in closed loop — and write OUT/report.md with the
-    metrics table, plots and success rates. No hardware, GPU or downloads; about 7 minutes on 2 cores.
+    metrics table, plots and success rates. No hardware, GPU or downloads; about 6 minutes on 2 cores.
 
       magvla demo --out demo
     """
