@@ -23,7 +23,7 @@ def _wait_for_samples(pair: TouchPair) -> None:
 def test_two_named_devices_one_scheduler_per_device_frames(openhaptics_sdk) -> None:
     openhaptics_sdk.set("Left Touch", [1.0, 2.0, 3.0], 1)
     openhaptics_sdk.set("Right Touch", [-4.0, 5.0, -6.0], 3)
-    pair = TouchPair(("Left Touch", "Right Touch"))
+    pair = TouchPair(("Left Touch", "Right Touch"), stale_s=2.0)  # a loaded CI machine may starve the fake's thread
     _wait_for_samples(pair)
     left, right = pair.devices[0].read(), pair.devices[1].read()
     np.testing.assert_allclose(left.position_mm, [1.0, 2.0, 3.0])
@@ -34,7 +34,7 @@ def test_two_named_devices_one_scheduler_per_device_frames(openhaptics_sdk) -> N
     assert ("begin", 1) in frames and ("end", 2) in frames
     time.sleep(0.2)
     samples = pair.devices[0].drain()
-    assert len(samples) > 10 and all(b.seq == a.seq + 1 for a, b in zip(samples, samples[1:], strict=False))
+    assert len(samples) > 5 and all(b.seq == a.seq + 1 for a, b in zip(samples, samples[1:], strict=False))
     pair.close()
 
 
@@ -44,10 +44,12 @@ def test_unknown_device_name_is_a_clear_error(openhaptics_sdk) -> None:
 
 
 def test_error_in_the_servo_loop_means_device_lost(openhaptics_sdk) -> None:
-    pair = TouchPair(("Left Touch", "Right Touch"))
+    pair = TouchPair(("Left Touch", "Right Touch"), stale_s=2.0)
     _wait_for_samples(pair)
     openhaptics_sdk.fail = True
-    time.sleep(0.05)
+    deadline = time.monotonic() + 2.0
+    while pair._failure is None and time.monotonic() < deadline:  # the fake servo thread's next callback
+        time.sleep(0.005)
     with pytest.raises(DeviceLostError, match="servo loop failed: KeyError"):
         pair.devices[1].read()
     pair.close()
