@@ -22,3 +22,19 @@ for head in ${HEADS:-act}; do
     $M rollout "$OUT/RUN_$head" --task $task --trials "$TRIALS" --out "$OUT/rollout_${head}_$task.json" > /dev/null
   done
 done
+# ACT trained longer (LONG_STEPS, default 2000 and the paper's 5000), offline beside the 400-step run, and the
+# longest one in closed loop
+LONG=${LONG_STEPS:-2000 5000}
+runs=("$OUT/RUN_act")
+names=(--name "ACT 400")
+for steps in $LONG; do
+  [ -f "$OUT/RUN_act$steps/policy/config.json" ] || $M train "$OUT/DS" --out "$OUT/RUN_act$steps" --preset cpu \
+    --head act --steps "$steps" --eval-every 1000 --save-every 1000 --json > "$OUT/train_act$steps.json"
+  runs+=("$OUT/RUN_act$steps")
+  names+=(--name "ACT $steps")
+done
+$M evaluate "${runs[@]}" "${names[@]}" --dataset "$OUT/DS/test" --out "$OUT/eval_steps" > /dev/null
+last=${LONG##* }
+for task in A B C; do
+  $M rollout "$OUT/RUN_act$last" --task $task --trials "$TRIALS" --out "$OUT/rollout_act${last}_$task.json" > /dev/null
+done

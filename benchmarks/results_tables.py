@@ -14,6 +14,14 @@ from magvla_model.metrics import markdown_table
 HEADS = {"act": "ACT", "mlp": "MLP", "diffusion": "Diffusion", "flow": "Flow"}
 
 
+def rollout_row(name: str, r: dict) -> str:
+    t = r["median_transport_time_s"]
+    return (
+        f"| {name} | {r['task']} | {r['trials']} | {100 * r['approach_success_rate']:.0f}% | "
+        f"{100 * r['transport_success_rate']:.0f}% | {'-' if t is None else f'{t:.1f}'} |"
+    )
+
+
 def main() -> None:
     out = Path(sys.argv[1])
     build = json.loads((out / "build.json").read_text())
@@ -27,12 +35,7 @@ def main() -> None:
             path = out / f"rollout_{head}_{task}.json"
             if not path.is_file():
                 continue
-            r = json.loads(path.read_text())
-            t = r["median_transport_time_s"]
-            print(
-                f"| {name} | {task} | {r['trials']} | {100 * r['approach_success_rate']:.0f}% | "
-                f"{100 * r['transport_success_rate']:.0f}% | {'-' if t is None else f'{t:.1f}'} |"
-            )
+            print(rollout_row(name, json.loads(path.read_text())))
     print("\n| head | train steps | train time (s) | final val RMSE |")
     print("|---|---:|---:|---:|")
     for head, name in HEADS.items():
@@ -40,6 +43,16 @@ def main() -> None:
         if path.is_file() and path.stat().st_size:
             r = json.loads(path.read_text())
             print(f"| {name} | {r['steps']} | {r.get('wall_s', 0):.0f} | {r['val']['rmse_overall']:.2f} |")
+    steps = out / "eval_steps" / "metrics.json"
+    if steps.is_file():  # ACT trained longer
+        print("\nACT by training steps (test split):\n")
+        print(markdown_table(json.loads(steps.read_text())))
+        for path in sorted(out.glob("train_act[0-9]*.json")):
+            r = json.loads(path.read_text())
+            rmse = r["val"]["rmse_overall"]
+            print(f"- {path.stem}: {r['steps']} steps, {r.get('wall_s', 0):.0f} s, val RMSE {rmse:.2f}")
+        for path in sorted(out.glob("rollout_act[0-9]*_[ABC].json")):
+            print(rollout_row("ACT " + path.stem.split("_")[1].removeprefix("act"), json.loads(path.read_text())))
 
 
 if __name__ == "__main__":
