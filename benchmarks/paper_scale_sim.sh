@@ -17,7 +17,7 @@ for head in act mlp diffusion flow; do
 done
 $M evaluate "$OUT"/RUN_act "$OUT"/RUN_mlp "$OUT"/RUN_diffusion "$OUT"/RUN_flow --name ACT --name MLP --name Diffusion \
   --name Flow --dataset "$OUT/DS/test" --out "$OUT/eval" > /dev/null
-for head in ${HEADS:-act}; do
+for head in ${HEADS:-act mlp diffusion flow}; do
   for task in A B C; do
     $M rollout "$OUT/RUN_$head" --task $task --trials "$TRIALS" --out "$OUT/rollout_${head}_$task.json" > /dev/null
   done
