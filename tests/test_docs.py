@@ -1,9 +1,8 @@
 """Every magvla command shown in README.md and docs/*.md runs as written (with short simulated episodes).
 
-Commands are taken from ```bash blocks, in file order, and run in one scratch folder per chain (the guides;
-results.md) so that later commands see what earlier ones made (RAW, DS, ...). Simulated recordings get
-``--max-duration`` appended to keep the suite fast; commands that need lab hardware must fail cleanly: exit code 2
-and one line naming the problem.
+Commands are taken from ```bash blocks, in file order, and run in one scratch folder so that later commands see
+what earlier ones made (RAW, DS, ...). Simulated recordings get ``--max-duration`` appended to keep the suite fast;
+commands that need lab hardware must fail cleanly: exit code 2 and one line naming the problem.
 """
 
 from __future__ import annotations
@@ -98,19 +97,12 @@ def test_docs_show_commands() -> None:
     } <= shown
 
 
-# results.md makes its own data (BENCH_*): its chain runs beside the others' (two pytest workers, half the wall time)
-CHAINS = {"guides": lambda doc: doc != "results.md", "results": lambda doc: doc == "results.md"}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("chain", sorted(CHAINS))
-def test_every_documented_command_runs(tmp_path: Path, chain: str) -> None:
+def test_every_documented_command_runs(tmp_path: Path) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     for doc, command in documented_commands(with_python=True):
-        if not CHAINS[chain](doc):
-            continue
         if command.startswith("python:"):
             result = subprocess.run(
                 [sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env
