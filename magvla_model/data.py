@@ -21,10 +21,13 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow.parquet as pq
+
+if TYPE_CHECKING:
+    import torch
 
 IMAGE_KEY = "observation.images.microscope"
 
@@ -88,6 +91,13 @@ def _decode_resized(path: Path, size: int) -> np.ndarray:
             rgb = frame.to_ndarray(format="rgb24")
             out.append(cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA))
     return np.stack(out)
+
+
+def batch_to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    """A batch with its tensors on ``device`` (prompts, ids and frames stay as they are)."""
+    import torch
+
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
 class SplitData:

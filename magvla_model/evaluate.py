@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from magvla_model.cache import FrameFeatureCache
-from magvla_model.data import SplitData
+from magvla_model.data import SplitData, batch_to
 from magvla_model.metrics import all_metrics
 from magvla_model.policy import MagVLAPolicy
 
@@ -39,6 +39,7 @@ class Predictions:
         return Predictions(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
 
 
+@torch.no_grad()
 def predict_split(
     policy: MagVLAPolicy,
     data: SplitData,
@@ -62,26 +63,24 @@ def predict_split(
     out: dict[str, list[np.ndarray]] = {k: [] for k in ("pred", "true", "valid", "phase_true", "phase_pred", "prob")}
     try:
         for start in range(0, len(rows), batch_size):
-            b = data.batch(rows[start : start + batch_size])
+            b = batch_to(data.batch(rows[start : start + batch_size]), dev)
             features = [
                 cache.window(ids, list(frames)) for ids, frames in zip(b["frame_ids"], b["frames"], strict=True)
             ]
             if losses is not None:
-                loss_batch = {k: v.to(dev) if isinstance(v, torch.Tensor) else v for k, v in b.items()}
-                with torch.no_grad():
-                    losses.append(float(policy(loss_batch | {"frames": None, "frame_features": features})["loss"]))
+                losses.append(float(policy(b | {"frames": None, "frame_features": features})["loss"]))
             chunk, prob = policy.predict(
                 None,
                 b["prompts"],
-                b["state"].to(dev),
-                b["state_history"].to(dev),
+                b["state"],
+                b["state_history"],
                 frame_features=features,
                 generator=gen,
             )
             out["pred"].append(chunk.float().cpu().numpy())
-            out["true"].append(b["actions"].numpy())
-            out["valid"].append(b["action_valid"].numpy())
-            out["phase_true"].append(b["phase"].numpy())
+            out["true"].append(b["actions"].cpu().numpy())
+            out["valid"].append(b["action_valid"].cpu().numpy())
+            out["phase_true"].append(b["phase"].cpu().numpy())
             out["prob"].append(prob.float().cpu().numpy())
             out["phase_pred"].append(out["prob"][-1].argmax(-1))
             if on_batch is not None:

@@ -82,8 +82,7 @@ class TrialResult:
 
 
 def limits_of(rig: SimRig) -> SafetyLimits:
-    m = rig.config.mapping[0]
-    return SafetyLimits(m.workspace_min_ticks, m.workspace_max_ticks, m.max_speed_ticks_s)
+    return SafetyLimits.of_mapping(rig.config.mapping[0])
 
 
 def run_trial(

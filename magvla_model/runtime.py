@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_data.teleop import limit_target
+from magvla_data.teleop import ArmMappingConfig, limit_target
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.policy import MagVLAPolicy
 
@@ -83,6 +83,11 @@ class SafetyLimits:
             raise ValueError("SafetyLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
         if not self.max_speed_ticks_s > 0:
             raise ValueError("SafetyLimits.max_speed_ticks_s must be > 0")
+
+    @classmethod
+    def of_mapping(cls, mapping: ArmMappingConfig) -> SafetyLimits:
+        """The limits of a teleoperation mapping (the rig's config)."""
+        return cls(mapping.workspace_min_ticks, mapping.workspace_max_ticks, mapping.max_speed_ticks_s)
 
     def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
         """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), through teleoperation's own limits

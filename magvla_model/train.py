@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from magvla_model.config import PolicyConfig
-from magvla_model.data import SplitData
+from magvla_model.data import SplitData, batch_to
 from magvla_model.evaluate import predict_split
 from magvla_model.policy import MagVLAPolicy, NormStats
 from magvla_model.presets import TrainConfig
@@ -71,10 +71,6 @@ def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
         return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
     return f
-
-
-def _to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
 
 def latest_checkpoint(run: Path) -> Path | None:
@@ -175,8 +171,7 @@ def train(
         rows = val_rows(len(val_data), cfg.val_samples)
         losses: list[float] = []
         torch.manual_seed(_seed_of(cfg.seed, step, 0xE7A1))  # the generative heads' loss noise
-        with torch.no_grad():
-            pred = predict_split(unwrapped, val_data, rows, batch_size=cfg.micro_batch, seed=cfg.seed, losses=losses)
+        pred = predict_split(unwrapped, val_data, rows, batch_size=cfg.micro_batch, seed=cfg.seed, losses=losses)
         model.train()
         m = pred.metrics()
         return {"step": step, "split": "val", "loss": float(np.mean(losses))} | {
@@ -239,7 +234,7 @@ def train(
                 micro = rows[k * micro_batch : (k + 1) * micro_batch]
                 rng = np.random.default_rng([cfg.seed, step, rank, m_i])
                 torch.manual_seed(_seed_of(cfg.seed, step, rank, m_i))
-                batch = _to(train_data.batch(micro, cfg.augment, rng), device)
+                batch = batch_to(train_data.batch(micro, cfg.augment, rng), device)
                 sync = accelerator.no_sync(model) if m_i < accumulation - 1 else contextlib.nullcontext()
                 with sync:
                     out = model(batch)
