@@ -30,7 +30,7 @@ def rollout_hardware(policy: Any, config_path: Path | None, task: str, max_durat
         raise UserError(str(exc)) from None
     except DeviceLostError as exc:
         raise UserError(f"{config_path}: {exc}") from None
-    limits = SafetyLimits.of_mapping(rig.mapping[0])
+    limits = SafetyLimits.of_mappings(rig.mapping)
     controller = PolicyController(policy, assign_prompt(task, "hardware", 0, split="test").text, ensemble=ensemble)
     print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
     try:

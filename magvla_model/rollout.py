@@ -2,7 +2,7 @@
 
 Per trial: a fresh ``SimRig`` (task, seed: seeds from 10000 up are layouts no recorded episode used); physics at
 240 Hz; every 0.1 s the microscope frame and both arm positions go to ``PolicyController`` and its action, limited by
-``SafetyLimits`` (the rig's teleoperation limits), becomes each manipulator's next target, reached at the speed
+``SafetyLimits`` (each arm's teleoperation limits), becomes each manipulator's next target, reached at the speed
 that takes one control period. Success is the simulator's ground truth (``GroundTruth``): approach = robot engaged
 with the cargo, transport = cargo in the goal region. A trial ends ``hold_s`` after transport or at
 ``max_duration_s``.
@@ -82,7 +82,7 @@ class TrialResult:
 
 
 def limits_of(rig: SimRig) -> SafetyLimits:
-    return SafetyLimits.of_mapping(rig.config.mapping[0])
+    return SafetyLimits.of_mappings(rig.config.mapping)
 
 
 def run_trial(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,13 +66,13 @@ class TemporalEnsembler:
 
 
 @dataclass(frozen=True)
-class SafetyLimits:
-    """The limits every policy action passes (the same numbers as teleoperation's ``ArmMappingConfig``).
+class ArmLimits:
+    """The limits one arm's policy actions pass (the same numbers as teleoperation's ``ArmMappingConfig``).
 
     Args:
-        workspace_min_ticks: Lower (x, y) bound of commanded positions, per arm the same.
+        workspace_min_ticks: Lower (x, y) bound of commanded positions.
         workspace_max_ticks: Upper (x, y) bound.
-        max_speed_ticks_s: Largest commanded speed of one arm.
+        max_speed_ticks_s: Largest commanded speed of the arm.
     """
 
     workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
@@ -80,22 +81,54 @@ class SafetyLimits:
 
     def __post_init__(self) -> None:
         if not (np.asarray(self.workspace_min_ticks) < np.asarray(self.workspace_max_ticks)).all():
-            raise ValueError("SafetyLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
+            raise ValueError("ArmLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
         if not self.max_speed_ticks_s > 0:
-            raise ValueError("SafetyLimits.max_speed_ticks_s must be > 0")
+            raise ValueError("ArmLimits.max_speed_ticks_s must be > 0")
 
     @classmethod
-    def of_mapping(cls, mapping: ArmMappingConfig) -> SafetyLimits:
-        """The limits of a teleoperation mapping (the rig's config)."""
+    def of_mapping(cls, mapping: ArmMappingConfig) -> ArmLimits:
+        """The limits of one arm's teleoperation mapping (the rig's config)."""
         return cls(mapping.workspace_min_ticks, mapping.workspace_max_ticks, mapping.max_speed_ticks_s)
 
+    def limit(self, position_ticks: np.ndarray, target_ticks: np.ndarray, dt_s: float) -> np.ndarray:
+        """The next commanded (x, y) toward ``target_ticks`` through ``magvla_data.teleop.limit_target``."""
+        max_step = self.max_speed_ticks_s * max(dt_s, 0.0)
+        return limit_target(position_ticks, target_ticks, self.workspace_min_ticks, self.workspace_max_ticks, max_step)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """The limits every policy action passes, per arm (left, right), as the rig's teleoperation mapping has them.
+
+    Args:
+        arms: Each arm's ``ArmLimits``, left then right.
+    """
+
+    arms: tuple[ArmLimits, ArmLimits] = (ArmLimits(), ArmLimits())
+
+    def __post_init__(self) -> None:
+        if len(self.arms) != 2 or not all(isinstance(a, ArmLimits) for a in self.arms):
+            raise ValueError("SafetyLimits.arms must be two ArmLimits (left, right)")
+
+    @classmethod
+    def same(cls, arm: ArmLimits) -> SafetyLimits:
+        """Both arms with the same limits."""
+        return cls((arm, arm))
+
+    @classmethod
+    def of_mappings(cls, mappings: Sequence[ArmMappingConfig]) -> SafetyLimits:
+        """The limits of the rig's two teleoperation mappings (left, right), each arm its own."""
+        if len(mappings) != 2:
+            raise ValueError(f"SafetyLimits needs the two arms' mappings, got {len(mappings)}")
+        return cls((ArmLimits.of_mapping(mappings[0]), ArmLimits.of_mapping(mappings[1])))
+
     def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
-        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), through teleoperation's own limits
-        (``magvla_data.teleop.limit_target``: into the box, speed-capped, into the box); NaN deltas count as 0."""
+        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), each arm through its own teleoperation
+        limits (``magvla_data.teleop.limit_target``: into the box, speed-capped, into the box); NaN deltas count
+        as 0."""
         position = np.asarray(position_ticks, dtype=float).reshape(2, 2)
         target = position + np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
-        max_step = self.max_speed_ticks_s * max(dt_s, 0.0)
-        return limit_target(position, target, self.workspace_min_ticks, self.workspace_max_ticks, max_step)
+        return np.stack([arm.limit(position[i], target[i], dt_s) for i, arm in enumerate(self.arms)])
 
 
 def command_arms(

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -126,3 +127,44 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     summary = json.loads(result.output)
     assert summary["task"] == "C" and summary["trials"] == 1
     assert {"approach_success_rate", "transport_success_rate"} <= set(summary)
+
+
+def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
+    tiny_run: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    sensapex_sdk,
+    fake_camera,  # noqa: ANN001
+) -> None:
+    """`magvla rollout --backend hardware` against the SDK fakes, the dead-man key held throughout: the right arm's
+    mapping has a tight box and a slow speed, and every command to it stays inside them."""
+    import yaml
+
+    import magvla_data.record.hw_recorder as hw_recorder
+
+    class HeldKey:  # the operator holds SPACE (the real TerminalKeys reads the terminal)
+        def __enter__(self):  # noqa: ANN204
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            pass
+
+        def poll(self) -> str | None:
+            self.held = not getattr(self, "held", False)
+            return " " if self.held else None
+
+    monkeypatch.setattr(hw_recorder, "TerminalKeys", HeldKey)
+    rig = yaml.safe_load((Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml").read_text())
+    rig["mapping"]["right"] |= {"workspace_min_ticks": [9990, 9990], "workspace_max_ticks": [10010, 10010]}
+    rig["mapping"]["right"]["max_speed_ticks_s"] = 20  # 2 ticks per 0.1 s control step
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(tmp_path / "rig.yaml")]
+    result = runner.invoke(app, [*args, "--max-duration", "1.5"])
+    assert result.exit_code == 0, result.output
+    assert "ended by time" in result.output
+    left, right = (np.array([c[1][:2] for c in sensapex_sdk[i].commands("goto_pos")]) for i in (1, 2))
+    assert len(right) >= 5 and len(left) == len(right)
+    assert ((right >= 9990 - 1e-6) & (right <= 10010 + 1e-6)).all()
+    steps = np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], right]), axis=0), axis=1)
+    assert steps.max() <= 2.0 + 1e-6
+    assert np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], left]), axis=0), axis=1).max() > 2.0  # left: its own

@@ -13,7 +13,7 @@ from magvla_model.hw_rollout import control_loop
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.replay import phase_timeline_plot, replay, save_rerun
 from magvla_model.rollout import RolloutConfig, rollout, run_trial
-from magvla_model.runtime import PolicyController, SafetyLimits
+from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_policy_actions_pass_the_safety_limits(policy: MagVLAPolicy, monkeypatch
     from magvla_model import rollout as rollout_module
 
     real = rollout_module.limits_of
-    monkeypatch.setattr(rollout_module, "limits_of", lambda rig: SafetyLimits(max_speed_ticks_s=1.0))
+    monkeypatch.setattr(rollout_module, "limits_of", lambda rig: SafetyLimits.same(ArmLimits(max_speed_ticks_s=1.0)))
     trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0), seed=10_000)
     steps = np.array(trial.states_ticks)
     # 1 tick/s allows 0.1 tick per step: the arms barely move and every step was clipped

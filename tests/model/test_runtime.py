@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magvla_data.teleop import ArmMapping, ArmMappingConfig
-from magvla_model.runtime import PolicyController, SafetyLimits, TemporalEnsembler
+from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits, TemporalEnsembler
 from tests.model.conftest import make_policy
 
 
@@ -45,7 +45,7 @@ def test_no_chunk_or_out_of_order_is_an_error() -> None:
 
 
 def test_safety_limits_clip_speed_and_workspace() -> None:
-    lim = SafetyLimits((500.0, 500.0), (19500.0, 19500.0), max_speed_ticks_s=1000.0)
+    lim = SafetyLimits.same(ArmLimits((500.0, 500.0), (19500.0, 19500.0), max_speed_ticks_s=1000.0))
     pos = np.array([[1000.0, 1000.0], [19400.0, 5000.0]])
     delta = np.array([[300.0, 400.0], [90.0, 0.0]])  # 500 ticks in 0.1 s = 5000 ticks/s: too fast
     out = lim.limit(pos, delta, 0.1)
@@ -59,7 +59,7 @@ def test_safety_limits_clip_speed_and_workspace() -> None:
 def test_policy_actions_pass_exactly_the_teleoperation_limits() -> None:
     """SafetyLimits and the teleop ArmMapping give the same command for the same step, edge cases included."""
     cfg = ArmMappingConfig(clutch_button=0, deadband_mm=0.0, max_speed_ticks_s=1000.0)
-    lim = SafetyLimits(cfg.workspace_min_ticks, cfg.workspace_max_ticks, cfg.max_speed_ticks_s)
+    lim = SafetyLimits.of_mappings((cfg, cfg))
     rng = np.random.default_rng(0)
     starts = [np.array([19500.0, 5000.0]), np.array([500.0, 500.0]), *rng.uniform(0, 20000, (20, 2))]
     for start in starts:
@@ -73,6 +73,33 @@ def test_policy_actions_pass_exactly_the_teleoperation_limits() -> None:
     # at the box's edge an outward diagonal step slides along the edge with the full speed budget
     out = lim.limit(np.array([[19500.0, 5000.0]] * 2), np.array([[300.0, 400.0]] * 2), 0.1)
     np.testing.assert_allclose(out[0], [19500.0, 5100.0])
+
+
+def test_each_arm_passes_its_own_mappings_limits() -> None:
+    """A rig whose arms have different boxes and speeds: each arm's action meets its own mapping's limits."""
+    left = ArmMappingConfig(workspace_min_ticks=(500.0, 500.0), workspace_max_ticks=(19500.0, 19500.0))
+    right = ArmMappingConfig(
+        workspace_min_ticks=(8000.0, 2000.0), workspace_max_ticks=(12000.0, 6000.0), max_speed_ticks_s=200.0
+    )
+    lim = SafetyLimits.of_mappings((left, right))
+    pos = np.array([[11990.0, 3000.0], [11990.0, 3000.0]])
+    out = lim.limit(pos, np.array([[100.0, 0.0], [100.0, 0.0]]), 0.1)
+    np.testing.assert_allclose(out[0], [12090.0, 3000.0])  # left: 1500 ticks/s allows 150, the box is far
+    np.testing.assert_allclose(out[1], [12000.0, 3000.0])  # right: stopped at its own box edge
+    out = lim.limit(pos, np.array([[0.0, 100.0], [0.0, 100.0]]), 0.1)
+    np.testing.assert_allclose(out[0], [11990.0, 3100.0])
+    np.testing.assert_allclose(out[1], [11990.0, 3020.0])  # right: 200 ticks/s allows 20 ticks per 0.1 s
+    with pytest.raises(ValueError, match="two arms"):
+        SafetyLimits.of_mappings((left,))
+
+
+def test_sim_rollout_takes_each_arms_limits_from_the_rig() -> None:
+    from magvla_data.sim.rig import SimRig, SimRigConfig
+    from magvla_model.rollout import limits_of
+
+    right = ArmMappingConfig(max_speed_ticks_s=300.0)
+    rig = SimRig(SimRigConfig(task="A", seed=0, mapping=(ArmMappingConfig(), right)))
+    assert limits_of(rig) == SafetyLimits((ArmLimits(), ArmLimits(max_speed_ticks_s=300.0)))
 
 
 def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
