@@ -133,8 +133,8 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     tiny_run: Path,
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
-    sensapex_sdk,
-    fake_camera,  # noqa: ANN001
+    sensapex_sdk: dict,
+    fake_camera: type,
 ) -> None:
     """`magvla rollout --backend hardware` against the SDK fakes, the dead-man key held throughout: the right arm's
     mapping has a tight box and a slow speed, and every command to it stays inside them."""
@@ -149,7 +149,7 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
         def __exit__(self, *exc: object) -> None:
             pass
 
-        def poll(self) -> str | None:
+        def poll(self) -> str | None:  # SPACE once per control step (the loop drains keys until None)
             self.held = not getattr(self, "held", False)
             return " " if self.held else None
 
