@@ -17,16 +17,21 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
 
 
 class ScriptedKeys:
-    """Key presses at given times after the first poll."""
+    """Key presses, each ``gap`` seconds after the previous one was delivered (the first after the first poll).
+
+    Gaps rather than absolute times: a loop starved by a loaded machine delivers a key late, and with absolute
+    times the next episode would then be shorter than scripted.
+    """
 
     def __init__(self, script: list[tuple[float, str]]) -> None:
         self.script = list(script)
-        self.t0: float | None = None
+        self.last: float | None = None
 
     def poll(self) -> str | None:
         now = time.monotonic()
-        self.t0 = self.t0 or now
-        if self.script and now - self.t0 >= self.script[0][0]:
+        self.last = self.last or now
+        if self.script and now - self.last >= self.script[0][0]:
+            self.last = now
             return self.script.pop(0)[1]
         return None
 
@@ -58,20 +63,22 @@ def rig(sensapex_sdk, openhaptics_sdk, fake_camera):
 
 def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> None:
     hw, devices, _, _ = rig
-    keys = ScriptedKeys([(0.1, "s"), (1.1, "n"), (1.8, "r"), (2.4, "e"), (2.6, "q")])
+    keys = ScriptedKeys([(0.1, "s"), (1.0, "n"), (0.7, "r"), (0.6, "e"), (0.2, "q")])
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(task="B", operator="ana"), keys)
     assert [e.status for e in session.episodes] == ["complete", "aborted", "complete"]
     assert session.episodes[1].reason == "re-recorded by the operator"
     episode = read_episode(session.path_of(session.episodes[0]))
     assert episode.complete and episode.meta["backend"] == "hardware" and episode.meta["operator"] == "ana"
     assert episode.meta["rig_config"]["um_per_tick"] == 1.0
-    assert 25 <= len(episode.frames) <= 33  # ~1 s at 30 Hz
+    span_s = session.episodes[0].duration_s  # >= 1 s; longer where the machine delivered the 'n' key late
+    assert 1.0 <= span_s < 3.0
+    assert 0.8 * 30 * span_s - 1 <= len(episode.frames) <= 30 * span_s + 2  # the camera's 30 Hz throughout
     assert episode.frames[0].decode().shape == (960, 1280, 3)
     haptic = episode.topics["/haptic/left"]
     seqs = [h["seq"] for h in haptic]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every servo sample is kept: the native rate
     commands = episode.topics["/command/left"]
-    assert 90 <= len(commands) <= 130  # control loop at 120 Hz
+    assert 0.75 * 120 * span_s <= len(commands) <= 120 * span_s + 10  # control loop at 120 Hz
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
     steps = devices[2].commands("take_step")
     assert steps and all(s[2] <= 1500.0 for s in steps)  # speed limit on every command
