@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Annotated, Any
@@ -15,21 +16,43 @@ from rich.table import Table
 
 from cli.errors import UserError, user_errors
 from magvla_data.labels import LabelerConfig, label_file
+from magvla_data.record.reader import DamagedEpisodeError
 from magvla_data.record.session import Session
 
 
-def _episode_files(paths: list[Path]) -> list[tuple[str, Path]]:
-    out = []
+LABELABLE = ("complete", "timeout", "recovered")
+
+
+def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str, Path, int | None]]:
+    """(key, episode file, manifest frame count) to label; every session touched is locked into ``sessions``."""
+    out: list[tuple[str, Path, int | None]] = []
+
+    def session_at(root: Path) -> Session:
+        session = Session.open(root, create=False, owner="magvla label-phases")
+        sessions.append(session)
+        return session
+
     for p in paths:
         if p.is_file() and p.suffix == ".mcap":
-            out.append((p.stem, p))
+            if not (p.parent / "session.json").is_file():
+                out.append((p.stem, p, None))
+                continue
+            session = session_at(p.parent)
+            entry = next((e for e in session.episodes if e.file == p.name), None)
+            if entry is None:
+                raise UserError(f"{p}: not an episode of the session in {p.parent} (not in its session.json)")
+            if entry.status not in LABELABLE:
+                raise UserError(f"{p}: episode {entry.index} is {entry.status}; only finished episodes are labelled")
+            out.append((f"{p.parent.name}/{p.stem}", p, entry.frames))
             continue
+        if p.exists() and not p.is_dir():
+            raise UserError(f"{p}: not a recording session folder or an episode .mcap file")
         if not (p / "session.json").is_file():
             raise UserError(f"{p}: not a recording session (no session.json) or an episode .mcap file")
-        session = Session.open(p, create=False)
+        session = session_at(p)
         for e in session.episodes:
-            if e.status in ("complete", "recovered"):
-                out.append((f"{p.name}/{Path(e.file).stem}", session.path_of(e)))
+            if e.status in LABELABLE:
+                out.append((f"{p.name}/{Path(e.file).stem}", session.path_of(e), e.frames))
     if not out:
         raise UserError(f"no labelable episodes in {', '.join(map(str, paths))}")
     return out
@@ -77,22 +100,21 @@ def label_phases(
 
     Writes episode_NNNNNN.labels.json next to each episode (the recording is never touched). A manual override,
     episode_NNNNNN.labels.override.json with {"ranges": [[first_frame, last_frame, phase], ...]}, takes
-    precedence. Episodes with low confidence are listed for review. On simulated sessions the summary includes
+    precedence. Episodes that fail their integrity check are named and left unlabelled; a session that is being
+    recorded is refused. Episodes with low confidence are listed for review. On simulated sessions the summary includes
     the frame accuracy against the simulator's ground truth, overall and per task, and the switch-time error.
 
     Example: magvla label-phases RAW --json
     """
-    episodes = _episode_files(raw)
-    results = []
-    console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
-        bar = progress.add_task("labelling", total=len(episodes))
-        for key, path in episodes:
-            labels = label_file(path, LabelerConfig()).to_json()
-            labels.pop("labels")
-            results.append(labels | {"episode": key})
-            progress.advance(bar)
-    summary = summarise(results)
+    sessions: list[Session] = []
+    try:
+        results, damaged = _label_all(_episode_files(raw, sessions))
+    finally:
+        for session in sessions:
+            session.close()
+    summary = summarise(results) | {"damaged": damaged}
+    if not results:
+        raise UserError(f"every episode is damaged: {damaged[0]['episode']}: {damaged[0]['problem']}")
     if as_json:
         print(json.dumps(summary))
         return
@@ -119,3 +141,24 @@ def label_phases(
         )
     if summary["low_confidence"]:
         print("review: " + ", ".join(summary["low_confidence"]))
+
+
+def _label_all(episodes: list[tuple[str, Path, int | None]]) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+    """Label each episode; damaged ones get no labels and are named on stderr (and returned)."""
+    results, damaged = [], []
+    console = Console(stderr=True)
+    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+        bar = progress.add_task("labelling", total=len(episodes))
+        for key, path, frames in episodes:
+            try:
+                labels = label_file(path, LabelerConfig(), expected_frames=frames).to_json()
+            except DamagedEpisodeError as exc:
+                problem = str(exc).removeprefix(f"{path}: damaged: ")
+                print(f"magvla: warning: {path}: damaged, not labelled: {problem}", file=sys.stderr)
+                damaged.append({"episode": key, "file": str(path), "problem": problem})
+                progress.advance(bar)
+                continue
+            labels.pop("labels")
+            results.append(labels | {"episode": key})
+            progress.advance(bar)
+    return results, damaged

@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
+
+import click
 import typer
+
+try:  # typer >= 0.20 parses with its own copy of click
+    from typer._click import exceptions as _typer_click
+except ImportError:  # pragma: no cover - older typer uses click itself
+    _typer_click = click.exceptions  # type: ignore[assignment]
+
+_USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
+_CLICK_ERRORS = (click.ClickException, _typer_click.ClickException)
+_ABORTS = (click.exceptions.Abort, typer.Abort)
+_NO_ARGS = getattr(_typer_click, "NoArgsIsHelpError", ())
 
 from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
 
@@ -16,6 +30,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
 app.add_typer(sim.app, name="sim")
 app.command("record")(record.record)
@@ -30,8 +45,47 @@ app.command("rollout")(rollout.rollout)
 app.command("demo")(demo.demo)
 
 
-def main() -> None:
-    app()
+def _keep_examples(command: click.Command) -> None:
+    """Keep indented example lines of every help text as written (click would rewrap them into one paragraph)."""
+    if command.help:
+        paragraphs = command.help.split("\n\n")
+        command.help = "\n\n".join(
+            "\b\n" + p if any(line.startswith("  ") for line in p.splitlines()[1:]) else p for p in paragraphs
+        )
+    for sub in getattr(command, "commands", {}).values():
+        _keep_examples(sub)
+
+
+def one_line(exc: Exception) -> str:
+    """A click usage error as one line naming the command and the option, with the valid choices."""
+    text = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+    message = " ".join(part.strip() for part in text.splitlines() if part.strip()).replace("Value error, ", "")
+    ctx = getattr(exc, "ctx", None)
+    where = ctx.command_path if ctx is not None else "magvla"
+    return f"{where}: {message} (see {where} --help)"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; usage errors are one line on stderr and exit code 2, like every bad input."""
+    command = typer.main.get_command(app)
+    _keep_examples(command)
+    try:
+        code = command.main(args=list(argv) if argv is not None else None, prog_name="magvla", standalone_mode=False)
+    except _NO_ARGS as exc:  # bare `magvla` or `magvla sim`: the help, as click would show it
+        print(exc.format_message())
+        code = 2
+    except _USAGE_ERRORS as exc:
+        print(f"magvla: error: {one_line(exc)}", file=sys.stderr)
+        code = 2
+    except _CLICK_ERRORS as exc:
+        print(f"magvla: error: {one_line(exc)}", file=sys.stderr)
+        code = exc.exit_code
+    except _ABORTS:
+        print("magvla: aborted", file=sys.stderr)
+        code = 130
+    if argv is not None:
+        return int(code or 0)
+    sys.exit(int(code or 0))
 
 
 if __name__ == "__main__":

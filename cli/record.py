@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import asdict
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -118,13 +119,14 @@ def record(
             )
     except DiskFullError as exc:
         print(
-            f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact",
+            f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact "
+            f"(free some space, then run: magvla recover {out})",
             file=sys.stderr,
         )
         raise typer.Exit(1) from None
     session = Session.open(out)
     if as_json:
-        print(json.dumps([e.__dict__ for e in session.episodes]))
+        print(json.dumps([asdict(e) for e in session.episodes]))
     else:
         Console().print(_episodes_table(session, f"Session {out}"))
 
@@ -136,20 +138,29 @@ def recover(
 ) -> None:
     """Rebuild episodes that a crash or a kill left unfinished, keeping everything that reached the disk.
 
-    Any command that opens a session does this first; run it by hand to see what was recovered.
+    Nothing is deleted: the original bytes of every file it rebuilds, or cannot read at all, stay in
+    RAW/quarantine/ (the manifest's "quarantined" and "reason" say which and why). A session that is being
+    recorded is refused (its recorder holds the session's lock). Any command that opens a session does this
+    first; run it by hand to see what was recovered.
 
     Example: magvla recover RAW
     """
-    session = Session._load(raw) if (raw / "session.json").is_file() else None
-    if session is None:
+    if not (raw / "session.json").is_file():
         raise UserError(f"{raw}: no recording session here (no session.json)")
-    recovered = session.recover()
+    try:
+        with Session.open(raw, create=False, owner="magvla recover") as session:
+            recovered = session.recovered
+    except DiskFullError as exc:
+        raise UserError(f"{exc.filename}: disk full; free some space and run magvla recover again") from None
     if as_json:
-        print(json.dumps([e.__dict__ for e in recovered]))
+        print(json.dumps([asdict(e) for e in recovered]))
         return
     console = Console()
     if not recovered:
         print(f"{raw}: nothing to recover; every episode is finished")
     else:
         print(f"{raw}: recovered {len(recovered)} episode(s)")
+        for e in recovered:
+            if e.quarantined:
+                print(f"  episode {e.index}: original bytes kept in {raw / e.quarantined}")
     console.print(_episodes_table(session, f"Session {raw}"))

@@ -19,7 +19,6 @@ A manual override ``episode_NNNNNN.labels.override.json`` takes precedence over 
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +26,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from magvla_data.record.reader import FrameRecord, RawEpisode, read_episode
+from magvla_data.atomic import write_atomic
+from magvla_data.record.reader import DamagedEpisodeError, FrameRecord, RawEpisode, RawEpisodeError, read_episode
 
 LABELS_VERSION = 1
 
@@ -295,58 +295,116 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
     )
 
 
-def apply_override(labels: EpisodeLabels, override_file: Path) -> EpisodeLabels:
-    """Replace the labels in the override's frame ranges (precedence over the automatic labels)."""
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _override_labels(data: Any, frames: int) -> list[int] | str:
+    """The override's labels over ``frames`` frames (None where it says nothing), or what is wrong with it."""
+    if not isinstance(data, dict) or not isinstance(data.get("ranges"), list) or not data["ranges"]:
+        return "needs a non-empty list under \"ranges\""
+    out: list[int] = []
+    previous_last = -1
+    for r in data["ranges"]:
+        if not (isinstance(r, list) and len(r) == 3 and all(_is_int(v) for v in r)):
+            return f"range {r!r} is not three integers [first, last, phase]"
+        first, last, phase = r
+        last = frames - 1 if last == -1 else last
+        if phase not in (0, 1):
+            return f"range {r!r}: phase must be 0 (approach) or 1 (transport)"
+        if not 0 <= first <= last < frames:
+            return f"range {r!r} is outside frames 0..{frames - 1}"
+        if first <= previous_last:
+            return f"range {r!r} overlaps or comes before the range ending at frame {previous_last}"
+        previous_last = last
+        out.append(first)
+    return out
+
+
+def apply_override(labels: EpisodeLabels, override_file: Path, frame_s: np.ndarray | None = None) -> EpisodeLabels:
+    """Replace the labels in the override's frame ranges (precedence over the automatic labels).
+
+    Ranges must be integers, in increasing order and non-overlapping, and the result must stay monotonic
+    (approach, then transport). ``frame_s`` (seconds of each frame) updates ``switch_time_s``.
+    """
+    if not override_file.is_file():
+        raise ValueError(f"{override_file}: not a file (an override is a JSON file)")
     try:
         data = json.loads(override_file.read_text())
-        ranges = data["ranges"]
-        out = list(labels.labels)
-        for first, last, phase in ranges:
-            last = labels.frames - 1 if last == -1 else last
-            if not (0 <= first <= last < labels.frames) or phase not in (0, 1):
-                raise ValueError(f"range {[first, last, phase]} is outside 0..{labels.frames - 1} or phase not 0/1")
-            out[first : last + 1] = [phase] * (last - first + 1)
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{override_file}: not valid JSON ({exc})") from None
+    problem = _override_labels(data, labels.frames)
+    if isinstance(problem, str):
+        raise ValueError(f'{override_file}: bad override: {problem}; expected {{"ranges": [[first, last, phase]]}}')
+    out = list(labels.labels)
+    for first, last, phase in data["ranges"]:
+        last = labels.frames - 1 if last == -1 else last
+        out[first : last + 1] = [phase] * (last - first + 1)
+    if any(a > b for a, b in zip(out, out[1:], strict=False)):
+        back = next(i for i in range(1, len(out)) if out[i - 1] > out[i])
         raise ValueError(
-            f'{override_file}: bad override ({exc}); expected {{"ranges": [[first, last, phase]]}}'
-        ) from None
+            f"{override_file}: bad override: the labels go back from transport to approach at frame {back} "
+            "(phases are monotonic: approach, then transport)"
+        )
     switch = next((i for i, p in enumerate(out) if p == 1), None)
     labels.labels, labels.source, labels.low_confidence = out, "auto+override", False
     labels.switch_frame = switch
+    if frame_s is not None:
+        labels.switch_time_s = None if switch is None else round(float(frame_s[switch]), 4)
     return labels
 
 
 def write_sidecar(path: Path, labels: EpisodeLabels) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(labels.to_json(), f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(labels.to_json()))
 
 
-def read_sidecar(episode_path: Path) -> dict[str, Any]:
+def read_sidecar(episode_path: Path, frames: int | None = None) -> dict[str, Any]:
+    """The episode's labels sidecar, checked: a label (0 or 1) per frame (``frames`` when known)."""
     path = sidecar_path(episode_path)
     if not path.is_file():
+        if path.exists():
+            raise ValueError(f"{path}: not a file (expected the episode's phase labels)")
         raise ValueError(f"{episode_path}: no phase labels (run magvla label-phases first)")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    labels = data.get("labels") if isinstance(data, dict) else None
+    if not isinstance(labels, list) or not all(_is_int(v) and v in (0, 1) for v in labels):
+        raise ValueError(f"{path}: damaged labels (needs \"labels\": a list of 0/1; run magvla label-phases again)")
+    if frames is not None and len(labels) != frames:
+        raise ValueError(
+            f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"
+        )
+    return data
 
 
-def label_file(episode_path: Path, config: LabelerConfig | None = None) -> EpisodeLabels:
-    """Label one raw episode file, apply its override if any, compare with ground truth, write the sidecar."""
+def label_file(
+    episode_path: Path, config: LabelerConfig | None = None, expected_frames: int | None = None
+) -> EpisodeLabels:
+    """Label one raw episode file, apply its override if any, compare with ground truth, write the sidecar.
+
+    ``expected_frames`` is the manifest's frame count of a finished episode: a file that fails its integrity
+    check, or holds another count, raises DamagedEpisodeError and gets no labels.
+    """
     episode = read_episode(episode_path)
-    labels = label_episode(episode, config)
-    if override_path(episode_path).is_file():
-        labels = apply_override(labels, override_path(episode_path))
+    if not episode.frames:
+        raise RawEpisodeError(f"{episode_path}: holds no camera frames; nothing to label")
+    problems = episode.problems(expected_frames)
+    if problems:
+        raise DamagedEpisodeError(f"{episode_path}: damaged: {'; '.join(problems)}")
+    try:
+        labels = label_episode(episode, config)
+    except ValueError as exc:  # a frame that passes the checks but does not decode
+        raise DamagedEpisodeError(f"{episode_path}: damaged: {exc}") from None
+    start = episode.meta["start_host_ns"]
+    frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
+    if override_path(episode_path).exists():
+        labels = apply_override(labels, override_path(episode_path), frame_s)
     gt = ground_truth_phase(episode)
     if gt is not None:
         ours = np.array(labels.labels)
         gt_switch = np.flatnonzero(gt == 1)
-        start = episode.meta["start_host_ns"]
-        frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
         gt_time = float(frame_s[gt_switch[0]]) if len(gt_switch) else None
         error = None
         if gt_time is not None and labels.switch_time_s is not None:

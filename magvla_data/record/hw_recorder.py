@@ -15,6 +15,7 @@ A lost device stops both manipulators at once, keeps the episode marked aborted 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import select
 import sys
@@ -94,8 +95,10 @@ class HardwareRecordConfig:
     def __post_init__(self) -> None:
         if self.task not in ("A", "B", "C"):
             raise ValueError(f"task must be A, B or C, got {self.task!r}")
-        if self.max_duration_s <= 0:
-            raise ValueError("max_duration_s must be > 0")
+        if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
+            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
 
 
 class HardwareRig:
@@ -164,6 +167,7 @@ class _Episode:
         self.last_frame_ns = now
         self.in_stall = False
         self.last_report = [-1, -1]
+        self.timed_out = False
 
     def finish(self, session: Session, status: str, reason: str | None) -> None:
         end = time.monotonic_ns()
@@ -198,8 +202,22 @@ def record_hardware_session(
     on_status: Callable[[str], None] = lambda _msg: None,
     live: Any = None,
 ) -> Session:
-    """Run the control loop and record episodes until ``q`` (or a lost device). Returns the session."""
-    session = Session.open(out, backend="hardware")
+    """Run the control loop and record episodes until ``q`` (or a lost device). Returns the session (closed).
+
+    The session is locked while the loop runs: another recorder, ``recover`` or ``label-phases`` is refused.
+    """
+    with Session.open(out, backend="hardware", owner="magvla record") as session:
+        return _record_loop(session, rig, cfg, keys, on_status, live)
+
+
+def _record_loop(
+    session: Session,
+    rig: HardwareRig,
+    cfg: HardwareRecordConfig,
+    keys: KeySource,
+    on_status: Callable[[str], None],
+    live: Any,
+) -> Session:
     period_ns = int(1e9 / rig.config.control_hz)
     episode: _Episode | None = None
     lock = threading.Lock()
@@ -259,13 +277,15 @@ def record_hardware_session(
                     ep.stalls += 1
                     ep.sink.event(host, "camera_stall", since_ns=ep.last_frame_ns)
                 ep.in_stall = stalled
-                if host - ep.start_ns >= cfg.max_duration_s * 1e9:
-                    key = "n" if key is None else key
+                if host - ep.start_ns >= cfg.max_duration_s * 1e9 and key is None:
+                    key, ep.timed_out = "n", True
             else:
                 for device in rig.touch.devices:
                     device.drain()
             if key in ("e", "n", "r", "q") and ep is not None:
                 status, reason = ("aborted", "re-recorded by the operator") if key == "r" else ("complete", None)
+                if ep.timed_out and key == "n":
+                    status, reason = "timeout", f"--max-duration {cfg.max_duration_s:g} s reached"
                 with lock:
                     episode = None
                 ep.finish(session, status, reason)

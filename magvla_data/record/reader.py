@@ -1,29 +1,39 @@
-"""Read raw episode files, finished or not.
+"""Read raw episode files, finished or not, checking their integrity.
 
-Reading is linear (``mcap.stream_reader.StreamReader``), so a file cut short by a crash yields everything up to the
-last complete chunk; ``complete`` says whether the file was finished (footer and ``magvla.episode_end`` present).
+Reading is linear, so a file cut short by a crash yields everything up to the last complete chunk; ``complete``
+says whether the file was finished (footer and ``magvla.episode_end`` present). Every chunk is checked against its
+CRC (and a finished file against its data-section CRC): a damaged chunk is left out and recorded, never passed on
+silently. ``RawEpisode.problems()`` lists what is wrong, against the manifest's frame count where given.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import struct
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, breakup_chunk
 
 from magvla_data.record.writer import IMAGE_TOPIC
 
 
 class RawEpisodeError(ValueError):
     """A raw episode file that cannot be read; the message names the file and the cause."""
+
+
+class DamagedEpisodeError(RawEpisodeError):
+    """A raw episode that fails its integrity check; the message names the file and what is damaged."""
 
 
 @dataclass(frozen=True)
@@ -55,12 +65,41 @@ class RawEpisode:
     topics: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic -> (schema name, encoding)
     last_log_ns: int = 0
+    scan: Scan = field(default_factory=lambda: Scan())
+    bad_frames: int = 0  # stored frames that are not a whole JPEG (counted when frames are read)
 
     @property
     def status(self) -> str:
         if self.end is not None:
             return str(self.end.get("status", "complete"))
         return "incomplete"
+
+    def problems(self, expected_frames: int | None = None) -> list[str]:
+        """What is wrong with this file, in words (empty when it is intact).
+
+        ``expected_frames`` is what the session manifest says a finished episode holds; such an episode must also
+        reach its end record and footer.
+        """
+        out = []
+        start = int(self.meta.get("start_host_ns", 0) or 0)
+        for d in self.scan.damage:
+            where = f" at byte {d.offset}" if d.offset >= 0 else ""
+            span = ""
+            if d.start_ns is not None and d.end_ns is not None and d.end_ns >= d.start_ns > 0:
+                span = f" ({(d.start_ns - start) / 1e9:.2f}-{(d.end_ns - start) / 1e9:.2f} s lost)"
+            out.append(f"{d.cause}{where}{span}")
+        if self.bad_frames:
+            out.append(f"{self.bad_frames} frame(s) are not whole JPEG images")
+        if expected_frames is not None:  # the manifest says the episode is finished
+            if not self.complete:
+                end = self.scan.truncated_at if self.scan.truncated_at is not None else self.scan.size
+                out.append(f"the file is cut short (it ends at byte {end} without its end record and footer)")
+            if expected_frames != len(self.frames):
+                out.append(f"the manifest says {expected_frames} frames, the file holds {len(self.frames)}")
+        end_frames = (self.end or {}).get("frames")
+        if isinstance(end_frames, int) and end_frames != len(self.frames) and end_frames != expected_frames:
+            out.append(f"its end record says {end_frames} frames, the file holds {len(self.frames)}")
+        return out
 
 
 def _varint(buf: bytes, i: int) -> tuple[int, int]:
@@ -101,18 +140,122 @@ def decode_compressed_image(data: bytes) -> tuple[int, bytes, str]:
     return ts_ns, payload, fmt
 
 
-def iter_records(path: Path) -> Iterator[Any]:
-    """MCAP records of ``path`` in file order, stopping quietly where a crashed file ends."""
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_READERS: dict[int, Callable[[ReadDataStream, int], Any]] = {
+    Opcode.HEADER: lambda s, n: Header.read(s),
+    Opcode.FOOTER: lambda s, n: Footer.read(s),
+    Opcode.SCHEMA: lambda s, n: Schema.read(s),
+    Opcode.CHANNEL: lambda s, n: Channel.read(s),
+    Opcode.MESSAGE: lambda s, n: Message.read(s, n),
+    Opcode.CHUNK: lambda s, n: Chunk.read(s),
+    Opcode.METADATA: lambda s, n: Metadata.read(s),
+    Opcode.DATA_END: lambda s, n: DataEnd.read(s),
+}
+_KNOWN_OPCODES = {int(o) for o in Opcode}
+
+
+@dataclass(frozen=True)
+class Damage:
+    """A part of an episode file that failed its integrity check (and was left out of what was read).
+
+    Args:
+        offset: Byte offset of the damaged record.
+        cause: What is wrong.
+        start_ns: First message time (log_time) the damaged part held, where known.
+        end_ns: Last message time it held, where known.
+    """
+
+    offset: int
+    cause: str
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+@dataclass
+class Scan:
+    """What a linear read of an episode file found: damage, where the file ends early, whether the footer came."""
+
+    size: int = 0
+    damage: list[Damage] = field(default_factory=list)
+    truncated_at: int | None = None
+    footer: bool = False
+
+
+def iter_records(path: Path, scan: Scan | None = None) -> Iterator[Any]:
+    """MCAP records of ``path`` in file order, every chunk checked against its CRC.
+
+    A damaged chunk (CRC mismatch, undecodable) is left out and noted in ``scan.damage`` with the message times it
+    held; reading goes on with the next record. A file cut short (crash, kill) yields everything before the cut and
+    sets ``scan.truncated_at``. A record that cannot be framed ends the read (noted as damage).
+    """
+    scan = scan if scan is not None else Scan()
     with open(path, "rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False)
-        try:
-            yield from reader.records
-        except (McapError, EOFError, ValueError, OSError, IndexError, struct.error):
-            return  # a file cut short (crash, kill): everything before the cut has been yielded
+        scan.size = size = os.fstat(f.fileno()).st_size
+        magic = f.read(8)
+        if magic != MCAP_MAGIC:
+            if len(magic) < 8:
+                scan.truncated_at = 0
+            else:
+                scan.damage.append(Damage(0, "not an MCAP file (bad magic bytes)"))
+            return
+        crc = zlib.crc32(magic)
+        offset = 8
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                scan.truncated_at = offset
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if opcode not in _KNOWN_OPCODES:
+                scan.damage.append(Damage(offset, f"unreadable record (opcode 0x{opcode:02x}); the rest is lost"))
+                return
+            if offset + 9 + length > size:
+                scan.truncated_at = offset
+                return
+            body = f.read(length)
+            start, offset = offset, offset + 9 + length
+            reader = _RECORD_READERS.get(opcode)
+            if reader is None:  # indexes and statistics: not needed to read an episode
+                crc = zlib.crc32(body, zlib.crc32(head, crc))
+                continue
+            try:
+                record = reader(ReadDataStream(BytesIO(body)), length)
+            except Exception as exc:  # noqa: BLE001 - any parse failure is damage, named below
+                scan.damage.append(Damage(start, f"unreadable {Opcode(opcode).name.lower()} record ({exc})"))
+                crc = zlib.crc32(body, zlib.crc32(head, crc))
+                continue
+            if isinstance(record, DataEnd):
+                if record.data_section_crc and record.data_section_crc != crc and not scan.damage:
+                    scan.damage.append(
+                        Damage(start, "data section CRC mismatch (a record outside the chunks is damaged)")
+                    )
+                continue
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            if isinstance(record, Chunk):
+                try:
+                    records = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # noqa: BLE001 - CRC mismatch or undecodable chunk
+                    cause = "chunk fails its CRC" if isinstance(exc, CRCValidationError) else f"bad chunk ({exc})"
+                    scan.damage.append(Damage(start, cause, record.message_start_time, record.message_end_time))
+                    continue
+                yield from records
+                continue
+            yield record
+            if isinstance(record, Footer):
+                scan.footer = True
+                return
+
+
+def _looks_like_jpeg(data: bytes) -> bool:
+    return data[:2] == b"\xff\xd8" and data.rstrip(b"\x00")[-2:] == b"\xff\xd9"
 
 
 def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
-    """Read a raw episode; ``with_frames=False`` skips the image payloads (fast, for metadata and states)."""
+    """Read a raw episode; ``with_frames=False`` skips the image payloads (fast, for metadata and states).
+
+    Damage is never silent: ``episode.scan`` holds what failed its integrity check and ``episode.problems()`` says
+    it in words. Raises RawEpisodeError when the file is missing or holds no magvla episode at all.
+    """
     path = Path(path)
     if not path.is_file():
         raise RawEpisodeError(f"{path}: no such raw episode file")
@@ -120,7 +263,8 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
     channels: dict[int, Channel] = {}
     meta: dict[str, Any] | None = None
     episode = RawEpisode(path=path, meta={}, end=None, complete=False)
-    for record in iter_records(path):
+    scan = episode.scan
+    for record in iter_records(path, scan):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -129,7 +273,11 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             episode.schemas[record.topic] = (schema.name if schema else "", record.message_encoding)
             episode.topics.setdefault(record.topic, [])
         elif isinstance(record, Metadata):
-            values = {k: json.loads(v) for k, v in record.metadata.items()}
+            try:
+                values = {k: json.loads(v) for k, v in record.metadata.items()}
+            except json.JSONDecodeError:
+                scan.damage.append(Damage(-1, f"metadata {record.name!r} is not valid JSON"))
+                continue
             if record.name == "magvla.episode":
                 meta = values
             elif record.name == "magvla.episode_end":
@@ -140,16 +288,24 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
                 continue
             episode.last_log_ns = max(episode.last_log_ns, record.log_time)
             if channel.topic == IMAGE_TOPIC:
+                jpeg = b""
                 if with_frames:
                     _, jpeg, _ = decode_compressed_image(record.data)
-                    episode.frames.append(FrameRecord(record.log_time, record.publish_time, record.sequence, jpeg))
-                else:
-                    episode.frames.append(FrameRecord(record.log_time, record.publish_time, record.sequence, b""))
+                    if not _looks_like_jpeg(jpeg):
+                        episode.bad_frames += 1
+                episode.frames.append(FrameRecord(record.log_time, record.publish_time, record.sequence, jpeg))
             else:
-                episode.topics[channel.topic].append(json.loads(record.data))
+                try:
+                    episode.topics[channel.topic].append(json.loads(record.data))
+                except json.JSONDecodeError:
+                    scan.damage.append(Damage(-1, f"a {channel.topic} message is not valid JSON", record.log_time))
         elif isinstance(record, Footer):
             episode.complete = episode.end is not None
     if meta is None:
+        if scan.damage:
+            raise RawEpisodeError(f"{path}: damaged beyond reading ({scan.damage[0].cause} at byte {scan.damage[0].offset})")
+        if scan.truncated_at is not None and scan.truncated_at < 4096:
+            raise RawEpisodeError(f"{path}: cut short at byte {scan.truncated_at}, before any episode data")
         raise RawEpisodeError(f"{path}: not a magvla raw episode (no magvla.episode metadata)")
     episode.meta = meta
     return episode

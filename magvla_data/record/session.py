@@ -2,19 +2,29 @@
 
     RAW/
       session.json            manifest: one entry per episode, rewritten atomically (temp file, fsync, rename)
+      .magvla.lock            the owner's advisory lock (lock.py): pid and command of the recorder
       episode_000000.mcap     one append-only MCAP file per episode (see writer.py)
       episode_000001.mcap
       ...
+      quarantine/             original bytes of every file ``recover`` rebuilt or could not read (never deleted)
 
-Episode status: ``recording`` (in flight, or the recorder died), ``complete``, ``aborted`` (a fault ended it;
-``reason`` says which) or ``recovered`` (the recorder died; the file was rebuilt from what had reached the disk).
-Opening a session recovers every episode left in ``recording`` first, so no command ever sees a half-written file.
+Episode status: ``recording`` (in flight, or the recorder died), ``complete``, ``timeout`` (``--max-duration``
+ended it before success), ``aborted`` (a fault ended it; ``reason`` says which) or ``recovered`` (the recorder died;
+the file was rebuilt from what had reached the disk).
+
+A command that changes the session opens it with an ``owner`` and holds its lock until ``close``; opening then
+recovers every episode left ``recording`` by a process that is gone. A command that only reads opens it without an
+owner: it recovers orphans too when nobody holds the lock, and otherwise reads a snapshot (``live_owner`` names
+the recorder, whose in-flight episode stays ``recording`` and untouched).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,12 +34,18 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from magvla_data import __version__
+from magvla_data.atomic import fsync_dir, temp_name, write_atomic
+from magvla_data.record.lock import SessionBusyError, SessionLock, holder
 from magvla_data.record.reader import RawEpisodeError, iter_records, read_episode
-from magvla_data.record.writer import CHUNK_SIZE, PROFILE
+from magvla_data.record.writer import CHUNK_SIZE, PROFILE, DiskFullError
 
 MANIFEST = "session.json"
 MANIFEST_VERSION = 1
-STATUSES = ("recording", "complete", "aborted", "recovered")
+QUARANTINE = "quarantine"
+STATUSES = ("recording", "complete", "timeout", "aborted", "recovered")
+FINISHED = ("complete", "timeout", "recovered")  # statuses whose file must be whole
+
+__all__ = ["FINISHED", "QUARANTINE", "STATUSES", "EpisodeEntry", "Session", "SessionBusyError", "SessionError"]
 
 
 class SessionError(ValueError):
@@ -51,6 +67,7 @@ class EpisodeEntry:
     start_host_ns: int = 0
     end_host_ns: int | None = None
     summary: dict[str, Any] | None = None
+    quarantined: str | None = None  # RAW-relative path of original bytes that recover kept aside
 
 
 @dataclass
@@ -63,24 +80,67 @@ class Session:
     software_version: str = __version__
     episodes: list[EpisodeEntry] = field(default_factory=list)
 
+    live_owner: str | None = None  # who records into it right now (read-only opens of a live session)
+    recovered: list[EpisodeEntry] = field(default_factory=list)  # what opening recovered
+    _lock: SessionLock | None = field(default=None, repr=False, compare=False)
+
     # -- opening ---------------------------------------------------------------------------------------------
     @classmethod
-    def open(cls, root: Path, backend: str = "sim", create: bool = True) -> Session:
-        """Open (and recover) the session at ``root``, or create it if allowed."""
+    def open(cls, root: Path, backend: str = "sim", create: bool = True, owner: str | None = None) -> Session:
+        """Open the session at ``root`` (recovering orphaned episodes), or create it if allowed.
+
+        ``owner`` (e.g. "magvla record") takes the session's lock until ``close``: another process that wants to
+        change the session is refused with SessionBusyError until then. Without an owner the session is opened
+        for reading: a live session (someone holds the lock) is read as a snapshot and nothing is changed.
+        """
         root = Path(root)
         manifest = root / MANIFEST
         if manifest.is_file():
-            session = cls._load(root)
-            session.recover()
+            lock = SessionLock.acquire(root, owner) if owner else _try_lock(root)
+            try:
+                session = cls._load(root)
+                session._lock = lock
+                if lock is None:
+                    session.live_owner = holder(root) or "another magvla process"
+                else:
+                    session.recovered = session.recover()
+                    if owner is None:
+                        session.close()
+            except BaseException:
+                if lock is not None:
+                    lock.release()
+                raise
             return session
+        if root.exists() and not root.is_dir():
+            raise SessionError(f"{root}: is a file, not a session folder")
         if root.exists() and any(root.iterdir()):
             raise SessionError(f"{root}: folder exists, is not empty and has no {MANIFEST}")
         if not create:
             raise SessionError(f"{root}: no recording session here (no {MANIFEST})")
         root.mkdir(parents=True, exist_ok=True)
-        session = cls(root=root, backend=backend, created_wall=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        lock = SessionLock.acquire(root, owner or "magvla")
+        session = cls(root=root, backend=backend, created_wall=time.strftime("%Y-%m-%dT%H:%M:%S%z"), _lock=lock)
         session.save()
+        if owner is None:
+            session.close()
         return session
+
+    def close(self) -> None:
+        """Release the session's lock (if this process holds it)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def require_owner(self) -> None:
+        """Raise SessionBusyError unless this process may change the session."""
+        if self.live_owner is not None:
+            raise SessionBusyError(f"{self.root}: in use by {self.live_owner}; wait for it to finish")
 
     @classmethod
     def _load(cls, root: Path) -> Session:
@@ -88,6 +148,9 @@ class Session:
         try:
             data = json.loads(path.read_text())
             episodes = [EpisodeEntry(**e) for e in data["episodes"]]
+            bad = [e.index for e in episodes if e.status not in STATUSES]
+            if bad:
+                raise ValueError(f"episode {bad[0]} has an unknown status")
             return cls(
                 root=root,
                 backend=data["backend"],
@@ -95,7 +158,7 @@ class Session:
                 software_version=data.get("software_version", "?"),
                 episodes=episodes,
             )
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
             raise SessionError(f"{path}: not a valid session manifest ({exc})") from None
 
     # -- manifest --------------------------------------------------------------------------------------------
@@ -108,17 +171,12 @@ class Session:
             "software_version": self.software_version,
             "episodes": [asdict(e) for e in self.episodes],
         }
-        tmp = self.root / f".{MANIFEST}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.root / MANIFEST)
-        dir_fd = os.open(self.root, os.O_RDONLY)
         try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+            write_atomic(self.root / MANIFEST, json.dumps(data, indent=1))
+        except OSError as exc:
+            if exc.errno == errno.ENOSPC:
+                raise DiskFullError(errno.ENOSPC, "disk full", str(self.root / MANIFEST)) from exc
+            raise
 
     def next_index(self) -> int:
         return max((e.index for e in self.episodes), default=-1) + 1
@@ -146,28 +204,56 @@ class Session:
 
     # -- recovery --------------------------------------------------------------------------------------------
     def recover(self) -> list[EpisodeEntry]:
-        """Rebuild every episode left ``recording`` from what reached the disk; returns the recovered entries."""
+        """Rebuild every episode left ``recording`` from what reached the disk; returns the recovered entries.
+
+        Nothing is deleted: the original bytes of a file that is rebuilt, or that cannot be read at all, are kept
+        in ``quarantine/`` (the entry's ``quarantined`` names the copy) and the entry's ``reason`` says why.
+        """
+        self.require_owner()
         done = []
         for entry in self.episodes:
             if entry.status != "recording":
                 continue
             path = self.path_of(entry)
+            if not path.exists():
+                self.finish(entry, "aborted", "interrupted before its file was created", frames=0)
+                done.append(entry)
+                continue
             try:
                 episode = read_episode(path, with_frames=False)
-            except RawEpisodeError:
-                path.unlink(missing_ok=True)
-                self.finish(entry, "aborted", "interrupted before anything was recorded", frames=0)
+            except RawEpisodeError as exc:
+                kept = self._quarantine(path, move=True)
+                self.finish(
+                    entry,
+                    "aborted",
+                    f"unreadable after the recorder stopped ({str(exc).removeprefix(f'{path}: ')}); "
+                    f"its bytes are kept in {kept}",
+                    frames=0,
+                    quarantined=kept,
+                )
                 done.append(entry)
                 continue
             if not episode.complete:
-                _rebuild(path, entry)
+                tmp = temp_name(path, "recovering")
+                try:
+                    _rebuild(path, tmp)
+                    entry.quarantined = self._quarantine(path, move=False)
+                    os.replace(tmp, path)
+                    fsync_dir(self.root)
+                except BaseException as exc:
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
+                    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+                        raise DiskFullError(errno.ENOSPC, "disk full; free some space and run recover again", str(path)) from exc
+                    raise
                 episode = read_episode(path, with_frames=False)
             end = episode.end or {}
             start = int(episode.meta.get("start_host_ns", entry.start_host_ns))
+            why = entry.reason or "recorder interrupted (crash or kill)"
             self.finish(
                 entry,
                 "recovered",
-                "recorder interrupted (crash or kill); kept everything that reached the disk",
+                f"{why}; kept everything that reached the disk",
                 frames=len(episode.frames),
                 end_host_ns=end.get("end_host_ns", episode.last_log_ns),
                 duration_s=(episode.last_log_ns - start) / 1e9,
@@ -175,14 +261,39 @@ class Session:
             done.append(entry)
         return done
 
+    def _quarantine(self, path: Path, move: bool) -> str:
+        """Keep ``path``'s bytes under quarantine/ (moved, or hard-linked so the rebuild can replace the name)."""
+        folder = self.root / QUARANTINE
+        folder.mkdir(exist_ok=True)
+        target = folder / path.name
+        n = 1
+        while target.exists() and not (not move and os.path.samefile(target, path)):
+            target, n = folder / f"{path.stem}.{n}{path.suffix}", n + 1
+        if move:
+            os.replace(path, target)
+        elif not target.exists():
+            try:
+                os.link(path, target)
+            except OSError:
+                shutil.copy2(path, target)
+        fsync_dir(folder)
+        return str(target.relative_to(self.root))
 
-def _rebuild(path: Path, entry: EpisodeEntry) -> None:
-    """Rewrite an unfinished MCAP file as a finished one with an index (atomically)."""
-    tmp = path.with_name(f".{path.name}.recovering")
+
+def _try_lock(root: Path) -> SessionLock | None:
+    """The session's lock if nobody holds it (taken quietly), else None."""
+    try:
+        return SessionLock.acquire(root, None)
+    except SessionBusyError:
+        return None
+
+
+def _rebuild(path: Path, tmp: Path) -> None:
+    """Write an unfinished MCAP file's records again, as a finished file with an index, to ``tmp``."""
     last_ns = 0
     frames = 0
     with open(tmp, "wb") as out:
-        writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile=PROFILE, library=f"magvla {__version__} (recovered)")
         schema_map: dict[int, int] = {}
         channel_map: dict[int, int] = {}
@@ -219,4 +330,3 @@ def _rebuild(path: Path, entry: EpisodeEntry) -> None:
         writer.finish()
         out.flush()
         os.fsync(out.fileno())
-    os.replace(tmp, path)

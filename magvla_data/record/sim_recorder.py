@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -65,8 +66,10 @@ class FaultPlan:
             raise ValueError(f"unknown fault {self.kind!r}; choose one of {', '.join(FAULT_KINDS)}")
         if self.arm not in (0, 1):
             raise ValueError(f"FaultPlan.arm must be 0 (left) or 1 (right), got {self.arm!r}")
-        if self.at_s < 0 or self.duration_s <= 0:
-            raise ValueError("FaultPlan.at_s must be >= 0 and duration_s > 0")
+        if not (math.isfinite(self.at_s) and math.isfinite(self.duration_s)) or self.at_s < 0 or self.duration_s <= 0:
+            raise ValueError("FaultPlan.at_s must be a finite number >= 0 and duration_s > 0")
+        if self.episode < 0:
+            raise ValueError(f"FaultPlan.episode must be >= 0, got {self.episode!r}")
 
 
 @dataclass(frozen=True)
@@ -104,8 +107,12 @@ class SimRecordConfig:
             raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
-        if self.max_duration_s <= 0:
-            raise ValueError(f"max_duration_s must be > 0, got {self.max_duration_s!r}")
+        if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
+            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
+        if not math.isfinite(self.hold_s) or self.hold_s < 0:
+            raise ValueError(f"hold_s must be a finite number >= 0, got {self.hold_s!r}")
+        if self.style is not None:
+            style_for(0, self.style)  # unknown styles are refused before anything is created
 
 
 @dataclass
@@ -163,14 +170,15 @@ def record_sim_session(
 
     ``on_progress(episode, t_s, max_duration_s)`` is called every 0.25 s of simulated time, after the data up to
     ``t_s`` has been handed to the writer.
-    Raises DiskFullError when the disk fills (after marking the in-flight episode).
+    The session is locked for the whole run (another recorder or ``recover`` is refused).
+    Raises DiskFullError when the disk fills; the in-flight episode is left for ``magvla recover``.
     """
-    session = Session.open(out, backend="sim")
-    results = []
-    for k in range(config.episodes):
-        faults = [f for f in config.faults if f.episode == k]
-        results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress))
-    return results
+    with Session.open(out, backend="sim", owner="magvla record") as session:
+        results = []
+        for k in range(config.episodes):
+            faults = [f for f in config.faults if f.episode == k]
+            results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress))
+        return results
 
 
 def _episode_meta(
@@ -287,7 +295,7 @@ def _record_episode(
         sink.event(clock.host_ns(), "abort", reason=reason)
     except DiskFullError:
         _abandon(sink, writer)
-        session.finish(entry, "aborted", "disk full", frames=writer.frames, end_host_ns=clock.host_ns())
+        _mark_disk_full(session, entry, writer.frames)
         raise
     except BaseException:
         _abandon(sink, writer)  # the file stays 'recording'; the next open recovers it
@@ -295,6 +303,8 @@ def _record_episode(
     finally:
         sys.setswitchinterval(switch_interval)
     summary = runner.summary(writer.frames).to_dict()
+    if status == "complete" and not summary["transport_success"]:
+        status, reason = "timeout", f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal"
     sink.event(clock.host_ns(), "episode_end", status=status)
     try:
         sink.close()
@@ -313,11 +323,17 @@ def _record_episode(
     except OSError as exc:
         writer.abandon()
         if exc.errno == errno.ENOSPC:
-            session.finish(entry, "aborted", "disk full", frames=writer.frames)
+            _mark_disk_full(session, entry, writer.frames)
             raise DiskFullError(errno.ENOSPC, "disk full", str(writer.path)) from exc
         raise
     session.finish(entry, status, reason, frames=writer.frames, end_host_ns=end_ns, duration_s=rig.t_s, summary=summary)
     return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
+
+
+def _mark_disk_full(session: Session, entry: EpisodeEntry, frames: int) -> None:
+    """Leave the episode ``recording`` (what reached the disk is recoverable) with the reason, if it can be saved."""
+    with contextlib.suppress(OSError):
+        session.finish(entry, "recording", "the disk filled up while recording", frames=frames)
 
 
 def _abandon(sink: RecordSink, writer: EpisodeWriter) -> None:

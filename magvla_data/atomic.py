@@ -1,0 +1,94 @@
+"""Files and folders that appear whole or not at all, with temp names that always fit the filesystem.
+
+Every magvla output (manifests, label sidecars, datasets, Rerun files) is written under a temporary name in the
+same folder and renamed into place; a failure removes the temporary (no zero-length leftovers on a full disk), and
+a kill leaves only a name that ``stale_partials`` recognises and a later run cleans up.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import re
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+NAME_MAX = 255
+
+
+def temp_name(path: Path, tag: str) -> Path:
+    """``.<name>.<tag>`` beside ``path``, or ``.<hash>.<tag>`` when that would pass the 255-byte name limit."""
+    path = Path(path)
+    name = f".{path.name}.{tag}"
+    if len(os.fsencode(name)) > NAME_MAX:
+        name = f".{hashlib.sha1(os.fsencode(path.name)).hexdigest()[:16]}.{tag}"
+    return path.with_name(name)
+
+
+def fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` through a temp file (fsynced, renamed); on any failure the temp file is removed."""
+    path = Path(path)
+    tmp = temp_name(path, "tmp")
+    raw = data.encode() if isinstance(data, str) else data
+    try:
+        with open(tmp, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    fsync_dir(path.parent)
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def partial_path(out: Path) -> Path:
+    """Where a folder output is built before it is renamed to ``out`` (the pid names the builder)."""
+    return temp_name(Path(out), f"partial-{os.getpid()}")
+
+
+def stale_partials(out: Path) -> Iterator[Path]:
+    """Partial outputs for ``out`` left by builders that no longer run (killed or crashed)."""
+    out = Path(out)
+    stem = temp_name(out, "partial-0").name[: -len("0")]
+    pattern = re.compile(re.escape(stem) + r"(\d+)$")
+    if not out.parent.is_dir():
+        return
+    for entry in out.parent.iterdir():
+        m = pattern.match(entry.name)
+        if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))):
+            yield entry
+
+
+def remove_stale_partials(out: Path) -> list[Path]:
+    """Delete the partial outputs for ``out`` whose builder is gone; returns what was removed."""
+    removed = []
+    for entry in stale_partials(out):
+        if entry.is_dir():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                entry.unlink()
+        removed.append(entry)
+    return removed
