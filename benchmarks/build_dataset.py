@@ -37,7 +37,7 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     quiet_lerobot()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    sources, _ = collect([raw], BuildConfig())
+    sources, _ = collect([raw], BuildConfig(include_timeout=True))
     start = time.monotonic()
     ds = LeRobotDataset.create(
         "bench/default", fps=10, features=features(), root=out, use_videos=True, image_writer_threads=4
@@ -134,7 +134,7 @@ def main() -> None:
         for entry in session.episodes:
             label_file(session.path_of(entry))
         start = time.monotonic()
-        summary = build_dataset([raw], work / "DS", BuildConfig())
+        summary = build_dataset([raw], work / "DS", BuildConfig(include_timeout=True))
         ours_s = time.monotonic() - start
         frames = sum(summary["frames"].values())
         theirs_s, theirs_frames = _lerobot_default(raw, work / "LR")

@@ -19,7 +19,12 @@ from magvla_data.dataset.split import parse_ratio
 def build(
     raw: Annotated[list[Path], typer.Argument(help="Labelled session folders.")],
     out: Annotated[Path, typer.Option(help="Output folder; gets train/, val/, test/, split.json, README.md.")],
-    split: Annotated[str, typer.Option(help="Episodes in train:val:test.")] = "60:9:6",
+    split: Annotated[
+        str,
+        typer.Option(
+            help="Ratio train:val:test of episodes (60:9:6 gives 60/9/6 of 75; fewer are split in proportion)."
+        ),
+    ] = "60:9:6",
     seed: Annotated[int, typer.Option(help="Seed of the split and of the prompt assignment.")] = 0,
     vcodec: Annotated[
         str,
@@ -30,6 +35,15 @@ def build(
         bool, typer.Option(help="Bridge video gaps with the nearest frame instead of refusing.")
     ] = False,
     include_recovered: Annotated[bool, typer.Option(help="Also use episodes recovered after a crash.")] = False,
+    include_timeout: Annotated[
+        bool, typer.Option(help="Also use episodes that --max-duration ended before success (status timeout).")
+    ] = False,
+    skip_damaged: Annotated[
+        bool,
+        typer.Option(
+            help="Leave out episodes that fail their integrity check (listed in the summary) instead of refusing."
+        ),
+    ] = False,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the build summary as JSON.")] = False,
 ) -> None:
@@ -48,6 +62,8 @@ def build(
         holdout_prompts=holdout_prompts,
         allow_gaps=allow_gaps,
         include_recovered=include_recovered,
+        include_timeout=include_timeout,
+        skip_damaged=skip_damaged,
         overwrite=overwrite,
     )
     console = Console(stderr=True)
@@ -74,3 +90,5 @@ def build(
     )
     for note in summary["notes"]:
         print(f"note: {note}")
+    for d in summary["dropped"]:
+        print(f"dropped (damaged): {d['episode']}: {d['reason']}")

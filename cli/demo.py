@@ -174,7 +174,8 @@ def demo(
             ],
         )
     labels = stages.run("label phases", ["label-phases", str(raw), "--json"])
-    dataset = stages.run("build dataset", ["build-dataset", str(raw), "--out", str(ds), "--json"])
+    keep_short = ["--include-timeout"] if quick else []  # --quick's 8 s episodes end at --max-duration
+    dataset = stages.run("build dataset", ["build-dataset", str(raw), "--out", str(ds), *keep_short, "--json"])
     train_args = ["train", str(ds), "--out", str(run), "--preset", "cpu", "--steps", str(steps), "--json"]
     if quick:
         train_args += ["--batch-size", "4", "--eval-every", "2"]

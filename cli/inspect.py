@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -36,6 +37,10 @@ def inspect(
         raise UserError(f"{save}: Rerun recordings end in .rrd")
     if save is not None and not save.parent.exists():
         raise UserError(f"{save.parent}: directory does not exist")
-    kind = inspect_episode(path, episode, save=save, spawn=spawn, serve=serve)
+    if save is not None and save.is_dir():
+        raise UserError(f"{save}: is a directory; give a file name ending in .rrd")
+    kind, problems = inspect_episode(path, episode, save=save, spawn=spawn, serve=serve)
+    for problem in problems:
+        print(f"magvla: warning: {path} episode {episode}: damaged: {problem}", file=sys.stderr)
     if save is not None:
         print(f"{save}: {kind} episode {episode} of {path}; open it with: rerun {save}")

@@ -19,7 +19,6 @@ from magvla_data.labels import LabelerConfig, label_file
 from magvla_data.record.reader import DamagedEpisodeError
 from magvla_data.record.session import Session
 
-
 LABELABLE = ("complete", "timeout", "recovered")
 
 

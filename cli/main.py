@@ -8,6 +8,8 @@ from collections.abc import Sequence
 import click
 import typer
 
+from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
+
 try:  # typer >= 0.20 parses with its own copy of click
     from typer._click import exceptions as _typer_click
 except ImportError:  # pragma: no cover - older typer uses click itself
@@ -17,8 +19,6 @@ _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
 _CLICK_ERRORS = (click.ClickException, _typer_click.ClickException)
 _ABORTS = (click.exceptions.Abort, typer.Abort)
 _NO_ARGS = getattr(_typer_click, "NoArgsIsHelpError", ())
-
-from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
 
 app = typer.Typer(
     name="magvla",

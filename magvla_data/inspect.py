@@ -16,13 +16,17 @@ The timeline ``time`` is seconds since the episode start (real capture times).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from magvla_data.labels import ground_truth_phase, sidecar_path
+from magvla_data.atomic import temp_name
+from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
 
@@ -72,8 +76,10 @@ def _log_arms(rr: Any, t_s: np.ndarray, xy: dict[str, np.ndarray]) -> None:
         rr.log(f"trajectory/{arm}", rr.LineStrips2D([pos[:, :2]], colors=[colors[arm]]), static=True)
 
 
-def log_raw_episode(rr: Any, path: Path) -> None:
+def log_raw_episode(rr: Any, path: Path) -> list[str]:
+    """Log a raw episode; returns what is wrong with the file (shown anyway: damage is what one wants to see)."""
     episode = read_episode(path)
+    problems = episode.problems()
     start = int(episode.meta["start_host_ns"])
     frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
     for t, frame in zip(frame_s, episode.frames, strict=True):
@@ -92,15 +98,19 @@ def log_raw_episode(rr: Any, path: Path) -> None:
             _series(rr, f"haptic/{arm}/x", ht, hp[:, 0])
             _series(rr, f"haptic/{arm}/z", ht, hp[:, 2])
     _log_arms(rr, times, xy)  # type: ignore[arg-type]
-    labels_file = sidecar_path(path)
-    if labels_file.is_file():
-        _series(rr, "phase/label", frame_s, np.array(json.loads(labels_file.read_text())["labels"], dtype=float))
+    if sidecar_path(path).exists():
+        try:
+            labels = read_sidecar(path, frames=len(episode.frames))["labels"]
+            _series(rr, "phase/label", frame_s, np.array(labels, dtype=float))
+        except ValueError as exc:
+            problems.append(f"labels not shown: {str(exc).split(': ', 1)[-1]}")
     gt = ground_truth_phase(episode)
     if gt is not None:
         _series(rr, "phase/ground_truth", frame_s, gt.astype(float))
     meta = episode.meta
     text = f"task {meta.get('task')} · operator {meta.get('operator')} · seed {meta.get('seed')} · {episode.status}"
     rr.log("prompt", rr.TextDocument(text), static=True)
+    return problems
 
 
 def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
@@ -151,7 +161,14 @@ def resolve(path: Path, episode: int) -> tuple[str, Path]:
         matches = [e for e in session.episodes if e.index == episode]
         if not matches:
             raise InspectError(f"{path}: no episode {episode} (episodes: {[e.index for e in session.episodes]})")
-        return "raw", session.path_of(matches[0])
+        entry = matches[0]
+        if entry.status == "recording" and session.live_owner:
+            raise InspectError(f"{path}: episode {episode} is being recorded by {session.live_owner}; inspect it later")
+        if not session.path_of(entry).exists():
+            raise InspectError(
+                f"{session.path_of(entry)}: missing (the manifest lists episode {episode} as {entry.status})"
+            )
+        return "raw", session.path_of(entry)
     if (path / "meta" / "info.json").is_file():
         return "dataset", path
     if (path / "split.json").is_file():
@@ -159,26 +176,44 @@ def resolve(path: Path, episode: int) -> tuple[str, Path]:
     raise InspectError(f"{path}: not a raw session, an episode file or a LeRobot dataset")
 
 
-def inspect(path: Path, episode: int, save: Path | None = None, spawn: bool = False, serve: bool = False) -> str:
-    """Log one episode to Rerun (saved to ``save``, a spawned viewer, or a served web viewer); returns its kind."""
+def inspect(
+    path: Path, episode: int, save: Path | None = None, spawn: bool = False, serve: bool = False
+) -> tuple[str, list[str]]:
+    """Log one episode to Rerun (saved to ``save``, a spawned viewer, or a served web viewer).
+
+    Returns its kind and what is wrong with it (damage of a raw file). ``save`` appears only when complete.
+    """
     import rerun as rr
 
     kind, target = resolve(path, episode)
+    if spawn and not shutil.which("rerun") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise InspectError("--spawn needs a display and the Rerun viewer; use --save FILE.rrd or --serve here")
     rec = rr.RecordingStream("magvla-inspect")
-    with rec:
-        if save is not None:
-            rec.save(str(save))
-        elif spawn:
-            rec.spawn()
-        elif serve:
-            uri = rec.serve_grpc()
-            rr.serve_web_viewer(connect_to=uri)
-        if kind == "raw":
-            log_raw_episode(rr, target)
-        else:
-            log_dataset_episode(rr, target, episode)
-        rec.send_blueprint(_blueprint(with_haptic=kind == "raw"))
-        rec.flush()
-    if save is not None:
-        rec.disconnect()  # completes the .rrd file (footer)
-    return kind
+    tmp = temp_name(save, f"{os.getpid()}.rrd") if save is not None else None
+    problems: list[str] = []
+    try:
+        with rec:
+            if tmp is not None:
+                rec.save(str(tmp))
+            elif spawn:
+                rec.spawn()
+            elif serve:
+                uri = rec.serve_grpc()
+                rr.serve_web_viewer(connect_to=uri)
+            if kind == "raw":
+                problems = log_raw_episode(rr, target)
+            else:
+                log_dataset_episode(rr, target, episode)
+            rec.send_blueprint(_blueprint(with_haptic=kind == "raw"))
+            rec.flush()
+        if tmp is not None and save is not None:
+            rec.disconnect()  # completes the .rrd file (footer)
+            os.replace(tmp, save)
+    except BaseException:
+        if tmp is not None:
+            with contextlib.suppress(Exception):
+                rec.disconnect()
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        raise
+    return kind, problems

@@ -302,7 +302,7 @@ def _is_int(v: Any) -> bool:
 def _override_labels(data: Any, frames: int) -> list[int] | str:
     """The override's labels over ``frames`` frames (None where it says nothing), or what is wrong with it."""
     if not isinstance(data, dict) or not isinstance(data.get("ranges"), list) or not data["ranges"]:
-        return "needs a non-empty list under \"ranges\""
+        return 'needs a non-empty list under "ranges"'
     out: list[int] = []
     previous_last = -1
     for r in data["ranges"]:
@@ -371,7 +371,7 @@ def read_sidecar(episode_path: Path, frames: int | None = None) -> dict[str, Any
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, list) or not all(_is_int(v) and v in (0, 1) for v in labels):
-        raise ValueError(f"{path}: damaged labels (needs \"labels\": a list of 0/1; run magvla label-phases again)")
+        raise ValueError(f'{path}: damaged labels (needs "labels": a list of 0/1; run magvla label-phases again)')
     if frames is not None and len(labels) != frames:
         raise ValueError(
             f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"

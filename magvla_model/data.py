@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pyarrow.parquet as pq
 
+from magvla_data.atomic import write_atomic
+
 if TYPE_CHECKING:
     import torch
 
@@ -75,6 +77,19 @@ def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generat
 
 def _video_files(split_root: Path) -> list[Path]:
     return sorted((split_root / "videos" / IMAGE_KEY).rglob("*.mp4"))
+
+
+def _load_cache(npy: Path, meta: Path, stamp: dict[str, Any], shape: tuple[int, ...]) -> np.ndarray | None:
+    """The cached frames if the cache matches the videos and is whole; None if it must be (re)built."""
+    if not (npy.is_file() and meta.is_file()):
+        return None
+    try:
+        if json.loads(meta.read_text()) != stamp:
+            return None
+        frames = np.load(npy, mmap_mode="r")
+    except (ValueError, OSError, EOFError, UnicodeDecodeError):  # cut short or overwritten: derived data, rebuild
+        return None
+    return frames if frames.shape == shape and frames.dtype == np.uint8 else None
 
 
 def _fingerprint(files: list[Path]) -> list[list[Any]]:
@@ -179,14 +194,19 @@ class SplitData:
         s = self.image_size
         npy, meta = cache_dir / f"frames_{s}.npy", cache_dir / f"frames_{s}.json"
         stamp = {"videos": _fingerprint(files), "rows": len(self)}
-        if npy.is_file() and meta.is_file() and json.loads(meta.read_text()) == stamp:
-            return np.load(npy, mmap_mode="r")
-        frames = self._decode_all(files)
+        cached = _load_cache(npy, meta, stamp, (len(self), s, s, 3))
+        if cached is not None:
+            return cached
+        frames = self._decode_all(files)  # no cache yet, a stale one, or a damaged one: (re)build it
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = npy.with_suffix(f".tmp{os.getpid()}.npy")
-        np.save(tmp, frames)
-        os.replace(tmp, npy)
-        meta.write_text(json.dumps(stamp))
+        try:
+            np.save(tmp, frames)
+            os.replace(tmp, npy)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        write_atomic(meta, json.dumps(stamp))
         return np.load(npy, mmap_mode="r")
 
     def _decode_all(self, files: list[Path]) -> np.ndarray:

@@ -184,18 +184,34 @@ class MagVLAPolicy(nn.Module):
         src = Path(directory)
         if not (src / "config.json").is_file():
             raise ValueError(f"{src}: not a saved Mag-VLA policy (no config.json)")
-        config = _policy_config(json.loads((src / "config.json").read_text()))
-        stats = NormStats(**json.loads((src / "stats.json").read_text()))
+        try:
+            config = _policy_config(json.loads((src / "config.json").read_text()))
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
+        try:
+            stats = NormStats(**json.loads((src / "stats.json").read_text()))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
+            raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
         policy = cls(config, stats)
         if (src / "backbone.safetensors").is_file():
-            policy.backbone.vlm.load_state_dict(load_file(str(src / "backbone.safetensors")), strict=False)
+            policy.backbone.vlm.load_state_dict(_tensors(src / "backbone.safetensors"), strict=False)
         if (src / "adapter_model.safetensors").is_file():
-            set_peft_model_state_dict(policy.backbone.vlm, load_file(str(src / "adapter_model.safetensors")))
-        missing = policy.load_state_dict(load_file(str(src / "heads.safetensors")), strict=False)
+            set_peft_model_state_dict(policy.backbone.vlm, _tensors(src / "adapter_model.safetensors"))
+        missing = policy.load_state_dict(_tensors(src / "heads.safetensors"), strict=False)
         unexpected = [k for k in missing.unexpected_keys if not k.startswith("backbone.")]
         if unexpected:
             raise ValueError(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
         return policy
+
+
+def _tensors(path: Path) -> dict[str, torch.Tensor]:
+    """A safetensors file, or one line naming it when it is missing, cut short or not safetensors."""
+    if not path.is_file():
+        raise ValueError(f"{path}: missing (the policy folder is incomplete)")
+    try:
+        return load_file(str(path))
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for damaged files
+        raise ValueError(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
 
 
 def _policy_config(d: dict[str, Any]) -> PolicyConfig:

@@ -61,7 +61,7 @@ def sim_ds(sim_raw, tmp_path_factory: pytest.TempPathFactory):
     from magvla_data.dataset.build import BuildConfig, build_dataset
 
     out = tmp_path_factory.mktemp("simds") / "DS"
-    build_dataset([sim_raw], out, BuildConfig(seed=0))
+    build_dataset([sim_raw], out, BuildConfig(seed=0, include_timeout=True))  # 10 s episodes: timeouts
     return out
 
 

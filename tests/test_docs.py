@@ -71,6 +71,8 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(args, "--max-duration", "8"), "--jpeg-quality", "60")
         if "--episodes" in args:
             args = _set(args, "--episodes", str(min(3, int(args[args.index("--episodes") + 1]))))
+    if args[0] == "build-dataset" and "--include-timeout" not in args:
+        args = [*args, "--include-timeout"]  # the shortened recordings above end at --max-duration
     if args[:2] == ["sim", "preview"]:
         args = _set(args, "--max-duration", "3")
     if args[0] == "train":

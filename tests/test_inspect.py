@@ -35,7 +35,7 @@ def test_raw_episode_recording_has_video_arms_phase_and_prompt(sim_raw: Path, tm
 
 def test_dataset_episode_recording_uses_the_mp4(sim_raw: Path, tmp_path: Path) -> None:
     ds = tmp_path / "DS"
-    assert runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(ds)]).exit_code == 0
+    assert runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(ds), "--include-timeout"]).exit_code == 0
     out = tmp_path / "ds.rrd"
     result = runner.invoke(app, ["inspect", str(ds / "train"), "--episode", "1", "--save", str(out)])
     assert result.exit_code == 0, result.output

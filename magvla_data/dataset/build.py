@@ -5,7 +5,9 @@
       ──► LeRobotDataset.create / add_frame / save_episode / finalize per split, in DS.partial
       ──► split.json, README.md, meta/magvla.json ──► rename DS.partial -> DS
 
-The output appears complete or not at all.
+The output appears complete or not at all. Every episode is checked first: chunk CRCs, the frame count against the
+manifest and the end record, whole JPEG frames; a damaged one refuses the build (or, with --skip-damaged, is left
+out and listed in the summary's ``dropped`` and the dataset card).
 
 Every problem with the input is found BEFORE anything is written and reported as one line naming the episode.
 Frames go to LeRobot's streaming encoder; the builder waits whenever the encoder's queue fills, so no frame is
@@ -31,11 +33,12 @@ import cv2
 import numpy as np
 
 from magvla_data import __version__
+from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
 from magvla_data.dataset.resample import ACTION_NAMES, STATE_NAMES, EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
-from magvla_data.record.reader import RawEpisode, read_episode
+from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, RawEpisodeError, read_episode
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg
 
@@ -63,7 +66,10 @@ class BuildConfig:
         crf: Video quality; None takes the codec's usual value (libsvtav1 30, h264 23, hevc 28).
         holdout_prompts: Prompt variants per task kept out of training (val/test use only those).
         include_recovered: Also use episodes rebuilt after a crash.
-        overwrite: Replace an existing output.
+        include_timeout: Also use episodes that ``--max-duration`` ended before success.
+        skip_damaged: Leave out episodes that fail their integrity check (listed in the summary's ``dropped``)
+            instead of refusing the build.
+        overwrite: Replace an existing output (only a magvla dataset folder).
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -75,6 +81,8 @@ class BuildConfig:
     crf: int | None = None
     holdout_prompts: int = 0
     include_recovered: bool = False
+    include_timeout: bool = False
+    skip_damaged: bool = False
     overwrite: bool = False
 
     def __post_init__(self) -> None:
@@ -106,11 +114,19 @@ def features() -> dict[str, dict[str, Any]]:
     }
 
 
-def collect(raw_paths: list[Path], config: BuildConfig) -> tuple[list[SourceEpisode], list[str]]:
-    """Read, validate and resample every usable episode; returns them and notes on what was skipped."""
+def collect(
+    raw_paths: list[Path], config: BuildConfig, dropped: list[dict[str, str]] | None = None
+) -> tuple[list[SourceEpisode], list[str]]:
+    """Read, validate and resample every usable episode; returns them and notes on what was skipped.
+
+    A damaged episode (integrity check, frame count against the manifest, undecodable frames, a missing file)
+    refuses the build, or with ``config.skip_damaged`` is left out and appended to ``dropped``.
+    """
     sources: list[SourceEpisode] = []
     notes: list[str] = []
     keys: set[str] = set()
+    dropped = dropped if dropped is not None else []
+    allowed = ("complete",) + ("recovered",) * config.include_recovered + ("timeout",) * config.include_timeout
     for root in raw_paths:
         try:
             session = Session.open(Path(root), create=False)
@@ -121,16 +137,23 @@ def collect(raw_paths: list[Path], config: BuildConfig) -> tuple[list[SourceEpis
             if key in keys:
                 raise DatasetBuildError(f"{key}: given twice (two sessions with the same folder name?)")
             keys.add(key)
-            allowed = ("complete", "recovered") if config.include_recovered else ("complete",)
+            if entry.status == "recording" and session.live_owner:
+                notes.append(f"{key}: skipped (being recorded by {session.live_owner})")
+                continue
             if entry.status not in allowed:
                 notes.append(f"{key}: skipped ({entry.status}{': ' + entry.reason if entry.reason else ''})")
                 continue
             path = session.path_of(entry)
             try:
-                labels = read_sidecar(path)
+                raw = _read_checked(path, entry.frames, entry.status)
+                labels = read_sidecar(path, frames=len(raw.frames))
+            except DamagedEpisodeError as exc:
+                if not config.skip_damaged:
+                    raise DatasetBuildError(f"{exc}; pass --skip-damaged to build without it") from None
+                dropped.append({"episode": key, "reason": str(exc).removeprefix(f"{path}: ")})
+                continue
             except ValueError as exc:
                 raise DatasetBuildError(f"{key}: {exc}") from None
-            raw = read_episode(path)
             try:
                 data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
             except EpisodeDataError as exc:
@@ -143,6 +166,22 @@ def collect(raw_paths: list[Path], config: BuildConfig) -> tuple[list[SourceEpis
             f"{len(sources)} usable episode(s) in {', '.join(map(str, raw_paths))}; train, val and test need at least 3"
         )
     return sources, notes
+
+
+def _read_checked(path: Path, frames: int, status: str) -> RawEpisode:
+    """The episode, or DamagedEpisodeError naming the file and every problem found."""
+    if not path.exists():
+        raise DamagedEpisodeError(f"{path}: missing (the session manifest lists it as {status}, {frames} frames)")
+    try:
+        raw = read_episode(path)
+    except DamagedEpisodeError:
+        raise
+    except RawEpisodeError as exc:
+        raise DamagedEpisodeError(f"{path}: damaged: {str(exc).removeprefix(f'{path}: ')}") from None
+    problems = raw.problems(frames)
+    if problems:
+        raise DamagedEpisodeError(f"{path}: damaged: {'; '.join(problems)}")
+    return raw
 
 
 def _encoder_backlog(ds: Any) -> int:
@@ -194,7 +233,7 @@ def _write_split(
         for k, idx in enumerate(d.frame_indices):
             bgr = cv2.imdecode(np.frombuffer(frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
             if bgr is None:
-                raise DatasetBuildError(f"{source.key}: frame {int(idx)} is not a decodable JPEG")
+                raise DatasetBuildError(f"{source.path}: damaged: frame {int(idx)} is not a decodable JPEG")
             while _encoder_backlog(ds) > 48:
                 time.sleep(0.002)
             ds.add_frame(
@@ -215,14 +254,31 @@ def _write_split(
     ds.finalize()
 
 
+def _check_out(out: Path, config: BuildConfig) -> None:
+    if not out.exists():
+        if not out.parent.is_dir():
+            raise DatasetBuildError(f"{out.parent}: directory does not exist")
+        return
+    if not config.overwrite:
+        raise DatasetBuildError(f"{out}: already exists; pass --overwrite to replace it")
+    if not out.is_dir():
+        raise DatasetBuildError(f"{out}: is a file; --overwrite replaces only a dataset folder")
+    if any(out.iterdir()) and not (out / "split.json").is_file():
+        raise DatasetBuildError(f"{out}: not a magvla dataset (no split.json); --overwrite will not replace it")
+
+
 def build_dataset(
     raw_paths: list[Path], out: Path, config: BuildConfig, on_progress: Callable[[int, int], None] | None = None
 ) -> dict[str, Any]:
-    """Build ``out`` (train/val/test LeRobot datasets + split.json + README.md); returns the summary."""
+    """Build ``out`` (train/val/test LeRobot datasets + split.json + README.md); returns the summary.
+
+    The dataset is built in a partial folder beside ``out`` (``partial_path``) and renamed into place; partial
+    folders that killed builds left behind are removed first.
+    """
     out = Path(out)
-    if out.exists() and not config.overwrite:
-        raise DatasetBuildError(f"{out}: already exists; pass --overwrite to replace it")
-    sources, notes = collect(raw_paths, config)
+    _check_out(out, config)
+    dropped: list[dict[str, str]] = []
+    sources, notes = collect(raw_paths, config, dropped)
     assignment = stratified_split([s.key for s in sources], [s.task for s in sources], config.ratio, config.seed)
     plan: dict[str, list[tuple[SourceEpisode, str]]] = {s: [] for s in SPLITS}
     for source in sorted(sources, key=lambda s: s.key):
@@ -237,15 +293,16 @@ def build_dataset(
         if on_progress is not None and done[0] % 10 == 0:
             on_progress(done[0], total)
 
-    partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    remove_stale_partials(out)
+    partial = partial_path(out)
     shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir(parents=True)
+    partial.mkdir()
     try:
         for split in SPLITS:
             _write_split(partial, split, plan[split], config, tick)
-        summary = _write_side_files(partial, plan, config, notes)
+        summary = _write_side_files(partial, plan, config, notes, dropped)
         if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            old = temp_name(out, f"old-{os.getpid()}")
             os.replace(out, old)
             os.replace(partial, out)
             shutil.rmtree(old, ignore_errors=True)
@@ -258,7 +315,11 @@ def build_dataset(
 
 
 def _write_side_files(
-    root: Path, plan: dict[str, list[tuple[SourceEpisode, str]]], config: BuildConfig, notes: list[str]
+    root: Path,
+    plan: dict[str, list[tuple[SourceEpisode, str]]],
+    config: BuildConfig,
+    notes: list[str],
+    dropped: list[dict[str, str]],
 ) -> dict[str, Any]:
     mapping = {}
     for split, episodes in plan.items():
@@ -283,6 +344,7 @@ def _write_side_files(
         "fps": config.fps,
         "vcodec": config.vcodec,
         "notes": notes,
+        "dropped": dropped,
         "holdout_prompts": config.holdout_prompts,
     }
     (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
@@ -326,6 +388,9 @@ def _write_side_files(
     ]
     if notes:
         lines += ["Notes:", "", *[f"- {n}" for n in notes], ""]
+    if dropped:
+        lines += ["Left out as damaged (--skip-damaged):", "", *[f"- {d['episode']}: {d['reason']}" for d in dropped]]
+        lines.append("")
     (root / "README.md").write_text("\n".join(lines))
     return summary
 

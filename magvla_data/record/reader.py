@@ -303,7 +303,9 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             episode.complete = episode.end is not None
     if meta is None:
         if scan.damage:
-            raise RawEpisodeError(f"{path}: damaged beyond reading ({scan.damage[0].cause} at byte {scan.damage[0].offset})")
+            raise RawEpisodeError(
+                f"{path}: damaged beyond reading ({scan.damage[0].cause} at byte {scan.damage[0].offset})"
+            )
         if scan.truncated_at is not None and scan.truncated_at < 4096:
             raise RawEpisodeError(f"{path}: cut short at byte {scan.truncated_at}, before any episode data")
         raise RawEpisodeError(f"{path}: not a magvla raw episode (no magvla.episode metadata)")

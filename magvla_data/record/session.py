@@ -216,7 +216,9 @@ class Session:
                 continue
             path = self.path_of(entry)
             if not path.exists():
-                self.finish(entry, "aborted", "interrupted before its file was created", frames=0)
+                self.finish(
+                    entry, "aborted", "interrupted before anything was recorded (no file was created)", frames=0
+                )
                 done.append(entry)
                 continue
             try:
@@ -244,7 +246,9 @@ class Session:
                     with contextlib.suppress(OSError):
                         tmp.unlink()
                     if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
-                        raise DiskFullError(errno.ENOSPC, "disk full; free some space and run recover again", str(path)) from exc
+                        raise DiskFullError(
+                            errno.ENOSPC, "disk full; free some space and run recover again", str(path)
+                        ) from exc
                     raise
                 episode = read_episode(path, with_frames=False)
             end = episode.end or {}

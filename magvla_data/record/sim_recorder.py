@@ -304,7 +304,10 @@ def _record_episode(
         sys.setswitchinterval(switch_interval)
     summary = runner.summary(writer.frames).to_dict()
     if status == "complete" and not summary["transport_success"]:
-        status, reason = "timeout", f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal"
+        status, reason = (
+            "timeout",
+            f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal",
+        )
     sink.event(clock.host_ns(), "episode_end", status=status)
     try:
         sink.close()

@@ -158,9 +158,7 @@ class EpisodeWriter:
             raise ValueError(f"episode metadata lacks {', '.join(missing)}")
         self.path = Path(path)
         self._file = open(self.path, "xb")  # never overwrite a recording  # noqa: SIM115
-        self._mcap = Writer(
-            self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True
-        )
+        self._mcap = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._guard(lambda: self._mcap.start(profile=PROFILE, library=f"magvla {meta['software_version']}"))
         self._channels: dict[str, int] = {}
         image_schema = CompressedImage.get_schema()

@@ -25,7 +25,10 @@ Every problem is reported as one line naming the file and the field.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -152,6 +155,47 @@ class RigConfig:
             raise ValueError("the left and right manipulators need different device ids")
 
 
+def _conforms(value: Any, hint: Any) -> bool:
+    """Whether a value read from YAML/TOML fits a field's annotation (numbers finite, no bools for numbers)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint in (str, bool):
+        return isinstance(value, hint)
+    if hint is type(None):
+        return value is None
+    if origin in (typing.Union, types.UnionType):
+        return any(_conforms(value, a) for a in args)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_conforms(v, args[0]) for v in value)
+        return len(value) == len(args) and all(_conforms(v, a) for v, a in zip(value, args, strict=True))
+    return True
+
+
+def _type_name(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        return f"a list of {len(args)} ({', '.join(_type_name(a) for a in args)})"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in args)
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(hint, str(hint))
+
+
+def check_field(cls: type, name: str, value: Any, where: str, label: str | None = None) -> Any:
+    """``value`` for field ``name`` of ``cls``, or RigConfigError naming ``where``, the field and the type."""
+    hint = typing.get_type_hints(cls)[name]
+    if not _conforms(value, hint):
+        raise RigConfigError(f"{where}: {label or name}: expected {_type_name(hint)}, got {value!r}")
+    if isinstance(value, list):
+        return tuple(tuple(r) if isinstance(r, list) else r for r in value)
+    return value
+
+
 def _build(cls: type, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
         raise RigConfigError(f"{where}: expected a mapping")
@@ -159,10 +203,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
     unknown = sorted(set(data) - names)
     if unknown:
         raise RigConfigError(f"{where}: unknown field {unknown[0]!r} (known: {', '.join(sorted(names))})")
-    kwargs = {
-        k: tuple(tuple(r) if isinstance(r, list) else r for r in v) if isinstance(v, list) else v
-        for k, v in data.items()
-    }
+    kwargs = {k: check_field(cls, k, v, where) for k, v in data.items()}
     try:
         return cls(**kwargs)
     except TypeError as exc:
@@ -183,7 +224,10 @@ def load_rig_config(path: Path) -> RigConfig:
     path = Path(path)
     if not path.is_file():
         raise RigConfigError(f"{path}: no such rig config file")
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise RigConfigError(f"{path}: not a text file") from None
     try:
         if path.suffix.lower() == ".toml":
             data = tomllib.loads(text)
@@ -207,13 +251,22 @@ def load_rig_config(path: Path) -> RigConfig:
         top.pop(key, None)
     if "camera" in top:
         kwargs["camera"] = _build(CameraConfig, top.pop("camera"), f"{path}: camera")
+    if not isinstance(sensapex, dict):
+        raise RigConfigError(f"{path}: sensapex: expected a mapping {{address, group}}")
+    unknown = sorted(set(sensapex) - {"address", "group"})
+    if unknown:
+        raise RigConfigError(f"{path}: sensapex: unknown field {unknown[0]!r} (known: address, group)")
     if "address" in sensapex:
-        kwargs["sensapex_address"] = str(sensapex["address"])
+        kwargs["sensapex_address"] = check_field(
+            RigConfig, "sensapex_address", sensapex["address"], str(path), "sensapex.address"
+        )
     if "group" in sensapex:
-        kwargs["sensapex_group"] = int(sensapex["group"])
+        kwargs["sensapex_group"] = check_field(
+            RigConfig, "sensapex_group", sensapex["group"], str(path), "sensapex.group"
+        )
     for key in ("um_per_tick", "control_hz", "episode_button", "haptic_timeout_s"):
         if key in top:
-            kwargs[key] = top.pop(key)
+            kwargs[key] = check_field(RigConfig, key, top.pop(key), str(path))
     if top:
         raise RigConfigError(f"{path}: unknown field {sorted(top)[0]!r}")
     try:

@@ -34,7 +34,7 @@ def test_record_sim_writes_episodes_and_a_json_summary(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     episodes = json.loads(result.stdout)
-    assert [e["status"] for e in episodes] == ["complete", "complete"]
+    assert [e["status"] for e in episodes] == ["timeout", "timeout"]  # 2 s: ended by --max-duration
     assert [e["seed"] for e in episodes] == [0, 1]
     assert (out / "episode_000000.mcap").is_file() and (out / "episode_000001.mcap").is_file()
 

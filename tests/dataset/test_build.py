@@ -21,7 +21,9 @@ DELTAS = {"observation.images.microscope": [-0.3, -0.2, -0.1, 0.0], "action": [0
 @pytest.fixture(scope="module")
 def built(sim_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ds") / "DS"
-    result = runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(out), "--seed", "0", "--json"])
+    result = runner.invoke(
+        app, ["build-dataset", str(sim_raw), "--out", str(out), "--seed", "0", "--include-timeout", "--json"]
+    )
     assert result.exit_code == 0, result.output
     return out
 
@@ -78,9 +80,9 @@ def test_side_files_describe_the_dataset(built: Path) -> None:
 
 def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, tmp_path: Path) -> None:
     with pytest.raises(DatasetBuildError, match="already exists; pass --overwrite"):
-        build_dataset([sim_raw], built, BuildConfig())
+        build_dataset([sim_raw], built, BuildConfig(include_timeout=True))
     again = tmp_path / "DS2"
-    build_dataset([sim_raw], again, BuildConfig())
+    build_dataset([sim_raw], again, BuildConfig(include_timeout=True))
     assert _digest(again) == _digest(built)
     assert json.loads((again / "split.json").read_text()) == json.loads((built / "split.json").read_text())
 
@@ -93,7 +95,7 @@ def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        build_dataset([sim_raw], out, BuildConfig(), on_progress=die)
+        build_dataset([sim_raw], out, BuildConfig(include_timeout=True), on_progress=die)
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 

@@ -82,7 +82,7 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
     steps = devices[2].commands("take_step")
     assert steps and all(s[2] <= 1500.0 for s in steps)  # speed limit on every command
-    assert not list((tmp_path / "raw").glob(".*"))
+    assert [p.name for p in (tmp_path / "raw").glob(".*")] == [".magvla.lock"]  # no temp files, only the lock
 
 
 def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> None:

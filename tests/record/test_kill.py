@@ -45,7 +45,7 @@ def test_sigkill_loses_at_most_one_second_of_the_episode_in_flight(tmp_path: Pat
 
     session = Session.open(out)  # opening recovers
     statuses = [e.status for e in session.episodes]
-    assert statuses[:k] == ["complete"] * k
+    assert statuses[:k] == ["timeout"] * k  # 6 s episodes end at --max-duration
     for entry in session.episodes[:k]:  # earlier episodes are intact and finished
         episode = read_episode(session.path_of(entry), with_frames=False)
         assert episode.complete and len(episode.frames) == entry.frames == 180
@@ -58,4 +58,6 @@ def test_sigkill_loses_at_most_one_second_of_the_episode_in_flight(tmp_path: Pat
     frames_kept = len(episode.frames)
     assert frames_kept >= int((t_reported - 1.0) * 30) - 1
     episode.frames[-1].decode()  # the last kept frame is whole
+    kept = out / (inflight.quarantined or "")
+    assert inflight.quarantined and kept.is_file()  # recovery deletes nothing: the original bytes stay aside
     assert len(statuses) == k + 1

@@ -44,7 +44,7 @@ def test_crash_at_any_byte_keeps_everything_before_the_last_sync(finished: Path,
 def test_manifest_is_replaced_atomically(finished: Path) -> None:
     assert not list(finished.glob(".*tmp"))
     session = Session.open(finished)
-    assert [e.status for e in session.episodes] == ["complete"]
+    assert [e.status for e in session.episodes] == ["timeout"]  # 4 s: ended by --max-duration
 
 
 def test_in_flight_entry_without_data_is_marked_aborted(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ def test_lost_device_stops_all_motion_and_keeps_the_episode_as_aborted(tmp_path:
     session, _ = _record(tmp_path, episodes=2, faults=(FaultPlan(kind, episode=0, at_s=3.0, arm=arm),))
     first, second = session.episodes
     assert first.status == "aborted" and "lost" in (first.reason or "")
-    assert second.status == "complete"  # the session goes on with a fresh rig
+    assert second.status == "timeout"  # the session goes on with a fresh rig (5 s: ended by --max-duration)
     episode = read_episode(session.path_of(first), with_frames=False)
     assert episode.complete and episode.end is not None and episode.end["status"] == "aborted"
     assert episode.last_log_ns / 1e9 == pytest.approx(3.0, abs=0.05)
@@ -70,9 +70,9 @@ def test_disk_full_ends_the_session_with_earlier_episodes_intact(tmp_path: Path)
     )
     with pytest.raises(DiskFullError):
         record_sim_session(tmp_path / "raw", cfg)
-    session = Session.open(tmp_path / "raw")
-    assert [e.status for e in session.episodes] == ["complete", "aborted"]
-    assert session.episodes[1].reason == "disk full"
+    session = Session.open(tmp_path / "raw")  # opening recovers the episode the full disk interrupted
+    assert [e.status for e in session.episodes] == ["timeout", "recovered"]
+    assert session.episodes[1].reason is not None and session.episodes[1].reason.startswith("the disk filled up")
     assert read_episode(session.path_of(session.episodes[0])).complete
 
 

@@ -42,7 +42,7 @@ def test_docstring_tables_agree_with_the_code() -> None:
 
 def test_recorded_file_matches_the_documented_schema(recorded: Path) -> None:
     episode = read_episode(recorded)
-    assert episode.complete and episode.status == "complete"
+    assert episode.complete and episode.status == "timeout"  # 3 s: ended by --max-duration
     assert set(episode.schemas) == set(DOC_TOPICS)
     for topic, (schema, encoding, fields) in DOC_TOPICS.items():
         name, message_encoding = episode.schemas[topic]
