@@ -124,6 +124,9 @@ def write_report(out: Path, facts: dict[str, Any], timings: list[tuple[str, floa
     return path
 
 
+DEMO_MARKER = ".magvla-demo"
+
+
 @user_errors
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder (RAW, DS, RUN, eval, report.md, ...).")] = Path("demo"),
@@ -142,11 +145,16 @@ def demo(
 
       magvla demo --out demo
     """
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: is a file; give a folder for the demo's outputs")
     if out.exists() and any(out.iterdir()):
         if not overwrite:
             raise UserError(f"{out}: already exists and is not empty; pass --overwrite to replace it")
+        if not ((out / DEMO_MARKER).is_file() or (out / "report.md").is_file()):
+            raise UserError(f"{out}: not a magvla demo output (no {DEMO_MARKER}); --overwrite replaces only a demo")
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+    (out / DEMO_MARKER).write_text("made by magvla demo; --overwrite may replace this folder\n")
     console = Console(stderr=True)
     stages = Stages(console)
     duration = ["--max-duration", "8"] if quick else []

@@ -113,7 +113,9 @@ def label_phases(
             session.close()
     summary = summarise(results) | {"damaged": damaged}
     if not results:
-        raise UserError(f"every episode is damaged: {damaged[0]['episode']}: {damaged[0]['problem']}")
+        raise UserError(f"{damaged[0]['file']}: damaged, every episode is: {damaged[0]['problem']}")
+    for d in damaged:
+        print(f"magvla: warning: {d['file']}: damaged, not labelled: {d['problem']}", file=sys.stderr)
     if as_json:
         print(json.dumps(summary))
         return
@@ -153,7 +155,6 @@ def _label_all(episodes: list[tuple[str, Path, int | None]]) -> tuple[list[dict[
                 labels = label_file(path, LabelerConfig(), expected_frames=frames).to_json()
             except DamagedEpisodeError as exc:
                 problem = str(exc).removeprefix(f"{path}: damaged: ")
-                print(f"magvla: warning: {path}: damaged, not labelled: {problem}", file=sys.stderr)
                 damaged.append({"episode": key, "file": str(path), "problem": problem})
                 progress.advance(bar)
                 continue

@@ -4,21 +4,19 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import click
 import typer
+from typer._click import exceptions as _typer_click
 
 from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
 
-try:  # typer >= 0.20 parses with its own copy of click
-    from typer._click import exceptions as _typer_click
-except ImportError:  # pragma: no cover - older typer uses click itself
-    _typer_click = click.exceptions  # type: ignore[assignment]
-
+# typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
 _CLICK_ERRORS = (click.ClickException, _typer_click.ClickException)
 _ABORTS = (click.exceptions.Abort, typer.Abort)
-_NO_ARGS = getattr(_typer_click, "NoArgsIsHelpError", ())
+_NO_ARGS = _typer_click.NoArgsIsHelpError
 
 app = typer.Typer(
     name="magvla",
@@ -45,7 +43,7 @@ app.command("rollout")(rollout.rollout)
 app.command("demo")(demo.demo)
 
 
-def _keep_examples(command: click.Command) -> None:
+def _keep_examples(command: Any) -> None:
     """Keep indented example lines of every help text as written (click would rewrap them into one paragraph)."""
     if command.help:
         paragraphs = command.help.split("\n\n")

@@ -120,10 +120,6 @@ def train(
         saved = json.loads((run / "config.json").read_text())["policy"]
         if saved != json.loads(json.dumps(asdict(policy_config))):
             raise TrainError(f"{run}: was trained with another policy configuration; resume it with the same preset")
-    if main:
-        run.mkdir(parents=True, exist_ok=True)
-    accelerator.wait_for_everyone()
-
     train_data = SplitData.for_policy(ds_root / "train", policy_config)
     val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
@@ -143,6 +139,9 @@ def train(
     device = accelerator.device
     unwrapped: MagVLAPolicy = accelerator.unwrap_model(model)
 
+    if main:  # only now: a run that fails on its data or its model leaves no folder behind
+        run.mkdir(parents=True, exist_ok=True)
+    accelerator.wait_for_everyone()
     if main:
         (run / "config.json").write_text(
             json.dumps(

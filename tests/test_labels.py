@@ -89,3 +89,55 @@ def test_confident_on_clean_sim_episodes_and_not_after_a_track_jump(sim_raw: Pat
     assert clean.confidence > 0.9 and not clean.low_confidence
     jumpy = label_episode(episode, LabelerConfig(max_step_um=1.0))  # every real motion now looks like a jump
     assert jumpy.low_confidence
+
+
+@pytest.mark.parametrize(
+    ("ranges", "message"),
+    [
+        ([[100, -1, 1], [0, 99, 0]], "overlaps or comes before"),
+        ([[0, 50, 1], [51, -1, 0]], "go back from transport to approach at frame 51"),
+        ([[0, -1, True]], "is not three integers"),
+        ([[0, 9.5, 1]], "is not three integers"),
+        ([[0, 10, 2]], "phase must be 0"),
+        ([], "non-empty list"),
+    ],
+)
+def test_bad_overrides_are_refused_with_the_file_and_the_cause(
+    sim_raw: Path, tmp_path: Path, ranges: list, message: str
+) -> None:
+    episode = read_episode(_episodes(sim_raw)[0])
+    override = tmp_path / "o.json"
+    override.write_text(json.dumps({"ranges": ranges}))
+    with pytest.raises(ValueError, match=message) as info:
+        apply_override(label_episode(episode), override)
+    assert str(override) in str(info.value)
+
+
+def test_an_override_that_is_a_directory_is_refused(sim_raw: Path) -> None:
+    path = _episodes(sim_raw)[0]
+    override_path(path).mkdir()
+    try:
+        with pytest.raises(ValueError, match="not a file"):
+            label_file(path)
+    finally:
+        override_path(path).rmdir()
+
+
+def test_an_override_moves_the_switch_time_too(sim_raw: Path) -> None:
+    path = _episodes(sim_raw)[1]
+    override_path(path).write_text(json.dumps({"ranges": [[0, 29, 0], [30, -1, 1]]}))
+    try:
+        labels = label_file(path)
+    finally:
+        override_path(path).unlink()
+        label_file(path)
+    frame_s = [(f.host_ns - read_episode(path).meta["start_host_ns"]) / 1e9 for f in read_episode(path).frames]
+    assert labels.switch_frame == 30 and labels.switch_time_s == pytest.approx(frame_s[30], abs=1e-4)
+
+
+@pytest.mark.parametrize("content", ["{}", '{"labels": [0, 1, 2]}', '{"labels": [true, false]}', "[1]"])
+def test_a_damaged_sidecar_is_named(tmp_path: Path, content: str) -> None:
+    episode = tmp_path / "episode_000000.mcap"
+    sidecar_path(episode).write_text(content)
+    with pytest.raises(ValueError, match="labels.json: damaged labels"):
+        read_sidecar(episode)

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
@@ -44,8 +45,8 @@ class EpisodeRunner:
         max_duration_s: float = 60.0,
         hold_s: float = 0.5,
     ) -> None:
-        if max_duration_s <= 0:
-            raise ValueError(f"max_duration_s must be > 0, got {max_duration_s!r}")
+        if not math.isfinite(max_duration_s) or max_duration_s <= 0:
+            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {max_duration_s!r}")
         self.rig = SimRig(config)
         self.style = style or style_for(config.seed)
         self.operator = ScriptedOperator(self.rig, config.seed, self.style)

@@ -32,6 +32,12 @@ def test_toml_works_too(tmp_path: Path) -> None:
         (("fourcc: MJPG", "fourcc: MJPEG"), "camera: fourcc must have 4 characters"),
         (("control_hz: 120", "control_hz: 50"), "control_hz must be >= 100"),
         (("  left: {name: Left Touch}", "  left: {nam: Left Touch}"), "haptics.left: unknown field 'nam'"),
+        (("control_hz: 120", "control_hz: fast"), "control_hz: expected a number, got 'fast'"),
+        (("group: 0", "group: abc"), "sensapex.group: expected an integer, got 'abc'"),
+        (("control_hz: 120", "control_hz: .nan"), "control_hz: expected a number, got nan"),
+        (("device_id: 2", "device_id: true"), "manipulators.right: device_id: expected an integer, got True"),
+        (("fourcc: MJPG", "fourcc: [M, J]"), "camera: fourcc: expected a string"),
+        (("  left: {name: Left Touch}", "  left: {name: 7}"), "haptics.left: name: expected a string, got 7"),
     ],
 )
 def test_bad_configs_name_the_file_and_the_field(tmp_path: Path, edit: tuple[str, str], message: str) -> None:

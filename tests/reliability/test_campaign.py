@@ -1,0 +1,29 @@
+"""The fault campaign (campaign.py) in CI: every case clean, at least 60 of them, over every command."""
+
+from pathlib import Path
+
+import pytest
+
+from tests.reliability.campaign import cases, make_fixtures, report, run_campaign, run_in_process
+
+COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay"}
+COMMANDS |= {"rollout", "sim", "demo"}
+
+
+def test_the_campaign_covers_every_command_with_60_distinct_cases() -> None:
+    all_cases = cases()
+    assert len(all_cases) >= 60 and len({c.name for c in all_cases}) == len(all_cases)
+    probe = Path("/nonexistent")
+    from tests.reliability.campaign import Fixtures
+
+    used = {c.argv(probe, Fixtures(probe, probe, probe))[0] for c in all_cases}
+    assert used >= COMMANDS
+
+
+@pytest.mark.slow
+def test_every_bad_input_and_fault_is_handled_cleanly(tmp_path: Path) -> None:
+    fx = make_fixtures(tmp_path)
+    outcomes = run_campaign(fx, tmp_path, run_in_process)
+    summary = report(outcomes)
+    print(summary)
+    assert all(o.clean for o in outcomes), summary
