@@ -141,3 +141,26 @@ def test_validation_errors_are_one_line_with_exit_2(tmp_path: Path, setup: str, 
         assert "raw/episode_000001" in lines[0]
     assert not (tmp_path / "DS").exists()
     shutil.rmtree(tmp_path / "raw")
+
+
+def test_a_long_output_name_that_the_filesystem_takes_builds(tmp_path: Path) -> None:
+    session = Session.open(tmp_path / "raw")
+    for i in range(3):
+        write_episode(session, "ABC"[i], regular(1.0))
+    out = tmp_path / ("D" * 245)
+    result = runner.invoke(app, ["build-dataset", str(tmp_path / "raw"), "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    assert (out / "split.json").is_file() and sorted(p.name for p in tmp_path.iterdir()) == sorted(["raw", out.name])
+
+
+def test_overwrite_replaces_only_a_dataset(tmp_path: Path) -> None:
+    session = Session.open(tmp_path / "raw")
+    for i in range(3):
+        write_episode(session, "ABC"[i], regular(1.0))
+    (tmp_path / "notes.txt").write_text("mine")
+    args = ["build-dataset", str(tmp_path / "raw"), "--overwrite", "--out"]
+    result = runner.invoke(app, [*args, str(tmp_path / "notes.txt")])
+    assert result.exit_code == 2 and "is a file" in result.stderr and (tmp_path / "notes.txt").read_text() == "mine"
+    assert runner.invoke(app, [*args, str(tmp_path / "DS")]).exit_code == 0
+    assert runner.invoke(app, [*args, str(tmp_path / "DS")]).exit_code == 0  # a dataset is replaced
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no .old-PID, no .partial-PID

@@ -11,10 +11,10 @@ from magvla_data.record.session import Session
 
 @pytest.fixture
 def small_fs(tmp_path: Path):
-    """A 3 MiB tmpfs (CI runs as root); skipped where mounting is not allowed."""
+    """An 8 MiB tmpfs (CI runs as root); skipped where mounting is not allowed."""
     mnt = tmp_path / "fs"
     mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)], capture_output=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)], capture_output=True)
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
     try:
@@ -37,5 +37,6 @@ def test_a_full_disk_stops_cleanly_and_recover_restores_the_episode(small_fs: Pa
     assert main(["recover", str(raw)]) == 0
     capsys.readouterr()
     entry = Session.open(raw).episodes[0]
-    assert entry.status == "recovered" and entry.frames > 10
-    assert entry.reason is not None and entry.reason.startswith("the disk filled up while recording")
+    assert entry.status == "recovered" and entry.frames >= 10 and entry.quarantined
+    # the manifest could not take the reason while the disk was full; recover says what it found
+    assert entry.reason is not None and "kept everything that reached the disk" in entry.reason

@@ -10,10 +10,10 @@ COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "tr
 COMMANDS |= {"rollout", "sim", "demo"}
 
 
-def test_the_campaign_covers_every_command_with_60_distinct_cases() -> None:
+def test_the_campaign_covers_every_command_with_60_distinct_cases(tmp_path: Path) -> None:
     all_cases = cases()
     assert len(all_cases) >= 60 and len({c.name for c in all_cases}) == len(all_cases)
-    probe = Path("/nonexistent")
+    probe = tmp_path
     from tests.reliability.campaign import Fixtures
 
     used = {c.argv(probe, Fixtures(probe, probe, probe))[0] for c in all_cases}
