@@ -1,30 +1,27 @@
-"""Shared fixtures: fakes of the hardware SDKs at their boundary (tests/mocks)."""
+"""Shared fixtures: the real SDK packages over C-level stand-ins of their libraries (tests/stubs), a camera fake."""
 
 from __future__ import annotations
 
-import sys
-
 import pytest
 
-from tests.mocks import fake_cv2_capture, fake_openhaptics, fake_sensapex
+from tests.mocks import fake_cv2_capture
+from tests.stubs import TouchStand, UmpStand
 
 
 @pytest.fixture
-def sensapex_sdk(monkeypatch: pytest.MonkeyPatch):
-    """A fake ``sensapex`` with devices 1 and 2 at (10000, 10000, 5000) um; yields the device dict."""
-    module = fake_sensapex.make_module({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
-    monkeypatch.setitem(sys.modules, "sensapex", module)
-    return module.UMP.devices
+def sensapex_sdk():
+    """The real ``sensapex`` over the stand-in libum: uMp 1 and 2 at (10000, 10000, 5000) um; yields the devices."""
+    stand = UmpStand({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
+    yield stand.devices
+    stand.close()
 
 
 @pytest.fixture
-def openhaptics_sdk(monkeypatch: pytest.MonkeyPatch):
-    """A fake ``pyOpenHaptics`` knowing 'Left Touch' and 'Right Touch'; yields its state."""
-    fake, modules = fake_openhaptics.make_modules(["Left Touch", "Right Touch"])
-    for name, module in modules.items():
-        monkeypatch.setitem(sys.modules, name, module)
-    yield fake
-    fake.stop_scheduler()
+def openhaptics_sdk():
+    """The real ``pyOpenHaptics`` over the stand-in libHD, with 'Left Touch' and 'Right Touch'; yields the stand."""
+    stand = TouchStand(["Left Touch", "Right Touch"])
+    yield stand
+    stand.close()
 
 
 @pytest.fixture

@@ -7,6 +7,8 @@ position read and interrupts the previous move, so teleoperation streams RELATIV
 the cache. A background watchdog asks the device itself every ``watchdog_s``; an SDK error or timeout marks the
 device lost, and every later call raises ``DeviceLostError``.
 
+Every SDK name used here is listed in ``SDK_NAMES`` (a test checks them against the pinned real package).
+
 Safety: every command is clamped to ``max_speed_um_s`` and to the workspace box; a relative step whose target
 would leave the box is shortened to the box.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 import importlib
 import threading
 import time
+import warnings
 from types import ModuleType
 from typing import Any
 
@@ -23,6 +26,18 @@ import numpy as np
 
 from magvla_data.rig.config import ManipulatorConfig
 from magvla_data.rig.interfaces import DeviceLostError, ManipulatorState
+
+
+# what this driver uses of sensapex 1.504.3
+SDK_NAMES = {
+    "sensapex": ("UMP", "UMError"),
+    "sensapex.UMP": ("get_ump", "list_devices", "get_device"),
+    "sensapex.SensapexDevice": ("get_pos", "take_step", "goto_pos", "stop"),
+}
+
+
+# the SDK warns on every retried read before it raises; the driver reports the error itself, in one line
+warnings.filterwarnings("ignore", message="UM Error", category=UserWarning, module="sensapex")
 
 
 class HardwareSDKMissing(RuntimeError):
@@ -74,6 +89,10 @@ class SensapexManipulator:
         self._seq = 0
         self._last: np.ndarray | None = None
         self._lock = threading.Lock()
+        try:
+            self._axes = len(self._dev.get_pos(timeout=-1))  # uMp-3 or uMp-4: goto_pos wants one value per axis
+        except self._sensapex.UMError as exc:
+            raise DeviceLostError(f"{name}: Sensapex device {config.device_id} does not answer: {exc}") from None
         self._target_ticks = self._read_ticks(timeout_ms=-1)
         self._stop_watchdog = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, args=(watchdog_s,), daemon=True, name=f"{name}-dog")
@@ -141,13 +160,12 @@ class SensapexManipulator:
         self._check()
         p = np.asarray(position_ticks, dtype=float)[:3]
         target = np.where(np.isnan(p), np.nan, np.clip(p, self._lo, self._hi))
+        dest = [*(target * self.um_per_tick), *[np.nan] * (self._axes - 3)]  # the SDK wants one value per axis
         try:
-            self._dev.goto_pos(
-                list(target * self.um_per_tick),
-                self._speed(speed_um_s),
-                linear=True,
-                max_acceleration=int(self.max_acceleration_um_s2),
-            )
+            with np.errstate(invalid="ignore", divide="ignore"):  # the SDK's speed maths meets the NaN axes
+                self._dev.goto_pos(
+                    dest, self._speed(speed_um_s), linear=True, max_acceleration=int(self.max_acceleration_um_s2)
+                )
         except self._sensapex.UMError as exc:
             self._mark_lost(f"manipulator {self.name!r} lost: {exc}")
             raise DeviceLostError(self._lost) from None

@@ -159,12 +159,22 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     rig["mapping"]["right"]["max_speed_ticks_s"] = 20  # 2 ticks per 0.1 s control step
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
     args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(tmp_path / "rig.yaml")]
-    result = runner.invoke(app, [*args, "--max-duration", "1.5"])
+    result = runner.invoke(app, [*args, "--max-duration", "3"])  # room for a loaded CI machine
     assert result.exit_code == 0, result.output
     assert "ended by time" in result.output
-    left, right = (np.array([c[1][:2] for c in sensapex_sdk[i].commands("goto_pos")]) for i in (1, 2))
+
+    def targets(dev: int) -> np.ndarray:
+        """Where each goto_pos sends the arm (the SDK sends NaN for an axis already within 0.5 um)."""
+        pos, out = np.array([10000.0, 10000.0]), []
+        for c in sensapex_sdk[dev].commands("goto_pos"):
+            pos = np.where(np.isnan(c[1][:2]), pos, c[1][:2])
+            out.append(pos)
+        return np.array(out)
+
+    left, right = targets(1), targets(2)
     assert len(right) >= 5 and len(left) == len(right)
     assert ((right >= 9990 - 1e-6) & (right <= 10010 + 1e-6)).all()
     steps = np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], right]), axis=0), axis=1)
-    assert steps.max() <= 2.0 + 1e-6
+    float32_ulp = float(np.spacing(np.float32(10010.0)))  # libum takes positions as C floats
+    assert steps.max() <= 2.0 + 2 * float32_ulp
     assert np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], left]), axis=0), axis=1).max() > 2.0  # left: its own

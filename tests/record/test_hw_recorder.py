@@ -1,4 +1,4 @@
-"""The hardware recorder against fakes of the three SDKs (sensapex, pyOpenHaptics, cv2.VideoCapture)."""
+"""The hardware recorder on the real sensapex and pyOpenHaptics over their C stand-ins, and a cv2.VideoCapture fake."""
 
 import dataclasses
 import threading
@@ -40,7 +40,7 @@ def _move_hands(fake, stop: threading.Event) -> None:
     t0 = time.monotonic()
     while not stop.is_set():
         t = time.monotonic() - t0
-        held = {name: fake.buttons[h] & ~1 for name, h in fake.handles.items()}  # keep other buttons
+        held = {name: b & ~1 for name, b in fake.buttons.items()}  # keep other buttons
         fake.set("Left Touch", [5.0 * np.sin(t), 0.0, 3.0 * np.cos(t)], 1 | held["Left Touch"])  # clutch held
         fake.set("Right Touch", [-4.0 * t, 0.0, 0.0], 1 | held["Right Touch"])
         time.sleep(0.002)
@@ -93,9 +93,9 @@ def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> N
         time.sleep(0.2)
         for _ in range(2):  # two presses of ~0.2 s, like a hand's (long enough to survive a starved fake servo)
             for _ in range(100):
-                fake.buttons[fake.handles["Right Touch"]] |= 2
+                fake.press("Right Touch", 2)
                 time.sleep(0.002)
-            fake.buttons[fake.handles["Right Touch"]] &= ~2
+            fake.release("Right Touch", 2)
             time.sleep(0.6)
         stop.set()
 

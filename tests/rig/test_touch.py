@@ -29,9 +29,8 @@ def test_two_named_devices_one_scheduler_per_device_frames(openhaptics_sdk) -> N
     np.testing.assert_allclose(left.position_mm, [1.0, 2.0, 3.0])
     np.testing.assert_allclose(right.position_mm, [-4.0, 5.0, -6.0])
     assert (left.buttons, right.buttons) == (1, 3)
-    frames = list(openhaptics_sdk.frames)
-    # each device gets its own begin/end frame in the one callback
-    assert ("begin", 1) in frames and ("end", 2) in frames
+    # each device gets its own frame in the one callback, made current first (the stand-in reads the current one)
+    assert openhaptics_sdk.frames("Left Touch") > 0 and openhaptics_sdk.frames("Right Touch") > 0
     time.sleep(0.2)
     samples = pair.devices[0].drain()
     assert len(samples) > 5 and all(b.seq == a.seq + 1 for a, b in zip(samples, samples[1:], strict=False))
@@ -46,11 +45,11 @@ def test_unknown_device_name_is_a_clear_error(openhaptics_sdk) -> None:
 def test_error_in_the_servo_loop_means_device_lost(openhaptics_sdk) -> None:
     pair = TouchPair(("Left Touch", "Right Touch"), stale_s=2.0)
     _wait_for_samples(pair)
-    openhaptics_sdk.fail = True
+    openhaptics_sdk.fail("Right Touch")  # its frames now fail with HD_COMM_ERROR
     deadline = time.monotonic() + 2.0
-    while pair._failure is None and time.monotonic() < deadline:  # the fake servo thread's next callback
+    while pair._failure is None and time.monotonic() < deadline:  # the servo thread's next callback
         time.sleep(0.005)
-    with pytest.raises(DeviceLostError, match="servo loop failed: KeyError"):
+    with pytest.raises(DeviceLostError, match="servo loop failed: RuntimeError: OpenHaptics error 0x0302"):
         pair.devices[1].read()
     pair.close()
 

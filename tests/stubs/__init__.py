@@ -1,0 +1,203 @@
+"""C-level stand-ins for the vendor libraries, so that CI runs the REAL Python SDK packages line for line.
+
+``libHD.c`` stands in for OpenHaptics' ``libHD.so`` under the real ``pyOpenHaptics`` 1.0.1; ``libum.c`` for the
+``libum.so`` inside the real ``sensapex`` 1.504.3 wheel (which would broadcast UDP to 169.254/16: tests never load
+it). Each is compiled once (``cc``) into a cache folder keyed by its source, and loaded where the wrapper looks for
+its library: ``libHD.so`` is preloaded under its soname before ``pyOpenHaptics`` is imported (its
+``CDLL("libHD.so")`` then finds it), and ``sensapex.UMP._lib`` is set to the stand-in. The ``TouchStand`` and
+``UmpStand`` classes drive the simulated devices (move them, press buttons, make one fail, read what was sent).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+class StubBuildError(RuntimeError):
+    """The C compiler is missing or failed."""
+
+
+def build(name: str) -> Path:
+    """``lib<name>.so`` compiled from ``<name>.c`` (cached by the source's hash)."""
+    source = HERE / f"{name}.c"
+    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    out = Path(tempfile.gettempdir()) / f"magvla-stubs-{digest}" / f"{name}.so"
+    if out.is_file():
+        return out
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise StubBuildError("no C compiler (cc) to build the SDK stand-ins: apt-get install gcc")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(f".{os.getpid()}.tmp")
+    cmd = [cc, "-shared", "-fPIC", "-O1", "-pthread", f"-Wl,-soname,{name}.so", "-o", str(tmp), str(source), "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise StubBuildError(f"building {source.name} failed: {done.stderr.strip()}")
+    os.replace(tmp, out)
+    return out
+
+
+# -- Geomagic Touch (OpenHaptics) ------------------------------------------------------------------------------
+_HD: ctypes.CDLL | None = None
+
+
+def load_libhd() -> ctypes.CDLL:
+    """The stand-in libHD, loaded globally under its soname (before the real pyOpenHaptics is imported)."""
+    global _HD
+    if _HD is None:
+        _HD = ctypes.CDLL(str(build("libHD")), mode=ctypes.RTLD_GLOBAL)
+        _HD.stub_add_device.argtypes = [ctypes.c_char_p]
+        _HD.stub_set_state.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        _HD.stub_rendered_force.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+        _HD.stub_frames.restype = ctypes.c_ulong
+    return _HD
+
+
+class TouchStand:
+    """Simulated Touch devices behind the stand-in libHD (the real ``pyOpenHaptics`` on top)."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.lib = load_libhd()
+        self.lib.stub_reset()
+        self.index = {name: self.lib.stub_add_device(name.encode()) for name in names}
+        self.positions = {name: [0.0, 0.0, 0.0] for name in names}
+        self.buttons = {name: 0 for name in names}
+        import pyOpenHaptics.hd  # noqa: F401 - the real wrapper, over the stand-in
+
+    def set(self, name: str, position_mm: list[float], buttons: int = 0) -> None:
+        """The stylus of ``name`` is at ``position_mm`` (device frame) with ``buttons`` (bitmask) held."""
+        self.positions[name], self.buttons[name] = [float(v) for v in position_mm], int(buttons)
+        x, y, z = self.positions[name]
+        self.lib.stub_set_state(self.index[name], x, y, z, self.buttons[name])
+
+    def press(self, name: str, mask: int) -> None:
+        self.set(name, self.positions[name], self.buttons[name] | mask)
+
+    def release(self, name: str, mask: int) -> None:
+        self.set(name, self.positions[name], self.buttons[name] & ~mask)
+
+    def fail(self, name: str, failing: bool = True) -> None:
+        """The device stops answering (a pulled cable): its frames fail with HD_COMM_ERROR."""
+        self.lib.stub_set_failing(self.index[name], int(failing))
+
+    def frames(self, name: str) -> int:
+        return int(self.lib.stub_frames(self.index[name]))
+
+    def rendered_force(self, name: str) -> np.ndarray:
+        out = (ctypes.c_double * 3)()
+        self.lib.stub_rendered_force(self.index[name], out)
+        return np.array(out[:], dtype=float)
+
+    def force_enabled(self, name: str) -> bool:
+        return bool(self.lib.stub_force_enabled(self.index[name]))
+
+    def is_open(self, name: str) -> bool:
+        return bool(self.lib.stub_is_open(self.index[name]))
+
+    def scheduler_running(self) -> bool:
+        return bool(self.lib.stub_scheduler_running())
+
+    def stop_scheduler(self) -> None:
+        self.lib.hdStopScheduler()
+
+    def close(self) -> None:
+        self.lib.stub_reset()
+
+
+# -- Sensapex uMp (libum) ----------------------------------------------------------------------------------------
+_UM: ctypes.CDLL | None = None
+_KINDS = {1: "take_step", 2: "goto_pos", 3: "stop", 4: "get_pos"}
+
+
+def load_libum() -> ctypes.CDLL:
+    global _UM
+    if _UM is None:
+        _UM = ctypes.CDLL(str(build("libum")))
+        _UM.stub_um_add_device.argtypes = [ctypes.c_int, ctypes.c_float, ctypes.c_float, ctypes.c_float, ctypes.c_int]
+        _UM.stub_um_position.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+        _UM.stub_um_command.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)]
+    return _UM
+
+
+class UmpDevice:
+    """One simulated uMp: where it is, what it was sent, and a cable to pull (``lost``)."""
+
+    def __init__(self, stand: UmpStand, dev_id: int) -> None:
+        self._stand, self.dev_id = stand, dev_id
+        self._lost = False
+
+    @property
+    def lost(self) -> bool:
+        return self._lost
+
+    @lost.setter
+    def lost(self, value: bool) -> None:
+        self._lost = bool(value)
+        self._stand.lib.stub_um_set_unreachable(self.dev_id, int(value))
+
+    @property
+    def pos_um(self) -> np.ndarray:
+        out = (ctypes.c_double * 4)()
+        self._stand.lib.stub_um_position(self.dev_id, out)
+        return np.array(out[:], dtype=float)
+
+    def commands(self, kind: str) -> list[tuple]:
+        """What the wrapper sent, oldest first: ("take_step", [dx, dy, dz, dw] um, speed um/s, acceleration),
+        ("goto_pos", [x, y, z, w] um, speed um/s, acceleration), ("stop",) and ("get_pos", timeout_ms).
+
+        ``speed`` is the norm of the per-axis speeds the wrapper computed from the one speed it was given."""
+        out = []
+        lib = self._stand.lib
+        dev, values = ctypes.c_int(), (ctypes.c_double * 10)()
+        for i in range(lib.stub_um_command_count()):
+            name = _KINDS.get(lib.stub_um_command(i, ctypes.byref(dev), values))
+            if dev.value != self.dev_id or name != kind:
+                continue
+            v = list(values)
+            if name in ("take_step", "goto_pos"):
+                speeds = np.nan_to_num(np.asarray(v[4:8]), nan=0.0)
+                out.append((name, v[:4], float(np.linalg.norm(speeds)), int(v[9])))
+            elif name == "get_pos":
+                out.append((name, int(v[0])))
+            else:
+                out.append((name,))
+        return out
+
+
+class UmpStand:
+    """Simulated uMp devices behind the stand-in libum, with the real ``sensapex`` wrapper on top."""
+
+    def __init__(self, devices: dict[int, tuple[float, float, float]], axes: int = 3) -> None:
+        import sensapex
+
+        self.lib = load_libum()
+        self.lib.stub_um_reset()
+        for dev_id, (x, y, z) in devices.items():
+            self.lib.stub_um_add_device(dev_id, x, y, z, axes)
+        self.sensapex = sensapex
+        self._saved_lib = sensapex.UMP._lib
+        self.close_ump()
+        sensapex.UMP._lib = self.lib
+        self.devices = {dev_id: UmpDevice(self, dev_id) for dev_id in devices}
+
+    def close_ump(self) -> None:
+        """Close the wrapper's process-wide singleton (its poller thread), as a new process would start."""
+        single = self.sensapex.UMP._single
+        if single is not None and single.h is not None:
+            single.close()  # stops and joins its poller thread
+        self.sensapex.UMP._single = None
+
+    def close(self) -> None:
+        self.close_ump()
+        self.sensapex.UMP._lib = self._saved_lib
+        self.lib.stub_um_reset()
