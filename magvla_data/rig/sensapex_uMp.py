@@ -27,7 +27,6 @@ import numpy as np
 from magvla_data.rig.config import ManipulatorConfig
 from magvla_data.rig.interfaces import DeviceLostError, ManipulatorState
 
-
 # what this driver uses of sensapex 1.504.3
 SDK_NAMES = {
     "sensapex": ("UMP", "UMError"),

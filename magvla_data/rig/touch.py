@@ -91,7 +91,7 @@ class TouchPair:
         self._lock = threading.Lock()
         self._latest: list[HapticSample | None] = [None, None]
         self._samples: list[deque[HapticSample]] = [deque(maxlen=keep_samples), deque(maxlen=keep_samples)]
-        self._force = [np.zeros(3), np.zeros(3)]
+        self._force: list[np.ndarray] = [np.zeros(3), np.zeros(3)]
         self._seq = [0, 0]
         self._failure: str | None = None
         self._stale_ns = int(stale_s * 1e9)
