@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import click
 import typer
@@ -29,7 +30,28 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from magvla_data import __version__
+
+        print(f"magvla {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", help="Print magvla's version and exit.", is_eager=True, callback=_print_version),
+    ] = False,
+) -> None:
+    """magvla: recording, labels, datasets, training and control for bimanual magnetic microrobots."""
+
+
 app.add_typer(sim.app, name="sim")
 app.command("record")(record.record)
 app.command("recover")(record.recover)
@@ -81,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _ABORTS:
         print("magvla: aborted", file=sys.stderr)
         code = 130
+    except BrokenPipeError:  # `magvla ... | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 0
     if argv is not None:
         return int(code or 0)
     sys.exit(int(code or 0))
