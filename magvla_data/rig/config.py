@@ -38,6 +38,9 @@ import yaml
 from magvla_data.teleop import ArmMappingConfig
 
 
+CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
+
+
 class RigConfigError(ValueError):
     """A bad rig config file; the message names the file and the field."""
 
@@ -96,6 +99,8 @@ class CameraConfig:
         height: Frame height in pixels.
         fps: Frame rate.
         fourcc: Pixel format requested from the driver (MJPG lets USB cameras reach 1280x960 at 30 Hz).
+        backend: OpenCV capture backend: "v4l2" (Linux cameras), "ffmpeg" (a video file or stream, e.g. to
+            replay a recorded microscope video through the same driver) or "any" (OpenCV chooses).
     """
 
     source: int | str = 0
@@ -103,8 +108,11 @@ class CameraConfig:
     height: int = 960
     fps: float = 30.0
     fourcc: str = "MJPG"
+    backend: str = "v4l2"
 
     def __post_init__(self) -> None:
+        if self.backend not in CAMERA_BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(CAMERA_BACKENDS)}, got {self.backend!r}")
         if self.width < 16 or self.height < 16 or not self.fps > 0:
             raise ValueError("width, height must be >= 16 and fps > 0")
         if len(self.fourcc) != 4:

@@ -3,8 +3,10 @@
 ``VideoCapture(source, cv2.CAP_V4L2)`` with FOURCC, 1280x960 and 30 Hz requested and then checked (a camera that
 silently falls back to another mode is an error, not a surprise in the dataset). ``CAP_PROP_POS_MSEC`` is the
 kernel buffer timestamp on CLOCK_MONOTONIC, the same clock as ``time.monotonic_ns()``: it becomes
-``device_time_s``. OpenCV has no frame counter, so ``seq`` counts frames received and drops show up as timestamp
-gaps. A read that fails for ``lost_after_s`` raises DeviceLostError.
+``device_time_s``. OpenCV has no frame counter, so ``seq`` counts frames received and drops are found in the
+timestamp gaps: a gap of more than 1.5 frame periods counts the frames it is missing (``dropped_frames``). A read
+that fails for ``lost_after_s`` raises DeviceLostError. The capture backend is selectable (``CameraConfig.backend``):
+"ffmpeg" plays a video file through the same code path (tests use a generated one; labs can replay a recording).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ class OpenCVCamera:
         source = config.source
         if isinstance(source, str) and source.isdigit():
             source = int(source)
-        self._cap = cv2.VideoCapture(source, cv2.CAP_V4L2)
+        api = {"v4l2": cv2.CAP_V4L2, "ffmpeg": cv2.CAP_FFMPEG, "any": cv2.CAP_ANY}[config.backend]
+        self._cap = cv2.VideoCapture(source, api)
         if not self._cap.isOpened():
             raise DeviceLostError(
                 f"camera {source!r} could not be opened (is it connected? try v4l2-ctl --list-devices)"
@@ -44,6 +47,8 @@ class OpenCVCamera:
                 f"(check the FOURCC {config.fourcc!r} and the modes of v4l2-ctl --list-formats-ext)"
             )
         self._seq = 0
+        self.dropped_frames = 0
+        self._last_device_s: float | None = None
         self._lost_after_ns = int(lost_after_s * 1e9)
         self._last_ok_ns = time.monotonic_ns()
 
@@ -59,7 +64,13 @@ class OpenCVCamera:
         self._last_ok_ns = now
         self._seq += 1
         stamp_ms = float(self._cap.get(cv2.CAP_PROP_POS_MSEC))
-        device_time_s = stamp_ms / 1e3 if stamp_ms > 0 else None
+        device_time_s = stamp_ms / 1e3 if stamp_ms > 0 else None  # 0: the backend gives no timestamp
+        if device_time_s is not None:
+            if self._last_device_s is not None:
+                gap_frames = (device_time_s - self._last_device_s) * self.fps
+                if gap_frames > 1.5:
+                    self.dropped_frames += round(gap_frames) - 1
+            self._last_device_s = device_time_s
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         return CameraFrame(host_ns=now, seq=self._seq, image=rgb, device_time_s=device_time_s)
 

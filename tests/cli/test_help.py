@@ -20,7 +20,10 @@ def _paths(command, prefix=()):
 
 COMMANDS = list(_paths(typer.main.get_command(app)))
 LITERALS = {
-    ("record",): ["KIND@SECONDS[:ARM][/EPISODE]", "magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW"],
+    ("record",): [
+        "KIND@SECONDS[:ARM][/EPISODE]",
+        "magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW",
+    ],
     ("label-phases",): ['{"ranges": [[first_frame, last_frame, phase], ...]}'],
     ("build-dataset",): ["--skip-damaged", "--include-timeout", "Ratio train:val:test"],
     ("recover",): ["RAW/quarantine/"],
