@@ -37,7 +37,6 @@ import yaml
 
 from magvla_data.teleop import ArmMappingConfig
 
-
 CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
 
 
