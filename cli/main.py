@@ -11,7 +11,7 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from cli import dataset, demo, evaluate, inspect, labels, record, rollout, sim, train
+from cli import dataset, demo, evaluate, inspect, labels, record, rig, rollout, sim, train
 
 # typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
@@ -53,6 +53,7 @@ def _root(
 
 
 app.add_typer(sim.app, name="sim")
+app.add_typer(rig.app, name="rig")
 app.command("record")(record.record)
 app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)

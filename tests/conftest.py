@@ -5,7 +5,24 @@ from __future__ import annotations
 import pytest
 
 from tests.mocks import fake_cv2_capture
-from tests.stubs import TouchStand, UmpStand
+from tests.stubs import TouchStand, UmpStand, build
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _never_the_real_libum():
+    """No test (nor a magvla process a test starts) loads the real libum: it broadcasts UDP to 169.254/16."""
+    import os
+
+    os.environ["MAGVLA_LIBUM"] = str(build("libum"))
+    try:
+        import sensapex
+
+        from tests.stubs import load_libum
+
+        sensapex.UMP._lib = load_libum()
+    except ImportError:
+        pass
+    yield
 
 
 @pytest.fixture

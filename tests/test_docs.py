@@ -7,6 +7,7 @@ commands that need lab hardware must fail cleanly: exit code 2 and one line nami
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import shutil
@@ -104,6 +105,7 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
     for doc, command in documented_commands(with_python=True):
         if command.startswith("python:"):
             result = subprocess.run(

@@ -16,6 +16,7 @@ would leave the box is shortened to the box.
 from __future__ import annotations
 
 import importlib
+import os
 import threading
 import time
 import warnings
@@ -30,7 +31,7 @@ from magvla_data.rig.interfaces import DeviceLostError, ManipulatorState
 # what this driver uses of sensapex 1.504.3
 SDK_NAMES = {
     "sensapex": ("UMP", "UMError"),
-    "sensapex.UMP": ("get_ump", "list_devices", "get_device"),
+    "sensapex.UMP": ("get_ump", "list_devices", "get_device", "_lib"),
     "sensapex.SensapexDevice": ("get_pos", "take_step", "goto_pos", "stop"),
 }
 
@@ -52,9 +53,24 @@ def import_sensapex() -> ModuleType:
         ) from None
 
 
+LIBUM_ENV = "MAGVLA_LIBUM"
+
+
 def open_ump(address: str, group: int) -> Any:
-    """The SDK's process-wide UMP handle."""
+    """The SDK's process-wide UMP handle.
+
+    ``$MAGVLA_LIBUM`` names a libum to load instead of the one inside the sensapex wheel (a newer SDK build, or
+    the stand-in the tests use: the real libum broadcasts UDP on the Sensapex network as soon as it is opened).
+    """
     sensapex = import_sensapex()
+    override = os.environ.get(LIBUM_ENV)
+    if override and getattr(sensapex.UMP._lib, "_name", None) != override:
+        import ctypes
+
+        try:
+            sensapex.UMP._lib = ctypes.CDLL(override)
+        except OSError as exc:
+            raise HardwareSDKMissing(f"${LIBUM_ENV}={override}: cannot load it ({exc})") from None
     try:
         return sensapex.UMP.get_ump(address=address.encode(), group=group)
     except sensapex.UMError as exc:

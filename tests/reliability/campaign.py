@@ -744,7 +744,15 @@ def run_in_process(argv: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
+def _stand_in_libum() -> None:
+    """Never the real libum, in this process or the ones it starts: it broadcasts UDP to 169.254/16."""
+    from tests.stubs import build
+
+    os.environ["MAGVLA_LIBUM"] = str(build("libum"))
+
+
 def run_subprocess(argv: list[str]) -> tuple[int, str, str]:
+    _stand_in_libum()
     env = dict(os.environ, PYTHONPATH=str(ROOT), DISPLAY="", WAYLAND_DISPLAY="")
     done = subprocess.run(
         [sys.executable, "-m", "cli.main", *argv],
@@ -847,6 +855,7 @@ def main() -> None:
     parser.add_argument("--in-process", action="store_true", help="call magvla in this process (fast)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    _stand_in_libum()
     with tempfile.TemporaryDirectory(prefix="magvla-faults-") as tmp:
         work = Path(tmp)
         fx = make_fixtures(work)

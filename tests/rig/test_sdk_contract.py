@@ -63,3 +63,20 @@ def test_the_drivers_use_only_listed_names() -> None:
     assert ump_calls <= set(sensapex_uMp.SDK_NAMES["sensapex.UMP"]), ump_calls
     module_names = set(re.findall(r"\bsensapex\.(\w+)", source)) | set(re.findall(r"\bself\._sensapex\.(\w+)", source))
     assert module_names <= set(sensapex_uMp.SDK_NAMES["sensapex"]), module_names
+
+
+def test_a_magvla_process_started_by_a_test_loads_the_stand_in_libum(tmp_path) -> None:
+    """The real libum broadcasts UDP to 169.254/16 when opened: tests (and what they start) load the stand-in."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from magvla_data.rig.sensapex_uMp import open_ump; import sensapex; open_ump('169.254.255.255', 0); "
+        "print(sensapex.UMP._lib._name)"
+    )
+    root = Path(__file__).resolve().parents[2]
+    env = {"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin", "MAGVLA_LIBUM": os.environ["MAGVLA_LIBUM"]}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == os.environ["MAGVLA_LIBUM"] and "magvla-stubs" in done.stdout

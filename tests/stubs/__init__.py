@@ -185,7 +185,6 @@ class UmpStand:
         for dev_id, (x, y, z) in devices.items():
             self.lib.stub_um_add_device(dev_id, x, y, z, axes)
         self.sensapex = sensapex
-        self._saved_lib = sensapex.UMP._lib
         self.close_ump()
         sensapex.UMP._lib = self.lib
         self.devices = {dev_id: UmpDevice(self, dev_id) for dev_id in devices}
@@ -199,5 +198,5 @@ class UmpStand:
 
     def close(self) -> None:
         self.close_ump()
-        self.sensapex.UMP._lib = self._saved_lib
+        self.sensapex.UMP._lib = self.lib  # never back to the real libum (it broadcasts on the network)
         self.lib.stub_um_reset()
