@@ -14,6 +14,7 @@ every recorded episode stores.
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 import time
 from collections.abc import Callable
@@ -57,7 +58,7 @@ class RigReport:
         }
 
 
-def _interval_stats(stamps_ns: list[int]) -> dict[str, float]:
+def _interval_stats(stamps_ns: list[int]) -> dict[str, Any]:
     """Rate (Hz) and interval jitter (ms) of a stream of receive times."""
     if len(stamps_ns) < 3:
         return {"samples": len(stamps_ns), "rate_hz": 0.0, "interval_ms_p50": 0.0, "jitter_ms_p99": 0.0}
@@ -98,14 +99,9 @@ def check_rig(
         failed[-1:] = [DeviceReport(f"{arm}_manipulator", "manipulator", False, failed[-1].error) for arm in ARMS]
     else:
         for i, arm in enumerate(ARMS):
-            manipulators[i] = _open(
-                failed,
-                f"{arm}_manipulator",
-                "manipulator",
-                lambda i=i, arm=arm: SensapexManipulator(
-                    f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick
-                ),
-            )
+            name = f"{arm}_manipulator"
+            opener = functools.partial(SensapexManipulator, name, ump, config.manipulators[i], config.um_per_tick)
+            manipulators[i] = _open(failed, name, "manipulator", opener)
     names = (config.haptics[0].name, config.haptics[1].name)
     touch = _open(failed, "haptics", "haptic", lambda: TouchPair(names, stale_s=config.haptic_timeout_s))
     if touch is None:

@@ -60,7 +60,7 @@ def test_missing_devices_are_one_line_each_with_exit_2(sensapex_sdk, openhaptics
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 4, lines
     assert lines[0].endswith("rig.yaml: right_manipulator: Sensapex device 2 not found (devices seen: 1)")
-    assert "camera: camera 7 could not be opened" in lines[1]
+    assert "rig.yaml: camera 7 could not be opened" in lines[1]
     assert "'Other Touch' could not be opened" in lines[2] and "'Other Touch' could not be opened" in lines[3]
     assert all(line.startswith(f"magvla: error: {tmp_path / 'rig.yaml'}: ") for line in lines)
 
