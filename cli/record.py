@@ -68,6 +68,9 @@ def record(
     ] = None,
     operator: Annotated[str, typer.Option(help="Who operates (recorded with every episode).")] = "unknown",
     live: Annotated[bool, typer.Option(help="Show a live view in Rerun while recording (hardware).")] = False,
+    force_cue: Annotated[
+        float, typer.Option(help="Sim: haptic cue of the magnetic force on the robot, N per uN (0: off).")
+    ] = 0.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
 ) -> None:
     """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
@@ -101,6 +104,7 @@ def record(
         max_duration_s=max_duration,
         jpeg_quality=jpeg_quality,
         faults=faults,
+        force_cue_n_per_un=force_cue,
     )
     console = Console(stderr=True)
     try:

@@ -146,6 +146,16 @@ class ArmMapping:
         self.command_ticks = new
         return ArmCommand(new.copy(), delta, engaged=True)
 
+    def wall_overshoot_mm(self, hand_mm: np.ndarray) -> np.ndarray:
+        """How far (3,) mm the hand is past the workspace wall: where it would send the arm, unclamped, minus the
+        box, mapped back to the hand (zero inside the box and while the clutch is released)."""
+        if self._anchor_hand_mm is None or self._anchor_cmd_ticks is None:
+            return np.zeros(3)
+        cfg = self.config
+        target = self._anchor_cmd_ticks + cfg.gain @ (np.asarray(hand_mm, dtype=float) - self._anchor_hand_mm)
+        over = target - np.clip(target, cfg.workspace_min_ticks, cfg.workspace_max_ticks)
+        return np.linalg.pinv(cfg.gain) @ over
+
     def hand_target_for(self, command_ticks: np.ndarray, hand_mm: np.ndarray) -> np.ndarray:
         """Where the hand must go (3,) mm for the arm to reach ``command_ticks`` (2,), given the current hand.
 

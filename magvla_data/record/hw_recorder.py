@@ -26,9 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
+
 from magvla_data import __version__
+from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
 from magvla_data.record.session import EpisodeEntry, Session
-from magvla_data.record.sink import RecordSink, command_payload, haptic_payload, manipulator_payload
+from magvla_data.record.sink import RecordSink, command_payload, force_payload, haptic_payload, manipulator_payload
 from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
 from magvla_data.rig.config import RigConfig, rig_config_dict
 from magvla_data.rig.interfaces import DeviceLostError
@@ -114,7 +117,12 @@ class HardwareRig:
                 for i, arm in enumerate(ARMS)
             )
             opened.extend(self.manipulators)
-            self.touch = TouchPair((config.haptics[0].name, config.haptics[1].name), stale_s=config.haptic_timeout_s)
+            feedback = any(h.force_feedback.active for h in config.haptics)
+            self.touch = TouchPair(
+                (config.haptics[0].name, config.haptics[1].name),
+                stale_s=config.haptic_timeout_s,
+                max_force_n=TOUCH_CONTINUOUS_N if feedback else None,
+            )
             opened.append(self.touch)
             self.camera = OpenCVCamera(config.camera)
             opened.append(self.camera)
@@ -127,8 +135,31 @@ class HardwareRig:
             ArmMapping.start(config.mapping[i], self.manipulators[i].read().position_ticks) for i in range(2)
         )
         self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
+        self.forces = tuple(HapticForce(config.haptics[i].force_feedback) for i in range(2))
+
+    def render_forces(self, tick: Any, recording: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Send each Touch its force for this tick (zero unless an episode is recording); (force, wall) per arm."""
+        out = []
+        t_s = time.monotonic_ns() / 1e9
+        for i in range(2):
+            sample, command = tick.haptic[i], tick.commands[i]
+            wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
+            if recording:
+                force = self.forces[i].update(wall, sample.position_mm, command.engaged, t_s)
+            else:
+                self.forces[i].reset()
+                force = np.zeros(3)
+            out.append((self.touch.devices[i].set_force(force), wall))
+        return out
+
+    def zero_forces(self) -> None:
+        for i in range(2):
+            with contextlib.suppress(Exception):
+                self.forces[i].reset()
+                self.touch.devices[i].set_force(np.zeros(3))
 
     def close(self) -> None:
+        self.zero_forces()
         self.teleop.stop_all()
         devices: list[Any] = [self.camera, self.touch, *self.manipulators]
         for device in devices:
@@ -261,8 +292,11 @@ def _record_loop(
             button_was_down = down
             with lock:
                 ep = episode
+            forces = rig.render_forces(tick, recording=ep is not None)
             if ep is not None:
                 for arm, name in enumerate(ARMS):
+                    force, wall = forces[arm]
+                    ep.sink.json(f"/haptic_force/{name}", force_payload(force, tick.commands[arm].engaged, wall, host))
                     for sample in rig.touch.devices[arm].drain():
                         ep.sink.json(f"/haptic/{name}", haptic_payload(sample, sample.host_ns), seq=sample.seq)
                     ep.sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
@@ -299,6 +333,7 @@ def _record_loop(
             if key == "q":
                 return session
     except DeviceLostError as exc:
+        rig.zero_forces()
         rig.teleop.stop_all()
         with lock:
             ep, episode = episode, None
@@ -308,6 +343,7 @@ def _record_loop(
         on_status(f"stopped: {exc}")
         raise
     finally:
+        rig.zero_forces()
         stop.set()
         camera_thread.join(timeout=2.0)
         with lock:

@@ -30,9 +30,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from magvla_data import __version__
+from magvla_data.force import cap
 from magvla_data.record.session import EpisodeEntry, Session
-from magvla_data.record.sink import RecordSink, command_payload, haptic_payload, lag_stats_ms, manipulator_payload
+from magvla_data.record.sink import (
+    RecordSink,
+    command_payload,
+    force_payload,
+    haptic_payload,
+    lag_stats_ms,
+    manipulator_payload,
+)
 from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
@@ -87,6 +97,8 @@ class SimRecordConfig:
         hold_s: The episode ends this long after the cargo enters the goal, s.
         jpeg_quality: JPEG quality of the stored frames.
         faults: Faults to inject.
+        force_cue_n_per_un: Haptic cue on the simulated Touch, N per uN of magnetic force on the robot (0: off;
+            capped at 0.5 N), along the hand direction that moves the arm with that force.
     """
 
     task: str = "A"
@@ -99,8 +111,11 @@ class SimRecordConfig:
     hold_s: float = 0.5
     jpeg_quality: int = 85
     faults: tuple[FaultPlan, ...] = field(default_factory=tuple)
+    force_cue_n_per_un: float = 0.0
 
     def __post_init__(self) -> None:
+        if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
+            raise ValueError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
         if self.task not in ("A", "B", "C"):
             raise ValueError(f"task must be A, B or C, got {self.task!r}")
         if self.episodes < 1:
@@ -247,9 +262,11 @@ def _record_episode(
             host = clock.host_ns()
             if tick is not None:
                 for arm, name in enumerate(ARMS):
-                    h = tick.haptic[arm]
+                    h, command = tick.haptic[arm], tick.commands[arm]
                     sink.json(f"/haptic/{name}", haptic_payload(h, host), seq=h.seq, device_time_s=h.device_time_s)
-                    sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
+                    sink.json(f"/command/{name}", command_payload(command, host))
+                    force, wall = _force_cue(rig, arm, h.position_mm, command.engaged, config.force_cue_n_per_un)
+                    sink.json(f"/haptic_force/{name}", force_payload(force, command.engaged, wall, host))
             for arm, name in enumerate(ARMS):
                 report = rig.manipulators[arm].read()
                 if report.seq != last_report[arm]:
@@ -331,6 +348,27 @@ def _record_episode(
         raise
     session.finish(entry, status, reason, frames=writer.frames, end_host_ns=end_ns, duration_s=rig.t_s, summary=summary)
     return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
+
+
+def _force_cue(rig: Any, arm: int, hand_mm: Any, engaged: bool, n_per_un: float) -> tuple[Any, Any]:
+    """The simulated Touch's force (3,) N and the hand's wall overshoot (3,) mm at this control tick.
+
+    With ``n_per_un`` > 0 the hand feels the magnetic force on the robot (uN), along the hand direction that drives
+    the arm that way, while the clutch is held; the simulated device keeps what it was sent.
+    """
+    mapping = rig.teleop.mappings[arm]
+    wall = mapping.wall_overshoot_mm(hand_mm) if engaged else np.zeros(3)
+    force = np.zeros(3)
+    f_un = np.asarray(rig.world.force_n, dtype=float) * 1e6
+    if n_per_un > 0 and engaged and np.linalg.norm(f_un) > 0:
+        direction = np.linalg.pinv(mapping.config.gain) @ f_un
+        force = cap(
+            direction / max(float(np.linalg.norm(direction)), 1e-12) * n_per_un * float(np.linalg.norm(f_un)), 0.5
+        )
+    set_force = getattr(rig.haptics[arm], "set_force", None)
+    if set_force is not None:
+        set_force(force)
+    return force, wall
 
 
 def _mark_disk_full(session: Session, entry: EpisodeEntry, frames: int) -> None:

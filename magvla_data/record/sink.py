@@ -141,3 +141,12 @@ def command_payload(command: Any, host_ns: int) -> dict[str, Any]:
         "delta_ticks": [float(v) for v in command.delta_ticks],
         "engaged": bool(command.engaged),
     }
+
+
+def force_payload(force_n: Any, engaged: bool, wall_mm: Any, host_ns: int) -> dict[str, Any]:
+    return {
+        "host_ns": host_ns,
+        "force_n": [float(v) for v in force_n],
+        "engaged": bool(engaged),
+        "wall_mm": [float(v) for v in wall_mm],
+    }

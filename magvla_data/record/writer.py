@@ -17,6 +17,8 @@ TOPICS
     /microscope/image     foxglove.CompressedImage   protobuf    timestamp frame_id data format
     /haptic/left          magvla.HapticSample        jsonschema  host_ns seq device_time_s position_mm buttons
     /haptic/right         magvla.HapticSample        jsonschema  host_ns seq device_time_s position_mm buttons
+    /haptic_force/left    magvla.HapticForce         jsonschema  host_ns force_n engaged wall_mm
+    /haptic_force/right   magvla.HapticForce         jsonschema  host_ns force_n engaged wall_mm
     /manipulator/left     magvla.ManipulatorState    jsonschema  host_ns seq device_time_s position_ticks busy
     /manipulator/right    magvla.ManipulatorState    jsonschema  host_ns seq device_time_s position_ticks busy
     /command/left         magvla.ArmCommand          jsonschema  host_ns target_ticks delta_ticks engaged
@@ -31,7 +33,9 @@ METADATA
 
 Units: positions of the haptic devices in mm, of the manipulators in ticks (``um_per_tick`` µm each), of the
 simulated bodies in µm in the phantom's image frame (x right, y down); angles in radians; ``phase`` 0 approach,
-1 transport. ``/sim/ground_truth`` exists only for simulated sessions. ``status`` is ``complete`` or ``aborted``
+1 transport. ``/haptic_force/*`` is the force commanded to each Touch at every control tick (N, in the Touch's
+frame; ``wall_mm`` how far the hand is past the workspace wall; zero where force feedback is off).
+``/sim/ground_truth`` exists only for simulated sessions. ``status`` is ``complete`` or ``aborted``
 (``reason`` says why); ``clock_offsets`` holds ``wall_minus_master_ns`` (time.time_ns() - master clock) at start.
 """
 
@@ -81,6 +85,12 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
         "delta_ticks": _VEC,
         "engaged": {"type": "boolean"},
     },
+    "magvla.HapticForce": {
+        "host_ns": {"type": "integer"},
+        "force_n": _VEC,
+        "engaged": {"type": "boolean"},
+        "wall_mm": _VEC,
+    },
     "magvla.Event": {"host_ns": {"type": "integer"}, "kind": {"type": "string"}, "detail": {"type": "object"}},
     "magvla.SimGroundTruth": {
         "host_ns": {"type": "integer"},
@@ -95,6 +105,8 @@ JSON_SCHEMAS: dict[str, dict[str, Any]] = {
 TOPIC_SCHEMAS: dict[str, str] = {
     "/haptic/left": "magvla.HapticSample",
     "/haptic/right": "magvla.HapticSample",
+    "/haptic_force/left": "magvla.HapticForce",
+    "/haptic_force/right": "magvla.HapticForce",
     "/manipulator/left": "magvla.ManipulatorState",
     "/manipulator/right": "magvla.ManipulatorState",
     "/command/left": "magvla.ArmCommand",

@@ -35,6 +35,7 @@ from typing import Any
 
 import yaml
 
+from magvla_data.force import ForceFeedbackConfig
 from magvla_data.teleop import ArmMappingConfig
 
 CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
@@ -79,9 +80,11 @@ class HapticConfig:
 
     Args:
         name: The device name configured in the Touch Setup utility (e.g. "Left Touch").
+        force_feedback: Walls at the arm's workspace limits and the clutch detent (``magvla_data/force.py``).
     """
 
     name: str
+    force_feedback: ForceFeedbackConfig = dataclasses.field(default_factory=ForceFeedbackConfig)
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -173,6 +176,8 @@ def _conforms(value: Any, hint: Any) -> bool:
         return isinstance(value, hint)
     if hint is type(None):
         return value is None
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return isinstance(value, hint)
     if origin in (typing.Union, types.UnionType):
         return any(_conforms(value, a) for a in args)
     if origin is tuple:
@@ -210,7 +215,11 @@ def _build(cls: type, data: Any, where: str) -> Any:
     unknown = sorted(set(data) - names)
     if unknown:
         raise RigConfigError(f"{where}: unknown field {unknown[0]!r} (known: {', '.join(sorted(names))})")
-    kwargs = {k: check_field(cls, k, v, where) for k, v in data.items()}
+    hints = typing.get_type_hints(cls)
+    kwargs = {
+        k: _build(hints[k], v, f"{where}.{k}") if dataclasses.is_dataclass(hints[k]) else check_field(cls, k, v, where)
+        for k, v in data.items()
+    }
     try:
         return cls(**kwargs)
     except TypeError as exc:

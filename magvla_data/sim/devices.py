@@ -42,12 +42,17 @@ class SimHaptic:
         self._clock = clock
         self.position_mm = np.zeros(3) if position_mm is None else np.asarray(position_mm, dtype=float).copy()
         self.buttons = 0
+        self.force_n: np.ndarray = np.zeros(3)  # what the rig last sent to the device (the scripted hand ignores it)
         self._seq = 0
         self._lost = False
 
     def set(self, position_mm: np.ndarray, buttons: int) -> None:
         self.position_mm = np.asarray(position_mm, dtype=float).copy()
         self.buttons = int(buttons)
+
+    def set_force(self, force_n: np.ndarray) -> np.ndarray:
+        self.force_n = np.zeros(3) if self._lost else np.asarray(force_n, dtype=float).copy()
+        return self.force_n.copy()
 
     def read(self) -> HapticSample:
         if self._lost:
