@@ -155,7 +155,22 @@ class TouchPair:
             with self._lock:
                 self._failure = f"haptic servo loop failed: {type(exc).__name__}: {exc}"
                 self._force = [np.zeros(3), np.zeros(3)]
+            self._send_zero_forces()
             return self._done
+
+    def _send_zero_forces(self) -> None:
+        """A last frame with zero force on every device that still answers (the servo loop is about to stop)."""
+        if self._max_force_n is None:
+            return
+        for handle in self._ids:
+            try:
+                self._lib.hdMakeCurrentDevice(handle)
+                self._hd.begin_frame(handle)
+                self._hd.set_force([0.0, 0.0, 0.0])
+                self._hd.end_frame(handle)
+            except Exception:  # noqa: BLE001, S112 - a device that is gone cannot be told anything
+                continue
+        self._pop_errors()
 
     def latest(self, i: int) -> HapticSample:
         with self._lock:
