@@ -97,6 +97,7 @@ def test_docs_show_commands() -> None:
         "replay",
         "rollout",
         "demo",
+        "rig",
     } <= shown
 
 
@@ -116,7 +117,7 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
         args = small(shlex.split(command)[1:])
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
             continue
-        hardware = "hardware" in args
+        hardware = "hardware" in args or args[0] == "rig"
         result = subprocess.run(
             [*MAGVLA, *args],
             cwd=tmp_path,
@@ -127,8 +128,10 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             stdin=subprocess.DEVNULL,
         )
         where = f"{doc}: {command}\n{result.stderr[-2000:]}"
-        if hardware:
+        if hardware:  # no rig here (the libum stand-in finds no uMp): one line per missing device, exit code 2
             lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-            assert result.returncode == 2 and len(lines) == 1 and "Traceback" not in result.stderr, where
+            assert result.returncode == 2 and "Traceback" not in result.stderr, where
+            assert lines and all(ln.startswith("magvla: error: ") for ln in lines), where
+            assert len(lines) == 1 or args[0] == "rig", where
         else:
             assert result.returncode == 0, where
