@@ -11,6 +11,7 @@ that fails for ``lost_after_s`` raises DeviceLostError. The capture backend is s
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import cv2
@@ -30,6 +31,8 @@ class OpenCVCamera:
         if isinstance(source, str) and source.isdigit():
             source = int(source)
         api = {"v4l2": cv2.CAP_V4L2, "ffmpeg": cv2.CAP_FFMPEG, "any": cv2.CAP_ANY}[config.backend]
+        with contextlib.suppress(AttributeError):  # OpenCV's own WARN lines; this driver says what is wrong
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
         self._cap = cv2.VideoCapture(source, api)
         if not self._cap.isOpened():
             raise DeviceLostError(
