@@ -91,3 +91,17 @@ def test_realtime_pacing_follows_the_wall_clock(tmp_path: Path) -> None:
     # never faster than real time; slower only by time a loaded machine lost (the loop re-anchors, no bursts)
     assert 1.5 - 1 / 30 - 0.01 <= t[-1] - t[0] <= 3 * 1.5
     assert episode.end is not None and episode.end["dropped_frames"] == 0
+
+
+def test_the_simulated_touch_gets_an_optional_magnetic_force_cue(tmp_path: Path) -> None:
+    session, _ = _record(tmp_path, max_duration_s=3.0, force_cue_n_per_un=0.05)
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    for arm in ("left", "right"):
+        forces = np.array([m["force_n"] for m in episode.topics[f"/haptic_force/{arm}"]])
+        engaged = np.array([m["engaged"] for m in episode.topics[f"/haptic_force/{arm}"]])
+        assert len(forces) == len(episode.topics[f"/haptic/{arm}"])  # one per control tick
+        assert np.linalg.norm(forces, axis=1).max() <= 0.5 + 1e-9 and np.abs(forces[~engaged]).max(initial=0) == 0
+        assert np.linalg.norm(forces[engaged], axis=1).max() > 0
+    plain, _ = _record(tmp_path / "plain", max_duration_s=1.0)
+    episode = read_episode(plain.path_of(plain.episodes[0]), with_frames=False)
+    assert all(m["force_n"] == [0.0, 0.0, 0.0] for m in episode.topics["/haptic_force/left"])  # off by default
