@@ -13,21 +13,9 @@ import yaml
 from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
 from magvla_data.record.reader import read_episode
 from magvla_data.rig.config import load_rig_config
+from tests.record.keys import ScriptedKeys
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
-
-
-class Keys:
-    def __init__(self, script: list[tuple[float, str]]) -> None:
-        self.script, self.last = list(script), None
-
-    def poll(self):
-        now = time.monotonic()
-        self.last = self.last or now
-        if self.script and now - self.last >= self.script[0][0]:
-            self.last = now
-            return self.script.pop(0)[1]
-        return None
 
 
 def _rig_config(tmp_path: Path):
@@ -57,7 +45,7 @@ def test_walls_push_back_while_recording_and_stop_with_it(
     thread = threading.Thread(target=hands, daemon=True)
     thread.start()
     try:
-        session = record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A"), Keys(
+        session = record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A"), ScriptedKeys(
             [(0.05, "s"), (1.5, "e"), (0.5, "q")]))  # fmt: skip
     finally:
         stop.set()
