@@ -99,15 +99,16 @@ class Session:
             lock = SessionLock.acquire(root, owner) if owner else _try_lock(root)
             try:
                 session = cls._load(root)
-                session._lock = lock
                 if lock is None:
                     session.live_owner = holder(root) or "another magvla process"
-                else:
+                elif isinstance(lock, SessionLock):
+                    session._lock = lock
                     session.recovered = session.recover()
                     if owner is None:
                         session.close()
+                # lock is False: read-only media; read as it is (nothing can be recovered there)
             except BaseException:
-                if lock is not None:
+                if isinstance(lock, SessionLock):
                     lock.release()
                 raise
             return session
@@ -284,12 +285,18 @@ class Session:
         return str(target.relative_to(self.root))
 
 
-def _try_lock(root: Path) -> SessionLock | None:
-    """The session's lock if nobody holds it (taken quietly), else None."""
+def _try_lock(root: Path) -> SessionLock | None | bool:
+    """The session's lock if nobody holds it (taken quietly), None if someone does, False on read-only media."""
     try:
         return SessionLock.acquire(root, None)
     except SessionBusyError:
         return None
+    except PermissionError:
+        return False
+    except OSError as exc:
+        if exc.errno == errno.EROFS:
+            return False
+        raise
 
 
 def _rebuild(path: Path, tmp: Path) -> None:

@@ -89,3 +89,19 @@ def test_commands_that_would_change_a_live_session_are_refused(tmp_path: Path, c
     assert [e.status for e in session.episodes] == ["timeout", "recovered"]
     assert _sha(finished) == before
     assert (raw / LOCK_FILE).is_file()
+
+
+def test_a_session_on_read_only_media_is_read_as_it_is(tmp_path: Path) -> None:
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        session = Session.open(mnt / "raw")
+        session.begin("A", 0, 0)  # an entry left recording; its file never came
+        (mnt / "raw" / LOCK_FILE).unlink()
+        subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
+        snapshot = Session.open(mnt / "raw")  # no lock file can be made: read as it is, change nothing
+        assert snapshot.episodes[0].status == "recording" and snapshot.live_owner is None
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
