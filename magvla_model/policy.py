@@ -175,6 +175,10 @@ class MagVLAPolicy(nn.Module):
         if self.config.backbone.name.endswith("-tiny"):  # no hub has these weights: keep the base model too
             base = {k: v.contiguous() for k, v in self.backbone.vlm.state_dict().items() if "lora_" not in k}
             save_file(base, str(out / "backbone.safetensors"))
+        elif getattr(self.backbone, "source", None):  # the base stays where it is: record which weights it was
+            from magvla_model.backbones.base import base_weights
+
+            (out / "base.json").write_text(json.dumps(base_weights(self.backbone.source), indent=1))
         self.backbone.processor.save_pretrained(str(out / "processor"))
 
     @classmethod
@@ -192,6 +196,9 @@ class MagVLAPolicy(nn.Module):
             stats = NormStats(**json.loads((src / "stats.json").read_text()))
         except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
             raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
+        if (src / "base.json").is_file():
+            saved = json.loads((src / "base.json").read_text())
+            _check_base(src, saved, config.backbone.model_id or saved.get("model_id"))
         policy = cls(config, stats)
         if (src / "backbone.safetensors").is_file():
             policy.backbone.vlm.load_state_dict(_tensors(src / "backbone.safetensors"), strict=False)
@@ -202,6 +209,20 @@ class MagVLAPolicy(nn.Module):
         if unexpected:
             raise ValueError(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
         return policy
+
+
+def _check_base(src: Path, saved: dict[str, Any], model_id: str | None) -> None:
+    """Refuse to load a policy over base weights other than the ones it was trained on (one line)."""
+    from magvla_model.backbones.base import base_weights
+
+    if saved.get("fingerprint") is None or model_id is None:
+        return
+    now = base_weights(model_id)
+    if now["fingerprint"] is not None and now["fingerprint"] != saved["fingerprint"]:
+        raise ValueError(
+            f"{src}: trained on base weights {saved['fingerprint'][:12]} from {saved['model_id']}, but {model_id} now "
+            f"holds {now['fingerprint'][:12]}; point it at the weights the policy was trained on"
+        )
 
 
 def _tensors(path: Path) -> dict[str, torch.Tensor]:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +38,69 @@ def lora_language_model(vlm: nn.Module, lora: LoRAConfig) -> nn.Module:
         r=lora.r, lora_alpha=lora.alpha, lora_dropout=lora.dropout, target_modules=rf".*language_model.*\.({targets})"
     )
     return inject_adapter_in_model(cfg, vlm)
+
+
+def weights_dir(source: str) -> Path | None:
+    """The local folder of a model id or path (a hub id: its snapshot in the local cache, never a download)."""
+    path = Path(source)
+    if path.is_dir():
+        return path
+    try:
+        from huggingface_hub import snapshot_download
+
+        return Path(snapshot_download(source, local_files_only=True))
+    except Exception:  # noqa: BLE001 - not cached (or not a hub id): there is nothing local to fingerprint
+        return None
+
+
+def weights_fingerprint(folder: Path, blocks: int = 64, block_bytes: int = 65536) -> str:
+    """A fingerprint of the base weights in ``folder``: sha256 over each weight file's name, size, safetensors
+    header and ``blocks`` slices spread over its data (cheap on a 15 GB checkpoint, different for other weights)."""
+    h = hashlib.sha256()
+    files = sorted(folder.glob("*.safetensors")) or sorted(folder.glob("*.bin"))
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.name}:{size}".encode())
+        with open(f, "rb") as fh:
+            head = fh.read(8)
+            header_len = int.from_bytes(head, "little") if f.suffix == ".safetensors" and len(head) == 8 else 0
+            h.update(head + fh.read(min(header_len, 100_000_000)))
+            for k in range(blocks):
+                fh.seek(size * k // blocks)
+                h.update(fh.read(block_bytes))
+    return h.hexdigest()[:32]
+
+
+def base_weights(source: str) -> dict[str, str | None]:
+    """What a run records of the base model it was trained on: the id / path and the weights' fingerprint."""
+    folder = weights_dir(source)
+    return {"model_id": source, "fingerprint": weights_fingerprint(folder) if folder is not None else None}
+
+
+class WeightsMissing(ValueError):
+    """A hub backbone whose weights are not on this machine; the message says what to download."""
+
+
+def from_pretrained(loader: Any, source: str, **kwargs: Any) -> Any:
+    """``loader.from_pretrained(source, **kwargs)``, or WeightsMissing in one line when the weights are not here.
+
+    A hub id that is neither a local folder nor in the local Hugging Face cache is refused at once, without a
+    network attempt (no hang on an offline machine, no surprise 15 GB download), unless ``HF_HUB_OFFLINE=0`` is set
+    explicitly to let transformers download it.
+    """
+    import os
+
+    download = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("0", "false", "no")
+    how = f"download it where there is network (`hf download {source} --local-dir DIR`) and pass --model-id DIR"
+    if not download and weights_dir(source) is None:
+        raise WeightsMissing(
+            f"{source}: the weights are not on this machine; {how} (or set HF_HUB_OFFLINE=0 to download it here)"
+        )
+    try:
+        return loader.from_pretrained(source, **kwargs)
+    except OSError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise WeightsMissing(f"{source}: cannot load the weights ({first[:160]}); {how}") from None
 
 
 class SavedProcessor:

@@ -15,18 +15,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, left_pad
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
 SPECIAL_TOKENS = ["<pad>", "<bos>", "<start_of_image>", "<end_of_image>", "<image_soft_token>"]
 
 
-def tiny_gemma(image_size: int) -> tuple[Any, Any, Any]:
+def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
     """(model, tokenizer, image processor): a randomly initialised Gemma 3 of the real architecture."""
     from transformers import Gemma3Config, Gemma3ForConditionalGeneration, Gemma3ImageProcessor
 
-    tok = byte_tokenizer(SPECIAL_TOKENS)
+    tok = tokenizer if tokenizer is not None else byte_tokenizer(SPECIAL_TOKENS)
     ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
     patches = image_size // 14
     config = Gemma3Config(
@@ -74,10 +74,11 @@ class GemmaVLBackbone(FrameBackbone):
             from transformers import AutoProcessor, Gemma3ForConditionalGeneration
 
             source = config.model_id or HUB_IDS[config.name]
-            processor = AutoProcessor.from_pretrained(source)
+            self.source = source
+            processor = from_pretrained(AutoProcessor, source)
             self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
-            full = Gemma3ForConditionalGeneration.from_pretrained(
-                source, dtype=torch.bfloat16 if config.bf16 else torch.float32
+            full = from_pretrained(
+                Gemma3ForConditionalGeneration, source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
         self._adopt(full, config)
         self.tokens_per_frame = int(full.config.mm_tokens_per_image)

@@ -16,20 +16,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, left_pad
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
 SPECIAL_TOKENS = ["<pad>", "<image>", "</image>", "<|image_pad|>"]
 
 
-def tiny_minicpm(image_size: int) -> tuple[Any, Any, Any]:
+def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
     """(model, tokenizer, image processor): a randomly initialised MiniCPM-V 4.6 of the real architecture."""
     from transformers.models.minicpmv4_6.configuration_minicpmv4_6 import MiniCPMV4_6Config
     from transformers.models.minicpmv4_6.image_processing_minicpmv4_6 import MiniCPMV4_6ImageProcessor
     from transformers.models.minicpmv4_6.modeling_minicpmv4_6 import MiniCPMV4_6ForConditionalGeneration
 
-    tok = byte_tokenizer(SPECIAL_TOKENS)
+    tok = tokenizer if tokenizer is not None else byte_tokenizer(SPECIAL_TOKENS)
     config = MiniCPMV4_6Config(
         text_config={
             "model_type": "qwen3_5_text",
@@ -71,10 +71,11 @@ class MiniCPMVBackbone(FrameBackbone):
             from transformers import AutoModelForImageTextToText, AutoProcessor
 
             source = config.model_id or HUB_IDS[config.name]
-            processor = AutoProcessor.from_pretrained(source)
+            self.source = source
+            processor = from_pretrained(AutoProcessor, source)
             self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
-            full = AutoModelForImageTextToText.from_pretrained(
-                source, dtype=torch.bfloat16 if config.bf16 else torch.float32
+            full = from_pretrained(
+                AutoModelForImageTextToText, source, dtype=torch.bfloat16 if config.bf16 else torch.float32
             )
         self._adopt(full, config)
         self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, lora_language_model
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, lora_language_model
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"qwen2.5-vl-3b": "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2.5-vl-7b": "Qwen/Qwen2.5-VL-7B-Instruct"}
@@ -151,10 +151,11 @@ class QwenVLBackbone(FrameBackbone):
             from transformers import AutoProcessor, Qwen2_5_VLForConditionalGeneration
 
             source = config.model_id or HUB_IDS[config.name]
+            self.source = source
             pixels = config.image_size * config.image_size
-            self.processor = AutoProcessor.from_pretrained(source, min_pixels=pixels, max_pixels=pixels)
+            self.processor = from_pretrained(AutoProcessor, source, min_pixels=pixels, max_pixels=pixels)
             dtype = torch.bfloat16 if config.bf16 else torch.float32
-            full = Qwen2_5_VLForConditionalGeneration.from_pretrained(source, dtype=dtype)
+            full = from_pretrained(Qwen2_5_VLForConditionalGeneration, source, dtype=dtype)
         self.vlm = full.model  # skip the 152k-vocabulary lm_head: we need hidden states only
         if config.bf16:
             self.vlm.to(torch.bfloat16)

@@ -1,0 +1,110 @@
+"""The code a lab runs with downloaded weights (``--preset <hub preset> --model-id DIR``), on tiny checkpoints in
+the standard Hugging Face layout: train, evaluate, replay and roll out; other base weights are refused."""
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from magvla_model.backbones.checkpoints import FAMILIES, PRESET_OF, write_tiny_checkpoint
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("hub")
+    return {family: write_tiny_checkpoint(family, root / family) for family in FAMILIES}
+
+
+def test_plain_transformers_loads_the_tiny_checkpoints(checkpoints: dict[str, Path]) -> None:
+    from transformers import AutoModelForImageTextToText, AutoProcessor
+
+    for family, folder in checkpoints.items():
+        model = AutoModelForImageTextToText.from_pretrained(folder)
+        processor = AutoProcessor.from_pretrained(folder)
+        assert model.config.model_type.startswith(family.split("-")[0].replace(".", "_")[:4]), family
+        assert processor.tokenizer is not None and processor.image_processor is not None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", FAMILIES)
+def test_train_evaluate_replay_rollout_through_the_hub_path(
+    family: str, checkpoints: dict[str, Path], sim_ds: Path, tmp_path: Path
+) -> None:
+    run = tmp_path / "RUN"
+    args = [
+        "train",
+        str(sim_ds),
+        "--out",
+        str(run),
+        "--preset",
+        PRESET_OF[family],
+        "--model-id",
+        str(checkpoints[family]),
+    ]
+    result = runner.invoke(app, [*args, "--steps", "2", "--batch-size", "2", "--image-size", "112", "--json"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((run / "config.json").read_text())
+    assert config["preset"] == PRESET_OF[family] and config["policy"]["backbone"]["model_id"] == str(
+        checkpoints[family]
+    )
+    assert not config["policy"]["backbone"]["name"].endswith("-tiny")  # the preset's hub backbone, not a tiny one
+    base = json.loads((run / "policy" / "base.json").read_text())
+    assert base["model_id"] == str(checkpoints[family]) and len(base["fingerprint"]) == 32
+    assert not (run / "policy" / "backbone.safetensors").exists()  # the base weights stay where they are
+    for cmd in (
+        ["evaluate", str(run), "--dataset", str(sim_ds / "test"), "--json"],
+        ["replay", str(run), "--dataset", str(sim_ds / "test"), "--episode", "0", "--json"],
+        ["rollout", str(run), "--task", "A", "--trials", "1", "--max-duration", "0.5", "--json"],
+    ):
+        result = runner.invoke(app, cmd)
+        assert result.exit_code == 0, (cmd[0], result.output)
+
+
+@pytest.mark.slow
+def test_other_base_weights_are_refused_with_one_line(
+    checkpoints: dict[str, Path], sim_ds: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    base = tmp_path / "base"
+    shutil.copytree(checkpoints["qwen2.5-vl"], base)
+    run = tmp_path / "RUN"
+    args = ["train", str(sim_ds), "--out", str(run), "--preset", "magvla-7b", "--model-id", str(base)]
+    assert runner.invoke(app, [*args, "--steps", "1", "--batch-size", "2", "--image-size", "112"]).exit_code == 0
+    weights = load_file(str(base / "model.safetensors"))
+    name = next(iter(weights))
+    weights[name] = weights[name] + torch.ones_like(weights[name])
+    save_file(weights, str(base / "model.safetensors"), metadata={"format": "pt"})
+    result = runner.invoke(app, ["evaluate", str(run), "--dataset", str(sim_ds / "test")])
+    assert result.exit_code == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "trained on base weights" in lines[0] and str(base) in lines[0]
+
+
+@pytest.mark.parametrize("offline", [None, "1"])
+@pytest.mark.parametrize("preset", ["magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v"])
+def test_missing_weights_are_one_line_without_a_network_attempt(
+    preset: str, offline: str | None, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import time
+
+    from magvla_model.backbones import build_backbone
+    from magvla_model.backbones.base import WeightsMissing
+    from magvla_model.presets import get_preset
+
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))  # an empty cache
+    if offline is None:
+        monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    else:
+        monkeypatch.setenv("HF_HUB_OFFLINE", offline)
+    start = time.monotonic()
+    with pytest.raises(WeightsMissing, match=r"the weights are not on this machine; download it .* --model-id DIR"):
+        build_backbone(get_preset(preset).policy.backbone)
+    assert time.monotonic() - start < 5.0  # refused at once: no retries against an unreachable hub
