@@ -11,7 +11,7 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from cli import dataset, demo, evaluate, inspect, labels, record, rig, rollout, sim, train
+from cli import dataset, demo, evaluate, export, inspect, labels, record, rig, rollout, sim, train
 
 # typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
@@ -63,6 +63,7 @@ app.command("train")(train.train)
 app.command("evaluate")(evaluate.evaluate)
 app.command("replay")(rollout.replay)
 app.command("rollout")(rollout.rollout)
+app.command("export")(export.export)
 app.command("demo")(demo.demo)
 
 

@@ -15,7 +15,7 @@ robust to the head's mistakes, which is what it sees at inference.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -160,18 +160,24 @@ class MagVLAPolicy(nn.Module):
     def save(self, directory: Path) -> None:
         """config.json, stats.json, heads.safetensors, the LoRA adapter, the processor (and a tiny base model)."""
         from peft import get_peft_model_state_dict
+        from transformers.utils import logging as hf_logging
 
+        hf_logging.disable_progress_bar()
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
         (out / "config.json").write_text(json.dumps(asdict(self.config), indent=1))
         (out / "stats.json").write_text(json.dumps(asdict(self.stats), indent=1))
         heads = {k: v.detach().contiguous() for k, v in self.state_dict().items() if not k.startswith("backbone.")}
         save_file(heads, str(out / "heads.safetensors"))
-        if self.backbone.lora_enabled:
+        if self.backbone.lora_enabled and self.config.backbone.lora is not None:  # in PEFT's own format
+            from magvla_model.backbones.base import PEFT_PREFIX, peft_lora_config
+
             lora = get_peft_model_state_dict(self.backbone.vlm)
-            save_file({k: v.contiguous() for k, v in lora.items()}, str(out / "adapter_model.safetensors"))
-            lora_cfg = self.config.backbone.lora
-            (out / "adapter_config.json").write_text(json.dumps(asdict(lora_cfg) if lora_cfg else {}))
+            tensors = {PEFT_PREFIX + k: v.contiguous() for k, v in lora.items()}
+            save_file(tensors, str(out / "adapter_model.safetensors"), metadata={"format": "pt"})
+            peft_lora_config(self.config.backbone.lora, getattr(self.backbone, "source", None)).save_pretrained(
+                str(out)
+            )
         if self.config.backbone.name.endswith("-tiny"):  # no hub has these weights: keep the base model too
             base = {k: v.contiguous() for k, v in self.backbone.vlm.state_dict().items() if "lora_" not in k}
             save_file(base, str(out / "backbone.safetensors"))
@@ -192,6 +198,9 @@ class MagVLAPolicy(nn.Module):
             config = _policy_config(json.loads((src / "config.json").read_text()))
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
+        model_id = config.backbone.model_id
+        if model_id and not Path(model_id).is_absolute() and (src / model_id).is_dir():  # an exported backbone
+            config = replace(config, backbone=replace(config.backbone, model_id=str(src / model_id)))
         try:
             stats = NormStats(**json.loads((src / "stats.json").read_text()))
         except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
@@ -203,7 +212,11 @@ class MagVLAPolicy(nn.Module):
         if (src / "backbone.safetensors").is_file():
             policy.backbone.vlm.load_state_dict(_tensors(src / "backbone.safetensors"), strict=False)
         if (src / "adapter_model.safetensors").is_file():
-            set_peft_model_state_dict(policy.backbone.vlm, _tensors(src / "adapter_model.safetensors"))
+            from magvla_model.backbones.base import PEFT_PREFIX
+
+            # PEFT's names (full model) or, in runs saved before 0.2, names relative to the inner model
+            adapter = {k.removeprefix(PEFT_PREFIX): v for k, v in _tensors(src / "adapter_model.safetensors").items()}
+            set_peft_model_state_dict(policy.backbone.vlm, adapter)
         missing = policy.load_state_dict(_tensors(src / "heads.safetensors"), strict=False)
         unexpected = [k for k in missing.unexpected_keys if not k.startswith("backbone.")]
         if unexpected:

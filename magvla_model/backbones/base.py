@@ -25,19 +25,34 @@ def byte_tokenizer(special_tokens: list[str]) -> Any:
     return tokenizer
 
 
-def lora_language_model(vlm: nn.Module, lora: LoRAConfig) -> nn.Module:
-    """Inject LoRA adapters into the language model's projections only.
+# adapter weights in PEFT's own files are named from the full model (``*ForConditionalGeneration``) that
+# ``PeftModel.from_pretrained(base, path)`` wraps; magvla injects them into its ``.model``
+PEFT_PREFIX = "base_model.model.model."
+
+
+def peft_lora_config(lora: LoRAConfig, base_model: str | None = None) -> Any:
+    """PEFT's LoraConfig for magvla's: the language model's projections only.
 
     The vision towers have projections of the same names (Qwen's vision MLP, SigLIP's attention), so the targets
-    are a regex anchored on ``language_model``.
+    are a regex anchored on ``language_model`` (it matches the module names of the full model and of its ``.model``).
     """
-    from peft import LoraConfig, inject_adapter_in_model
+    from peft import LoraConfig
 
     targets = "|".join(lora.targets)
-    cfg = LoraConfig(
-        r=lora.r, lora_alpha=lora.alpha, lora_dropout=lora.dropout, target_modules=rf".*language_model.*\.({targets})"
+    return LoraConfig(
+        r=lora.r,
+        lora_alpha=lora.alpha,
+        lora_dropout=lora.dropout,
+        target_modules=rf".*language_model.*\.({targets})",
+        base_model_name_or_path=base_model,
     )
-    return inject_adapter_in_model(cfg, vlm)
+
+
+def lora_language_model(vlm: nn.Module, lora: LoRAConfig) -> nn.Module:
+    """Inject LoRA adapters into the language model's projections only (``peft_lora_config``)."""
+    from peft import inject_adapter_in_model
+
+    return inject_adapter_in_model(peft_lora_config(lora), vlm)
 
 
 def weights_dir(source: str) -> Path | None:
@@ -90,6 +105,9 @@ def from_pretrained(loader: Any, source: str, **kwargs: Any) -> Any:
     """
     import os
 
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()  # "Loading weights" bars are noise on magvla's stderr
     download = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("0", "false", "no")
     how = f"download it where there is network (`hf download {source} --local-dir DIR`) and pass --model-id DIR"
     if not download and weights_dir(source) is None:

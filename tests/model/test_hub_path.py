@@ -108,3 +108,107 @@ def test_missing_weights_are_one_line_without_a_network_attempt(
     with pytest.raises(WeightsMissing, match=r"the weights are not on this machine; download it .* --model-id DIR"):
         build_backbone(get_preset(preset).policy.backbone)
     assert time.monotonic() - start < 5.0  # refused at once: no retries against an unreachable hub
+
+
+@pytest.fixture(scope="module")
+def qwen_run(checkpoints: dict[str, Path], sim_ds: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("qwenrun") / "RUN"
+    args = [
+        "train",
+        str(sim_ds),
+        "--out",
+        str(run),
+        "--preset",
+        "magvla-7b",
+        "--model-id",
+        str(checkpoints["qwen2.5-vl"]),
+    ]
+    result = runner.invoke(app, [*args, "--steps", "3", "--batch-size", "2", "--image-size", "112", "--lr", "0.01"])
+    assert result.exit_code == 0, result.output
+    return run
+
+
+def _inputs():
+    import numpy as np
+
+    frames = np.random.default_rng(0).integers(0, 255, (1, 4, 112, 112, 3), dtype=np.uint8)
+    return frames, ["push the cargo through the channel"]
+
+
+@pytest.mark.slow
+def test_plain_peft_loads_the_adapter_to_the_same_outputs(qwen_run: Path, checkpoints: dict[str, Path]) -> None:
+    import torch
+    from peft import PeftModel
+    from transformers import AutoModelForImageTextToText
+
+    from magvla_model.policy import MagVLAPolicy
+
+    policy = MagVLAPolicy.from_pretrained(qwen_run / "policy").eval()
+    dtype = torch.bfloat16  # the magvla-7b preset trains in bf16
+    base = AutoModelForImageTextToText.from_pretrained(checkpoints["qwen2.5-vl"], dtype=dtype).eval()
+    plain = AutoModelForImageTextToText.from_pretrained(checkpoints["qwen2.5-vl"], dtype=dtype).eval()
+    peft_model = PeftModel.from_pretrained(base, str(qwen_run / "policy")).eval()
+    ids = torch.randint(0, 250, (2, 16), generator=torch.Generator().manual_seed(0))
+    for model in (policy.backbone.vlm, peft_model, plain):  # compare in fp32: the same weights, no bf16 rounding
+        model.float()
+    with torch.no_grad():
+        ours = policy.backbone.vlm.language_model(input_ids=ids).last_hidden_state
+        theirs = peft_model.base_model.model.model.language_model(input_ids=ids).last_hidden_state
+        without = plain.model.language_model(input_ids=ids).last_hidden_state
+    # same weights; the rotary tables differ in the last bits (bf16 round trip of a buffer): fp32-noise tolerance
+    torch.testing.assert_close(ours, theirs, rtol=1e-3, atol=1e-4)
+    assert (ours - without).abs().max() > 20 * (ours - theirs).abs().max()  # the adapter is really applied
+
+
+@pytest.mark.slow
+def test_export_merged_reloads_to_the_same_outputs(qwen_run: Path, tmp_path: Path) -> None:
+    import torch
+    from transformers import AutoModelForImageTextToText, AutoProcessor
+
+    from magvla_model.policy import MagVLAPolicy
+
+    result = runner.invoke(app, ["export", str(qwen_run), "--out", str(tmp_path / "MERGED"), "--merged", "--json"])
+    assert result.exit_code == 0, result.output
+    AutoModelForImageTextToText.from_pretrained(tmp_path / "MERGED" / "backbone")  # plain transformers loads it
+    AutoProcessor.from_pretrained(tmp_path / "MERGED" / "backbone")
+    frames, prompts = _inputs()
+    original = MagVLAPolicy.from_pretrained(qwen_run / "policy").eval()
+    merged = MagVLAPolicy.from_pretrained(tmp_path / "MERGED").eval()
+    assert merged.config.backbone.lora is None and not merged.backbone.lora_enabled
+    with torch.no_grad():
+        a, _ = original.backbone(frames, prompts)
+        b, _ = merged.backbone(frames, prompts)
+    # the preset runs in bf16: merging rounds W + BA once where the adapter path rounds twice, a few bf16 ulps
+    assert float((a - b).abs().max()) <= 0.02 * float(a.abs().max())
+    assert float((a - b).abs().mean()) <= 0.01 * float(a.abs().mean())
+    heads = {k: v for k, v in original.state_dict().items() if not k.startswith("backbone.")}
+    for k, v in heads.items():
+        assert torch.equal(v, merged.state_dict()[k]), k
+    result = runner.invoke(app, ["export", str(qwen_run), "--out", str(tmp_path / "ADAPTER")])
+    assert result.exit_code == 0 and (tmp_path / "ADAPTER" / "adapter_config.json").is_file()
+    again = runner.invoke(app, ["export", str(qwen_run), "--out", str(tmp_path / "ADAPTER")])
+    assert again.exit_code == 2 and "already exists" in again.stderr
+
+
+@pytest.mark.slow
+def test_runs_saved_before_the_peft_format_still_load(qwen_run: Path, tmp_path: Path) -> None:
+    import dataclasses
+    import shutil
+
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    from magvla_model.backbones.base import PEFT_PREFIX
+    from magvla_model.policy import MagVLAPolicy
+
+    old = tmp_path / "old_policy"
+    shutil.copytree(qwen_run / "policy", old)
+    adapter = load_file(str(old / "adapter_model.safetensors"))
+    save_file({k.removeprefix(PEFT_PREFIX): v for k, v in adapter.items()}, str(old / "adapter_model.safetensors"))
+    lora = MagVLAPolicy.from_pretrained(qwen_run / "policy").config.backbone.lora
+    (old / "adapter_config.json").write_text(json.dumps(dataclasses.asdict(lora)))  # magvla's own dict, as before
+    frames, prompts = _inputs()
+    with torch.no_grad():
+        a, _ = MagVLAPolicy.from_pretrained(qwen_run / "policy").eval().backbone(frames, prompts)
+        b, _ = MagVLAPolicy.from_pretrained(old).eval().backbone(frames, prompts)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
