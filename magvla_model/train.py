@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from magvla_model.backbones import weights_source
+from magvla_model.backbones.base import require_weights
 from magvla_model.config import PolicyConfig
 from magvla_model.data import SplitData, batch_to
 from magvla_model.evaluate import predict_split
@@ -100,6 +102,9 @@ def train(
     for split in ("train", "val"):
         if not (ds_root / split / "meta" / "info.json").is_file():
             raise TrainError(f"{ds_root}: no {split} split (expected {ds_root / split}/meta/info.json)")
+    weights = weights_source(policy_config.backbone)
+    if weights is not None:  # before any data work: missing weights are one line at once
+        require_weights(*weights)
     cfg = train_config
     accelerator = Accelerator(
         cpu=not torch.cuda.is_available(),

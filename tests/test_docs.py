@@ -37,6 +37,7 @@ DOCS = sorted(
     key=lambda p: (ORDER.index(p.name) if p.name in ORDER else len(ORDER), p.name),
 )
 MAGVLA = [sys.executable, "-m", "cli.main"]
+HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 
 
 def documented_commands(with_python: bool = False) -> list[tuple[str, str]]:
@@ -118,6 +119,7 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
             continue
         hardware = "hardware" in args or args[0] == "rig"
+        needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
         result = subprocess.run(
             [*MAGVLA, *args],
             cwd=tmp_path,
@@ -128,7 +130,13 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             stdin=subprocess.DEVNULL,
         )
         where = f"{doc}: {command}\n{result.stderr[-2000:]}"
-        if hardware:  # no rig here (the libum stand-in finds no uMp): one line per missing device, exit code 2
+        if needs_weights:  # no hub weights here: one line saying what to download, nothing written
+            lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+            assert result.returncode == 2 and len(lines) == 1 and "the weights are not on this machine" in lines[0], (
+                where
+            )
+            assert not (tmp_path / args[args.index("--out") + 1]).exists(), where
+        elif hardware:  # no rig here (the libum stand-in finds no uMp): one line per missing device, exit code 2
             lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
             assert result.returncode == 2 and "Traceback" not in result.stderr, where
             assert lines and all(ln.startswith("magvla: error: ") for ln in lines), where

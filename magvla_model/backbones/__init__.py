@@ -8,10 +8,22 @@ from __future__ import annotations
 
 from typing import Any
 
+from magvla_model.backbones.gemma import HUB_IDS as GEMMA_HUB_IDS
 from magvla_model.backbones.gemma import GemmaVLBackbone
+from magvla_model.backbones.minicpm import HUB_IDS as MINICPM_HUB_IDS
 from magvla_model.backbones.minicpm import MiniCPMVBackbone
+from magvla_model.backbones.qwen import HUB_IDS as QWEN_HUB_IDS
 from magvla_model.backbones.qwen import QwenVLBackbone
 from magvla_model.config import BackboneConfig
+
+
+def weights_source(config: BackboneConfig) -> tuple[str, str | None] | None:
+    """(where a hub backbone's weights come from, its published hub id); None for the tiny, offline ones."""
+    if config.name.endswith("-tiny"):
+        return None
+    hub_id = {**QWEN_HUB_IDS, **GEMMA_HUB_IDS, **MINICPM_HUB_IDS}.get(config.name)
+    source = config.model_id or hub_id
+    return None if source is None else (source, hub_id)
 
 
 def build_backbone(config: BackboneConfig) -> Any:
@@ -22,4 +34,4 @@ def build_backbone(config: BackboneConfig) -> Any:
     return QwenVLBackbone(config)
 
 
-__all__ = ["GemmaVLBackbone", "MiniCPMVBackbone", "QwenVLBackbone", "build_backbone"]
+__all__ = ["GemmaVLBackbone", "MiniCPMVBackbone", "QwenVLBackbone", "build_backbone", "weights_source"]

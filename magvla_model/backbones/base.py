@@ -103,22 +103,37 @@ def from_pretrained(loader: Any, source: str, **kwargs: Any) -> Any:
     network attempt (no hang on an offline machine, no surprise 15 GB download), unless ``HF_HUB_OFFLINE=0`` is set
     explicitly to let transformers download it.
     """
-    import os
-
     from transformers.utils import logging as hf_logging
 
     hf_logging.disable_progress_bar()  # "Loading weights" bars are noise on magvla's stderr
-    download = os.environ.get("HF_HUB_OFFLINE", "").lower() in ("0", "false", "no")
+    require_weights(source)
     how = f"download it where there is network (`hf download {source} --local-dir DIR`) and pass --model-id DIR"
-    if not download and weights_dir(source) is None:
-        raise WeightsMissing(
-            f"{source}: the weights are not on this machine; {how} (or set HF_HUB_OFFLINE=0 to download it here)"
-        )
     try:
         return loader.from_pretrained(source, **kwargs)
     except OSError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise WeightsMissing(f"{source}: cannot load the weights ({first[:160]}); {how}") from None
+
+
+def require_weights(source: str, hub_id: str | None = None) -> None:
+    """WeightsMissing (one line: what to download, where to point --model-id) unless ``source`` is here.
+
+    Here means a local folder or the local Hugging Face cache; ``HF_HUB_OFFLINE=0`` set explicitly lets
+    transformers download a hub id instead. ``hub_id`` names the published weights when ``source`` is a path.
+    """
+    import os
+
+    if os.environ.get("HF_HUB_OFFLINE", "").lower() in ("0", "false", "no") or weights_dir(source) is not None:
+        return
+    if source.startswith(("/", ".", "~")) or source.count("/") != 1:  # a path, not an ORG/NAME hub id
+        raise WeightsMissing(
+            f"{source}: the weights are not on this machine (no such folder); download them there with "
+            f"`hf download {hub_id or 'ORG/NAME'} --local-dir {source}`"
+        )
+    raise WeightsMissing(
+        f"{source}: the weights are not on this machine; download them where there is network "
+        f"(`hf download {source} --local-dir DIR`) and pass --model-id DIR (or set HF_HUB_OFFLINE=0 to download here)"
+    )
 
 
 class SavedProcessor:

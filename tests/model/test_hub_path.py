@@ -105,7 +105,7 @@ def test_missing_weights_are_one_line_without_a_network_attempt(
     else:
         monkeypatch.setenv("HF_HUB_OFFLINE", offline)
     start = time.monotonic()
-    with pytest.raises(WeightsMissing, match=r"the weights are not on this machine; download it .* --model-id DIR"):
+    with pytest.raises(WeightsMissing, match=r"the weights are not on this machine; download them .* --model-id DIR"):
         build_backbone(get_preset(preset).policy.backbone)
     assert time.monotonic() - start < 5.0  # refused at once: no retries against an unreachable hub
 
@@ -212,3 +212,12 @@ def test_runs_saved_before_the_peft_format_still_load(qwen_run: Path, tmp_path: 
         a, _ = MagVLAPolicy.from_pretrained(qwen_run / "policy").eval().backbone(frames, prompts)
         b, _ = MagVLAPolicy.from_pretrained(old).eval().backbone(frames, prompts)
     torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_a_missing_weights_folder_says_what_to_download_into_it(sim_ds: Path, tmp_path: Path) -> None:
+    missing = tmp_path / "weights" / "Qwen2.5-VL-7B-Instruct"
+    args = ["train", str(sim_ds), "--out", str(tmp_path / "RUN"), "--preset", "magvla-7b", "--model-id", str(missing)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and not (tmp_path / "RUN").exists()
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and f"hf download Qwen/Qwen2.5-VL-7B-Instruct --local-dir {missing}" in lines[0]
