@@ -35,7 +35,7 @@ def export_policy(policy_folder: Path, out: Path, merged: bool = False) -> Path:
         raise ExportError(f"{out}: already exists; choose a new folder")
     if not out.parent.is_dir():
         raise ExportError(f"{out.parent}: directory does not exist")
-    config = json.loads((src / "config.json").read_text())
+    config = _check_files(src)
     remove_stale_partials(out)
     tmp = partial_path(out)
     shutil.rmtree(tmp, ignore_errors=True)
@@ -56,6 +56,25 @@ def export_policy(policy_folder: Path, out: Path, merged: bool = False) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def _check_files(src: Path) -> dict:
+    """The policy's config, after checking that every file an export copies is whole (not just copying damage)."""
+    from safetensors import safe_open
+
+    try:
+        config = json.loads((src / "config.json").read_text())
+        json.loads((src / "stats.json").read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ExportError(f"{src}: config.json or stats.json missing or damaged ({exc})") from None
+    for f in sorted(src.glob("*.safetensors")):
+        try:
+            with safe_open(str(f), "pt") as handle:
+                for key in handle.keys():  # noqa: SIM118 - safe_open has no __iter__
+                    handle.get_slice(key)
+        except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types
+            raise ExportError(f"{f}: damaged or cut short ({str(exc).splitlines()[0]})") from None
+    return config
 
 
 def _write_merged(policy: object, src: Path, tmp: Path, source: str | None) -> None:

@@ -665,6 +665,43 @@ def cases() -> list[Case]:
     )
     add("rollout: hardware without config", lambda d, fx: [*ro, str(fx.run), "--backend", "hardware"], "--config")
     add("rollout: no run", lambda d, fx: [*ro, str(d / "none"), "--trials", "1"], "not a")
+    # rig check, export
+    add("rig check: no config", lambda d, fx: ["rig", "check", "--config", str(d / "none.yaml")], "no such rig config")
+    add(
+        "rig check: --seconds nan",
+        lambda d, fx: ["rig", "check", "--config", str(EXAMPLE_RIG), "--seconds", "nan"],
+        "--seconds must be in (0, 600]",
+    )
+    add(
+        "rig check: a bad field",
+        lambda d, fx: ["rig", "check", "--config", str(_rig(d, "control_hz: 120", "control_hz: []"))],
+        "control_hz: expected a number",
+    )
+    add(
+        "export: no run",
+        lambda d, fx: ["export", str(d / "none"), "--out", str(d / "OUT")],
+        "not a training run",
+        absent=("OUT",),
+    )
+    add(
+        "export: out exists",
+        lambda d, fx: ["export", str(fx.run), "--out", str(d / "OUT")],
+        "already exists",
+        setup=lambda d, fx: (d / "OUT").mkdir(),
+    )
+    add(
+        "export: --merged of a tiny backbone",
+        lambda d, fx: ["export", str(fx.run), "--out", str(d / "OUT"), "--merged"],
+        "--merged needs a policy with LoRA on a hub backbone",
+        absent=("OUT",),
+    )
+    add(
+        "export: heads cut short",
+        lambda d, fx: ["export", str(d / "RUN"), "--out", str(d / "OUT")],
+        "heads.safetensors: damaged or cut short",
+        setup=lambda d, fx: _cut(_copy_run(d, fx) / "policy" / "heads.safetensors", 0.5),
+        absent=("OUT",),
+    )
     # sim preview, demo
     sp = ["sim", "preview", "--max-duration", "1"]
     add("sim preview: task Z", lambda d, fx: [*sp, "--task", "Z", "--out", str(d / "p.mp4")], "task", absent=("p.mp4",))

@@ -7,7 +7,7 @@ import pytest
 from tests.reliability.campaign import cases, make_fixtures, report, run_campaign, run_in_process
 
 COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay"}
-COMMANDS |= {"rollout", "sim", "demo"}
+COMMANDS |= {"rollout", "sim", "demo", "rig", "export"}
 
 
 def test_the_campaign_covers_every_command_with_60_distinct_cases(tmp_path: Path) -> None:
