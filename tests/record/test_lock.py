@@ -48,6 +48,8 @@ def test_a_reader_never_recovers_a_live_episode(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_commands_that_would_change_a_live_session_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import rerun  # noqa: F401 - imported before the clock starts: the checks below must fit in episode 1
+
     raw = tmp_path / "RAW"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     child = subprocess.Popen(

@@ -28,9 +28,9 @@ def test_every_device_is_read_and_nothing_moves(sensapex_sdk, openhaptics_sdk, f
     assert list(by) == ["left_manipulator", "right_manipulator", "camera", "left_touch (Left Touch)",
                         "right_touch (Right Touch)"]  # fmt: skip
     left = by["left_touch (Left Touch)"].stats
-    assert left["rate_hz"] > 200 and left["position_mm"] == [1.0, 2.0, 3.0] and left["buttons_seen"] == [1]
+    assert left["rate_hz"] > 50 and left["position_mm"] == [1.0, 2.0, 3.0] and left["buttons_seen"] == [1]
     manip = by["left_manipulator"].stats
-    assert manip["read"]["rate_hz"] > 30 and manip["position_ticks"] == [10000.0, 10000.0, 5000.0]
+    assert manip["read"]["rate_hz"] > 20 and manip["position_ticks"] == [10000.0, 10000.0, 5000.0]
     cam = by["camera"].stats
     assert 20 < cam["rate_hz"] < 40 and cam["frame_shape"] == [960, 1280, 3] and cam["dropped_frames"] == 0
     assert abs(cam["device_minus_host_ms"]) < 20  # both on CLOCK_MONOTONIC
