@@ -45,15 +45,43 @@ def test_an_intact_episode_has_no_problems(recorded: Path) -> None:
     assert episode.problems(session.episodes[0].frames) == [] and episode.bad_frames == 0
 
 
+def _middle_chunk_body(path: Path) -> tuple[int, int]:
+    """(offset, length) of the compressed records of the file's middle chunk (MCAP opcode 0x06)."""
+    import struct
+
+    data, offset, chunks = path.read_bytes(), 8, []
+    while offset + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        if opcode == 0x06:
+            chunks.append((offset, length))
+        offset += 9 + length
+    start, length = chunks[len(chunks) // 2]
+    return start + 9, length
+
+
 @pytest.mark.parametrize("n_bytes", [1, 64])
 def test_flipped_bytes_mid_file_fail_the_chunk_crc(recorded: Path, tmp_path: Path, n_bytes: int) -> None:
     raw, path = _copy(recorded, tmp_path)
-    _flip(path, 0.5, n_bytes)
+    body, length = _middle_chunk_body(path)  # inside a chunk (a flip between chunks is the data CRC's, below)
+    data = bytearray(path.read_bytes())
+    for k in range(n_bytes):
+        data[body + length // 2 + k] ^= 0x10 if n_bytes > 1 else 0x01
+    path.write_bytes(bytes(data))
     frames = Session.open(raw).episodes[0].frames
     episode = read_episode(path)
     problems = episode.problems(frames)
     assert any("chunk" in p and "at byte" in p and "s lost)" in p for p in problems), problems
     assert len(episode.frames) < frames  # the damaged chunk's frames are left out, never passed on
+
+
+def test_a_flip_between_chunks_fails_the_data_section_crc(recorded: Path, tmp_path: Path) -> None:
+    raw, path = _copy(recorded, tmp_path)
+    body, length = _middle_chunk_body(path)
+    data = bytearray(path.read_bytes())
+    data[body + length + 12] ^= 0x01  # in the message index that follows the chunk
+    path.write_bytes(bytes(data))
+    problems = read_episode(path).problems(Session.open(raw).episodes[0].frames)
+    assert problems, "a flip outside the chunks passed unnoticed"
 
 
 def test_damage_outside_the_chunks_fails_the_data_section_crc(recorded: Path, tmp_path: Path) -> None:
