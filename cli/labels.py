@@ -17,9 +17,7 @@ from rich.table import Table
 from cli.errors import UserError, user_errors
 from magvla_data.labels import LabelerConfig, label_file
 from magvla_data.record.reader import DamagedEpisodeError
-from magvla_data.record.session import Session
-
-LABELABLE = ("complete", "timeout", "recovered")
+from magvla_data.record.session import FINISHED, Session
 
 
 def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str, Path, int | None]]:
@@ -40,7 +38,7 @@ def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str
             entry = next((e for e in session.episodes if e.file == p.name), None)
             if entry is None:
                 raise UserError(f"{p}: not an episode of the session in {p.parent} (not in its session.json)")
-            if entry.status not in LABELABLE:
+            if entry.status not in FINISHED:
                 raise UserError(f"{p}: episode {entry.index} is {entry.status}; only finished episodes are labelled")
             out.append((f"{p.parent.name}/{p.stem}", p, entry.frames))
             continue
@@ -50,7 +48,7 @@ def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str
             raise UserError(f"{p}: not a recording session (no session.json) or an episode .mcap file")
         session = session_at(p)
         for e in session.episodes:
-            if e.status in LABELABLE:
+            if e.status in FINISHED:
                 out.append((f"{p.name}/{Path(e.file).stem}", session.path_of(e), e.frames))
     if not out:
         raise UserError(f"no labelable episodes in {', '.join(map(str, paths))}")
