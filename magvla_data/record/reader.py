@@ -25,7 +25,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
-from magvla_data.record.writer import IMAGE_TOPIC
+from magvla_data.record.writer import IMAGE_TOPIC, decode_metadata, log_offset_ns
 
 
 class RawEpisodeError(ValueError):
@@ -262,6 +262,7 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     meta: dict[str, Any] | None = None
+    version, offset_ns = 1, 0
     episode = RawEpisode(path=path, meta={}, end=None, complete=False)
     scan = episode.scan
     for record in iter_records(path, scan):
@@ -274,9 +275,12 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             episode.topics.setdefault(record.topic, [])
         elif isinstance(record, Metadata):
             try:
-                values = {k: json.loads(v) for k, v in record.metadata.items()}
-            except json.JSONDecodeError:
-                scan.damage.append(Damage(-1, f"metadata {record.name!r} is not valid JSON"))
+                values = decode_metadata(record.metadata, None if meta is None else version)
+                if record.name == "magvla.episode":
+                    version = int(values.get("format_version") or 1)
+                    offset_ns = log_offset_ns(values)
+            except (ValueError, TypeError):
+                scan.damage.append(Damage(-1, f"metadata {record.name!r} is not valid"))
                 continue
             if record.name == "magvla.episode":
                 meta = values
@@ -286,19 +290,20 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             channel = channels.get(record.channel_id)
             if channel is None:
                 continue
-            episode.last_log_ns = max(episode.last_log_ns, record.log_time)
+            host_ns = record.log_time - offset_ns  # the master clock (log_time is on the wall clock from format 2)
+            episode.last_log_ns = max(episode.last_log_ns, host_ns)
             if channel.topic == IMAGE_TOPIC:
                 jpeg = b""
                 if with_frames:
                     _, jpeg, _ = decode_compressed_image(record.data)
                     if not _looks_like_jpeg(jpeg):
                         episode.bad_frames += 1
-                episode.frames.append(FrameRecord(record.log_time, record.publish_time, record.sequence, jpeg))
+                episode.frames.append(FrameRecord(host_ns, record.publish_time, record.sequence, jpeg))
             else:
                 try:
                     episode.topics[channel.topic].append(json.loads(record.data))
                 except json.JSONDecodeError:
-                    scan.damage.append(Damage(-1, f"a {channel.topic} message is not valid JSON", record.log_time))
+                    scan.damage.append(Damage(-1, f"a {channel.topic} message is not valid JSON", host_ns))
         elif isinstance(record, Footer):
             episode.complete = episode.end is not None
     if meta is None:
@@ -310,4 +315,11 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             raise RawEpisodeError(f"{path}: cut short at byte {scan.truncated_at}, before any episode data")
         raise RawEpisodeError(f"{path}: not a magvla raw episode (no magvla.episode metadata)")
     episode.meta = meta
+    if offset_ns:  # damage times on the master clock, like everything else read
+        scan.damage = [
+            Damage(d.offset, d.cause, *(None if t is None else t - offset_ns for t in (d.start_ns, d.end_ns)))
+            if d.start_ns is not None and d.offset >= 0
+            else d
+            for d in scan.damage
+        ]
     return episode

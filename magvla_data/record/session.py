@@ -37,7 +37,14 @@ from magvla_data import __version__
 from magvla_data.atomic import fsync_dir, temp_name, write_atomic
 from magvla_data.record.lock import SessionBusyError, SessionLock, holder
 from magvla_data.record.reader import RawEpisodeError, iter_records, read_episode
-from magvla_data.record.writer import CHUNK_SIZE, PROFILE, DiskFullError
+from magvla_data.record.writer import (
+    CHUNK_SIZE,
+    PROFILE,
+    DiskFullError,
+    decode_metadata,
+    encode_metadata,
+    log_offset_ns,
+)
 
 MANIFEST = "session.json"
 MANIFEST_VERSION = 1
@@ -303,6 +310,7 @@ def _rebuild(path: Path, tmp: Path) -> None:
     """Write an unfinished MCAP file's records again, as a finished file with an index, to ``tmp``."""
     last_ns = 0
     frames = 0
+    version, offset_ns = 1, 0
     with open(tmp, "wb") as out:
         writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile=PROFILE, library=f"magvla {__version__} (recovered)")
@@ -320,6 +328,10 @@ def _rebuild(path: Path, tmp: Path) -> None:
                     image_channel = record.id
             elif isinstance(record, Metadata) and record.name != "magvla.episode_end":
                 writer.add_metadata(record.name, record.metadata)
+                if record.name == "magvla.episode":
+                    with contextlib.suppress(ValueError, TypeError):
+                        meta = decode_metadata(record.metadata)
+                        version, offset_ns = int(meta.get("format_version") or 1), log_offset_ns(meta)
             elif isinstance(record, Message) and record.channel_id in channel_map:
                 writer.add_message(
                     channel_map[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
@@ -331,13 +343,13 @@ def _rebuild(path: Path, tmp: Path) -> None:
         end = {
             "status": "recovered",
             "reason": "recorder interrupted (crash or kill)",
-            "end_host_ns": last_ns,
+            "end_host_ns": last_ns - offset_ns if last_ns else 0,
             "frames": frames,
             "dropped_frames": None,
             "camera_stalls": None,
             "summary": None,
         }
-        writer.add_metadata("magvla.episode_end", {k: json.dumps(v) for k, v in end.items()})
+        writer.add_metadata("magvla.episode_end", encode_metadata(end, version))
         writer.finish()
         out.flush()
         os.fsync(out.fileno())

@@ -8,9 +8,15 @@ File: ``<RAW>/episode_<NNNNNN>.mcap``, MCAP profile ``magvla-raw``, zstd chunks 
 Crash safety: every 0.5 s (wall clock or episode time, whichever comes first) the open chunk is closed, written and
 fsynced, so a kill loses at most the last 0.5 s; ``magvla recover`` rebuilds the index of an unfinished file.
 
-Time: ``log_time`` is the host receive time on the master clock (``time.monotonic_ns()`` on hardware, the simulated
-clock in the simulator); ``publish_time`` the device's own time in ns where the device has one (else host time);
-``sequence`` the device's sample counter. JSON messages repeat these as ``host_ns``, ``device_time_s``, ``seq``.
+Time: the master clock is the host receive time (``time.monotonic_ns()`` on hardware, the simulated clock in the
+simulator); JSON messages carry it as ``host_ns`` (with ``device_time_s`` and ``seq``). ``log_time`` is that time
+moved onto the wall clock (master + ``clock_offsets.wall_minus_master_ns``, format 2), so Foxglove and ``mcap`` show
+real dates; format 1 files had the master clock itself there (the reader still reads them).
+``publish_time`` is the device's own time in ns where the device has one (else host time), ``sequence`` the
+device's sample counter.
+
+Metadata values are plain strings for the text fields (``STRING_KEYS``: ``task: A``; a None reason is left out) and
+JSON for the others (numbers, objects, ``null``); format 1 stored every value as JSON (the reader reads both).
 
 TOPICS
     topic                 schema                     encoding    fields
@@ -57,7 +63,7 @@ from mcap.writer import CompressionType, Writer
 from magvla_data.rig.interfaces import CameraFrame
 
 PROFILE = "magvla-raw"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 IMAGE_TOPIC = "/microscope/image"
 FLUSH_INTERVAL_S = 0.5
 CHUNK_SIZE = 512 * 1024
@@ -129,6 +135,7 @@ EPISODE_META_KEYS = [
     "start_host_ns",
 ]
 EPISODE_END_KEYS = ["status", "reason", "end_host_ns", "frames", "dropped_frames", "camera_stalls", "summary"]
+STRING_KEYS = frozenset({"task", "operator", "backend", "software_version", "position_unit", "status", "reason"})
 
 
 class DiskFullError(OSError):
@@ -143,9 +150,55 @@ def encode_jpeg(image_rgb: np.ndarray, quality: int = 90) -> bytes:
     return buf.tobytes()
 
 
-def _metadata(values: dict[str, Any]) -> dict[str, str]:
-    """MCAP metadata holds strings: store every value as JSON."""
-    return {k: json.dumps(v) for k, v in values.items()}
+def encode_metadata(values: dict[str, Any], version: int = FORMAT_VERSION) -> dict[str, str]:
+    """MCAP metadata holds strings: text fields as they are (absent when None), everything else as JSON.
+
+    Format 1 stored every value as JSON (``task: '"A"'``); ``decode_metadata`` reads both.
+    """
+    if version < 2:
+        return {k: json.dumps(v) for k, v in values.items()}
+    out = {}
+    for k, v in values.items():
+        if k in STRING_KEYS and (v is None or isinstance(v, str)):
+            if v is not None:
+                out[k] = v
+        else:
+            out[k] = json.dumps(v)
+    return out
+
+
+def decode_metadata(raw: dict[str, str], version: int | None = None) -> dict[str, Any]:
+    """The values ``encode_metadata`` stored; ``version`` None reads it from ``raw`` (an episode record).
+
+    Raises ValueError when a JSON value does not parse.
+    """
+    if version is None:
+        version = int(json.loads(raw.get("format_version", "1")))
+    if version < 2:
+        return {k: json.loads(v) for k, v in raw.items()}
+    known = set(EPISODE_META_KEYS) | set(EPISODE_END_KEYS)
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        if k in STRING_KEYS:
+            out[k] = v
+        elif k in known:
+            out[k] = json.loads(v)
+        else:  # a key this version does not know: JSON where it parses, else the text
+            try:
+                out[k] = json.loads(v)
+            except ValueError:
+                out[k] = v
+    if "status" in out:  # the end record: a reason that was None is absent
+        out.setdefault("reason", None)
+    return out
+
+
+def log_offset_ns(meta: dict[str, Any]) -> int:
+    """What ``log_time`` adds to the master clock in a file with this episode metadata (0 before format 2)."""
+    if int(meta.get("format_version") or 1) < 2:
+        return 0
+    offsets = meta.get("clock_offsets") or {}
+    return int(offsets.get("wall_minus_master_ns") or 0) if isinstance(offsets, dict) else 0
 
 
 class EpisodeWriter:
@@ -185,7 +238,9 @@ class EpisodeWriter:
                 body = {"title": name, "type": "object", "properties": props, "required": list(props)}
                 schema_ids[name] = self._mcap.register_schema(name, "jsonschema", json.dumps(body).encode())
             self._channels[topic] = self._mcap.register_channel(topic, "json", schema_ids[name])
-        self._guard(lambda: self._mcap.add_metadata("magvla.episode", _metadata(meta)))
+        self._version = int(meta["format_version"] or 1)
+        self._log_offset_ns = log_offset_ns(meta)
+        self._guard(lambda: self._mcap.add_metadata("magvla.episode", encode_metadata(meta, self._version)))
         self._flush_interval_s = flush_interval_s
         self._last_flush_wall = time.monotonic()
         self._last_flush_log_ns: int | None = None
@@ -219,9 +274,10 @@ class EpisodeWriter:
 
     def _add(self, topic: str, log_ns: int, publish_ns: int, seq: int, data: bytes) -> None:
         channel = self._channels[topic]
+        log_time = log_ns + self._log_offset_ns
         self._guard(
             lambda: self._mcap.add_message(
-                channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=seq & 0xFFFFFFFF
+                channel, log_time=log_time, data=data, publish_time=publish_ns, sequence=seq & 0xFFFFFFFF
             )
         )
         self.bytes_written += len(data)
@@ -257,7 +313,7 @@ class EpisodeWriter:
         missing = [k for k in EPISODE_END_KEYS if k not in end]
         if missing:
             raise ValueError(f"episode end metadata lacks {', '.join(missing)}")
-        self._guard(lambda: self._mcap.add_metadata("magvla.episode_end", _metadata(end)))
+        self._guard(lambda: self._mcap.add_metadata("magvla.episode_end", encode_metadata(end, self._version)))
         self._guard(self._mcap.finish)
         self._guard(lambda: os.fsync(self._file.fileno()))
         self._file.close()

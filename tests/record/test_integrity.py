@@ -87,8 +87,8 @@ def test_a_flip_between_chunks_fails_the_data_section_crc(recorded: Path, tmp_pa
 def test_damage_outside_the_chunks_fails_the_data_section_crc(recorded: Path, tmp_path: Path) -> None:
     raw, path = _copy(recorded, tmp_path)
     data = bytearray(path.read_bytes())
-    i = data.index(b'"tick"')  # position_unit in the episode metadata (outside every chunk)
-    data[i + 1 : i + 5] = b"tock"
+    i = data.index(b"position_unit")  # a key of the episode metadata (outside every chunk)
+    data[i : i + 4] = b"POSI"
     path.write_bytes(bytes(data))
     problems = read_episode(path).problems(Session.open(raw).episodes[0].frames)
     assert any("data section CRC" in p for p in problems), problems

@@ -120,3 +120,79 @@ def test_writer_fsyncs_at_least_every_half_second_of_episode_time(tmp_path: Path
         }
     )
     assert json.loads(json.dumps(read_episode(tmp_path / "e.mcap").end))["frames"] == 90
+
+
+def test_log_time_is_on_the_wall_clock_and_metadata_is_plain_text(recorded: Path) -> None:
+    """Foxglove shows real dates (format 2); the master clock stays in the messages and in what the reader gives."""
+    from mcap.reader import make_reader
+
+    with open(recorded, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        first = next(reader.iter_messages(topics=["/manipulator/left"]))
+    assert meta["magvla.episode"]["task"] == "B" and meta["magvla.episode"]["operator"].startswith("scripted")
+    assert meta["magvla.episode"]["format_version"] == "2" and meta["magvla.episode_end"]["status"] == "timeout"
+    assert meta["magvla.episode_end"]["reason"].startswith("--max-duration 3 s")  # text, not a JSON string
+    host_ns = json.loads(first[2].data)["host_ns"]
+    offset = json.loads(meta["magvla.episode"]["clock_offsets"])["wall_minus_master_ns"]
+    assert first[2].log_time == host_ns + offset
+    assert abs(first[2].log_time / 1e9 - __import__("time").time()) < 3600  # today, not 1970
+    episode = read_episode(recorded, with_frames=False)
+    assert episode.topics["/manipulator/left"][0]["host_ns"] == host_ns
+    assert episode.frames[0].host_ns < 10**12  # the simulated master clock, not the wall clock
+    assert episode.end is not None and episode.end["reason"].startswith("--max-duration")
+
+
+def test_format_1_files_still_read(tmp_path: Path) -> None:
+    """A file of format 1 (every metadata value JSON, log_time on the master clock) reads as before."""
+    meta = {k: None for k in EPISODE_META_KEYS} | {
+        "format_version": 1,
+        "episode_index": 0,
+        "task": "A",
+        "operator": "me",
+        "software_version": "0.1",
+        "start_host_ns": 5_000,
+        "clock_offsets": {"wall_minus_master_ns": 1_700_000_000_000_000_000},
+    }
+    w = EpisodeWriter(tmp_path / "old.mcap", meta)
+    w.write_json(
+        "/manipulator/left",
+        {"host_ns": 6_000, "seq": 0, "device_time_s": None, "position_ticks": [1, 2], "busy": False},
+    )
+    w.close(
+        {
+            "status": "complete",
+            "reason": None,
+            "end_host_ns": 7_000,
+            "frames": 0,
+            "dropped_frames": 0,
+            "camera_stalls": 0,
+            "summary": None,
+        }
+    )
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "old.mcap", "rb") as f:
+        raw_meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert raw_meta["magvla.episode"]["task"] == '"A"'  # format 1 as it was written
+    episode = read_episode(tmp_path / "old.mcap")
+    assert episode.meta["task"] == "A" and episode.end == {
+        "status": "complete",
+        "reason": None,
+        "end_host_ns": 7_000,
+        "frames": 0,
+        "dropped_frames": 0,
+        "camera_stalls": 0,
+        "summary": None,
+    }
+    assert episode.last_log_ns == 6_000
+
+
+def test_metadata_round_trips_in_both_formats() -> None:
+    from magvla_data.record.writer import decode_metadata, encode_metadata
+
+    end = {"status": "complete", "reason": None, "frames": 3, "summary": {"a": [1, 2]}, "operator": "3"}
+    encoded = encode_metadata(end, 2)
+    assert encoded == {"status": "complete", "frames": "3", "summary": '{"a": [1, 2]}', "operator": "3"}
+    assert decode_metadata(encoded, 2) == end  # "3" stays text for a text field; the None reason comes back
+    assert decode_metadata(encode_metadata(end, 1), 1) == end
