@@ -22,7 +22,9 @@ def build(
     split: Annotated[
         str,
         typer.Option(
-            help="Ratio train:val:test of episodes (60:9:6 gives 60/9/6 of 75; fewer are split in proportion)."
+            help="A ratio, not counts: train:val:test share of the episodes (60:9:6 gives 60/9/6 of 75). Val and "
+            "test get their rounded share and at least one episode each, so small sessions round: 4 episodes give "
+            "2/1/1 at 60:9:6, 3:1:1 or 2:1:1. The summary prints the counts."
         ),
     ] = "60:9:6",
     seed: Annotated[int, typer.Option(help="Seed of the split and of the prompt assignment.")] = 0,

@@ -2,8 +2,9 @@
 
 Entities (both kinds of episode):
 
-    microscope                  the video, compressed: the raw JPEG frames (raw episodes) or the dataset's MP4
-                                (AssetVideo + one VideoFrameReference per frame, dataset episodes)
+    microscope                  the video, compressed: the raw JPEG frames (raw episodes) or the episode's span of
+                                the dataset's MP4, cut without re-encoding (AssetVideo + one VideoFrameReference
+                                per frame, dataset episodes)
     arms/{left,right}/{x,y}     manipulator positions over time, ticks
     trajectory/{left,right}     both arms' 2-D paths, ticks
     phase/label                 the phase labels (0 approach, 1 transport); phase/ground_truth in simulated sessions
@@ -130,10 +131,12 @@ def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
         chunk_index=int(row[f"videos/{key}/chunk_index"]),
         file_index=int(row[f"videos/{key}/file_index"]),
     )
-    offset_s = float(row[f"videos/{key}/from_timestamp"])
-    rr.log("microscope", rr.AssetVideo(path=str(video)), static=True)
+    from_s = float(row[f"videos/{key}/from_timestamp"])
+    to_s = float(row[f"videos/{key}/to_timestamp"])
+    blob, shift_s = episode_video(video, from_s, to_s)
+    rr.log("microscope", rr.AssetVideo(contents=blob, media_type="video/mp4"), static=True)
     t_s = np.stack(ep["capture_time_s"].to_numpy()).ravel().astype(float)
-    stamps = ep["timestamp"].to_numpy().astype(float) + offset_s
+    stamps = ep["timestamp"].to_numpy().astype(float) + from_s - shift_s
     rr.send_columns(
         "microscope",
         indexes=[rr.TimeColumn("time", duration=t_s)],
@@ -149,6 +152,43 @@ def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
     task_index = int(ep["task_index"].iloc[0])
     prompt = next((str(name) for name, r in tasks.iterrows() if int(r["task_index"]) == task_index), "?")
     rr.log("prompt", rr.TextDocument(prompt), static=True)
+
+
+def episode_video(video: Path, from_s: float, to_s: float) -> tuple[bytes, float]:
+    """The span [from_s, to_s) of a split's MP4 (which holds every episode of the split) as its own MP4.
+
+    Packets are copied, not re-encoded, from the last keyframe at or before ``from_s``; returns the MP4's bytes
+    and the shift (s) to subtract from a time in ``video`` to get the time in the returned clip.
+    """
+    import io
+
+    import av
+
+    with av.open(str(video)) as src:
+        stream = src.streams.video[0]
+        tb = float(stream.time_base)
+        packets = [p for p in src.demux(stream) if p.pts is not None]
+        packets.sort(key=lambda p: p.pts)
+        start = 0
+        for i, p in enumerate(packets):
+            if p.pts * tb > from_s + 1e-6:
+                break
+            if p.is_keyframe:
+                start = i
+        chosen = [p for p in packets[start:] if p.pts * tb < to_s - 1e-6]
+        if not chosen:
+            raise InspectError(f"{video}: holds no frames between {from_s:.2f} and {to_s:.2f} s")
+        shift = min(p.dts if p.dts is not None else p.pts for p in chosen)
+        buf = io.BytesIO()
+        with av.open(buf, "w", format="mp4") as out:
+            copy = out.add_stream_from_template(stream, opaque=True)
+            for p in chosen:
+                p.pts -= shift
+                if p.dts is not None:
+                    p.dts -= shift
+                p.stream = copy
+                out.mux(p)
+    return buf.getvalue(), shift * tb
 
 
 def resolve(path: Path, episode: int) -> tuple[str, Path]:

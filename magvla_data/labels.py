@@ -7,8 +7,9 @@
 The phase switches when the robot has engaged the cargo and the cargo moves with it: the first time d(t) passes
 ``move_um`` AND keeps growing by ``sustain_um`` within ``sustain_s`` (a bump during the approach does not count),
 but no earlier than ``hold_s`` after the cargo's motion began (``onset_um``). The arm states check the result:
-the arms must be driving in the second after the switch and the track must be good, else the episode's
-confidence drops and it is listed for review. Phases are monotonic: approach, then transport.
+the arms must be driving in the second after the switch and the track must be good up to the frame that
+confirmed the switch (where the labels depend on it), else the episode's confidence drops and it is listed for
+review. Phases are monotonic: approach, then transport.
 
 Labels live next to the recording, never inside it: ``episode_NNNNNN.labels.json`` (written atomically).
 A manual override ``episode_NNNNNN.labels.override.json`` takes precedence over the automatic labels::
@@ -250,14 +251,7 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
     else:
         positions, scores = track
         d_um = np.linalg.norm(positions - positions[0], axis=1) * _SCALE * um_per_px
-        score = float(np.percentile(scores, 1))
-        max_step = float(np.linalg.norm(np.diff(positions, axis=0), axis=1).max(initial=0.0)) * _SCALE * um_per_px
-        cues |= {
-            "cargo_found": True,
-            "track_score_p1": round(score, 3),
-            "max_step_um": round(max_step, 1),
-            "cargo_travel_um": round(float(d_um.max()), 1),
-        }
+        decided = n  # frames the decision rests on: all of them, unless a switch is confirmed earlier
         for i in np.flatnonzero(d_um >= cfg.move_um):
             later = np.flatnonzero((frame_s > frame_s[i]) & (frame_s <= frame_s[i] + cfg.sustain_s))
             reached_end = frame_s[-1] - frame_s[i] < cfg.sustain_s
@@ -266,8 +260,23 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
                 onset = int(below[-1]) if len(below) else 0
                 t_switch = max(frame_s[i], frame_s[onset] + cfg.hold_s)
                 switch = int(np.searchsorted(frame_s, t_switch - 1e-9))
+                decided = max(switch, int(np.searchsorted(frame_s, frame_s[i] + cfg.sustain_s, side="right"))) + 1
                 cues["onset_time_s"] = round(float(frame_s[onset]), 3)
                 break
+        # The track is judged where the labels depend on it: up to the frame that confirmed the switch. Later in
+        # the transport the robot covers the cargo and the track may wander; that changes no label (it used to
+        # flag correctly labelled episodes with confidence 0).
+        decided = min(decided, n)
+        score = float(np.percentile(scores[:decided], 1))
+        steps = np.linalg.norm(np.diff(positions[:decided], axis=0), axis=1)
+        max_step = float(steps.max(initial=0.0)) * _SCALE * um_per_px
+        cues |= {
+            "cargo_found": True,
+            "track_score_p1": round(score, 3),
+            "max_step_um": round(max_step, 1),
+            "cargo_travel_um": round(float(d_um.max()), 1),
+            "track_checked_until_s": round(float(frame_s[decided - 1]), 3),
+        }
         span = cfg.good_track_score - cfg.min_track_score
         track_term = float(np.clip((score - cfg.min_track_score) / span, 0, 1))
         if max_step > cfg.max_step_um:

@@ -1,5 +1,6 @@
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rerun.experimental import RrdReader
 from typer.testing import CliRunner
@@ -52,3 +53,35 @@ def test_bad_paths_are_explained(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "not a raw session" in result.stderr
     result = runner.invoke(app, ["inspect", str(tmp_path)])
     assert result.exit_code == 2 and "choose exactly one" in result.stderr
+
+
+def test_dataset_episode_embeds_only_its_own_span_of_the_video(sim_raw: Path, tmp_path: Path) -> None:
+    """The split's MP4 holds every episode; inspect cuts this episode's span out (packets copied, frames equal)."""
+    import av
+    import pandas as pd
+
+    from magvla_data.dataset.build import load_split
+    from magvla_data.inspect import episode_video
+
+    ds = tmp_path / "DS"
+    assert runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(ds), "--include-timeout"]).exit_code == 0
+    root = ds / "train"
+    meta = pd.concat(pd.read_parquet(p) for p in sorted((root / "meta" / "episodes").rglob("*.parquet")))
+    assert len(meta) >= 2
+    row = meta[meta["episode_index"] == 1].iloc[0]
+    key = "observation.images.microscope"
+    video = next((root / "videos" / key).rglob("*.mp4"))
+    from_s, to_s = float(row[f"videos/{key}/from_timestamp"]), float(row[f"videos/{key}/to_timestamp"])
+    blob, shift_s = episode_video(video, from_s, to_s)
+    with av.open(__import__("io").BytesIO(blob)) as clip:
+        frames = [f for f in clip.decode(video=0)]
+    n = int(row["length"])
+    assert n <= len(frames) <= n + 2  # the episode, from the keyframe at or before its start
+    assert len(blob) < 0.8 * video.stat().st_size
+    first = next(f for f in frames if abs(f.time - (from_s - shift_s)) < 1e-3).to_ndarray(format="rgb24")
+    sample = load_split(ds, "train")[int(row["dataset_from_index"])][key]  # LeRobot's own decode of that frame
+    expected = (sample.permute(1, 2, 0).numpy() * 255).round()
+    assert np.abs(first.astype(float) - expected).mean() < 1.0
+    out = tmp_path / "ep1.rrd"
+    assert runner.invoke(app, ["inspect", str(root), "--episode", "1", "--save", str(out)]).exit_code == 0
+    assert out.stat().st_size < video.stat().st_size

@@ -57,7 +57,7 @@ class BuildConfig:
     """A dataset build.
 
     Args:
-        ratio: Episodes in train : val : test.
+        ratio: Share of the episodes in train : val : test (a ratio; see ``split.split_counts`` for rounding).
         seed: Seed of the split and the prompt assignment.
         fps: Target rate, Hz.
         tolerance_s: Largest distance from a grid time to the frame used for it, s.

@@ -25,7 +25,7 @@ LITERALS = {
         "magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW",
     ],
     ("label-phases",): ['{"ranges": [[first_frame, last_frame, phase], ...]}'],
-    ("build-dataset",): ["--skip-damaged", "--include-timeout", "Ratio train:val:test"],
+    ("build-dataset",): ["--skip-damaged", "--include-timeout", "A ratio, not counts", "2/1/1 at 60:9:6"],
     ("recover",): ["RAW/quarantine/"],
     ("inspect",): ["magvla inspect RAW --episode 0 --save raw0.rrd"],
     (): ["--version", "record", "sim"],
