@@ -46,6 +46,24 @@ def build(
             help="Leave out episodes that fail their integrity check (listed in the summary) instead of refusing."
         ),
     ] = False,
+    episodes: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--episodes",
+            help="Only these episodes of a session: SESSION:RANGES, e.g. RAW:0-3,7 (repeat for more sessions; "
+            "sessions not named give all their episodes).",
+        ),
+    ] = None,
+    exclude: Annotated[
+        list[str] | None, typer.Option(help="Leave these episodes out: SESSION:RANGES, e.g. RAW:5 (repeatable).")
+    ] = None,
+    duplicates: Annotated[
+        str,
+        typer.Option(
+            help="Episodes holding the same recording: refuse (default), drop (keep the first), keep (all, in "
+            "the first one's split)."
+        ),
+    ] = "refuse",
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the build summary as JSON.")] = False,
 ) -> None:
@@ -54,6 +72,9 @@ def build(
     State is both manipulators' planar position in ticks at each frame's capture time, action the next state minus
     this one, phase the label, the task string the episode's prompt (one of 70), and capture_time_s the real
     capture time. The output appears only when complete; bad input is reported before anything is written.
+
+    Curation decisions (magvla episodes reject / trim) are honoured; README.md and split.json list every episode
+    left out and why (rejected, excluded, not selected, status, damaged, duplicate).
 
     Example: magvla build-dataset RAW --out DS --split 60:9:6 --seed 0
     """
@@ -67,6 +88,9 @@ def build(
         include_timeout=include_timeout,
         skip_damaged=skip_damaged,
         overwrite=overwrite,
+        select=tuple(episodes or ()),
+        exclude=tuple(exclude or ()),
+        duplicates=duplicates,
     )
     console = Console(stderr=True)
     with Progress(
@@ -92,5 +116,5 @@ def build(
     )
     for note in summary["notes"]:
         print(f"note: {note}")
-    for d in summary["dropped"]:
-        print(f"dropped (damaged): {d['episode']}: {d['reason']}")
+    for d in summary["left_out"]:
+        print(f"left out: {d['episode']}: {d['reason']}")

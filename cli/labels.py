@@ -15,14 +15,18 @@ from rich.progress import Progress
 from rich.table import Table
 
 from cli.errors import UserError, user_errors
+from magvla_data.curation import Curation
 from magvla_data.labels import LabelerConfig, label_file
 from magvla_data.record.reader import DamagedEpisodeError
 from magvla_data.record.session import FINISHED, Session
 
+Job = tuple[str, Path, int | None, tuple[float, float] | None]
 
-def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str, Path, int | None]]:
-    """(key, episode file, manifest frame count) to label; every session touched is locked into ``sessions``."""
-    out: list[tuple[str, Path, int | None]] = []
+
+def _episode_files(paths: list[Path], sessions: list[Session], skipped: list[dict[str, str]]) -> list[Job]:
+    """(key, episode file, manifest frame count, kept span) to label; every session touched is locked into
+    ``sessions``; rejected episodes (curation) go to ``skipped``."""
+    out: list[Job] = []
 
     def session_at(root: Path) -> Session:
         session = Session.open(root, create=False, owner="magvla label-phases")
@@ -32,7 +36,7 @@ def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str
     for p in paths:
         if p.is_file() and p.suffix == ".mcap":
             if not (p.parent / "session.json").is_file():
-                out.append((p.stem, p, None))
+                out.append((p.stem, p, None, None))
                 continue
             session = session_at(p.parent)
             entry = next((e for e in session.episodes if e.file == p.name), None)
@@ -40,16 +44,25 @@ def _episode_files(paths: list[Path], sessions: list[Session]) -> list[tuple[str
                 raise UserError(f"{p}: not an episode of the session in {p.parent} (not in its session.json)")
             if entry.status not in FINISHED:
                 raise UserError(f"{p}: episode {entry.index} is {entry.status}; only finished episodes are labelled")
-            out.append((f"{p.parent.name}/{p.stem}", p, entry.frames))
+            state = Curation.load(session.root).state(entry.index)
+            if state.rejected:
+                raise UserError(f"{p}: episode {entry.index} is rejected ({state.reason}); accept it to label it")
+            out.append((f"{p.parent.name}/{p.stem}", p, entry.frames, state.trim))
             continue
         if p.exists() and not p.is_dir():
             raise UserError(f"{p}: not a recording session folder or an episode .mcap file")
         if not (p / "session.json").is_file():
             raise UserError(f"{p}: not a recording session (no session.json) or an episode .mcap file")
         session = session_at(p)
+        curation = Curation.load(session.root)
         for e in session.episodes:
-            if e.status in FINISHED:
-                out.append((f"{p.name}/{Path(e.file).stem}", session.path_of(e), e.frames))
+            if e.status not in FINISHED:
+                continue
+            key, state = f"{p.name}/{Path(e.file).stem}", curation.state(e.index)
+            if state.rejected:
+                skipped.append({"episode": key, "reason": f"rejected: {state.reason}"})
+                continue
+            out.append((key, session.path_of(e), e.frames, state.trim))
     if not out:
         raise UserError(f"no labelable episodes in {', '.join(map(str, paths))}")
     return out
@@ -97,19 +110,22 @@ def label_phases(
 
     Writes episode_NNNNNN.labels.json next to each episode (the recording is never touched). A manual override,
     episode_NNNNNN.labels.override.json with {"ranges": [[first_frame, last_frame, phase], ...]}, takes
-    precedence. Episodes that fail their integrity check are named and left unlabelled; a session that is being
-    recorded is refused. Episodes with low confidence are listed for review. On simulated sessions the summary includes
-    the frame accuracy against the simulator's ground truth, overall and per task, and the switch-time error.
+    precedence (its frame numbers count the recorded file's frames). Curation decisions are honoured: rejected
+    episodes are skipped, trimmed ones labelled over their kept span only (magvla episodes). Episodes that fail
+    their integrity check are named and left unlabelled; a session that is being recorded is refused. Episodes
+    with low confidence are listed for review. On simulated sessions the summary includes the frame accuracy
+    against the simulator's ground truth, overall and per task, and the switch-time error.
 
     Example: magvla label-phases RAW --json
     """
     sessions: list[Session] = []
+    skipped: list[dict[str, str]] = []
     try:
-        results, damaged = _label_all(_episode_files(raw, sessions))
+        results, damaged = _label_all(_episode_files(raw, sessions, skipped))
     finally:
         for session in sessions:
             session.close()
-    summary = summarise(results) | {"damaged": damaged}
+    summary = summarise(results) | {"damaged": damaged, "skipped": skipped}
     if not results:
         raise UserError(f"{damaged[0]['file']}: damaged, every episode is: {damaged[0]['problem']}")
     for d in damaged:
@@ -140,17 +156,19 @@ def label_phases(
         )
     if summary["low_confidence"]:
         print("review: " + ", ".join(summary["low_confidence"]))
+    for d in skipped:
+        print(f"skipped: {d['episode']}: {d['reason']}")
 
 
-def _label_all(episodes: list[tuple[str, Path, int | None]]) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+def _label_all(episodes: list[Job]) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
     """Label each episode; damaged ones get no labels and are named on stderr (and returned)."""
     results, damaged = [], []
     console = Console(stderr=True)
     with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
         bar = progress.add_task("labelling", total=len(episodes))
-        for key, path, frames in episodes:
+        for key, path, frames, trim in episodes:
             try:
-                labels = label_file(path, LabelerConfig(), expected_frames=frames).to_json()
+                labels = label_file(path, LabelerConfig(), expected_frames=frames, trim=trim).to_json()
             except DamagedEpisodeError as exc:
                 problem = str(exc).removeprefix(f"{path}: damaged: ")
                 damaged.append({"episode": key, "file": str(path), "problem": problem})

@@ -11,7 +11,7 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from cli import dataset, demo, evaluate, export, inspect, labels, record, rig, rollout, sim, train
+from cli import dataset, demo, episodes, evaluate, export, inspect, labels, record, rig, rollout, sim, train
 
 # typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
@@ -58,6 +58,7 @@ app.command("record")(record.record)
 app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)
 app.command("build-dataset")(dataset.build)
+app.add_typer(episodes.app, name="episodes")
 app.command("inspect")(inspect.inspect)
 app.command("train")(train.train)
 app.command("evaluate")(evaluate.evaluate)

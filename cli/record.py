@@ -71,6 +71,13 @@ def record(
     force_cue: Annotated[
         float, typer.Option(help="Sim: haptic cue of the magnetic force on the robot, N per uN (0: off).")
     ] = 0.0,
+    allow_duplicates: Annotated[
+        bool,
+        typer.Option(
+            help="Sim: record even if an episode repeats a kept one of the session (same task, seed and operator: "
+            "the simulator is deterministic, so it would be the same episode). Refused by default."
+        ),
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
 ) -> None:
     """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
@@ -105,6 +112,7 @@ def record(
         jpeg_quality=jpeg_quality,
         faults=faults,
         force_cue_n_per_un=force_cue,
+        allow_duplicates=allow_duplicates,
     )
     console = Console(stderr=True)
     try:

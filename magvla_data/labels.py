@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from magvla_data.atomic import write_atomic
+from magvla_data.curation import trimmed
 from magvla_data.record.reader import DamagedEpisodeError, FrameRecord, RawEpisode, RawEpisodeError, read_episode
 
 LABELS_VERSION = 1
@@ -101,6 +102,7 @@ class EpisodeLabels:
     source: str  # "auto" or "auto+override"
     cues: dict[str, Any] = field(default_factory=dict)
     ground_truth: dict[str, Any] | None = None
+    span: dict[str, Any] | None = None  # the kept span labelled (a trim): start_s, end_s, first_frame; None = all
 
     def to_json(self) -> dict[str, Any]:
         return {"format_version": LABELS_VERSION} | asdict(self)
@@ -330,11 +332,19 @@ def _override_labels(data: Any, frames: int) -> list[int] | str:
     return out
 
 
-def apply_override(labels: EpisodeLabels, override_file: Path, frame_s: np.ndarray | None = None) -> EpisodeLabels:
+def apply_override(
+    labels: EpisodeLabels,
+    override_file: Path,
+    frame_s: np.ndarray | None = None,
+    first_frame: int = 0,
+    recorded_frames: int | None = None,
+) -> EpisodeLabels:
     """Replace the labels in the override's frame ranges (precedence over the automatic labels).
 
     Ranges must be integers, in increasing order and non-overlapping, and the result must stay monotonic
-    (approach, then transport). ``frame_s`` (seconds of each frame) updates ``switch_time_s``.
+    (approach, then transport). ``frame_s`` (seconds of each frame) updates ``switch_time_s``. Ranges count the
+    recorded file's frames; for a trimmed episode ``labels`` start at recorded frame ``first_frame`` of
+    ``recorded_frames`` and the ranges are clipped to the kept span.
     """
     if not override_file.is_file():
         raise ValueError(f"{override_file}: not a file (an override is a JSON file)")
@@ -342,13 +352,16 @@ def apply_override(labels: EpisodeLabels, override_file: Path, frame_s: np.ndarr
         data = json.loads(override_file.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{override_file}: not valid JSON ({exc})") from None
-    problem = _override_labels(data, labels.frames)
+    total = recorded_frames if recorded_frames is not None else labels.frames
+    problem = _override_labels(data, total)
     if isinstance(problem, str):
         raise ValueError(f'{override_file}: bad override: {problem}; expected {{"ranges": [[first, last, phase]]}}')
     out = list(labels.labels)
     for first, last, phase in data["ranges"]:
-        last = labels.frames - 1 if last == -1 else last
-        out[first : last + 1] = [phase] * (last - first + 1)
+        last = total - 1 if last == -1 else last
+        lo, hi = max(first - first_frame, 0), min(last - first_frame, labels.frames - 1)
+        if lo <= hi:
+            out[lo : hi + 1] = [phase] * (hi - lo + 1)
     if any(a > b for a, b in zip(out, out[1:], strict=False)):
         back = next(i for i in range(1, len(out)) if out[i - 1] > out[i])
         raise ValueError(
@@ -367,8 +380,16 @@ def write_sidecar(path: Path, labels: EpisodeLabels) -> None:
     write_atomic(path, json.dumps(labels.to_json()))
 
 
-def read_sidecar(episode_path: Path, frames: int | None = None) -> dict[str, Any]:
-    """The episode's labels sidecar, checked: a label (0 or 1) per frame (``frames`` when known)."""
+def span_of(trim: tuple[float, float] | None) -> dict[str, float] | None:
+    """What a sidecar records of the trim it was labelled under."""
+    return None if trim is None else {"start_s": trim[0], "end_s": trim[1]}
+
+
+def read_sidecar(
+    episode_path: Path, frames: int | None = None, trim: tuple[float, float] | None = None
+) -> dict[str, Any]:
+    """The episode's labels sidecar, checked: a label (0 or 1) per frame (``frames`` when known), labelled under
+    the episode's current ``trim`` (curation)."""
     path = sidecar_path(episode_path)
     if not path.is_file():
         if path.exists():
@@ -385,23 +406,36 @@ def read_sidecar(episode_path: Path, frames: int | None = None) -> dict[str, Any
         raise ValueError(
             f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"
         )
+    span = data.get("span")
+    if (None if span is None else {k: span.get(k) for k in ("start_s", "end_s")}) != span_of(trim):
+        now = f"trimmed to {trim[0]:g}-{trim[1]:g} s" if trim else "not trimmed"
+        raise ValueError(
+            f"{path}: labelled under another trim (the episode is now {now}); run magvla label-phases again"
+        )
     return data
 
 
 def label_file(
-    episode_path: Path, config: LabelerConfig | None = None, expected_frames: int | None = None
+    episode_path: Path,
+    config: LabelerConfig | None = None,
+    expected_frames: int | None = None,
+    trim: tuple[float, float] | None = None,
 ) -> EpisodeLabels:
     """Label one raw episode file, apply its override if any, compare with ground truth, write the sidecar.
 
     ``expected_frames`` is the manifest's frame count of a finished episode: a file that fails its integrity
-    check, or holds another count, raises DamagedEpisodeError and gets no labels.
+    check, or holds another count, raises DamagedEpisodeError and gets no labels. ``trim`` (the curation's kept
+    span, s from the episode start) labels only the frames inside it; the sidecar records the span.
     """
-    episode = read_episode(episode_path)
-    if not episode.frames:
+    recorded = read_episode(episode_path)
+    if not recorded.frames:
         raise RawEpisodeError(f"{episode_path}: holds no camera frames; nothing to label")
-    problems = episode.problems(expected_frames)
+    problems = recorded.problems(expected_frames)
     if problems:
         raise DamagedEpisodeError(f"{episode_path}: damaged: {'; '.join(problems)}")
+    episode, first_frame = trimmed(recorded, trim)
+    if not episode.frames:
+        raise RawEpisodeError(f"{episode_path}: no camera frames inside the kept span {trim}")
     try:
         labels = label_episode(episode, config)
     except ValueError as exc:  # a frame that passes the checks but does not decode
@@ -409,7 +443,9 @@ def label_file(
     start = episode.meta["start_host_ns"]
     frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
     if override_path(episode_path).exists():
-        labels = apply_override(labels, override_path(episode_path), frame_s)
+        labels = apply_override(labels, override_path(episode_path), frame_s, first_frame, len(recorded.frames))
+    if trim is not None:
+        labels.span = span_of(trim) | {"first_frame": first_frame}
     gt = ground_truth_phase(episode)
     if gt is not None:
         ours = np.array(labels.labels)

@@ -34,11 +34,12 @@ import numpy as np
 
 from magvla_data import __version__
 from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.resample import ACTION_NAMES, STATE_NAMES, EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
-from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, RawEpisodeError, read_episode
+from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg
 
@@ -46,6 +47,7 @@ IMAGE_KEY = "observation.images.microscope"
 FPS = 10
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
+DUPLICATES = ("refuse", "drop", "keep")
 
 
 class DatasetBuildError(ValueError):
@@ -70,6 +72,10 @@ class BuildConfig:
         skip_damaged: Leave out episodes that fail their integrity check (listed in the summary's ``dropped``)
             instead of refusing the build.
         overwrite: Replace an existing output (only a magvla dataset folder).
+        select: ``SESSION:RANGES`` specs (``RAW:0-3,7``): a session named here gives only those episodes.
+        exclude: ``SESSION:RANGES`` specs of episodes to leave out.
+        duplicates: Episodes holding the same recording (content hash): ``refuse`` the build, ``drop`` all but
+            the first, or ``keep`` them all in the first one's split (so none can leak from train into test).
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -84,8 +90,13 @@ class BuildConfig:
     include_timeout: bool = False
     skip_damaged: bool = False
     overwrite: bool = False
+    select: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+    duplicates: str = "refuse"
 
     def __post_init__(self) -> None:
+        if self.duplicates not in DUPLICATES:
+            raise ValueError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
         if self.vcodec not in VIDEO_CODECS:
             raise ValueError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
         if self.fps < 1 or 30 % self.fps:
@@ -99,9 +110,11 @@ class SourceEpisode:
     key: str  # "<session folder name>/episode_000003"
     path: Path
     task: str
-    raw: RawEpisode
+    raw: RawEpisode  # the kept span of the recording (curation trim)
     data: Resampled
     labels_source: str
+    content_hash: str = ""  # of the whole recording (curation.content_hash)
+    trim: tuple[float, float] | None = None
 
 
 def features() -> dict[str, dict[str, Any]]:
@@ -114,43 +127,108 @@ def features() -> dict[str, dict[str, Any]]:
     }
 
 
+def parse_episode_specs(specs: tuple[str, ...], raw_paths: list[Path], option: str) -> dict[int, set[int]]:
+    """``SESSION:RANGES`` specs -> {index into raw_paths: episode indices}; SESSION is a path given or its name."""
+    out: dict[int, set[int]] = {}
+    for spec in specs:
+        where, sep, ranges = spec.rpartition(":")
+        if not sep or not where:
+            raise DatasetBuildError(f"{option} {spec!r}: expected SESSION:EPISODES, e.g. RAW:0-3,7")
+        matches = [
+            i
+            for i, p in enumerate(raw_paths)
+            if where in (str(p), str(p).rstrip("/"), Path(p).name) or Path(where).resolve() == Path(p).resolve()
+        ]
+        if len(matches) != 1:
+            given = ", ".join(map(str, raw_paths))
+            what = "matches none" if not matches else "matches more than one"
+            raise DatasetBuildError(f"{option} {spec!r}: {where!r} {what} of the sessions given ({given})")
+        indices: set[int] = set()
+        for part in ranges.split(","):
+            lo, dash, hi = part.strip().partition("-")
+            try:
+                a, b = int(lo), int(hi) if dash else int(lo)
+            except ValueError:
+                raise DatasetBuildError(f"{option} {spec!r}: {part!r} is not an episode index or range") from None
+            if a < 0 or b < a:
+                raise DatasetBuildError(f"{option} {spec!r}: {part!r} is not an increasing range of indices")
+            indices |= set(range(a, b + 1))
+        out.setdefault(matches[0], set()).update(indices)
+    return out
+
+
 def collect(
-    raw_paths: list[Path], config: BuildConfig, dropped: list[dict[str, str]] | None = None
+    raw_paths: list[Path],
+    config: BuildConfig,
+    dropped: list[dict[str, str]] | None = None,
+    left_out: list[dict[str, str]] | None = None,
 ) -> tuple[list[SourceEpisode], list[str]]:
     """Read, validate and resample every usable episode; returns them and notes on what was skipped.
 
-    A damaged episode (integrity check, frame count against the manifest, undecodable frames, a missing file)
-    refuses the build, or with ``config.skip_damaged`` is left out and appended to ``dropped``.
+    Curation decisions are honoured: rejected episodes are left out, trimmed ones cut to their kept span.
+    ``config.select`` / ``config.exclude`` choose episodes explicitly. Everything left out is appended to
+    ``left_out`` with the reason. A damaged episode (integrity check, frame count against the manifest,
+    undecodable frames, a missing file) refuses the build, or with ``config.skip_damaged`` is left out and
+    appended to ``dropped`` too. Episodes with the same recording are refused, dropped or kept together
+    (``config.duplicates``).
     """
     sources: list[SourceEpisode] = []
     notes: list[str] = []
     keys: set[str] = set()
     dropped = dropped if dropped is not None else []
+    left_out = left_out if left_out is not None else []
     allowed = ("complete",) + ("recovered",) * config.include_recovered + ("timeout",) * config.include_timeout
-    for root in raw_paths:
+    selected = parse_episode_specs(config.select, raw_paths, "--episodes")
+    excluded = parse_episode_specs(config.exclude, raw_paths, "--exclude")
+    for n, root in enumerate(raw_paths):
         try:
             session = Session.open(Path(root), create=False)
-        except SessionError as exc:
+            curation = Curation.load(session.root)
+        except (SessionError, CurationError) as exc:
             raise DatasetBuildError(str(exc)) from None
+        known = {e.index for e in session.episodes}
+        for option, spec in (("--episodes", selected), ("--exclude", excluded)):
+            missing = sorted(spec.get(n, set()) - known)
+            if missing:
+                raise DatasetBuildError(f"{option}: {root} has no episode {missing[0]} (it has {sorted(known)})")
+
+        def leave_out(key: str, reason: str) -> None:
+            left_out.append({"episode": key, "reason": reason})
+
         for entry in session.episodes:
             key = f"{Path(root).resolve().name}/{Path(entry.file).stem}"
             if key in keys:
                 raise DatasetBuildError(f"{key}: given twice (two sessions with the same folder name?)")
             keys.add(key)
+            state = curation.state(entry.index)
+            if n in selected and entry.index not in selected[n]:
+                leave_out(key, "not selected (--episodes)")
+                continue
+            if entry.index in excluded.get(n, set()):
+                leave_out(key, "excluded (--exclude)")
+                continue
             if entry.status == "recording" and session.live_owner:
                 notes.append(f"{key}: skipped (being recorded by {session.live_owner})")
+                leave_out(key, f"being recorded by {session.live_owner}")
                 continue
             if entry.status not in allowed:
-                notes.append(f"{key}: skipped ({entry.status}{': ' + entry.reason if entry.reason else ''})")
+                why = f"{entry.status}{': ' + entry.reason if entry.reason else ''}"
+                notes.append(f"{key}: skipped ({why})")
+                leave_out(key, why)
+                continue
+            if state.rejected:
+                leave_out(key, f"rejected: {state.reason} ({state.decided_at})")
                 continue
             path = session.path_of(entry)
             try:
-                raw = _read_checked(path, entry.frames, entry.status)
-                labels = read_sidecar(path, frames=len(raw.frames))
+                recorded = read_checked(path, entry.frames, entry.status)
+                raw, _ = trimmed(recorded, state.trim)
+                labels = read_sidecar(path, frames=len(raw.frames), trim=state.trim)
             except DamagedEpisodeError as exc:
                 if not config.skip_damaged:
                     raise DatasetBuildError(f"{exc}; pass --skip-damaged to build without it") from None
                 dropped.append({"episode": key, "reason": str(exc).removeprefix(f"{path}: ")})
+                leave_out(key, str(exc).removeprefix(f"{path}: "))
                 continue
             except ValueError as exc:
                 raise DatasetBuildError(f"{key}: {exc}") from None
@@ -160,7 +238,10 @@ def collect(
                 raise DatasetBuildError(str(exc)) from None
             if data.gaps:
                 notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
-            sources.append(SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto")))
+            source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
+            source.content_hash, source.trim = content_hash(recorded), state.trim
+            sources.append(source)
+    sources = _handle_duplicates(sources, config.duplicates, left_out)
     if len(sources) < 3:
         raise DatasetBuildError(
             f"{len(sources)} usable episode(s) in {', '.join(map(str, raw_paths))}; train, val and test need at least 3"
@@ -168,20 +249,24 @@ def collect(
     return sources, notes
 
 
-def _read_checked(path: Path, frames: int, status: str) -> RawEpisode:
-    """The episode, or DamagedEpisodeError naming the file and every problem found."""
-    if not path.exists():
-        raise DamagedEpisodeError(f"{path}: missing (the session manifest lists it as {status}, {frames} frames)")
-    try:
-        raw = read_episode(path)
-    except DamagedEpisodeError:
-        raise
-    except RawEpisodeError as exc:
-        raise DamagedEpisodeError(f"{path}: damaged: {str(exc).removeprefix(f'{path}: ')}") from None
-    problems = raw.problems(frames)
-    if problems:
-        raise DamagedEpisodeError(f"{path}: damaged: {'; '.join(problems)}")
-    return raw
+def _handle_duplicates(sources: list[SourceEpisode], mode: str, left_out: list[dict[str, str]]) -> list[SourceEpisode]:
+    first: dict[str, SourceEpisode] = {}
+    kept = []
+    for source in sources:
+        original = first.setdefault(source.content_hash, source)
+        if original is source:
+            kept.append(source)
+        elif mode == "refuse":
+            raise DatasetBuildError(
+                f"{source.key}: the same recording as {original.key} (content hash {source.content_hash[:12]}); "
+                "it could land in train and in test. Reject one (magvla episodes reject), or pass --duplicates "
+                "drop (keep the first) or --duplicates keep (both, in one split)"
+            )
+        elif mode == "drop":
+            left_out.append({"episode": source.key, "reason": f"duplicate of {original.key} (--duplicates drop)"})
+        else:
+            kept.append(source)
+    return kept
 
 
 def _encoder_backlog(ds: Any) -> int:
@@ -278,8 +363,15 @@ def build_dataset(
     out = Path(out)
     _check_out(out, config)
     dropped: list[dict[str, str]] = []
-    sources, notes = collect(raw_paths, config, dropped)
-    assignment = stratified_split([s.key for s in sources], [s.task for s in sources], config.ratio, config.seed)
+    left_out: list[dict[str, str]] = []
+    sources, notes = collect(raw_paths, config, dropped, left_out)
+    unique = {s.content_hash: s for s in reversed(sources)}  # the first of each recording
+    originals = sorted(unique.values(), key=lambda s: s.key)
+    if len(originals) < 3:
+        raise DatasetBuildError(f"{len(originals)} distinct recording(s); train, val and test need at least 3")
+    assignment = stratified_split([s.key for s in originals], [s.task for s in originals], config.ratio, config.seed)
+    for source in sources:  # --duplicates keep: a copy goes where its original went
+        assignment.setdefault(source.key, assignment[unique[source.content_hash].key])
     plan: dict[str, list[tuple[SourceEpisode, str]]] = {s: [] for s in SPLITS}
     for source in sorted(sources, key=lambda s: s.key):
         split = assignment[source.key]
@@ -300,7 +392,7 @@ def build_dataset(
     try:
         for split in SPLITS:
             _write_split(partial, split, plan[split], config, tick)
-        summary = _write_side_files(partial, plan, config, notes, dropped)
+        summary = _write_side_files(partial, plan, config, notes, dropped, left_out)
         if out.exists():
             old = temp_name(out, f"old-{os.getpid()}")
             os.replace(out, old)
@@ -320,6 +412,7 @@ def _write_side_files(
     config: BuildConfig,
     notes: list[str],
     dropped: list[dict[str, str]],
+    left_out: list[dict[str, str]],
 ) -> dict[str, Any]:
     mapping = {}
     for split, episodes in plan.items():
@@ -331,6 +424,8 @@ def _write_side_files(
                 "prompt": prompt,
                 "frames": int(len(source.data.phase)),
                 "labels": source.labels_source,
+                "trim": list(source.trim) if source.trim else None,
+                "content_hash": source.content_hash,
             }
     counts = {s: len(plan[s]) for s in SPLITS}
     frames = {s: int(sum(len(src.data.phase) for src, _ in plan[s])) for s in SPLITS}
@@ -345,6 +440,9 @@ def _write_side_files(
         "vcodec": config.vcodec,
         "notes": notes,
         "dropped": dropped,
+        "left_out": left_out,
+        "selection": {"episodes": list(config.select), "exclude": list(config.exclude)},
+        "duplicates": config.duplicates,
         "holdout_prompts": config.holdout_prompts,
     }
     (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
@@ -388,9 +486,12 @@ def _write_side_files(
     ]
     if notes:
         lines += ["Notes:", "", *[f"- {n}" for n in notes], ""]
-    if dropped:
-        lines += ["Left out as damaged (--skip-damaged):", "", *[f"- {d['episode']}: {d['reason']}" for d in dropped]]
-        lines.append("")
+    trims = [(k, v["trim"]) for k, v in sorted(mapping.items()) if v["trim"]]
+    if trims:
+        lines += ["Trimmed (curation; seconds from the episode start):", ""]
+        lines += [f"- {k}: kept {a:g}-{b:g} s" for k, (a, b) in trims] + [""]
+    if left_out:
+        lines += ["Left out, and why:", "", *[f"- {d['episode']}: {d['reason']}" for d in left_out], ""]
     (root / "README.md").write_text("\n".join(lines))
     return summary
 

@@ -172,7 +172,7 @@ class _Episode:
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
         now = time.monotonic_ns()
-        self.entry: EpisodeEntry = session.begin(cfg.task, None, now)
+        self.entry: EpisodeEntry = session.begin(cfg.task, None, now, operator=cfg.operator)
         meta = {
             "format_version": FORMAT_VERSION,
             "episode_index": self.entry.index,

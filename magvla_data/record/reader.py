@@ -323,3 +323,22 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             for d in scan.damage
         ]
     return episode
+
+
+def read_checked(path: Path, frames: int, status: str) -> RawEpisode:
+    """A finished episode the manifest lists with ``frames`` frames; DamagedEpisodeError names every problem.
+
+    A missing file, a file that cannot be read and a file that fails ``problems(frames)`` are all damage.
+    """
+    if not path.exists():
+        raise DamagedEpisodeError(f"{path}: missing (the session manifest lists it as {status}, {frames} frames)")
+    try:
+        raw = read_episode(path)
+    except DamagedEpisodeError:
+        raise
+    except RawEpisodeError as exc:
+        raise DamagedEpisodeError(f"{path}: damaged: {str(exc).removeprefix(f'{path}: ')}") from None
+    problems = raw.problems(frames)
+    if problems:
+        raise DamagedEpisodeError(f"{path}: damaged: {'; '.join(problems)}")
+    return raw

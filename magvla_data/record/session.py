@@ -75,6 +75,7 @@ class EpisodeEntry:
     end_host_ns: int | None = None
     summary: dict[str, Any] | None = None
     quarantined: str | None = None  # RAW-relative path of original bytes that recover kept aside
+    operator: str | None = None  # who drove it (the scripted operator and its style in the simulator)
 
 
 @dataclass
@@ -189,11 +190,16 @@ class Session:
     def next_index(self) -> int:
         return max((e.index for e in self.episodes), default=-1) + 1
 
-    def begin(self, task: str, seed: int | None, start_host_ns: int) -> EpisodeEntry:
+    def begin(self, task: str, seed: int | None, start_host_ns: int, operator: str | None = None) -> EpisodeEntry:
         """Register a new in-flight episode (before its file exists)."""
         index = self.next_index()
         entry = EpisodeEntry(
-            index=index, file=f"episode_{index:06d}.mcap", task=task, seed=seed, start_host_ns=start_host_ns
+            index=index,
+            file=f"episode_{index:06d}.mcap",
+            task=task,
+            seed=seed,
+            start_host_ns=start_host_ns,
+            operator=operator,
         )
         self.episodes.append(entry)
         self.save()

@@ -33,8 +33,10 @@ from typing import Any
 import numpy as np
 
 from magvla_data import __version__
+from magvla_data.curation import Curation
 from magvla_data.force import cap
-from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.reader import RawEpisodeError, read_episode
+from magvla_data.record.session import FINISHED, EpisodeEntry, Session
 from magvla_data.record.sink import (
     RecordSink,
     command_payload,
@@ -93,6 +95,8 @@ class SimRecordConfig:
         realtime: Pace to the wall clock (master clock ``time.monotonic_ns()``, threaded writer).
         style: Operator style, or None to draw one per episode from its seed.
         operator: Name recorded as the operator.
+        allow_duplicates: Record even when an episode repeats a kept one of the session (same task, seed and
+            operator); refused by default.
         max_duration_s: Longest episode, s.
         hold_s: The episode ends this long after the cargo enters the goal, s.
         jpeg_quality: JPEG quality of the stored frames.
@@ -107,6 +111,7 @@ class SimRecordConfig:
     realtime: bool = False
     style: str | None = None
     operator: str = "scripted"
+    allow_duplicates: bool = False
     max_duration_s: float = 60.0
     hold_s: float = 0.5
     jpeg_quality: int = 85
@@ -189,11 +194,51 @@ def record_sim_session(
     Raises DiskFullError when the disk fills; the in-flight episode is left for ``magvla recover``.
     """
     with Session.open(out, backend="sim", owner="magvla record") as session:
+        if not config.allow_duplicates:
+            check_new_seeds(session, config)
         results = []
         for k in range(config.episodes):
             faults = [f for f in config.faults if f.episode == k]
             results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress))
         return results
+
+
+class DuplicateEpisodeError(ValueError):
+    """A simulated episode that would repeat one the session already holds (same task, seed and operator)."""
+
+
+def check_new_seeds(session: Session, config: SimRecordConfig) -> None:
+    """Refuse a run whose episodes repeat kept ones of the session: the simulator is deterministic, so the same
+    task, seed and operator record the same episode again (which could land in train and in test).
+
+    Finished episodes count unless rejected; an aborted or rejected one may be recorded again with its seed.
+    """
+    curation = Curation.load(session.root)
+    kept: dict[tuple[str, int, str], int] = {}
+    for e in session.episodes:
+        if e.status in FINISHED and e.seed is not None and not curation.state(e.index).rejected:
+            operator = e.operator if e.operator is not None else _recorded_operator(session, e)
+            kept.setdefault((e.task, e.seed, operator), e.index)
+    used = {e.seed for e in session.episodes if e.seed is not None}
+    for k in range(config.episodes):
+        seed = config.seed + k
+        operator = f"{config.operator}:{style_for(seed, config.style).name}"
+        earlier = kept.get((config.task, seed, operator))
+        if earlier is not None:
+            free = max(used) + 1
+            raise DuplicateEpisodeError(
+                f"{session.root}: task {config.task}, seed {seed}, operator {operator} would repeat episode "
+                f"{earlier} (the simulator is deterministic); record from --seed {free} (the first seed above "
+                f"those used), or reject episode {earlier} first (magvla episodes reject)"
+            )
+
+
+def _recorded_operator(session: Session, entry: EpisodeEntry) -> str:
+    """The operator of an episode recorded before the manifest kept it (read from the file's metadata)."""
+    try:
+        return str(read_episode(session.path_of(entry), with_frames=False).meta.get("operator"))
+    except (RawEpisodeError, OSError):
+        return "?"
 
 
 def _episode_meta(
@@ -232,7 +277,7 @@ def _record_episode(
     runner = EpisodeRunner(rig_config, style, config.max_duration_s, config.hold_s)
     rig = runner.rig
     clock = _Clock(runner, config.realtime)
-    entry = session.begin(config.task, seed, clock.host_ns())
+    entry = session.begin(config.task, seed, clock.host_ns(), operator=f"{config.operator}:{style.name}")
     writer = EpisodeWriter(
         session.path_of(entry), _episode_meta(entry, config, rig_config, style.name, clock), with_ground_truth=True
     )
