@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 from typing import Annotated, Any
 
-import click
 import typer
 from rich.console import Console
 from rich.progress import Progress
@@ -15,14 +14,14 @@ from typer.core import TyperGroup
 
 from cli.errors import UserError, user_errors
 from magvla_data.curation import Curation, decide
-from magvla_data.episodes import episode_rows
+from magvla_data.episodes import COLUMNS, episode_rows
 from magvla_data.record.session import Session
 
 
 class _ListByDefault(TyperGroup):
     """``magvla episodes RAW`` is ``magvla episodes list RAW``."""
 
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
         if args and args[0] not in self.commands and args[0] not in ("-h", "--help"):
             args = ["list", *args]
         return super().parse_args(ctx, args)
@@ -93,9 +92,7 @@ def list_episodes(
     multi = len(raw) > 1
     if multi:
         table.add_column("session")
-    columns = ("index", "task", "operator", "seed", "status", "frames", "duration_s", "dropped_frames")
-    columns += ("camera_stalls", "label_confidence", "switch_time_s", "trim", "reject_reason", "intervention")
-    columns += ("duplicate_of",)
+    columns = COLUMNS
     for c in columns:
         table.add_column(headers.get(c, c))
     for r in rows:

@@ -11,7 +11,22 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from cli import dataset, demo, episodes, evaluate, export, inspect, labels, record, rig, rollout, sim, train
+from cli import (
+    dataset,
+    demo,
+    episodes,
+    evaluate,
+    export,
+    inspect,
+    labels,
+    push,
+    record,
+    report,
+    rig,
+    rollout,
+    sim,
+    train,
+)
 
 # typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
@@ -59,6 +74,8 @@ app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)
 app.command("build-dataset")(dataset.build)
 app.add_typer(episodes.app, name="episodes")
+app.command("report")(report.report)
+app.command("push")(push.push)
 app.command("inspect")(inspect.inspect)
 app.command("train")(train.train)
 app.command("evaluate")(evaluate.evaluate)

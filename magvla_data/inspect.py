@@ -166,26 +166,25 @@ def episode_video(video: Path, from_s: float, to_s: float) -> tuple[bytes, float
 
     with av.open(str(video)) as src:
         stream = src.streams.video[0]
-        tb = float(stream.time_base)
-        packets = [p for p in src.demux(stream) if p.pts is not None]
-        packets.sort(key=lambda p: p.pts)
+        tb = float(stream.time_base or 1)
+        timed = sorted(((int(p.pts), p) for p in src.demux(stream) if p.pts is not None), key=lambda x: x[0])
         start = 0
-        for i, p in enumerate(packets):
-            if p.pts * tb > from_s + 1e-6:
+        for i, (pts, p) in enumerate(timed):
+            if pts * tb > from_s + 1e-6:
                 break
             if p.is_keyframe:
                 start = i
-        chosen = [p for p in packets[start:] if p.pts * tb < to_s - 1e-6]
+        chosen = [(pts, p) for pts, p in timed[start:] if pts * tb < to_s - 1e-6]
         if not chosen:
             raise InspectError(f"{video}: holds no frames between {from_s:.2f} and {to_s:.2f} s")
-        shift = min(p.dts if p.dts is not None else p.pts for p in chosen)
+        shift = min(int(p.dts) if p.dts is not None else pts for pts, p in chosen)
         buf = io.BytesIO()
         with av.open(buf, "w", format="mp4") as out:
             copy = out.add_stream_from_template(stream, opaque=True)
-            for p in chosen:
-                p.pts -= shift
+            for pts, p in chosen:
+                p.pts = pts - shift
                 if p.dts is not None:
-                    p.dts -= shift
+                    p.dts = int(p.dts) - shift
                 p.stream = copy
                 out.mux(p)
     return buf.getvalue(), shift * tb

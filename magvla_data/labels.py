@@ -445,7 +445,7 @@ def label_file(
     if override_path(episode_path).exists():
         labels = apply_override(labels, override_path(episode_path), frame_s, first_frame, len(recorded.frames))
     if trim is not None:
-        labels.span = span_of(trim) | {"first_frame": first_frame}
+        labels.span = {"start_s": trim[0], "end_s": trim[1], "first_frame": first_frame}
     gt = ground_truth_phase(episode)
     if gt is not None:
         ours = np.array(labels.labels)

@@ -1,7 +1,9 @@
 """Training samples from a magvla LeRobot split, with every frame decoded and resized once.
 
     DS/<split>/videos/*.mp4 ──► decode each file once (PyAV, in order) ──► resize to S x S ──► frames (N, S, S, 3)
-        cached as DS/<split>/.magvla_cache/frames_<S>.npy (memory-mapped; rebuilt when the videos change)
+        cached as DS/.magvla_cache/<split>/frames_<S>.npy (memory-mapped; rebuilt when the videos change; outside
+        the split folders, so LeRobot's tools and the hub never carry it; DS/<split>/.magvla_cache for a split
+        that is not part of a magvla dataset)
     DS/<split>/data/*.parquet ──► state (N, 4), action (N, 4) ticks, phase (N,), episode (N,), prompt per episode
 
 A sample at row t of episode e (rows e0..e1):
@@ -77,6 +79,14 @@ def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generat
 
 def _video_files(split_root: Path) -> list[Path]:
     return sorted((split_root / "videos" / IMAGE_KEY).rglob("*.mp4"))
+
+
+def default_cache_dir(split_root: Path) -> Path:
+    """DS/.magvla_cache/<split> beside the splits of a magvla dataset, else <split>/.magvla_cache."""
+    split_root = Path(split_root)
+    if (split_root.parent / "split.json").is_file():
+        return split_root.parent / ".magvla_cache" / split_root.name
+    return split_root / ".magvla_cache"
 
 
 def _load_cache(npy: Path, meta: Path, stamp: dict[str, Any], shape: tuple[int, ...]) -> np.ndarray | None:
@@ -164,7 +174,7 @@ class SplitData:
         ends = {int(e["episode_index"]): int(e["dataset_to_index"]) for e in self.episodes}
         self.ep_start = np.array([starts[e] for e in self.episode], dtype=np.int64)
         self.ep_end = np.array([ends[e] for e in self.episode], dtype=np.int64)  # exclusive
-        self.frames = self._cached_frames(cache_dir or self.root / ".magvla_cache")
+        self.frames = self._cached_frames(cache_dir or default_cache_dir(self.root))
 
     @classmethod
     def for_policy(cls, split_root: Path, config: Any, cache_dir: Path | None = None) -> SplitData:

@@ -15,6 +15,15 @@ from magvla_data.rig.interfaces import CameraFrame
 _JPEG = cv2.imencode(".jpg", np.full((960, 1280, 3), 128, np.uint8))[1].tobytes()
 
 
+def _jpeg(index: int) -> bytes:
+    """A grey frame, marked with the episode index so that episodes differ (build-dataset refuses copies)."""
+    if index == 0:
+        return _JPEG
+    image = np.full((960, 1280, 3), 128, np.uint8)
+    image[:8, : 8 * index] = 0
+    return cv2.imencode(".jpg", image)[1].tobytes()
+
+
 def write_episode(
     session: Session,
     task: str,
@@ -42,9 +51,10 @@ def write_episode(
         (round(t * 1e9), 1, j) for j, t in enumerate(np.arange(0.0, end_s, 1 / report_hz))
     ]
     events += [(round(t * 1e9), 0, i) for i, t in enumerate(frame_s)]
+    jpeg = _jpeg(entry.index)
     for t_ns, kind, i in events:
         if kind == 0:
-            w.write_frame(CameraFrame(host_ns=t_ns, seq=int(i) + 1, image=np.zeros((1, 1, 3), np.uint8)), _JPEG)
+            w.write_frame(CameraFrame(host_ns=t_ns, seq=int(i) + 1, image=np.zeros((1, 1, 3), np.uint8)), jpeg)
         else:
             s = state_fn(t_ns / 1e9)
             for arm, xy in (("left", s[:2]), ("right", s[2:])):

@@ -28,6 +28,7 @@ ORDER = [
     "labels.md",
     "prompts.md",
     "dataset.md",
+    "curation.md",
     "training.md",
     "evaluation.md",
     "results.md",
@@ -51,7 +52,7 @@ def documented_commands(with_python: bool = False) -> list[tuple[str, str]]:
                 continue
             for line in block.splitlines():
                 line = line.split("  #")[0].strip()
-                if line.startswith(".venv/bin/magvla "):
+                if line.startswith((".venv/bin/magvla ", ".venv/bin/lerobot-")):
                     out.append((doc.name, line))
     return out
 
@@ -85,7 +86,7 @@ def small(args: list[str]) -> list[str]:
 
 
 def test_docs_show_commands() -> None:
-    shown = {c.split()[1] for _, c in documented_commands()}
+    shown = {c.split()[1] for _, c in documented_commands() if c.startswith(".venv/bin/magvla ")}
     assert {
         "sim",
         "record",
@@ -108,7 +109,21 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
+    env["HF_HUB_OFFLINE"] = "1"  # nothing leaves the machine: magvla push must say so in one line
+    env["HF_LEROBOT_HOME"] = str(tmp_path / "lerobot_home")
     for doc, command in documented_commands(with_python=True):
+        if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
+            tool, *rest = shlex.split(command)
+            result = subprocess.run(
+                [str(Path(sys.executable).parent / Path(tool).name), *rest],
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=600,
+                env=env,
+            )
+            assert result.returncode == 0, f"{doc}: {command}\n{result.stderr[-2000:]}"
+            continue
         if command.startswith("python:"):
             result = subprocess.run(
                 [sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env
@@ -118,7 +133,7 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
         args = small(shlex.split(command)[1:])
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
             continue
-        hardware = "hardware" in args or args[0] == "rig"
+        hardware = "hardware" in args or args[0] in ("rig", "push")  # push: no network here
         needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
         result = subprocess.run(
             [*MAGVLA, *args],

@@ -35,6 +35,7 @@ import numpy as np
 from magvla_data import __version__
 from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
 from magvla_data.curation import Curation, CurationError, content_hash, trimmed
+from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import ACTION_NAMES, STATE_NAMES, EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
 from magvla_data.labels import read_sidecar
@@ -76,6 +77,7 @@ class BuildConfig:
         exclude: ``SESSION:RANGES`` specs of episodes to leave out.
         duplicates: Episodes holding the same recording (content hash): ``refuse`` the build, ``drop`` all but
             the first, or ``keep`` them all in the first one's split (so none can leak from train into test).
+        license: License in the card's front matter (an SPDX-style id the hub knows, e.g. cc-by-4.0).
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -93,6 +95,7 @@ class BuildConfig:
     select: tuple[str, ...] = ()
     exclude: tuple[str, ...] = ()
     duplicates: str = "refuse"
+    license: str = "cc-by-4.0"
 
     def __post_init__(self) -> None:
         if self.duplicates not in DUPLICATES:
@@ -460,6 +463,7 @@ def _write_side_files(
         )
     used_prompts = sorted({p for eps in plan.values() for _, p in eps})
     lines = [
+        front_matter(config.license).rstrip("\n"),
         "# magvla dataset",
         "",
         f"Built by magvla {__version__} from {sum(counts.values())} raw episodes; LeRobot v3 format, "
@@ -486,10 +490,10 @@ def _write_side_files(
     ]
     if notes:
         lines += ["Notes:", "", *[f"- {n}" for n in notes], ""]
-    trims = [(k, v["trim"]) for k, v in sorted(mapping.items()) if v["trim"]]
+    trims = [(src.key, src.trim) for eps in plan.values() for src, _ in eps if src.trim]
     if trims:
         lines += ["Trimmed (curation; seconds from the episode start):", ""]
-        lines += [f"- {k}: kept {a:g}-{b:g} s" for k, (a, b) in trims] + [""]
+        lines += [f"- {k}: kept {a:g}-{b:g} s" for k, (a, b) in sorted(trims)] + [""]
     if left_out:
         lines += ["Left out, and why:", "", *[f"- {d['episode']}: {d['reason']}" for d in left_out], ""]
     (root / "README.md").write_text("\n".join(lines))

@@ -735,11 +735,11 @@ def cases() -> list[Case]:
 
 def _cut_cache(d: Path, fx: Fixtures) -> None:
     shutil.copytree(fx.ds, d / "DS", ignore=shutil.ignore_patterns(".magvla_cache"))
-    cache = d / "DS" / "test" / ".magvla_cache"
-    cache.mkdir()
+    cache = d / "DS" / ".magvla_cache" / "test"
+    cache.mkdir(parents=True)
     src = (
-        next((fx.ds / "test" / ".magvla_cache").glob("frames_*.npy"), None)
-        if (fx.ds / "test" / ".magvla_cache").is_dir()
+        next((fx.ds / ".magvla_cache" / "test").glob("frames_*.npy"), None)
+        if (fx.ds / ".magvla_cache" / "test").is_dir()
         else None
     )
     if src is None:

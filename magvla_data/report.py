@@ -1,0 +1,245 @@
+"""``magvla report``: a session QA report, markdown plus one PNG strip per episode, flagged episodes first.
+
+    QA/
+      README.md            summary, then one section per episode (flagged first: why, then the strip)
+      report.json          the rows of ``magvla episodes --json`` and the flags
+      episodes/<session>__episode_NNNNNN.png
+                           [first frame with both arms' paths] [phase timeline] [speed profile]
+
+The arms' paths are drawn on the first frame where the rig config says where a manipulator tick lands in the image
+(the simulator's mount origins, tick size and pixel size); otherwise they are drawn in ticks beside it.
+The report is written to QA.partial and renamed into place: it appears complete or not at all.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.curation import trimmed
+from magvla_data.episodes import episode_rows
+from magvla_data.labels import ground_truth_phase, sidecar_path
+from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode
+
+ARMS = ("left", "right")
+REPORT_MARK = "report.json"
+
+
+class ReportError(ValueError):
+    """An output that cannot be written; the message names the path and the cause."""
+
+
+def flags(row: dict[str, Any]) -> list[str]:
+    """Why an episode needs a look (empty when it does not)."""
+    out = []
+    if row["status"] == "damaged":
+        out.append("damaged: " + "; ".join(row["problems"]))
+    if row["status"] == "rejected":
+        out.append(f"rejected: {row['reject_reason']}")
+    if row["recorded_status"] in ("aborted", "recovered", "timeout", "recording"):
+        out.append(f"{row['recorded_status']}" + (f": {row['reason']}" if row.get("reason") else ""))
+    if row.get("low_confidence"):
+        out.append(f"low label confidence ({row['label_confidence']})")
+    if row["recorded_status"] != "aborted" and str(row.get("labels")) in ("none", "damaged"):
+        out.append(f"labels: {row['labels']}")
+    if str(row.get("labels", "")).startswith("stale"):
+        out.append("labels older than the trim")
+    if row.get("dropped_frames"):
+        out.append(f"{row['dropped_frames']} dropped frame(s)")
+    if row.get("camera_stalls"):
+        out.append(f"{row['camera_stalls']} camera stall(s)")
+    if row.get("duplicate_of"):
+        out.append(f"duplicate of {row['duplicate_of']}")
+    if row.get("intervention"):
+        out.append("intervention (a correction)")
+    return out
+
+
+def _tick_to_px(meta: dict[str, Any]) -> Callable[[int, np.ndarray], np.ndarray] | None:
+    rig = meta.get("rig_config") or {}
+    try:
+        origin = np.asarray(rig["mount_origin_um"], dtype=float)
+        um_per_tick = float(rig["manipulator"]["um_per_tick"])
+        um_per_px = float((rig.get("render") or rig.get("camera") or {})["um_per_px"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if origin.shape != (2, 2):
+        return None
+    return lambda arm, ticks: (origin[arm] + ticks * um_per_tick) / um_per_px
+
+
+def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    start = int(episode.meta.get("start_host_ns", 0) or 0)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.6), gridspec_kw={"width_ratios": [1.3, 1, 1]})
+    title = f"{row['key']}  task {row['task']}  {row['status']}"
+    fig.suptitle(title + (f"  ({'; '.join(flags(row))})" if flags(row) else ""), fontsize=9)
+    # 1. first frame with both arms' paths
+    ax = axes[0]
+    to_px = _tick_to_px(episode.meta)
+    colours = {"left": "tab:cyan", "right": "tab:orange"}
+    if episode.frames:
+        try:
+            image = episode.frames[0].decode()
+            ax.imshow(image, cmap="gray" if image.ndim == 2 else None)
+        except RawEpisodeError:
+            ax.text(0.5, 0.5, "first frame does not decode", transform=ax.transAxes, ha="center")
+    for i, arm in enumerate(ARMS):
+        reports = episode.topics.get(f"/manipulator/{arm}", [])
+        if not reports:
+            continue
+        xy = np.array([r["position_ticks"][:2] for r in reports], dtype=float)
+        pts = to_px(i, xy) if to_px is not None else xy
+        ax.plot(pts[:, 0], pts[:, 1], color=colours[arm], lw=1.2, label=f"{arm} arm")
+        ax.plot(*pts[0], "o", color=colours[arm], ms=4)
+    if to_px is None:
+        ax.set_title("arm paths (ticks; no tick-to-pixel calibration)", fontsize=8)
+    else:
+        ax.set_title("first frame, arm paths (magnet positions)", fontsize=8)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    # 2. phase timeline
+    ax = axes[1]
+    frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
+    labels = _labels(episode, row)
+    if labels is not None and len(labels[1]) == len(labels[0]):
+        ax.step(labels[0], labels[1], where="post", color="tab:blue", label="label")
+    gt = ground_truth_phase(episode) if episode.frames else None
+    if gt is not None:
+        ax.step(frame_s, gt * 0.96 + 0.02, where="post", color="tab:green", ls="--", label="simulator")
+    if row.get("trim"):
+        ax.axvspan(*row["trim"], color="0.9", zorder=0, label="kept span")
+    if row.get("switch_time_s") is not None:
+        ax.axvline(row["switch_time_s"], color="tab:red", lw=0.8)
+    ax.set_yticks([0, 1], ["approach", "transport"])
+    ax.set_xlabel("time (s)")
+    ax.set_title(f"phase (label confidence {row.get('label_confidence')})", fontsize=8)
+    ax.legend(fontsize=7, loc="center right")
+    # 3. speed profile
+    ax = axes[2]
+    um_per_tick = float(episode.meta.get("um_per_tick") or 1.0)
+    for arm in ARMS:
+        reports = episode.topics.get(f"/manipulator/{arm}", [])
+        if len(reports) < 3:
+            continue
+        t = (np.array([r["host_ns"] for r in reports]) - start) / 1e9
+        xy = np.array([r["position_ticks"][:2] for r in reports], dtype=float) * um_per_tick
+        v = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.maximum(np.diff(t), 1e-6)
+        k = min(9, len(v))
+        ax.plot(t[1:], np.convolve(v, np.ones(k) / k, mode="same"), color=colours[arm], lw=1, label=arm)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("speed (um/s)")
+    ax.set_title("manipulator speed", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=80)
+    plt.close(fig)
+
+
+def _labels(episode: RawEpisode, row: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    path = sidecar_path(episode.path)
+    try:
+        data = json.loads(path.read_text())
+        values = np.asarray(data["labels"], dtype=float)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    trim = tuple(row["trim"]) if row.get("trim") else None
+    kept, _ = trimmed(episode, trim if isinstance(data.get("span"), dict) else None)
+    start = int(episode.meta.get("start_host_ns", 0) or 0)
+    return (np.array([f.host_ns for f in kept.frames]) - start) / 1e9, values
+
+
+def write_report(
+    roots: list[Path], out: Path, overwrite: bool = False, on_episode: Callable[[], None] | None = None
+) -> dict[str, Any]:
+    """Write the QA report of the sessions at ``roots`` to ``out``; returns its summary."""
+    out = Path(out)
+    if out.exists() and not (overwrite and (out / REPORT_MARK).is_file()):
+        why = "pass --overwrite to replace it" if (out / REPORT_MARK).is_file() else "not a magvla report"
+        raise ReportError(f"{out}: already exists ({why})")
+    if not out.parent.is_dir():
+        raise ReportError(f"{out.parent}: directory does not exist")
+    rows = episode_rows(roots)
+    for row in rows:
+        row["flags"] = flags(row)
+    ordered = sorted(rows, key=lambda r: (not r["flags"], r["key"]))
+    remove_stale_partials(out)
+    partial = partial_path(out)
+    shutil.rmtree(partial, ignore_errors=True)
+    (partial / "episodes").mkdir(parents=True)
+    try:
+        for row in ordered:
+            row["png"] = None
+            path = Path(row["file"])
+            if path.is_file() and row["recorded_status"] != "recording":
+                try:
+                    episode = read_episode(path)
+                except RawEpisodeError:
+                    episode = None
+                if episode is not None:
+                    png = Path("episodes") / f"{row['key'].replace('/', '__')}.png"
+                    _strip(episode, row, partial / png)
+                    row["png"] = str(png)
+            if on_episode:
+                on_episode()
+        summary = {
+            "sessions": [str(r) for r in roots],
+            "episodes": len(rows),
+            "flagged": [r["key"] for r in ordered if r["flags"]],
+            "rows": ordered,
+        }
+        (partial / REPORT_MARK).write_text(json.dumps(summary, indent=1))
+        (partial / "README.md").write_text(_markdown(summary))
+        if out.exists():
+            old = temp_name(out, f"old-{os.getpid()}")
+            os.replace(out, old)
+            os.replace(partial, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return {k: v for k, v in summary.items() if k != "rows"} | {"out": str(out)}
+
+
+def _markdown(summary: dict[str, Any]) -> str:
+    rows = summary["rows"]
+    lines = [
+        "# Session QA report",
+        "",
+        f"Sessions: {', '.join(summary['sessions'])}. {summary['episodes']} episodes, "
+        f"{len(summary['flagged'])} flagged (listed first).",
+        "",
+        "| episode | task | status | frames | s | label conf. | switch s | flags |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        conf = "" if r.get("label_confidence") is None else f"{r['label_confidence']:.2f}"
+        switch = "" if r.get("switch_time_s") is None else f"{r['switch_time_s']:.2f}"
+        lines.append(
+            f"| {r['key']} | {r['task']} | {r['status']} | {r['frames']} | {r['duration_s']:.1f} | {conf} | "
+            f"{switch} | {'; '.join(r['flags'])} |"
+        )
+    lines.append("")
+    for r in rows:
+        lines += [f"## {r['key']}", ""]
+        if r["flags"]:
+            lines += [f"- {f}" for f in r["flags"]] + [""]
+        if r.get("png"):
+            lines += [f"![{r['key']}]({r['png']})", ""]
+        else:
+            lines += ["(no strip: the file cannot be read)", ""]
+    return "\n".join(lines)
