@@ -12,6 +12,7 @@ skips the check and the hash and reads only the manifest and the side files.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -152,7 +153,7 @@ def episode_rows(
 def _run_checks(
     rows: list[dict[str, Any]], jobs: list[tuple[int, tuple[str, int, str]]], on_episode: Callable[[], None] | None
 ) -> None:
-    workers = min(len(jobs), os.cpu_count() or 1)
+    workers = min(len(jobs) // 2, os.cpu_count() or 1)  # a worker pays ~1 s to start: worth it from 4 episodes
     if workers <= 1:
         results = []
         for _, args in jobs:
@@ -160,7 +161,8 @@ def _run_checks(
             if on_episode:
                 on_episode()
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        # forkserver: the caller may run threads (a progress bar), and fork() beside threads can deadlock
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
             futures = [pool.submit(_check, *args) for _, args in jobs]
             results = []
             for f in futures:

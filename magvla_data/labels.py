@@ -402,15 +402,15 @@ def read_sidecar(
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, list) or not all(_is_int(v) and v in (0, 1) for v in labels):
         raise ValueError(f'{path}: damaged labels (needs "labels": a list of 0/1; run magvla label-phases again)')
-    if frames is not None and len(labels) != frames:
-        raise ValueError(
-            f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"
-        )
     span = data.get("span")
-    if (None if span is None else {k: span.get(k) for k in ("start_s", "end_s")}) != span_of(trim):
+    if (None if not isinstance(span, dict) else {k: span.get(k) for k in ("start_s", "end_s")}) != span_of(trim):
         now = f"trimmed to {trim[0]:g}-{trim[1]:g} s" if trim else "not trimmed"
         raise ValueError(
             f"{path}: labelled under another trim (the episode is now {now}); run magvla label-phases again"
+        )
+    if frames is not None and len(labels) != frames:
+        raise ValueError(
+            f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"
         )
     return data
 

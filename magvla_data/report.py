@@ -107,7 +107,8 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
         ax.set_title("arm paths (ticks; no tick-to-pixel calibration)", fontsize=8)
     else:
         ax.set_title("first frame, arm paths (magnet positions)", fontsize=8)
-    ax.legend(fontsize=7, loc="lower right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="lower right")
     ax.set_xticks([])
     ax.set_yticks([])
     # 2. phase timeline
@@ -126,7 +127,8 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     ax.set_yticks([0, 1], ["approach", "transport"])
     ax.set_xlabel("time (s)")
     ax.set_title(f"phase (label confidence {row.get('label_confidence')})", fontsize=8)
-    ax.legend(fontsize=7, loc="center right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="center right")
     # 3. speed profile
     ax = axes[2]
     um_per_tick = float(episode.meta.get("um_per_tick") or 1.0)
@@ -142,7 +144,8 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (um/s)")
     ax.set_title("manipulator speed", fontsize=8)
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(png, dpi=80)
     plt.close(fig)

@@ -51,8 +51,10 @@ def hub_card(card: str, repo_id: str, license: str) -> str:
         f"v3 datasets: `hf download {repo_id} --repo-type dataset --local-dir DS`, then "
         f"`LeRobotDataset('{repo_id}', root='DS/train')` or `magvla train DS ...`."
     )
-    lines = body.splitlines()
+    lines = [ln for ln in body.splitlines() if not ln.startswith("Hub: [")]
     head = lines[:1] if lines and lines[0].startswith("# ") else []
+    if len(lines) > len(head) and not lines[len(head)].strip():
+        lines.pop(len(head))  # the blank line after the title: one comes with the hub line
     return front_matter(license, repo_id) + "\n".join([*head, "", where, *lines[len(head) :]]) + "\n"
 
 

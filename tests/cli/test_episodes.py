@@ -166,7 +166,9 @@ def test_build_and_labels_honour_the_decisions_and_the_card_says_why(tmp_path: P
     entry = split["RAW/episode_000002"]
     ds = load_split(tmp_path / "DS", entry["split"])
     rows = [ds.hf_dataset[i] for i in range(len(ds.hf_dataset))]
-    times = [float(r["capture_time_s"][0]) for r in rows if int(r["episode_index"]) == entry["episode_index"]]
+    times = [
+        float(r["capture_time_s"].reshape(-1)[0]) for r in rows if int(r["episode_index"]) == entry["episode_index"]
+    ]
     assert len(times) == 15 and times[0] == pytest.approx(1.0) and times[-1] == pytest.approx(2.4)
     # the kept span, on the recording's own time base
 

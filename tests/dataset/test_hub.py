@@ -28,11 +28,18 @@ class FakeHub:
         self.files: dict[str, bytes] = {}
         self.header: dict[str, Any] = {}
         self.requests: list[str] = []
+        self.validated: list[Any] = []
 
     def __call__(self, request: httpx.Request) -> httpx.Response:
         path = request.url.path
         self.requests.append(f"{request.method} {path}")
         assert request.url.host == "hub.test"  # nothing leaves the machine
+        if path == "/api/validate-yaml":  # the client checks the card's metadata before uploading
+            body = json.loads(request.content)
+            meta = yaml.safe_load(body["content"].split("---\n")[1])
+            self.validated.append(meta)
+            ok = isinstance(meta, dict) and body["repoType"] == "dataset"
+            return httpx.Response(200 if ok else 400, json={"errors": [] if ok else [{"message": "bad"}]})
         if path == "/api/repos/create":
             self.created.append(json.loads(request.content))
             return httpx.Response(200, json={"url": "https://hub.test/datasets/my-lab/phantom"})
@@ -85,7 +92,7 @@ def test_push_uploads_the_dataset_in_one_commit_without_the_cache(
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["repo_id"] == "my-lab/phantom" and summary["commit"] == "a" * 40
-    assert fake_hub.created == [{"name": "phantom", "organization": "my-lab", "type": "dataset", "private": True}]
+    assert fake_hub.created == [{"name": "phantom", "organization": "my-lab", "visibility": "private", "type": "dataset"}]
     expected = {p.as_posix() for p in upload_files(sim_ds)}
     assert set(fake_hub.files) == expected and not any(".magvla_cache" in f for f in fake_hub.files)
     for name in ("split.json", "train/meta/info.json", "test/data/chunk-000/file-000.parquet"):
@@ -102,6 +109,7 @@ def test_push_uploads_the_dataset_in_one_commit_without_the_cache(
         "test": "test/data/*/*.parquet",
     }
     assert "my-lab/phantom" in card and "| train |" in card  # the repo id, and the card's own table
+    assert fake_hub.validated and fake_hub.validated[-1]["license"] == "cc-by-4.0"
 
 
 def test_the_built_card_has_front_matter_that_the_hub_reads(sim_ds: Path) -> None:

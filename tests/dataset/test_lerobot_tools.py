@@ -35,6 +35,8 @@ def test_lerobot_edit_dataset_deletes_an_episode_and_magvla_trains_on_the_result
             "magvla/train",
             "--root",
             str(ds / "train"),
+            "--new_root",
+            str(ds / "train"),  # in place (LeRobot moves the original to train_old); else it writes to HF_LEROBOT_HOME
             "--operation.type",
             "delete_episodes",
             "--operation.episode_indices",
