@@ -92,7 +92,8 @@ def test_push_uploads_the_dataset_in_one_commit_without_the_cache(
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["repo_id"] == "my-lab/phantom" and summary["commit"] == "a" * 40
-    assert fake_hub.created == [{"name": "phantom", "organization": "my-lab", "visibility": "private", "type": "dataset"}]
+    created = {"name": "phantom", "organization": "my-lab", "visibility": "private", "type": "dataset"}
+    assert fake_hub.created == [created]
     expected = {p.as_posix() for p in upload_files(sim_ds)}
     assert set(fake_hub.files) == expected and not any(".magvla_cache" in f for f in fake_hub.files)
     for name in ("split.json", "train/meta/info.json", "test/data/chunk-000/file-000.parquet"):
