@@ -12,12 +12,14 @@ DEMO_OUT ?= demo
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+PLUGINS := plugins/lerobot_robot_magvla plugins/lerobot_teleoperator_magvla
+
+$(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 	@if [ ! -x $(BIN)/python ]; then \
 		if [ -z "$(PY312)" ]; then echo "magvla needs Python 3.12: install python3.12 and retry" >&2; exit 1; fi; \
 		echo "creating $(VENV) with $(PY312)"; $(PY312) -m venv $(VENV); fi
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[dev]' $(addprefix -e ,$(PLUGINS))
 	@touch $(STAMP)
 
 lint: $(STAMP)

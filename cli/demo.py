@@ -21,8 +21,7 @@ import typer
 from rich.console import Console
 
 from cli.errors import UserError, user_errors
-
-TASKS = ("A", "B", "C")
+from magvla_data.contract import TASKS
 
 
 class Stages:

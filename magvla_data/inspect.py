@@ -27,11 +27,10 @@ from typing import Any
 import numpy as np
 
 from magvla_data.atomic import temp_name
+from magvla_data.contract import ARMS
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
-
-ARMS = ("left", "right")
 
 
 class InspectError(ValueError):

@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.contract import ARMS
 from magvla_data.curation import trimmed
 from magvla_data.episodes import episode_rows
 from magvla_data.labels import ground_truth_phase, sidecar_path
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode
 
-ARMS = ("left", "right")
 REPORT_MARK = "report.json"
 
 

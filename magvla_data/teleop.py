@@ -15,6 +15,7 @@ One mapping per arm, used unchanged by the hardware recorder and the simulated r
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,6 +92,29 @@ def limit_target(
     cap = max(float(max_step_ticks), 0.0)
     step = np.where(norm > cap, step * (cap / np.maximum(norm, 1e-12)), step)
     return np.clip(current + step, lo, hi)
+
+
+def move_arms(
+    manipulators: Sequence[Manipulator], limits: Sequence[ArmMappingConfig], delta_ticks: np.ndarray, dt_s: float
+) -> np.ndarray:
+    """Move both arms by ``delta_ticks`` (4,: x_left, y_left, x_right, y_right) through each arm's workspace and
+    speed limits (``limit_target``, the speed applied over ``dt_s``); returns the delta (4,) actually commanded.
+
+    Each arm goes to its limited target at the speed that reaches it in ``dt_s``; NaN counts as 0.
+    """
+    delta = np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
+    applied = np.zeros((2, 2))
+    for arm, (manip, cfg) in enumerate(zip(manipulators, limits, strict=True)):
+        state = np.asarray(manip.read().position_ticks[:2], dtype=float)
+        target = limit_target(
+            state, state + delta[arm], cfg.workspace_min_ticks, cfg.workspace_max_ticks, cfg.max_speed_ticks_s * dt_s
+        )
+        applied[arm] = target - state
+        distance = float(np.linalg.norm(applied[arm]))
+        if distance > 0:
+            speed_um_s = max(1.0, distance * manip.um_per_tick / max(dt_s, 1e-3))
+            manip.move_absolute(np.array([*target, np.nan]), speed_um_s=speed_um_s)
+    return applied.reshape(4)
 
 
 @dataclass

@@ -29,11 +29,10 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from magvla_data.atomic import write_atomic
+from magvla_data.contract import IMAGE_KEY
 
 if TYPE_CHECKING:
     import torch
-
-IMAGE_KEY = "observation.images.microscope"
 
 
 class DataError(ValueError):

@@ -29,6 +29,7 @@ ORDER = [
     "prompts.md",
     "dataset.md",
     "curation.md",
+    "lerobot.md",
     "training.md",
     "evaluation.md",
     "results.md",

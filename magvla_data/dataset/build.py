@@ -34,9 +34,10 @@ import numpy as np
 
 from magvla_data import __version__
 from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.contract import ACTION_NAMES, IMAGE_KEY, STATE_NAMES
 from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
-from magvla_data.dataset.resample import ACTION_NAMES, STATE_NAMES, EpisodeDataError, Resampled, resample
+from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
@@ -44,7 +45,6 @@ from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_chec
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg
 
-IMAGE_KEY = "observation.images.microscope"
 FPS = 10
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}

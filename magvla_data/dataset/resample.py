@@ -12,11 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.contract import CAMERA_FPS
 from magvla_data.record.reader import RawEpisode
-
-STATE_NAMES = ["x_left", "y_left", "x_right", "y_right"]
-ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]
-CAMERA_FPS = 30.0
 
 
 class EpisodeDataError(ValueError):

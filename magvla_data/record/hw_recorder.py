@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from magvla_data import __version__
+from magvla_data.contract import ARMS
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink, command_payload, force_payload, haptic_payload, manipulator_payload
@@ -40,7 +41,6 @@ from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
 from magvla_data.rig.touch import TouchPair
 from magvla_data.teleop import ArmMapping, TeleopLoop
 
-ARMS = ("left", "right")
 CAMERA_STALL_S = 0.5
 KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit"
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data import __version__
+from magvla_data.contract import ARMS
 from magvla_data.curation import Curation
 from magvla_data.force import cap
 from magvla_data.record.reader import RawEpisodeError, read_episode
@@ -49,7 +50,7 @@ from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWrit
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
 from magvla_data.sim.operator import style_for
-from magvla_data.sim.rig import ARMS, SimRigConfig
+from magvla_data.sim.rig import SimRigConfig
 
 FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "disk_full")
 CAMERA_STALL_S = 0.5

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import DeviceLostError
 
-ARMS = ("left", "right")
 JOG_TICKS = 50.0
 JOG_SPEED_UM_S = 100.0
 

@@ -19,7 +19,6 @@ import numpy as np
 
 FRAME_HEIGHT_PX = 960
 FRAME_WIDTH_PX = 1280
-CAMERA_FPS = 30.0
 
 
 class DeviceLostError(RuntimeError):

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.contract import CAMERA_FPS
 from magvla_data.rig.interfaces import (
-    CAMERA_FPS,
     CameraFrame,
     DeviceLostError,
     HapticSample,

@@ -7,7 +7,7 @@ Headings are measured in that frame (radians, atan2(dy, dx)), so a negative turn
 Each task is one channel of constant width: an entry straight (where the robot and the cargo start), one circular
 bend, and an exit straight whose last ``goal_length_um`` is the goal region, closed by an end wall.
 The tasks share the style and differ in the bend: cumulative turning angle A 45 deg < B 90 deg < C 135 deg,
-with tighter radii as the angle grows (see ``TASKS`` and docs/simulator.md).
+with tighter radii as the angle grows (see ``TASK_GEOMETRY`` and docs/simulator.md).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class TaskGeometry:
                 raise ValueError(f"TaskGeometry.{f} must be > 0, got {getattr(self, f)!r}")
 
 
-TASKS: dict[str, TaskGeometry] = {
+TASK_GEOMETRY: dict[str, TaskGeometry] = {
     "A": TaskGeometry("A", (700.0, 3300.0), 0.0, 1900.0, 2000.0, -45.0, 1500.0, "the upper-right outlet"),
     "B": TaskGeometry("B", (700.0, 3900.0), 0.0, 1900.0, 1400.0, -90.0, 1700.0, "the top outlet"),
     "C": TaskGeometry("C", (700.0, 4000.0), 0.0, 2300.0, 1000.0, -135.0, 1900.0, "the upper-left pocket"),
@@ -202,10 +202,10 @@ def _offset_polygon(points: np.ndarray, half_width: float) -> np.ndarray:
 
 def build_phantom(task: str, config: PhantomConfig | None = None) -> Phantom:
     """Geometry of task ``task`` ("A", "B" or "C")."""
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    if task not in TASK_GEOMETRY:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_GEOMETRY)}")
     cfg = config or PhantomConfig()
-    geometry = TASKS[task]
+    geometry = TASK_GEOMETRY[task]
     centre = _centreline_points(geometry, cfg.arc_step_deg)
     half = cfg.channel_width_um / 2.0 + cfg.wall_thickness_um / 2.0
     left = _offset_polyline(centre, half)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from magvla_data.rig.interfaces import CAMERA_FPS
+from magvla_data.contract import CAMERA_FPS
 from magvla_data.sim.episode import EpisodeSummary, run_episode
 from magvla_data.sim.operator import style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_data.sim.devices import SimCamera, SimClock, SimHaptic, SimManipulator, SimManipulatorConfig
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom, PhantomConfig, build_phantom
@@ -25,7 +26,6 @@ from magvla_data.sim.physics import World, WorldConfig
 from magvla_data.sim.render import RenderConfig, Renderer
 from magvla_data.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
 
-ARMS = ("left", "right")
 APPROACH, TRANSPORT = 0, 1
 
 

@@ -1,0 +1,44 @@
+"""Configs of magvla's LeRobot robots: ``--robot.type=magvla_sim`` and ``--robot.type=magvla_rig``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.robots.config import RobotConfig
+
+
+@RobotConfig.register_subclass("magvla_sim")
+@dataclass(kw_only=True)
+class MagvlaSimConfig(RobotConfig):
+    """The simulated rig on the wall clock.
+
+    Args:
+        task: A, B or C (``--robot.task=B``).
+        seed: Seed of the first layout; a new layout (seed + 1, ...) starts after each success.
+        hold_s: Seconds the cargo stays in the goal before the next layout.
+        sim_name: Name under which the ``magvla_scripted`` teleoperator finds this rig (same process).
+    """
+
+    task: str = "A"
+    seed: int = 0
+    hold_s: float = 1.0
+    sim_name: str = "magvla_sim"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.task not in ("A", "B", "C"):
+            raise ValueError(f"--robot.task must be A, B or C, got {self.task!r}")
+
+
+@RobotConfig.register_subclass("magvla_rig")
+@dataclass(kw_only=True)
+class MagvlaRigConfig(RobotConfig):
+    """The lab rig: both uMp manipulators and the microscope camera from a magvla rig config.
+
+    Args:
+        rig_config: Path of the rig config (YAML or TOML, docs/hardware.md) (``--robot.rig_config=rig.yaml``).
+        rig_name: Name under which the ``magvla_touch`` teleoperator finds this rig's arm positions.
+    """
+
+    rig_config: str = "rig.yaml"
+    rig_name: str = "magvla_rig"

@@ -1,0 +1,218 @@
+"""The two robots: thin over ``magvla_data.sim.live`` (simulated) and magvla's rig drivers (hardware)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from lerobot.robots.robot import Robot
+
+from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
+from magvla_data.contract import ACTION_NAMES, STATE_NAMES
+from magvla_data.rig import live_rigs
+from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
+from magvla_data.teleop import move_arms
+
+
+def _features(height: int, width: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    observation: dict[str, Any] = {name: float for name in STATE_NAMES}
+    observation["microscope"] = (height, width, 3)
+    return observation, {name: float for name in ACTION_NAMES}
+
+
+def _action_vector(action: dict[str, Any]) -> np.ndarray:
+    missing = [n for n in ACTION_NAMES if n not in action]
+    if missing:
+        raise ValueError(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ACTION_NAMES)}, ticks)")
+    return np.array([float(action[n]) for n in ACTION_NAMES])
+
+
+class MagvlaSim(Robot):
+    """The simulated rig (``--robot.type=magvla_sim``)."""
+
+    config_class = MagvlaSimConfig
+    name = "magvla_sim"
+
+    def __init__(self, config: MagvlaSimConfig) -> None:
+        super().__init__(config)
+        self.config = config
+        self.sim: LiveSim | None = None
+        # benchmarks/lerobot_record.py: the capture time of every observation (ns, monotonic), one per line
+        trace = os.environ.get("MAGVLA_OBSERVATION_TRACE")
+        self._trace = open(trace, "a", buffering=1) if trace else None  # noqa: SIM115 - closed in disconnect
+
+    @cached_property
+    def _features(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        from magvla_data.sim.render import RenderConfig
+
+        render = RenderConfig()
+        return _features(render.height_px, render.width_px)
+
+    @property
+    def cameras(self) -> dict[str, Any]:
+        """The microscope (LeRobot sizes its image writers by the number of cameras)."""
+        return {"microscope": self.sim.rig.camera if self.sim is not None else None}
+
+    @property
+    def observation_features(self) -> dict[str, Any]:
+        return self._features[0]
+
+    @property
+    def action_features(self) -> dict[str, Any]:
+        return self._features[1]
+
+    @property
+    def is_connected(self) -> bool:
+        return self.sim is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self.sim is not None:
+            raise RuntimeError(f"{self} is already connected")
+        self.sim = LiveSim(LiveSimConfig(task=self.config.task, seed=self.config.seed, hold_s=self.config.hold_s))
+        register(self.config.sim_name, self.sim)
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate in the simulator."""
+
+    def configure(self) -> None:
+        """Nothing to configure in the simulator."""
+
+    def get_observation(self) -> dict[str, Any]:
+        if self.sim is None:
+            raise RuntimeError(f"{self} is not connected")
+        state, frame = self.sim.observe()
+        if self._trace is not None:
+            self._trace.write(f"{time.monotonic_ns()}\n")
+        return {**{n: float(v) for n, v in zip(STATE_NAMES, state, strict=True)}, "microscope": frame}
+
+    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
+        if self.sim is None:
+            raise RuntimeError(f"{self} is not connected")
+        applied = self.sim.apply(_action_vector(action))
+        return {n: float(v) for n, v in zip(ACTION_NAMES, applied, strict=True)}
+
+    def disconnect(self) -> None:
+        if self.sim is not None:
+            unregister(self.config.sim_name, self.sim)
+            self.sim = None
+        if self._trace is not None:
+            self._trace.close()
+            self._trace = None
+
+
+class MagvlaRig(Robot):
+    """The lab rig (``--robot.type=magvla_rig``): both uMp and the microscope camera, from a magvla rig config.
+
+    Every action passes the rig's workspace and speed limits (each arm's mapping in the rig config); a lost
+    device stops both arms and raises.
+    """
+
+    config_class = MagvlaRigConfig
+    name = "magvla_rig"
+
+    def __init__(self, config: MagvlaRigConfig) -> None:
+        super().__init__(config)
+        self.config = config
+        from magvla_data.rig.config import load_rig_config
+
+        self.rig_config = load_rig_config(Path(config.rig_config))
+        self.manipulators: tuple[Any, ...] = ()
+        self.camera: Any = None
+        self._last_action: float | None = None
+
+    @property
+    def cameras(self) -> dict[str, Any]:
+        """The microscope (LeRobot sizes its image writers by the number of cameras)."""
+        return {"microscope": self.camera}
+
+    @property
+    def observation_features(self) -> dict[str, Any]:
+        return _features(self.rig_config.camera.height, self.rig_config.camera.width)[0]
+
+    @property
+    def action_features(self) -> dict[str, Any]:
+        return _features(self.rig_config.camera.height, self.rig_config.camera.width)[1]
+
+    @property
+    def is_connected(self) -> bool:
+        return bool(self.manipulators) and self.camera is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        from magvla_data.rig.opencv_camera import OpenCVCamera
+        from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+
+        cfg = self.rig_config
+        opened: list[Any] = []
+        try:
+            ump = open_ump(cfg.sensapex_address, cfg.sensapex_group)
+            self.manipulators = tuple(
+                SensapexManipulator(f"{arm}_manipulator", ump, cfg.manipulators[i], cfg.um_per_tick)
+                for i, arm in enumerate(("left", "right"))
+            )
+            opened.extend(self.manipulators)
+            self.camera = OpenCVCamera(cfg.camera)
+        except BaseException:
+            for device in opened:
+                with contextlib.suppress(Exception):
+                    device.close()
+            self.manipulators = ()
+            raise
+        live_rigs.register(self.config.rig_name, self.manipulators)
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        """The uMp report calibrated positions; nothing to do."""
+
+    def configure(self) -> None:
+        """Limits come from the rig config; nothing to write to the devices."""
+
+    def get_observation(self) -> dict[str, Any]:
+        if not self.is_connected:
+            raise RuntimeError(f"{self} is not connected")
+        state = np.concatenate([m.read().position_ticks[:2] for m in self.manipulators])
+        frame = self.camera.read()
+        return {**{n: float(v) for n, v in zip(STATE_NAMES, state, strict=True)}, "microscope": frame.image}
+
+    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
+        if not self.is_connected:
+            raise RuntimeError(f"{self} is not connected")
+        now = time.monotonic()
+        dt = (
+            1 / self.rig_config.camera.fps
+            if self._last_action is None
+            else min(max(now - self._last_action, 1e-3), 0.1)
+        )
+        self._last_action = now
+        from magvla_data.rig.interfaces import DeviceLostError
+
+        try:
+            applied = move_arms(self.manipulators, self.rig_config.mapping, _action_vector(action), dt)
+        except DeviceLostError:
+            for m in self.manipulators:
+                with contextlib.suppress(Exception):
+                    m.stop()
+            raise
+        return {n: float(v) for n, v in zip(ACTION_NAMES, applied, strict=True)}
+
+    def disconnect(self) -> None:
+        live_rigs.unregister(self.config.rig_name)
+        for m in self.manipulators:
+            with contextlib.suppress(Exception):
+                m.stop()
+        for device in (self.camera, *self.manipulators):
+            if device is not None:
+                with contextlib.suppress(Exception):
+                    device.close()
+        self.manipulators, self.camera = (), None

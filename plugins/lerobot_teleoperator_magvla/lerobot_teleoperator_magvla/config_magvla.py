@@ -1,0 +1,35 @@
+"""Configs of magvla's LeRobot teleoperators: ``--teleop.type=magvla_scripted`` and ``--teleop.type=magvla_touch``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.teleoperators.config import TeleoperatorConfig
+
+
+@TeleoperatorConfig.register_subclass("magvla_scripted")
+@dataclass(kw_only=True)
+class MagvlaScriptedConfig(TeleoperatorConfig):
+    """magvla's scripted bimanual operator, driving the ``magvla_sim`` robot of the same process.
+
+    Args:
+        style: Operator style (steady, cautious, hasty, reclutcher); drawn from the layout's seed if None.
+        sim_name: The ``magvla_sim`` robot's ``sim_name``.
+    """
+
+    style: str | None = None
+    sim_name: str = "magvla_sim"
+
+
+@TeleoperatorConfig.register_subclass("magvla_touch")
+@dataclass(kw_only=True)
+class MagvlaTouchConfig(TeleoperatorConfig):
+    """The two Geomagic Touch devices through magvla's mapping, clutch and limits (from a magvla rig config).
+
+    Args:
+        rig_config: Path of the rig config (YAML or TOML, docs/hardware.md).
+        rig_name: The ``magvla_rig`` robot's ``rig_name`` (the mapping starts where its arms are).
+    """
+
+    rig_config: str = "rig.yaml"
+    rig_name: str = "magvla_rig"

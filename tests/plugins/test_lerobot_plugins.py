@@ -1,0 +1,205 @@
+"""magvla's LeRobot plugins: every type in process (the hardware ones over the real SDK packages on their C
+stand-ins), and LeRobot's own console scripts (lerobot-record, -teleoperate, -replay) driving the simulated rig."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BIN = Path(sys.executable).parent
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+RECORD = (
+    "lerobot-record --robot.type=magvla_sim --robot.task=B --teleop.type=magvla_scripted "
+    "--dataset.repo_id=local/magvla_lr --dataset.root=LR --dataset.num_episodes=1 "
+    '--dataset.single_task="push the cargo through the channel" --dataset.episode_time_s=15 '
+    "--dataset.reset_time_s=0 --dataset.push_to_hub=false --display_data=false"
+)
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    return {
+        **os.environ,
+        "HF_HUB_OFFLINE": "1",
+        "HF_LEROBOT_HOME": str(tmp_path / "lerobot_home"),
+        "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration"),
+    }
+
+
+def test_lerobot_discovers_the_plugins_and_builds_every_type() -> None:
+    from lerobot.robots.config import RobotConfig
+    from lerobot.robots.utils import make_robot_from_config
+    from lerobot.teleoperators.config import TeleoperatorConfig
+    from lerobot.teleoperators.utils import make_teleoperator_from_config
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    assert {"magvla_sim", "magvla_rig"} <= set(RobotConfig.get_known_choices())
+    assert {"magvla_scripted", "magvla_touch"} <= set(TeleoperatorConfig.get_known_choices())
+    robot = make_robot_from_config(RobotConfig.get_choice_class("magvla_sim")(task="C", seed=4))
+    assert type(robot).__name__ == "MagvlaSim" and robot.observation_features["microscope"] == (960, 1280, 3)
+    assert list(robot.action_features) == ["dx_left", "dy_left", "dx_right", "dy_right"]
+    teleop = make_teleoperator_from_config(TeleoperatorConfig.get_choice_class("magvla_scripted")())
+    assert type(teleop).__name__ == "MagvlaScripted"
+
+
+def test_sim_robot_and_scripted_operator_in_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("HF_LEROBOT_CALIBRATION", str(tmp_path))
+    from lerobot_robot_magvla import MagvlaSim, MagvlaSimConfig
+    from lerobot_teleoperator_magvla import MagvlaScripted, MagvlaScriptedConfig
+
+    teleop = MagvlaScripted(MagvlaScriptedConfig(calibration_dir=tmp_path))
+    teleop.connect()
+    with pytest.raises(RuntimeError, match="use it with --robot.type=magvla_sim"):
+        teleop.get_action()  # no simulated rig in this process yet
+    robot = MagvlaSim(MagvlaSimConfig(task="A", seed=1, calibration_dir=tmp_path))
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        assert obs["microscope"].shape == (960, 1280, 3) and obs["microscope"].dtype == np.uint8
+        start = np.array([obs[k] for k in ("x_left", "y_left", "x_right", "y_right")])
+        moved = 0.0
+        for _ in range(30):
+            action = teleop.get_action()
+            sent = robot.send_action(action)
+            moved += sum(abs(v) for v in sent.values())
+            time.sleep(1 / 60)
+            obs = robot.get_observation()
+        assert moved > 0  # the scripted operator drives the arms through the plugin pair
+        # every action passes the workspace and speed limits: a huge step is cut to max speed x dt
+        sent = robot.send_action({"dx_left": 1e6, "dy_left": 0.0, "dx_right": -1e6, "dy_right": 0.0})
+        assert 0 < sent["dx_left"] <= 1500 * 0.1 + 1e-6 and -1500 * 0.1 - 1e-6 <= sent["dx_right"] < 0
+        with pytest.raises(ValueError, match="lacks dy_right"):
+            robot.send_action({"dx_left": 0, "dy_left": 0, "dx_right": 0})
+        assert np.isfinite(start).all()
+    finally:
+        robot.disconnect()
+    with pytest.raises(RuntimeError, match="use it with"):
+        teleop.get_action()  # the robot is gone
+
+
+def test_rig_robot_over_the_sdk_stand_ins(
+    sensapex_sdk, fake_camera, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from lerobot_robot_magvla import MagvlaRig, MagvlaRigConfig
+
+    robot = MagvlaRig(MagvlaRigConfig(rig_config=str(EXAMPLE), calibration_dir=tmp_path))
+    assert robot.observation_features["microscope"] == (960, 1280, 3)
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        assert obs["x_left"] == pytest.approx(10000.0) and obs["microscope"].shape[2] == 3
+        sent = robot.send_action({"dx_left": 5.0, "dy_left": -5.0, "dx_right": 0.0, "dy_right": 0.0})
+        assert sent["dx_left"] == pytest.approx(5.0) and sent["dy_left"] == pytest.approx(-5.0)
+        assert sensapex_sdk[1].commands("goto_pos"), "the uMp got the move"
+        far = robot.send_action({"dx_left": 0.0, "dy_left": 0.0, "dx_right": 1e7, "dy_right": 0.0})
+        assert far["dx_right"] <= 1500 * 0.1 + 1e-6  # speed-capped; the workspace box holds the target
+        sensapex_sdk[2].lost = True
+        from magvla_data.rig.interfaces import DeviceLostError
+
+        with pytest.raises(DeviceLostError):
+            for _ in range(50):
+                robot.send_action({"dx_left": 1.0, "dy_left": 0.0, "dx_right": 1.0, "dy_right": 0.0})
+                robot.get_observation()
+                time.sleep(0.02)
+    finally:
+        robot.disconnect()
+    assert not robot.is_connected
+
+
+def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Path) -> None:
+    from lerobot_teleoperator_magvla import MagvlaTouch, MagvlaTouchConfig
+
+    from magvla_data.rig.config import load_rig_config
+
+    config = load_rig_config(EXAMPLE)
+    path = tmp_path / "rig.yaml"
+    path.write_text(EXAMPLE.read_text())
+    teleop = MagvlaTouch(MagvlaTouchConfig(rig_config=str(path), calibration_dir=tmp_path))
+    assert set(teleop.feedback_features) == {f"force_{a}_{x}" for a in ("left", "right") for x in "xyz"}
+    openhaptics_sdk.set("Left Touch", [0.0, 0.0, 0.0], 0)
+    openhaptics_sdk.set("Right Touch", [0.0, 0.0, 0.0], 0)
+    teleop.connect()
+    try:
+        time.sleep(0.05)
+        assert all(v == 0 for v in teleop.get_action().values())  # clutch released: the arms stay
+        openhaptics_sdk.set("Left Touch", [0.0, 0.0, 0.0], config.mapping[0].clutch_button)
+        time.sleep(0.05)
+        teleop.get_action()  # engaging re-centres on the hand
+        openhaptics_sdk.set("Left Touch", [0.5, 0.0, 0.0], config.mapping[0].clutch_button)
+        time.sleep(0.05)
+        total = 0.0
+        for _ in range(20):
+            total += teleop.get_action()["dx_left"]
+            time.sleep(0.01)
+        assert total == pytest.approx(0.5 * config.mapping[0].scale_ticks_per_mm, rel=0.05)  # 0.5 mm -> 100 ticks
+        teleop.send_feedback({"force_right_y": 0.5})
+        teleop.get_action()
+        time.sleep(0.05)
+        assert openhaptics_sdk.rendered_force("Right Touch")[1] == pytest.approx(0.5, abs=1e-6)
+        with pytest.raises(ValueError, match="finite"):
+            teleop.send_feedback({"force_left_x": float("nan")})
+    finally:
+        teleop.disconnect()
+
+
+@pytest.mark.slow
+def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Path) -> None:
+    """The command of the plugin issue, as written, then LeRobot loads what it recorded; teleoperate and replay."""
+    import shlex
+
+    args = shlex.split(RECORD)
+    done = subprocess.run(
+        [str(BIN / args[0]), *args[1:]], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=400
+    )
+    assert done.returncode == 0, done.stderr[-4000:]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/magvla_lr", root=tmp_path / "LR", video_backend="pyav")
+    assert ds.meta.total_episodes == 1 and 300 <= ds.meta.total_frames <= 460  # 15 s at 30 fps, real time
+    features = ds.meta.features
+    assert features["observation.images.microscope"]["shape"][:2] in ([960, 1280], (960, 1280))
+    assert features["observation.state"]["names"] == ["x_left", "y_left", "x_right", "y_right"]
+    assert features["action"]["names"] == ["dx_left", "dy_left", "dx_right", "dy_right"]
+    sample = ds[10]
+    assert sample["observation.images.microscope"].shape[0] == 3 and sample["task"].startswith("push the cargo")
+    actions = np.stack([ds.hf_dataset[i]["action"].numpy() for i in range(len(ds.hf_dataset))])
+    assert np.abs(actions).sum() > 0  # the operator moved the arms
+    teleop = subprocess.run(
+        [
+            str(BIN / "lerobot-teleoperate"),
+            "--robot.type=magvla_sim",
+            "--robot.task=A",
+            "--teleop.type=magvla_scripted",
+            "--teleop_time_s=3",
+            "--display_data=false",
+        ],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert teleop.returncode == 0, teleop.stderr[-3000:]
+    replay = subprocess.run(
+        [
+            str(BIN / "lerobot-replay"),
+            "--robot.type=magvla_sim",
+            "--robot.task=B",
+            "--dataset.repo_id=local/magvla_lr",
+            f"--dataset.root={tmp_path / 'LR'}",
+            "--dataset.episode=0",
+            "--play_sounds=false",
+        ],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert replay.returncode == 0, replay.stderr[-3000:]

@@ -1,0 +1,27 @@
+"""The contract's names are defined once (magvla_data/contract.py) and imported everywhere else."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from magvla_data import contract
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = {n for n in vars(contract) if n.isupper()}
+
+
+def test_no_module_redefines_a_name_of_the_contract() -> None:
+    assert {"ARMS", "TASKS", "CAMERA_FPS", "IMAGE_KEY", "STATE_NAMES", "ACTION_NAMES"} <= NAMES
+    offenders = []
+    for folder in ("magvla_data", "magvla_model", "cli", "plugins"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if path == ROOT / "magvla_data" / "contract.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                targets = node.targets if isinstance(node, ast.Assign) else [getattr(node, "target", None)]
+                if isinstance(node, ast.Assign | ast.AnnAssign):
+                    for t in targets:
+                        if isinstance(t, ast.Name) and t.id in NAMES:
+                            offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} {t.id}")
+    assert offenders == [], offenders
