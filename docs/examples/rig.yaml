@@ -27,6 +27,7 @@ camera:
   height: 960
   fps: 30
   fourcc: MJPG
+  um_per_px: 5.0          # image scale at the sample (stage micrometer); the phase labeller uses it
 mapping:
   left:
     scale_ticks_per_mm: 200          # 1 mm of hand motion -> 200 ticks

@@ -103,6 +103,8 @@ class CameraConfig:
         fourcc: Pixel format requested from the driver (MJPG lets USB cameras reach 1280x960 at 30 Hz).
         backend: OpenCV capture backend: "v4l2" (Linux cameras), "ffmpeg" (a video file or stream, e.g. to
             replay a recorded microscope video through the same driver) or "any" (OpenCV chooses).
+        um_per_px: Image scale at the sample, micrometres per pixel (calibrate with a stage micrometer; recorded
+            with every episode, used by the phase labeller to size the cargo and its motion).
     """
 
     source: int | str = 0
@@ -111,8 +113,11 @@ class CameraConfig:
     fps: float = 30.0
     fourcc: str = "MJPG"
     backend: str = "v4l2"
+    um_per_px: float = 5.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.um_per_px, int | float) and math.isfinite(self.um_per_px) and self.um_per_px > 0):
+            raise ValueError(f"um_per_px must be a finite number > 0, got {self.um_per_px!r}")
         if self.backend not in CAMERA_BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(CAMERA_BACKENDS)}, got {self.backend!r}")
         if self.width < 16 or self.height < 16 or not self.fps > 0:

@@ -57,3 +57,24 @@ def test_not_yaml_and_wrong_suffix(tmp_path: Path) -> None:
     (tmp_path / "a.json").write_text("{}")
     with pytest.raises(RigConfigError, match=r"\.yaml, \.yml or \.toml"):
         load_rig_config(tmp_path / "a.json")
+
+
+def test_um_per_px_is_part_of_the_camera_config_and_reaches_the_labeller(tmp_path: Path) -> None:
+    """A hardware session's image scale comes from its rig config, not the labeller's 5 um/px default."""
+    from magvla_data.labels import LabelerConfig, _um_per_px
+    from magvla_data.record.reader import RawEpisode
+    from magvla_data.rig.config import load_rig_config, rig_config_dict
+
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    path = tmp_path / "rig.yaml"
+    path.write_text(example.read_text().replace("um_per_px: 5.0", "um_per_px: 2.5"))
+    config = load_rig_config(path)
+    assert config.camera.um_per_px == 2.5
+    episode = RawEpisode(
+        path=tmp_path / "e.mcap", meta={"rig_config": rig_config_dict(config)}, end=None, complete=True
+    )
+    assert _um_per_px(episode, LabelerConfig()) == 2.5  # what the hardware recorder writes is what labels use
+    for bad in ("0", "-1", "abc", ".nan"):
+        path.write_text(example.read_text().replace("um_per_px: 5.0", f"um_per_px: {bad}"))
+        with pytest.raises(RigConfigError, match="um_per_px"):
+            load_rig_config(path)
