@@ -1,8 +1,11 @@
 """Every magvla command shown in README.md and docs/*.md runs as written (with short simulated episodes).
 
-Commands are taken from ```bash blocks, in file order, and run in one scratch folder so that later commands see
-what earlier ones made (RAW, DS, ...). Simulated recordings get ``--max-duration`` appended to keep the suite fast;
-commands that need lab hardware must fail cleanly: exit code 2 and one line naming the problem.
+One test per document: its commands are taken from ```bash (and ```python) blocks, in file order, and run in a
+scratch folder of its own, so that later commands see what earlier ones made. What a page takes from an earlier
+page (a labelled RAW, a dataset DS, a trained RUN) comes from the shared session fixtures instead (``INPUTS``), so
+the pages run in parallel and one failure does not cascade. Simulated recordings get ``--max-duration`` appended
+to keep the suite fast; commands that need lab hardware or the network must fail cleanly: exit code 2 and one
+line naming the problem.
 """
 
 from __future__ import annotations
@@ -42,10 +45,21 @@ MAGVLA = [sys.executable, "-m", "cli.main"]
 HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 
 
-def documented_commands(with_python: bool = False) -> list[tuple[str, str]]:
+# what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
+INPUTS: dict[str, dict[str, str]] = {
+    "labels.md": {"RAW": "sim_raw"},
+    "prompts.md": {"RAW": "sim_raw"},
+    "dataset.md": {"RAW": "sim_raw"},
+    "lerobot.md": {"DS": "sim_ds"},
+    "training.md": {"DS": "sim_ds"},
+    "evaluation.md": {"DS": "sim_ds", "RUN": "tiny_run", "RUN_flow": "tiny_run"},
+}
+
+
+def documented_commands(with_python: bool = False, docs: list[Path] | None = None) -> list[tuple[str, str]]:
     """(doc, command) in reading order; python snippets come as ("doc", "python:<code>")."""
     out = []
-    for doc in DOCS:
+    for doc in DOCS if docs is None else docs:
         for lang, block in re.findall(r"```(bash|python)\n(.*?)```", doc.read_text(), flags=re.S):
             if lang == "python":
                 if with_python:
@@ -104,17 +118,30 @@ def test_docs_show_commands() -> None:
     } <= shown
 
 
+def test_every_page_with_commands_is_run_and_its_inputs_exist() -> None:
+    pages = {d for d, _ in documented_commands(with_python=True)}
+    assert pages <= {p.name for p in DOCS} and set(INPUTS) <= pages
+    for page, inputs in INPUTS.items():
+        made = {c.split("--out ")[1].split()[0] for d, c in documented_commands() if d == page and "--out " in c}
+        assert not set(inputs) & made, f"{page} makes {set(inputs) & made} itself; drop it from INPUTS"
+
+
 @pytest.mark.slow
-def test_every_documented_command_runs(tmp_path: Path) -> None:
+@pytest.mark.parametrize("doc", [d for d in DOCS if documented_commands(True, [d])], ids=lambda d: d.name)
+def test_documented_commands_run(doc: Path, tmp_path: Path, request: pytest.FixtureRequest) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
+    for name, fixture in INPUTS.get(doc.name, {}).items():
+        shutil.copytree(request.getfixturevalue(fixture), tmp_path / name, ignore=shutil.ignore_patterns(".magvla*"))
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
     env["HF_HUB_OFFLINE"] = "1"  # nothing leaves the machine: magvla push must say so in one line
     env["HF_LEROBOT_HOME"] = str(tmp_path / "lerobot_home")
-    for doc, command in documented_commands(with_python=True):
+    for doc_name, command in documented_commands(with_python=True, docs=[doc]):
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
+            # test size: a 6 s episode (the plugin test records the documented 15 s one)
+            rest = [("--dataset.episode_time_s=6" if a.startswith("--dataset.episode_time_s=") else a) for a in rest]
             result = subprocess.run(
                 [str(Path(sys.executable).parent / Path(tool).name), *rest],
                 cwd=tmp_path,
@@ -123,13 +150,13 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
                 timeout=600,
                 env=env,
             )
-            assert result.returncode == 0, f"{doc}: {command}\n{result.stderr[-2000:]}"
+            assert result.returncode == 0, f"{doc_name}: {command}\n{result.stderr[-2000:]}"
             continue
         if command.startswith("python:"):
             result = subprocess.run(
                 [sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env
             )
-            assert result.returncode == 0, f"{doc}: python example\n{result.stderr[-2000:]}"
+            assert result.returncode == 0, f"{doc_name}: python example\n{result.stderr[-2000:]}"
             continue
         args = small(shlex.split(command)[1:])
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
@@ -145,7 +172,7 @@ def test_every_documented_command_runs(tmp_path: Path) -> None:
             env=env,
             stdin=subprocess.DEVNULL,
         )
-        where = f"{doc}: {command}\n{result.stderr[-2000:]}"
+        where = f"{doc_name}: {command}\n{result.stderr[-2000:]}"
         if needs_weights:  # no hub weights here: one line saying what to download, nothing written
             lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
             assert result.returncode == 2 and len(lines) == 1 and "the weights are not on this machine" in lines[0], (
