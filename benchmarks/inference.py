@@ -23,6 +23,7 @@ from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
 from magvla_model.policy import MagVLAPolicy
 
 SIZES = {
+    "tiny": ({"hidden": 64, "layers": 2, "vision_hidden": 32, "vision_depth": 2}, 56),  # a smoke test of the script
     "mid": ({"hidden": 256, "layers": 4, "vision_hidden": 128, "vision_depth": 4}, 224),
     "7b": ({}, 448),  # the published Qwen2.5-VL-7B architecture, random weights (no download)
 }
