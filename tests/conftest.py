@@ -92,9 +92,3 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
     train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny", progress=False)
     return run
-
-
-def pytest_collection_modifyitems(config, items):
-    """The slow end-to-end tests first (stable order otherwise): with ``-n 2`` they spread over both workers from
-    the start instead of the last of them becoming the suite's tail."""
-    items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1)
