@@ -101,4 +101,9 @@ def cap(force_n: np.ndarray, max_n: float) -> np.ndarray:
     f = np.nan_to_num(np.asarray(force_n, dtype=float), nan=0.0)
     limit = min(float(max_n), TOUCH_CONTINUOUS_N)
     norm = float(np.linalg.norm(f))
-    return f * (limit / norm) if norm > limit else f
+    if norm <= limit:
+        return f
+    scaled = f * (limit / norm)
+    while float(np.linalg.norm(scaled)) > limit:  # the rounding of the scaling can land one ulp above the limit
+        scaled = scaled * (1.0 - 1e-15)
+    return scaled

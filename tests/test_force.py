@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from magvla_data.force import TOUCH_CONTINUOUS_N, ForceFeedbackConfig, HapticForce, cap
@@ -64,6 +64,7 @@ def test_damping_resists_motion_into_the_wall_only() -> None:
     st.floats(0, 10),
     st.booleans(),
 )
+@example(hand=[0.0, 0.0, 169.0], max_n=0.88, stiffness=0.0, engaged=True)  # scaling to the cap once gave 0.88 + 1 ulp
 def test_the_force_never_exceeds_max_n(hand: list[float], max_n: float, stiffness: float, engaged: bool) -> None:
     cfg = ForceFeedbackConfig(stiffness_n_per_mm=stiffness, damping=0.05, max_n=max_n, detent_n=min(0.1, max_n))
     m = _engaged_mapping()

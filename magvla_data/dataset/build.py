@@ -296,11 +296,17 @@ def quiet_lerobot() -> None:
     quiet_ffmpeg()
 
 
+def encoder_config(config: BuildConfig) -> Any:
+    """LeRobot's encoder settings for ``config`` (an ``RGBEncoderConfig``)."""
+    from lerobot.configs.video import RGBEncoderConfig
+
+    return RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=2)
+
+
 def _write_split(
     root: Path, split: str, episodes: list[tuple[SourceEpisode, str]], config: BuildConfig, on_frame: Callable[[], None]
 ) -> None:
     quiet_lerobot()
-    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset.create(
@@ -313,7 +319,7 @@ def _write_split(
         streaming_encoding=True,
         encoder_queue_maxsize=64,
         video_backend="pyav",
-        rgb_encoder=RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=2),
+        rgb_encoder=encoder_config(config),
     )
     for source, prompt in episodes:
         frames = source.raw.frames

@@ -1,0 +1,136 @@
+"""Where a dataset build's time goes: each stage of ``build-dataset`` timed on its own, on the same raw session.
+
+    python benchmarks/build_profile.py [--episodes 3] [--json]
+
+Stages, per 10 Hz frame written: reading and checking the MCAP files (CRCs, frame count, whole JPEGs), the content
+hash, labels + resampling, JPEG decoding (BGR, and straight to RGB), the colour conversion, the video encoding
+alone (RGB -> yuv420p + the codec, through PyAV with the build's settings), LeRobot's bookkeeping (``add_frame`` +
+``save_episode`` + ``finalize`` with a tiny image, so that no time goes to video), and the whole build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from magvla_data.curation import content_hash
+from magvla_data.dataset.build import BuildConfig, build_dataset, encoder_config, quiet_lerobot
+from magvla_data.dataset.resample import resample
+from magvla_data.labels import label_file, read_sidecar
+from magvla_data.record.reader import read_checked
+from magvla_data.record.session import Session
+from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
+
+
+def _timed(fn):  # type: ignore[no-untyped-def]
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def profile(raw: Path, work: Path, config: BuildConfig) -> dict[str, float]:
+    session = Session.open(raw)
+    paths = [(session.path_of(e), e) for e in session.episodes]
+    stages: dict[str, float] = {}
+    episodes, t = _timed(lambda: [read_checked(p, e.frames, e.status) for p, e in paths])
+    stages["read_and_check"] = t
+    _, stages["content_hash"] = _timed(lambda: [content_hash(r) for r in episodes])
+
+    def resample_all():  # type: ignore[no-untyped-def]
+        return [
+            resample(r, read_sidecar(p, frames=len(r.frames))["labels"], str(p), config.fps, config.tolerance_s)
+            for r, (p, _) in zip(episodes, paths, strict=True)
+        ]
+
+    data, stages["labels_and_resample"] = _timed(resample_all)
+    jpegs = [np.frombuffer(r.frames[int(i)].jpeg, np.uint8) for r, d in zip(episodes, data, strict=True) for i in d.frame_indices]
+    n = len(jpegs)
+    bgr, stages["jpeg_decode_bgr"] = _timed(lambda: [cv2.imdecode(j, cv2.IMREAD_COLOR) for j in jpegs])
+    _, stages["bgr_to_rgb"] = _timed(lambda: [cv2.cvtColor(b, cv2.COLOR_BGR2RGB) for b in bgr])
+    if hasattr(cv2, "IMREAD_COLOR_RGB"):
+        _, stages["jpeg_decode_rgb"] = _timed(lambda: [cv2.imdecode(j, cv2.IMREAD_COLOR_RGB) for j in jpegs])
+    rgb = [cv2.cvtColor(b, cv2.COLOR_BGR2RGB) for b in bgr]
+    del bgr
+    stages["video_encode"] = _encode(rgb, work / "enc.mp4", config)
+    del rgb
+    stages["lerobot_bookkeeping"] = _bookkeeping(data, work / "LR")
+    _, stages["whole_build"] = _timed(lambda: build_dataset([raw], work / "DS", config))
+    return {"frames_10hz": n, **{f"{k}_ms_per_frame": round(v / n * 1e3, 2) for k, v in stages.items()}}
+
+
+def _encode(rgb: list[np.ndarray], path: Path, config: BuildConfig) -> float:
+    enc = encoder_config(config)
+    options = {k: str(v) for k, v in enc.get_codec_options().items()}
+    start = time.perf_counter()
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(enc.vcodec, rate=config.fps, options=options)
+        stream.height, stream.width = rgb[0].shape[:2]
+        stream.pix_fmt = enc.pix_fmt
+        for frame in rgb:
+            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return time.perf_counter() - start
+
+
+def _bookkeeping(data: list, root: Path) -> float:  # type: ignore[type-arg]
+    quiet_lerobot()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    feats = {
+        "observation.state": {"dtype": "float32", "shape": [4], "names": None},
+        "action": {"dtype": "float32", "shape": [4], "names": None},
+        "phase": {"dtype": "int64", "shape": [1], "names": None},
+        "capture_time_s": {"dtype": "float64", "shape": [1], "names": None},
+    }
+    start = time.perf_counter()
+    ds = LeRobotDataset.create("bench/bookkeeping", fps=10, features=feats, root=root, use_videos=False)
+    for d in data:
+        for k in range(len(d.phase)):
+            ds.add_frame(
+                {
+                    "observation.state": d.state_ticks[k],
+                    "action": d.action_ticks[k],
+                    "phase": np.array([d.phase[k]], dtype=np.int64),
+                    "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
+                    "task": "bench",
+                }
+            )
+        ds.save_episode()
+    ds.finalize()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="magvla-profile-"))
+    try:
+        raw = work / "RAW"
+        for k in range(args.episodes):
+            record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
+        session = Session.open(raw)
+        for entry in session.episodes:
+            label_file(session.path_of(entry))
+        result = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "episodes": args.episodes}
+        result |= profile(raw, work, BuildConfig(include_timeout=True))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    print(json.dumps(result, indent=None if args.json else 2))
+
+
+if __name__ == "__main__":
+    main()
