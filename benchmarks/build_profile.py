@@ -53,35 +53,49 @@ def profile(raw: Path, work: Path, config: BuildConfig) -> dict[str, float]:
         ]
 
     data, stages["labels_and_resample"] = _timed(resample_all)
-    jpegs = [np.frombuffer(r.frames[int(i)].jpeg, np.uint8) for r, d in zip(episodes, data, strict=True) for i in d.frame_indices]
+    jpegs = [
+        np.frombuffer(r.frames[int(i)].jpeg, np.uint8)
+        for r, d in zip(episodes, data, strict=True)
+        for i in d.frame_indices
+    ]
     n = len(jpegs)
-    bgr, stages["jpeg_decode_bgr"] = _timed(lambda: [cv2.imdecode(j, cv2.IMREAD_COLOR) for j in jpegs])
-    _, stages["bgr_to_rgb"] = _timed(lambda: [cv2.cvtColor(b, cv2.COLOR_BGR2RGB) for b in bgr])
-    if hasattr(cv2, "IMREAD_COLOR_RGB"):
-        _, stages["jpeg_decode_rgb"] = _timed(lambda: [cv2.imdecode(j, cv2.IMREAD_COLOR_RGB) for j in jpegs])
-    rgb = [cv2.cvtColor(b, cv2.COLOR_BGR2RGB) for b in bgr]
-    del bgr
-    stages["video_encode"] = _encode(rgb, work / "enc.mp4", config)
-    del rgb
+    stages |= _decode_and_encode(jpegs, work / "enc.mp4", config)
     stages["lerobot_bookkeeping"] = _bookkeeping(data, work / "LR")
     _, stages["whole_build"] = _timed(lambda: build_dataset([raw], work / "DS", config))
     return {"frames_10hz": n, **{f"{k}_ms_per_frame": round(v / n * 1e3, 2) for k, v in stages.items()}}
 
 
-def _encode(rgb: list[np.ndarray], path: Path, config: BuildConfig) -> float:
+def _decode_and_encode(jpegs: list[np.ndarray], path: Path, config: BuildConfig) -> dict[str, float]:
+    """Each frame decoded (BGR, then RGB directly), converted and encoded one at a time, as the build does."""
     enc = encoder_config(config)
     options = {k: str(v) for k, v in enc.get_codec_options().items()}
-    start = time.perf_counter()
+    t = dict.fromkeys(("jpeg_decode_bgr", "bgr_to_rgb", "jpeg_decode_rgb", "video_encode"), 0.0)
     with av.open(str(path), "w") as container:
         stream = container.add_stream(enc.vcodec, rate=config.fps, options=options)
-        stream.height, stream.width = rgb[0].shape[:2]
         stream.pix_fmt = enc.pix_fmt
-        for frame in rgb:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+        for k, jpeg in enumerate(jpegs):
+            a = time.perf_counter()
+            bgr = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+            b = time.perf_counter()
+            rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            c = time.perf_counter()
+            if hasattr(cv2, "IMREAD_COLOR_RGB"):
+                cv2.imdecode(jpeg, cv2.IMREAD_COLOR_RGB)
+            d = time.perf_counter()
+            if k == 0:
+                stream.height, stream.width = rgb.shape[:2]
+            for packet in stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
                 container.mux(packet)
+            e = time.perf_counter()
+            for key, dt in zip(t, (b - a, c - b, d - c, e - d), strict=True):
+                t[key] += dt
+        a = time.perf_counter()
         for packet in stream.encode():
             container.mux(packet)
-    return time.perf_counter() - start
+        t["video_encode"] += time.perf_counter() - a
+    if not hasattr(cv2, "IMREAD_COLOR_RGB"):
+        del t["jpeg_decode_rgb"]
+    return t
 
 
 def _bookkeeping(data: list, root: Path) -> float:  # type: ignore[type-arg]

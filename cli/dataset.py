@@ -32,6 +32,13 @@ def build(
         str,
         typer.Option(help="Video codec: libsvtav1 (default: fastest random-access decoding, smallest), h264, hevc."),
     ] = "libsvtav1",
+    gop: Annotated[
+        int,
+        typer.Option(
+            help="Key-frame interval, frames (LeRobot's default is 2; 10 encodes twice as fast at a third of the size, "
+            "for a slower random seek: docs/benchmarks.md)."
+        ),
+    ] = 10,
     holdout_prompts: Annotated[int, typer.Option(help="Prompt variants per task kept out of training.")] = 0,
     allow_gaps: Annotated[
         bool, typer.Option(help="Bridge video gaps with the nearest frame instead of refusing.")
@@ -82,6 +89,7 @@ def build(
         ratio=parse_ratio(split),
         seed=seed,
         vcodec=vcodec,
+        gop=gop,
         holdout_prompts=holdout_prompts,
         allow_gaps=allow_gaps,
         include_recovered=include_recovered,

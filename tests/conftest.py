@@ -7,6 +7,9 @@ import os
 import pytest
 from hypothesis import settings
 
+from tests.mocks import fake_cv2_capture
+from tests.stubs import TouchStand, UmpStand, build
+
 # property tests draw the same examples on every run (the suite is deterministic); a failure found once stays found
 settings.register_profile("magvla", derandomize=True)
 settings.load_profile("magvla")
@@ -17,9 +20,6 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # one worker take the other's CPU: the model tests ran 4x slower (55 s against 13 s for test_policy.py).
     for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
         os.environ.setdefault(_var, "1")
-
-from tests.mocks import fake_cv2_capture
-from tests.stubs import TouchStand, UmpStand, build
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -106,3 +106,18 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
     train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny", progress=False)
     return run
+
+
+# the longest tests (seconds on the 2-core machine, `make unit` durations), started first
+HEAVIEST = ("results.md", "lerobot.md", "getting-started.md", "test_lerobot_record_teleoperate", "curation.md")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The slow end-to-end tests first, the heaviest of them at the very front (stable order otherwise): with
+    ``-n 2`` they spread over both workers from the start instead of the last of them becoming the suite's tail."""
+
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))
+        return (0 if item.get_closest_marker("slow") else 1, heavy)
+
+    items.sort(key=rank)

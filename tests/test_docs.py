@@ -10,12 +10,14 @@ line naming the problem.
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import shlex
 import shutil
 import subprocess
 import sys
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
@@ -43,6 +45,12 @@ DOCS = sorted(
 )
 MAGVLA = [sys.executable, "-m", "cli.main"]
 HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
+# commands run in the test's own process (cli.main.main, as the console script calls it): a fresh interpreter per
+# command spent 4-6 s importing torch, transformers and LeRobot, most of a page's time. Commands whose outcome
+# depends on what the environment held at import time stay in a subprocess with its own environment: hardware
+# (the libum stand-in), push (HF_HUB_OFFLINE), hub presets (the empty HF cache under HOME), and LeRobot's tools.
+IN_PROCESS = {"record", "recover", "label-phases", "build-dataset", "train", "evaluate", "replay", "rollout"}
+IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export"}
 
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
@@ -100,6 +108,22 @@ def small(args: list[str]) -> list[str]:
     return args
 
 
+def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
+    """``magvla ARGS`` run by ``cli.main.main`` in this process, in ``cwd`` with ``env``; a CompletedProcess."""
+    from cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with monkeypatch.context() as m:
+        m.chdir(cwd)
+        for key, value in env.items():
+            if key not in ("PATH", "PYTHONPATH"):
+                m.setenv(key, value)
+        m.setattr(sys, "stdin", io.StringIO(""))
+        with redirect_stdout(out), redirect_stderr(err):
+            code = main(args)
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
+
+
 def test_docs_show_commands() -> None:
     shown = {c.split()[1] for _, c in documented_commands() if c.startswith(".venv/bin/magvla ")}
     assert {
@@ -128,7 +152,9 @@ def test_every_page_with_commands_is_run_and_its_inputs_exist() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("doc", [d for d in DOCS if documented_commands(True, [d])], ids=lambda d: d.name)
-def test_documented_commands_run(doc: Path, tmp_path: Path, request: pytest.FixtureRequest) -> None:
+def test_documented_commands_run(
+    doc: Path, tmp_path: Path, request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
+) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
     for name, fixture in INPUTS.get(doc.name, {}).items():
@@ -163,15 +189,18 @@ def test_documented_commands_run(doc: Path, tmp_path: Path, request: pytest.Fixt
             continue
         hardware = "hardware" in args or args[0] in ("rig", "push")  # push: no network here
         needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
-        result = subprocess.run(
-            [*MAGVLA, *args],
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=600,
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
+        if args[0] in IN_PROCESS and not hardware and not needs_weights:
+            result = _in_process(args, tmp_path, env, monkeypatch)
+        else:
+            result = subprocess.run(
+                [*MAGVLA, *args],
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=600,
+                env=env,
+                stdin=subprocess.DEVNULL,
+            )
         where = f"{doc_name}: {command}\n{result.stderr[-2000:]}"
         if needs_weights:  # no hub weights here: one line saying what to download, nothing written
             lines = [ln for ln in result.stderr.splitlines() if ln.strip()]

@@ -23,8 +23,9 @@ import os
 import shutil
 import time
 import warnings
-from collections import Counter
-from collections.abc import Callable
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,7 @@ FPS = 10
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
 DUPLICATES = ("refuse", "drop", "keep")
+IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", cv2.IMREAD_COLOR)  # OpenCV >= 4.10 decodes straight to RGB
 
 
 class DatasetBuildError(ValueError):
@@ -67,6 +69,9 @@ class BuildConfig:
         allow_gaps: Build episodes with video gaps (the nearest frame is used) instead of refusing them.
         vcodec: Video codec (LeRobot encoder name); libsvtav1 by default, chosen by measurement (docs/dataset.md).
         crf: Video quality; None takes the codec's usual value (libsvtav1 30, h264 23, hevc 28).
+        gop: Key-frame interval, frames. LeRobot's default is 2; 10 (one key frame a second at 10 Hz) encodes
+            twice as fast and a third the size at the same quality, for a slower random seek
+            (docs/benchmarks.md); magvla's loader decodes each video once, in order, into its frame cache.
         holdout_prompts: Prompt variants per task kept out of training (val/test use only those).
         include_recovered: Also use episodes rebuilt after a crash.
         include_timeout: Also use episodes that ``--max-duration`` ended before success.
@@ -87,6 +92,7 @@ class BuildConfig:
     allow_gaps: bool = False
     vcodec: str = "libsvtav1"
     crf: int | None = None
+    gop: int = 10
     holdout_prompts: int = 0
     include_recovered: bool = False
     include_timeout: bool = False
@@ -102,6 +108,8 @@ class BuildConfig:
             raise ValueError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
         if self.vcodec not in VIDEO_CODECS:
             raise ValueError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
+        if not 1 <= self.gop <= 300:
+            raise ValueError(f"--gop must be in 1..300 frames, got {self.gop!r}")
         if self.fps < 1 or 30 % self.fps:
             raise ValueError(f"fps must divide the camera's 30 Hz, got {self.fps!r}")
         if not 0 < self.tolerance_s < 0.5 / self.fps:
@@ -300,7 +308,27 @@ def encoder_config(config: BuildConfig) -> Any:
     """LeRobot's encoder settings for ``config`` (an ``RGBEncoderConfig``)."""
     from lerobot.configs.video import RGBEncoderConfig
 
-    return RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=2)
+    return RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=config.gop)
+
+
+def _decoded(source: SourceEpisode, pool: ThreadPoolExecutor, ahead: int = 4) -> Iterator[np.ndarray]:
+    """The RGB frames of ``source``'s 10 Hz grid in order, decoded ``ahead`` frames in advance on ``pool``
+    (OpenCV releases the GIL while it decodes, so decoding overlaps LeRobot's bookkeeping and the encoder)."""
+    frames = source.raw.frames
+
+    def decode(idx: int) -> np.ndarray:
+        rgb = cv2.imdecode(np.frombuffer(frames[idx].jpeg, np.uint8), IMREAD_RGB)
+        if rgb is None:
+            raise DatasetBuildError(f"{source.path}: damaged: frame {idx} is not a decodable JPEG")
+        return rgb if IMREAD_RGB != cv2.IMREAD_COLOR else cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB)
+
+    pending: deque[Future[np.ndarray]] = deque()
+    for idx in source.data.frame_indices:
+        pending.append(pool.submit(decode, int(idx)))
+        if len(pending) > ahead:
+            yield pending.popleft().result()
+    while pending:
+        yield pending.popleft().result()
 
 
 def _write_split(
@@ -321,18 +349,18 @@ def _write_split(
         video_backend="pyav",
         rgb_encoder=encoder_config(config),
     )
+    from magvla_data.dataset.encoder import install
+
+    install(ds)  # LeRobot's encoder with OpenCV's colour conversion (4.4 -> 0.75 ms a frame)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode")
     for source, prompt in episodes:
-        frames = source.raw.frames
         d = source.data
-        for k, idx in enumerate(d.frame_indices):
-            bgr = cv2.imdecode(np.frombuffer(frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise DatasetBuildError(f"{source.path}: damaged: frame {int(idx)} is not a decodable JPEG")
+        for k, rgb in enumerate(_decoded(source, pool)):
             while _encoder_backlog(ds) > 48:
                 time.sleep(0.002)
             ds.add_frame(
                 {
-                    IMAGE_KEY: cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+                    IMAGE_KEY: rgb,
                     "observation.state": d.state_ticks[k],
                     "action": d.action_ticks[k],
                     "phase": np.array([d.phase[k]], dtype=np.int64),
@@ -345,6 +373,7 @@ def _write_split(
         ds.save_episode()
         if dropped:
             raise DatasetBuildError(f"{source.key}: the video encoder dropped {dropped} frame(s)")
+    pool.shutdown()
     ds.finalize()
 
 
@@ -447,6 +476,7 @@ def _write_side_files(
         "seed": config.seed,
         "fps": config.fps,
         "vcodec": config.vcodec,
+        "gop": config.gop,
         "notes": notes,
         "dropped": dropped,
         "left_out": left_out,
@@ -473,7 +503,7 @@ def _write_side_files(
         "# magvla dataset",
         "",
         f"Built by magvla {__version__} from {sum(counts.values())} raw episodes; LeRobot v3 format, "
-        f"{config.fps} Hz, video codec {config.vcodec}.",
+        f"{config.fps} Hz, video codec {config.vcodec} (key frame every {config.gop} frames).",
         "",
         "| split | episodes | frames | tasks |",
         "|---|---|---|---|",

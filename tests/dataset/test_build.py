@@ -68,6 +68,45 @@ def test_frames_states_actions_and_phases_follow_the_raw_episodes(built: Path, s
         assert phase.mean() == pytest.approx(np.mean(labels), abs=0.05)
 
 
+def test_video_frames_are_the_source_frames_with_a_key_frame_every_gop(built: Path, sim_raw: Path) -> None:
+    """The build's encoder (OpenCV's colour conversion in LeRobot's streaming encoder): what LeRobot decodes is the
+    recorded JPEG to within the codec's loss, the key frames fall every ``gop`` frames, and the image statistics in
+    the split's meta are those of the frames."""
+    import av
+    import cv2
+
+    from magvla_data.record.reader import read_episode
+
+    split = json.loads((built / "split.json").read_text())
+    assert split["summary"]["gop"] == 10
+    key, info = next((k, v) for k, v in split["episodes"].items() if v["split"] == "test")
+    session = Session.open(sim_raw)
+    entry = next(e for e in session.episodes if key.endswith(Path(e.file).stem))
+    raw = read_episode(session.path_of(entry))
+    ds = load_split(built, "test")
+    video = next((built / "test" / "videos").rglob("*.mp4"))
+    with av.open(str(video)) as container:
+        keyframes = [i for i, packet in enumerate(container.demux(video=0)) if packet.is_keyframe]
+    assert keyframes[:3] == [0, 10, 20]
+    grid = json.loads((built / "test" / "meta" / "magvla.json").read_text())  # the split exists and is magvla's
+    assert grid["split"] == "test"
+    data = pd.concat(pd.read_parquet(p) for p in sorted((built / "test" / "data").rglob("*.parquet")))
+    ep = data[data["episode_index"] == info["episode_index"]].sort_values("frame_index")
+    start_ns = raw.frames[0].host_ns
+    means = []
+    for k in (0, 7, len(ep) - 1):
+        t = float(np.asarray(ep["capture_time_s"].iloc[k]).ravel()[0])
+        nearest = min(raw.frames, key=lambda f: abs((f.host_ns - start_ns) / 1e9 - t))
+        source = cv2.cvtColor(cv2.imdecode(np.frombuffer(nearest.jpeg, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        decoded = (ds[int(ep["index"].iloc[k])]["observation.images.microscope"].numpy() * 255).transpose(1, 2, 0)
+        mse = float(np.mean((decoded.astype(np.float64) - source.astype(np.float64)) ** 2))
+        assert 10 * np.log10(255**2 / max(mse, 1e-9)) > 33.0, k  # PSNR in dB against the recorded frame
+        means.append(source.reshape(-1, 3).mean(axis=0) / 255)
+    stats = json.loads((built / "test" / "meta" / "stats.json").read_text())["observation.images.microscope"]
+    mean = np.asarray(stats["mean"], dtype=float).ravel()
+    assert mean.shape == (3,) and np.allclose(mean, np.mean(means, axis=0), atol=0.05)
+
+
 def test_side_files_describe_the_dataset(built: Path) -> None:
     card = (built / "README.md").read_text()
     assert "| train | 2 |" in card and "Prompts used" in card

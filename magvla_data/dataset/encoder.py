@@ -1,0 +1,114 @@
+"""The build's video encoder: LeRobot's streaming encoder with the colour conversion done by OpenCV.
+
+LeRobot's ``StreamingVideoEncoder`` hands every RGB frame to PIL and lets FFmpeg's swscale convert it to yuv420p
+inside the encoder thread: 4.4 ms a 1280x960 frame on one core, a fifth of a build's time. OpenCV's
+``COLOR_RGB2YUV_I420`` does the same conversion (BT.601, limited range, 4:2:0: what swscale does and what a
+decoder assumes for an untagged stream) in 0.75 ms. Everything else is LeRobot's: the queue protocol, the
+per-episode temporary MP4 that ``save_episode`` files into the dataset, the encoder options, and the
+per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled frames.
+The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import tempfile
+import threading
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+import av
+import cv2
+import numpy as np
+from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width
+from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderThread
+
+
+class _Yuv420EncoderThread(_CameraEncoderThread):
+    """One episode of one camera: RGB frames from the queue -> I420 (OpenCV) -> the codec -> MP4."""
+
+    def run(self) -> None:
+        container: Any = None
+        stream: Any = None
+        stats = RunningQuantileStats()
+        count = 0
+        try:
+            while True:
+                try:
+                    rgb = self.frame_queue.get(timeout=1)
+                except queue.Empty:
+                    if self.stop_event.is_set():
+                        break
+                    continue
+                if rgb is None:  # the sentinel: flush and close
+                    break
+                height, width = rgb.shape[:2]
+                if container is None:
+                    Path(self.video_path).parent.mkdir(parents=True, exist_ok=True)
+                    container = av.open(str(self.video_path), "w")
+                    options = self.video_encoder.get_codec_options(self.encoder_threads, as_strings=True)
+                    stream = container.add_stream(self.video_encoder.vcodec, self.fps, options=options)
+                    stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
+                    stream.time_base = Fraction(1, self.fps)
+                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420), format="yuv420p")
+                frame.pts, frame.time_base = count, Fraction(1, self.fps)
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+                small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
+                stats.update(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
+                count += 1
+            if stream is not None:
+                for packet in stream.encode():
+                    container.mux(packet)
+            if container is not None:
+                container.close()
+            self.result_queue.put(("ok", stats.get_statistics() if count >= 2 else None))
+        except Exception as exc:  # reported to the builder through finish_episode / feed_frame, as LeRobot does
+            if container is not None:
+                with contextlib.suppress(Exception):
+                    container.close()
+            self.result_queue.put(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class Yuv420StreamingEncoder(StreamingVideoEncoder):
+    """``StreamingVideoEncoder`` whose per-camera threads convert with OpenCV (RGB cameras only)."""
+
+    def start_episode(self, video_keys: list[str], temp_dir: Path, depth_video_keys: list[str] | None = None) -> None:
+        if depth_video_keys:
+            raise ValueError("the build's encoder takes RGB cameras only")
+        if self._rgb_encoder.pix_fmt != "yuv420p":
+            raise ValueError(f"the build's encoder writes yuv420p, not {self._rgb_encoder.pix_fmt}")
+        if self._episode_active:  # type: ignore[has-type]  # LeRobot's attribute, untyped there
+            self.cancel_episode()
+        self._dropped_frames.clear()
+        for key in video_keys:
+            frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=self.queue_maxsize)
+            results: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=1)
+            stop = threading.Event()
+            path = Path(tempfile.mkdtemp(dir=temp_dir)) / f"{key.replace('/', '_')}_streaming.mp4"
+            thread = _Yuv420EncoderThread(
+                path, self.fps, self._rgb_encoder, frames, results, stop, self._encoder_threads
+            )
+            thread.start()
+            self._frame_queues[key], self._result_queues[key] = frames, results
+            self._threads[key], self._stop_events[key], self._video_paths[key] = thread, stop, path
+        self._episode_active = True
+
+
+def install(dataset: Any) -> None:
+    """Replace a freshly created ``LeRobotDataset``'s streaming encoder with ``Yuv420StreamingEncoder``."""
+    writer: Any = getattr(dataset, "writer", None)
+    current = getattr(writer, "_streaming_encoder", None)
+    if not isinstance(current, StreamingVideoEncoder):
+        raise RuntimeError("this LeRobot version has no streaming encoder where magvla expects it (writer)")
+    if current._episode_active:
+        raise RuntimeError("the streaming encoder is in the middle of an episode")
+    writer._streaming_encoder = Yuv420StreamingEncoder(
+        current.fps,
+        rgb_encoder=current._rgb_encoder,
+        queue_maxsize=current.queue_maxsize,
+        encoder_threads=current._encoder_threads,
+    )
+    current.close()
