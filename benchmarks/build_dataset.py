@@ -2,11 +2,13 @@
 
     python benchmarks/build_dataset.py [--episodes 6] [--json]
 
-magvla: ``build_dataset`` (frames decoded from the raw JPEGs straight into LeRobot's streaming encoder, h264).
+magvla: ``build_dataset`` (the whole build: reading and checking the raw files, hashing, resampling, JPEG decoding
+one frame ahead, LeRobot's streaming encoder with OpenCV's colour conversion, libsvtav1 with a key frame every 10
+frames).
 LeRobot default: the same 10 Hz frames through ``LeRobotDataset.add_frame`` with its defaults — frames written as
 PNG by the image writer (4 threads, as lerobot-record uses) and encoded with libsvtav1 at ``save_episode``.
 Both write the same features. Then random-access decoding of single frames (what training does) for both
-videos, and an estimate for a paper-scale session (75 episodes, 20,724 frames at 10 Hz).
+videos, and an estimate for the paper-scale simulated session (75 episodes, 20,004 frames at 10 Hz).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from magvla_data.labels import label_file
 from magvla_data.record.session import Session
 from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
 
-PAPER_FRAMES = 20724
+PAPER_FRAMES = 20004  # the simulated paper-scale session of docs/results.md (the paper's has 20,724)
 
 
 def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
@@ -62,9 +64,39 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     return time.monotonic() - start, frames
 
 
+def _ssim(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean SSIM of two RGB frames on their luma (Wang et al. 2004: 11x11 Gaussian window, sigma 1.5)."""
+    x, y = (cv2.cvtColor(f, cv2.COLOR_RGB2GRAY).astype(np.float64) for f in (a, b))
+    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
+
+    def blur(img: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(img, (11, 11), 1.5)
+
+    mx, my = blur(x), blur(y)
+    sxx, syy, sxy = blur(x * x) - mx * mx, blur(y * y) - my * my, blur(x * y) - mx * my
+    ssim = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2))
+    return float(ssim.mean())
+
+
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return 10 * np.log10(255**2 / max(mse, 1e-12))
+
+
+CODECS = (
+    ("libsvtav1 crf 30, GOP 2 (LeRobot's default)", "libsvtav1", {"crf": "30", "g": "2", "preset": "12"}),
+    ("libsvtav1 crf 30, GOP 10 (magvla's default)", "libsvtav1", {"crf": "30", "g": "10", "preset": "12"}),
+    ("h264 x264 ultrafast crf 23, GOP 2", "libx264", {"crf": "23", "g": "2", "preset": "ultrafast"}),
+    ("h264 x264 veryfast crf 23, GOP 2", "libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
+)
+
+
 def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
-    """Encode the same simulated 10 Hz frames with each codec (LeRobot's settings: g=2, yuv420p) and time
-    encoding and random-access decoding of single frames (seek to the key frame, decode to the target)."""
+    """Encode the same simulated 10 Hz frames (JPEG q85 round trip, as recorded) with each setting and measure
+    encoding (wall and CPU per frame, OpenCV's I420 conversion included), random-access decoding of single frames
+    (seek to the key frame, decode to the target), size, and quality against the source frames (PSNR, SSIM)."""
+    import resource
+
     from magvla_data.sim.episode import EpisodeRunner
     from magvla_data.sim.rig import SimRigConfig
 
@@ -73,27 +105,31 @@ def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
     while len(frames) < n_frames and not runner.done:
         runner.advance()
         if runner.rig.steps % 24 == 0:  # 10 Hz
-            frames.append(runner.rig.render())
+            jpeg = cv2.imencode(".jpg", runner.rig.render(), [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
+            frames.append(cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
     out: dict[str, dict[str, float]] = {}
     work = Path(tempfile.mkdtemp(prefix="magvla-codec-"))
     try:
-        for name, codec, options in (
-            ("h264 (x264 medium)", "libx264", {"crf": "23", "g": "2"}),
-            ("h264 (x264 veryfast)", "libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
-            ("libsvtav1 (LeRobot default)", "libsvtav1", {"crf": "30", "g": "2"}),
-        ):
+        for name, codec, options in CODECS:
             path = work / f"{len(out)}.mp4"
-            start = time.perf_counter()
+            start, cpu0 = time.perf_counter(), cpu()
             with av.open(str(path), "w") as c:
-                s = c.add_stream(codec, rate=10)
-                s.width, s.height, s.pix_fmt = 1280, 960, "yuv420p"
-                s.options = options
+                s = c.add_stream(codec, rate=10, options=options)
+                s.width, s.height, s.pix_fmt = frames[0].shape[1], frames[0].shape[0], "yuv420p"
                 for f in frames:
-                    for p in s.encode(av.VideoFrame.from_ndarray(f, format="rgb24")):
+                    yuv = av.VideoFrame.from_ndarray(cv2.cvtColor(f, cv2.COLOR_RGB2YUV_I420), format="yuv420p")
+                    for p in s.encode(yuv):
                         c.mux(p)
                 for p in s.encode():
                     c.mux(p)
-            encode_s = time.perf_counter() - start
+            encode_s, encode_cpu_s = time.perf_counter() - start, cpu() - cpu0
+            with av.open(str(path)) as c:
+                decoded = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
             rng = random.Random(0)
             targets = [rng.randrange(len(frames)) / 10 for _ in range(40)]
             with av.open(str(path)) as c:
@@ -107,9 +143,12 @@ def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
                             break
                 decode_ms = (time.perf_counter() - start) / len(targets) * 1e3
             out[name] = {
-                "encode_fps": round(len(frames) / encode_s, 1),
+                "encode_ms_per_frame": round(encode_s / len(frames) * 1e3, 1),
+                "encode_cpu_ms_per_frame": round(encode_cpu_s / len(frames) * 1e3, 1),
                 "random_access_decode_ms": round(decode_ms, 1),
                 "kb_per_frame": round(path.stat().st_size / len(frames) / 1e3, 1),
+                "psnr_db": round(float(np.mean([_psnr(a, b) for a, b in zip(frames, decoded, strict=True)])), 2),
+                "ssim": round(float(np.mean([_ssim(a, b) for a, b in zip(frames, decoded, strict=True)])), 4),
             }
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -133,6 +172,9 @@ def main() -> None:
         session = Session.open(raw)
         for entry in session.episodes:
             label_file(session.path_of(entry))
+        quiet_lerobot()
+        import lerobot.datasets.lerobot_dataset  # noqa: F401  (both paths timed after LeRobot's 5 s import)
+
         start = time.monotonic()
         summary = build_dataset([raw], work / "DS", BuildConfig(include_timeout=True))
         ours_s = time.monotonic() - start

@@ -108,16 +108,25 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     return run
 
 
-# the longest tests (seconds on the 2-core machine, `make unit` durations), started first
-HEAVIEST = ("results.md", "lerobot.md", "getting-started.md", "test_lerobot_record_teleoperate", "curation.md")
+# the longest tests (seconds on the 2-core machine, `make unit` durations), started first in this order
+HEAVIEST = (
+    "lerobot.md",  # 170 s, mostly real time (lerobot-record, -teleoperate, -replay)
+    "test_lerobot_record_teleoperate",  # 94 s, real time
+    "results.md",  # 97 s
+    "getting-started.md",
+    "over_20_seeds",  # 35-48 s each
+    "curation.md",
+    "test_every_bad_input_and_fault",
+    "minicpm",
+)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """The slow end-to-end tests first, the heaviest of them at the very front (stable order otherwise): with
-    ``-n 2`` they spread over both workers from the start instead of the last of them becoming the suite's tail."""
+    """The heaviest tests first, then the other slow end-to-end ones (stable order otherwise): the workers share
+    them from the start instead of the last of them becoming the suite's tail."""
 
     def rank(item: pytest.Item) -> tuple[int, int]:
         heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))
-        return (0 if item.get_closest_marker("slow") else 1, heavy)
+        return (heavy, 0 if item.get_closest_marker("slow") else 1)
 
     items.sort(key=rank)

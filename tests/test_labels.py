@@ -131,7 +131,8 @@ def test_an_override_moves_the_switch_time_too(sim_raw: Path) -> None:
     finally:
         override_path(path).unlink()
         label_file(path)
-    frame_s = [(f.host_ns - read_episode(path).meta["start_host_ns"]) / 1e9 for f in read_episode(path).frames]
+    episode = read_episode(path)  # once: read inside the comprehension it was read again for every frame (60 s)
+    frame_s = [(f.host_ns - episode.meta["start_host_ns"]) / 1e9 for f in episode.frames]
     assert labels.switch_frame == 30 and labels.switch_time_s == pytest.approx(frame_s[30], abs=1e-4)
 
 
