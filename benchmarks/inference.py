@@ -1,6 +1,7 @@
 """Per-step inference latency of the policy with and without the frame-feature cache.
 
     python benchmarks/inference.py [--steps 20] [--json]              # CPU, a mid-size random Qwen2.5-VL
+    python benchmarks/inference.py --config vision                    # CPU, vision-heavy (448 px, deep tower)
     python benchmarks/inference.py --config 7b --device cuda          # GPU, the real 7B architecture, bf16
 
 Closed-loop control predicts once per 10 Hz step from the last 4 frames; with the cache only the newest frame
@@ -25,6 +26,9 @@ from magvla_model.policy import MagVLAPolicy
 SIZES = {
     "tiny": ({"hidden": 64, "layers": 2, "vision_hidden": 32, "vision_depth": 2}, 56),  # a smoke test of the script
     "mid": ({"hidden": 256, "layers": 4, "vision_hidden": 128, "vision_depth": 4}, 224),
+    # vision-heavy: the 7B's balance at CPU scale (its vision tower sees 448 px frames, 1,024 patches each, and
+    # the language model reads only the merged tokens); a small language model, a deeper and wider vision tower
+    "vision": ({"hidden": 128, "layers": 2, "vision_hidden": 256, "vision_depth": 8}, 448),
     "7b": ({}, 448),  # the published Qwen2.5-VL-7B architecture, random weights (no download)
 }
 
@@ -67,6 +71,12 @@ def main() -> None:
     history = torch.full((1, 4, 4), 5000.0, device=args.device)
     cache = FrameFeatureCache(policy.backbone, capacity=8)
 
+    def sync() -> None:
+        if args.device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    vision_ms: list[float] = []  # of the cached step: the newest frame's preprocessing + vision tower
+
     def run(cached: bool) -> list[float]:
         times = []
         for t in range(3, args.steps + 3):
@@ -74,15 +84,17 @@ def main() -> None:
             start = time.perf_counter()
             if cached:
                 feats = [f.to(args.device) for f in cache.window(list(range(t - 3, t + 1)), list(window))]
+                sync()
+                vision_ms.append((time.perf_counter() - start) * 1e3)
                 policy.predict(None, ["Push the cargo."], state, history, frame_features=[feats])
             else:
                 policy.predict(window[None], ["Push the cargo."], state, history)
-            if args.device.startswith("cuda"):
-                torch.cuda.synchronize()
+            sync()
             times.append((time.perf_counter() - start) * 1e3)
         return times[2:]  # warm-up
 
     uncached, cached = run(False), run(True)
+    vision_ms = vision_ms[2:]
     result = {
         "machine": f"{platform.machine()}, {args.device}",
         "config": args.config,
@@ -92,6 +104,10 @@ def main() -> None:
         "cached_ms_median": round(float(np.median(cached)), 1),
     }
     result["speedup"] = round(result["uncached_ms_median"] / result["cached_ms_median"], 2)
+    # where the cached step goes: the one new frame (preprocessing + vision tower) and the rest (language model
+    # over the 4 frames' tokens, the heads)
+    result["cached_new_frame_ms_median"] = round(float(np.median(vision_ms)), 1)
+    result["cached_rest_ms_median"] = round(float(np.median(np.array(cached) - np.array(vision_ms))), 1)
     print(json.dumps(result, indent=None if args.json else 2))
 
 

@@ -110,7 +110,15 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
 
 # the longest tests (seconds on the 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
+    "results.md",  # 97 s
     "lerobot.md",  # 170 s, mostly real time (lerobot-record, -teleoperate, -replay)
+    "getting-started.md",
+    "test_lerobot_record_teleoperate",  # 94 s, real time: LeRobot's loop must keep 20 fps, so not beside lerobot.md
+    "over_20_seeds",  # 35-48 s each
+    "curation.md",
+    "test_every_bad_input_and_fault",
+    "minicpm",
+)
     "test_lerobot_record_teleoperate",  # 94 s, real time
     "results.md",  # 97 s
     "getting-started.md",
