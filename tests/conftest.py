@@ -119,14 +119,6 @@ HEAVIEST = (
     "test_every_bad_input_and_fault",
     "minicpm",
 )
-    "test_lerobot_record_teleoperate",  # 94 s, real time
-    "results.md",  # 97 s
-    "getting-started.md",
-    "over_20_seeds",  # 35-48 s each
-    "curation.md",
-    "test_every_bad_input_and_fault",
-    "minicpm",
-)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

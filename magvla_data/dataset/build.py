@@ -19,13 +19,14 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import multiprocessing
 import os
 import shutil
 import time
 import warnings
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -189,6 +190,12 @@ def collect(
     dropped = dropped if dropped is not None else []
     left_out = left_out if left_out is not None else []
     allowed = ("complete",) + ("recovered",) * config.include_recovered + ("timeout",) * config.include_timeout
+    reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]] = []  # episodes to read, in order
+    leaving: list[tuple[tuple[int, int], dict[str, str]]] = []  # (session, episode) -> left out, in that order
+
+    def leave_out(key: str, reason: str, where: tuple[int, int]) -> None:
+        leaving.append((where, {"episode": key, "reason": reason}))
+
     selected = parse_episode_specs(config.select, raw_paths, "--episodes")
     excluded = parse_episode_specs(config.exclude, raw_paths, "--exclude")
     for n, root in enumerate(raw_paths):
@@ -203,9 +210,6 @@ def collect(
             if missing:
                 raise DatasetBuildError(f"{option}: {root} has no episode {missing[0]} (it has {sorted(known)})")
 
-        def leave_out(key: str, reason: str) -> None:
-            left_out.append({"episode": key, "reason": reason})
-
         for entry in session.episodes:
             key = f"{Path(root).resolve().name}/{Path(entry.file).stem}"
             if key in keys:
@@ -213,51 +217,74 @@ def collect(
             keys.add(key)
             state = curation.state(entry.index)
             if n in selected and entry.index not in selected[n]:
-                leave_out(key, "not selected (--episodes)")
+                leave_out(key, "not selected (--episodes)", (n, entry.index))
                 continue
             if entry.index in excluded.get(n, set()):
-                leave_out(key, "excluded (--exclude)")
+                leave_out(key, "excluded (--exclude)", (n, entry.index))
                 continue
             if entry.status == "recording" and session.live_owner:
                 notes.append(f"{key}: skipped (being recorded by {session.live_owner})")
-                leave_out(key, f"being recorded by {session.live_owner}")
+                leave_out(key, f"being recorded by {session.live_owner}", (n, entry.index))
                 continue
             if entry.status not in allowed:
                 why = f"{entry.status}{': ' + entry.reason if entry.reason else ''}"
                 notes.append(f"{key}: skipped ({why})")
-                leave_out(key, why)
+                leave_out(key, why, (n, entry.index))
                 continue
             if state.rejected:
-                leave_out(key, f"rejected: {state.reason} ({state.decided_at})")
+                leave_out(key, f"rejected: {state.reason} ({state.decided_at})", (n, entry.index))
                 continue
-            path = session.path_of(entry)
-            try:
-                recorded = read_checked(path, entry.frames, entry.status)
-                raw, _ = trimmed(recorded, state.trim)
-                labels = read_sidecar(path, frames=len(raw.frames), trim=state.trim)
-            except DamagedEpisodeError as exc:
-                if not config.skip_damaged:
-                    raise DatasetBuildError(f"{exc}; pass --skip-damaged to build without it") from None
-                dropped.append({"episode": key, "reason": str(exc).removeprefix(f"{path}: ")})
-                leave_out(key, str(exc).removeprefix(f"{path}: "))
-                continue
-            except ValueError as exc:
-                raise DatasetBuildError(f"{key}: {exc}") from None
-            try:
-                data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
-            except EpisodeDataError as exc:
-                raise DatasetBuildError(str(exc)) from None
-            if data.gaps:
-                notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
-            source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
-            source.content_hash, source.trim = content_hash(recorded), state.trim
-            sources.append(source)
+            reads.append((n, entry.index, key, session.path_of(entry), entry, state.trim))
+    for (n, index, key, path, entry, trim), result in zip(reads, _read_all(reads), strict=True):
+        if isinstance(result, DamagedEpisodeError):
+            if not config.skip_damaged:
+                raise DatasetBuildError(f"{result}; pass --skip-damaged to build without it") from None
+            dropped.append({"episode": key, "reason": str(result).removeprefix(f"{path}: ")})
+            leave_out(key, str(result).removeprefix(f"{path}: "), (n, index))
+            continue
+        if isinstance(result, ValueError):
+            raise DatasetBuildError(f"{key}: {result}") from None
+        raw, labels, digest = result
+        try:
+            data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
+        except EpisodeDataError as exc:
+            raise DatasetBuildError(str(exc)) from None
+        if data.gaps:
+            notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
+        source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
+        source.content_hash, source.trim = digest, trim
+        sources.append(source)
+    left_out.extend(item for _, item in sorted(leaving, key=lambda pair: pair[0]))
     sources = _handle_duplicates(sources, config.duplicates, left_out)
     if len(sources) < 3:
         raise DatasetBuildError(
             f"{len(sources)} usable episode(s) in {', '.join(map(str, raw_paths))}; train, val and test need at least 3"
         )
     return sources, notes
+
+
+def _read_one(path: Path, frames: int, status: str, trim: tuple[float, float] | None) -> Any:
+    """One episode read and checked, cut to its kept span, its labels and its content hash (a worker's job);
+    the damage or bad input as the exception object, so that the caller reports it in episode order."""
+    try:
+        recorded = read_checked(path, frames, status)
+        raw, _ = trimmed(recorded, trim)
+        labels = read_sidecar(path, frames=len(raw.frames), trim=trim)
+        return raw, labels, content_hash(recorded)
+    except (DamagedEpisodeError, ValueError) as exc:
+        return exc
+
+
+def _read_all(reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]]) -> list[Any]:
+    """``_read_one`` for every episode, in order, over both cores from 4 episodes on (reading, the integrity
+    check and the hash are pure Python: 3 ms a 10 Hz frame on one core, the build's serial part)."""
+    jobs = [(path, entry.frames, entry.status, trim) for _, _, _, path, entry, trim in reads]
+    workers = min(2, os.cpu_count() or 1) if len(jobs) >= 4 else 1  # a worker takes ~1 s to start
+    if workers == 1:
+        return [_read_one(*job) for job in jobs]
+    # forkserver: the caller may run threads (a progress bar), and fork() beside threads can deadlock
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+        return list(pool.map(_read_one, *zip(*jobs, strict=True)))
 
 
 def _handle_duplicates(sources: list[SourceEpisode], mode: str, left_out: list[dict[str, str]]) -> list[SourceEpisode]:
