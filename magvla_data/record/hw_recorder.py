@@ -31,6 +31,7 @@ import numpy as np
 from magvla_data import __version__
 from magvla_data.contract import ARMS
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
+from magvla_data.pacing import FixedRate
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink, command_payload, force_payload, haptic_payload, manipulator_payload
 from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
@@ -273,13 +274,10 @@ def _record_loop(
     camera_thread.start()
     on_status(KEYS_HELP)
     button_was_down = False
-    next_tick = time.monotonic_ns()
+    rate = FixedRate(period_ns)  # after a stall, the missed ticks are dropped, never sent back to back
     try:
         while True:
-            now = time.monotonic_ns()
-            if now < next_tick:
-                time.sleep((next_tick - now) / 1e9)
-            next_tick += period_ns
+            rate.wait()
             if camera_error:
                 raise camera_error[0]
             tick = rig.teleop.tick(period_ns / 1e9)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
+from magvla_data.pacing import FixedRate
 from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import DeviceLostError
 
@@ -150,7 +151,7 @@ def _measure(config: RigConfig, manipulators: list[Any], touch: Any, camera: Any
     haptic: list[list[Any]] = [[], []]
     errors: dict[str, str] = {}
     end = time.monotonic_ns() + int(seconds * 1e9)
-    next_tick = time.monotonic_ns()
+    rate = FixedRate(period_ns)
     while time.monotonic_ns() < end:
         for i, m in enumerate(manipulators):
             if m is None or f"m{i}" in errors:
@@ -168,8 +169,7 @@ def _measure(config: RigConfig, manipulators: list[Any], touch: Any, camera: Any
         if touch is not None:
             for i in range(2):
                 haptic[i] += touch.devices[i].drain()
-        next_tick += period_ns
-        time.sleep(max(0.0, (next_tick - time.monotonic_ns()) / 1e9))
+        rate.wait()
     stop.set()
     if camera is not None:
         thread.join(timeout=3.0)

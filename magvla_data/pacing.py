@@ -1,0 +1,40 @@
+"""A fixed-rate loop clock that never bursts.
+
+    tick k at start + k * period ──► late by a period or more (a stall)? start again from now, missed ticks dropped
+
+A loop that fell behind must not race through the ticks it missed: the control loop would send the manipulators
+its missed commands back to back, each within the speed limit for one period but together faster than the limit
+allows, and recorded rates would show bursts that the hardware never ran. ``FixedRate.wait`` sleeps until the
+next tick, and after a stall resumes at the nominal rate from the present.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+class FixedRate:
+    """Ticks every ``period_ns`` on ``clock`` (ns), sleeping with ``sleep`` (s); both injectable for tests."""
+
+    def __init__(
+        self,
+        period_ns: int,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if period_ns <= 0:
+            raise ValueError(f"period must be positive, got {period_ns} ns")
+        self.period_ns, self._clock, self._sleep = int(period_ns), clock, sleep
+        self._next_ns = clock()
+        self.dropped = 0  # ticks skipped after stalls
+
+    def wait(self) -> None:
+        """Return at the next tick: sleep until it, or, when a period or more late, drop the missed ticks."""
+        now = self._clock()
+        if now < self._next_ns:
+            self._sleep((self._next_ns - now) / 1e9)
+        elif now - self._next_ns >= self.period_ns:
+            self.dropped += (now - self._next_ns) // self.period_ns
+            self._next_ns = now
+        self._next_ns += self.period_ns
