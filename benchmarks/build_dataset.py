@@ -35,6 +35,16 @@ from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
 PAPER_FRAMES = 20004  # the simulated paper-scale session of docs/results.md (the paper's has 20,724)
 
 
+def labelled_session(raw: Path, episodes: int) -> Path:
+    """A simulated session of ``episodes`` full episodes over tasks A, B, C (seeds 200...), JPEG q85, labelled."""
+    for k in range(episodes):
+        record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
+    session = Session.open(raw)
+    for entry in session.episodes:
+        label_file(session.path_of(entry))
+    return raw
+
+
 def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     quiet_lerobot()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -166,12 +176,7 @@ def main() -> None:
         return
     work = Path(tempfile.mkdtemp(prefix="magvla-build-"))
     try:
-        raw = work / "RAW"
-        for k in range(args.episodes):
-            record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
-        session = Session.open(raw)
-        for entry in session.episodes:
-            label_file(session.path_of(entry))
+        raw = labelled_session(work / "RAW", args.episodes)
         quiet_lerobot()
         import lerobot.datasets.lerobot_dataset  # noqa: F401  (both paths timed after LeRobot's 5 s import)
 

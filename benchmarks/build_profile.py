@@ -22,14 +22,14 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
+from build_dataset import labelled_session  # benchmarks/ is on the path when a benchmark runs as a script
 
 from magvla_data.curation import content_hash
 from magvla_data.dataset.build import BuildConfig, build_dataset, encoder_config, quiet_lerobot
 from magvla_data.dataset.resample import resample
-from magvla_data.labels import label_file, read_sidecar
+from magvla_data.labels import read_sidecar
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session
-from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]
@@ -133,12 +133,7 @@ def main() -> None:
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="magvla-profile-"))
     try:
-        raw = work / "RAW"
-        for k in range(args.episodes):
-            record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
-        session = Session.open(raw)
-        for entry in session.episodes:
-            label_file(session.path_of(entry))
+        raw = labelled_session(work / "RAW", args.episodes)  # the session build_dataset.py measures
         result = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "episodes": args.episodes}
         result |= profile(raw, work, BuildConfig(include_timeout=True))
     finally:

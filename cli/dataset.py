@@ -30,7 +30,7 @@ def build(
     seed: Annotated[int, typer.Option(help="Seed of the split and of the prompt assignment.")] = 0,
     vcodec: Annotated[
         str,
-        typer.Option(help="Video codec: libsvtav1 (default: fastest random-access decoding, smallest), h264, hevc."),
+        typer.Option(help="Video codec: libsvtav1 (default: smallest files at the same quality), h264, hevc."),
     ] = "libsvtav1",
     gop: Annotated[
         int,

@@ -3,8 +3,9 @@
     tick k at start + k * period ──► late by a period or more (a stall)? start again from now, missed ticks dropped
 
 A loop that fell behind must not race through the ticks it missed: the control loop would send the manipulators
-its missed commands back to back, each within the speed limit for one period but together faster than the limit
-allows, and recorded rates would show bursts that the hardware never ran. ``FixedRate.wait`` sleeps until the
+its missed commands back to back, each step within the speed limit for one period but the targets together
+advancing faster than the limit (the uMp's own speed setting still bounds the motion), and the recorded command
+stream would show a rate the loop never had. ``FixedRate.wait`` sleeps until the
 next tick, and after a stall resumes at the nominal rate from the present.
 """
 

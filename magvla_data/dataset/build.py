@@ -379,29 +379,34 @@ def _write_split(
     from magvla_data.dataset.encoder import install
 
     install(ds)  # LeRobot's encoder with OpenCV's colour conversion (4.4 -> 0.75 ms a frame)
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode")
-    for source, prompt in episodes:
-        d = source.data
-        for k, rgb in enumerate(_decoded(source, pool)):
-            while _encoder_backlog(ds) > 48:
-                time.sleep(0.002)
-            ds.add_frame(
-                {
-                    IMAGE_KEY: rgb,
-                    "observation.state": d.state_ticks[k],
-                    "action": d.action_ticks[k],
-                    "phase": np.array([d.phase[k]], dtype=np.int64),
-                    "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
-                    "task": prompt,
-                }
-            )
-            on_frame()
-        dropped = _dropped(ds)
-        ds.save_episode()
-        if dropped:
-            raise DatasetBuildError(f"{source.key}: the video encoder dropped {dropped} frame(s)")
-    pool.shutdown()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode") as pool:
+        for source, prompt in episodes:
+            _write_episode(ds, source, prompt, pool, on_frame)
     ds.finalize()
+
+
+def _write_episode(
+    ds: Any, source: SourceEpisode, prompt: str, pool: ThreadPoolExecutor, on_frame: Callable[[], None]
+) -> None:
+    d = source.data
+    for k, rgb in enumerate(_decoded(source, pool)):
+        while _encoder_backlog(ds) > 48:
+            time.sleep(0.002)
+        ds.add_frame(
+            {
+                IMAGE_KEY: rgb,
+                "observation.state": d.state_ticks[k],
+                "action": d.action_ticks[k],
+                "phase": np.array([d.phase[k]], dtype=np.int64),
+                "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
+                "task": prompt,
+            }
+        )
+        on_frame()
+    dropped = _dropped(ds)
+    ds.save_episode()
+    if dropped:
+        raise DatasetBuildError(f"{source.key}: the video encoder dropped {dropped} frame(s)")
 
 
 def _check_out(out: Path, config: BuildConfig) -> None:

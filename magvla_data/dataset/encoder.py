@@ -44,8 +44,8 @@ class _Yuv420EncoderThread(_CameraEncoderThread):
                     continue
                 if rgb is None:  # the sentinel: flush and close
                     break
-                height, width = rgb.shape[:2]
                 if container is None:
+                    height, width = rgb.shape[:2]
                     Path(self.video_path).parent.mkdir(parents=True, exist_ok=True)
                     container = av.open(str(self.video_path), "w")
                     options = self.video_encoder.get_codec_options(self.encoder_threads, as_strings=True)
