@@ -275,6 +275,7 @@ def _record_loop(
     on_status(KEYS_HELP)
     button_was_down = False
     rate = FixedRate(period_ns)  # after a stall, the missed ticks are dropped, never sent back to back
+    dropped_seen = 0
     try:
         while True:
             rate.wait()
@@ -292,6 +293,8 @@ def _record_loop(
                 ep = episode
             forces = rig.render_forces(tick, recording=ep is not None)
             if ep is not None:
+                if rate.dropped > dropped_seen:  # the loop stalled: say how many commands were never sent
+                    ep.sink.event(host, "control_stall", dropped_ticks=rate.dropped - dropped_seen)
                 for arm, name in enumerate(ARMS):
                     force, wall = forces[arm]
                     ep.sink.json(f"/haptic_force/{name}", force_payload(force, tick.commands[arm].engaged, wall, host))
@@ -314,6 +317,7 @@ def _record_loop(
             else:
                 for device in rig.touch.devices:
                     device.drain()
+            dropped_seen = rate.dropped
             if key in ("e", "n", "r", "q") and ep is not None:
                 status, reason = ("aborted", "re-recorded by the operator") if key == "r" else ("complete", None)
                 if ep.timed_out and key == "n":

@@ -154,14 +154,23 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
     import shlex
 
     args = shlex.split(RECORD)
+    trace = tmp_path / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
+    env = {**_env(tmp_path), "MAGVLA_OBSERVATION_TRACE": str(trace)}
     done = subprocess.run(
-        [str(BIN / args[0]), *args[1:]], cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=400
+        [str(BIN / args[0]), *args[1:]], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400
     )
     assert done.returncode == 0, done.stderr[-4000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/magvla_lr", root=tmp_path / "LR", video_backend="pyav")
-    assert ds.meta.total_episodes == 1 and 300 <= ds.meta.total_frames <= 460  # 15 s at 30 fps, real time
+    # Real time, whatever the machine's load: the episode spans 15 s of the wall clock, one frame per observation,
+    # never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the machine's (its
+    # default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py measures it):
+    # here only that it is a working rate (10 fps or more; a loaded 2-core CI machine gave 14.5).
+    seen_ns = np.array([int(line) for line in trace.read_text().split()])
+    assert 14.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= 16.0
+    assert ds.meta.total_episodes == 1 and ds.meta.total_frames == len(seen_ns)
+    assert 150 <= ds.meta.total_frames <= 15.5 * 30  # LeRobot paced the loop: 30 fps at most
     features = ds.meta.features
     assert features["observation.images.microscope"]["shape"][:2] in ([960, 1280], (960, 1280))
     assert features["observation.state"]["names"] == ["x_left", "y_left", "x_right", "y_right"]

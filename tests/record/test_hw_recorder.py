@@ -59,7 +59,11 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     seqs = [h["seq"] for h in haptic]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))  # every servo sample is kept: the native rate
     commands = episode.topics["/command/left"]
-    assert 0.75 * 120 * span_s <= len(commands) <= 120 * span_s + 10  # control loop at 120 Hz
+    # control loop at 120 Hz: a tick is either sent or, when the loop stalled (a loaded machine), logged as dropped
+    stalls = [e for e in episode.topics["/events"] if e["kind"] == "control_stall"]
+    dropped = sum(e["detail"]["dropped_ticks"] for e in stalls)
+    # (each stall loses the fraction of a period it lasted beyond its whole ticks: the loop restarts from then)
+    assert 120 * span_s - len(stalls) - 3 <= len(commands) + dropped <= 120 * span_s + 2
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
     steps = devices[2].commands("take_step")
     assert steps and all(s[2] <= 1500.0 for s in steps)  # speed limit on every command
