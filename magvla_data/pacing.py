@@ -31,11 +31,13 @@ class FixedRate:
         self.dropped = 0  # ticks skipped after stalls
 
     def wait(self) -> None:
-        """Return at the next tick: sleep until it, or, when a period or more late, drop the missed ticks."""
+        """Return at the next tick: sleep until it; when a period or more late (the work ran long, or the sleep
+        overslept: a starved process wakes late), drop the missed ticks and count them now, at this tick."""
         now = self._clock()
         if now < self._next_ns:
             self._sleep((self._next_ns - now) / 1e9)
-        elif now - self._next_ns >= self.period_ns:
+            now = self._clock()
+        if now - self._next_ns >= self.period_ns:
             self.dropped += (now - self._next_ns) // self.period_ns
             self._next_ns = now
         self._next_ns += self.period_ns

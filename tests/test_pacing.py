@@ -9,13 +9,14 @@ class FakeClock:
     def __init__(self) -> None:
         self.now_ns = 1_000_000_000
         self.sleeps: list[float] = []
+        self.oversleep_ns: list[int] = []  # how late each coming sleep wakes (a starved process), then on time
 
     def __call__(self) -> int:
         return self.now_ns
 
     def sleep(self, seconds: float) -> None:
         self.sleeps.append(seconds)
-        self.now_ns += round(seconds * 1e9)
+        self.now_ns += round(seconds * 1e9) + (self.oversleep_ns.pop(0) if self.oversleep_ns else 0)
 
 
 PERIOD_NS = 8_333_333  # 120 Hz
@@ -57,6 +58,20 @@ def test_a_slightly_late_tick_keeps_the_schedule() -> None:
     clock.now_ns += PERIOD_NS  # with the 1 ms of work, late by 1 ms: that tick comes at once, the next on the grid
     ticks += _ticks(clock, rate, 3)
     assert ticks[-1] - ticks[0] == 5 * PERIOD_NS and rate.dropped == 0
+
+
+def test_an_oversleep_is_counted_at_the_tick_it_delays() -> None:
+    """A loop that records its ticks (the hardware recorder: commands sent + dropped) must learn of a late wake-up
+    at that tick, not one tick later, where the tick may already belong to the next episode."""
+    clock = FakeClock()
+    rate = FixedRate(PERIOD_NS, clock, clock.sleep)
+    _ticks(clock, rate, 5)
+    clock.oversleep_ns = [100_000_000]  # the next sleep wakes 0.1 s late
+    rate.wait()
+    assert rate.dropped == 12  # 0.1 s at 120 Hz, known now
+    tick = clock.now_ns
+    assert _ticks(clock, rate, 3) == [tick + k * PERIOD_NS for k in (1, 2, 3)]  # then the nominal rate
+    assert rate.dropped == 12
 
 
 def test_a_period_must_be_positive() -> None:

@@ -163,12 +163,13 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/magvla_lr", root=tmp_path / "LR", video_backend="pyav")
-    # Real time, whatever the machine's load: the episode spans 15 s of the wall clock, one frame per observation,
-    # never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the machine's (its
-    # default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py measures it):
-    # here only that it is a working rate (10 fps or more; a loaded 2-core CI machine gave 14.5).
+    # Real time, whatever the machine's load: the observations span the 15 s episode on the wall clock (less the
+    # first one's wait for the simulator's first frame: up to 1.2 s on a loaded CI machine), one frame per
+    # observation, never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the
+    # machine's (its default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py
+    # measures it): here only that it is a working rate (10 fps or more; a loaded 2-core CI machine gave 14.5).
     seen_ns = np.array([int(line) for line in trace.read_text().split()])
-    assert 14.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= 16.0
+    assert 12.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= 15.5
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == len(seen_ns)
     assert 150 <= ds.meta.total_frames <= 15.5 * 30  # LeRobot paced the loop: 30 fps at most
     features = ds.meta.features
