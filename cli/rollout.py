@@ -72,6 +72,12 @@ class Backend(StrEnum):
     hardware = "hardware"
 
 
+class ExecutionMode(StrEnum):  # magvla_model.runtime.Execution, without importing torch for --help
+    ensemble = "ensemble"
+    newest = "newest"
+    chunk = "chunk"
+
+
 @user_errors
 def rollout(
     run: Annotated[Path, typer.Argument(help="Run folder (or saved policy folder).")],
@@ -80,32 +86,77 @@ def rollout(
     trials: Annotated[int, typer.Option(help="Trials (sim: unseen layouts, seeds from --first-seed).")] = 20,
     first_seed: Annotated[int, typer.Option(help="Layout seed of the first trial.")] = 10_000,
     max_duration: Annotated[float, typer.Option(help="Longest trial, s.")] = 60.0,
-    no_ensemble: Annotated[bool, typer.Option("--no-ensemble", help="Execute each chunk's first action only.")] = False,
+    no_ensemble: Annotated[
+        bool, typer.Option("--no-ensemble", help="Same as --execution newest: the newest chunk's action only.")
+    ] = False,
+    execution: Annotated[
+        ExecutionMode,
+        typer.Option(
+            help="How chunks become actions: ensemble (the paper's temporal ensembling), newest (the newest "
+            "chunk's action for the step), chunk (each chunk's actions in turn, the next inferred as it runs out)."
+        ),
+    ] = ExecutionMode.ensemble,
+    latency_ms: Annotated[
+        float,
+        typer.Option(
+            help="Simulated inference latency, ms (sim): the action from the observation at t takes effect at "
+            "t + latency, and the next inference starts when the previous one has ended."
+        ),
+    ] = 0.0,
+    jpeg_quality: Annotated[
+        int,
+        typer.Option(
+            help="JPEG quality the training sessions were recorded with: every frame goes through it before the "
+            "policy sees it, as recorded frames did (0: uncompressed frames)."
+        ),
+    ] = 85,
     videos: Annotated[Path | None, typer.Option(help="Folder for one MP4 per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the results (JSON) here.")] = None,
     config: Annotated[Path | None, typer.Option(help="Rig config (YAML/TOML), for --backend hardware.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
-    """Closed-loop control at 10 Hz: 4-frame history through the frame-feature cache, temporal ensembling
-    (lambda 0.01), and every action through the rig's workspace and speed limits. Reports approach and transport
-    success rates (simulator ground truth).
+    """Closed-loop control at 10 Hz: each frame through the recorders' JPEG and the loader's resize (the pixels
+    the policy was trained on), 4-frame history through the frame-feature cache, temporal ensembling (lambda
+    0.01), and every action through the rig's workspace and speed limits. Reports approach and transport success
+    rates (simulator ground truth), the simulated latency and the measured inference time per step.
 
       magvla rollout RUN --backend sim --task B --trials 20 --json
+      magvla rollout RUN --backend sim --task B --latency-ms 100 --execution chunk
     """
     from magvla_model.rollout import RolloutConfig
     from magvla_model.rollout import rollout as run_rollout
 
     if task not in ("A", "B", "C"):
         raise UserError(f"--task {task!r}: choose A, B or C")
-    policy = _load(run)
+    if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
+        raise UserError(f"--no-ensemble and --execution {execution.value} contradict each other: give one")
+    mode = ExecutionMode.newest if no_ensemble else execution
+    if not 0 <= jpeg_quality <= 100:
+        raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
+    quality = jpeg_quality or None
     if backend is Backend.hardware:
+        if latency_ms:
+            raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
+        if mode is ExecutionMode.chunk:
+            raise UserError("--execution chunk runs on --backend sim only")
+        policy = _load(run)
         from cli.rollout_hardware import rollout_hardware
 
-        rollout_hardware(policy, config, task, max_duration, not no_ensemble)
+        rollout_hardware(policy, config, task, max_duration, mode is ExecutionMode.ensemble, quality)
         return
-    cfg = RolloutConfig(
-        task=task, trials=trials, first_seed=first_seed, max_duration_s=max_duration, ensemble=not no_ensemble
-    )
+    try:
+        cfg = RolloutConfig(
+            task=task,
+            trials=trials,
+            first_seed=first_seed,
+            max_duration_s=max_duration,
+            execution=mode.value,  # type: ignore[arg-type]  # RolloutConfig turns it into an Execution
+            latency_ms=latency_ms,
+            jpeg_quality=quality,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    policy = _load(run)
     console = Console(stderr=True)
     with Progress(console=console, disable=not console.is_terminal, transient=True) as bar:
         job = bar.add_task(f"rollout task {task}", total=trials)
@@ -116,7 +167,9 @@ def rollout(
     if as_json:
         print(json.dumps(summary, indent=1))
         return
+    timing = summary["inference_ms"]
     Console().print(
         f"task {task}, {trials} trials: approach {100 * summary['approach_success_rate']:.0f}%, "
-        f"transport {100 * summary['transport_success_rate']:.0f}%"
+        f"transport {100 * summary['transport_success_rate']:.0f}% (latency {latency_ms:g} ms; inference "
+        f"{timing.get('p50', float('nan')):.1f} ms p50 over {timing['count']} steps)"
     )

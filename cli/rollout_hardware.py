@@ -12,7 +12,9 @@ import typer
 from cli.errors import UserError
 
 
-def rollout_hardware(policy: Any, config_path: Path | None, task: str, max_duration_s: float, ensemble: bool) -> None:
+def rollout_hardware(
+    policy: Any, config_path: Path | None, task: str, max_duration_s: float, ensemble: bool, jpeg_quality: int | None
+) -> None:
     from magvla_data.prompts import assign_prompt
     from magvla_data.record.hw_recorder import TerminalKeys
     from magvla_data.rig.config import load_rig_config
@@ -31,7 +33,8 @@ def rollout_hardware(policy: Any, config_path: Path | None, task: str, max_durat
     except DeviceLostError as exc:
         raise UserError(f"{config_path}: {exc}") from None
     limits = SafetyLimits.of_mappings(rig.mapping)
-    controller = PolicyController(policy, assign_prompt(task, "hardware", 0, split="test").text, ensemble=ensemble)
+    prompt = assign_prompt(task, "hardware", 0, split="test").text
+    controller = PolicyController(policy, prompt, ensemble=ensemble, jpeg_quality=jpeg_quality)
     print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
     try:
         with TerminalKeys() as keys:

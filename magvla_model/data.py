@@ -1,6 +1,7 @@
 """Training samples from a magvla LeRobot split, with every frame decoded and resized once.
 
     DS/<split>/videos/*.mp4 ──► decode each file once (PyAV, in order) ──► resize to S x S ──► frames (N, S, S, 3)
+        (the resize is ``preprocess.to_model_input``, the one control time uses too)
         cached as DS/.magvla_cache/<split>/frames_<S>.npy (memory-mapped; rebuilt when the videos change; outside
         the split folders, so LeRobot's tools and the hub never carry it; DS/<split>/.magvla_cache for a split
         that is not part of a magvla dataset)
@@ -30,6 +31,7 @@ import pyarrow.parquet as pq
 
 from magvla_data.atomic import write_atomic
 from magvla_data.contract import IMAGE_KEY
+from magvla_model.preprocess import to_model_input
 
 if TYPE_CHECKING:
     import torch
@@ -107,14 +109,10 @@ def _fingerprint(files: list[Path]) -> list[list[Any]]:
 
 def _decode_resized(path: Path, size: int) -> np.ndarray:
     import av
-    import cv2
 
-    out = []
     with av.open(str(path)) as container:
-        for frame in container.decode(video=0):
-            rgb = frame.to_ndarray(format="rgb24")
-            out.append(cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA))
-    return np.stack(out)
+        frames = [to_model_input(f.to_ndarray(format="rgb24"), size) for f in container.decode(video=0)]
+    return np.stack(frames)
 
 
 def batch_to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:

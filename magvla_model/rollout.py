@@ -1,15 +1,26 @@
-"""Closed-loop rollouts of a trained policy on the simulated rig.
+"""Closed-loop rollouts of a trained policy on the simulated rig, with the policy's latency simulated.
 
 Per trial: a fresh ``SimRig`` (task, seed: seeds from 10000 up are layouts no recorded episode used); physics at
-240 Hz; every 0.1 s the microscope frame and both arm positions go to ``PolicyController`` and its action, limited by
-``SafetyLimits`` (each arm's teleoperation limits), becomes each manipulator's next target, reached at the speed
-that takes one control period. Success is the simulator's ground truth (``GroundTruth``): approach = robot engaged
-with the cargo, transport = cargo in the goal region. A trial ends ``hold_s`` after transport or at
-``max_duration_s``.
+240 Hz; every 0.1 s (a control step) the microscope frame and both arm positions go to ``PolicyController``'s
+histories (the frame through the recorders' JPEG and the loader's resize). Inference and execution, as an
+asynchronous loop on a rig runs them:
+
+    step t: observe ──► inference idle? start one ──► its chunk arrives at t + latency (physics time)
+    arrival: the chunk joins the executor; off a step boundary, the arms get the step's new action at once
+    every step: the executor's action for t (``Execution``: ensemble / newest / chunk) ──► SafetyLimits ──► arms
+    no chunk covers t yet (the first inference, a chunk run out): the arms hold their targets
+
+With ``latency_ms`` 0 this is the synchronous loop (each step's action from its own observation). The next
+inference starts at the first step after the previous one ended, so at 200 ms one runs every other step. The
+wall time of each inference is measured and reported (``inference_ms``) next to the simulated latency. Success is
+the simulator's ground truth (``GroundTruth``): approach = robot engaged with the cargo, transport = cargo in the
+goal region. A trial ends ``hold_s`` after transport or at ``max_duration_s``.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,10 +28,12 @@ from typing import Any
 
 import numpy as np
 
+from magvla_data.contract import TASKS
+from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
 from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import PolicyController, SafetyLimits, command_arms
+from magvla_model.runtime import ChunkExecutor, Execution, PolicyController, SafetyLimits, command_arms
 
 FIRST_ROLLOUT_SEED = 10_000
 
@@ -37,8 +50,12 @@ class RolloutConfig:
         max_duration_s: Longest trial, s.
         hold_s: A trial ends this long after the cargo reaches the goal, s.
         decay: Temporal-ensembling lambda.
-        ensemble: Temporal ensembling on (off: each chunk's first action).
+        execution: How chunks become actions: ``ensemble`` (the paper's temporal ensembling), ``newest`` (the
+            newest chunk's action for the step), ``chunk`` (each chunk's actions in turn).
         prompt_seed: Seed of the prompt drawn per trial (from the task's 70-prompt pool).
+        latency_ms: Simulated inference latency, ms: the action computed from the observation at time t takes
+            effect at t + latency; the next inference starts when the previous one has ended.
+        jpeg_quality: The JPEG quality the training sessions were recorded with (None: uncompressed frames).
     """
 
     task: str = "A"
@@ -48,14 +65,19 @@ class RolloutConfig:
     max_duration_s: float = 60.0
     hold_s: float = 0.5
     decay: float = 0.01
-    ensemble: bool = True
+    execution: Execution = Execution.ensemble
     prompt_seed: int = 0
+    latency_ms: float = 0.0
+    jpeg_quality: int | None = RECORD_QUALITY
 
     def __post_init__(self) -> None:
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
         if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
             raise ValueError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
+        if not 0 <= self.latency_ms <= 10_000:
+            raise ValueError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
+        object.__setattr__(self, "execution", Execution(self.execution))
 
 
 @dataclass
@@ -70,11 +92,13 @@ class TrialResult:
     duration_s: float
     steps: int
     clipped_steps: int  # control steps where the safety limits changed the policy's action
+    inference_ms: list[float] = field(default_factory=list, repr=False)  # wall time of each inference
     states_ticks: list[list[float]] = field(default_factory=list, repr=False)
     phase_transport_prob: list[float] = field(default_factory=list, repr=False)
 
     def to_dict(self, trajectory: bool = False) -> dict[str, Any]:
         d = asdict(self)
+        d["inferences"] = len(d.pop("inference_ms"))
         if not trajectory:
             d.pop("states_ticks")
             d.pop("phase_transport_prob")
@@ -94,21 +118,48 @@ def run_trial(
     """One closed-loop trial; ``on_frame(frame_rgb, phase_prob)`` sees every control step's frame."""
     rig = SimRig(SimRigConfig(task=config.task, seed=seed))
     prompt = assign_prompt(config.task, f"rollout-{seed}", config.prompt_seed, split="test").text
-    controller = PolicyController(policy, prompt, config.decay, config.ensemble, seed)
+    controller = PolicyController(policy, prompt, config.decay, seed=seed, jpeg_quality=config.jpeg_quality)
+    executor = ChunkExecutor(config.execution, config.decay)
     limits = limits_of(rig)
     dt = 1.0 / config.control_hz
     per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
+    latency_physics_steps = round(config.latency_ms / 1000 * rig.world.config.physics_hz)
+    latency_steps = math.ceil(latency_physics_steps / per_control)  # control steps an inference spans
     upt = rig.config.manipulator.um_per_tick
     result = TrialResult(config.task, seed, prompt, False, False, None, None, 0.0, 0, 0)
+    pending: tuple[int, int, np.ndarray] | None = None  # (arrives at physics step, t_r, chunk)
+
+    def command(t: int) -> bool:
+        """The executor's action for step t to the arms (None: they hold); whether the limits clipped it."""
+        action = executor.action(t)
+        if action is None:
+            return False
+        state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
+        targets = limits.limit(state, action, dt)  # (2, 2)
+        command_arms(rig.manipulators, state, targets, dt, upt)
+        return not np.allclose(targets.reshape(-1), state + action, atol=1e-6)
+
     while True:
-        if rig.steps % per_control == 0:
+        on_step = rig.steps % per_control == 0
+        t = rig.steps // per_control  # the control step the physics is in
+        if pending is not None and rig.steps >= pending[0]:  # the inference has ended: its chunk takes effect
+            executor.add(pending[1], pending[2])
+            pending = None
+            if not on_step:
+                command(t)
+        if on_step:
             state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
             frame = rig.render()
-            action = controller.step(frame, state)
-            targets = limits.limit(state, action, dt)  # (2, 2)
-            if not np.allclose(targets.reshape(-1), state + action, atol=1e-6):
-                result.clipped_steps += 1
-            command_arms(rig.manipulators, state, targets, dt, upt)
+            controller.observe(frame, state)
+            if pending is None and executor.wants_inference(t, latency_steps):
+                started = time.perf_counter()
+                chunk = controller.infer()
+                result.inference_ms.append(1000 * (time.perf_counter() - started))
+                if latency_physics_steps == 0:
+                    executor.add(t, chunk)
+                else:
+                    pending = (rig.steps + latency_physics_steps, t, chunk)
+            result.clipped_steps += command(t)
             result.steps += 1
             result.states_ticks.append(state.tolist())
             result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
@@ -170,6 +221,17 @@ def summarise(config: RolloutConfig, trials: list[TrialResult]) -> dict[str, Any
         "transport_success_rate": sum(t.transport_success for t in trials) / n,
         "median_transport_time_s": float(np.median(done)) if done else None,
         "clipped_step_fraction": sum(t.clipped_steps for t in trials) / max(1, sum(t.steps for t in trials)),
+        "latency_ms": config.latency_ms,
+        "inference_ms": _stats_ms([ms for t in trials for ms in t.inference_ms]),
         "config": asdict(config),
         "results": [t.to_dict() for t in trials],
     }
+
+
+def _stats_ms(values: list[float]) -> dict[str, float | int]:
+    """mean / p50 / p95 / max (ms) and the count of the measured inference times."""
+    if not values:
+        return {"count": 0}
+    v = np.asarray(values)
+    stats = {"mean": v.mean(), "p50": np.percentile(v, 50), "p95": np.percentile(v, 95), "max": v.max()}
+    return {"count": len(values), **{k: round(float(x), 3) for k, x in stats.items()}}

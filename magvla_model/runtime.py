@@ -1,7 +1,8 @@
 """Closed-loop execution: temporal ensembling, safety limits, and the 10 Hz policy controller.
 
 Every control step t (10 Hz, as the dataset):
-    microscope frame + arm states ──► 4-frame history (frame-feature cache: one new frame encoded per step)
+    microscope frame ──► the recorders' JPEG + the loader's resize (preprocess.py: the training pixels)
+      + arm states ──► 4-frame history (frame-feature cache: one new frame encoded per step)
       ──► policy ──► chunk (5, 4) ticks ──► ensembler.add(t, chunk) ──► a_t = ensembler.action(t)
       ──► per arm: target = position + a_t, limited (workspace box, speed) ──► manipulators
 
@@ -17,14 +18,17 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 import torch
 
+from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.teleop import ArmMappingConfig, limit_target
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.policy import MagVLAPolicy
+from magvla_model.preprocess import ObservationConfig
 
 
 class TemporalEnsembler:
@@ -141,7 +145,7 @@ def command_arms(
 
 
 class PolicyController:
-    """The 10 Hz loop's policy side: histories, the frame-feature cache, ensembling.
+    """The 10 Hz loop's policy side: the frames' preprocessing, histories, the frame-feature cache, ensembling.
 
     Args:
         policy: A trained policy (eval mode is set).
@@ -149,18 +153,26 @@ class PolicyController:
         decay: Ensembling lambda.
         ensemble: Off: execute the newest chunk's first action (for the ablation).
         seed: Seed of generative heads' sampling.
+        jpeg_quality: The training sessions' JPEG quality: each frame goes through that JPEG, then the loader's
+            resize, before the policy sees it (``magvla_model/preprocess.py``); None: uncompressed frames.
     """
 
     def __init__(
-        self, policy: MagVLAPolicy, prompt: str, decay: float = 0.01, ensemble: bool = True, seed: int = 0
+        self,
+        policy: MagVLAPolicy,
+        prompt: str,
+        decay: float = 0.01,
+        ensemble: bool = True,
+        seed: int = 0,
+        jpeg_quality: int | None = RECORD_QUALITY,
     ) -> None:
         self.policy = policy.eval()
         self.prompt = prompt
+        self.preprocess = ObservationConfig(policy.config.backbone.image_size, jpeg_quality)
         self.history = policy.config.backbone.history
         self.window = policy.config.phase.motion_window
-        self.cache = FrameFeatureCache(policy.backbone, capacity=self.history + 2)
-        self.ensembler = TemporalEnsembler(decay)
-        self.ensemble = ensemble
+        self.cache = FrameFeatureCache(policy.backbone, capacity=self.history + 4)
+        self.executor = ChunkExecutor(Execution.ensemble if ensemble else Execution.newest, decay)
         self.generator = torch.Generator(device=policy.state_mean.device).manual_seed(seed)
         self.frames: deque[tuple[int, np.ndarray]] = deque(maxlen=self.history)
         self.states: deque[np.ndarray] = deque(maxlen=self.window)
@@ -168,33 +180,88 @@ class PolicyController:
         self.last_phase_prob = np.array([1.0, 0.0])
         self.last_chunk = np.zeros((policy.config.head.chunk, 4))
 
-    def step(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> np.ndarray:
-        """One control step: the frame (H, W, 3) and state (4,) now -> the action (4,) ticks to execute."""
+    def observe(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> None:
+        """Add this control step's camera frame (H, W, 3) RGB and state (4,) to the histories (every step, whether
+        or not an inference starts at it: the history stays at the dataset's 10 Hz), then count the step."""
+        frame = self.preprocess(frame_rgb)  # (S, S, 3): the pixels training frames have
+        state = np.asarray(state_ticks, np.float32)
         if not self.frames:  # the first step: repeat, as training samples repeat at an episode's start
-            for _ in range(self.history):
-                self.frames.append((self.t, frame_rgb))
-            for _ in range(self.window):
-                self.states.append(np.asarray(state_ticks, np.float32))
+            self.frames.extend([(self.t, frame)] * self.history)
+            self.states.extend([state] * self.window)
         else:
-            self.frames.append((self.t, frame_rgb))
-            self.states.append(np.asarray(state_ticks, np.float32))
+            self.frames.append((self.t, frame))
+            self.states.append(state)
+        self.t += 1
+
+    def infer(self) -> np.ndarray:
+        """The chunk (K, 4) ticks predicted from the latest observation (its step is ``self.t - 1``)."""
+        if not self.frames:
+            raise ValueError("observe a frame before inferring")
         ids = [fid for fid, _ in self.frames]
         features = self.cache.window(ids, [f for _, f in self.frames])
         dev = self.policy.state_mean.device
         chunk, prob = self.policy.predict(
             None,
             [self.prompt],
-            torch.as_tensor(np.asarray(state_ticks, np.float32)[None], device=dev),
+            torch.as_tensor(self.states[-1][None], device=dev),
             torch.as_tensor(np.stack(self.states)[None], device=dev),
             frame_features=[features],
             generator=self.generator,
         )
         self.last_chunk = chunk[0].float().cpu().numpy()
         self.last_phase_prob = prob[0].float().cpu().numpy()
-        if self.ensemble:
-            self.ensembler.add(self.t, self.last_chunk)
-            action = self.ensembler.action(self.t)
-        else:
-            action = self.last_chunk[0].astype(np.float64)
-        self.t += 1
+        return self.last_chunk
+
+    def step(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> np.ndarray:
+        """One synchronous control step: observe, infer, execute -> the action (4,) ticks for this step."""
+        self.observe(frame_rgb, state_ticks)
+        t = self.t - 1
+        self.executor.add(t, self.infer())
+        action = self.executor.action(t)
+        assert action is not None  # the chunk just added covers its own step
         return action
+
+
+class Execution(StrEnum):
+    """How the chunks the policy predicts become the executed actions."""
+
+    ensemble = "ensemble"  # the paper's temporal ensembling over every chunk that covers the step
+    newest = "newest"  # the newest chunk's action for the step (no ensembling)
+    chunk = "chunk"  # plain chunk execution: one chunk's actions in turn, the next inferred as it runs out
+
+
+class ChunkExecutor:
+    """The executed action of each control step from the chunks that have arrived (``Execution``).
+
+    A chunk predicted from the observation at step t_r covers steps t_r .. t_r+K-1; its action for step t is
+    index t - t_r, whenever it arrives (with latency it arrives after t_r, and its first actions are past).
+    """
+
+    def __init__(self, execution: Execution = Execution.ensemble, decay: float = 0.01) -> None:
+        self.execution = Execution(execution)
+        self.ensembler = TemporalEnsembler(decay)
+        self._newest: tuple[int, np.ndarray] | None = None
+
+    def add(self, t_r: int, chunk: np.ndarray) -> None:
+        """A chunk (K, 4) predicted from the observation at step t_r has arrived."""
+        self.ensembler.add(t_r, chunk)
+        self._newest = (t_r, np.asarray(chunk, dtype=np.float64))
+
+    def action(self, t: int) -> np.ndarray | None:
+        """The action (4,) ticks for step t; None when no arrived chunk covers t (the arms hold)."""
+        if self.execution is Execution.ensemble:
+            try:
+                return self.ensembler.action(t)
+            except ValueError:
+                return None
+        if self._newest is None or not 0 <= t - self._newest[0] < len(self._newest[1]):
+            return None
+        return self._newest[1][t - self._newest[0]]
+
+    def wants_inference(self, t: int, latency_steps: int) -> bool:
+        """Whether an inference should start at step t, when ``latency_steps`` steps pass before its result.
+        Chunk execution infers only when the current chunk would run out before the next one arrives."""
+        if self.execution is not Execution.chunk or self._newest is None:
+            return True
+        t_r, chunk = self._newest
+        return t_r + len(chunk) - t <= latency_steps

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from magvla_data import __version__
@@ -41,6 +40,7 @@ from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
+from magvla_data.jpeg import decode_jpeg
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
@@ -51,7 +51,6 @@ FPS = 10
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
 DUPLICATES = ("refuse", "drop", "keep")
-IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", cv2.IMREAD_COLOR)  # OpenCV >= 4.10 decodes straight to RGB
 
 
 class DatasetBuildError(ValueError):
@@ -344,10 +343,10 @@ def _decoded(source: SourceEpisode, pool: ThreadPoolExecutor, ahead: int = 4) ->
     frames = source.raw.frames
 
     def decode(idx: int) -> np.ndarray:
-        rgb = cv2.imdecode(np.frombuffer(frames[idx].jpeg, np.uint8), IMREAD_RGB)
+        rgb = decode_jpeg(frames[idx].jpeg)
         if rgb is None:
             raise DatasetBuildError(f"{source.path}: damaged: frame {idx} is not a decodable JPEG")
-        return rgb if IMREAD_RGB != cv2.IMREAD_COLOR else cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB)
+        return rgb
 
     pending: deque[Future[np.ndarray]] = deque()
     for idx in source.data.frame_indices:

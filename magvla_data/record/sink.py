@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.record.writer import EpisodeWriter, encode_jpeg
+from magvla_data.jpeg import RECORD_QUALITY, encode_jpeg
+from magvla_data.record.writer import EpisodeWriter
 from magvla_data.rig.interfaces import CameraFrame
 
 _STOP = object()
@@ -31,7 +32,7 @@ class RecordSink:
     """
 
     def __init__(
-        self, writer: EpisodeWriter, threaded: bool, jpeg_quality: int = 85, max_queued_frames: int = 60
+        self, writer: EpisodeWriter, threaded: bool, jpeg_quality: int = RECORD_QUALITY, max_queued_frames: int = 60
     ) -> None:
         self.writer = writer
         self.threaded = threaded

@@ -55,11 +55,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
 from foxglove.messages import CompressedImage, Timestamp
 from mcap.writer import CompressionType, Writer
 
+from magvla_data.jpeg import encode_jpeg
 from magvla_data.rig.interfaces import CameraFrame
 
 PROFILE = "magvla-raw"
@@ -140,14 +139,6 @@ STRING_KEYS = frozenset({"task", "operator", "backend", "software_version", "pos
 
 class DiskFullError(OSError):
     """The disk filled up while recording."""
-
-
-def encode_jpeg(image_rgb: np.ndarray, quality: int = 90) -> bytes:
-    """JPEG bytes of an (H, W, 3) RGB uint8 frame."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
 
 
 def encode_metadata(values: dict[str, Any], version: int = FORMAT_VERSION) -> dict[str, str]:
@@ -252,7 +243,7 @@ class EpisodeWriter:
     # -- writing ---------------------------------------------------------------------------------------------
     def write_frame(self, frame: CameraFrame, jpeg: bytes | None = None, frame_id: str = "microscope") -> None:
         """One camera frame (JPEG-encoded here unless ``jpeg`` is given)."""
-        data = jpeg if jpeg is not None else encode_jpeg(frame.image)
+        data = jpeg if jpeg is not None else encode_jpeg(frame.image, 90)
         device_ns = round(frame.device_time_s * 1e9) if frame.device_time_s is not None else frame.host_ns
         msg = CompressedImage(
             timestamp=Timestamp(device_ns // 1_000_000_000, device_ns % 1_000_000_000),

@@ -18,6 +18,7 @@ import torch
 
 from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, lora_language_model
 from magvla_model.config import BackboneConfig
+from magvla_model.preprocess import to_model_input
 
 HUB_IDS = {"qwen2.5-vl-3b": "Qwen/Qwen2.5-VL-3B-Instruct", "qwen2.5-vl-7b": "Qwen/Qwen2.5-VL-7B-Instruct"}
 SPECIAL_TOKENS = [
@@ -177,10 +178,7 @@ class QwenVLBackbone(FrameBackbone):
 
     # -- inputs ----------------------------------------------------------------------------------------------
     def _resize(self, frames: np.ndarray) -> list[np.ndarray]:
-        import cv2
-
-        s = self.config.image_size
-        return [cv2.resize(f, (s, s), interpolation=cv2.INTER_AREA) if f.shape[:2] != (s, s) else f for f in frames]
+        return [to_model_input(f, self.config.image_size) for f in frames]
 
     def pixel_inputs(self, frames: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(pixel_values, image_grid_thw) of N frames (N, H, W, 3) uint8, each frame its own image."""

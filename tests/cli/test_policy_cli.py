@@ -127,6 +127,13 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     summary = json.loads(result.output)
     assert summary["task"] == "C" and summary["trials"] == 1
     assert {"approach_success_rate", "transport_success_rate"} <= set(summary)
+    assert summary["latency_ms"] == 0 and summary["inference_ms"]["count"] == 10
+    late = ["--latency-ms", "150", "--execution", "chunk", "--jpeg-quality", "0"]
+    result = runner.invoke(app, ["rollout", str(tiny_run), "--trials", "1", "--max-duration", "1", *late, "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["latency_ms"] == 150 and summary["config"]["execution"] == "chunk"
+    assert summary["config"]["jpeg_quality"] is None and summary["inference_ms"]["count"] == 4  # steps 0, 3, 6, 9
 
 
 def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(

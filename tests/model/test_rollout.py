@@ -136,3 +136,36 @@ def test_hardware_loop_emergency_stop_and_lost_device(policy: MagVLAPolicy) -> N
     arms = [FakeArm(4000.0, lose_after=3), FakeArm(6000.0)]
     result = _loop(policy, ScriptedKeys([[" "]] * 10), arms, 10)
     assert result.ended_by == "device_lost" and "no reply" in result.reason and arms[1].stops == 1
+
+
+@pytest.mark.parametrize(
+    ("execution", "latency_ms", "inferences", "first_moved"),
+    [
+        ("ensemble", 0, 20, 1),  # every step infers, and its own action moves the arms at once
+        ("ensemble", 50, 20, 1),  # the first chunk lands mid-step 0: the arms move from 50 ms on
+        ("ensemble", 100, 20, 2),  # it lands at step 1, so the state of step 1 is still the start
+        ("ensemble", 200, 10, 3),  # one inference per 2 steps; the first result lands at step 2
+        ("newest", 100, 20, 2),
+        ("chunk", 0, 4, 1),  # 5-step chunks: steps 0, 5, 10, 15
+        ("chunk", 200, 7, 3),  # the next starts 2 steps before the chunk runs out: 0, 3, 6, ..., 18
+    ],
+)
+def test_latency_delays_each_action_and_spaces_the_inferences(
+    policy: MagVLAPolicy, execution: str, latency_ms: float, inferences: int, first_moved: int
+) -> None:
+    config = RolloutConfig(task="A", trials=1, max_duration_s=2.0, execution=execution, latency_ms=latency_ms)  # type: ignore[arg-type]
+    trial = run_trial(policy, config, seed=10_000)
+    assert trial.steps == 20 and len(trial.inference_ms) == inferences
+    states = np.array(trial.states_ticks)
+    moved = np.flatnonzero(np.abs(states - states[0]).max(axis=1) > 0)
+    assert moved[0] == first_moved  # the first observed state after the first action took effect
+
+
+def test_the_summary_reports_the_latency_and_the_measured_inference_time(policy: MagVLAPolicy) -> None:
+    summary = rollout(policy, RolloutConfig(task="B", trials=1, max_duration_s=1.0, latency_ms=100))
+    assert summary["latency_ms"] == 100
+    timing = summary["inference_ms"]
+    assert timing["count"] == 10 and 0 < timing["p50"] <= timing["p95"] <= timing["max"]
+    assert summary["results"][0]["inferences"] == 10
+    with pytest.raises(ValueError, match="latency-ms"):
+        RolloutConfig(latency_ms=-5)

@@ -110,4 +110,31 @@ def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
     actions = [ctl.step(rng.integers(0, 255, (56, 56, 3), dtype=np.uint8), state + k) for k in range(6)]
     assert all(a.shape == (4,) and np.isfinite(a).all() for a in actions)
     assert ctl.cache.misses == 6  # one new frame encoded per step
-    assert ctl.ensembler.active == 5  # chunks predicted at t = 1..5 still cover t = 5
+    assert ctl.executor.ensembler.active == 5  # chunks predicted at t = 1..5 still cover t = 5
+
+
+def test_executor_indexes_late_chunks_by_time_and_holds_when_none_covers_the_step() -> None:
+    from magvla_model.runtime import ChunkExecutor, Execution
+
+    chunk = np.arange(20.0).reshape(5, 4)  # predicted from the observation at step 3
+    for execution in Execution:
+        ex = ChunkExecutor(execution)
+        assert ex.action(0) is None  # nothing has arrived: the arms hold
+        ex.add(3, chunk)
+        np.testing.assert_array_equal(ex.action(5), chunk[2])  # arrived late: its action for step 5, not its first
+        assert ex.action(8) is None  # run out
+    newest = ChunkExecutor(Execution.newest)
+    newest.add(0, np.zeros((5, 4)))
+    newest.add(2, np.ones((5, 4)))
+    np.testing.assert_array_equal(newest.action(3), np.ones(4))
+
+
+def test_chunk_execution_infers_only_as_the_chunk_runs_out() -> None:
+    from magvla_model.runtime import ChunkExecutor, Execution
+
+    ex = ChunkExecutor(Execution.chunk)
+    assert ex.wants_inference(0, latency_steps=0)
+    ex.add(0, np.zeros((5, 4)))  # covers steps 0..4
+    assert [ex.wants_inference(t, 0) for t in range(1, 6)] == [False, False, False, False, True]
+    assert [ex.wants_inference(t, 2) for t in range(1, 6)] == [False, False, True, True, True]  # arrives in time
+    assert all(ChunkExecutor(Execution.ensemble).wants_inference(t, 2) for t in range(6))

@@ -664,6 +664,19 @@ def cases() -> list[Case]:
         "rollout: --max-duration nan", lambda d, fx: [*ro, str(fx.run), "--trials", "1", "--max-duration", "nan"], "max"
     )
     add("rollout: hardware without config", lambda d, fx: [*ro, str(fx.run), "--backend", "hardware"], "--config")
+    add("rollout: negative latency", lambda d, fx: [*ro, str(fx.run), "--latency-ms", "-1"], "--latency-ms")
+    add("rollout: latency nan", lambda d, fx: [*ro, str(fx.run), "--latency-ms", "nan"], "--latency-ms")
+    add("rollout: JPEG quality 101", lambda d, fx: [*ro, str(fx.run), "--jpeg-quality", "101"], "--jpeg-quality")
+    add(
+        "rollout: --no-ensemble with --execution chunk",
+        lambda d, fx: [*ro, str(fx.run), "--no-ensemble", "--execution", "chunk"],
+        "contradict",
+    )
+    add(
+        "rollout: latency on the rig",
+        lambda d, fx: [*ro, str(fx.run), "--backend", "hardware", "--latency-ms", "100"],
+        "the latency is real",
+    )
     add("rollout: no run", lambda d, fx: [*ro, str(d / "none"), "--trials", "1"], "not a")
     # rig check, export
     add("rig check: no config", lambda d, fx: ["rig", "check", "--config", str(d / "none.yaml")], "no such rig config")
