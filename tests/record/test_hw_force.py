@@ -53,7 +53,8 @@ def test_walls_push_back_while_recording_and_stop_with_it(
         rig.close()
     episode = read_episode(session.path_of(session.episodes[0]))
     right = episode.topics["/haptic_force/right"]
-    assert len(right) > 100 and all(m["engaged"] for m in right)
+    # a force record at every control tick of the 1.5 s (180 at 120 Hz; a loaded 2-core CI machine ran 94)
+    assert len(right) == len(episode.topics["/command/right"]) >= 40 and all(m["engaged"] for m in right)
     late = np.array([m["force_n"] for m in right[-20:]])
     assert (late[:, 0] > 0.1).all() and np.allclose(late[:, 1:], 0.0)  # hand past -x: pushed back along +x
     assert max(np.linalg.norm(m["force_n"]) for m in right) <= 0.4 + 1e-9

@@ -62,10 +62,15 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     # control loop at 120 Hz: a tick is either sent or, when the loop stalled (a loaded machine), logged as dropped
     stalls = [e for e in episode.topics["/events"] if e["kind"] == "control_stall"]
     dropped = sum(e["detail"]["dropped_ticks"] for e in stalls)
-    # Each stall also loses the fraction of a period it lasted beyond its whole ticks (the loop restarts from
-    # then). On a loaded CI machine sent + dropped came to 0.90 of 120 Hz x span twice, which synthetic CPU and
-    # disk load here did not reproduce (1.00): the lower bound allows for that, the upper one admits no burst.
-    assert 0.8 * 120 * span_s <= len(commands) + dropped <= 120 * span_s + 2
+    # The loop's clock: commands on the 120 Hz grid (the median interval), never more than the rate allows (no
+    # catch-up burst after a stall). How many ticks a loaded machine lets the loop run is the machine's: sent +
+    # dropped was 1.00 of 120 Hz x span under synthetic CPU and disk load here, 0.90 on a loaded CI machine, where
+    # the lower bound only asks that the loop ran.
+    sent_ns = np.array([c["host_ns"] for c in commands])
+    where = f"{len(commands)} sent + {dropped} dropped in {span_s:.3f} s; intervals (ms) {np.diff(sent_ns) / 1e6}"
+    assert len(commands) + dropped <= 120 * span_s + 2, where
+    assert 0.9 <= np.median(np.diff(sent_ns)) * 120 / 1e9 <= 1.1, where
+    assert len(commands) + dropped >= 0.5 * 120 * span_s, where
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
     steps = devices[2].commands("take_step")
     assert steps and all(s[2] <= 1500.0 for s in steps)  # speed limit on every command
