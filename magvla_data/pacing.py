@@ -7,6 +7,10 @@ its missed commands back to back, each step within the speed limit for one perio
 advancing faster than the limit (the uMp's own speed setting still bounds the motion), and the recorded command
 stream would show a rate the loop never had. ``FixedRate.wait`` sleeps until the
 next tick, and after a stall resumes at the nominal rate from the present.
+
+A loop paced by its caller (LeRobot's record loop calling a plugin, a simulated rig stepped to the wall clock)
+measures its step instead: ``caller_dt_s`` is the time since the previous call, bounded so that a stalled caller
+never makes one step cover a long gap (the speed limits apply per step).
 """
 
 from __future__ import annotations
@@ -41,3 +45,15 @@ class FixedRate:
             self.dropped += (now - self._next_ns) // self.period_ns
             self._next_ns = now
         self._next_ns += self.period_ns
+
+
+MIN_CALLER_DT_S = 1e-3
+MAX_CALLER_DT_S = 0.1
+
+
+def caller_dt_s(now_s: float, last_s: float | None, first_s: float) -> float:
+    """The step a caller-paced loop takes now: ``first_s`` on the first call, else the time since ``last_s``
+    within ``MIN_CALLER_DT_S`` .. ``MAX_CALLER_DT_S`` (a stalled caller does not make one step cover the stall)."""
+    if last_s is None:
+        return first_s
+    return min(max(now_s - last_s, MIN_CALLER_DT_S), MAX_CALLER_DT_S)

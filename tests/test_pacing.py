@@ -77,3 +77,12 @@ def test_an_oversleep_is_counted_at_the_tick_it_delays() -> None:
 def test_a_period_must_be_positive() -> None:
     with pytest.raises(ValueError, match="period must be positive"):
         FixedRate(0)
+
+
+def test_a_caller_paced_step_is_the_time_since_the_last_call_within_bounds() -> None:
+    from magvla_data.pacing import MAX_CALLER_DT_S, MIN_CALLER_DT_S, caller_dt_s
+
+    assert caller_dt_s(5.0, None, first_s=1 / 30) == 1 / 30  # the first call: the nominal step
+    assert caller_dt_s(5.0, 4.96, first_s=1 / 30) == pytest.approx(0.04)
+    assert caller_dt_s(5.0, 2.0, first_s=1 / 30) == MAX_CALLER_DT_S  # a stalled caller: one bounded step
+    assert caller_dt_s(5.0, 5.0, first_s=1 / 30) == MIN_CALLER_DT_S  # two calls at once: never a zero step

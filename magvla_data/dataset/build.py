@@ -35,7 +35,7 @@ import numpy as np
 
 from magvla_data import __version__
 from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
-from magvla_data.contract import ACTION_NAMES, IMAGE_KEY, STATE_NAMES
+from magvla_data.contract import ACTION_KEY, ACTION_NAMES, DATASET_FPS, IMAGE_KEY, STATE_KEY, STATE_NAMES
 from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
@@ -47,7 +47,7 @@ from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_chec
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg
 
-FPS = 10
+FPS = DATASET_FPS
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
 DUPLICATES = ("refuse", "drop", "keep")
@@ -131,8 +131,8 @@ class SourceEpisode:
 def features() -> dict[str, dict[str, Any]]:
     return {
         IMAGE_KEY: {"dtype": "video", "shape": [960, 1280, 3], "names": ["height", "width", "channels"]},
-        "observation.state": {"dtype": "float32", "shape": [4], "names": STATE_NAMES},
-        "action": {"dtype": "float32", "shape": [4], "names": ACTION_NAMES},
+        STATE_KEY: {"dtype": "float32", "shape": [4], "names": STATE_NAMES},
+        ACTION_KEY: {"dtype": "float32", "shape": [4], "names": ACTION_NAMES},
         "phase": {"dtype": "int64", "shape": [1], "names": ["phase"]},
         "capture_time_s": {"dtype": "float64", "shape": [1], "names": ["capture_time_s"]},
     }
@@ -394,8 +394,8 @@ def _write_episode(
         ds.add_frame(
             {
                 IMAGE_KEY: rgb,
-                "observation.state": d.state_ticks[k],
-                "action": d.action_ticks[k],
+                STATE_KEY: d.state_ticks[k],
+                ACTION_KEY: d.action_ticks[k],
                 "phase": np.array([d.phase[k]], dtype=np.int64),
                 "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
                 "task": prompt,

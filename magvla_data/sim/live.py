@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.contract import CAMERA_FPS
+from magvla_data.pacing import caller_dt_s
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_data.teleop import move_arms
@@ -100,7 +102,7 @@ class LiveSim:
         """
         now = self.clock()
         if dt_s is None:
-            dt_s = 1 / 30 if self._last_apply is None else min(max(now - self._last_apply, 1e-3), 0.1)
+            dt_s = caller_dt_s(now, self._last_apply, first_s=1 / CAMERA_FPS)
         self._last_apply = now
         return move_arms(self.rig.manipulators, self.rig.config.mapping, delta_ticks, dt_s)
 
@@ -128,7 +130,7 @@ class ScriptedHands:
             self._operator = ScriptedOperator(rig, self.sim.seed, style_for(self.sim.seed, self.style_name))
             self._last = None
         now = self.clock()
-        dt = 1 / 30 if self._last is None else min(max(now - self._last, 1e-3), 0.1)
+        dt = caller_dt_s(now, self._last, first_s=1 / CAMERA_FPS)
         self._last = now
         assert self._operator is not None
         self._operator.act(dt)

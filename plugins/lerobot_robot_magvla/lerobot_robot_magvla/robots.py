@@ -14,6 +14,7 @@ from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
 from magvla_data.contract import ACTION_NAMES, STATE_NAMES
+from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 from magvla_data.teleop import move_arms
@@ -189,11 +190,7 @@ class MagvlaRig(Robot):
         if not self.is_connected:
             raise RuntimeError(f"{self} is not connected")
         now = time.monotonic()
-        dt = (
-            1 / self.rig_config.camera.fps
-            if self._last_action is None
-            else min(max(now - self._last_action, 1e-3), 0.1)
-        )
+        dt = caller_dt_s(now, self._last_action, first_s=1 / self.rig_config.camera.fps)
         self._last_action = now
         from magvla_data.rig.interfaces import DeviceLostError
 

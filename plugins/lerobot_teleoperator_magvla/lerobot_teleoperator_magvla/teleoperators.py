@@ -12,6 +12,7 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
 from magvla_data.contract import ACTION_NAMES
+from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import ScriptedHands, lookup
 
@@ -144,7 +145,7 @@ class MagvlaTouch(Teleoperator):
         if self.touch is None:
             raise RuntimeError(f"{self} is not connected")
         now = time.monotonic()
-        dt = 1 / self.rig_config.camera.fps if self._last is None else min(max(now - self._last, 1e-3), 0.1)
+        dt = caller_dt_s(now, self._last, first_s=1 / self.rig_config.camera.fps)
         self._last = now
         deltas = np.zeros((2, 2))
         for i, device in enumerate(self.touch.devices):
