@@ -92,3 +92,27 @@ def remove_stale_partials(out: Path) -> list[Path]:
                 entry.unlink()
         removed.append(entry)
     return removed
+
+
+@contextlib.contextmanager
+def folder_output(out: Path) -> Iterator[Path]:
+    """Build a folder output in a partial folder beside ``out`` (yielded) and rename it into place when the block
+    ends without an error: readers see the old folder or the new one, never a half-written one. Partials left by
+    builders that are gone are removed first; on an error the partial is removed and ``out`` stays as it was."""
+    out = Path(out)
+    remove_stale_partials(out)
+    partial = partial_path(out)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir()
+    try:
+        yield partial
+        if out.exists():
+            old = temp_name(out, f"old-{os.getpid()}")
+            os.replace(out, old)
+            os.replace(partial, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise

@@ -14,15 +14,13 @@ The report is written to QA.partial and renamed into place: it appears complete 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.atomic import folder_output
 from magvla_data.contract import ARMS
 from magvla_data.curation import trimmed
 from magvla_data.episodes import episode_rows
@@ -178,11 +176,8 @@ def write_report(
     for row in rows:
         row["flags"] = flags(row)
     ordered = sorted(rows, key=lambda r: (not r["flags"], r["key"]))
-    remove_stale_partials(out)
-    partial = partial_path(out)
-    shutil.rmtree(partial, ignore_errors=True)
-    (partial / "episodes").mkdir(parents=True)
-    try:
+    with folder_output(out) as partial:
+        (partial / "episodes").mkdir()
         for row in ordered:
             row["png"] = None
             path = Path(row["file"])
@@ -205,16 +200,6 @@ def write_report(
         }
         (partial / REPORT_MARK).write_text(json.dumps(summary, indent=1))
         (partial / "README.md").write_text(_markdown(summary))
-        if out.exists():
-            old = temp_name(out, f"old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(partial, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(partial, out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
     return {k: v for k, v in summary.items() if k != "rows"} | {"out": str(out)}
 
 

@@ -44,3 +44,21 @@ def test_only_partials_of_dead_builders_are_removed(tmp_path: Path) -> None:
     other.mkdir()
     assert remove_stale_partials(out) == [stale]
     assert not stale.exists() and live.exists() and other.exists()
+
+
+def test_a_folder_output_appears_whole_or_not_at_all(tmp_path: Path) -> None:
+    from magvla_data.atomic import folder_output
+
+    out = tmp_path / "DS"
+    with folder_output(out) as partial:
+        (partial / "a.txt").write_text("first")
+        assert not out.exists()  # nothing at out while it is built
+    assert (out / "a.txt").read_text() == "first"
+    with pytest.raises(RuntimeError), folder_output(out) as partial:
+        (partial / "a.txt").write_text("half")
+        raise RuntimeError("the build failed midway")
+    assert (out / "a.txt").read_text() == "first"  # the old output stays
+    with folder_output(out) as partial:
+        (partial / "b.txt").write_text("second")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]  # replaced as a whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["DS"]  # no partial or old folder left beside it

@@ -21,7 +21,6 @@ import json
 import logging
 import multiprocessing
 import os
-import shutil
 import time
 import warnings
 from collections import Counter, deque
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data import __version__
-from magvla_data.atomic import partial_path, remove_stale_partials, temp_name
+from magvla_data.atomic import folder_output
 from magvla_data.contract import ACTION_KEY, ACTION_NAMES, DATASET_FPS, IMAGE_KEY, STATE_KEY, STATE_NAMES
 from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
@@ -454,24 +453,10 @@ def build_dataset(
         if on_progress is not None and done[0] % 10 == 0:
             on_progress(done[0], total)
 
-    remove_stale_partials(out)
-    partial = partial_path(out)
-    shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
-    try:
+    with folder_output(out) as partial:
         for split in SPLITS:
             _write_split(partial, split, plan[split], config, tick)
         summary = _write_side_files(partial, plan, config, notes, dropped, left_out)
-        if out.exists():
-            old = temp_name(out, f"old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(partial, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(partial, out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
     return summary
 
 
