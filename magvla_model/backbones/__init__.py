@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from magvla_model.backbones.base import BACKBONE_CLASSES
 from magvla_model.backbones.gemma import HUB_IDS as GEMMA_HUB_IDS
 from magvla_model.backbones.gemma import GemmaVLBackbone
 from magvla_model.backbones.minicpm import HUB_IDS as MINICPM_HUB_IDS
@@ -27,11 +28,15 @@ def weights_source(config: BackboneConfig) -> tuple[str, str | None] | None:
 
 
 def build_backbone(config: BackboneConfig) -> Any:
-    if config.name.startswith("gemma3"):
-        return GemmaVLBackbone(config)
-    if config.name.startswith("minicpm-v"):
-        return MiniCPMVBackbone(config)
-    return QwenVLBackbone(config)
+    """The backbone registered for ``config.name`` (each backbone module registers its names)."""
+    return BACKBONE_CLASSES[config.name](config)
 
 
-__all__ = ["GemmaVLBackbone", "MiniCPMVBackbone", "QwenVLBackbone", "build_backbone", "weights_source"]
+__all__ = [
+    "BACKBONE_CLASSES",
+    "GemmaVLBackbone",
+    "MiniCPMVBackbone",
+    "QwenVLBackbone",
+    "build_backbone",
+    "weights_source",
+]

@@ -147,8 +147,37 @@ class SavedProcessor:
         self.image_processor.save_pretrained(directory)
 
 
+BACKBONE_CLASSES: dict[str, type[FrameBackbone]] = {}
+
+
+def register_backbone(*names: str) -> Any:
+    """Class decorator: ``build_backbone`` makes this class for each of ``names`` (``BackboneConfig.name``)."""
+
+    def register(cls: type[FrameBackbone]) -> type[FrameBackbone]:
+        for name in names:
+            if name in BACKBONE_CLASSES:
+                raise ValueError(f"backbone {name!r} is registered twice")
+            BACKBONE_CLASSES[name] = cls
+        return cls
+
+    return register
+
+
 class FrameBackbone(nn.Module, ABC):
-    """Base of the backbones: subclasses implement ``encode_frames``; the window batching lives here."""
+    """Base of the backbones: subclasses implement ``encode_frames``; the window batching and the shared set-up
+    (hub loading, bf16, freezing, LM-only LoRA, the saved processor) live here."""
+
+    def _hub_model(self, config: Any, hub_ids: dict[str, str], model_class: str, **processor_kwargs: Any) -> Any:
+        """The full pretrained model of ``config`` (``model_id`` or the published hub id), its processor's
+        tokenizer and image processor set on ``self``; nothing is downloaded unless HF_HUB_OFFLINE=0."""
+        import transformers
+
+        source = config.model_id or hub_ids[config.name]
+        self.source = source
+        processor = from_pretrained(transformers.AutoProcessor, source, **processor_kwargs)
+        self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
+        dtype = torch.bfloat16 if config.bf16 else torch.float32
+        return from_pretrained(getattr(transformers, model_class), source, dtype=dtype)
 
     def _adopt(self, full: Any, config: Any) -> None:
         """Keep the multimodal model without its LM head, apply bf16, freeze it and add LM-only LoRA."""

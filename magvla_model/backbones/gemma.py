@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, left_pad
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad, register_backbone
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
@@ -62,6 +62,7 @@ def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
     return model, tok, processor
 
 
+@register_backbone("gemma3-tiny", *HUB_IDS)
 class GemmaVLBackbone(FrameBackbone):
     """Gemma 3 behind the same interface as ``QwenVLBackbone``."""
 
@@ -71,15 +72,7 @@ class GemmaVLBackbone(FrameBackbone):
         if config.name == "gemma3-tiny":
             full, self.tokenizer, self.image_processor = tiny_gemma(config.image_size)
         else:
-            from transformers import AutoProcessor, Gemma3ForConditionalGeneration
-
-            source = config.model_id or HUB_IDS[config.name]
-            self.source = source
-            processor = from_pretrained(AutoProcessor, source)
-            self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
-            full = from_pretrained(
-                Gemma3ForConditionalGeneration, source, dtype=torch.bfloat16 if config.bf16 else torch.float32
-            )
+            full = self._hub_model(config, HUB_IDS, "Gemma3ForConditionalGeneration")
         self._adopt(full, config)
         self.tokens_per_frame = int(full.config.mm_tokens_per_image)
         self._ids = {

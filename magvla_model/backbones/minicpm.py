@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, left_pad
+from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad, register_backbone
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
@@ -59,6 +59,7 @@ def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]
     return model, tok, MiniCPMV4_6ImageProcessor(slice_mode=False, scale_resolution=image_size)
 
 
+@register_backbone("minicpm-v-tiny", *HUB_IDS)
 class MiniCPMVBackbone(FrameBackbone):
     """MiniCPM-V 4.6 behind the same interface as ``QwenVLBackbone``."""
 
@@ -68,15 +69,7 @@ class MiniCPMVBackbone(FrameBackbone):
         if config.name == "minicpm-v-tiny":
             full, self.tokenizer, self.image_processor = tiny_minicpm(config.image_size)
         else:
-            from transformers import AutoModelForImageTextToText, AutoProcessor
-
-            source = config.model_id or HUB_IDS[config.name]
-            self.source = source
-            processor = from_pretrained(AutoProcessor, source)
-            self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
-            full = from_pretrained(
-                AutoModelForImageTextToText, source, dtype=torch.bfloat16 if config.bf16 else torch.float32
-            )
+            full = self._hub_model(config, HUB_IDS, "AutoModelForImageTextToText")
         self._adopt(full, config)
         self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}
 

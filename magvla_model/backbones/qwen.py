@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, from_pretrained, lora_language_model
+from magvla_model.backbones.base import (
+    FrameBackbone,
+    byte_tokenizer,
+    from_pretrained,
+    lora_language_model,
+    register_backbone,
+)
 from magvla_model.config import BackboneConfig
 from magvla_model.preprocess import to_model_input
 
@@ -133,6 +139,7 @@ def qwen25_vl_7b_config(processor: Any) -> Any:
     )
 
 
+@register_backbone("qwen2.5-vl-tiny", *HUB_IDS)
 class QwenVLBackbone(FrameBackbone):
     """Qwen2.5-VL as a Mag-VLA backbone."""
 

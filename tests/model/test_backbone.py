@@ -53,3 +53,15 @@ def test_the_7b_benchmark_configuration_is_the_published_architecture() -> None:
     total = sum(p.numel() for p in model.parameters())
     vision = sum(p.numel() for p in model.model.visual.parameters())
     assert round(total / 1e9, 2) == 8.29 and round(vision / 1e6) == 677
+
+
+def test_every_configurable_backbone_is_registered_once() -> None:
+    from magvla_model.backbones import BACKBONE_CLASSES, GemmaVLBackbone, MiniCPMVBackbone, QwenVLBackbone
+    from magvla_model.backbones.base import register_backbone
+    from magvla_model.config import BACKBONES
+
+    assert set(BACKBONE_CLASSES) == set(BACKBONES)  # BackboneConfig accepts exactly what build_backbone builds
+    assert BACKBONE_CLASSES["gemma3-4b"] is GemmaVLBackbone and BACKBONE_CLASSES["minicpm-v-4.6"] is MiniCPMVBackbone
+    assert BACKBONE_CLASSES["qwen2.5-vl-7b"] is QwenVLBackbone
+    with pytest.raises(ValueError, match="registered twice"):
+        register_backbone("gemma3-4b")(QwenVLBackbone)
