@@ -51,8 +51,10 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     episode = read_episode(session.path_of(session.episodes[0]))
     assert episode.complete and episode.meta["backend"] == "hardware" and episode.meta["operator"] == "ana"
     assert episode.meta["rig_config"]["um_per_tick"] == 1.0
-    span_s = session.episodes[0].duration_s  # >= 1 s; longer where the machine delivered the 'n' key late
-    assert 1.0 <= span_s < 3.0
+    # about 1 s: longer where the machine delivered the 'n' key late, shorter by what a starved loop took between
+    # taking the 's' key and opening the episode later in the same tick (a loaded CI machine: 0.978 s)
+    span_s = session.episodes[0].duration_s
+    assert 0.9 <= span_s < 3.0
     # the camera's 30 Hz: never more frames than that; fewer only as far as a loaded machine starves its thread
     assert 0.5 * 30 * span_s - 1 <= len(episode.frames) <= 30 * span_s + 2
     assert episode.frames[0].decode().shape == (960, 1280, 3)
