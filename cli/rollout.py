@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -84,7 +85,13 @@ def rollout(
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
     task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
     trials: Annotated[int, typer.Option(help="Trials (sim: unseen layouts, seeds from --first-seed).")] = 20,
-    first_seed: Annotated[int, typer.Option(help="Layout seed of the first trial.")] = 10_000,
+    first_seed: Annotated[
+        int | None,
+        typer.Option(
+            help="Layout seed of the first trial (default 10000, the unseen evaluation layouts; with --corrections "
+            "20000, so that corrections never come from the layouts evaluations use)."
+        ),
+    ] = None,
     max_duration: Annotated[float, typer.Option(help="Longest trial, s.")] = 60.0,
     no_ensemble: Annotated[
         bool, typer.Option("--no-ensemble", help="Same as --execution newest: the newest chunk's action only.")
@@ -113,6 +120,16 @@ def rollout(
     videos: Annotated[Path | None, typer.Option(help="Folder for one MP4 per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the results (JSON) here.")] = None,
     config: Annotated[Path | None, typer.Option(help="Rig config (YAML/TOML), for --backend hardware.")] = None,
+    corrections: Annotated[
+        Path | None,
+        typer.Option(
+            help="Session folder (RAW2) for corrections: when the policy stalls, leaves the demonstrations' state "
+            "range or keeps hitting the safety limits, the scripted operator takes over and finishes (sim), and "
+            "each takeover is recorded there as an intervention episode (docs/evaluation.md)."
+        ),
+    ] = None,
+    lead_in: Annotated[float, typer.Option(help="Seconds of policy control recorded before each takeover.")] = 1.0,
+    stall: Annotated[float, typer.Option(help="No progress for this long is a stall (--corrections), s.")] = 4.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
     """Closed-loop control at 10 Hz: each frame through the recorders' JPEG and the loader's resize (the pixels
@@ -122,8 +139,13 @@ def rollout(
 
       magvla rollout RUN --backend sim --task B --trials 20 --json
       magvla rollout RUN --backend sim --task B --latency-ms 100 --execution chunk
+      magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
     """
-    from magvla_model.rollout import RolloutConfig
+    import numpy as np
+
+    from magvla_data.record.session import SessionBusyError, SessionError
+    from magvla_model.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
+    from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
     from magvla_model.rollout import rollout as run_rollout
 
     if task not in ("A", "B", "C"):
@@ -144,7 +166,19 @@ def rollout(
 
         rollout_hardware(policy, config, task, max_duration, mode is ExecutionMode.ensemble, quality)
         return
+    seeds = range(first_seed, first_seed + trials) if first_seed is not None else range(0)
+    if corrections is not None and set(seeds) & set(range(FIRST_ROLLOUT_SEED, FIRST_CORRECTION_SEED)):
+        raise UserError(
+            f"--corrections with --first-seed {first_seed}: layouts {FIRST_ROLLOUT_SEED}-{FIRST_CORRECTION_SEED - 1} "
+            "are the evaluation's; corrections recorded there would train on them (use --first-seed "
+            f"{FIRST_CORRECTION_SEED} or above)"
+        )
+    if first_seed is None:
+        first_seed = FIRST_CORRECTION_SEED if corrections is not None else FIRST_ROLLOUT_SEED
     try:
+        correction_cfg = None
+        if corrections is not None:
+            correction_cfg = CorrectionConfig(out=corrections, lead_in_s=lead_in, stall_s=stall)
         cfg = RolloutConfig(
             task=task,
             trials=trials,
@@ -158,9 +192,17 @@ def rollout(
         raise UserError(str(exc)) from None
     policy = _load(run)
     console = Console(stderr=True)
-    with Progress(console=console, disable=not console.is_terminal, transient=True) as bar:
+    with contextlib.ExitStack() as stack:
+        recorder = None
+        if correction_cfg is not None:
+            try:
+                mean, std = np.asarray(policy.stats.state_mean), np.asarray(policy.stats.state_std)
+                recorder = stack.enter_context(CorrectionRecorder(correction_cfg, str(run), mean, std))
+            except (SessionError, SessionBusyError) as exc:
+                raise UserError(str(exc)) from None
+        bar = stack.enter_context(Progress(console=console, disable=not console.is_terminal, transient=True))
         job = bar.add_task(f"rollout task {task}", total=trials)
-        summary = run_rollout(policy, cfg, videos, on_trial=lambda _t: bar.advance(job))
+        summary = run_rollout(policy, cfg, videos, on_trial=lambda _t: bar.advance(job), corrections=recorder)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(summary, indent=1))
@@ -173,3 +215,9 @@ def rollout(
         f"transport {100 * summary['transport_success_rate']:.0f}% (latency {latency_ms:g} ms; inference "
         f"{timing.get('p50', float('nan')):.1f} ms p50 over {timing['count']} steps)"
     )
+    if corrections is not None:
+        done = sum(bool(r["operator_success"]) for r in summary["results"] if r["takeover_s"] is not None)
+        Console().print(
+            f"{summary['takeovers']} takeover(s), {done} finished by the operator, recorded in {corrections} "
+            f"(next: magvla label-phases {corrections})"
+        )

@@ -32,6 +32,7 @@ from magvla_data.contract import TASKS
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
 from magvla_data.sim.rig import SimRig, SimRigConfig
+from magvla_model.corrections import CorrectionRecorder
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.runtime import ChunkExecutor, Execution, PolicyController, SafetyLimits, command_arms
 
@@ -92,6 +93,10 @@ class TrialResult:
     duration_s: float
     steps: int
     clipped_steps: int  # control steps where the safety limits changed the policy's action
+    takeover_s: float | None = None  # when the operator took over (--corrections), s
+    trigger: str | None = None  # why (corrections.TRIGGERS)
+    operator_success: bool | None = None  # whether the operator then finished
+    intervention_episode: int | None = None  # its episode index in the corrections session
     inference_ms: list[float] = field(default_factory=list, repr=False)  # wall time of each inference
     states_ticks: list[list[float]] = field(default_factory=list, repr=False)
     phase_transport_prob: list[float] = field(default_factory=list, repr=False)
@@ -114,12 +119,19 @@ def run_trial(
     config: RolloutConfig,
     seed: int,
     on_frame: Callable[[np.ndarray, np.ndarray], None] | None = None,
+    corrections: CorrectionRecorder | None = None,
 ) -> TrialResult:
-    """One closed-loop trial; ``on_frame(frame_rgb, phase_prob)`` sees every control step's frame."""
+    """One closed-loop trial; ``on_frame(frame_rgb, phase_prob)`` sees every control step's frame.
+
+    With ``corrections`` the trial's streams go to its lead-in buffer, and when the takeover trigger fires the
+    scripted operator finishes the trial and the takeover is recorded (``magvla_model/corrections.py``); the
+    policy's success is what it reached before the takeover.
+    """
     rig = SimRig(SimRigConfig(task=config.task, seed=seed))
     prompt = assign_prompt(config.task, f"rollout-{seed}", config.prompt_seed, split="test").text
     controller = PolicyController(policy, prompt, config.decay, seed=seed, jpeg_quality=config.jpeg_quality)
     executor = ChunkExecutor(config.execution, config.decay)
+    recording = corrections.trial(rig) if corrections is not None else None
     limits = limits_of(rig)
     dt = 1.0 / config.control_hz
     per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
@@ -129,14 +141,18 @@ def run_trial(
     result = TrialResult(config.task, seed, prompt, False, False, None, None, 0.0, 0, 0)
     pending: tuple[int, int, np.ndarray] | None = None  # (arrives at physics step, t_r, chunk)
 
-    def command(t: int) -> bool:
+    def arm_state() -> np.ndarray:
+        return np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
+
+    def command(t: int, state: np.ndarray) -> bool:
         """The executor's action for step t to the arms (None: they hold); whether the limits clipped it."""
         action = executor.action(t)
         if action is None:
             return False
-        state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
         targets = limits.limit(state, action, dt)  # (2, 2)
         command_arms(rig.manipulators, state, targets, dt, upt)
+        if recording is not None:
+            recording.commanded(state, targets)
         return not np.allclose(targets.reshape(-1), state + action, atol=1e-6)
 
     while True:
@@ -146,9 +162,9 @@ def run_trial(
             executor.add(pending[1], pending[2])
             pending = None
             if not on_step:
-                command(t)
+                command(t, arm_state())
         if on_step:
-            state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
+            state = arm_state()
             frame = rig.render()
             controller.observe(frame, state)
             if pending is None and executor.wants_inference(t, latency_steps):
@@ -159,13 +175,24 @@ def run_trial(
                     executor.add(t, chunk)
                 else:
                     pending = (rig.steps + latency_physics_steps, t, chunk)
-            result.clipped_steps += command(t)
+            clipped = command(t, state)
+            result.clipped_steps += clipped
             result.steps += 1
             result.states_ticks.append(state.tolist())
             result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
             if on_frame is not None:
                 on_frame(frame, controller.last_phase_prob)
+            hit = recording.check(state, clipped) if recording is not None else None
+            if recording is not None and hit is not None:
+                result.takeover_s, result.trigger = rig.t_s, hit[0]
+                gt = rig.ground_truth  # what the policy reached by itself
+                result.approach_success, result.approach_time_s = gt.approach_success, gt.approach_time_s
+                result.duration_s = rig.t_s
+                result.intervention_episode, result.operator_success = recording.take_over(*hit, seed)
+                return result
         rig.step()
+        if recording is not None:
+            recording.after_step()
         gt = rig.ground_truth
         success_at = gt.success_time_s
         if rig.t_s >= config.max_duration_s or (success_at is not None and rig.t_s - success_at >= config.hold_s):
@@ -182,8 +209,10 @@ def rollout(
     config: RolloutConfig,
     video_dir: Path | None = None,
     on_trial: Callable[[TrialResult], None] | None = None,
+    corrections: CorrectionRecorder | None = None,
 ) -> dict[str, Any]:
-    """``config.trials`` trials; returns per-trial results and the success rates."""
+    """``config.trials`` trials; returns per-trial results and the success rates (with ``corrections``, the
+    takeovers too: each recorded as an intervention episode in the corrections session)."""
     trials = []
     for k in range(config.trials):
         seed = config.first_seed + k
@@ -194,7 +223,7 @@ def rollout(
             Path(video_dir).mkdir(parents=True, exist_ok=True)
             writer = VideoWriter(Path(video_dir) / f"rollout_{config.task}_{seed}.mp4", fps=config.control_hz)
         try:
-            trial = run_trial(policy, config, seed, _video_sink(writer) if writer else None)
+            trial = run_trial(policy, config, seed, _video_sink(writer) if writer else None, corrections)
         finally:
             if writer is not None:
                 writer.close()
@@ -222,6 +251,7 @@ def summarise(config: RolloutConfig, trials: list[TrialResult]) -> dict[str, Any
         "median_transport_time_s": float(np.median(done)) if done else None,
         "clipped_step_fraction": sum(t.clipped_steps for t in trials) / max(1, sum(t.steps for t in trials)),
         "latency_ms": config.latency_ms,
+        "takeovers": sum(t.takeover_s is not None for t in trials),
         "inference_ms": _stats_ms([ms for t in trials for ms in t.inference_ms]),
         "config": asdict(config),
         "results": [t.to_dict() for t in trials],

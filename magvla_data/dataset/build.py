@@ -125,6 +125,7 @@ class SourceEpisode:
     labels_source: str
     content_hash: str = ""  # of the whole recording (curation.content_hash)
     trim: tuple[float, float] | None = None
+    intervention: bool = False  # a correction recorded during a rollout (goes to train)
 
 
 def features() -> dict[str, dict[str, Any]]:
@@ -251,6 +252,7 @@ def collect(
             notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
         source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
         source.content_hash, source.trim = digest, trim
+        source.intervention = bool(raw.meta.get("intervention", False))
         sources.append(source)
     left_out.extend(item for _, item in sorted(leaving, key=lambda pair: pair[0]))
     sources = _handle_duplicates(sources, config.duplicates, left_out)
@@ -434,10 +436,15 @@ def build_dataset(
     left_out: list[dict[str, str]] = []
     sources, notes = collect(raw_paths, config, dropped, left_out)
     unique = {s.content_hash: s for s in reversed(sources)}  # the first of each recording
-    originals = sorted(unique.values(), key=lambda s: s.key)
+    # the split is drawn over the demonstrations alone, so adding corrections leaves val and test as they were;
+    # interventions (corrections of a policy, not whole demonstrations) train only
+    originals = sorted((s for s in unique.values() if not s.intervention), key=lambda s: s.key)
     if len(originals) < 3:
-        raise DatasetBuildError(f"{len(originals)} distinct recording(s); train, val and test need at least 3")
+        raise DatasetBuildError(
+            f"{len(originals)} distinct demonstration(s) (interventions aside); train, val and test need at least 3"
+        )
     assignment = stratified_split([s.key for s in originals], [s.task for s in originals], config.ratio, config.seed)
+    assignment.update({s.key: "train" for s in unique.values() if s.intervention})
     for source in sources:  # --duplicates keep: a copy goes where its original went
         assignment.setdefault(source.key, assignment[unique[source.content_hash].key])
     plan: dict[str, list[tuple[SourceEpisode, str]]] = {s: [] for s in SPLITS}
@@ -480,6 +487,7 @@ def _write_side_files(
                 "labels": source.labels_source,
                 "trim": list(source.trim) if source.trim else None,
                 "content_hash": source.content_hash,
+                "intervention": source.intervention,
             }
     counts = {s: len(plan[s]) for s in SPLITS}
     frames = {s: int(sum(len(src.data.phase) for src, _ in plan[s])) for s in SPLITS}
@@ -499,6 +507,7 @@ def _write_side_files(
         "selection": {"episodes": list(config.select), "exclude": list(config.exclude)},
         "duplicates": config.duplicates,
         "holdout_prompts": config.holdout_prompts,
+        "interventions": {s: sum(src.intervention for src, _ in plan[s]) for s in SPLITS},
     }
     (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
     units = {
@@ -514,6 +523,7 @@ def _write_side_files(
             json.dumps({"software_version": __version__, "units": units, "split": split}, indent=1)
         )
     used_prompts = sorted({p for eps in plan.values() for _, p in eps})
+    n_interventions = sum(src.intervention for eps in plan.values() for src, _ in eps)
     lines = [
         front_matter(config.license).rstrip("\n"),
         "# magvla dataset",
@@ -531,6 +541,15 @@ def _write_side_files(
         f"Split {':'.join(map(str, config.ratio))} by episode, stratified by task, seed {config.seed}; "
         "`split.json` maps every source episode to its split.",
         "",
+        *(
+            [
+                f"Interventions: {n_interventions} episodes of corrections recorded during rollouts (the operator's "
+                "part after each takeover), all in train; the split above is drawn over the demonstrations.",
+                "",
+            ]
+            if n_interventions
+            else []
+        ),
         "Features: `observation.images.microscope` (960x1280x3 video), `observation.state` (float32, 4: "
         f"{', '.join(STATE_NAMES)}; ticks), `action` (float32, 4: {', '.join(ACTION_NAMES)}; ticks per step), "
         "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `task` (the prompt).",

@@ -33,19 +33,12 @@ from typing import Any
 import numpy as np
 
 from magvla_data import __version__
-from magvla_data.contract import ARMS
 from magvla_data.curation import Curation
 from magvla_data.force import cap
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session
-from magvla_data.record.sink import (
-    RecordSink,
-    command_payload,
-    force_payload,
-    haptic_payload,
-    lag_stats_ms,
-    manipulator_payload,
-)
+from magvla_data.record.sim_streams import SimStreams
+from magvla_data.record.sink import RecordSink, lag_stats_ms
 from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
@@ -284,7 +277,11 @@ def _record_episode(
     )
     disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
     sink = RecordSink(writer, threaded=config.realtime, jpeg_quality=config.jpeg_quality)
-    last_report = [-1, -1]
+    streams = SimStreams(rig)
+
+    def force_cue(arm: int, hand_mm: np.ndarray, engaged: bool) -> tuple[np.ndarray, np.ndarray]:
+        return _force_cue(rig, arm, hand_mm, engaged, config.force_cue_n_per_un)
+
     stall_from: float | None = None
     stalls = 0
     status, reason = "complete", None
@@ -307,36 +304,8 @@ def _record_episode(
             clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
             host = clock.host_ns()
             if tick is not None:
-                for arm, name in enumerate(ARMS):
-                    h, command = tick.haptic[arm], tick.commands[arm]
-                    sink.json(f"/haptic/{name}", haptic_payload(h, host), seq=h.seq, device_time_s=h.device_time_s)
-                    sink.json(f"/command/{name}", command_payload(command, host))
-                    force, wall = _force_cue(rig, arm, h.position_mm, command.engaged, config.force_cue_n_per_un)
-                    sink.json(f"/haptic_force/{name}", force_payload(force, command.engaged, wall, host))
-            for arm, name in enumerate(ARMS):
-                report = rig.manipulators[arm].read()
-                if report.seq != last_report[arm]:
-                    last_report[arm] = report.seq
-                    sink.json(
-                        f"/manipulator/{name}",
-                        manipulator_payload(report, host),
-                        seq=report.seq,
-                        device_time_s=report.device_time_s,
-                    )
-            world, gt = rig.world, rig.ground_truth
-            sink.json(
-                "/sim/ground_truth",
-                {
-                    "host_ns": host,
-                    "robot_xy_um": [world.robot.position.x, world.robot.position.y],
-                    "robot_angle_rad": float(world.robot.angle),
-                    "cargo_xy_um": [world.cargo.position.x, world.cargo.position.y],
-                    "magnets_xy_um": rig.magnets_xy_um().tolist(),
-                    "contact": gt.contact,
-                    "phase": gt.phase,
-                },
-                device_time_s=rig.t_s,
-            )
+                streams.teleop(sink, tick, host, force_cue)
+            streams.state(sink, host)
             if rig.frame_due:
                 stalled = any(f.kind == "camera_stall" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults)
                 if stalled:

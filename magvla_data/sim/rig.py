@@ -218,6 +218,13 @@ class SimRig:
         """Manipulator (x, y) ticks that put magnet ``arm`` at ``magnet_xy_um``."""
         return (np.asarray(magnet_xy_um) - self.mount_origin_um[arm]) / self.config.manipulator.um_per_tick
 
+    def restart_teleop(self) -> None:
+        """Anchor both haptic mappings at the arms' current positions (a takeover after other control)."""
+        self.mappings = tuple(
+            ArmMapping.start(self.config.mapping[i], self.manipulators[i].read().position_ticks) for i in range(2)
+        )
+        self.teleop = TeleopLoop(self.haptics, self.manipulators, self.mappings)  # type: ignore[arg-type]
+
     # -- stepping ------------------------------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one physics step."""
@@ -252,6 +259,20 @@ class SimRig:
                 self.phantom, self.config.render, w.robot_length_um, w.robot_width_um, w.cargo_radius_um
             )
         return self._renderer
+
+    def extra_camera(self) -> SimCamera:
+        """A second microscope on the same scene with its own renderer, so its sensor-noise draws leave the rig's
+        own frames (``render``, ``camera``) exactly as they would be without it (a rollout that records)."""
+        w = self.config.world
+        renderer = Renderer(self.phantom, self.config.render, w.robot_length_um, w.robot_width_um, w.cargo_radius_um)
+
+        def render() -> np.ndarray:
+            world = self.world
+            return renderer.render(
+                np.array(world.robot.position), float(world.robot.angle), np.array(world.cargo.position)
+            )
+
+        return SimCamera("microscope", self.clock, render)
 
     def render(self) -> np.ndarray:
         return self.renderer.render(
