@@ -10,11 +10,7 @@ TRIALS=${2:-10}
 STEPS=${STEPS:-2000}
 M=${MAGVLA:-.venv/bin/magvla}
 mkdir -p "$OUT"
-if [ ! -d "$OUT/DS" ]; then
-  for task in A B C; do $M record --backend sim --task $task --episodes 25 --seed 0 --out "$OUT/RAW" > /dev/null; done
-  $M label-phases "$OUT/RAW" --json > "$OUT/labels.json"
-  $M build-dataset "$OUT/RAW" --out "$OUT/DS" --json > "$OUT/build.json"
-fi
+source "$(dirname "$0")/paper_session.sh"
 RUN="$OUT/RUN_act$STEPS"
 [ -f "$RUN/policy/config.json" ] || $M train "$OUT/DS" --out "$RUN" --preset cpu --head act --steps "$STEPS" \
   --eval-every 1000 --save-every 1000 --json > "$OUT/train_act$STEPS.json"

@@ -7,11 +7,7 @@ OUT=${1:?usage: paper_scale_sim.sh OUT [TRIALS]}
 TRIALS=${2:-20}
 M=${MAGVLA:-.venv/bin/magvla}
 mkdir -p "$OUT"
-if [ ! -d "$OUT/DS" ]; then
-  for task in A B C; do $M record --backend sim --task $task --episodes 25 --seed 0 --out "$OUT/RAW" > /dev/null; done
-  $M label-phases "$OUT/RAW" --json > "$OUT/labels.json"
-  $M build-dataset "$OUT/RAW" --out "$OUT/DS" --json > "$OUT/build.json"
-fi
+source "$(dirname "$0")/paper_session.sh"
 for head in act mlp diffusion flow; do
   [ -f "$OUT/RUN_$head/policy/config.json" ] || $M train "$OUT/DS" --out "$OUT/RUN_$head" --preset cpu --head $head --json > "$OUT/train_$head.json"
 done
@@ -37,4 +33,12 @@ $M evaluate "${runs[@]}" "${names[@]}" --dataset "$OUT/DS/test" --out "$OUT/eval
 last=${LONG##* }
 for task in A B C; do
   $M rollout "$OUT/RUN_act$last" --task $task --trials "$TRIALS" --out "$OUT/rollout_act${last}_$task.json" > /dev/null
+done
+# the other heads at the paper's 5000 steps too (docs/results.md, "All four heads at 5000 steps"), one core each
+for head in ${LONG_HEADS:-mlp diffusion flow}; do
+  [ -f "$OUT/RUN_${head}5000/policy/config.json" ] || OMP_NUM_THREADS=1 $M train "$OUT/DS" --out "$OUT/RUN_${head}5000" \
+    --preset cpu --head $head --steps 5000 --eval-every 1000 --save-every 1000 --json > "$OUT/train_${head}5000.json"
+  for task in A B C; do
+    $M rollout "$OUT/RUN_${head}5000" --task $task --trials "$TRIALS" --out "$OUT/rollout_${head}5000_$task.json" > /dev/null
+  done
 done

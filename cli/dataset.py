@@ -71,6 +71,14 @@ def build(
             "the first one's split)."
         ),
     ] = "refuse",
+    train_only: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--train-only",
+            help="A session whose episodes all go to train, outside the split (e.g. extra demonstrations that must "
+            "leave val and test as they were; repeatable). Intervention episodes (rollout --corrections) always do.",
+        ),
+    ] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the build summary as JSON.")] = False,
 ) -> None:
@@ -84,6 +92,7 @@ def build(
     left out and why (rejected, excluded, not selected, status, damaged, duplicate).
 
     Example: magvla build-dataset RAW --out DS --split 60:9:6 --seed 0
+             magvla build-dataset RAW RAW2 --out DS2      (RAW2: corrections, which go to train)
     """
     config = BuildConfig(
         ratio=parse_ratio(split),
@@ -99,6 +108,7 @@ def build(
         select=tuple(episodes or ()),
         exclude=tuple(exclude or ()),
         duplicates=duplicates,
+        train_only=tuple(train_only or ()),
     )
     console = Console(stderr=True)
     with Progress(

@@ -82,6 +82,8 @@ class BuildConfig:
         duplicates: Episodes holding the same recording (content hash): ``refuse`` the build, ``drop`` all but
             the first, or ``keep`` them all in the first one's split (so none can leak from train into test).
         license: License in the card's front matter (an SPDX-style id the hub knows, e.g. cc-by-4.0).
+        train_only: Sessions (paths or folder names) whose episodes all go to train; the split is drawn over the
+            others (extra demonstrations that must not change val and test). Intervention episodes always train.
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -101,6 +103,7 @@ class BuildConfig:
     exclude: tuple[str, ...] = ()
     duplicates: str = "refuse"
     license: str = "cc-by-4.0"
+    train_only: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.duplicates not in DUPLICATES:
@@ -125,7 +128,8 @@ class SourceEpisode:
     labels_source: str
     content_hash: str = ""  # of the whole recording (curation.content_hash)
     trim: tuple[float, float] | None = None
-    intervention: bool = False  # a correction recorded during a rollout (goes to train)
+    intervention: bool = False  # a correction recorded during a rollout
+    train_only: bool = False  # goes to train, outside the split (interventions, --train-only sessions)
 
 
 def features() -> dict[str, dict[str, Any]]:
@@ -145,15 +149,7 @@ def parse_episode_specs(specs: tuple[str, ...], raw_paths: list[Path], option: s
         where, sep, ranges = spec.rpartition(":")
         if not sep or not where:
             raise DatasetBuildError(f"{option} {spec!r}: expected SESSION:EPISODES, e.g. RAW:0-3,7")
-        matches = [
-            i
-            for i, p in enumerate(raw_paths)
-            if where in (str(p), str(p).rstrip("/"), Path(p).name) or Path(where).resolve() == Path(p).resolve()
-        ]
-        if len(matches) != 1:
-            given = ", ".join(map(str, raw_paths))
-            what = "matches none" if not matches else "matches more than one"
-            raise DatasetBuildError(f"{option} {spec!r}: {where!r} {what} of the sessions given ({given})")
+        session = session_index(where, raw_paths, f"{option} {spec!r}")
         indices: set[int] = set()
         for part in ranges.split(","):
             lo, dash, hi = part.strip().partition("-")
@@ -164,8 +160,22 @@ def parse_episode_specs(specs: tuple[str, ...], raw_paths: list[Path], option: s
             if a < 0 or b < a:
                 raise DatasetBuildError(f"{option} {spec!r}: {part!r} is not an increasing range of indices")
             indices |= set(range(a, b + 1))
-        out.setdefault(matches[0], set()).update(indices)
+        out.setdefault(session, set()).update(indices)
     return out
+
+
+def session_index(where: str, raw_paths: list[Path], option: str) -> int:
+    """The index into ``raw_paths`` of the session named ``where`` (a path given, or its folder name)."""
+    matches = [
+        i
+        for i, p in enumerate(raw_paths)
+        if where in (str(p), str(p).rstrip("/"), Path(p).name) or Path(where).resolve() == Path(p).resolve()
+    ]
+    if len(matches) != 1:
+        given = ", ".join(map(str, raw_paths))
+        what = "matches none" if not matches else "matches more than one"
+        raise DatasetBuildError(f"{option}: {where!r} {what} of the sessions given ({given})")
+    return matches[0]
 
 
 def collect(
@@ -197,6 +207,7 @@ def collect(
 
     selected = parse_episode_specs(config.select, raw_paths, "--episodes")
     excluded = parse_episode_specs(config.exclude, raw_paths, "--exclude")
+    train_only = {session_index(w, raw_paths, "--train-only") for w in config.train_only}
     for n, root in enumerate(raw_paths):
         try:
             session = Session.open(Path(root), create=False)
@@ -253,6 +264,7 @@ def collect(
         source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
         source.content_hash, source.trim = digest, trim
         source.intervention = bool(raw.meta.get("intervention", False))
+        source.train_only = source.intervention or n in train_only
         sources.append(source)
     left_out.extend(item for _, item in sorted(leaving, key=lambda pair: pair[0]))
     sources = _handle_duplicates(sources, config.duplicates, left_out)
@@ -436,15 +448,16 @@ def build_dataset(
     left_out: list[dict[str, str]] = []
     sources, notes = collect(raw_paths, config, dropped, left_out)
     unique = {s.content_hash: s for s in reversed(sources)}  # the first of each recording
-    # the split is drawn over the demonstrations alone, so adding corrections leaves val and test as they were;
-    # interventions (corrections of a policy, not whole demonstrations) train only
-    originals = sorted((s for s in unique.values() if not s.intervention), key=lambda s: s.key)
+    # the split is drawn over the other episodes alone, so adding corrections (interventions: a policy's
+    # corrections, not whole demonstrations) or --train-only sessions leaves val and test as they were
+    originals = sorted((s for s in unique.values() if not s.train_only), key=lambda s: s.key)
     if len(originals) < 3:
         raise DatasetBuildError(
-            f"{len(originals)} distinct demonstration(s) (interventions aside); train, val and test need at least 3"
+            f"{len(originals)} distinct recording(s) outside train-only sessions and interventions; train, val and "
+            "test need at least 3"
         )
     assignment = stratified_split([s.key for s in originals], [s.task for s in originals], config.ratio, config.seed)
-    assignment.update({s.key: "train" for s in unique.values() if s.intervention})
+    assignment.update({s.key: "train" for s in unique.values() if s.train_only})
     for source in sources:  # --duplicates keep: a copy goes where its original went
         assignment.setdefault(source.key, assignment[unique[source.content_hash].key])
     plan: dict[str, list[tuple[SourceEpisode, str]]] = {s: [] for s in SPLITS}
@@ -508,6 +521,7 @@ def _write_side_files(
         "duplicates": config.duplicates,
         "holdout_prompts": config.holdout_prompts,
         "interventions": {s: sum(src.intervention for src, _ in plan[s]) for s in SPLITS},
+        "train_only": list(config.train_only),
     }
     (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
     units = {
