@@ -123,13 +123,17 @@ def rollout(
     corrections: Annotated[
         Path | None,
         typer.Option(
-            help="Session folder (RAW2) for corrections: when the policy stalls, leaves the demonstrations' state "
-            "range or keeps hitting the safety limits, the scripted operator takes over and finishes (sim), and "
-            "each takeover is recorded there as an intervention episode (docs/evaluation.md)."
+            help="Session folder (RAW2) for corrections: sim: when the policy stalls, leaves the demonstrations' "
+            "state range or keeps hitting the safety limits, the scripted operator takes over and finishes; "
+            "hardware: pressing a Touch clutch hands that arm to the operator. Each takeover is recorded there as "
+            "an intervention episode (docs/evaluation.md)."
         ),
     ] = None,
     lead_in: Annotated[float, typer.Option(help="Seconds of policy control recorded before each takeover.")] = 1.0,
     stall: Annotated[float, typer.Option(help="No progress for this long is a stall (--corrections), s.")] = 4.0,
+    operator: Annotated[
+        str, typer.Option(help="Who corrects on the rig (recorded with the intervention episodes).")
+    ] = "unknown",
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
     """Closed-loop control at 10 Hz: each frame through the recorders' JPEG and the loader's resize (the pixels
@@ -164,7 +168,18 @@ def rollout(
         policy = _load(run)
         from cli.rollout_hardware import rollout_hardware
 
-        rollout_hardware(policy, config, task, max_duration, mode is ExecutionMode.ensemble, quality)
+        rollout_hardware(
+            policy,
+            config,
+            task,
+            max_duration,
+            mode is ExecutionMode.ensemble,
+            quality,
+            corrections=corrections,
+            lead_in_s=lead_in,
+            operator=operator,
+            policy_name=str(run),
+        )
         return
     seeds = range(first_seed, first_seed + trials) if first_seed is not None else range(0)
     if corrections is not None and set(seeds) & set(range(FIRST_ROLLOUT_SEED, FIRST_CORRECTION_SEED)):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,16 @@ from cli.errors import UserError
 
 
 def rollout_hardware(
-    policy: Any, config_path: Path | None, task: str, max_duration_s: float, ensemble: bool, jpeg_quality: int | None
+    policy: Any,
+    config_path: Path | None,
+    task: str,
+    max_duration_s: float,
+    ensemble: bool,
+    jpeg_quality: int | None,
+    corrections: Path | None = None,
+    lead_in_s: float = 1.0,
+    operator: str = "unknown",
+    policy_name: str = "",
 ) -> None:
     from magvla_data.prompts import assign_prompt
     from magvla_data.record.hw_recorder import TerminalKeys
@@ -26,26 +36,114 @@ def rollout_hardware(
     if config_path is None:
         raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
     rig = load_rig_config(config_path)
+    session = _corrections_session(corrections) if corrections is not None else None
+    hardware: Any = None
     try:
-        arms, camera = open_rig(rig)
+        if session is not None:
+            from magvla_data.record.hw_recorder import HardwareRig
+
+            hardware = HardwareRig(rig)  # the arms, both Touch devices and the camera, as `record` opens them
+            arms, camera = list(hardware.manipulators), hardware.camera  # type: ignore[assignment]
+        else:
+            arms, camera = open_rig(rig)
     except HardwareSDKMissing as exc:
+        if session is not None:
+            session.close()
         raise UserError(str(exc)) from None
     except DeviceLostError as exc:
+        if session is not None:
+            session.close()
         raise UserError(f"{config_path}: {exc}") from None
     limits = SafetyLimits.of_mappings(rig.mapping)
     prompt = assign_prompt(task, "hardware", 0, split="test").text
     controller = PolicyController(policy, prompt, ensemble=ensemble, jpeg_quality=jpeg_quality)
+    handover = None
+    if session is not None and hardware is not None:
+        handover = _handover(session, hardware, rig, task, operator, policy_name, lead_in_s, jpeg_quality).start()
     print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
+    if handover is not None:
+        print("press a Touch clutch to take that arm over (recorded in the corrections session)", file=sys.stderr)
     try:
         with TerminalKeys() as keys:
-            result = control_loop(arms, camera, controller, limits, keys, max_duration_s, um_per_tick=rig.um_per_tick)
+            result = control_loop(
+                arms,
+                camera,
+                controller,
+                limits,
+                keys,
+                max_duration_s,
+                um_per_tick=rig.um_per_tick,
+                handover=handover,
+            )
     finally:
-        for device in (camera, *arms):
+        if handover is not None:
             with contextlib.suppress(Exception):
-                device.close()
+                handover.close()
+        if hardware is not None:
+            hardware.close()
+        else:
+            for device in (camera, *arms):
+                with contextlib.suppress(Exception):
+                    device.close()
+        if session is not None:
+            session.close()
     print(
         f"ended by {result.ended_by} after {result.steps} steps ({result.commanded_steps} commanded)", file=sys.stderr
     )
+    if handover is not None:
+        print(f"{len(handover.episodes)} intervention episode(s) recorded in {corrections}", file=sys.stderr)
     if result.ended_by == "device_lost":
         print(f"magvla: error: {result.reason}; all motion stopped", file=sys.stderr)
         raise typer.Exit(1)
+
+
+def _corrections_session(path: Path) -> Any:
+    from magvla_data.record.session import Session, SessionBusyError, SessionError
+
+    try:
+        session = Session.open(path, backend="hardware", owner="magvla rollout --corrections")
+    except (SessionError, SessionBusyError) as exc:
+        raise UserError(str(exc)) from None
+    if session.backend != "hardware":
+        session.close()
+        raise UserError(f"{path}: a {session.backend} session; corrections on the rig go into a hardware session")
+    return session
+
+
+def _handover(
+    session: Any,
+    hardware: Any,
+    rig: Any,
+    task: str,
+    operator: str,
+    policy_name: str,
+    lead_in_s: float,
+    jpeg_quality: int | None,
+) -> Any:
+    from magvla_data.rig.config import rig_config_dict
+    from magvla_model.hw_corrections import ClutchHandover
+
+    meta = {
+        "task": task,
+        "operator": operator,
+        "backend": "hardware",
+        "position_unit": "tick",
+        "um_per_tick": rig.um_per_tick,
+        "rig_config": rig_config_dict(rig),
+        "clock_offsets": {
+            "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
+            "master_clock": "time.monotonic_ns",
+            "camera_clock": "CLOCK_MONOTONIC",
+        },
+    }
+    return ClutchHandover(
+        session,
+        hardware.manipulators,
+        hardware.touch.devices,
+        rig.mapping,
+        hardware.camera,
+        meta,
+        policy_name,
+        lead_in_s=lead_in_s,
+        jpeg_quality=jpeg_quality or 85,
+    )

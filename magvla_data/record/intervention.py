@@ -59,6 +59,9 @@ class InterventionEpisode:
             ``software_version``, ``start_host_ns`` (filled in here) and the intervention fields.
         jpeg_quality: Quality of the stored frames.
         with_ground_truth: Simulated rig (``/sim/ground_truth``).
+        seed: The layout seed (simulated rig).
+        threaded: Write on the sink's own thread (real time; frames may be dropped, counted) instead of the
+            caller's (simulated time, deterministic files).
     """
 
     def __init__(
@@ -70,6 +73,7 @@ class InterventionEpisode:
         jpeg_quality: int,
         with_ground_truth: bool,
         seed: int | None = None,
+        threaded: bool = False,
     ) -> None:
         start_ns = buffer.start_ns if buffer.start_ns is not None else takeover.host_ns
         self.session = session
@@ -88,7 +92,7 @@ class InterventionEpisode:
             "takeover": {**dataclasses.asdict(takeover), "arms": list(takeover.arms), "at_s": round(at_s, 4)},
         }
         self.writer = EpisodeWriter(session.path_of(self.entry), full, with_ground_truth=with_ground_truth)
-        self.sink = RecordSink(self.writer, threaded=False, jpeg_quality=jpeg_quality)
+        self.sink = RecordSink(self.writer, threaded=threaded, jpeg_quality=jpeg_quality)
         self.sink.event(start_ns, "episode_start", task=meta["task"], seed=seed, intervention=True)
         buffer.replay(self.sink)
         self.sink.event(
