@@ -90,6 +90,12 @@ def _flip(path: Path, at: float = 0.5, n: int = 1) -> None:
     path.write_bytes(bytes(data))
 
 
+def _hardware_session(root: Path) -> None:
+    from magvla_data.record.session import Session
+
+    Session.open(root, backend="hardware").close()
+
+
 def _rig(d: Path, old: str, new: str) -> Path:
     text = EXAMPLE_RIG.read_text()
     assert old in text, old
@@ -371,6 +377,12 @@ def cases() -> list[Case]:
     )
     # build-dataset
     bd = ["build-dataset"]
+    add(
+        "build: --train-only names no session given",
+        lambda d, fx: [*bd, str(fx.raw), "--out", str(d / "DS"), "--train-only", "OTHER"],
+        "--train-only: 'OTHER' matches none of the sessions given",
+        absent=("DS",),
+    )
     add(
         "build: no such session",
         lambda d, fx: [*bd, str(d / "none"), "--out", str(d / "DS")],
@@ -678,6 +690,45 @@ def cases() -> list[Case]:
         "the latency is real",
     )
     add("rollout: no run", lambda d, fx: [*ro, str(d / "none"), "--trials", "1"], "not a")
+    add(
+        "rollout: corrections on the evaluation layouts",
+        lambda d, fx: [*ro, str(fx.run), "--corrections", str(d / "RAW2"), "--first-seed", "10000"],
+        "are the evaluation's",
+        absent=("RAW2",),
+    )
+    add(
+        "rollout: corrections --stall 0",
+        lambda d, fx: [*ro, str(fx.run), "--corrections", str(d / "RAW2"), "--stall", "0"],
+        "stall_s must be a finite number > 0",
+        absent=("RAW2",),
+    )
+    add(
+        "rollout: corrections into a file",
+        lambda d, fx: [*ro, str(fx.run), "--trials", "1", "--corrections", str(d / "notes.txt")],
+        "is a file",
+        setup=lambda d, fx: (d / "notes.txt").write_text("x"),
+    )
+    add(
+        "rollout: sim corrections into a hardware session",
+        lambda d, fx: [*ro, str(fx.run), "--trials", "1", "--corrections", str(d / "HW")],
+        "a hardware session",
+        setup=lambda d, fx: _hardware_session(d / "HW"),
+    )
+    add(
+        "rollout: rig corrections into a sim session",
+        lambda d, fx: [
+            *ro,
+            str(fx.run),
+            "--backend",
+            "hardware",
+            "--config",
+            str(EXAMPLE_RIG),
+            "--corrections",
+            str(d / "RAW"),
+        ],  # fmt: skip
+        "corrections on the rig go into a hardware session",
+        setup=_copy_raw,
+    )
     # rig check, export
     add("rig check: no config", lambda d, fx: ["rig", "check", "--config", str(d / "none.yaml")], "no such rig config")
     add(
