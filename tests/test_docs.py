@@ -60,7 +60,7 @@ INPUTS: dict[str, dict[str, str]] = {
     "dataset.md": {"RAW": "sim_raw"},
     "lerobot.md": {"DS": "sim_ds"},
     "training.md": {"DS": "sim_ds"},
-    "evaluation.md": {"DS": "sim_ds", "RUN": "tiny_run", "RUN_flow": "tiny_run"},
+    "evaluation.md": {"DS": "sim_ds", "RUN": "tiny_run", "RUN_flow": "tiny_run", "RAW": "sim_raw"},
 }
 
 
@@ -105,6 +105,8 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(_set(args, "--steps", "2"), "--batch-size", "4"), "--eval-every", "2")
     if args[0] == "rollout":
         args = _set(_set(args, "--trials", "1"), "--max-duration", "2")
+        if "--corrections" in args:  # long enough for a takeover after the policy's first 2 s
+            args = _set(_set(args, "--max-duration", "4"), "--stall", "1")
     return args
 
 
