@@ -185,3 +185,11 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     float32_ulp = float(np.spacing(np.float32(10010.0)))  # libum takes positions as C floats
     assert steps.max() <= 2.0 + 2 * float32_ulp
     assert np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], left]), axis=0), axis=1).max() > 2.0  # left: its own
+
+
+def test_the_cli_offers_exactly_the_runtime_execution_modes() -> None:
+    """cli/rollout.py restates the execution names to keep --help free of torch; they must be the library's."""
+    from cli.rollout import ExecutionMode
+    from magvla_model.runtime import Execution
+
+    assert [m.value for m in ExecutionMode] == [e.value for e in Execution]
