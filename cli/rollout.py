@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.progress import Progress
 
 from cli.errors import UserError, user_errors
+from magvla_data.contract import TASKS
 
 
 def _load(run: Path):  # type: ignore[no-untyped-def]
@@ -152,7 +153,7 @@ def rollout(
     from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
     from magvla_model.rollout import rollout as run_rollout
 
-    if task not in ("A", "B", "C"):
+    if task not in TASKS:
         raise UserError(f"--task {task!r}: choose A, B or C")
     if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
         raise UserError(f"--no-ensemble and --execution {execution.value} contradict each other: give one")

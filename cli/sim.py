@@ -12,6 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from cli.errors import UserError, user_errors
+from magvla_data.contract import TASKS
 from magvla_data.sim.operator import STYLES
 from magvla_data.sim.preview import run_preview
 
@@ -41,7 +42,7 @@ def preview(
 
     Example: magvla sim preview --task B --seed 3 --out preview.mp4 --json
     """
-    if task not in ("A", "B", "C"):
+    if task not in TASKS:
         raise UserError(f"--task must be A, B or C, got {task!r}")
     if out.suffix.lower() != ".mp4":
         raise UserError(f"{out}: the preview is an MP4 video; give a path ending in .mp4")

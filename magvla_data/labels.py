@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 
 from magvla_data.atomic import write_atomic
+from magvla_data.contract import ARMS
 from magvla_data.curation import trimmed
 from magvla_data.record.reader import DamagedEpisodeError, FrameRecord, RawEpisode, RawEpisodeError, read_episode
 
@@ -197,7 +198,7 @@ def arm_speeds(episode: RawEpisode, frame_s: np.ndarray) -> np.ndarray:
     """Largest manipulator speed (ticks/s) at each frame time, from the native-rate position reports."""
     start = episode.meta["start_host_ns"]
     speeds = []
-    for arm in ("left", "right"):
+    for arm in ARMS:
         reports = episode.topics.get(f"/manipulator/{arm}", [])
         if len(reports) < 2:
             speeds.append(np.zeros_like(frame_s))

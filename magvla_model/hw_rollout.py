@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_data.pacing import FixedRate
 from magvla_data.rig.interfaces import Camera, DeviceLostError, Manipulator
 from magvla_model.hw_corrections import ClutchHandover
@@ -122,6 +123,6 @@ def open_rig(config: Any) -> tuple[list[Any], Any]:
     ump = open_ump(config.sensapex_address, config.sensapex_group)
     arms = [
         SensapexManipulator(f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick)
-        for i, arm in enumerate(("left", "right"))
+        for i, arm in enumerate(ARMS)
     ]
     return arms, OpenCVCamera(config.camera)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_model.data import SplitData
 from magvla_model.evaluate import Predictions, predict_split
 from magvla_model.metrics import AXES
@@ -57,7 +58,7 @@ def save_rerun(pred: Predictions, data: SplitData, path: Path, name: str = "magv
     with rec:
         rr.save(str(path), default_blueprint=blueprint)
         state = data.state[pred.rows]  # (N, 4)
-        for a, arm in enumerate(("left", "right")):
+        for a, arm in enumerate(ARMS):
             rr.log(
                 f"trajectory/{arm}/recorded",
                 rr.LineStrips2D([state[:, 2 * a : 2 * a + 2]], colors=[[80, 120, 200]]),
@@ -69,7 +70,7 @@ def save_rerun(pred: Predictions, data: SplitData, path: Path, name: str = "magv
             s = data.state[row]
             cum_pred = s + np.vstack([np.zeros(4), np.cumsum(pred.pred[k], axis=0)])  # (K+1, 4)
             cum_true = s + np.vstack([np.zeros(4), np.cumsum(pred.true[k] * pred.valid[k][:, None], axis=0)])
-            for a, arm in enumerate(("left", "right")):
+            for a, arm in enumerate(ARMS):
                 sl = slice(2 * a, 2 * a + 2)
                 rr.log(f"trajectory/{arm}/predicted", rr.LineStrips2D([cum_pred[:, sl]], colors=[[230, 140, 40]]))
                 rr.log(f"trajectory/{arm}/actual", rr.LineStrips2D([cum_true[:, sl]], colors=[[40, 160, 80]]))

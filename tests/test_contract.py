@@ -25,3 +25,18 @@ def test_no_module_redefines_a_name_of_the_contract() -> None:
                         if isinstance(t, ast.Name) and t.id in NAMES:
                             offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} {t.id}")
     assert offenders == [], offenders
+
+
+def test_no_module_spells_out_the_tasks_or_the_arms() -> None:
+    """The literal values too: a tuple or list of exactly the tasks or the arms is the contract's, imported."""
+    values = {tuple(contract.TASKS), tuple(contract.ARMS)}
+    offenders = []
+    for folder in ("magvla_data", "magvla_model", "cli", "plugins"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if path == ROOT / "magvla_data" / "contract.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Tuple | ast.List) and all(isinstance(e, ast.Constant) for e in node.elts):
+                    if tuple(e.value for e in node.elts) in values:  # type: ignore[attr-defined]
+                        offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert offenders == [], offenders

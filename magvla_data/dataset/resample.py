@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magvla_data.contract import CAMERA_FPS
+from magvla_data.contract import ARMS, CAMERA_FPS
 from magvla_data.record.reader import RawEpisode
 
 
@@ -34,7 +34,7 @@ class Resampled:
 
 def _states_at(episode: RawEpisode, t_ns: np.ndarray, key: str) -> np.ndarray:
     columns = []
-    for arm in ("left", "right"):
+    for arm in ARMS:
         reports = episode.topics.get(f"/manipulator/{arm}", [])
         if len(reports) < 2:
             raise EpisodeDataError(f"{key}: fewer than 2 position reports of the {arm} manipulator")

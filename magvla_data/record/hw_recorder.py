@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from magvla_data import __version__
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, TASKS
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
 from magvla_data.pacing import FixedRate
 from magvla_data.record.session import EpisodeEntry, Session
@@ -97,7 +97,7 @@ class HardwareRecordConfig:
     jpeg_quality: int = 85
 
     def __post_init__(self) -> None:
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"task must be A, B or C, got {self.task!r}")
         if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
             raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")

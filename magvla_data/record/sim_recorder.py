@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data import __version__
+from magvla_data.contract import TASKS
 from magvla_data.curation import Curation
 from magvla_data.force import cap
 from magvla_data.record.reader import RawEpisodeError, read_episode
@@ -115,7 +116,7 @@ class SimRecordConfig:
     def __post_init__(self) -> None:
         if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
             raise ValueError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"task must be A, B or C, got {self.task!r}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magvla_data.contract import CAMERA_FPS
+from magvla_data.contract import CAMERA_FPS, TASKS
 from magvla_data.pacing import caller_dt_s
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
@@ -49,7 +49,7 @@ class LiveSimConfig:
     max_catch_up_s: float = 0.25
 
     def __post_init__(self) -> None:
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"task must be A, B or C, got {self.task!r}")
         if not self.hold_s > 0 or not self.max_catch_up_s > 0:
             raise ValueError("hold_s and max_catch_up_s must be > 0")

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, TASKS
 from magvla_data.sim.devices import SimCamera, SimClock, SimHaptic, SimManipulator, SimManipulatorConfig
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom, PhantomConfig, build_phantom
@@ -133,7 +133,7 @@ class SimRigConfig:
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
 
     def __post_init__(self) -> None:
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"SimRigConfig.task must be 'A', 'B' or 'C', got {self.task!r}")
         ratio = self.world.physics_hz / self.control_hz
         if self.control_hz < 100 or abs(ratio - round(ratio)) > 1e-9:

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from lerobot.robots.config import RobotConfig
 
+from magvla_data.contract import TASKS
+
 
 @RobotConfig.register_subclass("magvla_sim")
 @dataclass(kw_only=True)
@@ -26,7 +28,7 @@ class MagvlaSimConfig(RobotConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.task not in ("A", "B", "C"):
+        if self.task not in TASKS:
             raise ValueError(f"--robot.task must be A, B or C, got {self.task!r}")
 
 

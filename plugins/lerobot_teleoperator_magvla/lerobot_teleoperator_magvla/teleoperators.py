@@ -11,12 +11,12 @@ import numpy as np
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
-from magvla_data.contract import ACTION_NAMES
+from magvla_data.contract import ACTION_NAMES, ARMS
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import ScriptedHands, lookup
 
-FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ("left", "right") for axis in "xyz")
+FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ARMS for axis in "xyz")
 
 
 def _action(deltas: np.ndarray) -> dict[str, float]:
