@@ -21,7 +21,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from magvla_data.contract import ARMS
 from magvla_data.pacing import FixedRate
 from magvla_data.rig.interfaces import Camera, DeviceLostError, Manipulator
 from magvla_model.hw_corrections import ClutchHandover
@@ -118,11 +117,6 @@ def control_loop(
 def open_rig(config: Any) -> tuple[list[Any], Any]:
     """The two manipulators and the camera of a rig config (real drivers)."""
     from magvla_data.rig.opencv_camera import OpenCVCamera
-    from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+    from magvla_data.rig.sensapex_uMp import open_manipulators
 
-    ump = open_ump(config.sensapex_address, config.sensapex_group)
-    arms = [
-        SensapexManipulator(f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick)
-        for i, arm in enumerate(ARMS)
-    ]
-    return arms, OpenCVCamera(config.camera)
+    return list(open_manipulators(config)), OpenCVCamera(config.camera)

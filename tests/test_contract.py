@@ -36,7 +36,7 @@ def test_no_module_spells_out_the_tasks_or_the_arms() -> None:
             if path == ROOT / "magvla_data" / "contract.py":
                 continue
             for node in ast.walk(ast.parse(path.read_text())):
-                if isinstance(node, ast.Tuple | ast.List) and all(isinstance(e, ast.Constant) for e in node.elts):
-                    if tuple(e.value for e in node.elts) in values:  # type: ignore[attr-defined]
-                        offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+                literal = isinstance(node, ast.Tuple | ast.List) and all(isinstance(e, ast.Constant) for e in node.elts)
+                if literal and tuple(e.value for e in node.elts) in values:  # type: ignore[attr-defined]
+                    offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert offenders == [], offenders

@@ -38,7 +38,7 @@ from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
 from magvla_data.rig.config import RigConfig, rig_config_dict
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
-from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+from magvla_data.rig.sensapex_uMp import open_manipulators
 from magvla_data.rig.touch import TouchPair
 from magvla_data.teleop import ArmMapping, TeleopLoop
 
@@ -112,11 +112,7 @@ class HardwareRig:
         self.config = config
         opened: list[Any] = []
         try:
-            ump = open_ump(config.sensapex_address, config.sensapex_group)
-            self.manipulators = tuple(
-                SensapexManipulator(f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick)
-                for i, arm in enumerate(ARMS)
-            )
+            self.manipulators = open_manipulators(config)
             opened.extend(self.manipulators)
             feedback = any(h.force_feedback.active for h in config.haptics)
             self.touch = TouchPair(

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_data.rig.config import ManipulatorConfig
 from magvla_data.rig.interfaces import DeviceLostError, ManipulatorState
 
@@ -198,3 +199,13 @@ class SensapexManipulator:
     def close(self) -> None:
         self._stop_watchdog.set()
         self._watchdog.join(timeout=2.0)
+
+
+def open_manipulators(config: Any) -> tuple[SensapexManipulator, SensapexManipulator]:
+    """Both arms of a rig config (``RigConfig``: left, right) on the SDK's one UMP handle."""
+    ump = open_ump(config.sensapex_address, config.sensapex_group)
+    left, right = (
+        SensapexManipulator(f"{arm}_manipulator", ump, config.manipulators[i], config.um_per_tick)
+        for i, arm in enumerate(ARMS)
+    )
+    return left, right

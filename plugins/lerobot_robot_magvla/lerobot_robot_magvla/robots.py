@@ -13,7 +13,7 @@ import numpy as np
 from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
-from magvla_data.contract import ACTION_NAMES, ARMS, STATE_NAMES
+from magvla_data.contract import ACTION_NAMES, STATE_NAMES
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
@@ -149,16 +149,12 @@ class MagvlaRig(Robot):
 
     def connect(self, calibrate: bool = True) -> None:
         from magvla_data.rig.opencv_camera import OpenCVCamera
-        from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+        from magvla_data.rig.sensapex_uMp import open_manipulators
 
         cfg = self.rig_config
         opened: list[Any] = []
         try:
-            ump = open_ump(cfg.sensapex_address, cfg.sensapex_group)
-            self.manipulators = tuple(
-                SensapexManipulator(f"{arm}_manipulator", ump, cfg.manipulators[i], cfg.um_per_tick)
-                for i, arm in enumerate(ARMS)
-            )
+            self.manipulators = open_manipulators(cfg)
             opened.extend(self.manipulators)
             self.camera = OpenCVCamera(cfg.camera)
         except BaseException:
