@@ -193,3 +193,68 @@ def test_the_cli_offers_exactly_the_runtime_execution_modes() -> None:
     from magvla_model.runtime import Execution
 
     assert [m.value for m in ExecutionMode] == [e.value for e in Execution]
+
+
+def test_hardware_rollout_with_corrections_records_a_clutch_takeover(
+    tiny_run: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    sensapex_sdk: dict,
+    openhaptics_sdk,  # noqa: ANN001
+    fake_camera: type,
+) -> None:
+    """`magvla rollout --backend hardware --corrections RAW2` over the SDK stand-ins: the left clutch is held for a
+    while, and the takeover lands in RAW2 as a hardware intervention episode, with the operator named."""
+    import threading
+    import time
+
+    import magvla_data.record.hw_recorder as hw_recorder
+    from magvla_data.record.reader import read_checked
+    from magvla_data.record.session import Session
+
+    class Keys:  # SPACE held, the left clutch held from 1.0 s to 2.0 s, then q once the episode is written
+        def __enter__(self):  # noqa: ANN204
+            self.t0 = time.monotonic()
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            pass
+
+        def poll(self) -> str | None:
+            t = time.monotonic() - self.t0
+            if t > 20 or (t > 3.5 and list((tmp_path / "RAW2").glob("episode_*.mcap"))):
+                return "q"
+            self.held = not getattr(self, "held", False)
+            return " " if self.held else None
+
+    stop = threading.Event()
+
+    def hands() -> None:
+        t0 = time.monotonic()
+        while not stop.is_set():
+            t = time.monotonic() - t0
+            openhaptics_sdk.set("Left Touch", [5.0 * max(0.0, t - 1.0), 0.0, 0.0], 1 if 1.0 <= t < 2.0 else 0)
+            time.sleep(0.002)
+
+    monkeypatch.setattr(hw_recorder, "TerminalKeys", Keys)
+    # the stand-in's servo is a Python thread, which a loaded machine can starve past the 0.25 s lost-device
+    # timeout (tested in tests/rig/test_touch.py); here the Touch devices must stay alive
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    config = tmp_path / "rig.yaml"
+    config.write_text(example.read_text() + "haptic_timeout_s: 2.0\n")
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(config), "--max-duration", "30"]
+    mover = threading.Thread(target=hands, daemon=True)
+    mover.start()
+    try:
+        result = runner.invoke(app, [*args, "--corrections", str(tmp_path / "RAW2"), "--operator", "ana"])
+    finally:
+        stop.set()
+        mover.join()
+    assert result.exit_code == 0, result.output
+    assert "1 intervention episode(s) recorded" in result.output
+    session = Session.open(tmp_path / "RAW2")
+    (entry,) = session.episodes
+    assert session.backend == "hardware" and entry.status == "complete" and entry.operator == "ana"
+    episode = read_checked(session.path_of(entry), entry.frames, entry.status)
+    assert episode.meta["intervention"] is True and episode.meta["takeover"]["arms"] == ["left"]
+    assert episode.meta["takeover"]["policy"] == str(tiny_run)
