@@ -100,8 +100,13 @@ def log_raw_episode(rr: Any, path: Path) -> list[str]:
     _log_arms(rr, times, xy)  # type: ignore[arg-type]
     if sidecar_path(path).exists():
         try:
-            labels = read_sidecar(path, frames=len(episode.frames))["labels"]
-            _series(rr, "phase/label", frame_s, np.array(labels, dtype=float))
+            trim = _curation_trim(path, episode.meta)
+            data = read_sidecar(path, frames=None if trim else len(episode.frames), trim=trim)
+            labels = np.array(data["labels"], dtype=float)
+            first = int((data.get("span") or {}).get("first_frame", 0))  # a trimmed episode's labels: its kept span
+            if first + len(labels) > len(frame_s):
+                raise ValueError(f"{path}: {len(labels)} labels from frame {first} for {len(frame_s)} frames")
+            _series(rr, "phase/label", frame_s[first : first + len(labels)], labels)
         except ValueError as exc:
             problems.append(f"labels not shown: {str(exc).split(': ', 1)[-1]}")
     gt = ground_truth_phase(episode)
@@ -111,6 +116,19 @@ def log_raw_episode(rr: Any, path: Path) -> list[str]:
     text = f"task {meta.get('task')} · operator {meta.get('operator')} · seed {meta.get('seed')} · {episode.status}"
     rr.log("prompt", rr.TextDocument(text), static=True)
     return problems
+
+
+def _curation_trim(path: Path, meta: dict[str, Any]) -> tuple[float, float] | None:
+    """The curator's trim of the episode at ``path`` (its session's curation.json), or None."""
+    from magvla_data.curation import Curation, CurationError
+
+    index = meta.get("episode_index")
+    if not isinstance(index, int):
+        return None
+    try:
+        return Curation.load(path.parent).state(index).trim
+    except CurationError:
+        return None
 
 
 def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:

@@ -85,3 +85,25 @@ def test_dataset_episode_embeds_only_its_own_span_of_the_video(sim_raw: Path, tm
     out = tmp_path / "ep1.rrd"
     assert runner.invoke(app, ["inspect", str(root), "--episode", "1", "--save", str(out)]).exit_code == 0
     assert out.stat().st_size < video.stat().st_size
+
+
+def test_a_trimmed_raw_episode_shows_its_labels_over_the_kept_span(sim_raw: Path, tmp_path: Path) -> None:
+    """Labels of a trimmed episode cover its kept span (label-phases labels only that): inspect places them there
+    instead of calling them damaged (intervention episodes of rollout --corrections come trimmed)."""
+    import shutil
+
+    from magvla_data.curation import decide
+    from magvla_data.labels import label_file
+    from magvla_data.record.session import Session
+
+    raw = tmp_path / "RAW"
+    shutil.copytree(sim_raw, raw, ignore=shutil.ignore_patterns(".magvla.lock"))
+    session = Session.open(raw)
+    entry = session.episodes[1]
+    _, state = decide(raw, 1, "trim", episodes={1: entry.duration_s}, start_s=2.0)
+    label_file(session.path_of(entry), trim=state.trim)
+    out = tmp_path / "trimmed.rrd"
+    result = runner.invoke(app, ["inspect", str(raw), "--episode", "1", "--save", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "labels not shown" not in result.output
+    assert "/phase/label" in _entities(out)
