@@ -75,10 +75,13 @@ def rollout_hardware(
                 um_per_tick=rig.um_per_tick,
                 handover=handover,
             )
+        if handover is not None:  # an open intervention episode ends with the run, aborted if a device was lost
+            lost = result.ended_by == "device_lost"
+            handover.close(*(("aborted", result.reason) if lost else ("complete", None)))
     finally:
-        if handover is not None:
+        if handover is not None:  # after an unexpected error: stop the camera thread, keep what was recorded
             with contextlib.suppress(Exception):
-                handover.close()
+                handover.close("aborted", "rollout stopped unexpectedly")
         if hardware is not None:
             hardware.close()
         else:

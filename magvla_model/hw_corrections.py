@@ -56,7 +56,8 @@ class ClutchHandover:
         session: The corrections session (backend hardware), opened with an owner.
         manipulators: Both uMp drivers (left, right).
         haptics: Both Touch devices (``read`` the newest sample, ``drain`` every sample since the last drain).
-        mappings: Both arms' haptic mappings and limits (the rig config's).
+        mappings: Both arms' haptic mappings and limits (the rig config's); an arm whose ``clutch_button`` is 0
+            (always engaged in teleoperation) is never handed over.
         camera: The microscope; read on this object's own thread from ``start`` to ``close``.
         meta: The episodes' metadata (task, operator, backend, rig config, units, clock offsets).
         policy_name: The policy in control (recorded with each takeover).
@@ -210,8 +211,9 @@ class ClutchHandover:
             self.episodes.append(entry.index)
 
     def close(self, status: str = "complete", reason: str | None = None) -> None:
-        """Stop the camera thread and finish an open episode."""
+        """Stop the camera thread and finish an open episode (idempotent)."""
         self._stop.set()
-        with contextlib.suppress(Exception):
-            self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            with contextlib.suppress(Exception):
+                self._thread.join(timeout=2.0)
         self.end(status, reason)
