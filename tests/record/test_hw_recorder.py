@@ -65,14 +65,20 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     # control loop at 120 Hz: a tick is either sent or, when the loop stalled (a loaded machine), logged as dropped
     stalls = [e for e in episode.topics["/events"] if e["kind"] == "control_stall"]
     dropped = sum(e["detail"]["dropped_ticks"] for e in stalls)
-    # The loop's clock: commands on the 120 Hz grid (the median interval), never more than the rate allows (no
-    # catch-up burst after a stall). How many ticks a loaded machine lets the loop run is the machine's: sent +
-    # dropped was 1.00 of 120 Hz x span under synthetic CPU and disk load here, 0.90 on a loaded CI machine, where
-    # the lower bound only asks that the loop ran.
+    # The loop's clock, whatever the machine's load: never more ticks than the rate allows (no catch-up burst after
+    # a stall), and every 120 Hz tick between the first and the last command accounted for, sent or dropped. For
+    # FixedRate that is exact up to a period at each end and one per stall (a stall re-anchors at the late wake-up):
+    # (n - 1 + D - 2) P <= t_last - t_first <= (n - 1 + D + S + 2) P, D the ticks dropped between the two, S the
+    # stalls. (The median interval checked this before; a starved loop's late ticks shift it: 1.155 periods on an
+    # otherwise idle fresh-clone CI run with 69 of 114 ticks dropped.) How many ticks a loaded machine lets the
+    # loop run is the machine's: the lower bound only asks that the loop ran.
     sent_ns = np.array([c["host_ns"] for c in commands])
     where = f"{len(commands)} sent + {dropped} dropped in {span_s:.3f} s; intervals (ms) {np.diff(sent_ns) / 1e6}"
     assert len(commands) + dropped <= 120 * span_s + 2, where
-    assert 0.9 <= np.median(np.diff(sent_ns)) * 120 / 1e9 <= 1.1, where
+    between = [e for e in stalls if sent_ns[0] < e["host_ns"] <= sent_ns[-1]]
+    ticks = len(commands) - 1 + sum(e["detail"]["dropped_ticks"] for e in between)
+    period_ns = 1e9 / 120
+    assert (ticks - 2) * period_ns <= sent_ns[-1] - sent_ns[0] <= (ticks + len(between) + 2) * period_ns, where
     assert len(commands) + dropped >= 0.5 * 120 * span_s, where
     assert any(np.abs(c["delta_ticks"]).sum() > 0 for c in commands)
     steps = devices[2].commands("take_step")
