@@ -195,6 +195,13 @@ class ArmMapping:
         return anchor_hand + pinv @ (np.asarray(command_ticks, dtype=float) - anchor_cmd)
 
 
+def send(manipulator: Manipulator, config: ArmMappingConfig, command: ArmCommand) -> None:
+    """An engaged, non-zero command to its manipulator: the relative step (z untouched) at the mapping's max speed."""
+    if command.engaged and np.any(command.delta_ticks != 0.0):
+        delta = np.array([command.delta_ticks[0], command.delta_ticks[1], np.nan])
+        manipulator.move_relative(delta, config.max_speed_ticks_s * manipulator.um_per_tick)
+
+
 @dataclass
 class TeleopTick:
     """What one control tick read and commanded, per arm (left, right)."""
@@ -226,10 +233,7 @@ class TeleopLoop:
             commands = []
             for sample, mapping, manip in zip(samples, self.mappings, self.manipulators, strict=True):
                 cmd = mapping.update(sample.position_mm, sample.buttons, dt_s)
-                if cmd.engaged and np.any(cmd.delta_ticks != 0.0):
-                    delta = np.array([cmd.delta_ticks[0], cmd.delta_ticks[1], np.nan])
-                    speed = mapping.config.max_speed_ticks_s * manip.um_per_tick
-                    manip.move_relative(delta, speed)
+                send(manip, mapping.config, cmd)
                 commands.append(cmd)
         except DeviceLostError:
             self.stop_all()

@@ -257,8 +257,7 @@ class TrialRecording:
                 self.streams.state(episode.sink, host)
                 if rig.frame_due:
                     episode.sink.frame(self.camera.read())
-                success_at = rig.ground_truth.success_time_s
-                if rig.t_s >= end_s or (success_at is not None and rig.t_s - success_at >= cfg.hold_s):
+                if rig.t_s >= end_s or rig.ground_truth.held_in_goal(rig.t_s, cfg.hold_s):
                     break
         except BaseException:
             episode.abandon()

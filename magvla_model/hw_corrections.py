@@ -30,7 +30,7 @@ from magvla_data.record.session import Session
 from magvla_data.record.sim_streams import LeadInBuffer
 from magvla_data.record.sink import command_payload, haptic_payload, manipulator_payload
 from magvla_data.rig.interfaces import Camera, CameraFrame, DeviceLostError, Manipulator
-from magvla_data.teleop import ArmCommand, ArmMapping, ArmMappingConfig
+from magvla_data.teleop import ArmCommand, ArmMapping, ArmMappingConfig, send
 
 
 class _LockedSink:
@@ -159,9 +159,7 @@ class ClutchHandover:
             mapping = self.mappings[arm]
             if mapping is not None:
                 cmd = mapping.update(sample.position_mm, sample.buttons, dt_s)
-                if cmd.engaged and np.any(cmd.delta_ticks != 0.0):
-                    speed = config.max_speed_ticks_s * manip.um_per_tick
-                    manip.move_relative(np.array([cmd.delta_ticks[0], cmd.delta_ticks[1], np.nan]), speed)
+                send(manip, config, cmd)
                 self.sink.json(f"/command/{name}", command_payload(cmd, now))
             report = manip.read()
             if report.seq != self._last_report[arm]:

@@ -193,9 +193,7 @@ def run_trial(
         rig.step()
         if recording is not None:
             recording.after_step()
-        gt = rig.ground_truth
-        success_at = gt.success_time_s
-        if rig.t_s >= config.max_duration_s or (success_at is not None and rig.t_s - success_at >= config.hold_s):
+        if rig.t_s >= config.max_duration_s or rig.ground_truth.held_in_goal(rig.t_s, config.hold_s):
             break
     gt = rig.ground_truth
     result.approach_success, result.transport_success = gt.approach_success, gt.transport_success

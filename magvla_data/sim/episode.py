@@ -58,8 +58,7 @@ class EpisodeRunner:
     def done(self) -> bool:
         """The cargo has been in the goal for ``hold_s``, or time is up."""
         rig = self.rig
-        success_at = rig.ground_truth.success_time_s
-        return rig.t_s >= self.max_duration_s or (success_at is not None and rig.t_s - success_at >= self.hold_s)
+        return rig.t_s >= self.max_duration_s or rig.ground_truth.held_in_goal(rig.t_s, self.hold_s)
 
     def advance(self) -> TeleopTick | None:
         """One physics step, preceded by the operator and the teleop loop when a control tick is due.

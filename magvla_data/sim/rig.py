@@ -77,6 +77,11 @@ class GroundTruth:
             return None
         return self.approach_time_s + self.transport_time_s
 
+    def held_in_goal(self, t_s: float, hold_s: float) -> bool:
+        """The cargo entered the goal at least ``hold_s`` before ``t_s`` (the end of an episode, trial or takeover)."""
+        success_at = self.success_time_s
+        return success_at is not None and t_s - success_at >= hold_s
+
     def update(self, t_s: float, contact: bool, cargo_xy_um: np.ndarray, cargo_in_goal: bool) -> None:
         cfg = self.config
         self.contact = contact
