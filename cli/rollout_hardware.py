@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -123,29 +122,16 @@ def _handover(
     lead_in_s: float,
     jpeg_quality: int | None,
 ) -> Any:
-    from magvla_data.rig.config import rig_config_dict
+    from magvla_data.record.episode import EpisodeOrigin
     from magvla_model.hw_corrections import ClutchHandover
 
-    meta = {
-        "task": task,
-        "operator": operator,
-        "backend": "hardware",
-        "position_unit": "tick",
-        "um_per_tick": rig.um_per_tick,
-        "rig_config": rig_config_dict(rig),
-        "clock_offsets": {
-            "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
-            "master_clock": "time.monotonic_ns",
-            "camera_clock": "CLOCK_MONOTONIC",
-        },
-    }
     return ClutchHandover(
         session,
         hardware.manipulators,
         hardware.touch.devices,
         rig.mapping,
         hardware.camera,
-        meta,
+        EpisodeOrigin.hardware(rig, task, operator),
         policy_name,
         lead_in_s=lead_in_s,
         jpeg_quality=jpeg_quality or 85,

@@ -28,9 +28,7 @@ The DAgger-style loop (docs/evaluation.md, "Learning from corrections"):
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +36,7 @@ import numpy as np
 
 from magvla_data.contract import ARMS
 from magvla_data.jpeg import RECORD_QUALITY
+from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session, SessionError
 from magvla_data.record.sim_streams import LeadInBuffer, SimStreams
@@ -224,21 +223,9 @@ class TrialRecording:
         rig, cfg = self.rig, self.config
         style = style_for(seed, cfg.style)
         takeover = Takeover(rig.clock.now_ns, trigger, detail, ARMS, self.recorder.policy_name)
-        meta = {
-            "task": rig.config.task,
-            "operator": f"scripted:{style.name}",
-            "backend": "sim",
-            "position_unit": "tick",
-            "um_per_tick": rig.config.manipulator.um_per_tick,
-            "rig_config": dataclasses.asdict(rig.config),
-            "clock_offsets": {
-                "wall_minus_master_ns": time.time_ns() - rig.clock.now_ns,
-                "master_clock": "simulated",
-                "sim_minus_master_ns": 0,
-            },
-        }
+        origin = EpisodeOrigin.simulated(rig.config, f"scripted:{style.name}", rig.clock.now_ns)
         episode = InterventionEpisode(
-            self.recorder.session, self.buffer, takeover, meta, self.recorder.jpeg_quality, True, seed
+            self.recorder.session, self.buffer, takeover, origin, self.recorder.jpeg_quality, True, seed
         )
         try:
             rig.restart_teleop()  # the hands take the arms from where the policy left them
@@ -278,5 +265,5 @@ class TrialRecording:
             "frames": episode.writer.frames,
             "physics_steps": rig.steps,
         }
-        entry = episode.finish(status, reason, rig.clock.now_ns, summary)
+        entry = episode.finish(status, reason, rig.clock.now_ns, summary=summary)
         return entry.index, gt.transport_success

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
+from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session
 from magvla_data.record.sim_streams import LeadInBuffer
@@ -59,7 +60,7 @@ class ClutchHandover:
         mappings: Both arms' haptic mappings and limits (the rig config's); an arm whose ``clutch_button`` is 0
             (always engaged in teleoperation) is never handed over.
         camera: The microscope; read on this object's own thread from ``start`` to ``close``.
-        meta: The episodes' metadata (task, operator, backend, rig config, units, clock offsets).
+        origin: The episodes' origin (``EpisodeOrigin.hardware``: task, operator, rig config, clocks).
         policy_name: The policy in control (recorded with each takeover).
         substeps: Teleop ticks per policy step (10: the hands at 100 Hz beside a 10 Hz policy).
         lead_in_s: Policy control kept before a takeover, s.
@@ -75,7 +76,7 @@ class ClutchHandover:
         haptics: Sequence[Any],
         mappings: Sequence[ArmMappingConfig],
         camera: Camera,
-        meta: dict[str, Any],
+        origin: EpisodeOrigin,
         policy_name: str,
         substeps: int = 10,
         lead_in_s: float = 1.0,
@@ -87,7 +88,7 @@ class ClutchHandover:
             raise ValueError(f"substeps must be >= 1, got {substeps!r}")
         self.session, self.manipulators, self.haptics = session, manipulators, haptics
         self.mapping_configs = mappings
-        self.camera, self.meta, self.policy_name = camera, meta, policy_name
+        self.camera, self.origin, self.policy_name = camera, origin, policy_name
         self.substeps, self.release_s, self.jpeg_quality = substeps, release_s, jpeg_quality
         self.clock_ns = clock_ns
         self.buffer = LeadInBuffer(lead_in_s)
@@ -192,7 +193,7 @@ class ClutchHandover:
                 self.session,
                 self.buffer,
                 takeover,
-                self.meta,
+                self.origin,
                 self.jpeg_quality,
                 with_ground_truth=False,
                 threaded=True,
@@ -205,7 +206,7 @@ class ClutchHandover:
             episode, self.episode = self.episode, None
             self.sink.target = self.buffer
         if episode is not None:
-            entry = episode.finish(status, reason, self.clock_ns(), {})
+            entry = episode.finish(status, reason, self.clock_ns())
             self.episodes.append(entry.index)
 
     def close(self, status: str = "complete", reason: str | None = None) -> None:

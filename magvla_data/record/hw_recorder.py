@@ -28,14 +28,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from magvla_data import __version__
 from magvla_data.contract import ARMS, TASKS
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
 from magvla_data.pacing import FixedRate
-from magvla_data.record.session import EpisodeEntry, Session
-from magvla_data.record.sink import RecordSink, command_payload, force_payload, haptic_payload, manipulator_payload
-from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
-from magvla_data.rig.config import RigConfig, rig_config_dict
+from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
+from magvla_data.record.session import Session
+from magvla_data.record.sink import command_payload, force_payload, haptic_payload, manipulator_payload
+from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import open_manipulators
@@ -164,62 +163,17 @@ class HardwareRig:
                 device.close()
 
 
-class _Episode:
-    """The episode being recorded: its writer, sink and counters."""
+class _Episode(RecordingEpisode):
+    """The episode being recorded, with the loop's per-episode counters."""
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
         now = time.monotonic_ns()
-        self.entry: EpisodeEntry = session.begin(cfg.task, None, now, operator=cfg.operator)
-        meta = {
-            "format_version": FORMAT_VERSION,
-            "episode_index": self.entry.index,
-            "task": cfg.task,
-            "operator": cfg.operator,
-            "seed": None,
-            "backend": "hardware",
-            "software_version": __version__,
-            "position_unit": "tick",
-            "um_per_tick": rig.config.um_per_tick,
-            "rig_config": rig_config_dict(rig.config),
-            "clock_offsets": {
-                "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
-                "master_clock": "time.monotonic_ns",
-                "camera_clock": "CLOCK_MONOTONIC",
-            },
-            "start_host_ns": now,
-        }
-        self.writer = EpisodeWriter(session.path_of(self.entry), meta)
-        self.sink = RecordSink(self.writer, threaded=True, jpeg_quality=cfg.jpeg_quality)
-        self.start_ns = now
-        self.stalls = 0
+        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator)
+        super().__init__(session, origin, now, jpeg_quality=cfg.jpeg_quality, threaded=True)
         self.last_frame_ns = now
         self.in_stall = False
         self.last_report = [-1, -1]
         self.timed_out = False
-
-    def finish(self, session: Session, status: str, reason: str | None) -> None:
-        end = time.monotonic_ns()
-        self.sink.event(end, "episode_end", status=status, reason=reason)
-        self.sink.close()
-        self.writer.close(
-            {
-                "status": status,
-                "reason": reason,
-                "end_host_ns": end,
-                "frames": self.writer.frames,
-                "dropped_frames": self.sink.dropped_frames,
-                "camera_stalls": self.stalls,
-                "summary": None,
-            }
-        )
-        session.finish(
-            self.entry,
-            status,
-            reason,
-            frames=self.writer.frames,
-            end_host_ns=end,
-            duration_s=(end - self.start_ns) / 1e9,
-        )
 
 
 def record_hardware_session(
@@ -305,7 +259,7 @@ def _record_loop(
                         )
                 stalled = host - ep.last_frame_ns > CAMERA_STALL_S * 1e9
                 if stalled and not ep.in_stall:
-                    ep.stalls += 1
+                    ep.camera_stalls += 1
                     ep.sink.event(host, "camera_stall", since_ns=ep.last_frame_ns)
                 ep.in_stall = stalled
                 if host - ep.start_ns >= cfg.max_duration_s * 1e9 and key is None:
@@ -320,11 +274,10 @@ def _record_loop(
                     status, reason = "timeout", f"--max-duration {cfg.max_duration_s:g} s reached"
                 with lock:
                     episode = None
-                ep.finish(session, status, reason)
+                ep.finish(status, reason, time.monotonic_ns())
                 on_status(f"episode {ep.entry.index} {status} ({ep.writer.frames} frames)")
             if key in ("s", "n", "r") and episode is None:
                 new = _Episode(session, rig, cfg)
-                new.sink.event(host, "episode_start", task=cfg.task)
                 with lock:
                     episode = new
                 on_status(f"recording episode {new.entry.index} (task {cfg.task})")
@@ -336,8 +289,8 @@ def _record_loop(
         with lock:
             ep, episode = episode, None
         if ep is not None:
-            ep.sink.event(time.monotonic_ns(), "abort", reason=str(exc))
-            ep.finish(session, "aborted", str(exc))
+            ep.abort(time.monotonic_ns(), str(exc))
+            ep.finish("aborted", str(exc), time.monotonic_ns())
         on_status(f"stopped: {exc}")
         raise
     finally:
@@ -348,4 +301,4 @@ def _record_loop(
             ep, episode = episode, None
         if ep is not None:  # an unexpected error: keep what was recorded
             with contextlib.suppress(Exception):
-                ep.finish(session, "aborted", "recorder stopped unexpectedly")
+                ep.finish("aborted", "recorder stopped unexpectedly", time.monotonic_ns())

@@ -21,12 +21,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from magvla_data import __version__
 from magvla_data.curation import MIN_KEPT_S, CurationError, decide
+from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sim_streams import LeadInBuffer
-from magvla_data.record.sink import RecordSink
-from magvla_data.record.writer import FORMAT_VERSION, EpisodeWriter
 
 
 @dataclass(frozen=True)
@@ -48,15 +46,14 @@ class Takeover:
     policy: str
 
 
-class InterventionEpisode:
-    """One intervention episode being written; ``open`` starts it from the lead-in buffer.
+class InterventionEpisode(RecordingEpisode):
+    """One intervention episode being written, started from the lead-in buffer (the lifecycle of ``episode.py``).
 
     Args:
         session: The corrections session, opened with an owner (its lock held).
         buffer: What was recorded before the takeover (emptied into the file).
         takeover: The takeover.
-        meta: The episode's ``magvla.episode`` metadata except ``episode_index``, ``format_version``,
-            ``software_version``, ``start_host_ns`` (filled in here) and the intervention fields.
+        origin: The episode's origin (task, operator, backend, rig configuration, clocks).
         jpeg_quality: Quality of the stored frames.
         with_ground_truth: Simulated rig (``/sim/ground_truth``).
         seed: The layout seed (simulated rig).
@@ -69,31 +66,30 @@ class InterventionEpisode:
         session: Session,
         buffer: LeadInBuffer,
         takeover: Takeover,
-        meta: dict[str, Any],
+        origin: EpisodeOrigin,
         jpeg_quality: int,
         with_ground_truth: bool,
         seed: int | None = None,
         threaded: bool = False,
     ) -> None:
         start_ns = buffer.start_ns if buffer.start_ns is not None else takeover.host_ns
-        self.session = session
-        self.start_ns = start_ns
         self.takeover = takeover
-        self.entry: EpisodeEntry = session.begin(meta["task"], seed, start_ns, operator=meta.get("operator"))
         at_s = (takeover.host_ns - start_ns) / 1e9
-        full = {
-            **meta,
-            "format_version": FORMAT_VERSION,
-            "episode_index": self.entry.index,
-            "seed": seed,
-            "software_version": __version__,
-            "start_host_ns": start_ns,
+        extra = {
             "intervention": True,
             "takeover": {**dataclasses.asdict(takeover), "arms": list(takeover.arms), "at_s": round(at_s, 4)},
         }
-        self.writer = EpisodeWriter(session.path_of(self.entry), full, with_ground_truth=with_ground_truth)
-        self.sink = RecordSink(self.writer, threaded=threaded, jpeg_quality=jpeg_quality)
-        self.sink.event(start_ns, "episode_start", task=meta["task"], seed=seed, intervention=True)
+        super().__init__(
+            session,
+            origin,
+            start_ns,
+            seed=seed,
+            jpeg_quality=jpeg_quality,
+            threaded=threaded,
+            with_ground_truth=with_ground_truth,
+            extra_meta=extra,
+            start_detail={"seed": seed, "intervention": True},
+        )
         buffer.replay(self.sink)
         self.sink.event(
             takeover.host_ns, "takeover", trigger=takeover.trigger, detail=takeover.detail, arms=list(takeover.arms)
@@ -103,46 +99,26 @@ class InterventionEpisode:
     def takeover_s(self) -> float:
         return (self.takeover.host_ns - self.start_ns) / 1e9
 
-    def finish(self, status: str, reason: str | None, end_host_ns: int, summary: dict[str, Any]) -> EpisodeEntry:
+    def finish(
+        self,
+        status: str,
+        reason: str | None,
+        end_host_ns: int,
+        duration_s: float | None = None,
+        summary: dict[str, Any] | None = None,
+    ) -> EpisodeEntry:
         """Close the file, finish the manifest entry, trim the kept span to the operator's part."""
-        duration_s = (end_host_ns - self.start_ns) / 1e9
-        summary = {**summary, "takeover_s": round(self.takeover_s, 4), "trigger": self.takeover.trigger}
-        self.sink.event(end_host_ns, "episode_end", status=status)
-        self.sink.close()
-        self.writer.close(
-            {
-                "status": status,
-                "reason": reason,
-                "end_host_ns": end_host_ns,
-                "frames": self.writer.frames,
-                "dropped_frames": self.sink.dropped_frames,
-                "camera_stalls": 0,
-                "summary": summary,
-            }
-        )
-        self.session.finish(
-            self.entry,
-            status,
-            reason,
-            frames=self.writer.frames,
-            end_host_ns=end_host_ns,
-            duration_s=duration_s,
-            summary=summary,
-        )
+        duration_s = (end_host_ns - self.start_ns) / 1e9 if duration_s is None else duration_s
+        summary = {**(summary or {}), "takeover_s": round(self.takeover_s, 4), "trigger": self.takeover.trigger}
+        entry = super().finish(status, reason, end_host_ns, duration_s, summary)
         if self.takeover_s > 0 and duration_s - self.takeover_s >= MIN_KEPT_S:
             with contextlib.suppress(CurationError):  # the episode is kept whole if the trim cannot be made
                 decide(
                     self.session.root,
-                    self.entry.index,
+                    entry.index,
                     "trim",
-                    episodes={self.entry.index: duration_s},
+                    episodes={entry.index: duration_s},
                     start_s=self.takeover_s,
                     now=time.time,
                 )
-        return self.entry
-
-    def abandon(self) -> None:
-        """Leave the file as far as it got (``magvla recover`` rebuilds it); used while handling a failure."""
-        with contextlib.suppress(Exception):
-            self.sink.close()
-        self.writer.abandon()
+        return entry

@@ -19,7 +19,6 @@ session ends with a clear error; earlier episodes are untouched).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import errno
 import math
@@ -32,15 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data import __version__
 from magvla_data.contract import TASKS
 from magvla_data.curation import Curation
 from magvla_data.force import cap
+from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session
 from magvla_data.record.sim_streams import SimStreams
-from magvla_data.record.sink import RecordSink, lag_stats_ms
-from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
+from magvla_data.record.sink import lag_stats_ms
+from magvla_data.record.writer import DiskFullError
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
 from magvla_data.sim.operator import style_for
@@ -236,29 +235,6 @@ def _recorded_operator(session: Session, entry: EpisodeEntry) -> str:
         return "?"
 
 
-def _episode_meta(
-    entry: EpisodeEntry, config: SimRecordConfig, rig_config: SimRigConfig, style: str, clock: _Clock
-) -> dict[str, Any]:
-    return {
-        "format_version": FORMAT_VERSION,
-        "episode_index": entry.index,
-        "task": config.task,
-        "operator": f"{config.operator}:{style}",
-        "seed": entry.seed,
-        "backend": "sim-realtime" if config.realtime else "sim",
-        "software_version": __version__,
-        "position_unit": "tick",
-        "um_per_tick": rig_config.manipulator.um_per_tick,
-        "rig_config": dataclasses.asdict(rig_config),
-        "clock_offsets": {
-            "wall_minus_master_ns": time.time_ns() - clock.host_ns(),
-            "master_clock": "time.monotonic_ns" if config.realtime else "simulated",
-            "sim_minus_master_ns": -clock.start_ns(),
-        },
-        "start_host_ns": clock.host_ns(),
-    }
-
-
 def _record_episode(
     session: Session,
     config: SimRecordConfig,
@@ -272,35 +248,44 @@ def _record_episode(
     runner = EpisodeRunner(rig_config, style, config.max_duration_s, config.hold_s)
     rig = runner.rig
     clock = _Clock(runner, config.realtime)
-    entry = session.begin(config.task, seed, clock.host_ns(), operator=f"{config.operator}:{style.name}")
-    writer = EpisodeWriter(
-        session.path_of(entry), _episode_meta(entry, config, rig_config, style.name, clock), with_ground_truth=True
-    )
     disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
-    sink = RecordSink(writer, threaded=config.realtime, jpeg_quality=config.jpeg_quality)
     streams = SimStreams(rig)
 
     def force_cue(arm: int, hand_mm: np.ndarray, engaged: bool) -> tuple[np.ndarray, np.ndarray]:
         return _force_cue(rig, arm, hand_mm, engaged, config.force_cue_n_per_un)
 
     stall_from: float | None = None
-    stalls = 0
     status, reason = "complete", None
     if config.realtime:
         _ = rig.renderer  # draw the static scene before the clock starts
         clock.restart()
+    origin = EpisodeOrigin.simulated(
+        rig_config, f"{config.operator}:{style.name}", clock.host_ns(), config.realtime, -clock.start_ns()
+    )
+    episode = RecordingEpisode(
+        session,
+        origin,
+        clock.host_ns(),
+        seed=seed,
+        jpeg_quality=config.jpeg_quality,
+        threaded=config.realtime,
+        with_ground_truth=True,
+        start_detail={"seed": seed, "style": style.name},
+    )
+    sink = episode.sink
+    if config.realtime:
+        clock.restart()  # pace from here: the set-up work of the episode is done
     switch_interval = sys.getswitchinterval()
     if config.realtime:  # hand the GIL back to the capture loop quickly when the writer thread holds it
         sys.setswitchinterval(0.0005)
     try:
-        sink.event(clock.host_ns(), "episode_start", task=config.task, seed=seed, style=style.name)
         while not runner.done:
             t = rig.t_s
             for f in faults:
                 if f.kind in ("manipulator_lost", "haptic_lost") and t >= f.at_s:
                     (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
             if disk_full_at is not None and t >= disk_full_at:
-                raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(writer.path))
+                raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(episode.writer.path))
             tick = runner.advance()
             clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
             host = clock.host_ns()
@@ -315,7 +300,7 @@ def _record_episode(
                     if stall_from is not None:
                         gap = rig.t_s - stall_from
                         if gap > CAMERA_STALL_S:
-                            stalls += 1
+                            episode.camera_stalls += 1
                             sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
                         stall_from = None
                     frame = rig.camera.read()
@@ -325,44 +310,23 @@ def _record_episode(
     except DeviceLostError as exc:
         rig.teleop.stop_all()
         status, reason = "aborted", str(exc)
-        sink.event(clock.host_ns(), "abort", reason=reason)
+        episode.abort(clock.host_ns(), reason)
     except DiskFullError:
-        _abandon(sink, writer)
-        _mark_disk_full(session, entry, writer.frames)
+        episode.abandon()
+        episode.mark_disk_full()
         raise
     except BaseException:
-        _abandon(sink, writer)  # the file stays 'recording'; the next open recovers it
+        episode.abandon()  # the file stays 'recording'; the next open recovers it
         raise
     finally:
         sys.setswitchinterval(switch_interval)
-    summary = runner.summary(writer.frames).to_dict()
+    summary = runner.summary(episode.frames).to_dict()
     if status == "complete" and not summary["transport_success"]:
         status, reason = (
             "timeout",
             f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal",
         )
-    sink.event(clock.host_ns(), "episode_end", status=status)
-    try:
-        sink.close()
-        end_ns = clock.host_ns()
-        writer.close(
-            {
-                "status": status,
-                "reason": reason,
-                "end_host_ns": end_ns,
-                "frames": writer.frames,
-                "dropped_frames": sink.dropped_frames,
-                "camera_stalls": stalls,
-                "summary": summary,
-            }
-        )
-    except OSError as exc:
-        writer.abandon()
-        if exc.errno == errno.ENOSPC:
-            _mark_disk_full(session, entry, writer.frames)
-            raise DiskFullError(errno.ENOSPC, "disk full", str(writer.path)) from exc
-        raise
-    session.finish(entry, status, reason, frames=writer.frames, end_host_ns=end_ns, duration_s=rig.t_s, summary=summary)
+    entry = episode.finish(status, reason, clock.host_ns(), duration_s=rig.t_s, summary=summary)
     return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
 
 
@@ -385,15 +349,3 @@ def _force_cue(rig: Any, arm: int, hand_mm: Any, engaged: bool, n_per_un: float)
     if set_force is not None:
         set_force(force)
     return force, wall
-
-
-def _mark_disk_full(session: Session, entry: EpisodeEntry, frames: int) -> None:
-    """Leave the episode ``recording`` (what reached the disk is recoverable) with the reason, if it can be saved."""
-    with contextlib.suppress(OSError):
-        session.finish(entry, "recording", "the disk filled up while recording", frames=frames)
-
-
-def _abandon(sink: RecordSink, writer: EpisodeWriter) -> None:
-    with contextlib.suppress(Exception):  # we are already handling a failure
-        sink.close()
-    writer.abandon()

@@ -1,0 +1,208 @@
+"""One episode's lifecycle, shared by every recorder: the simulated and hardware ``record`` and the rollouts that
+record corrections.
+
+    RecordingEpisode(session, origin, start_host_ns, ...)
+        ──► manifest entry ``recording`` ──► file with ``magvla.episode`` (origin.metadata) ──► sink
+        ──► ``episode_start`` event
+    .sink       frames, topics and events while it runs
+    .abort      the ``abort`` event of a fault (then ``finish(status="aborted")``)
+    .finish     ``episode_end`` event ──► sink drained ──► ``magvla.episode_end`` record, index, fsync
+                ──► manifest entry finished; a full disk leaves the file ``recording`` (recoverable), named
+    .abandon    while handling a failure: the file stays as far as it got, ``recording``; the next open recovers it
+
+``EpisodeOrigin`` is what the ``magvla.episode`` metadata says of where an episode comes from (task, operator,
+backend, units, rig configuration, clocks); ``EpisodeOrigin.simulated`` and ``EpisodeOrigin.hardware`` build it
+from a rig's configuration, so that every recorder writes the same fields the same way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from magvla_data import __version__
+from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.sink import RecordSink
+from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
+from magvla_data.rig.config import RigConfig, rig_config_dict
+
+
+@dataclass(frozen=True)
+class EpisodeOrigin:
+    """Where an episode comes from, as its ``magvla.episode`` metadata records it.
+
+    Args:
+        task: "A", "B" or "C".
+        operator: Who drove it (``scripted:<style>`` on the simulated rig).
+        backend: ``sim``, ``sim-realtime`` or ``hardware``.
+        um_per_tick: Manipulator scale, µm per tick (positions are recorded in ticks).
+        rig_config: The rig's configuration, JSON-ready.
+        clock_offsets: How the master clock relates to wall time (and to the simulation or the camera).
+    """
+
+    task: str
+    operator: str | None
+    backend: str
+    um_per_tick: float
+    rig_config: dict[str, Any]
+    clock_offsets: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def simulated(
+        cls, rig_config: Any, operator: str, master_ns: int, realtime: bool = False, sim_minus_master_ns: int = 0
+    ) -> EpisodeOrigin:
+        """An episode of the simulated rig (``rig_config``: its ``SimRigConfig``; ``master_ns``: the master clock)."""
+        return cls(
+            task=rig_config.task,
+            operator=operator,
+            backend="sim-realtime" if realtime else "sim",
+            um_per_tick=rig_config.manipulator.um_per_tick,
+            rig_config=dataclasses.asdict(rig_config),
+            clock_offsets={
+                "wall_minus_master_ns": time.time_ns() - master_ns,
+                "master_clock": "time.monotonic_ns" if realtime else "simulated",
+                "sim_minus_master_ns": sim_minus_master_ns,
+            },
+        )
+
+    @classmethod
+    def hardware(cls, config: RigConfig, task: str, operator: str | None) -> EpisodeOrigin:
+        """An episode of the lab rig: master clock ``time.monotonic_ns``, camera stamps on CLOCK_MONOTONIC."""
+        return cls(
+            task=task,
+            operator=operator,
+            backend="hardware",
+            um_per_tick=config.um_per_tick,
+            rig_config=rig_config_dict(config),
+            clock_offsets={
+                "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
+                "master_clock": "time.monotonic_ns",
+                "camera_clock": "CLOCK_MONOTONIC",
+            },
+        )
+
+    def metadata(self, episode_index: int, seed: int | None, start_host_ns: int, **extra: Any) -> dict[str, Any]:
+        """The ``magvla.episode`` record (``extra``: fields of a special kind of episode, e.g. an intervention)."""
+        return {
+            "format_version": FORMAT_VERSION,
+            "episode_index": episode_index,
+            "task": self.task,
+            "operator": self.operator,
+            "seed": seed,
+            "backend": self.backend,
+            "software_version": __version__,
+            "position_unit": "tick",
+            "um_per_tick": self.um_per_tick,
+            "rig_config": self.rig_config,
+            "clock_offsets": self.clock_offsets,
+            "start_host_ns": start_host_ns,
+            **extra,
+        }
+
+
+class RecordingEpisode:
+    """One episode being recorded, from its manifest entry to its end record.
+
+    Args:
+        session: The session, opened with an owner (its lock held).
+        origin: What the metadata says of the episode's origin.
+        start_host_ns: Master-clock time of the episode's start, ns.
+        seed: The layout seed (simulated rig), else None.
+        jpeg_quality: Quality of the stored frames.
+        threaded: Write on the sink's own thread (real time; frames may be dropped, counted) instead of the
+            caller's (simulated time: deterministic files).
+        with_ground_truth: The simulated rig's ``/sim/ground_truth`` topic.
+        extra_meta: Further ``magvla.episode`` fields (an intervention's).
+        start_detail: Further fields of the ``episode_start`` event.
+    """
+
+    def __init__(
+        self,
+        session: Session,
+        origin: EpisodeOrigin,
+        start_host_ns: int,
+        seed: int | None = None,
+        jpeg_quality: int = 85,
+        threaded: bool = False,
+        with_ground_truth: bool = False,
+        extra_meta: dict[str, Any] | None = None,
+        start_detail: dict[str, Any] | None = None,
+    ) -> None:
+        self.session = session
+        self.origin = origin
+        self.start_ns = start_host_ns
+        self.camera_stalls = 0
+        self.entry: EpisodeEntry = session.begin(origin.task, seed, start_host_ns, operator=origin.operator)
+        meta = origin.metadata(self.entry.index, seed, start_host_ns, **(extra_meta or {}))
+        self.writer = EpisodeWriter(session.path_of(self.entry), meta, with_ground_truth=with_ground_truth)
+        self.sink = RecordSink(self.writer, threaded=threaded, jpeg_quality=jpeg_quality)
+        self.sink.event(start_host_ns, "episode_start", task=origin.task, **(start_detail or {}))
+
+    @property
+    def frames(self) -> int:
+        return self.writer.frames
+
+    def abort(self, host_ns: int, reason: str) -> None:
+        """Mark a fault in ``/events``; finish the episode ``aborted`` with the same reason afterwards."""
+        self.sink.event(host_ns, "abort", reason=reason)
+
+    def finish(
+        self,
+        status: str,
+        reason: str | None,
+        end_host_ns: int,
+        duration_s: float | None = None,
+        summary: dict[str, Any] | None = None,
+    ) -> EpisodeEntry:
+        """End the episode: its last event, the end record, the manifest entry. Returns the entry.
+
+        ``duration_s`` defaults to the master-clock time since the start. A full disk leaves the file and its entry
+        ``recording`` with the reason (what reached the disk is recoverable) and raises ``DiskFullError``.
+        """
+        duration_s = (end_host_ns - self.start_ns) / 1e9 if duration_s is None else duration_s
+        self.sink.event(end_host_ns, "episode_end", status=status, reason=reason)
+        try:
+            self.sink.close()
+            self.writer.close(
+                {
+                    "status": status,
+                    "reason": reason,
+                    "end_host_ns": end_host_ns,
+                    "frames": self.writer.frames,
+                    "dropped_frames": self.sink.dropped_frames,
+                    "camera_stalls": self.camera_stalls,
+                    "summary": summary,
+                }
+            )
+        except OSError as exc:
+            self.writer.abandon()
+            if exc.errno == errno.ENOSPC:
+                self.mark_disk_full()
+                raise DiskFullError(errno.ENOSPC, "disk full", str(self.writer.path)) from exc
+            raise
+        self.session.finish(
+            self.entry,
+            status,
+            reason,
+            frames=self.writer.frames,
+            end_host_ns=end_host_ns,
+            duration_s=duration_s,
+            **({"summary": summary} if summary is not None else {}),
+        )
+        return self.entry
+
+    def abandon(self) -> None:
+        """Leave the file as far as it got, ``recording`` (the next open recovers it); used while handling a failure."""
+        with contextlib.suppress(Exception):  # we are already handling a failure
+            self.sink.close()
+        self.writer.abandon()
+
+    def mark_disk_full(self) -> None:
+        """Leave the entry ``recording`` (what reached the disk is recoverable) with the reason, if it can be saved."""
+        with contextlib.suppress(OSError):
+            reason = "the disk filled up while recording"
+            self.session.finish(self.entry, "recording", reason, frames=self.writer.frames)
