@@ -164,6 +164,7 @@ class RecordingEpisode:
         ``recording`` with the reason (what reached the disk is recoverable) and raises ``DiskFullError``.
         """
         duration_s = (end_host_ns - self.start_ns) / 1e9 if duration_s is None else duration_s
+        summary = self._end_summary(summary)
         self.sink.event(end_host_ns, "episode_end", status=status, reason=reason)
         try:
             self.sink.close()
@@ -193,7 +194,16 @@ class RecordingEpisode:
             duration_s=duration_s,
             **({"summary": summary} if summary is not None else {}),
         )
+        self._finished(duration_s)
         return self.entry
+
+    # -- hooks of a special kind of episode ------------------------------------------------------------------
+    def _end_summary(self, summary: dict[str, Any] | None) -> dict[str, Any] | None:
+        """The summary kept in the end record and the manifest."""
+        return summary
+
+    def _finished(self, duration_s: float) -> None:
+        """Called once the episode is finished in the manifest."""
 
     def abandon(self) -> None:
         """Leave the file as far as it got, ``recording`` (the next open recovers it); used while handling a failure."""

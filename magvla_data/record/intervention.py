@@ -23,7 +23,7 @@ from typing import Any
 
 from magvla_data.curation import MIN_KEPT_S, CurationError, decide
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
-from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.session import Session
 from magvla_data.record.sim_streams import LeadInBuffer
 
 
@@ -99,26 +99,18 @@ class InterventionEpisode(RecordingEpisode):
     def takeover_s(self) -> float:
         return (self.takeover.host_ns - self.start_ns) / 1e9
 
-    def finish(
-        self,
-        status: str,
-        reason: str | None,
-        end_host_ns: int,
-        duration_s: float | None = None,
-        summary: dict[str, Any] | None = None,
-    ) -> EpisodeEntry:
-        """Close the file, finish the manifest entry, trim the kept span to the operator's part."""
-        duration_s = (end_host_ns - self.start_ns) / 1e9 if duration_s is None else duration_s
-        summary = {**(summary or {}), "takeover_s": round(self.takeover_s, 4), "trigger": self.takeover.trigger}
-        entry = super().finish(status, reason, end_host_ns, duration_s, summary)
+    def _end_summary(self, summary: dict[str, Any] | None) -> dict[str, Any]:
+        return {**(summary or {}), "takeover_s": round(self.takeover_s, 4), "trigger": self.takeover.trigger}
+
+    def _finished(self, duration_s: float) -> None:
+        """Trim the kept span to the operator's part."""
         if self.takeover_s > 0 and duration_s - self.takeover_s >= MIN_KEPT_S:
             with contextlib.suppress(CurationError):  # the episode is kept whole if the trim cannot be made
                 decide(
                     self.session.root,
-                    entry.index,
+                    self.entry.index,
                     "trim",
-                    episodes={entry.index: duration_s},
+                    episodes={self.entry.index: duration_s},
                     start_s=self.takeover_s,
                     now=time.time,
                 )
-        return entry
