@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cli.errors import user_errors
+from cli.progress import progress_bar
 from magvla_data.dataset.build import BuildConfig, build_dataset
 from magvla_data.dataset.split import parse_ratio
 
@@ -111,15 +111,7 @@ def build(
         train_only=tuple(train_only or ()),
     )
     console = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]building[/]"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} frames"),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as bar:
+    with progress_bar(console, "[bold]building[/]", "{task.completed}/{task.total} frames", remaining=True) as bar:
         task = bar.add_task("build", total=None)
         summary = build_dataset(
             raw, out, config, on_progress=lambda done, total: bar.update(task, completed=done, total=total)

@@ -8,11 +8,11 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
 from typer.core import TyperGroup
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 from magvla_data.curation import Curation, decide
 from magvla_data.episodes import COLUMNS, episode_rows
 from magvla_data.record.session import Session
@@ -70,7 +70,7 @@ def list_episodes(
       magvla episodes RAW RAW2 --json
     """
     console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+    with progress_bar(console) as progress:
         bar = progress.add_task("checking episodes", total=None)
         rows = episode_rows(raw, quick=quick, on_episode=lambda: progress.advance(bar))
     if as_json:

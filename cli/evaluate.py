@@ -9,9 +9,9 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 
 
 def evaluate_runs(
@@ -36,7 +36,7 @@ def evaluate_runs(
         bb = policy.config.backbone
         data = SplitData.for_policy(dataset, policy.config)
         console = Console(stderr=True)
-        with Progress(console=console, disable=not (progress and console.is_terminal), transient=True) as bar:
+        with progress_bar(console, enabled=progress) as bar:
             task = bar.add_task(f"evaluate {label}", total=len(data))
             pred = predict_split(policy, data, on_batch=partial(bar.advance, task))
         results[label] = pred.metrics() | {

@@ -11,10 +11,10 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
-from rich.progress import Progress
 from rich.table import Table
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 from magvla_data.curation import Curation
 from magvla_data.labels import LabelerConfig, label_file
 from magvla_data.record.reader import DamagedEpisodeError
@@ -164,7 +164,7 @@ def _label_all(episodes: list[Job]) -> tuple[list[dict[str, Any]], list[dict[str
     """Label each episode; damaged ones get no labels and are named on stderr (and returned)."""
     results, damaged = [], []
     console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+    with progress_bar(console) as progress:
         bar = progress.add_task("labelling", total=len(episodes))
         for key, path, frames, trim in episodes:
             try:

@@ -11,10 +11,10 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 from magvla_data.record.session import Session
 from magvla_data.record.sim_recorder import FAULT_KINDS, FaultPlan, SimRecordConfig, record_sim_session
 from magvla_data.record.writer import DiskFullError
@@ -116,15 +116,8 @@ def record(
     )
     console = Console(stderr=True)
     try:
-        with Progress(
-            TextColumn("[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"),
-            BarColumn(),
-            TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
-            TimeElapsedColumn(),
-            console=console,
-            transient=True,
-            disable=not console.is_terminal,
-        ) as progress:
+        title = "[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"
+        with progress_bar(console, title, "{task.completed:.0f}/{task.total:.0f} s", elapsed=True) as progress:
             bar = progress.add_task("rec", total=max_duration, ep=1, n=episodes)
             record_sim_session(
                 out, cfg, on_progress=lambda k, t, total: progress.update(bar, completed=t, total=total, ep=k + 1)

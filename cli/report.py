@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
 
 from cli.errors import user_errors
+from cli.progress import progress_bar
 from magvla_data.report import write_report
 
 
@@ -29,7 +29,7 @@ def report(
     Example: magvla report RAW --out QA
     """
     console = Console(stderr=True)
-    with Progress(console=console, transient=True, disable=not console.is_terminal) as progress:
+    with progress_bar(console) as progress:
         bar = progress.add_task("report", total=None)
         summary = write_report(raw, out, overwrite=overwrite, on_episode=lambda: progress.advance(bar))
     if as_json:

@@ -10,9 +10,9 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import Progress
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 from magvla_data.contract import TASKS
 
 
@@ -216,7 +216,7 @@ def rollout(
                 recorder = stack.enter_context(CorrectionRecorder(correction_cfg, str(run), mean, std))
             except (SessionError, SessionBusyError) as exc:
                 raise UserError(str(exc)) from None
-        bar = stack.enter_context(Progress(console=console, disable=not console.is_terminal, transient=True))
+        bar = stack.enter_context(progress_bar(console))
         job = bar.add_task(f"rollout task {task}", total=trials)
         summary = run_rollout(policy, cfg, videos, on_trial=lambda _t: bar.advance(job), corrections=recorder)
     if out is not None:

@@ -8,10 +8,10 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
 from magvla_data.contract import TASKS
 from magvla_data.sim.operator import STYLES
 from magvla_data.sim.preview import run_preview
@@ -49,15 +49,11 @@ def preview(
     if not out.parent.exists():
         raise UserError(f"{out.parent}: directory does not exist")
     console = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]sim preview[/] task {task.fields[task]}"),
-        BarColumn(),
-        TextColumn("{task.completed:.1f}/{task.total:.0f} s simulated"),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as progress:
+    title, counter = (
+        "[bold]sim preview[/] task {task.fields[task]}",
+        "{task.completed:.1f}/{task.total:.0f} s simulated",
+    )
+    with progress_bar(console, title, counter, elapsed=True) as progress:
         bar = progress.add_task("sim", total=max_duration, task=task)
         summary = run_preview(
             task,

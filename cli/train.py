@@ -12,6 +12,7 @@ import typer
 from rich.console import Console
 
 from cli.errors import UserError, user_errors
+from cli.progress import TrainBar
 from magvla_model.config import HEADS
 from magvla_model.presets import PRESETS, get_preset
 
@@ -90,8 +91,7 @@ def train(
             cfg,
             preset=preset,
             resume=resume,
-            progress=True,
-            log=None if as_json else console.print,
+            callback=TrainBar(console, log_validation=not as_json),
         )
     except (DataError, TrainError) as exc:
         raise UserError(str(exc)) from None

@@ -5,6 +5,7 @@
             process r of W takes micro-batches r, r+W, ... and accumulates batch_size / (micro_batch W) of them
     every eval_every: val loss + the paper's metrics on val_samples of DS/val ──► metrics.jsonl, loss.png
     every save_every: RUN/checkpoints/step-NNNNNN/{training_state.pt, policy/}; the end: RUN/policy/
+    (the run folder, its checkpoints and resume: ``run_dir.py``; what a caller sees: ``TrainCallback``)
 
 Everything random in a step (the draw, augmentation, dropout, teacher forcing, noise of generative heads) is
 seeded from (seed, step, process, micro-batch), so a resumed run continues exactly as an uninterrupted one
@@ -14,14 +15,12 @@ seeded from (seed, step, process, micro-batch), so a resumed run continues exact
 from __future__ import annotations
 
 import contextlib
-import json
 import math
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -33,10 +32,39 @@ from magvla_model.data import SplitData, batch_to
 from magvla_model.evaluate import predict_split
 from magvla_model.policy import MagVLAPolicy, NormStats
 from magvla_model.presets import TrainConfig
+from magvla_model.run_dir import RunDir, TrainError
+
+__all__ = ["TrainCallback", "TrainError", "TrainResult", "step_rows", "train", "val_rows"]
 
 
-class TrainError(ValueError):
-    """A run that cannot start; the message names the path and the cause."""
+class TrainCallback(Protocol):
+    """What a caller sees of a run (``cli/progress.py``'s ``TrainBar`` draws it). Called on the main process only."""
+
+    def on_start(self, total_steps: int, start_step: int) -> None:
+        """Before the first step (``start_step`` > 0 on resume)."""
+
+    def on_step(self, done_steps: int, loss: float) -> None:
+        """After each optimiser step, with its train loss."""
+
+    def on_validation(self, record: dict[str, Any]) -> None:
+        """After each validation: the metrics.jsonl record (step, loss, RMSE, direction and phase accuracy)."""
+
+    def on_end(self) -> None:
+        """After the last step, or when the run stops on an error."""
+
+
+class _Silent:
+    def on_start(self, total_steps: int, start_step: int) -> None:
+        pass
+
+    def on_step(self, done_steps: int, loss: float) -> None:
+        pass
+
+    def on_validation(self, record: dict[str, Any]) -> None:
+        pass
+
+    def on_end(self) -> None:
+        pass
 
 
 @dataclass
@@ -75,11 +103,6 @@ def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
     return f
 
 
-def latest_checkpoint(run: Path) -> Path | None:
-    ckpts = sorted((Path(run) / "checkpoints").glob("step-*/training_state.pt"))
-    return ckpts[-1].parent if ckpts else None
-
-
 def val_rows(n: int, count: int) -> np.ndarray:
     return np.arange(n) if count == 0 or count >= n else np.linspace(0, n - 1, count).round().astype(np.int64)
 
@@ -91,10 +114,12 @@ def train(
     train_config: TrainConfig,
     preset: str = "custom",
     resume: bool = False,
-    progress: bool = True,
-    log: Callable[[str], None] | None = None,
+    callback: TrainCallback | None = None,
 ) -> tuple[TrainResult, MagVLAPolicy]:
-    """Train a policy on DS/train, validating on DS/val; returns the summary and the (unwrapped) policy."""
+    """Train a policy on DS/train, validating on DS/val, into the run folder ``run`` (``run_dir.py``).
+
+    Returns the summary and the (unwrapped) policy.
+    """
     from accelerate import Accelerator, DistributedDataParallelKwargs
 
     started = time.perf_counter()
@@ -118,13 +143,8 @@ def train(
         )
     accumulation = cfg.batch_size // (micro_batch * world)
     main = accelerator.is_main_process
-    ckpt = latest_checkpoint(run) if resume else None
-    if run.exists() and not resume and any(run.iterdir()):  # every rank checks, before anyone writes
-        raise TrainError(f"{run}: already exists and is not empty (use --resume to continue it)")
-    if ckpt is not None and (run / "config.json").is_file():
-        saved = json.loads((run / "config.json").read_text())["policy"]
-        if saved != json.loads(json.dumps(asdict(policy_config))):
-            raise TrainError(f"{run}: was trained with another policy configuration; resume it with the same preset")
+    run_dir = RunDir(run, main)
+    ckpt = run_dir.check_start(resume, policy_config)  # every rank checks, before anyone writes
     train_data = SplitData.for_policy(ds_root / "train", policy_config)
     val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
@@ -135,7 +155,7 @@ def train(
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _lr_lambda(cfg))
     start = 0
     if ckpt is not None:
-        state = torch.load(ckpt / "training_state.pt", map_location="cpu", weights_only=False)
+        state = RunDir.load_state(ckpt)
         policy.load_state_dict(state["trainable"], strict=False)
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -144,32 +164,18 @@ def train(
     device = accelerator.device
     unwrapped: MagVLAPolicy = accelerator.unwrap_model(model)
 
-    if main:  # only now: a run that fails on its data or its model leaves no folder behind
-        run.mkdir(parents=True, exist_ok=True)
+    # only now: a run that fails on its data or its model leaves no folder behind
+    config = {
+        "preset": preset,
+        "dataset": str(ds_root),
+        "policy": asdict(policy_config),
+        "train": asdict(cfg),
+        "processes": world,
+        "accumulation": accumulation,
+    }
+    run_dir.create(config, start if ckpt is not None else None)
     accelerator.wait_for_everyone()
-    if main:
-        (run / "config.json").write_text(
-            json.dumps(
-                {
-                    "preset": preset,
-                    "dataset": str(ds_root),
-                    "policy": asdict(policy_config),
-                    "train": asdict(cfg),
-                    "processes": world,
-                    "accumulation": accumulation,
-                },
-                indent=1,
-            )
-        )
-    metrics_path = run / "metrics.jsonl"
-    if main and ckpt is not None and metrics_path.is_file():  # drop what was logged after the checkpoint
-        kept = [line for line in metrics_path.read_text().splitlines() if json.loads(line)["step"] <= start]
-        metrics_path.write_text("".join(line + "\n" for line in kept))
-
-    def write(record: dict[str, Any]) -> None:
-        if main:
-            with metrics_path.open("a") as f:
-                f.write(json.dumps(record) + "\n")
+    view: TrainCallback = callback if callback is not None and main else _Silent()
 
     def validate(step: int) -> dict[str, Any]:
         rows = val_rows(len(val_data), cfg.val_samples)
@@ -183,52 +189,10 @@ def train(
             for k in ("rmse_overall", "endpoint_mean", "direction_accuracy", "mean_cosine", "phase_accuracy_overall")
         }
 
-    def checkpoint(step: int) -> None:
-        if not main:
-            return
-        folder = run / "checkpoints" / f"step-{step:06d}"
-        tmp = folder.with_name(folder.name + ".partial")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        trainable = {
-            k: v.detach().cpu()
-            for k, v in unwrapped.state_dict().items()
-            if k in {n for n, p in unwrapped.named_parameters() if p.requires_grad}
-        }
-        torch.save(
-            {
-                "trainable": trainable,
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "step": step,
-            },
-            tmp / "training_state.pt",
-        )
-        unwrapped.save(tmp / "policy")
-        shutil.rmtree(folder, ignore_errors=True)
-        tmp.rename(folder)
-
     model.train()
     last_loss = float("nan")
     val: dict[str, Any] = {}
-    bar = None
-    if main and progress:
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        console = Console(stderr=True)
-        bar = Progress(
-            TextColumn("train"),
-            BarColumn(),
-            TextColumn("{task.completed}/{task.total} steps"),
-            TextColumn("loss {task.fields[loss]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=console,
-            disable=not console.is_terminal,
-        )
-        bar.start()
-        task_id = bar.add_task("train", total=cfg.steps, completed=start, loss="-")
+    view.on_start(cfg.steps, start)
     try:
         for step in range(start, cfg.steps):
             rows = step_rows(cfg.seed, step, len(train_data), cfg.batch_size)
@@ -253,29 +217,17 @@ def train(
             last_loss = totals["loss"]
             done = step + 1
             if done % cfg.log_every == 0 or done == cfg.steps:
-                write({"step": done, "split": "train", "lr": scheduler.get_last_lr()[0], **totals})
+                run_dir.log({"step": done, "split": "train", "lr": scheduler.get_last_lr()[0], **totals})
             if main and (done % cfg.eval_every == 0 or done == cfg.steps):  # other ranks wait at the next step
                 val = validate(done)
-                write(val)
-                if log and main:
-                    log(
-                        f"step {done}: val loss {val['loss']:.4f}, RMSE {val['rmse_overall']:.2f} ticks, "
-                        f"phase acc {100 * val['phase_accuracy_overall']:.1f}%"
-                    )
+                run_dir.log(val)
+                view.on_validation(val)
             if done % cfg.save_every == 0 or done == cfg.steps:
-                checkpoint(done)
-                if main:
-                    loss_plot(metrics_path, run / "loss.png")
-            if bar is not None:
-                bar.update(task_id, completed=done, loss=f"{last_loss:.4f}")
+                run_dir.checkpoint(done, unwrapped, optimizer, scheduler)
+            view.on_step(done, last_loss)
     finally:
-        if bar is not None:
-            bar.stop()
+        view.on_end()
     accelerator.wait_for_everyone()
-    if main:
-        final = run / "policy"
-        shutil.rmtree(final, ignore_errors=True)
-        unwrapped.save(final)
     result = TrainResult(
         run,
         cfg.steps,
@@ -287,44 +239,5 @@ def train(
         start if ckpt is not None else None,
         time.perf_counter() - started,
     )
-    if main:
-        (run / "train_summary.json").write_text(json.dumps(result.to_dict(), indent=1))
+    run_dir.finish(unwrapped, result.to_dict())
     return result, unwrapped
-
-
-def loss_plot(metrics_path: Path, out: Path) -> None:
-    """Train loss (and its moving average) and val loss against the step."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    records = [json.loads(line) for line in Path(metrics_path).read_text().splitlines() if line.strip()]
-    tr = [(r["step"], r["loss"]) for r in records if r["split"] == "train"]
-    va = [(r["step"], r["loss"]) for r in records if r["split"] == "val"]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    if tr:
-        s, v = np.array(tr).T
-        ax.plot(s, v, color="#9bb7d4", lw=1, label="train")
-        if len(v) >= 5:
-            k = max(1, len(v) // 10)
-            ax.plot(
-                s[k - 1 :],
-                np.convolve(v, np.ones(k) / k, mode="valid"),
-                color="#3b6ea8",
-                lw=2,
-                label=f"train (mean of {k})",
-            )
-    if va:
-        s, v = np.array(va).T
-        ax.plot(s, v, "o-", color="#d98c3f", lw=2, label="val")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss (SmoothL1 + λ·CE)")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    tmp = out.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(out)

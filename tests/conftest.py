@@ -104,7 +104,7 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     preset = get_preset("cpu-tiny")
     run = tmp_path_factory.mktemp("runs") / "RUN"
     cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
-    train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny", progress=False)
+    train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny")
     return run
 
 

@@ -53,5 +53,5 @@ def test_lerobot_edit_dataset_deletes_an_episode_and_magvla_trains_on_the_result
     assert (ds / "train_old").is_dir()  # LeRobot keeps the original beside it
     preset = get_preset("cpu-tiny")
     cfg = replace(preset.train, steps=2, batch_size=4, micro_batch=4, eval_every=2, save_every=2, val_samples=8)
-    result, _ = train(ds, tmp_path / "RUN", preset.policy, cfg, preset="cpu-tiny", progress=False)
+    result, _ = train(ds, tmp_path / "RUN", preset.policy, cfg, preset="cpu-tiny")
     assert result.steps == 2 and math.isfinite(result.final_train_loss)

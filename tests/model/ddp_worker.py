@@ -27,7 +27,7 @@ def main() -> None:
             {n: p.detach().contiguous() for n, p in init.named_parameters() if p.requires_grad},
             str(run.parent / "init.safetensors"),
         )
-    _, policy = train(ds, run, preset.policy, cfg, progress=False)
+    _, policy = train(ds, run, preset.policy, cfg)
     weights = {n: p.detach().contiguous() for n, p in policy.named_parameters() if p.requires_grad}
     save_file(weights, str(run.parent / f"rank{rank}.safetensors"))
 

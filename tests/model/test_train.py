@@ -52,10 +52,10 @@ def test_step_draws_do_not_depend_on_the_process_count() -> None:
 
 def test_a_resumed_run_matches_an_uninterrupted_one(sim_ds: Path, tmp_path: Path) -> None:
     policy_cfg, cfg = _cfg(4)
-    _, full = train(sim_ds, tmp_path / "full", policy_cfg, cfg, progress=False)
-    _, first = train(sim_ds, tmp_path / "cut", policy_cfg, replace(cfg, steps=2), progress=False)
+    _, full = train(sim_ds, tmp_path / "full", policy_cfg, cfg)
+    _, first = train(sim_ds, tmp_path / "cut", policy_cfg, replace(cfg, steps=2))
     # "stop": only the checkpoint at step 2 remains; then resume to step 4
-    result, resumed = train(sim_ds, tmp_path / "cut", policy_cfg, cfg, resume=True, progress=False)
+    result, resumed = train(sim_ds, tmp_path / "cut", policy_cfg, cfg, resume=True)
     assert result.resumed_from == 2
     a, b = _trainable(full), _trainable(resumed)
     assert a.keys() == b.keys()
@@ -88,10 +88,10 @@ def test_an_existing_run_is_not_overwritten_or_resumed_with_another_policy(tiny_
     policy_cfg, cfg = _cfg(2)
     config = json.loads((tiny_run / "config.json").read_text())
     with pytest.raises(TrainError, match="already exists"):
-        train(Path(config["dataset"]), tiny_run, policy_cfg, cfg, progress=False)
+        train(Path(config["dataset"]), tiny_run, policy_cfg, cfg)
     other = replace(policy_cfg, head=replace(policy_cfg.head, kind="mlp"))
     with pytest.raises(TrainError, match="another policy configuration"):
-        train(Path(config["dataset"]), tiny_run, other, cfg, resume=True, progress=False)
+        train(Path(config["dataset"]), tiny_run, other, cfg, resume=True)
 
 
 @pytest.mark.slow

@@ -939,7 +939,7 @@ def make_fixtures(work: Path) -> Fixtures:
     preset = get_preset("cpu-tiny")
     run = work / "fixtures" / "RUN"
     cfg = replace(preset.train, steps=2, batch_size=4, micro_batch=4, eval_every=2, save_every=2, val_samples=8)
-    train(ds, run, preset.policy, cfg, preset="cpu-tiny", progress=False)
+    train(ds, run, preset.policy, cfg, preset="cpu-tiny")
     return Fixtures(raw, ds, run)
 
 
