@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from magvla_model.metrics import markdown_table
+from magvla_model.tables import markdown_table
 
 HEADS = {"act": "ACT", "mlp": "MLP", "diffusion": "Diffusion", "flow": "Flow"}
 

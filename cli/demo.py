@@ -54,7 +54,7 @@ def _pct(x: float | None) -> str:
 
 
 def write_report(out: Path, facts: dict[str, Any], timings: list[tuple[str, float]]) -> Path:
-    from magvla_model.metrics import markdown_table
+    from magvla_model.tables import markdown_table
 
     rec, labels, ds, tr, ev, rep, roll = (
         facts[k] for k in ("record", "labels", "dataset", "train", "eval", "replay", "rollout")

@@ -64,7 +64,7 @@ def evaluate(
       magvla evaluate RUN --dataset DS/test
       magvla evaluate RUN_act RUN_flow --dataset DS/test --out EVAL --json
     """
-    from magvla_model.metrics import direction_chart, markdown_table
+    from magvla_model.tables import direction_chart, markdown_table
 
     if name and len(name) != len(runs):
         raise UserError(f"--name given {len(name)} times for {len(runs)} runs")

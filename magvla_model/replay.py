@@ -17,10 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, STATE_NAMES
 from magvla_model.data import SplitData
 from magvla_model.evaluate import Predictions, predict_split
-from magvla_model.metrics import AXES
 from magvla_model.policy import MagVLAPolicy
 
 
@@ -74,7 +73,7 @@ def save_rerun(pred: Predictions, data: SplitData, path: Path, name: str = "magv
                 sl = slice(2 * a, 2 * a + 2)
                 rr.log(f"trajectory/{arm}/predicted", rr.LineStrips2D([cum_pred[:, sl]], colors=[[230, 140, 40]]))
                 rr.log(f"trajectory/{arm}/actual", rr.LineStrips2D([cum_true[:, sl]], colors=[[40, 160, 80]]))
-            for d, axis in enumerate(AXES):
+            for d, axis in enumerate(STATE_NAMES):
                 rr.log(f"action/{axis}/predicted", rr.Scalars(float(pred.pred[k, 0, d])))
                 rr.log(f"action/{axis}/recorded", rr.Scalars(float(pred.true[k, 0, d])))
             rr.log("phase/label", rr.Scalars(float(pred.phase_true[k])))

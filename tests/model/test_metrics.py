@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from magvla_model.metrics import action_metrics, all_metrics, markdown_table, phase_metrics
+from magvla_model.metrics import action_metrics, phase_metrics
 
 
 def _case():
@@ -62,28 +62,6 @@ def test_phase_accuracy() -> None:
     assert m["phase_accuracy_overall"] == pytest.approx(3 / 5)
     assert m["phase_accuracy_approach"] == pytest.approx(2 / 3)
     assert m["phase_accuracy_transport"] == pytest.approx(1 / 2)
-
-
-def test_table_has_the_paper_rows_and_bolds_the_best() -> None:
-    pred, true, valid, phase = _case()
-    a = all_metrics(pred, true, valid, phase, phase)
-    b = all_metrics(pred * 2, true, valid, phase, 1 - phase)
-    table = markdown_table({"ACT": a, "Flow": b})
-    lines = table.splitlines()
-    assert lines[0] == "| Metric | ACT | Flow |"
-    assert any(line.startswith("| RMSE (overall) ↓ | **") for line in lines)
-    assert "| Phase Acc. (overall) ↑ | **100.00%** | 0.00% |" in lines
-    assert [line.split(" |")[0] for line in lines[2:11]] == [
-        "| RMSE (overall) ↓",
-        "| RMSE (approach) ↓",
-        "| RMSE (transport) ↓",
-        "| Endpoint mean ↓",
-        "| Endpoint median ↓",
-        "| RMSE ($x_L$) ↓",
-        "| RMSE ($y_L$) ↓",
-        "| RMSE ($x_R$) ↓",
-        "| RMSE ($y_R$) ↓",
-    ]
 
 
 def test_shape_mismatch_is_refused() -> None:

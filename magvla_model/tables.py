@@ -1,0 +1,79 @@
+"""The paper's tables and charts of the offline metrics (``metrics.py`` computes them): runs side by side.
+
+markdown_table(results)        rows as in the paper's Tables I / II, the best value of each row in bold
+direction_chart(results, png)  direction accuracy and mean cosine per run, like the paper's Figs. 3 and 4
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+TABLE_ROWS = (
+    ("RMSE (overall) ↓", "rmse_overall", False),
+    ("RMSE (approach) ↓", "rmse_approach", False),
+    ("RMSE (transport) ↓", "rmse_transport", False),
+    ("Endpoint mean ↓", "endpoint_mean", False),
+    ("Endpoint median ↓", "endpoint_median", False),
+    ("RMSE ($x_L$) ↓", "rmse_x_left", False),
+    ("RMSE ($y_L$) ↓", "rmse_y_left", False),
+    ("RMSE ($x_R$) ↓", "rmse_x_right", False),
+    ("RMSE ($y_R$) ↓", "rmse_y_right", False),
+)
+PHASE_ROWS = (
+    ("Phase Acc. (overall) ↑", "phase_accuracy_overall", True),
+    ("Phase Acc. (approach) ↑", "phase_accuracy_approach", True),
+    ("Phase Acc. (transport) ↑", "phase_accuracy_transport", True),
+)
+DIRECTION_ROWS = (
+    ("Direction accuracy ↑", "direction_accuracy", True),
+    ("Mean cosine ↑", "mean_cosine", True),
+)
+
+
+def markdown_table(results: dict[str, dict[str, Any]], phase: bool = True, direction: bool = True) -> str:
+    """Runs side by side, rows as in the paper's Tables I / II; the best value of each row in bold."""
+    names = list(results)
+    lines = ["| Metric | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    blocks = [TABLE_ROWS] + ([DIRECTION_ROWS] if direction else []) + ([PHASE_ROWS] if phase else [])
+    for rows in blocks:
+        for label, key, higher_better in rows:
+            values = [results[n].get(key, float("nan")) for n in names]
+            finite = [v for v in values if v == v]
+            best = (max(finite) if higher_better else min(finite)) if finite else None
+            cells = []
+            for v in values:
+                pct = key.startswith("phase_") or key == "direction_accuracy"
+                text = (
+                    "n/a"
+                    if v != v
+                    else (
+                        f"{100 * v:.2f}%" if pct else f"{v:.2f}" if "rmse" in key or "endpoint" in key else f"{v:.4f}"
+                    )
+                )
+                cells.append(f"**{text}**" if best is not None and v == best and len(names) > 1 else text)
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def direction_chart(results: dict[str, dict[str, Any]], path: str, title: str = "Directional comparison") -> None:
+    """Two bar panels (direction accuracy, mean cosine) per run, like the paper's Figs. 3 and 4."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
+    for ax, key, label in (
+        (axes[0], "direction_accuracy", "Direction accuracy (%)"),
+        (axes[1], "mean_cosine", "Mean cosine similarity"),
+    ):
+        vals = [results[n].get(key, float("nan")) * (100 if key == "direction_accuracy" else 1) for n in names]
+        bars = ax.bar(names, vals, color=["#3b6ea8", "#d98c3f", "#5a9e5a", "#a05aa0", "#888888"][: len(names)])
+        ax.bar_label(bars, fmt="%.2f", fontsize=8)
+        ax.set_ylabel(label)
+        ax.tick_params(axis="x", labelrotation=20, labelsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
