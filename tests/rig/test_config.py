@@ -61,7 +61,7 @@ def test_not_yaml_and_wrong_suffix(tmp_path: Path) -> None:
 
 def test_um_per_px_is_part_of_the_camera_config_and_reaches_the_labeller(tmp_path: Path) -> None:
     """A hardware session's image scale comes from its rig config, not the labeller's 5 um/px default."""
-    from magvla_data.labels import LabelerConfig, _um_per_px
+    from magvla_data.labels.labeller import LabelerConfig, _um_per_px
     from magvla_data.record.reader import RawEpisode
     from magvla_data.rig.config import load_rig_config, rig_config_dict
 
