@@ -52,7 +52,12 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     sources, _ = collect([raw], BuildConfig(include_timeout=True))
     start = time.monotonic()
     ds = LeRobotDataset.create(
-        "bench/default", fps=10, features=features(), root=out, use_videos=True, image_writer_threads=4
+        "bench/default",
+        fps=10,
+        features=features(sources[0].frame_shape),
+        root=out,
+        use_videos=True,
+        image_writer_threads=4,
     )
     frames = 0
     for src in sources:

@@ -30,6 +30,22 @@ def decode_jpeg(data: bytes) -> np.ndarray | None:
     return rgb if IMREAD_RGB != cv2.IMREAD_COLOR else cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB)
 
 
+def jpeg_shape(data: bytes) -> tuple[int, int, int]:
+    """(H, W, 3) of JPEG bytes from the header alone (no decoding); ValueError when there is no JPEG header."""
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as image:
+            if image.format != "JPEG":
+                raise ValueError(f"not a JPEG ({image.format})")
+            width, height = image.size
+    except UnidentifiedImageError:
+        raise ValueError("not a JPEG (no image header)") from None
+    return height, width, 3
+
+
 def as_recorded(image_rgb: np.ndarray, quality: int = RECORD_QUALITY) -> np.ndarray:
     """The frame as a recording at ``quality`` keeps it: through the recorders' JPEG and back."""
     rgb = decode_jpeg(encode_jpeg(image_rgb, quality))

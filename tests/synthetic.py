@@ -15,11 +15,11 @@ from magvla_data.rig.interfaces import CameraFrame
 _JPEG = cv2.imencode(".jpg", np.full((960, 1280, 3), 128, np.uint8))[1].tobytes()
 
 
-def _jpeg(index: int) -> bytes:
+def _jpeg(index: int, shape: tuple[int, int] = (960, 1280)) -> bytes:
     """A grey frame, marked with the episode index so that episodes differ (build-dataset refuses copies)."""
-    if index == 0:
+    if index == 0 and shape == (960, 1280):
         return _JPEG
-    image = np.full((960, 1280, 3), 128, np.uint8)
+    image = np.full((*shape, 3), 128, np.uint8)
     image[:8, : 8 * index] = 0
     return cv2.imencode(".jpg", image)[1].tobytes()
 
@@ -32,8 +32,10 @@ def write_episode(
     labels: list[int] | None = None,
     report_hz: float = 40.0,
     with_labels: bool = True,
+    frame_shape: tuple[int, int] = (960, 1280),
 ) -> Path:
-    """One raw episode with frames at ``frame_s`` (seconds) and manipulator reports at ``report_hz``."""
+    """One raw episode with frames at ``frame_s`` (seconds), (H, W) ``frame_shape``, and manipulator reports at
+    ``report_hz``."""
     entry = session.begin(task, 0, 0)
     meta = {k: None for k in EPISODE_META_KEYS} | {
         "format_version": 1,
@@ -51,7 +53,7 @@ def write_episode(
         (round(t * 1e9), 1, j) for j, t in enumerate(np.arange(0.0, end_s, 1 / report_hz))
     ]
     events += [(round(t * 1e9), 0, i) for i, t in enumerate(frame_s)]
-    jpeg = _jpeg(entry.index)
+    jpeg = _jpeg(entry.index, frame_shape)
     for t_ns, kind, i in events:
         if kind == 0:
             w.write_frame(CameraFrame(host_ns=t_ns, seq=int(i) + 1, image=np.zeros((1, 1, 3), np.uint8)), jpeg)

@@ -39,7 +39,7 @@ from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
-from magvla_data.jpeg import decode_jpeg
+from magvla_data.jpeg import decode_jpeg, jpeg_shape
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
@@ -130,11 +130,13 @@ class SourceEpisode:
     trim: tuple[float, float] | None = None
     intervention: bool = False  # a correction recorded during a rollout
     train_only: bool = False  # goes to train, outside the split (interventions, --train-only sessions)
+    frame_shape: tuple[int, int, int] = (0, 0, 3)  # (H, W, 3) of the recorded frames, from the first one
 
 
-def features() -> dict[str, dict[str, Any]]:
+def features(frame_shape: tuple[int, int, int]) -> dict[str, dict[str, Any]]:
+    """The dataset's features; the video's shape is the recorded frames' (H, W, 3)."""
     return {
-        IMAGE_KEY: {"dtype": "video", "shape": [960, 1280, 3], "names": ["height", "width", "channels"]},
+        IMAGE_KEY: {"dtype": "video", "shape": list(frame_shape), "names": ["height", "width", "channels"]},
         STATE_KEY: {"dtype": "float32", "shape": [4], "names": STATE_NAMES},
         ACTION_KEY: {"dtype": "float32", "shape": [4], "names": ACTION_NAMES},
         "phase": {"dtype": "int64", "shape": [1], "names": ["phase"]},
@@ -265,14 +267,30 @@ def collect(
         source.content_hash, source.trim = digest, trim
         source.intervention = bool(raw.meta.get("intervention", False))
         source.train_only = source.intervention or n in train_only
+        source.frame_shape = jpeg_shape(raw.frames[0].jpeg)  # whole frames: read_checked decoded them
         sources.append(source)
     left_out.extend(item for _, item in sorted(leaving, key=lambda pair: pair[0]))
     sources = _handle_duplicates(sources, config.duplicates, left_out)
+    _check_one_shape(sources)
     if len(sources) < 3:
         raise DatasetBuildError(
             f"{len(sources)} usable episode(s) in {', '.join(map(str, raw_paths))}; train, val and test need at least 3"
         )
     return sources, notes
+
+
+def _check_one_shape(sources: list[SourceEpisode]) -> None:
+    """One dataset holds one video shape: an episode recorded in another camera mode is named."""
+    if not sources:
+        return
+    first = sources[0]
+    for source in sources[1:]:
+        if source.frame_shape != first.frame_shape:
+            (h, w, _), (h0, w0, _) = source.frame_shape, first.frame_shape
+            raise DatasetBuildError(
+                f"{source.key}: frames of {w}x{h} px, but {first.key}'s are {w0}x{h0} (one dataset, one camera "
+                "mode: build them separately, or leave one out with --exclude)"
+            )
 
 
 def _read_one(path: Path, frames: int, status: str, trim: tuple[float, float] | None) -> Any:
@@ -371,7 +389,12 @@ def _decoded(source: SourceEpisode, pool: ThreadPoolExecutor, ahead: int = 4) ->
 
 
 def _write_split(
-    root: Path, split: str, episodes: list[tuple[SourceEpisode, str]], config: BuildConfig, on_frame: Callable[[], None]
+    root: Path,
+    split: str,
+    episodes: list[tuple[SourceEpisode, str]],
+    config: BuildConfig,
+    on_frame: Callable[[], None],
+    frame_shape: tuple[int, int, int],
 ) -> None:
     quiet_lerobot()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -379,7 +402,7 @@ def _write_split(
     ds = LeRobotDataset.create(
         f"magvla/{split}",
         fps=config.fps,
-        features=features(),
+        features=features(frame_shape),
         root=root / split,
         robot_type="magvla_bimanual",
         use_videos=True,
@@ -475,7 +498,7 @@ def build_dataset(
 
     with folder_output(out) as partial:
         for split in SPLITS:
-            _write_split(partial, split, plan[split], config, tick)
+            _write_split(partial, split, plan[split], config, tick, sources[0].frame_shape)
         summary = _write_side_files(partial, plan, config, notes, dropped, left_out)
     return summary
 
@@ -538,6 +561,7 @@ def _write_side_files(
         )
     used_prompts = sorted({p for eps in plan.values() for _, p in eps})
     n_interventions = sum(src.intervention for eps in plan.values() for src, _ in eps)
+    height, width, channels = next(src.frame_shape for eps in plan.values() for src, _ in eps)
     lines = [
         front_matter(config.license).rstrip("\n"),
         "# magvla dataset",
@@ -564,7 +588,8 @@ def _write_side_files(
             if n_interventions
             else []
         ),
-        "Features: `observation.images.microscope` (960x1280x3 video), `observation.state` (float32, 4: "
+        f"Features: `observation.images.microscope` ({height}x{width}x{channels} video), `observation.state` "
+        "(float32, 4: "
         f"{', '.join(STATE_NAMES)}; ticks), `action` (float32, 4: {', '.join(ACTION_NAMES)}; ticks per step), "
         "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `task` (the prompt).",
         "",

@@ -25,6 +25,31 @@ def byte_tokenizer(special_tokens: list[str]) -> Any:
     return tokenizer
 
 
+def tiny_text_config(vocab_size: int, **fields: Any) -> dict[str, Any]:
+    """The language model of a tiny test backbone (2 layers, hidden 64, GQA 4/2 heads of 16), plus ``fields``."""
+    return {
+        "vocab_size": vocab_size,
+        "hidden_size": 64,
+        "intermediate_size": 128,
+        "num_hidden_layers": 2,
+        "num_attention_heads": 4,
+        "num_key_value_heads": 2,
+        "head_dim": 16,
+    } | fields
+
+
+def tiny_vision_config(image_size: int) -> dict[str, Any]:
+    """The SigLIP-style vision tower of a tiny test backbone (2 layers, hidden 32, 14 px patches)."""
+    return {
+        "hidden_size": 32,
+        "intermediate_size": 64,
+        "num_hidden_layers": 2,
+        "num_attention_heads": 4,
+        "image_size": image_size,
+        "patch_size": 14,
+    }
+
+
 # adapter weights in PEFT's own files are named from the full model (``*ForConditionalGeneration``) that
 # ``PeftModel.from_pretrained(base, path)`` wraps; magvla injects them into its ``.model``
 PEFT_PREFIX = "base_model.model.model."

@@ -15,7 +15,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad, register_backbone
+from magvla_model.backbones.base import (
+    FrameBackbone,
+    byte_tokenizer,
+    left_pad,
+    register_backbone,
+    tiny_text_config,
+    tiny_vision_config,
+)
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
@@ -30,27 +37,14 @@ def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
     ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL_TOKENS}
     patches = image_size // 14
     config = Gemma3Config(
-        text_config={
-            "vocab_size": len(tok),
-            "hidden_size": 64,
-            "intermediate_size": 128,
-            "num_hidden_layers": 2,
-            "num_attention_heads": 4,
-            "num_key_value_heads": 2,
-            "head_dim": 16,
-            "sliding_window": 64,
-            "pad_token_id": ids["<pad>"],
-            "bos_token_id": ids["<bos>"],
-            "eos_token_id": ids["<pad>"],
-        },
-        vision_config={
-            "hidden_size": 32,
-            "intermediate_size": 64,
-            "num_hidden_layers": 2,
-            "num_attention_heads": 4,
-            "image_size": image_size,
-            "patch_size": 14,
-        },
+        text_config=tiny_text_config(
+            len(tok),
+            sliding_window=64,
+            pad_token_id=ids["<pad>"],
+            bos_token_id=ids["<bos>"],
+            eos_token_id=ids["<pad>"],
+        ),
+        vision_config=tiny_vision_config(image_size),
         mm_tokens_per_image=(patches // 2) ** 2,
         boi_token_index=ids["<start_of_image>"],
         eoi_token_index=ids["<end_of_image>"],

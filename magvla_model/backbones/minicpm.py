@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import FrameBackbone, byte_tokenizer, left_pad, register_backbone
+from magvla_model.backbones.base import (
+    FrameBackbone,
+    byte_tokenizer,
+    left_pad,
+    register_backbone,
+    tiny_text_config,
+    tiny_vision_config,
+)
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
@@ -31,25 +38,8 @@ def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]
 
     tok = tokenizer if tokenizer is not None else byte_tokenizer(SPECIAL_TOKENS)
     config = MiniCPMV4_6Config(
-        text_config={
-            "model_type": "qwen3_5_text",
-            "vocab_size": len(tok),
-            "hidden_size": 64,
-            "intermediate_size": 128,
-            "num_hidden_layers": 2,
-            "num_attention_heads": 4,
-            "num_key_value_heads": 2,
-            "head_dim": 16,
-            "layer_types": ["full_attention"] * 2,
-        },
-        vision_config={
-            "hidden_size": 32,
-            "intermediate_size": 64,
-            "num_hidden_layers": 2,
-            "num_attention_heads": 4,
-            "image_size": image_size,
-            "patch_size": 14,
-        },
+        text_config=tiny_text_config(len(tok), model_type="qwen3_5_text", layer_types=["full_attention"] * 2),
+        vision_config=tiny_vision_config(image_size),
         insert_layer_id=0,
         image_size=image_size,
         image_token_id=tok.convert_tokens_to_ids("<|image_pad|>"),

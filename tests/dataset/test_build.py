@@ -203,3 +203,27 @@ def test_overwrite_replaces_only_a_dataset(tmp_path: Path) -> None:
     assert runner.invoke(app, [*args, str(tmp_path / "DS")]).exit_code == 0
     assert runner.invoke(app, [*args, str(tmp_path / "DS")]).exit_code == 0  # a dataset is replaced
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no .old-PID, no .partial-PID
+
+
+def test_a_camera_mode_other_than_1280x960_is_built_at_its_own_shape(tmp_path: Path) -> None:
+    session = Session.open(tmp_path / "raw")
+    for task in "ABC":
+        write_episode(session, task, regular(1.5), frame_shape=(480, 640))
+    out = tmp_path / "ds"
+    build_dataset([tmp_path / "raw"], out, BuildConfig())
+    for split in ("train", "val", "test"):
+        info = json.loads((out / split / "meta" / "info.json").read_text())
+        assert info["features"]["observation.images.microscope"]["shape"] == [480, 640, 3]
+    frame = load_split(out, "train")[0]["observation.images.microscope"]
+    assert tuple(frame.shape) == (3, 480, 640)  # LeRobot decodes the video at the recorded size
+    assert "(480x640x3 video)" in (out / "README.md").read_text()
+
+
+def test_two_camera_modes_in_one_build_are_refused_naming_the_episode(tmp_path: Path) -> None:
+    session = Session.open(tmp_path / "raw")
+    for task in "AB":
+        write_episode(session, task, regular(1.5))
+    write_episode(session, "C", regular(1.5), frame_shape=(480, 640))
+    with pytest.raises(DatasetBuildError, match=r"raw/episode_000002: frames of 640x480 px, but raw/episode_000000"):
+        build_dataset([tmp_path / "raw"], tmp_path / "ds", BuildConfig())
+    assert not (tmp_path / "ds").exists()

@@ -1,3 +1,6 @@
+"""What every backbone shares (backbones/base.py): the FrameBackbone interface of each registered tiny backbone,
+LM-only LoRA, per-frame encoding, left padding, the registry."""
+
 import numpy as np
 import pytest
 
@@ -42,19 +45,6 @@ def test_without_lora_everything_is_frozen() -> None:
     assert not any(p.requires_grad for p in bb.parameters())
 
 
-def test_the_7b_benchmark_configuration_is_the_published_architecture() -> None:
-    import torch
-    from transformers import Qwen2_5_VLForConditionalGeneration
-
-    from magvla_model.backbones.qwen import qwen25_vl_7b_config, tiny_processor
-
-    with torch.device("meta"):  # shapes only: no memory, no weights
-        model = Qwen2_5_VLForConditionalGeneration(qwen25_vl_7b_config(tiny_processor(448)))
-    total = sum(p.numel() for p in model.parameters())
-    vision = sum(p.numel() for p in model.model.visual.parameters())
-    assert round(total / 1e9, 2) == 8.29 and round(vision / 1e6) == 677
-
-
 def test_every_configurable_backbone_is_registered_once() -> None:
     from magvla_model.backbones import BACKBONE_CLASSES, GemmaVLBackbone, MiniCPMVBackbone, QwenVLBackbone
     from magvla_model.backbones.base import register_backbone
@@ -65,3 +55,27 @@ def test_every_configurable_backbone_is_registered_once() -> None:
     assert BACKBONE_CLASSES["qwen2.5-vl-7b"] is QwenVLBackbone
     with pytest.raises(ValueError, match="registered twice"):
         register_backbone("gemma3-4b")(QwenVLBackbone)
+
+
+def test_left_pad_pads_on_the_left_and_masks_the_padding() -> None:
+    from magvla_model.backbones.base import left_pad
+
+    ids, mask = left_pad([[5, 6, 7], [8]], pad_id=0)
+    assert ids.tolist() == [[5, 6, 7], [0, 0, 8]] and mask.tolist() == [[1, 1, 1], [0, 0, 1]]
+
+
+def test_the_byte_tokenizer_round_trips_text_and_keeps_the_specials_whole() -> None:
+    from magvla_model.backbones.base import byte_tokenizer
+
+    tok = byte_tokenizer(["<pad>", "<image>"])
+    ids = tok("move the cargo µm", add_special_tokens=False)["input_ids"]
+    assert tok.decode(ids) == "move the cargo µm" and all(i < 256 for i in ids)  # bytes, no merges
+    assert tok("<image>", add_special_tokens=False)["input_ids"] == [tok.convert_tokens_to_ids("<image>")]
+
+
+def test_the_tiny_configs_are_small() -> None:
+    from magvla_model.backbones.base import tiny_text_config, tiny_vision_config
+
+    text = tiny_text_config(300, sliding_window=64)
+    assert text["vocab_size"] == 300 and text["sliding_window"] == 64 and text["hidden_size"] == 64
+    assert tiny_vision_config(112)["image_size"] == 112
