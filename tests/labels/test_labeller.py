@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magvla_data.labels import LabelerConfig, label_episode, label_file, read_sidecar, sidecar_path
+from magvla_data.labels.labeller import LabelerConfig, label_episode, label_file
+from magvla_data.labels.sidecar import read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
 from tests.synthetic import regular, write_episode

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from magvla_data.labels import apply_override, label_episode, label_file, override_path, read_sidecar, sidecar_path
+from magvla_data.labels.labeller import label_episode, label_file
+from magvla_data.labels.sidecar import apply_override, override_path, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from tests.labels.test_labeller import _episodes
 

@@ -4,11 +4,13 @@ import numpy as np
 import torch
 
 from magvla_model.backbones import build_backbone
+from magvla_model.backbones.gemma import GemmaVLBackbone
 from magvla_model.config import BackboneConfig
 
 
 def test_frames_become_soft_tokens_between_image_markers() -> None:
     bb = build_backbone(BackboneConfig(name="gemma3-tiny", image_size=56))
+    assert isinstance(bb, GemmaVLBackbone)
     assert bb.tokens_per_frame == (56 // 14 // 2) ** 2
     features = bb.encode_frames(np.zeros((3, 56, 56, 3), np.uint8))
     assert [tuple(f.shape) for f in features] == [(bb.tokens_per_frame, bb.hidden_size)] * 3

@@ -1,0 +1,66 @@
+"""The build's video encoder (dataset/encoder.py): LeRobot's streaming encoder with OpenCV's colour conversion
+gives the frames and the image statistics that LeRobot's own path gives."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.dataset.build import quiet_lerobot
+from magvla_data.dataset.encoder import Yuv420StreamingEncoder, install
+
+KEY = "observation.images.cam"
+
+
+def _frames(n: int = 12) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    base = np.zeros((96, 128, 3), np.uint8)
+    base[..., 0] = np.linspace(0, 255, 128, dtype=np.uint8)[None, :]
+    base[..., 1] = np.linspace(0, 255, 96, dtype=np.uint8)[:, None]
+    frames = []
+    for k in range(n):
+        f = base.copy()
+        f[20:40, 10 + 5 * k : 30 + 5 * k] = (230, 40, 40)  # a moving red square
+        frames.append(np.clip(f.astype(int) + rng.integers(-3, 4, f.shape), 0, 255).astype(np.uint8))
+    return frames
+
+
+def _build(root: Path, ours: bool) -> tuple[np.ndarray, dict]:
+    quiet_lerobot()
+    from lerobot.configs.video import RGBEncoderConfig
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {KEY: {"dtype": "video", "shape": [96, 128, 3], "names": ["height", "width", "channels"]}}
+    ds = LeRobotDataset.create(
+        "test/enc", fps=10, features=features, root=root, use_videos=True, streaming_encoding=True,
+        video_backend="pyav", rgb_encoder=RGBEncoderConfig(vcodec="libsvtav1", crf=20, g=2),
+    )  # fmt: skip
+    if ours:
+        install(ds)
+        assert isinstance(ds.writer._streaming_encoder, Yuv420StreamingEncoder)
+    for frame in _frames():
+        ds.add_frame({KEY: frame, "task": "t"})
+    ds.save_episode()
+    ds.finalize()
+    loaded = LeRobotDataset("test/enc", root=root, video_backend="pyav")
+    decoded = np.stack([(loaded[i][KEY].numpy().transpose(1, 2, 0) * 255).round() for i in range(len(loaded))])
+    return decoded, loaded.meta.episodes_stats if hasattr(loaded.meta, "episodes_stats") else loaded.meta.stats
+
+
+def test_frames_and_statistics_match_lerobots_own_encoder(tmp_path: Path) -> None:
+    ours, ours_stats = _build(tmp_path / "ours", ours=True)
+    theirs, theirs_stats = _build(tmp_path / "theirs", ours=False)
+    source = np.stack(_frames()).astype(float)
+    assert ours.shape == theirs.shape == source.shape
+    psnr = lambda a, b: 10 * np.log10(255**2 / np.mean((a - b) ** 2))  # noqa: E731
+    assert psnr(ours, source) > 35 and psnr(ours, theirs) > 40  # the same conversion, up to rounding
+    for stat in ("mean", "std", "min", "max"):
+        np.testing.assert_allclose(np.asarray(ours_stats[KEY][stat]), np.asarray(theirs_stats[KEY][stat]), atol=2e-3)
+
+
+def test_install_refuses_a_dataset_without_a_streaming_encoder() -> None:
+    class NoEncoder:
+        writer = None
+
+    with pytest.raises(RuntimeError, match="no streaming encoder"):
+        install(NoEncoder())

@@ -1,0 +1,42 @@
+"""The tests mirror the packages: every module of the two libraries is imported by name by some test, and every
+subpackage has its test folder (tests/<name>/ for magvla_data, tests/model/<name>/ for magvla_model)."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARIES = {"magvla_data": ROOT / "tests", "magvla_model": ROOT / "tests" / "model"}
+
+
+def _modules() -> list[tuple[str, Path]]:
+    out = []
+    for lib in LIBRARIES:
+        for path in sorted((ROOT / lib).rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            if path.name == "__init__.py" and not re.search(r"^(def|class) ", path.read_text(), re.M):
+                continue  # a package marker or re-exports: its modules are tested one by one
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            out.append((".".join(parts[:-1] if path.name == "__init__.py" else parts), path))
+    return out
+
+
+def test_every_module_is_imported_by_a_test() -> None:
+    tests = [p.read_text() for p in (ROOT / "tests").rglob("*.py")]
+    untested = []
+    for module, _ in _modules():
+        parent, _, leaf = module.rpartition(".")
+        name, home = re.escape(module), re.escape(parent)
+        pattern = re.compile(rf"from {name} import|import {name}\b|from {home} import [^\n]*\b{leaf}\b")
+        if not any(pattern.search(text) for text in tests):
+            untested.append(module)
+    assert untested == [], f"modules without a direct test: {untested}"
+
+
+def test_every_subpackage_has_its_test_folder() -> None:
+    missing = []
+    for lib, tests in LIBRARIES.items():
+        for package in sorted(p.parent for p in (ROOT / lib).glob("*/__init__.py")):
+            if not (tests / package.name).is_dir():
+                missing.append(f"{lib}/{package.name} -> {(tests / package.name).relative_to(ROOT)}")
+    assert missing == [], f"subpackages without a test folder: {missing}"
