@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -189,24 +190,42 @@ def register_backbone(*names: str) -> Any:
 
 
 class FrameBackbone(nn.Module, ABC):
-    """Base of the backbones: subclasses implement ``encode_frames``; the window batching and the shared set-up
-    (hub loading, bf16, freezing, LM-only LoRA, the saved processor) live here."""
+    """Base of the backbones: subclasses call ``_load`` and implement ``encode_frames`` and ``forward``; the window
+    batching and the shared set-up (hub loading, bf16, freezing, LM-only LoRA, the processor) live here."""
 
-    def _hub_model(self, config: Any, hub_ids: dict[str, str], model_class: str, **processor_kwargs: Any) -> Any:
-        """The full pretrained model of ``config`` (``model_id`` or the published hub id), its processor's
-        tokenizer and image processor set on ``self``; nothing is downloaded unless HF_HUB_OFFLINE=0."""
-        import transformers
+    def _load(
+        self,
+        config: Any,
+        tiny: Callable[[], tuple[Any, Any]],
+        hub_ids: dict[str, str],
+        model_class: str,
+        prebuilt: tuple[Any, Any] | None = None,
+        **processor_kwargs: Any,
+    ) -> Any:
+        """The one set-up of every backbone; returns the full model.
 
-        source = config.model_id or hub_ids[config.name]
-        self.source = source
-        processor = from_pretrained(transformers.AutoProcessor, source, **processor_kwargs)
+        ``tiny()`` gives (model, processor) of the ``*-tiny`` variant (random, from a config, offline); any other
+        name loads ``config.model_id`` or its published hub id (``hub_ids``) with ``model_class`` and its
+        ``AutoProcessor`` (``processor_kwargs``); ``prebuilt`` = (model, processor) is a model built elsewhere.
+        Then: the multimodal model without its LM head, bf16 if asked, frozen, LoRA in the language model only,
+        the processor kept for saving.
+        """
+        self.config = config
+        if prebuilt is not None:
+            full, processor = prebuilt
+        elif config.name.endswith("-tiny"):
+            full, processor = tiny()
+        else:
+            import transformers
+
+            source = config.model_id or hub_ids[config.name]
+            self.source = source
+            processor = from_pretrained(transformers.AutoProcessor, source, **processor_kwargs)
+            dtype = torch.bfloat16 if config.bf16 else torch.float32
+            full = from_pretrained(getattr(transformers, model_class), source, dtype=dtype)
+        self.processor = processor
         self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
-        dtype = torch.bfloat16 if config.bf16 else torch.float32
-        return from_pretrained(getattr(transformers, model_class), source, dtype=dtype)
-
-    def _adopt(self, full: Any, config: Any) -> None:
-        """Keep the multimodal model without its LM head, apply bf16, freeze it and add LM-only LoRA."""
-        self.vlm = full.model
+        self.vlm = full.model  # hidden states only: the LM head (150k+ vocabulary) is left out
         if config.bf16:
             self.vlm.to(torch.bfloat16)
         self.hidden_size = int(full.config.text_config.hidden_size)
@@ -214,7 +233,7 @@ class FrameBackbone(nn.Module, ABC):
         self.lora_enabled = config.lora is not None
         if config.lora is not None:
             self.vlm = lora_language_model(self.vlm, config.lora)
-        self.processor = SavedProcessor(self.tokenizer, self.image_processor)
+        return full
 
     @property
     def device(self) -> torch.device:

@@ -41,7 +41,8 @@ def tiny_parts(family: str, image_size: int = 112) -> tuple[Any, Any]:
 
         named = {"boi_token": "<start_of_image>", "eoi_token": "<end_of_image>", "image_token": "<image_soft_token>"}
         tokenizer = _named_tokenizer(SPECIAL_TOKENS, named)
-        model, _, image_processor = tiny_gemma(image_size, tokenizer=tokenizer)
+        model, saved = tiny_gemma(image_size, tokenizer=tokenizer)
+        image_processor = saved.image_processor
         processor = Gemma3Processor(
             image_processor=image_processor, tokenizer=tokenizer, image_seq_length=model.config.mm_tokens_per_image
         )
@@ -63,7 +64,8 @@ def tiny_parts(family: str, image_size: int = 112) -> tuple[Any, Any]:
             "image_id_end_token": "</image_id>",
         }
         tokenizer = _named_tokenizer(SPECIAL_TOKENS, named)
-        model, _, image_processor = tiny_minicpm(image_size, tokenizer=tokenizer)
+        model, saved = tiny_minicpm(image_size, tokenizer=tokenizer)
+        image_processor = saved.image_processor
         video = MiniCPMV4_6VideoProcessor()
         processor = MiniCPMV4_6Processor(image_processor=image_processor, video_processor=video, tokenizer=tokenizer)
         return model, processor

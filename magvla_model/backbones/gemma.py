@@ -17,6 +17,7 @@ import torch
 
 from magvla_model.backbones.base import (
     FrameBackbone,
+    SavedProcessor,
     byte_tokenizer,
     left_pad,
     register_backbone,
@@ -29,8 +30,8 @@ HUB_IDS = {"gemma3-4b": "google/gemma-3-4b-it"}
 SPECIAL_TOKENS = ["<pad>", "<bos>", "<start_of_image>", "<end_of_image>", "<image_soft_token>"]
 
 
-def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
-    """(model, tokenizer, image processor): a randomly initialised Gemma 3 of the real architecture."""
+def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, SavedProcessor]:
+    """(model, processor): a randomly initialised Gemma 3 of the real architecture."""
     from transformers import Gemma3Config, Gemma3ForConditionalGeneration, Gemma3ImageProcessor
 
     tok = tokenizer if tokenizer is not None else byte_tokenizer(SPECIAL_TOKENS)
@@ -53,7 +54,7 @@ def tiny_gemma(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
     torch.manual_seed(0)
     model = Gemma3ForConditionalGeneration(config)
     processor = Gemma3ImageProcessor(size={"height": image_size, "width": image_size}, do_pan_and_scan=False)
-    return model, tok, processor
+    return model, SavedProcessor(tok, processor)
 
 
 @register_backbone("gemma3-tiny", *HUB_IDS)
@@ -62,12 +63,7 @@ class GemmaVLBackbone(FrameBackbone):
 
     def __init__(self, config: BackboneConfig) -> None:
         super().__init__()
-        self.config = config
-        if config.name == "gemma3-tiny":
-            full, self.tokenizer, self.image_processor = tiny_gemma(config.image_size)
-        else:
-            full = self._hub_model(config, HUB_IDS, "Gemma3ForConditionalGeneration")
-        self._adopt(full, config)
+        full = self._load(config, lambda: tiny_gemma(config.image_size), HUB_IDS, "Gemma3ForConditionalGeneration")
         self.tokens_per_frame = int(full.config.mm_tokens_per_image)
         self._ids = {
             t: self.tokenizer.convert_tokens_to_ids(t)

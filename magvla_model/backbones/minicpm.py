@@ -18,6 +18,7 @@ import torch
 
 from magvla_model.backbones.base import (
     FrameBackbone,
+    SavedProcessor,
     byte_tokenizer,
     left_pad,
     register_backbone,
@@ -30,8 +31,8 @@ HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}
 SPECIAL_TOKENS = ["<pad>", "<image>", "</image>", "<|image_pad|>"]
 
 
-def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]:
-    """(model, tokenizer, image processor): a randomly initialised MiniCPM-V 4.6 of the real architecture."""
+def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, SavedProcessor]:
+    """(model, processor): a randomly initialised MiniCPM-V 4.6 of the real architecture."""
     from transformers.models.minicpmv4_6.configuration_minicpmv4_6 import MiniCPMV4_6Config
     from transformers.models.minicpmv4_6.image_processing_minicpmv4_6 import MiniCPMV4_6ImageProcessor
     from transformers.models.minicpmv4_6.modeling_minicpmv4_6 import MiniCPMV4_6ForConditionalGeneration
@@ -46,7 +47,7 @@ def tiny_minicpm(image_size: int, tokenizer: Any = None) -> tuple[Any, Any, Any]
     )
     torch.manual_seed(0)
     model = MiniCPMV4_6ForConditionalGeneration(config)
-    return model, tok, MiniCPMV4_6ImageProcessor(slice_mode=False, scale_resolution=image_size)
+    return model, SavedProcessor(tok, MiniCPMV4_6ImageProcessor(slice_mode=False, scale_resolution=image_size))
 
 
 @register_backbone("minicpm-v-tiny", *HUB_IDS)
@@ -55,12 +56,7 @@ class MiniCPMVBackbone(FrameBackbone):
 
     def __init__(self, config: BackboneConfig) -> None:
         super().__init__()
-        self.config = config
-        if config.name == "minicpm-v-tiny":
-            full, self.tokenizer, self.image_processor = tiny_minicpm(config.image_size)
-        else:
-            full = self._hub_model(config, HUB_IDS, "AutoModelForImageTextToText")
-        self._adopt(full, config)
+        self._load(config, lambda: tiny_minicpm(config.image_size), HUB_IDS, "AutoModelForImageTextToText")
         self._ids = {t: self.tokenizer.convert_tokens_to_ids(t) for t in ("<image>", "</image>", "<|image_pad|>")}
 
     def encode_frames(self, frames: np.ndarray) -> list[torch.Tensor]:

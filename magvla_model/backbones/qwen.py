@@ -19,8 +19,6 @@ import torch
 from magvla_model.backbones.base import (
     FrameBackbone,
     byte_tokenizer,
-    from_pretrained,
-    lora_language_model,
     register_backbone,
 )
 from magvla_model.config import BackboneConfig
@@ -149,39 +147,24 @@ class QwenVLBackbone(FrameBackbone):
         """``tiny_size`` sizes the tiny model; ``prebuilt`` = (processor, model) uses a model built elsewhere
         (e.g. the real 7B architecture with random weights for a latency benchmark)."""
         super().__init__()
-        self.config = config
-        if prebuilt is not None:
-            self.processor, full = prebuilt
-        elif config.name == "qwen2.5-vl-tiny":
-            self.processor = tiny_processor(config.image_size)
-            full = tiny_model(self.processor, **(tiny_size or {}))
-        else:
-            from transformers import AutoProcessor, Qwen2_5_VLForConditionalGeneration
 
-            source = config.model_id or HUB_IDS[config.name]
-            self.source = source
-            pixels = config.image_size * config.image_size
-            self.processor = from_pretrained(AutoProcessor, source, min_pixels=pixels, max_pixels=pixels)
-            dtype = torch.bfloat16 if config.bf16 else torch.float32
-            full = from_pretrained(Qwen2_5_VLForConditionalGeneration, source, dtype=dtype)
-        self.vlm = full.model  # skip the 152k-vocabulary lm_head: we need hidden states only
-        if config.bf16:
-            self.vlm.to(torch.bfloat16)
-        self.hidden_size = int(full.config.text_config.hidden_size)
-        self.vlm.visual.requires_grad_(False)
-        self.vlm.language_model.requires_grad_(False)
-        self.vlm.get_input_embeddings().requires_grad_(False)
-        self.lora_enabled = False
-        if config.lora is not None:
-            self._add_lora()
+        def tiny() -> tuple[Any, Any]:
+            processor = tiny_processor(config.image_size)
+            return tiny_model(processor, **(tiny_size or {})), processor
+
+        pixels = config.image_size * config.image_size
+        self._load(
+            config,
+            tiny,
+            HUB_IDS,
+            "Qwen2_5_VLForConditionalGeneration",
+            prebuilt=None if prebuilt is None else (prebuilt[1], prebuilt[0]),
+            min_pixels=pixels,
+            max_pixels=pixels,
+        )
         tok = self.processor.tokenizer
         self._frame_text = "<|vision_start|><|image_pad|><|vision_end|>"
         self._pad_id = tok.convert_tokens_to_ids("<|endoftext|>")
-
-    def _add_lora(self) -> None:
-        assert self.config.lora is not None
-        self.vlm = lora_language_model(self.vlm, self.config.lora)
-        self.lora_enabled = True
 
     # -- inputs ----------------------------------------------------------------------------------------------
     def _resize(self, frames: np.ndarray) -> list[np.ndarray]:
