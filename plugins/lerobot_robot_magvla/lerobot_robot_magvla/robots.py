@@ -33,7 +33,7 @@ def _action_vector(action: dict[str, Any]) -> np.ndarray:
     return np.array([float(action[n]) for n in ACTION_NAMES])
 
 
-class MagvlaSim(Robot):
+class MagvlaSim(live_rigs.Precalibrated, Robot):
     """The simulated rig (``--robot.type=magvla_sim``)."""
 
     config_class = MagvlaSimConfig
@@ -77,16 +77,6 @@ class MagvlaSim(Robot):
         self.sim = LiveSim(LiveSimConfig(task=self.config.task, seed=self.config.seed, hold_s=self.config.hold_s))
         register(self.config.sim_name, self.sim)
 
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """Nothing to calibrate in the simulator."""
-
-    def configure(self) -> None:
-        """Nothing to configure in the simulator."""
-
     def get_observation(self) -> dict[str, Any]:
         if self.sim is None:
             raise RuntimeError(f"{self} is not connected")
@@ -110,7 +100,7 @@ class MagvlaSim(Robot):
             self._trace = None
 
 
-class MagvlaRig(Robot):
+class MagvlaRig(live_rigs.Precalibrated, Robot):
     """The lab rig (``--robot.type=magvla_rig``): both uMp and the microscope camera, from a magvla rig config.
 
     Every action passes the rig's workspace and speed limits (each arm's mapping in the rig config); a lost
@@ -164,16 +154,6 @@ class MagvlaRig(Robot):
             self.manipulators = ()
             raise
         live_rigs.register(self.config.rig_name, self.manipulators)
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """The uMp report calibrated positions; nothing to do."""
-
-    def configure(self) -> None:
-        """Limits come from the rig config; nothing to write to the devices."""
 
     def get_observation(self) -> dict[str, Any]:
         if not self.is_connected:

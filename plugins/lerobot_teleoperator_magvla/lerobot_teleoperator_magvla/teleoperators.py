@@ -23,7 +23,7 @@ def _action(deltas: np.ndarray) -> dict[str, float]:
     return {n: float(v) for n, v in zip(ACTION_NAMES, deltas, strict=True)}
 
 
-class MagvlaScripted(Teleoperator):
+class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
     """The scripted operator (``--teleop.type=magvla_scripted``) of the ``magvla_sim`` robot in this process."""
 
     config_class = MagvlaScriptedConfig
@@ -50,16 +50,6 @@ class MagvlaScripted(Teleoperator):
     def connect(self, calibrate: bool = True) -> None:
         self._connected = True  # the simulated rig is found at the first action (the robot may connect later)
 
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """Nothing to calibrate."""
-
-    def configure(self) -> None:
-        """Nothing to configure."""
-
     def get_action(self) -> dict[str, float]:
         sim = lookup(self.config.sim_name)
         if sim is None:
@@ -78,7 +68,7 @@ class MagvlaScripted(Teleoperator):
         self.hands, self._connected = None, False
 
 
-class MagvlaTouch(Teleoperator):
+class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
     """Two Geomagic Touch devices (``--teleop.type=magvla_touch``) through magvla's mapping, clutch and limits."""
 
     config_class = MagvlaTouchConfig
@@ -130,16 +120,6 @@ class MagvlaTouch(Teleoperator):
                 starts.append((lo + hi) / 2)
         self.mappings = tuple(ArmMapping.start(cfg.mapping[i], starts[i]) for i in range(2))
         self.forces = tuple(HapticForce(cfg.haptics[i].force_feedback) for i in range(2))
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
-
-    def calibrate(self) -> None:
-        """The Touch is calibrated with its own Touch Diagnostic tool."""
-
-    def configure(self) -> None:
-        """Nothing to configure."""
 
     def get_action(self) -> dict[str, float]:
         if self.touch is None:
