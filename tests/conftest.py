@@ -68,19 +68,9 @@ def fake_camera(monkeypatch: pytest.MonkeyPatch):
 @pytest.fixture(scope="session")
 def sim_raw(tmp_path_factory: pytest.TempPathFactory):
     """A recorded simulated session of 4 short episodes (tasks A, B, C, A), labelled."""
-    from magvla_data.labels import label_file
-    from magvla_data.record.session import Session
-    from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
+    from tests.synthetic import record_labelled_session
 
-    root = tmp_path_factory.mktemp("sim") / "RAW"
-    for k, task in enumerate("ABCA"):
-        record_sim_session(
-            root, SimRecordConfig(task=task, episodes=1, seed=10 + k, max_duration_s=10.0, jpeg_quality=60)
-        )
-    session = Session.open(root)
-    for entry in session.episodes:
-        label_file(session.path_of(entry))
-    return root
+    return record_labelled_session(tmp_path_factory.mktemp("sim") / "RAW", max_duration_s=10.0)
 
 
 @pytest.fixture(scope="session")

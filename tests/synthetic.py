@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -93,3 +94,22 @@ def write_episode(
 
 def regular(seconds: float, fps: float = 30.0) -> np.ndarray:
     return np.arange(0.0, seconds, 1.0 / fps)
+
+
+def record_labelled_session(root: Path, max_duration_s: float, tasks: str = "ABCA", first_seed: int = 10) -> Path:
+    """A simulated session of one episode per task (seeds from ``first_seed``), recorded and labelled."""
+    from magvla_data.labels import label_file
+    from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
+
+    for k, task in enumerate(tasks):
+        config = SimRecordConfig(task=task, episodes=1, seed=first_seed + k, max_duration_s=max_duration_s)
+        record_sim_session(root, replace(config, jpeg_quality=60))
+    session = Session.open(root)
+    for entry in session.episodes:
+        label_file(session.path_of(entry))
+    return root
+
+
+def train_argv(ds: Path, run: Path, preset: str, *options: str) -> list[str]:
+    """``magvla train DS --out RUN --preset PRESET OPTIONS...`` as CLI arguments."""
+    return ["train", str(ds), "--out", str(run), "--preset", preset, *options]

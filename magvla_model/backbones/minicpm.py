@@ -16,15 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import (
-    FrameBackbone,
-    SavedProcessor,
-    byte_tokenizer,
-    left_pad,
-    register_backbone,
-    tiny_text_config,
-    tiny_vision_config,
-)
+from magvla_model.backbones.base import FrameBackbone, left_pad, register_backbone
+from magvla_model.backbones.tiny import SavedProcessor, byte_tokenizer, tiny_text_config, tiny_vision_config
 from magvla_model.config import BackboneConfig
 
 HUB_IDS = {"minicpm-v-4.6": "openbmb/MiniCPM-V-4.6"}

@@ -16,11 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from magvla_model.backbones.base import (
-    FrameBackbone,
-    byte_tokenizer,
-    register_backbone,
-)
+from magvla_model.backbones.base import FrameBackbone, register_backbone
+from magvla_model.backbones.tiny import byte_tokenizer
 from magvla_model.config import BackboneConfig
 from magvla_model.preprocess import to_model_input
 

@@ -8,6 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
+from tests.synthetic import train_argv
 
 runner = CliRunner()
 
@@ -20,23 +21,8 @@ def _one_line_error(result, text: str) -> None:  # noqa: ANN001
 
 def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
     run = tmp_path / "RUN"
-    args = [
-        "train",
-        str(sim_ds),
-        "--out",
-        str(run),
-        "--preset",
-        "cpu-tiny",
-        "--steps",
-        "2",
-        "--batch-size",
-        "4",
-        "--eval-every",
-        "2",
-        "--head",
-        "mlp",
-        "--json",
-    ]
+    options = ["--steps", "2", "--batch-size", "4", "--eval-every", "2", "--head", "mlp", "--json"]
+    args = train_argv(sim_ds, run, "cpu-tiny", *options)
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)

@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from magvla_model.backbones.checkpoints import FAMILIES, PRESET_OF, write_tiny_checkpoint
+from tests.synthetic import train_argv
 
 runner = CliRunner()
 
@@ -35,17 +36,8 @@ def test_train_evaluate_replay_rollout_through_the_hub_path(
     family: str, checkpoints: dict[str, Path], sim_ds: Path, tmp_path: Path
 ) -> None:
     run = tmp_path / "RUN"
-    args = [
-        "train",
-        str(sim_ds),
-        "--out",
-        str(run),
-        "--preset",
-        PRESET_OF[family],
-        "--model-id",
-        str(checkpoints[family]),
-    ]
-    result = runner.invoke(app, [*args, "--steps", "2", "--batch-size", "2", "--image-size", "112", "--json"])
+    options = ["--model-id", str(checkpoints[family]), "--steps", "2", "--batch-size", "2", "--image-size", "112"]
+    result = runner.invoke(app, train_argv(sim_ds, run, PRESET_OF[family], *options, "--json"))
     assert result.exit_code == 0, result.output
     config = json.loads((run / "config.json").read_text())
     assert config["preset"] == PRESET_OF[family] and config["policy"]["backbone"]["model_id"] == str(
@@ -113,17 +105,8 @@ def test_missing_weights_are_one_line_without_a_network_attempt(
 @pytest.fixture(scope="module")
 def qwen_run(checkpoints: dict[str, Path], sim_ds: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp_path_factory.mktemp("qwenrun") / "RUN"
-    args = [
-        "train",
-        str(sim_ds),
-        "--out",
-        str(run),
-        "--preset",
-        "magvla-7b",
-        "--model-id",
-        str(checkpoints["qwen2.5-vl"]),
-    ]
-    result = runner.invoke(app, [*args, "--steps", "3", "--batch-size", "2", "--image-size", "112", "--lr", "0.01"])
+    options = ["--model-id", str(checkpoints["qwen2.5-vl"]), "--steps", "3", "--batch-size", "2", "--image-size", "112"]
+    result = runner.invoke(app, train_argv(sim_ds, run, "magvla-7b", *options, "--lr", "0.01"))
     assert result.exit_code == 0, result.output
     return run
 

@@ -920,20 +920,11 @@ def make_fixtures(work: Path) -> Fixtures:
     from dataclasses import replace
 
     from magvla_data.dataset.build import BuildConfig, build_dataset
-    from magvla_data.labels import label_file
-    from magvla_data.record.session import Session
-    from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
     from magvla_model.presets import get_preset
     from magvla_model.train import train
+    from tests.synthetic import record_labelled_session
 
-    raw = work / "fixtures" / "RAW"
-    for k, task in enumerate("ABCA"):
-        record_sim_session(
-            raw, SimRecordConfig(task=task, episodes=1, seed=10 + k, max_duration_s=4.0, jpeg_quality=60)
-        )
-    session = Session.open(raw)
-    for entry in session.episodes:
-        label_file(session.path_of(entry))
+    raw = record_labelled_session(work / "fixtures" / "RAW", max_duration_s=4.0)
     ds = work / "fixtures" / "DS"
     build_dataset([raw], ds, BuildConfig(seed=0, include_timeout=True))
     preset = get_preset("cpu-tiny")

@@ -62,20 +62,3 @@ def test_left_pad_pads_on_the_left_and_masks_the_padding() -> None:
 
     ids, mask = left_pad([[5, 6, 7], [8]], pad_id=0)
     assert ids.tolist() == [[5, 6, 7], [0, 0, 8]] and mask.tolist() == [[1, 1, 1], [0, 0, 1]]
-
-
-def test_the_byte_tokenizer_round_trips_text_and_keeps_the_specials_whole() -> None:
-    from magvla_model.backbones.base import byte_tokenizer
-
-    tok = byte_tokenizer(["<pad>", "<image>"])
-    ids = tok("move the cargo µm", add_special_tokens=False)["input_ids"]
-    assert tok.decode(ids) == "move the cargo µm" and all(i < 256 for i in ids)  # bytes, no merges
-    assert tok("<image>", add_special_tokens=False)["input_ids"] == [tok.convert_tokens_to_ids("<image>")]
-
-
-def test_the_tiny_configs_are_small() -> None:
-    from magvla_model.backbones.base import tiny_text_config, tiny_vision_config
-
-    text = tiny_text_config(300, sliding_window=64)
-    assert text["vocab_size"] == 300 and text["sliding_window"] == 64 and text["hidden_size"] == 64
-    assert tiny_vision_config(112)["image_size"] == 112

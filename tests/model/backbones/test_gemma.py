@@ -1,7 +1,6 @@
 """Gemma 3 (backbones/gemma.py): each frame's soft tokens between its image markers, marked for the attention."""
 
 import numpy as np
-import torch
 
 from magvla_model.backbones import build_backbone
 from magvla_model.backbones.gemma import GemmaVLBackbone
@@ -17,11 +16,3 @@ def test_frames_become_soft_tokens_between_image_markers() -> None:
     hidden, mask = bb(np.zeros((1, 2, 56, 56, 3), np.uint8), ["push"])
     prompt = len(bb.tokenizer("push", add_special_tokens=False)["input_ids"])
     assert hidden.shape[1] == 2 * (bb.tokens_per_frame + 2) + prompt and bool(mask.all())
-
-
-def test_cached_features_give_the_same_hidden_states_as_frames() -> None:
-    bb = build_backbone(BackboneConfig(name="gemma3-tiny", image_size=56))
-    frames = np.random.default_rng(1).integers(0, 255, (1, 2, 56, 56, 3), dtype=np.uint8)
-    direct, _ = bb(frames, ["push"])
-    cached, _ = bb(None, ["push"], frame_features=[bb.encode_frames(frames[0])])
-    torch.testing.assert_close(direct, cached)

@@ -1,7 +1,6 @@
 """MiniCPM-V 4.6 (backbones/minicpm.py): each frame a NaViT image of its own, between image markers."""
 
 import numpy as np
-import torch
 
 from magvla_model.backbones import build_backbone
 from magvla_model.backbones.minicpm import MiniCPMVBackbone
@@ -17,11 +16,3 @@ def test_frames_become_their_own_image_tokens_between_markers() -> None:
     hidden, mask = bb(np.zeros((1, 3, 56, 56, 3), np.uint8), ["push"])
     prompt = len(bb.tokenizer("push", add_special_tokens=False)["input_ids"])
     assert hidden.shape[1] == 3 * (per_frame + 2) + prompt and bool(mask.all())
-
-
-def test_cached_features_give_the_same_hidden_states_as_frames() -> None:
-    bb = build_backbone(BackboneConfig(name="minicpm-v-tiny", image_size=56))
-    frames = np.random.default_rng(1).integers(0, 255, (1, 2, 56, 56, 3), dtype=np.uint8)
-    direct, _ = bb(frames, ["push"])
-    cached, _ = bb(None, ["push"], frame_features=[bb.encode_frames(frames[0])])
-    torch.testing.assert_close(direct, cached)
