@@ -28,6 +28,7 @@ import numpy as np
 
 from magvla_data.atomic import temp_name
 from magvla_data.contract import ARMS
+from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
@@ -142,14 +143,8 @@ def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
     row = row.iloc[0]
     data = pd.concat(pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet")))
     ep = data[data["episode_index"] == episode_index].sort_values("frame_index")
-    key = "observation.images.microscope"
-    video = root / info["video_path"].format(
-        video_key=key,
-        chunk_index=int(row[f"videos/{key}/chunk_index"]),
-        file_index=int(row[f"videos/{key}/file_index"]),
-    )
-    from_s = float(row[f"videos/{key}/from_timestamp"])
-    to_s = float(row[f"videos/{key}/to_timestamp"])
+    video = video_file(root, info, row)
+    from_s, to_s = video_span_s(row)
     blob, shift_s = episode_video(video, from_s, to_s)
     rr.log("microscope", rr.AssetVideo(contents=blob, media_type="video/mp4"), static=True)
     t_s = np.stack(ep["capture_time_s"].to_numpy()).ravel().astype(float)

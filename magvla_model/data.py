@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 
 from magvla_data.atomic import write_atomic
 from magvla_data.contract import IMAGE_KEY
+from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_model.preprocess import to_model_input
 
 if TYPE_CHECKING:
@@ -76,10 +77,6 @@ def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generat
         mean = x.mean()
         x = (x - mean) * rng.uniform(*config.contrast) + mean
     return np.clip(x, 0, 255).astype(np.uint8)
-
-
-def _video_files(split_root: Path) -> list[Path]:
-    return sorted((split_root / "videos" / IMAGE_KEY).rglob("*.mp4"))
 
 
 def default_cache_dir(split_root: Path) -> Path:
@@ -195,16 +192,20 @@ class SplitData:
 
     # -- frames ----------------------------------------------------------------------------------------------
     def _cached_frames(self, cache_dir: Path) -> np.ndarray:
-        files = _video_files(self.root)
+        info = json.loads((self.root / "meta" / "info.json").read_text())
+        files = sorted({video_file(self.root, info, e) for e in self.episodes})
         if not files:
-            raise DataError(f"{self.root}: no videos under videos/{IMAGE_KEY}")
+            raise DataError(f"{self.root}: no episodes with videos of {IMAGE_KEY}")
+        missing = next((f for f in files if not f.is_file()), None)
+        if missing is not None:
+            raise DataError(f"{missing}: video is missing")
         s = self.image_size
         npy, meta = cache_dir / f"frames_{s}.npy", cache_dir / f"frames_{s}.json"
         stamp = {"videos": _fingerprint(files), "rows": len(self)}
         cached = _load_cache(npy, meta, stamp, (len(self), s, s, 3))
         if cached is not None:
             return cached
-        frames = self._decode_all(files)  # no cache yet, a stale one, or a damaged one: (re)build it
+        frames = self._decode_all(info)  # no cache yet, a stale one, or a damaged one: (re)build it
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = npy.with_suffix(f".tmp{os.getpid()}.npy")
         try:
@@ -216,21 +217,19 @@ class SplitData:
         write_atomic(meta, json.dumps(stamp))
         return np.load(npy, mmap_mode="r")
 
-    def _decode_all(self, files: list[Path]) -> np.ndarray:
+    def _decode_all(self, info: dict[str, Any]) -> np.ndarray:
         """Decode each video file once, in order, and place its frames at their dataset rows."""
-        fps = float(json.loads((self.root / "meta" / "info.json").read_text())["fps"])
-        key = f"videos/{IMAGE_KEY}"
-        by_file: dict[tuple[int, int], np.ndarray] = {}
+        fps = float(info["fps"])
+        by_file: dict[Path, np.ndarray] = {}
         out = np.zeros((len(self), self.image_size, self.image_size, 3), np.uint8)
         for e in self.episodes:
-            where = (int(e[f"{key}/chunk_index"]), int(e[f"{key}/file_index"]))
+            where = video_file(self.root, info, e)
             if where not in by_file:
-                path = self.root / "videos" / IMAGE_KEY / f"chunk-{where[0]:03d}" / f"file-{where[1]:03d}.mp4"
-                if not path.is_file():
-                    raise DataError(f"{path}: video of episode {e['episode_index']} is missing")
-                by_file = {where: _decode_resized(path, self.image_size)}  # files are visited in order: keep one
+                if not where.is_file():
+                    raise DataError(f"{where}: video of episode {e['episode_index']} is missing")
+                by_file = {where: _decode_resized(where, self.image_size)}  # files are visited in order: keep one
             video = by_file[where]
-            first = int(round(float(e[f"{key}/from_timestamp"]) * fps))
+            first = int(round(video_span_s(e)[0] * fps))
             lo, hi = int(e["dataset_from_index"]), int(e["dataset_to_index"])
             if first + (hi - lo) > len(video):
                 raise DataError(f"{self.root}: episode {e['episode_index']} has fewer video frames than rows")
