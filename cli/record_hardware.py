@@ -7,8 +7,9 @@ from pathlib import Path
 
 import typer
 
+from cli import keys as terminal
 from cli.errors import UserError
-from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, TerminalKeys, record_hardware_session
+from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
 from magvla_data.rig.config import load_rig_config
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
@@ -31,7 +32,7 @@ def record_hardware(
 
         view = RerunLiveView()
     try:
-        with TerminalKeys() as keys:
+        with terminal.TerminalKeys() as keys:
             record_hardware_session(out, rig, cfg, keys, on_status=lambda m: print(m, file=sys.stderr), live=view)
     except DeviceLostError as exc:
         print(f"magvla: error: {exc}; all motion stopped, the episode was kept (aborted)", file=sys.stderr)

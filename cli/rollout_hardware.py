@@ -24,8 +24,8 @@ def rollout_hardware(
     operator: str = "unknown",
     policy_name: str = "",
 ) -> None:
+    from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
-    from magvla_data.record.hw_recorder import TerminalKeys
     from magvla_data.rig.config import load_rig_config
     from magvla_data.rig.interfaces import DeviceLostError
     from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
@@ -63,7 +63,7 @@ def rollout_hardware(
     if handover is not None:
         print("press a Touch clutch to take that arm over (recorded in the corrections session)", file=sys.stderr)
     try:
-        with TerminalKeys() as keys:
+        with terminal.TerminalKeys() as keys:
             result = control_loop(
                 arms,
                 camera,

@@ -17,21 +17,17 @@ import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from magvla_data.pacing import FixedRate
-from magvla_data.rig.interfaces import Camera, DeviceLostError, Manipulator
+from magvla_data.rig.interfaces import Camera, DeviceLostError, KeySource, Manipulator
 from magvla_model.hw_corrections import ClutchHandover
 from magvla_model.runtime import PolicyController, SafetyLimits, command_arms
 
 DEADMAN_KEY = " "
 STOP_KEYS = ("q", "\x1b")
-
-
-class KeySource(Protocol):
-    def poll(self) -> str | None: ...
 
 
 @dataclass

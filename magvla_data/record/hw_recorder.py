@@ -16,15 +16,12 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import select
-import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +32,7 @@ from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
 from magvla_data.record.sink import command_payload, force_payload, haptic_payload, manipulator_payload
 from magvla_data.rig.config import RigConfig
-from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.rig.interfaces import DeviceLostError, KeySource
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import open_manipulators
 from magvla_data.rig.touch import TouchPair
@@ -43,40 +40,6 @@ from magvla_data.teleop import ArmMapping, TeleopLoop
 
 CAMERA_STALL_S = 0.5
 KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit"
-
-
-class KeySource(Protocol):
-    def poll(self) -> str | None:
-        """The next key pressed, if any (never blocks)."""
-        ...
-
-
-class TerminalKeys:
-    """Single key presses from the terminal (cbreak mode while recording)."""
-
-    def __init__(self) -> None:
-        self._fd = sys.stdin.fileno() if sys.stdin.isatty() else None
-        self._saved: Any = None
-
-    def __enter__(self) -> TerminalKeys:
-        if self._fd is not None:
-            import termios
-            import tty
-
-            self._saved = termios.tcgetattr(self._fd)
-            tty.setcbreak(self._fd)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._fd is not None and self._saved is not None:
-            import termios
-
-            termios.tcsetattr(self._fd, termios.TCSADRAIN, self._saved)
-
-    def poll(self) -> str | None:
-        if self._fd is None or not select.select([self._fd], [], [], 0)[0]:
-            return None
-        return os.read(self._fd, 1).decode(errors="ignore").lower() or None
 
 
 @dataclass(frozen=True)

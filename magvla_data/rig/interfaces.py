@@ -110,3 +110,11 @@ class Camera(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+class KeySource(Protocol):
+    """The operator's keyboard as the control loops read it (``cli/keys.py`` has the terminal's)."""
+
+    def poll(self) -> str | None:
+        """The next key pressed, if any (never blocks)."""
+        ...

@@ -133,7 +133,7 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     mapping has a tight box and a slow speed, and every command to it stays inside them."""
     import yaml
 
-    import magvla_data.record.hw_recorder as hw_recorder
+    import cli.keys as cli_keys
 
     class HeldKey:  # the operator holds SPACE (the real TerminalKeys reads the terminal)
         def __enter__(self):  # noqa: ANN204
@@ -146,7 +146,7 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
             self.held = not getattr(self, "held", False)
             return " " if self.held else None
 
-    monkeypatch.setattr(hw_recorder, "TerminalKeys", HeldKey)
+    monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
     rig = yaml.safe_load((Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml").read_text())
     rig["mapping"]["right"] |= {"workspace_min_ticks": [9990, 9990], "workspace_max_ticks": [10010, 10010]}
     rig["mapping"]["right"]["max_speed_ticks_s"] = 20  # 2 ticks per 0.1 s control step
@@ -194,7 +194,7 @@ def test_hardware_rollout_with_corrections_records_a_clutch_takeover(
     import threading
     import time
 
-    import magvla_data.record.hw_recorder as hw_recorder
+    import cli.keys as cli_keys
     from magvla_data.record.reader import read_checked
     from magvla_data.record.session import Session
 
@@ -222,7 +222,7 @@ def test_hardware_rollout_with_corrections_records_a_clutch_takeover(
             openhaptics_sdk.set("Left Touch", [5.0 * max(0.0, t - 1.0), 0.0, 0.0], 1 if 1.0 <= t < 2.0 else 0)
             time.sleep(0.002)
 
-    monkeypatch.setattr(hw_recorder, "TerminalKeys", Keys)
+    monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)
     # the stand-in's servo is a Python thread, which a loaded machine can starve past the 0.25 s lost-device
     # timeout (tested in tests/rig/test_touch.py); here the Touch devices must stay alive
     example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
