@@ -1,19 +1,18 @@
-"""``magvla demo``: the whole pipeline on the simulated rig, chaining the real commands, and a report.
+"""``magvla demo``: the whole pipeline on the simulated rig, stage by stage, and a report.
 
     record (A, B, C) ──► label-phases ──► build-dataset ──► train (cpu preset) ──► evaluate (DS/test)
       ──► replay (a test episode: .rrd + phase timeline) ──► rollout (A, B, C) ──► OUT/report.md
 
-Each stage runs the same command a user would type (the Typer app, in this process, with --json so the numbers
-can go into the report; progress bars go to stderr).
+Each stage calls the library function behind its command, with the settings the command line it prints would
+give, so the user can rerun any stage by hand; the numbers go into the report, progress bars to stderr.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -25,28 +24,22 @@ from magvla_data.contract import TASKS
 
 
 class Stages:
-    """Runs commands of the app, timing them; a failing stage stops the demo with its message."""
+    """Runs the demo's stages, timing them; a failing stage stops the demo with its message."""
 
     def __init__(self, console: Console) -> None:
         self.console = console
         self.timings: list[tuple[str, float]] = []
 
-    def run(self, title: str, args: list[str]) -> Any:
-        from cli.main import app
-
-        self.console.print(f"[bold]{title}[/]  magvla {' '.join(args)}")
-        out = io.StringIO()
+    def run(self, title: str, command: list[str], stage: Callable[[], Any]) -> Any:
+        """Run ``stage`` (the library call behind ``magvla COMMAND``), printing the command first."""
+        self.console.print(f"[bold]{title}[/]  magvla {' '.join(command)}")
         start = time.perf_counter()
-        with contextlib.redirect_stdout(out):
-            try:
-                code = app(args, standalone_mode=False)
-            except typer.Exit as exc:
-                code = exc.exit_code
+        try:
+            result = stage()
+        except ValueError as exc:
+            raise UserError(f"demo stage '{title}' failed (magvla {' '.join(command)}): {exc}") from None
         self.timings.append((title, time.perf_counter() - start))
-        if code not in (None, 0):
-            raise UserError(f"demo stage '{title}' failed (magvla {' '.join(args)})")
-        text = out.getvalue().strip()
-        return json.loads(text) if text.startswith(("{", "[")) else text
+        return result
 
 
 def _pct(x: float | None) -> str:
@@ -156,83 +149,9 @@ def demo(
     (out / DEMO_MARKER).write_text("made by magvla demo; --overwrite may replace this folder\n")
     console = Console(stderr=True)
     stages = Stages(console)
-    duration = ["--max-duration", "8"] if quick else []
     episodes, steps, trials = (1, 2, 1) if quick else (episodes, steps, trials)
-    trial_s = "2" if quick else "45"
     raw, ds, run = out / "RAW", out / "DS", out / "RUN"
-    recorded: list[dict[str, Any]] = []
-    for k, task in enumerate(TASKS):
-        recorded = stages.run(
-            f"record task {task}",
-            [
-                "record",
-                "--backend",
-                "sim",
-                "--task",
-                task,
-                "--episodes",
-                str(episodes),
-                "--seed",
-                str(seed + 100 * k),
-                "--out",
-                str(raw),
-                *duration,
-                "--json",
-            ],
-        )
-    labels = stages.run("label phases", ["label-phases", str(raw), "--json"])
-    keep_short = ["--include-timeout"] if quick else []  # --quick's 8 s episodes end at --max-duration
-    dataset = stages.run("build dataset", ["build-dataset", str(raw), "--out", str(ds), *keep_short, "--json"])
-    train_args = ["train", str(ds), "--out", str(run), "--preset", "cpu", "--steps", str(steps), "--json"]
-    if quick:
-        train_args += ["--batch-size", "4", "--eval-every", "2"]
-    trained = stages.run("train", train_args)
-    evaluated = stages.run(
-        "evaluate", ["evaluate", str(run), "--dataset", str(ds / "test"), "--out", str(out / "eval"), "--json"]
-    )
-    replayed = stages.run(
-        "replay",
-        [
-            "replay",
-            str(run),
-            "--dataset",
-            str(ds / "test"),
-            "--episode",
-            "0",
-            "--save",
-            str(out / "replay_test0.rrd"),
-            "--plot",
-            str(out / "phase_timeline.png"),
-            "--json",
-        ],
-    )
-    rollouts = {}
-    for task in TASKS:
-        rollouts[task] = stages.run(
-            f"rollout task {task}",
-            [
-                "rollout",
-                str(run),
-                "--task",
-                task,
-                "--trials",
-                str(trials),
-                "--max-duration",
-                trial_s,
-                "--out",
-                str(out / f"rollout_{task}.json"),
-                "--json",
-            ],
-        )
-    facts = {
-        "record": recorded if isinstance(recorded, list) else recorded.get("episodes", []),
-        "labels": labels,
-        "dataset": dataset,
-        "train": trained,
-        "eval": evaluated,
-        "replay": replayed,
-        "rollout": rollouts,
-    }
+    facts = _run_stages(stages, console, out, raw, ds, run, episodes, steps, trials, seed, quick)
     report = write_report(out, facts, stages.timings)
     total = sum(t for _, t in stages.timings)
     made = [
@@ -248,3 +167,111 @@ def demo(
     console.print(f"\n[bold]demo done in {total / 60:.1f} min[/]; made:")
     for path, what in made:
         console.print(f"  {path}  — {what}")
+
+
+def _run_stages(
+    stages: Stages,
+    console: Console,
+    out: Path,
+    raw: Path,
+    ds: Path,
+    run: Path,
+    episodes: int,
+    steps: int,
+    trials: int,
+    seed: int,
+    quick: bool,
+) -> dict[str, Any]:
+    """Every stage of the pipeline, by its library call; returns what the report says of each."""
+    from dataclasses import asdict, replace
+    from functools import partial
+
+    from cli.progress import TrainBar
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+    from magvla_data.labels.sessions import label_sessions
+    from magvla_data.record.session import Session
+    from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
+    from magvla_model.evaluate import evaluate_run, policy_dir
+    from magvla_model.policy import MagVLAPolicy
+    from magvla_model.presets import get_preset
+    from magvla_model.replay import phase_timeline_plot, replay, save_rerun
+    from magvla_model.rollout import RolloutConfig, rollout
+    from magvla_model.tables import direction_chart, markdown_table
+    from magvla_model.train import train
+
+    max_duration_s, trial_s = (8.0, 2.0) if quick else (60.0, 45.0)
+    for k, task in enumerate(TASKS):
+        config = SimRecordConfig(task=task, episodes=episodes, seed=seed + 100 * k, max_duration_s=max_duration_s)
+        command = ["record", "--backend", "sim", "--task", task, "--episodes", str(episodes), "--seed",
+                   str(config.seed), "--out", str(raw), "--max-duration", f"{max_duration_s:g}"]  # fmt: skip
+        stages.run(f"record task {task}", command, partial(record_sim_session, raw, config))
+    with Session.open(raw) as session:
+        recorded = [asdict(e) for e in session.episodes]
+    labels = stages.run("label phases", ["label-phases", str(raw)], lambda: label_sessions([raw]))
+    keep_short = ["--include-timeout"] if quick else []  # --quick's 8 s episodes end at --max-duration
+    build = BuildConfig(include_timeout=quick)
+    command = ["build-dataset", str(raw), "--out", str(ds), *keep_short]
+    dataset = stages.run("build dataset", command, lambda: build_dataset([raw], ds, build))
+    preset = get_preset("cpu")
+    train_config = replace(preset.train, steps=steps)
+    command = ["train", str(ds), "--out", str(run), "--preset", "cpu", "--steps", str(steps)]
+    if quick:
+        train_config = replace(train_config, batch_size=4, micro_batch=min(train_config.micro_batch, 4), eval_every=2)
+        command += ["--batch-size", "4", "--eval-every", "2"]
+    trained = stages.run(
+        "train",
+        command,
+        lambda: train(ds, run, preset.policy, train_config, preset="cpu", callback=TrainBar(console, False))[0],
+    ).to_dict()
+    evaluated = stages.run(
+        "evaluate",
+        ["evaluate", str(run), "--dataset", str(ds / "test"), "--out", str(out / "eval")],
+        lambda: evaluate_run(run, ds / "test"),
+    )
+    (out / "eval").mkdir(parents=True, exist_ok=True)
+    (out / "eval" / "metrics.json").write_text(json.dumps({run.name: evaluated}, indent=1))
+    (out / "eval" / "table.md").write_text(markdown_table({run.name: evaluated}) + "\n")
+    direction_chart({run.name: evaluated}, str(out / "eval" / "direction.png"))
+    policy = MagVLAPolicy.from_pretrained(policy_dir(run))
+
+    def replay_test0() -> dict[str, Any]:
+        from magvla_model.data import SplitData
+
+        data = SplitData.for_policy(ds / "test", policy.config)
+        pred, metrics = replay(policy, data, 0)
+        save_rerun(pred, data, out / "replay_test0.rrd")
+        phase_timeline_plot(pred, out / "phase_timeline.png", f"episode 0 ({metrics['task']})")
+        return metrics
+
+    replayed = stages.run(
+        "replay",
+        [
+            "replay",
+            str(run),
+            "--dataset",
+            str(ds / "test"),
+            "--episode",
+            "0",
+            "--save",
+            str(out / "replay_test0.rrd"),
+            "--plot",
+            str(out / "phase_timeline.png"),
+        ],  # fmt: skip
+        replay_test0,
+    )
+    rollouts = {}
+    for task in TASKS:
+        trial = RolloutConfig(task=task, trials=trials, max_duration_s=trial_s)
+        command = ["rollout", str(run), "--task", task, "--trials", str(trials), "--max-duration", f"{trial_s:g}",
+                   "--out", str(out / f"rollout_{task}.json")]  # fmt: skip
+        rollouts[task] = stages.run(f"rollout task {task}", command, partial(rollout, policy, trial))
+        (out / f"rollout_{task}.json").write_text(json.dumps(rollouts[task], indent=1))
+    return {
+        "record": recorded,
+        "labels": labels,
+        "dataset": dataset,
+        "train": trained,
+        "eval": evaluated,
+        "replay": replayed,
+        "rollout": rollouts,
+    }

@@ -10,41 +10,27 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from cli.errors import UserError, user_errors
+from cli.errors import user_errors
 from cli.progress import progress_bar
+
+
+def _set_total(bar: Any, task: Any, total: int) -> None:
+    bar.update(task, total=total)
 
 
 def evaluate_runs(
     runs: list[Path], dataset: Path, names: list[str] | None = None, progress: bool = True
 ) -> dict[str, dict[str, Any]]:
-    from magvla_model.data import SplitData
-    from magvla_model.evaluate import per_task, policy_dir, predict_split
-    from magvla_model.policy import MagVLAPolicy
+    """Each run's metrics on the split, by column name, with a progress bar per run."""
+    from magvla_model.evaluate import evaluate_run, run_names
 
-    if not (dataset / "meta" / "info.json").is_file():
-        raise UserError(f"{dataset}: not a dataset split (expected e.g. DS/test with meta/info.json)")
-    labels = names or [r.name for r in runs]
-    if len(set(labels)) != len(labels):
-        labels = [str(r) for r in runs]
     results: dict[str, dict[str, Any]] = {}
-    for run, label in zip(runs, labels, strict=True):
-        try:
-            folder = policy_dir(run)
-        except FileNotFoundError as exc:
-            raise UserError(str(exc)) from None
-        policy = MagVLAPolicy.from_pretrained(folder)
-        bb = policy.config.backbone
-        data = SplitData.for_policy(dataset, policy.config)
-        console = Console(stderr=True)
-        with progress_bar(console, enabled=progress) as bar:
-            task = bar.add_task(f"evaluate {label}", total=len(data))
-            pred = predict_split(policy, data, on_batch=partial(bar.advance, task))
-        results[label] = pred.metrics() | {
-            "run": str(run),
-            "head": policy.config.head.kind,
-            "backbone": bb.name,
-            "per_task": per_task(pred, data),
-        }
+    for run, label in zip(runs, run_names(runs, names), strict=True):
+        with progress_bar(Console(stderr=True), enabled=progress) as bar:
+            task = bar.add_task(f"evaluate {label}", total=None)
+            results[label] = evaluate_run(
+                run, dataset, on_start=partial(_set_total, bar, task), on_batch=partial(bar.advance, task)
+            )
     return results
 
 
@@ -66,8 +52,6 @@ def evaluate(
     """
     from magvla_model.tables import direction_chart, markdown_table
 
-    if name and len(name) != len(runs):
-        raise UserError(f"--name given {len(name)} times for {len(runs)} runs")
     results = evaluate_runs(runs, dataset, name)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

@@ -105,3 +105,45 @@ def per_task(pred: Predictions, data: SplitData) -> dict[str, dict[str, Any]]:
     """Metrics per task letter (from the dataset's split.json)."""
     letters = np.array([data.tasks[int(data.episode[r])] for r in pred.rows])
     return {t: pred.subset(letters == t).metrics() for t in sorted(set(letters.tolist()))}
+
+
+class EvaluateError(ValueError):
+    """A run or a split that cannot be evaluated; the message names it and the cause."""
+
+
+def run_names(runs: list[Path], names: list[str] | None = None) -> list[str]:
+    """A column name per run: ``names``, else the folder names, else (when those repeat) the paths."""
+    if names and len(names) != len(runs):
+        raise EvaluateError(f"--name given {len(names)} times for {len(runs)} runs")
+    labels = names or [Path(r).name for r in runs]
+    return labels if len(set(labels)) == len(labels) else [str(r) for r in runs]
+
+
+def evaluate_run(
+    run: Path,
+    split: Path,
+    on_start: Callable[[int], None] | None = None,
+    on_batch: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """The paper's metrics of a trained run (or saved policy) on a dataset split, overall and per task.
+
+    ``on_start(samples)`` is called before predicting, ``on_batch(n)`` after each batch of n samples.
+    """
+    split = Path(split)
+    if not (split / "meta" / "info.json").is_file():
+        raise EvaluateError(f"{split}: not a dataset split (expected e.g. DS/test with meta/info.json)")
+    try:
+        folder = policy_dir(run)
+    except FileNotFoundError as exc:
+        raise EvaluateError(str(exc)) from None
+    policy = MagVLAPolicy.from_pretrained(folder)
+    data = SplitData.for_policy(split, policy.config)
+    if on_start is not None:
+        on_start(len(data))
+    pred = predict_split(policy, data, on_batch=on_batch)
+    return pred.metrics() | {
+        "run": str(run),
+        "head": policy.config.head.kind,
+        "backbone": policy.config.backbone.name,
+        "per_task": per_task(pred, data),
+    }

@@ -40,3 +40,30 @@ def test_every_subpackage_has_its_test_folder() -> None:
             if not (tests / package.name).is_dir():
                 missing.append(f"{lib}/{package.name} -> {(tests / package.name).relative_to(ROOT)}")
     assert missing == [], f"subpackages without a test folder: {missing}"
+
+
+def _imports(path: Path) -> set[str]:
+    import ast
+
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_imports_run_one_way() -> None:
+    """cli/ may import both libraries but only main.py the Typer app; magvla_data never imports magvla_model."""
+    cycles = [
+        str(p.relative_to(ROOT))
+        for p in (ROOT / "cli").glob("*.py")
+        if p.name != "main.py" and "cli.main" in _imports(p)
+    ]
+    upward = [
+        str(p.relative_to(ROOT))
+        for p in (ROOT / "magvla_data").rglob("*.py")
+        if any(name.split(".")[0] in ("magvla_model", "cli") for name in _imports(p))
+    ]
+    assert cycles == [] and upward == [], (cycles, upward)

@@ -17,7 +17,8 @@ A manual override ``episode_NNNNNN.labels.override.json`` takes precedence over 
     {"ranges": [[0, 311, 0], [312, -1, 1]]}      # [first_frame, last_frame (inclusive, -1 = end), phase]
 
 The package by concern: ``tracking.py`` (the video cue), ``labeller.py`` (the rule, the arm cue, ``label_file``),
-``sidecar.py`` (where labels live, overrides, checked reading).
+``sidecar.py`` (where labels live, overrides, checked reading), ``sessions.py`` (whole sessions: which episodes,
+the summary).
 """
 
 from magvla_data.labels.labeller import LabelerConfig, arm_speeds, ground_truth_phase, label_episode, label_file
