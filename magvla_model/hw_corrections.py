@@ -29,9 +29,9 @@ from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session
 from magvla_data.record.sim_streams import LeadInBuffer
-from magvla_data.record.sink import command_payload, haptic_payload, manipulator_payload
+from magvla_data.record.sink import command_payload, haptic_payload, manipulator_payload, policy_command_messages
 from magvla_data.rig.interfaces import Camera, CameraFrame, DeviceLostError, Manipulator
-from magvla_data.teleop import ArmCommand, ArmMapping, ArmMappingConfig, send
+from magvla_data.teleop import ArmMapping, ArmMappingConfig, send
 
 
 class _LockedSink:
@@ -175,11 +175,8 @@ class ClutchHandover:
 
     def commanded(self, state_ticks: np.ndarray, targets_ticks: np.ndarray, arms: Sequence[int]) -> None:
         """The policy's commands (targets (n, 2) for ``arms``) into the streams."""
-        now = self.clock_ns()
-        for j, arm in enumerate(arms):
-            target = np.asarray(targets_ticks[j], dtype=float)
-            delta = target - np.asarray(state_ticks[2 * arm : 2 * arm + 2], dtype=float)
-            self.sink.json(f"/command/{ARMS[arm]}", command_payload(ArmCommand(target, delta, True), now))
+        for topic, payload in policy_command_messages(state_ticks, targets_ticks, self.clock_ns(), tuple(arms)):
+            self.sink.json(topic, payload)
 
     # -- episodes ------------------------------------------------------------------------------------------
     def _takeover(self, now: int, arm: int) -> None:

@@ -20,9 +20,15 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
-from magvla_data.record.sink import command_payload, force_payload, haptic_payload, manipulator_payload
+from magvla_data.record.sink import (
+    command_payload,
+    force_payload,
+    haptic_payload,
+    manipulator_payload,
+    policy_command_messages,
+)
 from magvla_data.rig.interfaces import CameraFrame
-from magvla_data.teleop import ArmCommand, TeleopTick
+from magvla_data.teleop import TeleopTick
 
 ForceCue = Callable[[int, np.ndarray, bool], tuple[np.ndarray, np.ndarray]]  # (arm, hand_mm, engaged) -> force, wall
 
@@ -46,10 +52,8 @@ class SimStreams:
 
     def commands(self, sink: Any, state_ticks: np.ndarray, targets_ticks: np.ndarray, host_ns: int) -> None:
         """Commands that did not come from the haptic devices (a policy's): state (4,) -> targets (2, 2) ticks."""
-        for arm, name in enumerate(ARMS):
-            target = np.asarray(targets_ticks[arm], dtype=float)
-            delta = target - np.asarray(state_ticks[2 * arm : 2 * arm + 2], dtype=float)
-            sink.json(f"/command/{name}", command_payload(ArmCommand(target, delta, engaged=True), host_ns))
+        for topic, payload in policy_command_messages(state_ticks, targets_ticks, host_ns):
+            sink.json(topic, payload)
 
     def state(self, sink: Any, host_ns: int) -> None:
         """New manipulator reports and the ground truth, after a physics step."""

@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from magvla_data.contract import ARMS
 from magvla_data.jpeg import RECORD_QUALITY, encode_jpeg
 from magvla_data.record.writer import EpisodeWriter
 from magvla_data.rig.interfaces import CameraFrame
+from magvla_data.teleop import ArmCommand
 
 _STOP = object()
 
@@ -142,6 +144,19 @@ def command_payload(command: Any, host_ns: int) -> dict[str, Any]:
         "delta_ticks": [float(v) for v in command.delta_ticks],
         "engaged": bool(command.engaged),
     }
+
+
+def policy_command_messages(
+    state_ticks: np.ndarray, targets_ticks: np.ndarray, host_ns: int, arms: tuple[int, ...] = (0, 1)
+) -> list[tuple[str, dict[str, Any]]]:
+    """``/command/<arm>`` messages of commands that did not come from a haptic device (a policy's): the state
+    (4,) ticks and one target (2,) ticks per arm in ``arms``, engaged, with the delta from the state."""
+    out = []
+    for j, arm in enumerate(arms):
+        target = np.asarray(targets_ticks[j], dtype=float)
+        delta = target - np.asarray(state_ticks[2 * arm : 2 * arm + 2], dtype=float)
+        out.append((f"/command/{ARMS[arm]}", command_payload(ArmCommand(target, delta, engaged=True), host_ns)))
+    return out
 
 
 def force_payload(force_n: Any, engaged: bool, wall_mm: Any, host_ns: int) -> dict[str, Any]:

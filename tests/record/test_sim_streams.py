@@ -72,3 +72,15 @@ def test_the_rig_publishes_its_state_reports_once_and_ground_truth_every_step() 
     assert topics.count("/sim/ground_truth") == 60
     left = [i[2] for i in sink.items if i[1] == "/manipulator/left"]
     assert left and len(left) == len(set(left)) and len(left) < 60  # each new report once, at the report rate
+
+
+def test_a_policys_commands_are_recorded_as_engaged_moves_from_the_state() -> None:
+    from magvla_data.record.sink import policy_command_messages
+
+    state = np.array([100.0, 200.0, 300.0, 400.0])
+    both = policy_command_messages(state, np.array([[110.0, 190.0], [300.0, 430.0]]), 7)
+    assert [t for t, _ in both] == ["/command/left", "/command/right"]
+    assert both[0][1]["delta_ticks"] == [10.0, -10.0] and both[1][1]["target_ticks"] == [300.0, 430.0]
+    assert all(p["engaged"] and p["host_ns"] == 7 for _, p in both)
+    right = policy_command_messages(state, np.array([[305.0, 400.0]]), 8, arms=(1,))  # the other arm is held
+    assert [t for t, _ in right] == ["/command/right"] and right[0][1]["delta_ticks"] == [5.0, 0.0]
