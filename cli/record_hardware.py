@@ -9,8 +9,9 @@ import typer
 
 from cli import keys as terminal
 from cli.errors import UserError
-from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
+from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
 from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
 

@@ -27,9 +27,10 @@ def rollout_hardware(
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
     from magvla_data.rig.config import load_rig_config
+    from magvla_data.rig.hardware import HardwareRig
     from magvla_data.rig.interfaces import DeviceLostError
     from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
-    from magvla_model.hw_rollout import control_loop, open_rig
+    from magvla_model.hw_rollout import control_loop
     from magvla_model.runtime import PolicyController, SafetyLimits
 
     if config_path is None:
@@ -38,13 +39,9 @@ def rollout_hardware(
     session = _corrections_session(corrections) if corrections is not None else None
     hardware: Any = None
     try:
-        if session is not None:
-            from magvla_data.record.hw_recorder import HardwareRig
-
-            hardware = HardwareRig(rig)  # the arms, both Touch devices and the camera, as `record` opens them
-            arms, camera = list(hardware.manipulators), hardware.camera  # type: ignore[assignment]
-        else:
-            arms, camera = open_rig(rig)
+        # the arms and the camera as `record` opens them; the Touch devices too when an operator may take over
+        hardware = HardwareRig(rig, haptics=session is not None)
+        arms, camera = list(hardware.manipulators), hardware.camera
     except HardwareSDKMissing as exc:
         if session is not None:
             session.close()
@@ -81,12 +78,7 @@ def rollout_hardware(
         if handover is not None:  # after an unexpected error: stop the camera thread, keep what was recorded
             with contextlib.suppress(Exception):
                 handover.close("aborted", "rollout stopped unexpectedly")
-        if hardware is not None:
-            hardware.close()
-        else:
-            for device in (camera, *arms):
-                with contextlib.suppress(Exception):
-                    device.close()
+        hardware.close()
         if session is not None:
             session.close()
     print(
@@ -128,7 +120,7 @@ def _handover(
     return ClutchHandover(
         session,
         hardware.manipulators,
-        hardware.touch.devices,
+        hardware.haptics.devices,
         rig.mapping,
         hardware.camera,
         EpisodeOrigin.hardware(rig, task, operator),

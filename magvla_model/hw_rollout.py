@@ -17,7 +17,6 @@ import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -108,11 +107,3 @@ def control_loop(
     for m in manipulators:
         m.stop()
     return HardwareRunResult(steps, commanded, "time")
-
-
-def open_rig(config: Any) -> tuple[list[Any], Any]:
-    """The two manipulators and the camera of a rig config (real drivers)."""
-    from magvla_data.rig.opencv_camera import OpenCVCamera
-    from magvla_data.rig.sensapex_uMp import open_manipulators
-
-    return list(open_manipulators(config)), OpenCVCamera(config.camera)

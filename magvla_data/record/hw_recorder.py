@@ -23,20 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from magvla_data.contract import ARMS, TASKS
-from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
 from magvla_data.record.sink import command_payload, force_payload, haptic_payload, manipulator_payload
-from magvla_data.rig.config import RigConfig
+from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError, KeySource
-from magvla_data.rig.opencv_camera import OpenCVCamera
-from magvla_data.rig.sensapex_uMp import open_manipulators
-from magvla_data.rig.touch import TouchPair
-from magvla_data.teleop import ArmMapping, TeleopLoop
 
 CAMERA_STALL_S = 0.5
 KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit"
@@ -65,65 +58,6 @@ class HardwareRecordConfig:
             raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
-
-
-class HardwareRig:
-    """The opened devices of a real rig."""
-
-    def __init__(self, config: RigConfig) -> None:
-        self.config = config
-        opened: list[Any] = []
-        try:
-            self.manipulators = open_manipulators(config)
-            opened.extend(self.manipulators)
-            feedback = any(h.force_feedback.active for h in config.haptics)
-            self.touch = TouchPair(
-                (config.haptics[0].name, config.haptics[1].name),
-                stale_s=config.haptic_timeout_s,
-                max_force_n=TOUCH_CONTINUOUS_N if feedback else None,
-            )
-            opened.append(self.touch)
-            self.camera = OpenCVCamera(config.camera)
-            opened.append(self.camera)
-        except BaseException:
-            for device in reversed(opened):
-                with contextlib.suppress(Exception):
-                    device.close()
-            raise
-        self.mappings = tuple(
-            ArmMapping.start(config.mapping[i], self.manipulators[i].read().position_ticks) for i in range(2)
-        )
-        self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
-        self.forces = tuple(HapticForce(config.haptics[i].force_feedback) for i in range(2))
-
-    def render_forces(self, tick: Any, recording: bool) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Send each Touch its force for this tick (zero unless an episode is recording); (force, wall) per arm."""
-        out = []
-        t_s = time.monotonic_ns() / 1e9
-        for i in range(2):
-            sample, command = tick.haptic[i], tick.commands[i]
-            wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
-            if recording:
-                force = self.forces[i].update(wall, sample.position_mm, command.engaged, t_s)
-            else:
-                self.forces[i].reset()
-                force = np.zeros(3)
-            out.append((self.touch.devices[i].set_force(force), wall))
-        return out
-
-    def zero_forces(self) -> None:
-        for i in range(2):
-            with contextlib.suppress(Exception):
-                self.forces[i].reset()
-                self.touch.devices[i].set_force(np.zeros(3))
-
-    def close(self) -> None:
-        self.zero_forces()
-        self.teleop.stop_all()
-        devices: list[Any] = [self.camera, self.touch, *self.manipulators]
-        for device in devices:
-            with contextlib.suppress(Exception):
-                device.close()
 
 
 class _Episode(RecordingEpisode):
@@ -163,6 +97,9 @@ def _record_loop(
     on_status: Callable[[str], None],
     live: Any,
 ) -> Session:
+    if rig.teleop is None or rig.touch is None:
+        raise ValueError("magvla record drives the arms from the Touch devices: open the rig with haptics=True")
+    teleop, touch = rig.teleop, rig.touch
     period_ns = int(1e9 / rig.config.control_hz)
     episode: _Episode | None = None
     lock = threading.Lock()
@@ -194,7 +131,7 @@ def _record_loop(
             rate.wait()
             if camera_error:
                 raise camera_error[0]
-            tick = rig.teleop.tick(period_ns / 1e9)
+            tick = teleop.tick(period_ns / 1e9)
             host = time.monotonic_ns()
             key = keys.poll()
             button = rig.config.episode_button
@@ -211,7 +148,7 @@ def _record_loop(
                 for arm, name in enumerate(ARMS):
                     force, wall = forces[arm]
                     ep.sink.json(f"/haptic_force/{name}", force_payload(force, tick.commands[arm].engaged, wall, host))
-                    for sample in rig.touch.devices[arm].drain():
+                    for sample in touch.devices[arm].drain():
                         ep.sink.json(f"/haptic/{name}", haptic_payload(sample, sample.host_ns), seq=sample.seq)
                     ep.sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
                     report = rig.manipulators[arm].read()
@@ -228,7 +165,7 @@ def _record_loop(
                 if host - ep.start_ns >= cfg.max_duration_s * 1e9 and key is None:
                     key, ep.timed_out = "n", True
             else:
-                for device in rig.touch.devices:
+                for device in touch.devices:
                     device.drain()
             dropped_seen = rate.dropped
             if key in ("e", "n", "r", "q") and ep is not None:
@@ -248,7 +185,7 @@ def _record_loop(
                 return session
     except DeviceLostError as exc:
         rig.zero_forces()
-        rig.teleop.stop_all()
+        teleop.stop_all()
         with lock:
             ep, episode = episode, None
         if ep is not None:

@@ -13,10 +13,10 @@ import pytest
 
 from magvla_data.curation import Curation
 from magvla_data.record.episode import EpisodeOrigin
-from magvla_data.record.hw_recorder import HardwareRig
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session
 from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.hardware import HardwareRig
 from magvla_model.evaluate import policy_dir
 from magvla_model.hw_corrections import ClutchHandover
 from magvla_model.hw_rollout import control_loop
@@ -71,7 +71,7 @@ def test_a_clutch_press_hands_the_arm_to_the_operator_at_once_and_is_recorded(
     log: list = []
     arms = [Logged(m, i, log) for i, m in enumerate(hw.manipulators)]
     origin = EpisodeOrigin.hardware(config, "B", "ana")
-    handover = ClutchHandover(session, arms, hw.touch.devices, config.mapping, hw.camera, origin, "tiny-run",
+    handover = ClutchHandover(session, arms, hw.haptics.devices, config.mapping, hw.camera, origin, "tiny-run",
                               substeps=5, lead_in_s=0.5, release_s=0.5).start()  # fmt: skip
     times: dict[str, float] = {}
     stop, done = threading.Event(), threading.Event()

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
+from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
 from magvla_data.record.reader import read_episode
 from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.hardware import HardwareRig
 from tests.record.keys import ScriptedKeys
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magvla_data.record.hw_recorder import HardwareRecordConfig, HardwareRig, record_hardware_session
+from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
 from magvla_data.record.reader import read_episode
 from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError
 from tests.record.keys import ScriptedKeys
 

@@ -1,0 +1,96 @@
+"""The lab rig opened as one object (``HardwareRig``) by ``magvla record`` and ``magvla rollout``."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from typing import Any
+
+import numpy as np
+
+from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
+from magvla_data.rig.config import RigConfig
+from magvla_data.rig.opencv_camera import OpenCVCamera
+from magvla_data.rig.sensapex_uMp import open_manipulators
+from magvla_data.rig.touch import TouchPair
+from magvla_data.teleop import ArmMapping, TeleopLoop
+
+
+class HardwareRig:
+    """The opened devices of a real rig: both uMp arms, the camera and (``haptics``) both Touch devices with
+    their teleop mappings and force feedback. ``magvla record`` and ``magvla rollout`` open the rig with it; a
+    rollout without corrections opens no Touch (``haptics=False``)."""
+
+    def __init__(self, config: RigConfig, haptics: bool = True) -> None:
+        self.config = config
+        self.touch: TouchPair | None = None
+        self.teleop: TeleopLoop | None = None
+        opened: list[Any] = []
+        try:
+            self.manipulators = open_manipulators(config)
+            opened.extend(self.manipulators)
+            if haptics:
+                feedback = any(h.force_feedback.active for h in config.haptics)
+                self.touch = TouchPair(
+                    (config.haptics[0].name, config.haptics[1].name),
+                    stale_s=config.haptic_timeout_s,
+                    max_force_n=TOUCH_CONTINUOUS_N if feedback else None,
+                )
+                opened.append(self.touch)
+            self.camera = OpenCVCamera(config.camera)
+            opened.append(self.camera)
+        except BaseException:
+            for device in reversed(opened):
+                with contextlib.suppress(Exception):
+                    device.close()
+            raise
+        self.mappings = tuple(
+            ArmMapping.start(config.mapping[i], self.manipulators[i].read().position_ticks) for i in range(2)
+        )
+        self.forces = tuple(HapticForce(config.haptics[i].force_feedback) for i in range(2))
+        if self.touch is not None:
+            self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
+
+    @property
+    def haptics(self) -> TouchPair:
+        """Both Touch devices (a rig opened with ``haptics=False`` has none)."""
+        if self.touch is None:
+            raise RuntimeError("this rig was opened without its Touch devices (haptics=False)")
+        return self.touch
+
+    def render_forces(self, tick: Any, recording: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Send each Touch its force for this tick (zero unless an episode is recording); (force, wall) per arm."""
+        out = []
+        t_s = time.monotonic_ns() / 1e9
+        for i in range(2):
+            sample, command = tick.haptic[i], tick.commands[i]
+            wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
+            if recording:
+                force = self.forces[i].update(wall, sample.position_mm, command.engaged, t_s)
+            else:
+                self.forces[i].reset()
+                force = np.zeros(3)
+            out.append((self.haptics.devices[i].set_force(force), wall))
+        return out
+
+    def zero_forces(self) -> None:
+        if self.touch is None:
+            return
+        for i in range(2):
+            with contextlib.suppress(Exception):
+                self.forces[i].reset()
+                self.touch.devices[i].set_force(np.zeros(3))
+
+    def close(self) -> None:
+        """Zero the forces, stop both arms, close every device (each one even if another fails)."""
+        self.zero_forces()
+        if self.teleop is not None:
+            self.teleop.stop_all()
+        else:
+            for arm in self.manipulators:
+                with contextlib.suppress(Exception):
+                    arm.stop()
+        devices: list[Any] = [self.camera, *([self.touch] if self.touch is not None else []), *self.manipulators]
+        for device in devices:
+            with contextlib.suppress(Exception):
+                device.close()
