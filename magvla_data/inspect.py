@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.atomic import temp_name
-from magvla_data.contract import ARMS
+from magvla_data.contract import ACTION_KEY, ARMS, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
@@ -154,10 +154,10 @@ def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
         indexes=[rr.TimeColumn("time", duration=t_s)],
         columns=rr.VideoFrameReference.columns_nanos(np.round(stamps * 1e9).astype(np.int64)),
     )
-    state = np.stack(ep["observation.state"].to_numpy()).astype(float)
-    action = np.stack(ep["action"].to_numpy()).astype(float)
+    state = np.stack(ep[STATE_KEY].to_numpy()).astype(float)
+    action = np.stack(ep[ACTION_KEY].to_numpy()).astype(float)
     _log_arms(rr, t_s, {"left": state[:, 0:2], "right": state[:, 2:4]})
-    for i, name in enumerate(info["features"]["action"]["names"]):
+    for i, name in enumerate(info["features"][ACTION_KEY]["names"]):
         _series(rr, f"action/{name}", t_s, action[:, i])
     _series(rr, "phase/label", t_s, np.stack(ep["phase"].to_numpy()).ravel().astype(float))
     tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
@@ -222,7 +222,7 @@ def resolve(path: Path, episode: int) -> tuple[str, Path]:
         return "raw", session.path_of(entry)
     if (path / "meta" / "info.json").is_file():
         return "dataset", path
-    if (path / "split.json").is_file():
+    if (path / SPLIT_FILE).is_file():
         raise InspectError(f"{path}: a dataset folder; point at one split, e.g. {path / 'test'}")
     raise InspectError(f"{path}: not a raw session, an episode file or a LeRobot dataset")
 

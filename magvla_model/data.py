@@ -30,7 +30,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from magvla_data.atomic import write_atomic
-from magvla_data.contract import IMAGE_KEY
+from magvla_data.contract import ACTION_KEY, IMAGE_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_model.preprocess import to_model_input
 
@@ -82,7 +82,7 @@ def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generat
 def default_cache_dir(split_root: Path) -> Path:
     """DS/.magvla_cache/<split> beside the splits of a magvla dataset, else <split>/.magvla_cache."""
     split_root = Path(split_root)
-    if (split_root.parent / "split.json").is_file():
+    if (split_root.parent / SPLIT_FILE).is_file():
         return split_root.parent / ".magvla_cache" / split_root.name
     return split_root / ".magvla_cache"
 
@@ -149,11 +149,11 @@ class SplitData:
         if not data_files:
             raise DataError(f"{self.root}: no data parquet files")
         table = _concat(data_files)
-        missing = {"observation.state", "action", "phase", "episode_index", "frame_index"} - set(table.column_names)
+        missing = {STATE_KEY, ACTION_KEY, "phase", "episode_index", "frame_index"} - set(table.column_names)
         if missing:
             raise DataError(f"{self.root}: not a magvla dataset (no {', '.join(sorted(missing))} column)")
-        self.state = np.asarray(table.column("observation.state").to_pylist(), dtype=np.float32)
-        self.action = np.asarray(table.column("action").to_pylist(), dtype=np.float32)
+        self.state = np.asarray(table.column(STATE_KEY).to_pylist(), dtype=np.float32)
+        self.action = np.asarray(table.column(ACTION_KEY).to_pylist(), dtype=np.float32)
         self.phase = np.asarray(table.column("phase").to_pylist(), dtype=np.int64).reshape(-1)
         self.episode = np.asarray(table.column("episode_index").to_pylist(), dtype=np.int64)
         self.frame_index = np.asarray(table.column("frame_index").to_pylist(), dtype=np.int64)
@@ -181,7 +181,7 @@ class SplitData:
 
     def _task_letters(self) -> dict[int, str]:
         """Episode -> task letter, from the dataset's split.json (the prompt's task otherwise unknown: '?')."""
-        split_json = self.root.parent / "split.json"
+        split_json = self.root.parent / SPLIT_FILE
         letters: dict[int, str] = {}
         if split_json.is_file():
             mapping = json.loads(split_json.read_text())["episodes"]

@@ -42,3 +42,16 @@ def test_no_module_spells_out_the_tasks_or_the_arms() -> None:
         if literal and tuple(e.value for e in node.elts) in values:  # type: ignore[attr-defined]
             offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert offenders == [], offenders
+
+
+def test_no_module_spells_out_a_key_or_a_file_name_of_the_contract() -> None:
+    """The dataset's feature keys and the split file, as string literals: imported from the contract instead.
+    (Dotted names only: ``action`` is also a plain word, e.g. a Rerun entity path.)"""
+    values = {v for v in vars(contract).values() if isinstance(v, str) and "." in v}
+    assert {"observation.images.microscope", "split.json"} <= values
+    offenders = [
+        f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}"
+        for path, node in _nodes()
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in values
+    ]
+    assert offenders == [], offenders

@@ -34,7 +34,7 @@ import numpy as np
 
 from magvla_data import __version__
 from magvla_data.atomic import folder_output
-from magvla_data.contract import ACTION_KEY, ACTION_NAMES, DATASET_FPS, IMAGE_KEY, STATE_KEY, STATE_NAMES
+from magvla_data.contract import ACTION_KEY, ACTION_NAMES, DATASET_FPS, IMAGE_KEY, SPLIT_FILE, STATE_KEY, STATE_NAMES
 from magvla_data.curation import Curation, CurationError, content_hash, trimmed
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
@@ -453,7 +453,7 @@ def _check_out(out: Path, config: BuildConfig) -> None:
         raise DatasetBuildError(f"{out}: already exists; pass --overwrite to replace it")
     if not out.is_dir():
         raise DatasetBuildError(f"{out}: is a file; --overwrite replaces only a dataset folder")
-    if any(out.iterdir()) and not (out / "split.json").is_file():
+    if any(out.iterdir()) and not (out / SPLIT_FILE).is_file():
         raise DatasetBuildError(f"{out}: not a magvla dataset (no split.json); --overwrite will not replace it")
 
 
@@ -546,10 +546,10 @@ def _write_side_files(
         "interventions": {s: sum(src.intervention for src, _ in plan[s]) for s in SPLITS},
         "train_only": list(config.train_only),
     }
-    (root / "split.json").write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
+    (root / SPLIT_FILE).write_text(json.dumps({"summary": summary, "episodes": mapping}, indent=1))
     units = {
-        "observation.state": "ticks (manipulator position, x_left y_left x_right y_right)",
-        "action": f"ticks per {1 / config.fps:g} s step (next state - state)",
+        STATE_KEY: "ticks (manipulator position, x_left y_left x_right y_right)",
+        ACTION_KEY: f"ticks per {1 / config.fps:g} s step (next state - state)",
         "phase": "0 approach, 1 transport",
         "capture_time_s": "s since the episode's start (real capture time)",
         "um_per_tick": sorted({float(src.raw.meta.get("um_per_tick", 1.0)) for eps in plan.values() for src, _ in eps}),

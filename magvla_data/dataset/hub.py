@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from magvla_data.contract import SPLIT_FILE
 from magvla_data.dataset.split import SPLITS
 
 TAGS = ("LeRobot", "magvla", "robotics", "microrobot", "magnetic-manipulation")
@@ -70,7 +71,7 @@ def upload_files(ds_root: Path) -> list[Path]:
 
 def check_dataset(ds_root: Path) -> None:
     ds_root = Path(ds_root)
-    if not (ds_root / "split.json").is_file():
+    if not (ds_root / SPLIT_FILE).is_file():
         raise HubError(f"{ds_root}: not a magvla dataset (no split.json); build one with magvla build-dataset")
     for split in SPLITS:
         if not (ds_root / split / "meta" / "info.json").is_file():
