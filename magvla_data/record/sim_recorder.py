@@ -137,20 +137,30 @@ class EpisodeResult:
 
 
 class _Clock:
-    """Master clock: the simulated clock, or the wall clock that the simulation is paced to."""
+    """Master clock: the simulated clock, or the wall clock that the simulation is paced to.
 
-    def __init__(self, runner: EpisodeRunner, realtime: bool) -> None:
+    ``now_ns`` and ``sleep`` are the wall clock's (``time.monotonic_ns``, ``time.sleep``); a test injects its own.
+    """
+
+    def __init__(
+        self,
+        runner: EpisodeRunner,
+        realtime: bool,
+        now_ns: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
         self.runner = runner
         self.realtime = realtime
-        self.t0_ns = time.monotonic_ns()
+        self.now_ns, self.sleep = now_ns, sleep
+        self.t0_ns = now_ns()
         self.overruns = 0
 
     def restart(self) -> None:
         """Start pacing now (after the set-up work of the episode)."""
-        self.t0_ns = time.monotonic_ns() - self.runner.rig.clock.now_ns
+        self.t0_ns = self.now_ns() - self.runner.rig.clock.now_ns
 
     def host_ns(self) -> int:
-        return time.monotonic_ns() if self.realtime else self.runner.rig.clock.now_ns
+        return self.now_ns() if self.realtime else self.runner.rig.clock.now_ns
 
     def start_ns(self) -> int:
         return self.t0_ns if self.realtime else 0
@@ -164,21 +174,24 @@ class _Clock:
         if not self.realtime:
             return
         target = self.t0_ns + self.runner.rig.clock.now_ns
-        lag = target - time.monotonic_ns()
+        lag = target - self.now_ns()
         if lag < -self._MAX_LAG_NS:
             self.overruns += 1
             self.t0_ns -= lag
             return
         if lag > 200_000:
-            time.sleep((lag - 100_000) / 1e9)  # sleep coarse, spin the last 0.1 ms
-        while time.monotonic_ns() < target:
+            self.sleep((lag - 100_000) / 1e9)  # sleep coarse, spin the last 0.1 ms
+        while self.now_ns() < target:
             pass
 
     _MAX_LAG_NS = 5_000_000
 
 
 def record_sim_session(
-    out: Path, config: SimRecordConfig, on_progress: Callable[[int, float, float], None] | None = None
+    out: Path,
+    config: SimRecordConfig,
+    on_progress: Callable[[int, float, float], None] | None = None,
+    wall_clock: tuple[Callable[[], int], Callable[[float], None]] = (time.monotonic_ns, time.sleep),
 ) -> list[EpisodeResult]:
     """Record ``config.episodes`` episodes into the session at ``out`` (created or appended to).
 
@@ -186,6 +199,7 @@ def record_sim_session(
     ``t_s`` has been handed to the writer.
     The session is locked for the whole run (another recorder or ``recover`` is refused).
     Raises DiskFullError when the disk fills; the in-flight episode is left for ``magvla recover``.
+    ``wall_clock`` = (now_ns, sleep) paces ``config.realtime`` recordings (a test injects a fake one).
     """
     with Session.open(out, backend="sim", owner="magvla record") as session:
         if not config.allow_duplicates:
@@ -193,7 +207,7 @@ def record_sim_session(
         results = []
         for k in range(config.episodes):
             faults = [f for f in config.faults if f.episode == k]
-            results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress))
+            results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress, wall_clock))
         return results
 
 
@@ -242,12 +256,13 @@ def _record_episode(
     k: int,
     faults: list[FaultPlan],
     on_progress: Callable[[int, float, float], None] | None,
+    wall_clock: tuple[Callable[[], int], Callable[[float], None]],
 ) -> EpisodeResult:
     rig_config = SimRigConfig(task=config.task, seed=seed)
     style = style_for(seed, config.style)
     runner = EpisodeRunner(rig_config, style, config.max_duration_s, config.hold_s)
     rig = runner.rig
-    clock = _Clock(runner, config.realtime)
+    clock = _Clock(runner, config.realtime, *wall_clock)
     disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
     streams = SimStreams(rig)
 

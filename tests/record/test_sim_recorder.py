@@ -105,3 +105,36 @@ def test_the_simulated_touch_gets_an_optional_magnetic_force_cue(tmp_path: Path)
     plain, _ = _record(tmp_path / "plain", max_duration_s=1.0)
     episode = read_episode(plain.path_of(plain.episodes[0]), with_frames=False)
     assert all(m["force_n"] == [0.0, 0.0, 0.0] for m in episode.topics["/haptic_force/left"])  # off by default
+
+
+class _WallClock:
+    """A wall clock that moves only when slept on (and 1 µs per reading, so spinning ends); ``stall_at_s``: the
+    one sleep after that wall time wakes ``stall_s`` late (a starved process)."""
+
+    def __init__(self, stall_at_s: float, stall_s: float) -> None:
+        self.now = 5_000_000_000
+        self.stall_at_ns, self.stall_ns = self.now + round(stall_at_s * 1e9), round(stall_s * 1e9)
+
+    def now_ns(self) -> int:
+        self.now += 1_000
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += round(seconds * 1e9)
+        if self.stall_ns and self.now >= self.stall_at_ns:
+            self.now += self.stall_ns
+            self.stall_ns = 0
+
+
+def test_realtime_pacing_on_an_injected_clock_keeps_30_hz_and_loses_a_stall_without_a_burst(tmp_path: Path) -> None:
+    clock = _WallClock(stall_at_s=0.6, stall_s=0.2)
+    cfg = SimRecordConfig(task="A", episodes=1, seed=0, max_duration_s=1.5, jpeg_quality=50, realtime=True)
+    results = record_sim_session(tmp_path / "raw", cfg, wall_clock=(clock.now_ns, clock.sleep))
+    session = Session.open(tmp_path / "raw")
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    gaps_ms = np.diff([f.host_ns for f in episode.frames]) / 1e6
+    assert len(gaps_ms) == 44 and results[0].loop_overruns == 1  # 45 frames; the stall counted once
+    late = np.flatnonzero(gaps_ms > 40)
+    assert len(late) == 1 and 200 < gaps_ms[late[0]] < 240  # the stall is lost once, like a camera's gap
+    on_time = np.delete(gaps_ms, late)
+    assert np.all(np.abs(on_time - 1000 / 30) < 0.5)  # every other frame on the 30 Hz beat: no catching up
