@@ -67,3 +67,15 @@ def test_imports_run_one_way() -> None:
         if any(name.split(".")[0] in ("magvla_model", "cli") for name in _imports(p))
     ]
     assert cycles == [] and upward == [], (cycles, upward)
+
+
+def test_every_command_is_run_by_a_test() -> None:
+    """The cli/ modules are tested through their commands: each one's name is an argument some test passes."""
+    import typer
+
+    from cli.main import app
+
+    commands = sorted(typer.main.get_command(app).commands)  # type: ignore[attr-defined]
+    tests = "\n".join(p.read_text() for p in (ROOT / "tests").rglob("*.py") if p.name != "test_layout.py")
+    untested = [c for c in commands if not re.search(rf"[\"']{re.escape(c)}[\"']", tests)]
+    assert len(commands) >= 16 and untested == [], untested
