@@ -196,7 +196,7 @@ def _run_stages(
     from magvla_model.presets import get_preset
     from magvla_model.replay import phase_timeline_plot, replay, save_rerun
     from magvla_model.rollout import RolloutConfig, rollout
-    from magvla_model.tables import direction_chart, markdown_table
+    from magvla_model.tables import write_evaluation
     from magvla_model.train import train
 
     max_duration_s, trial_s = (8.0, 2.0) if quick else (60.0, 45.0)
@@ -228,10 +228,7 @@ def _run_stages(
         ["evaluate", str(run), "--dataset", str(ds / "test"), "--out", str(out / "eval")],
         lambda: evaluate_run(run, ds / "test"),
     )
-    (out / "eval").mkdir(parents=True, exist_ok=True)
-    (out / "eval" / "metrics.json").write_text(json.dumps({run.name: evaluated}, indent=1))
-    (out / "eval" / "table.md").write_text(markdown_table({run.name: evaluated}) + "\n")
-    direction_chart({run.name: evaluated}, str(out / "eval" / "direction.png"))
+    write_evaluation({run.name: evaluated}, out / "eval")
     policy = MagVLAPolicy.from_pretrained(policy_dir(run))
 
     def replay_test0() -> dict[str, Any]:

@@ -50,18 +50,14 @@ def evaluate(
       magvla evaluate RUN --dataset DS/test
       magvla evaluate RUN_act RUN_flow --dataset DS/test --out EVAL --json
     """
-    from magvla_model.tables import direction_chart, markdown_table
+    from magvla_model.tables import markdown_table, write_evaluation
 
     results = evaluate_runs(runs, dataset, name)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.json").write_text(json.dumps(results, indent=1))
-        (out / "table.md").write_text(markdown_table(results) + "\n")
-        direction_chart(results, str(out / "direction.png"))
+    written = write_evaluation(results, out) if out is not None else []
     if as_json:
         print(json.dumps(results if len(results) > 1 else next(iter(results.values())), indent=1))
         return
     console = Console()
     console.print(markdown_table(results))
-    if out is not None:
-        console.print(f"wrote {out / 'metrics.json'}, {out / 'table.md'}, {out / 'direction.png'}")
+    if written:
+        console.print(f"wrote {', '.join(map(str, written))}")

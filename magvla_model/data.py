@@ -193,19 +193,21 @@ class SplitData:
     # -- frames ----------------------------------------------------------------------------------------------
     def _cached_frames(self, cache_dir: Path) -> np.ndarray:
         info = json.loads((self.root / "meta" / "info.json").read_text())
-        files = sorted({video_file(self.root, info, e) for e in self.episodes})
-        if not files:
+        episode_files = [video_file(self.root, info, e) for e in self.episodes]  # LeRobot's layout, per episode
+        if not episode_files:
             raise DataError(f"{self.root}: no episodes with videos of {IMAGE_KEY}")
-        missing = next((f for f in files if not f.is_file()), None)
-        if missing is not None:
-            raise DataError(f"{missing}: video is missing")
+        for e, path in zip(self.episodes, episode_files, strict=True):
+            if not path.is_file():
+                raise DataError(f"{path}: video of episode {e['episode_index']} is missing")
+        files = sorted(set(episode_files))
         s = self.image_size
         npy, meta = cache_dir / f"frames_{s}.npy", cache_dir / f"frames_{s}.json"
         stamp = {"videos": _fingerprint(files), "rows": len(self)}
         cached = _load_cache(npy, meta, stamp, (len(self), s, s, 3))
         if cached is not None:
             return cached
-        frames = self._decode_all(info)  # no cache yet, a stale one, or a damaged one: (re)build it
+        # no cache yet, a stale one, or a damaged one: (re)build it
+        frames = self._decode_all(float(info["fps"]), episode_files)
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = npy.with_suffix(f".tmp{os.getpid()}.npy")
         try:
@@ -217,16 +219,12 @@ class SplitData:
         write_atomic(meta, json.dumps(stamp))
         return np.load(npy, mmap_mode="r")
 
-    def _decode_all(self, info: dict[str, Any]) -> np.ndarray:
+    def _decode_all(self, fps: float, episode_files: list[Path]) -> np.ndarray:
         """Decode each video file once, in order, and place its frames at their dataset rows."""
-        fps = float(info["fps"])
         by_file: dict[Path, np.ndarray] = {}
         out = np.zeros((len(self), self.image_size, self.image_size, 3), np.uint8)
-        for e in self.episodes:
-            where = video_file(self.root, info, e)
+        for e, where in zip(self.episodes, episode_files, strict=True):
             if where not in by_file:
-                if not where.is_file():
-                    raise DataError(f"{where}: video of episode {e['episode_index']} is missing")
                 by_file = {where: _decode_resized(where, self.image_size)}  # files are visited in order: keep one
             video = by_file[where]
             first = int(round(video_span_s(e)[0] * fps))

@@ -6,6 +6,8 @@ direction_chart(results, png)  direction accuracy and mean cosine per run, like 
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 TABLE_ROWS = (
@@ -77,3 +79,14 @@ def direction_chart(results: dict[str, dict[str, Any]], path: str, title: str = 
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def write_evaluation(results: dict[str, dict[str, Any]], out: Path) -> list[Path]:
+    """The evaluation folder: the metrics of every run (JSON), the table, the direction chart; returns the files."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "metrics.json", out / "table.md", out / "direction.png"]
+    files[0].write_text(json.dumps(results, indent=1))
+    files[1].write_text(markdown_table(results) + "\n")
+    direction_chart(results, str(files[2]))
+    return files

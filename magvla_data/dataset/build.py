@@ -496,10 +496,11 @@ def build_dataset(
         if on_progress is not None and done[0] % 10 == 0:
             on_progress(done[0], total)
 
+    frame_shape = sources[0].frame_shape  # every episode's (collect checked it)
     with folder_output(out) as partial:
         for split in SPLITS:
-            _write_split(partial, split, plan[split], config, tick, sources[0].frame_shape)
-        summary = _write_side_files(partial, plan, config, notes, dropped, left_out)
+            _write_split(partial, split, plan[split], config, tick, frame_shape)
+        summary = _write_side_files(partial, plan, config, notes, dropped, left_out, frame_shape)
     return summary
 
 
@@ -510,6 +511,7 @@ def _write_side_files(
     notes: list[str],
     dropped: list[dict[str, str]],
     left_out: list[dict[str, str]],
+    frame_shape: tuple[int, int, int],
 ) -> dict[str, Any]:
     mapping = {}
     for split, episodes in plan.items():
@@ -561,7 +563,7 @@ def _write_side_files(
         )
     used_prompts = sorted({p for eps in plan.values() for _, p in eps})
     n_interventions = sum(src.intervention for eps in plan.values() for src, _ in eps)
-    height, width, channels = next(src.frame_shape for eps in plan.values() for src, _ in eps)
+    height, width, channels = frame_shape
     lines = [
         front_matter(config.license).rstrip("\n"),
         "# magvla dataset",

@@ -97,9 +97,9 @@ def _record_loop(
     on_status: Callable[[str], None],
     live: Any,
 ) -> Session:
-    if rig.teleop is None or rig.touch is None:
-        raise ValueError("magvla record drives the arms from the Touch devices: open the rig with haptics=True")
-    teleop, touch = rig.teleop, rig.touch
+    touch = rig.haptics  # the Touch devices drive the arms: a rig opened without them is refused here
+    teleop = rig.teleop
+    assert teleop is not None  # opened with the Touch devices, so with their teleop loop
     period_ns = int(1e9 / rig.config.control_hz)
     episode: _Episode | None = None
     lock = threading.Lock()
