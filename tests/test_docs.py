@@ -51,6 +51,9 @@ HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 # (the libum stand-in), push (HF_HUB_OFFLINE), hub presets (the empty HF cache under HOME), and LeRobot's tools.
 IN_PROCESS = {"record", "recover", "label-phases", "build-dataset", "train", "evaluate", "replay", "rollout"}
 IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export"}
+# lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 15 s episode), reading
+# the commands from the page, so running them here again at a shorter length would only repeat it
+PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
 
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
@@ -110,6 +113,15 @@ def small(args: list[str]) -> list[str]:
     return args
 
 
+def small_lerobot(tool: str, args: list[str]) -> list[str]:
+    """A documented LeRobot command at test size: ACT's baseline for one step of batch 1 (a step at 1280x960 on
+    two CPU cores takes ~10 s per sample; one step goes through the same loading, model and optimiser)."""
+    if tool == "lerobot-train":
+        sized = {"--steps": "1", "--batch_size": "1"}
+        args = [f"{a.split('=')[0]}={sized[a.split('=')[0]]}" if a.split("=")[0] in sized else a for a in args]
+    return args
+
+
 def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
     """``magvla ARGS`` run by ``cli.main.main`` in this process, in ``cwd`` with ``env``; a CompletedProcess."""
     from cli.main import main
@@ -152,6 +164,16 @@ def test_every_page_with_commands_is_run_and_its_inputs_exist() -> None:
         assert not set(inputs) & made, f"{page} makes {set(inputs) & made} itself; drop it from INPUTS"
 
 
+def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> None:
+    from tests.plugins.test_lerobot_plugins import TOOLS, documented_tool_commands
+
+    assert set(TOOLS) == PLUGIN_TOOLS
+    shown = [(d, shlex.split(c)) for d, c in documented_commands() if Path(c.split()[0]).name in PLUGIN_TOOLS]
+    assert {d for d, _ in shown} == {"lerobot.md"}, "only lerobot.md's commands are run by the plugin test"
+    ran = documented_tool_commands()
+    assert {Path(args[0]).name: args[1:] for _, args in shown} == ran and len(shown) == len(ran)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("doc", [d for d in DOCS if documented_commands(True, [d])], ids=lambda d: d.name)
 def test_documented_commands_run(
@@ -168,8 +190,9 @@ def test_documented_commands_run(
     for doc_name, command in documented_commands(with_python=True, docs=[doc]):
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
-            # test size: a 6 s episode (the plugin test records the documented 15 s one)
-            rest = [("--dataset.episode_time_s=6" if a.startswith("--dataset.episode_time_s=") else a) for a in rest]
+            if Path(tool).name in PLUGIN_TOOLS:  # tests/plugins/test_lerobot_plugins.py runs these as written
+                continue
+            rest = small_lerobot(Path(tool).name, rest)
             result = subprocess.run(
                 [str(Path(sys.executable).parent / Path(tool).name), *rest],
                 cwd=tmp_path,

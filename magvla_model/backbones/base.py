@@ -128,6 +128,33 @@ def require_weights(source: str, hub_id: str | None = None) -> None:
 BACKBONE_CLASSES: dict[str, type[FrameBackbone]] = {}
 
 
+class CpuFp32Conv2d(nn.Conv2d):
+    """A ``Conv2d`` that computes in float32 when a bf16 / fp16 input is on the CPU, and casts the result back.
+
+    PyTorch's CPU kernel for a half-precision convolution is a slow fallback on wide images: a SigLIP patch
+    embedding (kernel = stride = 14, 1152 channels) took 744 ms on MiniCPM-V's packed 14 x 14336 row of patches of
+    a 448 px frame and 107 ms on a 896 x 896 Gemma 3 frame, against 19 and 55 ms this way (one core,
+    ``benchmarks/cpu_conv.py``; the outputs differ by at most one bf16 step). The weights stay as they are; on a GPU
+    nothing changes.
+    """
+
+    def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        if input.device.type == "cpu" and input.dtype in (torch.bfloat16, torch.float16):
+            fp32_bias = None if bias is None else bias.float()
+            return super()._conv_forward(input.float(), weight.float(), fp32_bias).to(input.dtype)
+        return super()._conv_forward(input, weight, bias)
+
+
+def fp32_convolutions_on_cpu(module: nn.Module) -> int:
+    """Every plain ``Conv2d`` of ``module`` made a ``CpuFp32Conv2d`` (same parameters and state dict); the count."""
+    swapped = 0
+    for child in module.modules():
+        if type(child) is nn.Conv2d:
+            child.__class__ = CpuFp32Conv2d
+            swapped += 1
+    return swapped
+
+
 def register_backbone(*names: str) -> Any:
     """Class decorator: ``build_backbone`` makes this class for each of ``names`` (``BackboneConfig.name``)."""
 
@@ -180,6 +207,7 @@ class FrameBackbone(nn.Module, ABC):
         self.vlm = full.model  # hidden states only: the LM head (150k+ vocabulary) is left out
         if config.bf16:
             self.vlm.to(torch.bfloat16)
+            fp32_convolutions_on_cpu(self.vlm)  # the vision towers' patch embeddings: see CpuFp32Conv2d
         self.hidden_size = int(full.config.text_config.hidden_size)
         self.vlm.requires_grad_(False)
         self.lora_enabled = config.lora is not None

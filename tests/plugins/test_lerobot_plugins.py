@@ -14,12 +14,26 @@ import pytest
 
 BIN = Path(sys.executable).parent
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
-RECORD = (
-    "lerobot-record --robot.type=magvla_sim --robot.task=B --teleop.type=magvla_scripted "
-    "--dataset.repo_id=local/magvla_lr --dataset.root=LR --dataset.num_episodes=1 "
-    '--dataset.single_task="push the cargo through the channel" --dataset.episode_time_s=15 '
-    "--dataset.reset_time_s=0 --dataset.push_to_hub=false --display_data=false"
-)
+DOC = Path(__file__).resolve().parents[2] / "docs" / "lerobot.md"
+# the commands of lerobot.md's "Record, teleoperate, replay" block, as written there (tests/test_docs.py leaves
+# them to this test, which runs them at their documented length)
+TOOLS = ("lerobot-record", "lerobot-teleoperate", "lerobot-replay")
+
+
+def documented_tool_commands() -> dict[str, list[str]]:
+    """LeRobot tool name -> its documented arguments, from docs/lerobot.md (each tool shown once)."""
+    import shlex
+
+    shown: dict[str, list[str]] = {}
+    for line in DOC.read_text().splitlines():
+        if line.startswith(".venv/bin/lerobot-"):
+            tool, *args = shlex.split(line)
+            name = Path(tool).name
+            if name in TOOLS:
+                assert name not in shown, f"docs/lerobot.md shows {name} twice"
+                shown[name] = args
+    assert set(shown) == set(TOOLS), f"docs/lerobot.md lacks {set(TOOLS) - set(shown)}"
+    return shown
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
@@ -150,14 +164,19 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
 
 @pytest.mark.slow
 def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Path) -> None:
-    """The command of the plugin issue, as written, then LeRobot loads what it recorded; teleoperate and replay."""
-    import shlex
-
-    args = shlex.split(RECORD)
+    """lerobot.md's record command as written (a 15 s episode), then LeRobot loads what it recorded; the page's
+    teleoperate and replay commands."""
+    commands = documented_tool_commands()
+    assert "--dataset.episode_time_s=15" in commands["lerobot-record"]
     trace = tmp_path / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
     env = {**_env(tmp_path), "MAGVLA_OBSERVATION_TRACE": str(trace)}
     done = subprocess.run(
-        [str(BIN / args[0]), *args[1:]], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400
+        [str(BIN / "lerobot-record"), *commands["lerobot-record"]],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=400,
     )
     assert done.returncode == 0, done.stderr[-4000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -180,36 +199,13 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
     assert sample["observation.images.microscope"].shape[0] == 3 and sample["task"].startswith("push the cargo")
     actions = np.stack([ds.hf_dataset[i]["action"].numpy() for i in range(len(ds.hf_dataset))])
     assert np.abs(actions).sum() > 0  # the operator moved the arms
-    teleop = subprocess.run(
-        [
-            str(BIN / "lerobot-teleoperate"),
-            "--robot.type=magvla_sim",
-            "--robot.task=A",
-            "--teleop.type=magvla_scripted",
-            "--teleop_time_s=3",
-            "--display_data=false",
-        ],
-        cwd=tmp_path,
-        env=_env(tmp_path),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert teleop.returncode == 0, teleop.stderr[-3000:]
-    replay = subprocess.run(
-        [
-            str(BIN / "lerobot-replay"),
-            "--robot.type=magvla_sim",
-            "--robot.task=B",
-            "--dataset.repo_id=local/magvla_lr",
-            f"--dataset.root={tmp_path / 'LR'}",
-            "--dataset.episode=0",
-            "--play_sounds=false",
-        ],
-        cwd=tmp_path,
-        env=_env(tmp_path),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert replay.returncode == 0, replay.stderr[-3000:]
+    for tool in ("lerobot-teleoperate", "lerobot-replay"):
+        ran = subprocess.run(
+            [str(BIN / tool), *commands[tool]],
+            cwd=tmp_path,
+            env=_env(tmp_path),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert ran.returncode == 0, f"{tool}: {ran.stderr[-3000:]}"

@@ -62,3 +62,48 @@ def test_left_pad_pads_on_the_left_and_masks_the_padding() -> None:
 
     ids, mask = left_pad([[5, 6, 7], [8]], pad_id=0)
     assert ids.tolist() == [[5, 6, 7], [0, 0, 8]] and mask.tolist() == [[1, 1, 1], [0, 0, 1]]
+
+
+def test_cpu_fp32_conv_is_the_float32_convolution_rounded_once() -> None:
+    import torch
+    from torch import nn
+
+    from magvla_model.backbones.base import CpuFp32Conv2d
+
+    torch.manual_seed(0)
+    plain = nn.Conv2d(3, 8, 14, stride=14).to(torch.bfloat16)
+    ours = CpuFp32Conv2d(3, 8, 14, stride=14).to(torch.bfloat16)
+    ours.load_state_dict(plain.state_dict())  # the same parameters under the same names
+    x = torch.rand(2, 3, 14, 140).to(torch.bfloat16)
+    with torch.no_grad():
+        out = ours(x)
+        reference = nn.functional.conv2d(x.float(), plain.weight.float(), plain.bias.float(), stride=14)
+        assert out.dtype == torch.bfloat16 and torch.equal(out, reference.to(torch.bfloat16))
+        step = 2.0**-7 * float(reference.abs().max())  # one bf16 step at the outputs' largest magnitude
+        assert float((plain(x).float() - out.float()).abs().max()) <= step  # what PyTorch's own kernel gives
+        x32 = torch.rand(1, 3, 28, 28)
+        plain32, ours32 = nn.Conv2d(3, 8, 14, stride=14), CpuFp32Conv2d(3, 8, 14, stride=14)
+        ours32.load_state_dict(plain32.state_dict())
+        assert torch.equal(plain32(x32), ours32(x32))  # float32 inputs: untouched
+
+
+@pytest.mark.parametrize("name", ["gemma3-tiny", "minicpm-v-tiny"])
+def test_a_bf16_backbone_computes_its_patch_embeddings_in_float32_on_the_cpu(name: str) -> None:
+    import torch
+    from torch import nn
+
+    from magvla_model.backbones.base import CpuFp32Conv2d
+
+    torch.manual_seed(0)
+    bb = build_backbone(BackboneConfig(name=name, bf16=True, image_size=56))
+    convs = [m for m in bb.vlm.modules() if isinstance(m, nn.Conv2d)]
+    assert convs and all(type(m) is CpuFp32Conv2d for m in convs)
+    frames = np.random.default_rng(0).integers(0, 255, (2, 56, 56, 3), dtype=np.uint8)
+    with torch.no_grad():
+        ours = bb.encode_frames(frames)
+        for m in convs:
+            m.__class__ = nn.Conv2d  # PyTorch's own bf16 kernel
+        theirs = bb.encode_frames(frames)
+    for a, b in zip(ours, theirs, strict=True):
+        assert a.dtype == torch.bfloat16 and a.shape == b.shape
+        assert float((a.float() - b.float()).abs().mean()) <= 0.02 * float(b.float().abs().mean())
