@@ -15,6 +15,7 @@ One mapping per arm, used unchanged by the hardware recorder and the simulated r
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -65,10 +66,20 @@ class ArmMappingConfig:
         if not self.max_speed_ticks_s > 0:
             raise ValueError(f"ArmMappingConfig.max_speed_ticks_s must be > 0, got {self.max_speed_ticks_s!r}")
 
-    @property
+    @functools.cached_property
     def gain(self) -> np.ndarray:
-        """(2, 3) ticks per mm."""
-        return self.scale_ticks_per_mm * np.asarray(self.axis_matrix, dtype=float)
+        """(2, 3) ticks per mm (read-only; computed once)."""
+        gain = self.scale_ticks_per_mm * np.asarray(self.axis_matrix, dtype=float)
+        gain.setflags(write=False)
+        return gain
+
+    @functools.cached_property
+    def hand_per_tick(self) -> np.ndarray:
+        """(3, 2) mm per tick: the pseudo-inverse of ``gain`` (read-only; computed once, the scripted operator
+        asks for it at every step)."""
+        inverse = np.linalg.pinv(self.gain)
+        inverse.setflags(write=False)
+        return inverse
 
 
 def limit_target(
@@ -178,7 +189,7 @@ class ArmMapping:
         cfg = self.config
         target = self._anchor_cmd_ticks + cfg.gain @ (np.asarray(hand_mm, dtype=float) - self._anchor_hand_mm)
         over = target - np.clip(target, cfg.workspace_min_ticks, cfg.workspace_max_ticks)
-        return np.linalg.pinv(cfg.gain) @ over
+        return cfg.hand_per_tick @ over
 
     def hand_target_for(self, command_ticks: np.ndarray, hand_mm: np.ndarray) -> np.ndarray:
         """Where the hand must go (3,) mm for the arm to reach ``command_ticks`` (2,), given the current hand.
@@ -186,8 +197,7 @@ class ArmMapping:
         This is the inverse an experienced operator has learnt; the scripted operator uses it. It is exact for
         the current clutch anchor and keeps the hand's out-of-plane component where it is.
         """
-        gain = self.config.gain
-        pinv = np.linalg.pinv(gain)  # (3, 2)
+        pinv = self.config.hand_per_tick  # (3, 2)
         if self._anchor_hand_mm is None or self._anchor_cmd_ticks is None:
             anchor_hand, anchor_cmd = np.asarray(hand_mm, dtype=float), self.command_ticks
         else:

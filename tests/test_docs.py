@@ -97,7 +97,7 @@ def small(args: list[str]) -> list[str]:
     if "hardware" in args:
         return args
     if args[0] == "record":
-        args = _set(_set(args, "--max-duration", "8"), "--jpeg-quality", "60")
+        args = _set(_set(args, "--max-duration", "5"), "--jpeg-quality", "60")
         if "--episodes" in args:
             args = _set(args, "--episodes", str(min(3, int(args[args.index("--episodes") + 1]))))
     if args[0] == "build-dataset" and "--include-timeout" not in args:

@@ -356,7 +356,7 @@ def _force_cue(rig: Any, arm: int, hand_mm: Any, engaged: bool, n_per_un: float)
     force = np.zeros(3)
     f_un = np.asarray(rig.world.force_n, dtype=float) * 1e6
     if n_per_un > 0 and engaged and np.linalg.norm(f_un) > 0:
-        direction = np.linalg.pinv(mapping.config.gain) @ f_un
+        direction = mapping.config.hand_per_tick @ f_un
         force = cap(
             direction / max(float(np.linalg.norm(direction)), 1e-12) * n_per_un * float(np.linalg.norm(f_un)), 0.5
         )
