@@ -418,6 +418,23 @@ def _write_split(
         for source, prompt in episodes:
             _write_episode(ds, source, prompt, pool, on_frame)
     ds.finalize()
+    _order_stats(root / split, list(ds.meta.features))
+
+
+def _order_stats(split_root: Path, keys: list[str]) -> None:
+    """``meta/stats.json`` with its features in the dataset's feature order.
+
+    LeRobot aggregates the episodes' statistics over a ``set`` of feature names, so the file's key order followed
+    the interpreter's string-hash seed and two builds of the same sessions differed in it; the values are kept
+    exactly as written (the JSON is reordered, not re-serialised from numbers).
+    """
+    from lerobot.datasets.utils import STATS_PATH
+    from lerobot.utils.io_utils import write_json
+
+    path = split_root / STATS_PATH
+    stats = json.loads(path.read_text())
+    order = [k for k in keys if k in stats] + sorted(k for k in stats if k not in keys)
+    write_json({k: stats[k] for k in order}, path)
 
 
 def _write_episode(

@@ -26,13 +26,52 @@ from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample
 from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderThread
 
 
+class _ImageStats:
+    """LeRobot's per-channel image statistics of one episode (``RunningQuantileStats`` over each frame, downsampled
+    as LeRobot does, in frame order), updated on a thread of their own so that they overlap the encoder instead of
+    adding to it (2-4 ms a 1280x960 frame on the encoder's thread)."""
+
+    def __init__(self) -> None:
+        self._stats = RunningQuantileStats()
+        self._frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=256)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="magvla-image-stats", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (pixels := self._frames.get()) is not None:
+            if self._error is None:
+                try:
+                    self._stats.update(pixels)
+                except BaseException as exc:  # raised again by result()
+                    self._error = exc
+
+    def add(self, rgb: np.ndarray) -> None:
+        """One RGB frame (H, W, 3), in order (its downsampled pixels are queued: ~58 kB for 1280x960)."""
+        small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
+        self._frames.put(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
+
+    def close(self) -> None:
+        """Stop the thread (after the frames given so far)."""
+        if self._thread.is_alive():
+            self._frames.put(None)
+            self._thread.join()
+
+    def result(self) -> dict[str, np.ndarray]:
+        """The statistics of every frame given (``RunningQuantileStats.get_statistics``)."""
+        self.close()
+        if self._error is not None:
+            raise self._error
+        return self._stats.get_statistics()
+
+
 class _Yuv420EncoderThread(_CameraEncoderThread):
     """One episode of one camera: RGB frames from the queue -> I420 (OpenCV) -> the codec -> MP4."""
 
     def run(self) -> None:
         container: Any = None
         stream: Any = None
-        stats = RunningQuantileStats()
+        stats = _ImageStats()
         count = 0
         try:
             while True:
@@ -56,16 +95,17 @@ class _Yuv420EncoderThread(_CameraEncoderThread):
                 frame.pts, frame.time_base = count, Fraction(1, self.fps)
                 for packet in stream.encode(frame):
                     container.mux(packet)
-                small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
-                stats.update(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
+                stats.add(rgb)
                 count += 1
             if stream is not None:
                 for packet in stream.encode():
                     container.mux(packet)
             if container is not None:
                 container.close()
-            self.result_queue.put(("ok", stats.get_statistics() if count >= 2 else None))
+            stats.close()
+            self.result_queue.put(("ok", stats.result() if count >= 2 else None))
         except Exception as exc:  # reported to the builder through finish_episode / feed_frame, as LeRobot does
+            stats.close()
             if container is not None:
                 with contextlib.suppress(Exception):
                     container.close()

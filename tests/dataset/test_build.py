@@ -126,6 +126,15 @@ def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, tm
     assert json.loads((again / "split.json").read_text()) == json.loads((built / "split.json").read_text())
 
 
+def test_stats_are_written_in_the_feature_order(built: Path) -> None:
+    """LeRobot aggregates the statistics over a set of names, whose order follows the string-hash seed: the build
+    writes them in the features' order, so builds in two interpreters are byte-identical too."""
+    for split in ("train", "val", "test"):
+        features = list(json.loads((built / split / "meta" / "info.json").read_text())["features"])
+        stats = json.loads((built / split / "meta" / "stats.json").read_text())
+        assert list(stats) == [k for k in features if k in stats] and len(stats) >= 6
+
+
 def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path) -> None:
     out = tmp_path / "DS"
 

@@ -64,3 +64,25 @@ def test_install_refuses_a_dataset_without_a_streaming_encoder() -> None:
 
     with pytest.raises(RuntimeError, match="no streaming encoder"):
         install(NoEncoder())
+
+
+def test_image_stats_on_their_own_thread_are_lerobots_running_stats_exactly() -> None:
+    from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width
+
+    from magvla_data.dataset.encoder import _ImageStats
+
+    frames = np.random.default_rng(0).integers(0, 255, (5, 480, 640, 3), dtype=np.uint8)
+    reference = RunningQuantileStats()
+    ours = _ImageStats()
+    for rgb in frames:
+        small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
+        reference.update(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
+        ours.add(rgb)
+    expected, got = reference.get_statistics(), ours.result()
+    assert set(got) == set(expected)
+    for key in expected:
+        np.testing.assert_array_equal(got[key], expected[key])  # the same updates in the same order: bit for bit
+    assert not ours._thread.is_alive()
+    idle = _ImageStats()  # an episode of fewer than two frames: no statistics, the thread still ends
+    idle.close()
+    assert not idle._thread.is_alive()
