@@ -98,16 +98,16 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     return run
 
 
-# the longest tests (seconds on the 2-core machine, `make unit` durations), started first in this order
+# the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
-    "results.md",  # 97 s
-    "lerobot.md",  # 170 s, mostly real time (lerobot-record, -teleoperate, -replay)
-    "getting-started.md",
-    "test_lerobot_record_teleoperate",  # 94 s, real time: LeRobot's loop must keep 20 fps, so not beside lerobot.md
-    "over_20_seeds",  # 35-48 s each
-    "curation.md",
-    "test_every_bad_input_and_fault",
-    "minicpm",
+    "test_lerobot_record_teleoperate",  # 94 s, much of it real time (LeRobot's loop paces a 15 s episode)
+    "results.md",  # 48 s (beside the plugin test: in process, one thread)
+    "lerobot.md",  # 53 s (lerobot-dataset-viz and lerobot-train; the record block is the plugin test's)
+    "evaluation.md",  # 48 s
+    "curation.md",  # 43 s
+    "over_20_seeds",  # 27-40 s each
+    "test_every_bad_input_and_fault",  # 37 s
+    "getting-started.md",  # 31 s
 )
 
 
