@@ -101,6 +101,7 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
 CODECS = (
     ("libsvtav1 crf 30, GOP 2 (LeRobot's default)", "libsvtav1", {"crf": "30", "g": "2", "preset": "12"}),
     ("libsvtav1 crf 30, GOP 10 (magvla's default)", "libsvtav1", {"crf": "30", "g": "10", "preset": "12"}),
+    ("libsvtav1 crf 30, GOP 20 (--gop 20)", "libsvtav1", {"crf": "30", "g": "20", "preset": "12"}),
     ("h264 x264 ultrafast crf 23, GOP 2", "libx264", {"crf": "23", "g": "2", "preset": "ultrafast"}),
     ("h264 x264 veryfast crf 23, GOP 2", "libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
 )
