@@ -184,8 +184,6 @@ def test_documented_commands_run(
     for name, fixture in INPUTS.get(doc.name, {}).items():
         shutil.copytree(request.getfixturevalue(fixture), tmp_path / name, ignore=shutil.ignore_patterns(".magvla*"))
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    # the worker's one compute thread (tests/conftest.py) for the commands it starts too
-    env |= {k: v for k, v in os.environ.items() if k.endswith("_NUM_THREADS") or k == "OPENCV_FOR_THREADS_NUM"}
     env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
     env["HF_HUB_OFFLINE"] = "1"  # nothing leaves the machine: magvla push must say so in one line
     env["HF_LEROBOT_HOME"] = str(tmp_path / "lerobot_home")
