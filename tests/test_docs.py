@@ -114,12 +114,13 @@ def small(args: list[str]) -> list[str]:
 
 
 def small_lerobot(tool: str, args: list[str]) -> list[str]:
-    """A documented LeRobot command at test size: ACT's baseline for one step of batch 1 (a step at 1280x960 on
-    two CPU cores takes ~10 s per sample; one step goes through the same loading, model and optimiser)."""
-    if tool == "lerobot-train":
-        sized = {"--steps": "1", "--batch_size": "1"}
-        args = [f"{a.split('=')[0]}={sized[a.split('=')[0]]}" if a.split("=")[0] in sized else a for a in args]
-    return args
+    """A documented LeRobot command at test size: ACT's baseline for one step of batch 1 (a step of batch 2 at
+    1280x960 took 26 s on one core; one step goes through the same loading, model and optimiser)."""
+    if tool != "lerobot-train":
+        return args
+    sized = {"--steps": "1", "--batch_size": "1"}
+    flags = [a.split("=", 1)[0] for a in args]
+    return [f"{flag}={sized[flag]}" if flag in sized else a for flag, a in zip(flags, args, strict=True)]
 
 
 def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
