@@ -145,14 +145,11 @@ class CpuFp32Conv2d(nn.Conv2d):
         return super()._conv_forward(input, weight, bias)
 
 
-def fp32_convolutions_on_cpu(module: nn.Module) -> int:
-    """Every plain ``Conv2d`` of ``module`` made a ``CpuFp32Conv2d`` (same parameters and state dict); the count."""
-    swapped = 0
+def fp32_convolutions_on_cpu(module: nn.Module) -> None:
+    """Every plain ``Conv2d`` of ``module`` made a ``CpuFp32Conv2d`` (same parameters and state dict)."""
     for child in module.modules():
         if type(child) is nn.Conv2d:
             child.__class__ = CpuFp32Conv2d
-            swapped += 1
-    return swapped
 
 
 def register_backbone(*names: str) -> Any:

@@ -21,17 +21,19 @@ TOOLS = ("lerobot-record", "lerobot-teleoperate", "lerobot-replay")
 
 
 def documented_tool_commands() -> dict[str, list[str]]:
-    """LeRobot tool name -> its documented arguments, from docs/lerobot.md (each tool shown once)."""
+    """LeRobot tool name -> its documented arguments, from docs/lerobot.md's bash blocks as the docs test reads
+    them (each tool shown once)."""
     import shlex
 
+    from tests.test_docs import documented_commands
+
     shown: dict[str, list[str]] = {}
-    for line in DOC.read_text().splitlines():
-        if line.startswith(".venv/bin/lerobot-"):
-            tool, *args = shlex.split(line)
-            name = Path(tool).name
-            if name in TOOLS:
-                assert name not in shown, f"docs/lerobot.md shows {name} twice"
-                shown[name] = args
+    for _, line in documented_commands(docs=[DOC]):
+        tool, *args = shlex.split(line)
+        name = Path(tool).name
+        if name in TOOLS:
+            assert name not in shown, f"docs/lerobot.md shows {name} twice"
+            shown[name] = args
     assert set(shown) == set(TOOLS), f"docs/lerobot.md lacks {set(TOOLS) - set(shown)}"
     return shown
 
