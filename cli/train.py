@@ -35,6 +35,14 @@ def train(
         int | None, typer.Option(help="Seed of sampling, augmentation, dropout and initialisation.")
     ] = None,
     no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn the photometric augmentation off.")] = False,
+    motion_token: Annotated[
+        bool,
+        typer.Option(
+            "--motion-token",
+            help="Give the action decoder the arms' last state steps as one more token (not in the paper; "
+            "docs/results.md).",
+        ),
+    ] = False,
     resume: Annotated[bool, typer.Option(help="Continue RUN from its latest checkpoint.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -57,6 +65,8 @@ def train(
     policy = chosen.policy
     if head is not None:
         policy = replace(policy, head=replace(policy.head, kind=head))
+    if motion_token:
+        policy = replace(policy, motion_token=True)
     bb_changes = {k: v for k, v in {"image_size": image_size, "model_id": model_id}.items() if v is not None}
     if bb_changes:
         policy = replace(policy, backbone=replace(policy.backbone, **bb_changes))  # type: ignore[arg-type]

@@ -155,6 +155,10 @@ class PolicyConfig:
         head: Action head.
         state_dim: State dimension (4: x, y of both arms).
         smooth_l1_beta: Transition point of the SmoothL1 chunk loss (1 in the paper).
+        motion_token: Also give the action decoder the last ``phase.motion_window - 1`` state steps (the arms'
+            recent displacements, normalised like actions) as one more memory token. Off in the paper, whose
+            decoder sees the current state only and leaves the state history to the phase head; an ablation here
+            (docs/results.md, "A motion token for the decoder").
     """
 
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -162,6 +166,7 @@ class PolicyConfig:
     head: HeadConfig = field(default_factory=HeadConfig)
     state_dim: int = 4
     smooth_l1_beta: float = 1.0
+    motion_token: bool = False
 
     def __post_init__(self) -> None:
         if self.state_dim < 1:

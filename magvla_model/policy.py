@@ -3,6 +3,7 @@
     frames (B, 4, H, W, 3) + prompt ──► backbone (LoRA) ──► H (B, L, D), mask
     state s_t (B, 4) ──normalise──► state token e_s ──► H~ = [H; e_s]                      (B, L+1, D)
     H~, s_t, state history (B, W, 4) ──► phase head ──► logits (B, 2) ──► phase token z      (B, 1, D)
+    (with PolicyConfig.motion_token, not in the paper: H~ = [H; e_s; e_m], e_m from the last W-1 state steps)
     memory = [z; H~] ──► action head (ACT by default) ──► chunk (B, 5, 4), normalised ──► ticks
 
 Training: SmoothL1(beta 1) on the normalised chunk (ACT, MLP) or the generative head's own objective
@@ -53,6 +54,8 @@ class MagVLAPolicy(nn.Module):
         d = self.backbone.hidden_size
         self.state_token = StateToken(config.state_dim, d)
         self.phase_head = PhaseHead(config.phase, d, config.state_dim)
+        steps = (config.phase.motion_window - 1) * config.state_dim
+        self.motion_token = nn.Linear(steps, d) if config.motion_token else None
         self.head = build_head(config.head, d)
         stats = stats or NormStats.identity(config.state_dim)
         self.stats = stats
@@ -82,7 +85,8 @@ class MagVLAPolicy(nn.Module):
         history: torch.Tensor,
         frame_features: list[list[torch.Tensor]] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(conditioned memory H~ (B, L+1, D) float32, its mask (B, L+1), phase logits (B, 2))."""
+        """(conditioned memory H~ (B, L+1, D) float32, its mask (B, L+1), phase logits (B, 2)); L+2 with the
+        motion token."""
         frames_given = (
             len(frame_features[0]) if frame_features is not None else (frames.shape[1] if frames is not None else 0)
         )
@@ -99,6 +103,10 @@ class MagVLAPolicy(nn.Module):
         s = self.norm_state(state)
         h = torch.cat([hidden, self.state_token(s)], dim=1)  # (B, L+1, D)
         m = torch.cat([mask, torch.ones_like(mask[:, :1])], dim=1)
+        if self.motion_token is not None:  # the last W-1 displacements, normalised like the actions they were
+            steps = self.norm_action(history[:, 1:] - history[:, :-1]).flatten(1)  # (B, (W-1)*4)
+            h = torch.cat([h, self.motion_token(steps.to(h.dtype)).unsqueeze(1)], dim=1)  # (B, L+2, D)
+            m = torch.cat([m, torch.ones_like(m[:, :1])], dim=1)
         logits = self.phase_head(h, m, s, self.norm_state(history))
         return h, m, logits
 
@@ -258,4 +266,5 @@ def _policy_config(d: dict[str, Any]) -> PolicyConfig:
         head=HeadConfig(**d["head"]),
         state_dim=d["state_dim"],
         smooth_l1_beta=d["smooth_l1_beta"],
+        motion_token=d.get("motion_token", False),  # runs saved before the option have none
     )

@@ -112,3 +112,22 @@ def test_ddim_sampling_stays_bounded_with_an_untrained_denoiser(batch: dict) -> 
     chunk, _ = policy.predict(batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
     normalised = policy.norm_action(chunk)
     assert normalised.abs().max() <= policy.config.head.clip_sample + 1e-4
+
+
+def test_the_motion_token_gives_the_decoder_the_arms_last_steps(batch: dict, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    base = make_policy("act")
+    policy = MagVLAPolicy(replace(base.config, motion_token=True), base.stats, backbone=base.backbone).eval()
+    args = (batch["frames"], batch["prompts"], batch["state"])
+    history = batch["state_history"]
+    # the same current state, other past steps: the paper's decoder cannot tell them apart, this one can
+    moved = history.clone()
+    moved[:, :-1] -= torch.tensor([40.0, -25.0, 10.0, 30.0])
+    h, m, _ = policy.encode(batch["frames"], batch["prompts"], batch["state"], history)
+    assert h.shape[1] == m.shape[1] == base.encode(*args, history)[0].shape[1] + 1
+    chunk, _ = policy.predict(*args, history)
+    assert not torch.allclose(chunk, policy.predict(*args, moved)[0])
+    policy.save(tmp_path / "policy")
+    loaded = MagVLAPolicy.from_pretrained(tmp_path / "policy").eval()
+    assert loaded.config.motion_token and torch.equal(chunk, loaded.predict(*args, history)[0])
