@@ -26,7 +26,7 @@ import warnings
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +123,7 @@ class SourceEpisode:
     key: str  # "<session folder name>/episode_000003"
     path: Path
     task: str
-    raw: RawEpisode  # the kept span of the recording (curation trim)
+    raw: RawEpisode  # the kept span of the recording (curation trim); JPEG bytes only for the frames ``data`` uses
     data: Resampled
     labels_source: str
     content_hash: str = ""  # of the whole recording (curation.content_hash)
@@ -247,27 +247,25 @@ def collect(
                 leave_out(key, f"rejected: {state.reason} ({state.decided_at})", (n, entry.index))
                 continue
             reads.append((n, entry.index, key, session.path_of(entry), entry, state.trim))
-    for (n, index, key, path, entry, trim), result in zip(reads, _read_all(reads), strict=True):
+    for (n, index, key, path, entry, trim), result in zip(reads, _read_all(reads, config), strict=True):
         if isinstance(result, DamagedEpisodeError):
             if not config.skip_damaged:
                 raise DatasetBuildError(f"{result}; pass --skip-damaged to build without it") from None
             dropped.append({"episode": key, "reason": str(result).removeprefix(f"{path}: ")})
             leave_out(key, str(result).removeprefix(f"{path}: "), (n, index))
             continue
+        if isinstance(result, EpisodeDataError):  # names the episode itself
+            raise DatasetBuildError(str(result)) from None
         if isinstance(result, ValueError):
             raise DatasetBuildError(f"{key}: {result}") from None
-        raw, labels, digest = result
-        try:
-            data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
-        except EpisodeDataError as exc:
-            raise DatasetBuildError(str(exc)) from None
+        data = result.data
         if data.gaps:
             notes.append(f"{key}: {data.gaps} video gap(s) bridged with the nearest frame (--allow-gaps)")
-        source = SourceEpisode(key, path, entry.task, raw, data, labels.get("source", "auto"))
-        source.content_hash, source.trim = digest, trim
-        source.intervention = bool(raw.meta.get("intervention", False))
+        source = SourceEpisode(key, path, entry.task, result.raw, data, result.labels.get("source", "auto"))
+        source.content_hash, source.trim = result.content_hash, trim
+        source.intervention = bool(result.raw.meta.get("intervention", False))
         source.train_only = source.intervention or n in train_only
-        source.frame_shape = jpeg_shape(raw.frames[0].jpeg)  # whole frames: read_checked decoded them
+        source.frame_shape = result.frame_shape
         sources.append(source)
     left_out.extend(item for _, item in sorted(leaving, key=lambda pair: pair[0]))
     sources = _handle_duplicates(sources, config.duplicates, left_out)
@@ -293,22 +291,46 @@ def _check_one_shape(sources: list[SourceEpisode]) -> None:
             )
 
 
-def _read_one(path: Path, frames: int, status: str, trim: tuple[float, float] | None) -> Any:
-    """One episode read and checked, cut to its kept span, its labels and its content hash (a worker's job);
-    the damage or bad input as the exception object, so that the caller reports it in episode order."""
+@dataclass(frozen=True)
+class _Read:
+    """What a worker hands back for one episode (see ``_read_one``)."""
+
+    raw: RawEpisode
+    labels: dict[str, Any]
+    content_hash: str
+    data: Resampled
+    frame_shape: tuple[int, int, int]
+
+
+def _read_one(
+    path: Path, frames: int, status: str, trim: tuple[float, float] | None, key: str, config: BuildConfig
+) -> _Read | Exception:
+    """One episode read and checked, cut to its kept span, hashed, labelled and resampled (a worker's job); the
+    damage or bad input as the exception object, so that the caller reports it in episode order.
+
+    Only the JPEGs the grid uses keep their bytes (a third of a 30 Hz recording at 10 Hz; the others become
+    ``b""``): the episode crosses a process boundary, and the rest would be pickled, copied and held for nothing.
+    """
     try:
         recorded = read_checked(path, frames, status)
+        digest = content_hash(recorded)
         raw, _ = trimmed(recorded, trim)
         labels = read_sidecar(path, frames=len(raw.frames), trim=trim)
-        return raw, labels, content_hash(recorded)
-    except (DamagedEpisodeError, ValueError) as exc:
+        data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
+    except (DamagedEpisodeError, ValueError) as exc:  # EpisodeDataError is a ValueError
         return exc
+    shape = jpeg_shape(raw.frames[0].jpeg)  # whole frames: read_checked decoded them
+    used = set(data.frame_indices.tolist())
+    raw.frames = [f if i in used else replace(f, jpeg=b"") for i, f in enumerate(raw.frames)]
+    return _Read(raw, labels, digest, data, shape)
 
 
-def _read_all(reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]]) -> list[Any]:
+def _read_all(
+    reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]], config: BuildConfig
+) -> list[Any]:
     """``_read_one`` for every episode, in order, over both cores from 4 episodes on (reading, the integrity
     check and the hash are pure Python: 3 ms a 10 Hz frame on one core, the build's serial part)."""
-    jobs = [(path, entry.frames, entry.status, trim) for _, _, _, path, entry, trim in reads]
+    jobs = [(path, entry.frames, entry.status, trim, key, config) for _, _, key, path, entry, trim in reads]
     workers = min(2, os.cpu_count() or 1) if len(jobs) >= 4 else 1  # a worker takes ~1 s to start
     if workers == 1:
         return [_read_one(*job) for job in jobs]

@@ -160,6 +160,26 @@ def test_twelve_episodes_split_10_1_1_stratified(tmp_path: Path) -> None:
     assert list(split.values()).count("val") == 1 and list(split.values()).count("test") == 1
 
 
+def test_the_readers_hand_back_only_the_jpegs_the_grid_uses(tmp_path: Path) -> None:
+    """4 episodes: read in worker processes; the 30 Hz frames the 10 Hz grid skips come back without their bytes
+    (two thirds of a recording pickled, copied and held for nothing otherwise), the ones it uses whole."""
+    session = Session.open(tmp_path / "raw")
+    for i in range(4):
+        write_episode(session, "ABC"[i % 3], regular(1.5))
+    from magvla_data.dataset.build import collect
+    from magvla_data.record.reader import read_episode
+
+    sources, _ = collect([tmp_path / "raw"], BuildConfig())
+    for source in sources:
+        recorded = read_episode(source.path).frames
+        used = set(source.data.frame_indices.tolist())
+        assert len(used) < len(recorded) == len(source.raw.frames)
+        for i, (frame, original) in enumerate(zip(source.raw.frames, recorded, strict=True)):
+            assert frame.jpeg == (original.jpeg if i in used else b"")
+            assert (frame.host_ns, frame.seq) == (original.host_ns, original.seq)
+        assert source.frame_shape == (960, 1280, 3)
+
+
 @pytest.mark.parametrize(
     ("setup", "message"),
     [
