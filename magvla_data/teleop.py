@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from magvla_data.rig.interfaces import DeviceLostError, HapticDevice, HapticSample, Manipulator
+from magvla_data.vec import norm
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def move_arms(
             state, state + delta[arm], cfg.workspace_min_ticks, cfg.workspace_max_ticks, cfg.max_speed_ticks_s * dt_s
         )
         applied[arm] = target - state
-        distance = float(np.linalg.norm(applied[arm]))
+        distance = norm(applied[arm])
         if distance > 0:
             speed_um_s = max(1.0, distance * manip.um_per_tick / max(dt_s, 1e-3))
             manip.move_absolute(np.array([*target, np.nan]), speed_um_s=speed_um_s)
@@ -168,7 +169,7 @@ class ArmMapping:
             self._anchor_hand_mm = hand.copy()
             self._anchor_cmd_ticks = self.command_ticks.copy()
             self._last_hand_mm = hand.copy()
-        if np.linalg.norm(hand - self._last_hand_mm) >= cfg.deadband_mm:
+        if norm(hand - self._last_hand_mm) >= cfg.deadband_mm:
             self._last_hand_mm = hand.copy()
         target = self._anchor_cmd_ticks + cfg.gain @ (self._last_hand_mm - self._anchor_hand_mm)
         return self._limited(target, dt_s)

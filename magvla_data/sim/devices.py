@@ -6,6 +6,7 @@ wall clock. Each device can be made to fail (``lose()``) so tests can inject fau
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ from magvla_data.rig.interfaces import (
     HapticSample,
     ManipulatorState,
 )
+from magvla_data.vec import norm
 
 
 class SimClock:
@@ -135,7 +137,7 @@ class SimManipulator:
             host_ns=self._clock.now_ns,
             seq=seq,
             position_ticks=np.round(self.position_ticks),
-            busy=bool(np.linalg.norm(self.velocity_ticks_s) > 1e-6),
+            busy=bool(norm(self.velocity_ticks_s) > 1e-6),
             device_time_s=self._clock.now_s,
         )
 
@@ -173,15 +175,15 @@ class SimManipulator:
     def advance(self, dt_s: float) -> None:
         """Integrate the motion by dt_s and publish a position report when one is due."""
         err = self.target_ticks - self.position_ticks
-        dist = float(np.linalg.norm(err))
+        dist = norm(err)
         accel = self.max_acceleration_um_s2 / self.um_per_tick
         if dist < 1e-9:
             self.velocity_ticks_s[:] = 0.0
         else:
             # speed that can still brake to rest at the target, limited by the commanded speed
-            v_des = min(self._speed_ticks_s, float(np.sqrt(2.0 * accel * dist)), dist / dt_s)
+            v_des = min(self._speed_ticks_s, math.sqrt(2.0 * accel * dist), dist / dt_s)
             dv = err / dist * v_des - self.velocity_ticks_s
-            dv_norm = float(np.linalg.norm(dv))
+            dv_norm = norm(dv)
             if dv_norm > accel * dt_s:
                 dv *= accel * dt_s / dv_norm
             self.velocity_ticks_s += dv

@@ -27,6 +27,7 @@ import numpy as np
 
 from magvla_data.sim.physics import Calibration, single_magnet_force_n
 from magvla_data.sim.rig import SimRig
+from magvla_data.vec import clamp, norm
 
 TOUCH_WORKSPACE_MM = np.array([80.0, 60.0, 35.0])  # half-extents of the Geomagic Touch workspace (x, y, z)
 
@@ -165,7 +166,7 @@ class ScriptedOperator:
         now = seen[-1]
         before = next((h for h in seen if h[0] >= now[0] - 0.3), seen[0])
         dt = now[0] - before[0]
-        speed = float(np.linalg.norm(now[1] - before[1]) / dt) if dt > 0.05 else 0.0
+        speed = norm(now[1] - before[1]) / dt if dt > 0.05 else 0.0
         noise = self.params.perception_noise_um
         return now[1] + self.rng.normal(0, noise, 2), now[2] + self.rng.normal(0, noise, 2), speed
 
@@ -182,19 +183,19 @@ class ScriptedOperator:
         behind = cargo - push_dir * (w.cargo_radius_um + w.robot_length_um / 2.0 + 25.0)
         if not self.pushing:
             to_b = behind - robot
-            dist = float(np.linalg.norm(to_b))
+            dist = norm(to_b)
             if gap < self.params.engage_gap_um and float(np.dot(cargo - robot, push_dir)) > 0:
                 self.pushing = True
             else:
-                speed = self.style.approach_speed_um_s * float(np.clip(dist / 400.0, 0.35, 1.0))
+                speed = self.style.approach_speed_um_s * clamp(dist / 400.0, 0.35, 1.0)
                 # blend towards the pushing line when close, so the robot arrives aligned
                 u = _unit(to_b) if dist > 150.0 else _unit(push_dir + to_b / 150.0)
                 return u, speed
         contact_point = cargo - push_dir * (w.cargo_radius_um + w.robot_length_um / 2.0 - 10.0)
         correction = (contact_point - robot) / 150.0
-        norm = float(np.linalg.norm(correction))
-        if norm > 0.7:  # never steer more than ~35 degrees off the pushing direction
-            correction *= 0.7 / norm
+        size = norm(correction)
+        if size > 0.7:  # never steer more than ~35 degrees off the pushing direction
+            correction *= 0.7 / size
         return _unit(push_dir + correction), self.style.speed_um_s
 
     def _magnet_targets(
@@ -215,7 +216,7 @@ class ScriptedOperator:
         # rotate the line towards u by at most max_turn
         ang = math.atan2(self._axis[0] * u[1] - self._axis[1] * u[0], float(np.dot(self._axis, u)))
         max_turn = math.radians(self.params.max_turn_deg_s) * dt_s
-        ang = float(np.clip(ang, -max_turn, max_turn))
+        ang = clamp(ang, -max_turn, max_turn)
         c, s = math.cos(ang), math.sin(ang)
         self._axis = np.array([c * self._axis[0] - s * self._axis[1], s * self._axis[0] + c * self._axis[1]])
         pull = robot + self._axis * d_pull
@@ -237,10 +238,10 @@ class ScriptedOperator:
             # speed correction from what is seen, slowly
             if seen_speed > 1.0:
                 err = (v_des - seen_speed) / v_des
-                self._speed_gain = float(np.clip(self._speed_gain + 0.6 * err * dt_s, 0.6, 3.0))
+                self._speed_gain = clamp(self._speed_gain + 0.6 * err * dt_s, 0.6, 3.0)
             # slow down while the magnet line still has to turn (bends, corrections)
             misalign = float(np.dot(self._axis, u))
-            v_des *= float(np.clip(misalign, 0.3, 1.0)) ** 2
+            v_des *= clamp(misalign, 0.3, 1.0) ** 2
             d_pull = self._d_pull_for(v_des * self._speed_gain)
             magnet_left, magnet_right = self._magnet_targets(robot, u, d_pull, dt_s)
             self.debug = (magnet_left, magnet_right, u, d_pull)
@@ -281,5 +282,5 @@ class ScriptedOperator:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
+    n = norm(v)
     return v / n if n > 1e-9 else np.array([1.0, 0.0])

@@ -114,7 +114,7 @@ class Path:
     def project(self, p_um: np.ndarray) -> tuple[float, float]:
         """Closest point on the path to p: (arc length s, signed lateral offset; + is left of the heading)."""
         rel = p_um[None, :] - self.seg_start  # (N-1, 2)
-        t = np.clip(np.einsum("ni,ni->n", rel, self.seg_dir), 0.0, self.seg_len)
+        t = np.minimum(np.maximum(np.einsum("ni,ni->n", rel, self.seg_dir), 0.0), self.seg_len)  # = np.clip
         foot = self.seg_start + self.seg_dir * t[:, None]
         dist2 = np.einsum("ni,ni->n", p_um - foot, p_um - foot)
         i = int(np.argmin(dist2))

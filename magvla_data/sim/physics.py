@@ -28,6 +28,7 @@ import pymunk
 
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom
+from magvla_data.vec import clamp, norm
 
 _ROBOT, _CARGO, _WALL = 1, 2, 3
 
@@ -247,9 +248,9 @@ class World:
         axis = np.array([math.cos(a), math.sin(a)])
         r = np.array(self.robot.position)
         c = np.array(self.cargo.position)
-        t = float(np.clip(np.dot(c - r, axis), -self._robot_half, self._robot_half))
+        t = clamp(float(np.dot(c - r, axis)), -self._robot_half, self._robot_half)
         closest = r + axis * t
-        return float(np.linalg.norm(c - closest)) - self.config.robot_width_um / 2.0 - self.config.cargo_radius_um
+        return norm(c - closest) - self.config.robot_width_um / 2.0 - self.config.cargo_radius_um
 
     def state(self, contact_tol_um: float = 6.0) -> BodyState:
         return BodyState(

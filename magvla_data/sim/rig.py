@@ -25,6 +25,7 @@ from magvla_data.sim.phantom import Phantom, PhantomConfig, build_phantom
 from magvla_data.sim.physics import World, WorldConfig
 from magvla_data.sim.render import RenderConfig, Renderer
 from magvla_data.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
+from magvla_data.vec import norm
 
 APPROACH, TRANSPORT = 0, 1
 
@@ -94,7 +95,7 @@ class GroundTruth:
             held = (
                 t_s - self._contact_since_s >= cfg.engage_hold_s and t_s - self._last_contact_s <= cfg.contact_break_s
             )
-            moved = float(np.linalg.norm(cargo_xy_um - self._cargo_at_contact)) >= cfg.engage_cargo_move_um
+            moved = norm(cargo_xy_um - self._cargo_at_contact) >= cfg.engage_cargo_move_um
             if held and moved:
                 self.phase = TRANSPORT
                 self.approach_success = True
