@@ -383,6 +383,32 @@ def quiet_lerobot() -> None:
     quiet_ffmpeg()
 
 
+@contextlib.contextmanager
+def _embedding_only_what_needs_it() -> Iterator[None]:
+    """LeRobot's ``save_episode`` without its per-row pass over an episode's table when nothing needs embedding.
+
+    Before writing an episode's Parquet file, LeRobot's writer runs ``datasets``' ``embed_table_storage`` over
+    the table one row at a time (``embed_images``), which embeds image and audio files. A build's features are
+    videos and numbers, so each row is rebuilt unchanged, at ~0.6 ms a frame on the main thread (a twentieth of
+    the build). Within this block an episode whose features need no embedding is written as it is: the same
+    tables (tests/dataset/test_build.py), without the skipped pass's ``datasets`` fingerprint in the metadata.
+    """
+    import datasets
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+
+    def embed_images(dataset: Any) -> Any:
+        needs = datasets.features.features.require_storage_embed
+        return original(dataset) if any(needs(f) for f in dataset.features.values()) else dataset
+
+    dataset_writer.embed_images = embed_images
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
+
+
 def encoder_config(config: BuildConfig) -> Any:
     """LeRobot's encoder settings for ``config`` (an ``RGBEncoderConfig``)."""
     from lerobot.configs.video import RGBEncoderConfig
@@ -436,7 +462,7 @@ def _write_split(
     from magvla_data.dataset.encoder import install
 
     install(ds)  # LeRobot's encoder with OpenCV's colour conversion (4.4 -> 0.75 ms a frame)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode") as pool:
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode") as pool, _embedding_only_what_needs_it():
         for source, prompt in episodes:
             _write_episode(ds, source, prompt, pool, on_frame)
     ds.finalize()
@@ -463,6 +489,7 @@ def _write_episode(
     ds: Any, source: SourceEpisode, prompt: str, pool: ThreadPoolExecutor, on_frame: Callable[[], None]
 ) -> None:
     d = source.data
+    ds.writer._streaming_encoder.episode_frames = len(d.frame_indices)  # its image statistics sample the episode
     for k, rgb in enumerate(_decoded(source, pool)):
         while _encoder_backlog(ds) > 48:
             time.sleep(0.002)

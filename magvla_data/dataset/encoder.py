@@ -6,6 +6,8 @@ inside the encoder thread: 4.4 ms a 1280x960 frame on one core, a fifth of a bui
 decoder assumes for an untagged stream) in 0.75 ms. Everything else is LeRobot's: the queue protocol, the
 per-episode temporary MP4 that ``save_episode`` files into the dataset, the encoder options, and the
 per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled frames.
+When the build announces an episode's length (``episode_frames``), the statistics take the frames LeRobot's
+default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of all of them.
 The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
 """
 
@@ -22,17 +24,25 @@ from typing import Any
 import av
 import cv2
 import numpy as np
-from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width
+from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width, sample_indices
 from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderThread
 
 
 class _ImageStats:
-    """LeRobot's per-channel image statistics of one episode (``RunningQuantileStats`` over each frame, downsampled
+    """LeRobot's per-channel image statistics of one episode (``RunningQuantileStats`` over its frames, downsampled
     as LeRobot does, in frame order), updated on a thread of their own so that they overlap the encoder instead of
-    adding to it (2-4 ms a 1280x960 frame on the encoder's thread)."""
+    adding to it (2-4 ms a 1280x960 frame on the encoder's thread).
 
-    def __init__(self) -> None:
+    ``frames``: the episode's length when known: then only LeRobot's sample of it (``sample_indices(frames)``, the
+    frames its default, non-streaming path computes image statistics from) is used, a third of a 270-frame
+    episode; every frame otherwise.
+    """
+
+    def __init__(self, frames: int | None = None) -> None:
         self._stats = RunningQuantileStats()
+        self._expected = frames
+        self._take = set(sample_indices(frames)) if frames else None
+        self._given = 0
         self._frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=256)
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="magvla-image-stats", daemon=True)
@@ -48,6 +58,9 @@ class _ImageStats:
 
     def add(self, rgb: np.ndarray) -> None:
         """One RGB frame (H, W, 3), in order (its downsampled pixels are queued: ~58 kB for 1280x960)."""
+        index, self._given = self._given, self._given + 1
+        if self._take is not None and index not in self._take:
+            return
         small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
         self._frames.put(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
 
@@ -62,16 +75,20 @@ class _ImageStats:
         self.close()
         if self._error is not None:
             raise self._error
+        if self._expected is not None and self._given != self._expected:
+            raise RuntimeError(f"the episode was announced with {self._expected} frames but has {self._given}")
         return self._stats.get_statistics()
 
 
 class _Yuv420EncoderThread(_CameraEncoderThread):
     """One episode of one camera: RGB frames from the queue -> I420 (OpenCV) -> the codec -> MP4."""
 
+    episode_frames: int | None = None  # the episode's length, when announced (``_ImageStats``)
+
     def run(self) -> None:
         container: Any = None
         stream: Any = None
-        stats = _ImageStats()
+        stats = _ImageStats(self.episode_frames)
         count = 0
         try:
             while True:
@@ -113,7 +130,13 @@ class _Yuv420EncoderThread(_CameraEncoderThread):
 
 
 class Yuv420StreamingEncoder(StreamingVideoEncoder):
-    """``StreamingVideoEncoder`` whose per-camera threads convert with OpenCV (RGB cameras only)."""
+    """``StreamingVideoEncoder`` whose per-camera threads convert with OpenCV (RGB cameras only).
+
+    ``episode_frames``: set before an episode's first frame to announce its length (the build knows it); its image
+    statistics then take LeRobot's sample of the frames (``_ImageStats``). Used by one episode, then cleared.
+    """
+
+    episode_frames: int | None = None
 
     def start_episode(self, video_keys: list[str], temp_dir: Path, depth_video_keys: list[str] | None = None) -> None:
         if depth_video_keys:
@@ -131,10 +154,12 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
             thread = _Yuv420EncoderThread(
                 path, self.fps, self._rgb_encoder, frames, results, stop, self._encoder_threads
             )
+            thread.episode_frames = self.episode_frames
             thread.start()
             self._frame_queues[key], self._result_queues[key] = frames, results
             self._threads[key], self._stop_events[key], self._video_paths[key] = thread, stop, path
         self._episode_active = True
+        self.episode_frames = None
 
 
 def install(dataset: Any) -> None:

@@ -86,3 +86,49 @@ def test_image_stats_on_their_own_thread_are_lerobots_running_stats_exactly() ->
     idle = _ImageStats()  # an episode of fewer than two frames: no statistics, the thread still ends
     idle.close()
     assert not idle._thread.is_alive()
+
+
+def test_an_announced_episode_takes_lerobots_sample_of_its_frames_for_the_statistics() -> None:
+    from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width, sample_indices
+
+    from magvla_data.dataset.encoder import _ImageStats
+
+    frames = np.random.default_rng(1).integers(0, 255, (250, 60, 80, 3), dtype=np.uint8)
+    taken = sample_indices(len(frames))
+    assert len(taken) == 100  # LeRobot's default path: 100 frames of an episode of up to ~500
+    reference = RunningQuantileStats()
+    for i in taken:
+        small = auto_downsample_height_width(frames[i].transpose(2, 0, 1))
+        reference.update(small.transpose(1, 2, 0).reshape(-1, small.shape[0]))
+    ours = _ImageStats(frames=len(frames))
+    for rgb in frames:
+        ours.add(rgb)
+    expected, got = reference.get_statistics(), ours.result()
+    for key in expected:
+        np.testing.assert_array_equal(got[key], expected[key])
+    wrong = _ImageStats(frames=12)  # announced 12, given 11: a bug in the caller, never silent statistics
+    for rgb in frames[:11]:
+        wrong.add(rgb)
+    with pytest.raises(RuntimeError, match="announced with 12 frames but has 11"):
+        wrong.result()
+
+
+def test_the_build_announces_each_episodes_length_to_the_encoder(tmp_path: Path, monkeypatch) -> None:
+    from magvla_data.dataset import encoder
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+    from magvla_data.record.session import Session
+    from tests.synthetic import regular, write_episode
+
+    session = Session.open(tmp_path / "raw")
+    for i, seconds in enumerate((1.5, 2.0, 2.5)):
+        write_episode(session, "ABC"[i], regular(seconds))
+    announced: list[int | None] = []
+    original = encoder._ImageStats.__init__
+
+    def spy(self, frames: int | None = None) -> None:
+        announced.append(frames)
+        original(self, frames)
+
+    monkeypatch.setattr(encoder._ImageStats, "__init__", spy)
+    summary = build_dataset([tmp_path / "raw"], tmp_path / "DS", BuildConfig())
+    assert sorted(announced) == [14, 19, 24] == sorted(summary["frames"].values())  # type: ignore[type-var]
