@@ -14,11 +14,13 @@ from tests.stubs import TouchStand, UmpStand, build
 settings.register_profile("magvla", derandomize=True)
 settings.load_profile("magvla")
 
+THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")
+
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # One compute thread per worker (and per process a test starts: they inherit the environment). With -n 2 on
     # 2 cores, the default of one OpenMP thread per core oversubscribes the machine and the spinning threads of
     # one worker take the other's CPU: the model tests ran 4x slower (55 s against 13 s for test_policy.py).
-    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM"):
+    for _var in THREAD_VARS:
         os.environ.setdefault(_var, "1")
 
 

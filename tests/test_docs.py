@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import THREAD_VARS
+
 ROOT = Path(__file__).resolve().parents[1]
 # the order a newcomer reads them in: later pages use what earlier ones made (RAW before DS)
 ORDER = [
@@ -188,6 +190,10 @@ def test_documented_commands_run(
     env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
     env["HF_HUB_OFFLINE"] = "1"  # nothing leaves the machine: magvla push must say so in one line
     env["HF_LEROBOT_HOME"] = str(tmp_path / "lerobot_home")
+    # the worker's one compute thread per process (tests/conftest.py), which a command would otherwise not get:
+    # LeRobot's tools spread torch's and Arrow's pools over both cores, into the other worker's, and under that
+    # load lerobot-edit-dataset twice died at exit in Arrow's thread-pool teardown (apache/arrow#34314)
+    env.update({k: os.environ[k] for k in THREAD_VARS if k in os.environ})
     for doc_name, command in documented_commands(with_python=True, docs=[doc]):
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
