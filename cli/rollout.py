@@ -146,13 +146,6 @@ def rollout(
       magvla rollout RUN --backend sim --task B --latency-ms 100 --execution chunk
       magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
     """
-    import numpy as np
-
-    from magvla_data.record.session import SessionBusyError, SessionError
-    from magvla_model.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
-    from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
-    from magvla_model.rollout import rollout as run_rollout
-
     if task not in TASKS:
         raise UserError(f"--task {task!r}: choose A, B or C")
     if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
@@ -166,11 +159,10 @@ def rollout(
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
         if mode is ExecutionMode.chunk:
             raise UserError("--execution chunk runs on --backend sim only")
-        policy = _load(run)
         from cli.rollout_hardware import rollout_hardware
 
         rollout_hardware(
-            policy,
+            lambda: _load(run),  # once the rig is open: a missing device is named before a model loads
             config,
             task,
             max_duration,
@@ -182,6 +174,13 @@ def rollout(
             policy_name=str(run),
         )
         return
+    import numpy as np
+
+    from magvla_data.record.session import SessionBusyError, SessionError
+    from magvla_model.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
+    from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
+    from magvla_model.rollout import rollout as run_rollout
+
     seeds = range(first_seed, first_seed + trials) if first_seed is not None else range(0)
     if corrections is not None and set(seeds) & set(range(FIRST_ROLLOUT_SEED, FIRST_CORRECTION_SEED)):
         raise UserError(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ from cli.errors import UserError
 
 
 def rollout_hardware(
-    policy: Any,
+    load_policy: Callable[[], Any],
     config_path: Path | None,
     task: str,
     max_duration_s: float,
@@ -30,8 +31,6 @@ def rollout_hardware(
     from magvla_data.rig.hardware import HardwareRig
     from magvla_data.rig.interfaces import DeviceLostError
     from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
-    from magvla_model.hw_rollout import control_loop
-    from magvla_model.runtime import PolicyController, SafetyLimits
 
     if config_path is None:
         raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
@@ -50,6 +49,15 @@ def rollout_hardware(
         if session is not None:
             session.close()
         raise UserError(f"{config_path}: {exc}") from None
+    try:  # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
+        policy = load_policy()
+        from magvla_model.hw_rollout import control_loop
+        from magvla_model.runtime import PolicyController, SafetyLimits
+    except BaseException:
+        hardware.close()
+        if session is not None:
+            session.close()
+        raise
     limits = SafetyLimits.of_mappings(rig.mapping)
     prompt = assign_prompt(task, "hardware", 0, split="test").text
     controller = PolicyController(policy, prompt, ensemble=ensemble, jpeg_quality=jpeg_quality)

@@ -173,6 +173,22 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     assert np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], left]), axis=0), axis=1).max() > 2.0  # left: its own
 
 
+def test_hardware_rollout_names_a_missing_device_before_it_loads_a_policy(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No uMp answers (the stand-in libum with no devices): the error names the device at once; the policy (a 7B
+    one takes a minute to load) is never loaded, so the run folder is not even opened."""
+    import cli.rollout as rollout_cli
+
+    loads: list[Path] = []
+    monkeypatch.setattr(rollout_cli, "_load", lambda run: loads.append(run))
+    config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    args = ["rollout", str(tmp_path / "NO_RUN"), "--backend", "hardware", "--config", str(config)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and "Sensapex device 1 not found" in result.output, result.output
+    assert loads == []
+
+
 def test_the_cli_offers_exactly_the_runtime_execution_modes() -> None:
     """cli/rollout.py restates the execution names to keep --help free of torch; they must be the library's."""
     from cli.rollout import ExecutionMode
