@@ -166,10 +166,13 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
 
 @pytest.mark.slow
 def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Path) -> None:
-    """lerobot.md's record command as written (a 15 s episode), then LeRobot loads what it recorded; the page's
+    """lerobot.md's record command as written (a 10 s episode), then LeRobot loads what it recorded; the page's
     teleoperate and replay commands."""
     commands = documented_tool_commands()
-    assert "--dataset.episode_time_s=15" in commands["lerobot-record"]
+    [episode_s] = [
+        float(a.split("=")[1]) for a in commands["lerobot-record"] if a.startswith("--dataset.episode_time_s=")
+    ]
+    assert episode_s >= 8  # long enough for the checks below (the first observation may wait 1.2 s)
     trace = tmp_path / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
     env = {**_env(tmp_path), "MAGVLA_OBSERVATION_TRACE": str(trace)}
     done = subprocess.run(
@@ -184,15 +187,15 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/magvla_lr", root=tmp_path / "LR", video_backend="pyav")
-    # Real time, whatever the machine's load: the observations span the 15 s episode on the wall clock (less the
+    # Real time, whatever the machine's load: the observations span the episode on the wall clock (less the
     # first one's wait for the simulator's first frame: up to 1.2 s on a loaded CI machine), one frame per
     # observation, never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the
     # machine's (its default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py
     # measures it): here only that it is a working rate (10 fps or more; a loaded 2-core CI machine gave 14.5).
     seen_ns = np.array([int(line) for line in trace.read_text().split()])
-    assert 12.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= 15.5
+    assert episode_s - 3.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= episode_s + 0.5
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == len(seen_ns)
-    assert 150 <= ds.meta.total_frames <= 15.5 * 30  # LeRobot paced the loop: 30 fps at most
+    assert 10 * episode_s <= ds.meta.total_frames <= (episode_s + 0.5) * 30  # LeRobot paced the loop: 30 fps at most
     features = ds.meta.features
     assert features["observation.images.microscope"]["shape"][:2] in ([960, 1280], (960, 1280))
     assert features["observation.state"]["names"] == ["x_left", "y_left", "x_right", "y_right"]
