@@ -39,3 +39,17 @@ def test_control_step_and_train_step_benchmarks_run_without_the_dataset_stack() 
     train = _run("train_step.py", "--config", "tiny", "--batch", "4", "--micro-batch", "2", "--steps", "1", "--json")
     assert train["accumulation"] == 2 and train["data"] == "synthetic" and train["step_s_median"] > 0
     assert 0 < train["trainable_m"] < train["params_m"]  # LoRA: the language model itself stays frozen
+
+
+def test_the_image_free_direction_baselines_score_a_split(sim_ds: Path) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from direction_baselines import baselines
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    scores = baselines(sim_ds / "val")
+    assert scores["zero"]["direction_accuracy"] == 0.0 and scores["zero"]["moving_steps"] > 0
+    assert 0.5 < scores["last step"]["direction_accuracy"] <= 1.0  # the recorded arms move smoothly
+    assert (
+        scores["smoothed truth"]["rmse_overall"] < scores["last step"]["rmse_overall"] < scores["zero"]["rmse_overall"]
+    )
