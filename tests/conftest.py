@@ -102,14 +102,15 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
 
 # the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
-    "results.md",  # 48 s
-    "lerobot.md",  # 53 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
-    "getting-started.md",  # 31 s
-    "test_lerobot_record_teleoperate",  # 94 s, much of it real time (LeRobot's loop paces a 15 s episode)
-    "over_20_seeds",  # 27-40 s each
-    "curation.md",  # 43 s
-    "test_every_bad_input_and_fault",  # 37 s
-    "evaluation.md",  # 48 s
+    "test_lerobot_record_teleoperate",  # ~70 s, much of it real time (LeRobot's loop paces a 10 s episode)
+    "lerobot.md",  # 54 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
+    "results.md",  # 49 s
+    "over_20_seeds",  # 32-45 s each
+    "evaluation.md",  # ~42 s
+    "test_every_bad_input_and_fault",  # 40 s
+    "getting-started.md",  # 30 s
+    "curation.md",  # 28 s
+    "test_a_takeover_is_recorded",  # 28 s
 )
 
 
