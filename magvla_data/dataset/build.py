@@ -10,8 +10,9 @@ manifest and the end record, whole JPEG frames; a damaged one refuses the build 
 out and listed in the summary's ``dropped`` and the dataset card).
 
 Every problem with the input is found BEFORE anything is written and reported as one line naming the episode.
-Frames go to LeRobot's streaming encoder; the builder waits whenever the encoder's queue fills, so no frame is
-dropped (LeRobot drops frames with only a warning when its queue is full), and checks the count afterwards.
+Each episode's video is encoded ahead of LeRobot's bookkeeping, two episodes at a time, on threads that decode the
+grid's JPEGs as they go (``encoder.EncodeAhead``); LeRobot's ``save_episode`` files each finished video, whose frame
+count is checked against the episode's.
 """
 
 from __future__ import annotations
@@ -21,14 +22,14 @@ import json
 import logging
 import multiprocessing
 import os
-import time
+import shutil
 import warnings
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -45,6 +46,9 @@ from magvla_data.prompts import PROMPTS, assign_prompt
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg
+
+if TYPE_CHECKING:
+    from magvla_data.dataset.encoder import EncodedEpisode
 
 FPS = DATASET_FPS
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
@@ -329,14 +333,28 @@ def _read_all(
     reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]], config: BuildConfig
 ) -> list[Any]:
     """``_read_one`` for every episode, in order, over both cores from 4 episodes on (reading, the integrity
-    check and the hash are pure Python: 3 ms a 10 Hz frame on one core, the build's serial part)."""
+    check and the hash are pure Python: 3 ms a 10 Hz frame on one core, the build's serial part).
+
+    While the workers read, this process imports LeRobot for the writing that follows (4.5 s on one core, which
+    otherwise ran alone after the reading, the other core idle); nothing is written before every read is back.
+    """
     jobs = [(path, entry.frames, entry.status, trim, key, config) for _, _, key, path, entry, trim in reads]
     workers = min(2, os.cpu_count() or 1) if len(jobs) >= 4 else 1  # a worker takes ~1 s to start
     if workers == 1:
         return [_read_one(*job) for job in jobs]
     # forkserver: the caller may run threads (a progress bar), and fork() beside threads can deadlock
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
-        return list(pool.map(_read_one, *zip(*jobs, strict=True)))
+        results = pool.map(_read_one, *zip(*jobs, strict=True))  # submitted now, handed back in order
+        _import_the_writer()
+        return list(results)
+
+
+def _import_the_writer() -> None:
+    """Import what ``_write_split`` uses (LeRobot, torch): done once per process, then free."""
+    quiet_lerobot()
+    import lerobot.datasets.lerobot_dataset  # noqa: F401
+
+    import magvla_data.dataset.encoder  # noqa: F401
 
 
 def _handle_duplicates(sources: list[SourceEpisode], mode: str, left_out: list[dict[str, str]]) -> list[SourceEpisode]:
@@ -357,17 +375,6 @@ def _handle_duplicates(sources: list[SourceEpisode], mode: str, left_out: list[d
         else:
             kept.append(source)
     return kept
-
-
-def _encoder_backlog(ds: Any) -> int:
-    encoder = getattr(getattr(ds, "writer", None), "_streaming_encoder", None)
-    queues = getattr(encoder, "_frame_queues", {}) or {}
-    return max((q.qsize() for q in queues.values()), default=0)
-
-
-def _dropped(ds: Any) -> int:
-    encoder = getattr(getattr(ds, "writer", None), "_streaming_encoder", None)
-    return sum((getattr(encoder, "_dropped_frames", {}) or {}).values())
 
 
 def quiet_lerobot() -> None:
@@ -416,30 +423,24 @@ def encoder_config(config: BuildConfig) -> Any:
     return RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=config.gop)
 
 
-def _decoded(source: SourceEpisode, pool: ThreadPoolExecutor, ahead: int = 4) -> Iterator[np.ndarray]:
-    """The RGB frames of ``source``'s 10 Hz grid in order, decoded ``ahead`` frames in advance on ``pool``
-    (OpenCV releases the GIL while it decodes, so decoding overlaps LeRobot's bookkeeping and the encoder)."""
-    frames = source.raw.frames
+def _grid_frames(source: SourceEpisode) -> Callable[[], Iterator[np.ndarray]]:
+    """The RGB frames of ``source``'s 10 Hz grid in order, decoded as they are taken (on the encoding thread:
+    OpenCV releases the GIL while it decodes)."""
 
-    def decode(idx: int) -> np.ndarray:
-        rgb = decode_jpeg(frames[idx].jpeg)
-        if rgb is None:
-            raise DatasetBuildError(f"{source.path}: damaged: frame {idx} is not a decodable JPEG")
-        return rgb
+    def frames() -> Iterator[np.ndarray]:
+        for idx in source.data.frame_indices:
+            rgb = decode_jpeg(source.raw.frames[int(idx)].jpeg)
+            if rgb is None:
+                raise DatasetBuildError(f"{source.path}: damaged: frame {int(idx)} is not a decodable JPEG")
+            yield rgb
 
-    pending: deque[Future[np.ndarray]] = deque()
-    for idx in source.data.frame_indices:
-        pending.append(pool.submit(decode, int(idx)))
-        if len(pending) > ahead:
-            yield pending.popleft().result()
-    while pending:
-        yield pending.popleft().result()
+    return frames
 
 
 def _write_split(
     root: Path,
     split: str,
-    episodes: list[tuple[SourceEpisode, str]],
+    episodes: list[tuple[SourceEpisode, str, Future[EncodedEpisode]]],
     config: BuildConfig,
     on_frame: Callable[[], None],
     frame_shape: tuple[int, int, int],
@@ -461,10 +462,19 @@ def _write_split(
     )
     from magvla_data.dataset.encoder import install
 
-    install(ds)  # LeRobot's encoder with OpenCV's colour conversion (4.4 -> 0.75 ms a frame)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="magvla-decode") as pool, _embedding_only_what_needs_it():
-        for source, prompt in episodes:
-            _write_episode(ds, source, prompt, pool, on_frame)
+    install(ds)  # LeRobot's encoder, which takes each episode's video from EncodeAhead
+    try:
+        with _embedding_only_what_needs_it():
+            for source, prompt, video in episodes:
+                _write_episode(ds, source, prompt, video, on_frame, frame_shape)
+    except BaseException:
+        # LeRobot's writers closed now, not later by a finaliser that would write into the partial folder after
+        # the caller removed it (an interrupted build left meta/episodes/chunk-000/file-000.parquet behind)
+        with contextlib.suppress(Exception):
+            ds.writer.cancel_pending_videos()
+        with contextlib.suppress(Exception):
+            ds.finalize()
+        raise
     ds.finalize()
     _order_stats(root / split, list(ds.meta.features))
 
@@ -486,16 +496,25 @@ def _order_stats(split_root: Path, keys: list[str]) -> None:
 
 
 def _write_episode(
-    ds: Any, source: SourceEpisode, prompt: str, pool: ThreadPoolExecutor, on_frame: Callable[[], None]
+    ds: Any,
+    source: SourceEpisode,
+    prompt: str,
+    video: Future[EncodedEpisode],
+    on_frame: Callable[[], None],
+    frame_shape: tuple[int, int, int],
 ) -> None:
+    """One episode through LeRobot's ``add_frame`` / ``save_episode``, its video from ``video`` (``EncodeAhead``).
+
+    ``add_frame`` checks each frame's features and counts the video's frames; the pixels it is given for the
+    video are not read (the encoder has them), so a read-only view of one zero of the frame's shape stands in.
+    """
     d = source.data
-    ds.writer._streaming_encoder.episode_frames = len(d.frame_indices)  # its image statistics sample the episode
-    for k, rgb in enumerate(_decoded(source, pool)):
-        while _encoder_backlog(ds) > 48:
-            time.sleep(0.002)
+    ds.writer._streaming_encoder.encoded = video
+    pixels = np.broadcast_to(np.zeros((), np.uint8), frame_shape)
+    for k in range(len(d.frame_indices)):
         ds.add_frame(
             {
-                IMAGE_KEY: rgb,
+                IMAGE_KEY: pixels,
                 STATE_KEY: d.state_ticks[k],
                 ACTION_KEY: d.action_ticks[k],
                 "phase": np.array([d.phase[k]], dtype=np.int64),
@@ -503,11 +522,9 @@ def _write_episode(
                 "task": prompt,
             }
         )
-        on_frame()
-    dropped = _dropped(ds)
     ds.save_episode()
-    if dropped:
-        raise DatasetBuildError(f"{source.key}: the video encoder dropped {dropped} frame(s)")
+    for _ in range(len(d.frame_indices)):
+        on_frame()
 
 
 def _check_out(out: Path, config: BuildConfig) -> None:
@@ -563,9 +580,21 @@ def build_dataset(
             on_progress(done[0], total)
 
     frame_shape = sources[0].frame_shape  # every episode's (collect checked it)
+    from magvla_data.dataset.encoder import EncodeAhead  # LeRobot's (4.5 s to import): only when writing
+
     with folder_output(out) as partial:
-        for split in SPLITS:
-            _write_split(partial, split, plan[split], config, tick, frame_shape)
+        encoding = partial / ".encoding"
+        with EncodeAhead(config.fps, encoder_config(config), encoding, threads=1) as ahead:
+            videos = {  # every split's, in writing order: the next split's start while this one finishes
+                split: [ahead.submit(_grid_frames(src), len(src.data.frame_indices)) for src, _ in plan[split]]
+                for split in SPLITS
+            }
+            for split in SPLITS:
+                episodes = [
+                    (src, prompt, video) for (src, prompt), video in zip(plan[split], videos[split], strict=True)
+                ]
+                _write_split(partial, split, episodes, config, tick, frame_shape)
+        shutil.rmtree(encoding, ignore_errors=True)
         summary = _write_side_files(partial, plan, config, notes, dropped, left_out, frame_shape)
     return summary
 

@@ -9,14 +9,25 @@ per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats
 When the build announces an episode's length (``episode_frames``), the statistics take the frames LeRobot's
 default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of all of them.
 The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
+
+The build does not feed frames through ``add_frame``: ``EncodeAhead`` encodes whole episodes on worker threads,
+two at a time and ahead of LeRobot's bookkeeping, and ``Yuv420StreamingEncoder`` hands each finished video to
+``save_episode`` (``encoded``). LeRobot's encoder takes one episode at a time, and while ``save_episode`` wrote
+an episode's Parquet, waited for the encoder to drain and appended the video to the chunk file, no next episode
+was being encoded.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import queue
+import shutil
 import tempfile
 import threading
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -80,53 +91,143 @@ class _ImageStats:
         return self._stats.get_statistics()
 
 
+def encode_episode(
+    frames: Iterable[np.ndarray],
+    path: Path,
+    fps: int,
+    rgb_encoder: Any,
+    threads: int | None,
+    episode_frames: int | None = None,
+) -> tuple[int, dict[str, np.ndarray] | None]:
+    """RGB frames (H, W, 3), in order -> I420 (OpenCV) -> the codec (``rgb_encoder``, LeRobot's encoder config;
+    ``threads``: the codec's threads, None for its default) -> an MP4 at ``path``.
+
+    Returns the number of frames and their image statistics (``_ImageStats``; None for fewer than two frames, as
+    LeRobot). ``episode_frames``: the episode's length when known (its statistics then take LeRobot's sample).
+    """
+    container: Any = None
+    stream: Any = None
+    stats = _ImageStats(episode_frames)
+    count = 0
+    try:
+        for rgb in frames:
+            if container is None:
+                height, width = rgb.shape[:2]
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+                container = av.open(str(path), "w")
+                options = rgb_encoder.get_codec_options(threads, as_strings=True)
+                stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
+                stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
+                stream.time_base = Fraction(1, fps)
+            frame = av.VideoFrame.from_ndarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420), format="yuv420p")
+            frame.pts, frame.time_base = count, Fraction(1, fps)
+            for packet in stream.encode(frame):
+                container.mux(packet)
+            stats.add(rgb)
+            count += 1
+        if stream is not None:
+            for packet in stream.encode():
+                container.mux(packet)
+        if container is not None:
+            container.close()
+            container = None
+        return count, stats.result() if count >= 2 else None
+    finally:
+        stats.close()
+        if container is not None:
+            with contextlib.suppress(Exception):
+                container.close()
+
+
 class _Yuv420EncoderThread(_CameraEncoderThread):
-    """One episode of one camera: RGB frames from the queue -> I420 (OpenCV) -> the codec -> MP4."""
+    """One episode of one camera: RGB frames from the queue -> ``encode_episode`` -> MP4."""
 
     episode_frames: int | None = None  # the episode's length, when announced (``_ImageStats``)
 
+    def _queued(self) -> Iterator[np.ndarray]:
+        while True:
+            try:
+                rgb = self.frame_queue.get(timeout=1)
+            except queue.Empty:
+                if self.stop_event.is_set():
+                    return
+                continue
+            if rgb is None:  # the sentinel: flush and close
+                return
+            yield rgb
+
     def run(self) -> None:
-        container: Any = None
-        stream: Any = None
-        stats = _ImageStats(self.episode_frames)
-        count = 0
         try:
-            while True:
-                try:
-                    rgb = self.frame_queue.get(timeout=1)
-                except queue.Empty:
-                    if self.stop_event.is_set():
-                        break
-                    continue
-                if rgb is None:  # the sentinel: flush and close
-                    break
-                if container is None:
-                    height, width = rgb.shape[:2]
-                    Path(self.video_path).parent.mkdir(parents=True, exist_ok=True)
-                    container = av.open(str(self.video_path), "w")
-                    options = self.video_encoder.get_codec_options(self.encoder_threads, as_strings=True)
-                    stream = container.add_stream(self.video_encoder.vcodec, self.fps, options=options)
-                    stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
-                    stream.time_base = Fraction(1, self.fps)
-                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420), format="yuv420p")
-                frame.pts, frame.time_base = count, Fraction(1, self.fps)
-                for packet in stream.encode(frame):
-                    container.mux(packet)
-                stats.add(rgb)
-                count += 1
-            if stream is not None:
-                for packet in stream.encode():
-                    container.mux(packet)
-            if container is not None:
-                container.close()
-            stats.close()
-            self.result_queue.put(("ok", stats.result() if count >= 2 else None))
+            _, stats = encode_episode(
+                self._queued(), self.video_path, self.fps, self.video_encoder, self.encoder_threads, self.episode_frames
+            )
+            self.result_queue.put(("ok", stats))
         except Exception as exc:  # reported to the builder through finish_episode / feed_frame, as LeRobot does
-            stats.close()
-            if container is not None:
-                with contextlib.suppress(Exception):
-                    container.close()
             self.result_queue.put(("error", f"{type(exc).__name__}: {exc}"))
+
+
+@dataclass(frozen=True)
+class EncodedEpisode:
+    """One episode's video, encoded ahead (``EncodeAhead``)."""
+
+    path: Path  # the MP4, alone in a temporary folder (LeRobot's writer moves it and removes the folder)
+    frames: int
+    stats: dict[str, np.ndarray] | None  # the image statistics (``encode_episode``)
+
+
+class _Stopped(Exception):
+    """An encoding stopped by ``EncodeAhead.close`` before its end."""
+
+
+class EncodeAhead:
+    """Episodes' videos encoded on worker threads, in the order submitted, ``workers`` at a time.
+
+    The codec, the colour conversion and the statistics are ``encode_episode``'s, so an episode encoded here is the
+    one LeRobot's streaming path (above) makes, byte for byte (tests/dataset/test_encoder.py). ``threads``: the
+    codec's threads per encoder (None: its default, one per core). The temporary MP4s go under ``temp_dir``.
+    Closing stops the encodings still running at their next frame and drops those not started.
+    """
+
+    def __init__(
+        self, fps: int, rgb_encoder: Any, temp_dir: Path, workers: int | None = None, threads: int | None = None
+    ) -> None:
+        self.fps, self.rgb_encoder, self.threads = fps, rgb_encoder, threads
+        self.workers = workers or min(2, os.cpu_count() or 1)
+        self.temp_dir = Path(temp_dir)
+        self._stop = threading.Event()
+        self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="magvla-encode")
+
+    def submit(self, frames: Callable[[], Iterable[np.ndarray]], n: int) -> Future[EncodedEpisode]:
+        """Encode the ``n`` RGB frames that ``frames()`` yields (called on the worker: decode there)."""
+        return self._pool.submit(self._encode, frames, n)
+
+    def _encode(self, frames: Callable[[], Iterable[np.ndarray]], n: int) -> EncodedEpisode:
+        self.temp_dir.mkdir(parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(dir=self.temp_dir))
+
+        def until_stopped() -> Iterator[np.ndarray]:
+            for rgb in frames():
+                if self._stop.is_set():
+                    raise _Stopped
+                yield rgb
+
+        try:
+            path = folder / "episode.mp4"
+            count, stats = encode_episode(until_stopped(), path, self.fps, self.rgb_encoder, self.threads, n)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        return EncodedEpisode(path, count, stats)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> EncodeAhead:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class Yuv420StreamingEncoder(StreamingVideoEncoder):
@@ -134,9 +235,18 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
 
     ``episode_frames``: set before an episode's first frame to announce its length (the build knows it); its image
     statistics then take LeRobot's sample of the frames (``_ImageStats``). Used by one episode, then cleared.
+
+    ``encoded``: set before an episode's first frame to the future of its video from ``EncodeAhead`` (one camera):
+    that episode's ``feed_frame`` calls are counted, not encoded (the frames they carry are not read), and
+    ``finish_episode`` hands ``save_episode`` the finished video, refusing one whose frame count differs from the
+    frames fed. Used by one episode, then cleared.
     """
 
     episode_frames: int | None = None
+    encoded: Future[EncodedEpisode] | None = None
+    _ahead: Future[EncodedEpisode] | None = None
+    _ahead_key = ""
+    _fed = 0
 
     def start_episode(self, video_keys: list[str], temp_dir: Path, depth_video_keys: list[str] | None = None) -> None:
         if depth_video_keys:
@@ -146,6 +256,13 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
         if self._episode_active:  # type: ignore[has-type]  # LeRobot's attribute, untyped there
             self.cancel_episode()
         self._dropped_frames.clear()
+        if self.encoded is not None:
+            if len(video_keys) != 1:
+                raise ValueError(f"an episode encoded ahead has one camera, this dataset has {len(video_keys)}")
+            self._ahead, self._ahead_key, self._fed, self.encoded = self.encoded, video_keys[0], 0, None
+            self._episode_active = True
+            self.episode_frames = None
+            return
         for key in video_keys:
             frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=self.queue_maxsize)
             results: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=1)
@@ -160,6 +277,37 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
             self._threads[key], self._stop_events[key], self._video_paths[key] = thread, stop, path
         self._episode_active = True
         self.episode_frames = None
+
+    def feed_frame(self, video_key: str, image: np.ndarray) -> None:
+        if self._ahead is None:
+            return super().feed_frame(video_key, image)
+        if video_key != self._ahead_key:
+            raise RuntimeError(f"no camera {video_key!r} in this episode (it has {self._ahead_key!r})")
+        self._fed += 1
+
+    def finish_episode(self) -> dict[str, tuple[Path, dict | None]]:
+        if self._ahead is None:
+            return super().finish_episode()
+        future, self._ahead = self._ahead, None
+        self._episode_active = False
+        episode = future.result()
+        if episode.frames != self._fed:
+            shutil.rmtree(episode.path.parent, ignore_errors=True)
+            raise RuntimeError(f"the video encoded ahead has {episode.frames} frames, the episode {self._fed}")
+        return {self._ahead_key: (episode.path, episode.stats)}
+
+    def cancel_episode(self) -> None:
+        if self._ahead is None:
+            return super().cancel_episode()
+        future, self._ahead = self._ahead, None
+        self._episode_active = False
+        if not future.cancel():  # running or done: its video, once there, is not used (no wait here)
+            future.add_done_callback(_discard)
+
+
+def _discard(future: Future[EncodedEpisode]) -> None:
+    if not future.cancelled() and future.exception() is None:
+        shutil.rmtree(future.result().path.parent, ignore_errors=True)
 
 
 def install(dataset: Any) -> None:

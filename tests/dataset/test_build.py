@@ -135,11 +135,13 @@ def test_stats_are_written_in_the_feature_order(built: Path) -> None:
         assert list(stats) == [k for k in features if k in stats] and len(stats) >= 6
 
 
-def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("after_frames", [50, 250])  # after the first episode is saved; in the second split
+def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path, after_frames: int) -> None:
+    """Nothing is left behind: not the partial folder, nor what LeRobot's writers would flush into it later."""
     out = tmp_path / "DS"
 
     def die(done: int, total: int) -> None:
-        if done > 50:
+        if done > after_frames:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
