@@ -119,7 +119,8 @@ def encode_episode(
                 stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
                 stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
                 stream.time_base = Fraction(1, fps)
-            frame = av.VideoFrame.from_ndarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420), format="yuv420p")
+            yuv: np.ndarray[Any, np.dtype[np.uint8]] = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420)  # type: ignore[assignment]
+            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
             frame.pts, frame.time_base = count, Fraction(1, fps)
             for packet in stream.encode(frame):
                 container.mux(packet)
