@@ -2,9 +2,9 @@
 
     python benchmarks/build_dataset.py [--episodes 6] [--json]
 
-magvla: ``build_dataset`` (the whole build: reading and checking the raw files, hashing, resampling, JPEG decoding
-one frame ahead, LeRobot's streaming encoder with OpenCV's colour conversion, libsvtav1 with a key frame every 10
-frames).
+magvla: ``build_dataset`` (the whole build: reading and checking the raw files, hashing, resampling, each episode's
+video encoded ahead on threads of their own, two episodes at a time, decoding its JPEGs as it goes, OpenCV's colour
+conversion, libsvtav1 with a key frame every 10 frames; LeRobot's ``add_frame`` / ``save_episode`` for the rest).
 LeRobot default: the same 10 Hz frames through ``LeRobotDataset.add_frame`` with its defaults — frames written as
 PNG by the image writer (4 threads, as lerobot-record uses) and encoded with libsvtav1 at ``save_episode``.
 Both write the same features. Then random-access decoding of single frames (what training does) for both
