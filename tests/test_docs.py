@@ -194,10 +194,7 @@ def test_documented_commands_run(
     # LeRobot's tools spread torch's and Arrow's pools over both cores, into the other worker's, and under that
     # load lerobot-edit-dataset twice died at exit in Arrow's thread-pool teardown (apache/arrow#34314)
     env.update({k: os.environ[k] for k in THREAD_VARS if k in os.environ})
-    import time as _t
     for doc_name, command in documented_commands(with_python=True, docs=[doc]):
-        _t0 = _t.perf_counter()
-        _log = open('/tmp/doctimes.txt', 'a')
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
             if Path(tool).name in PLUGIN_TOOLS:  # tests/plugins/test_lerobot_plugins.py runs these as written
@@ -250,4 +247,3 @@ def test_documented_commands_run(
             assert len(lines) == 1 or args[0] == "rig", where
         else:
             assert result.returncode == 0, where
-        print(f'{doc_name} {_t.perf_counter()-_t0:6.2f} {command[:110]}', file=_log, flush=True)

@@ -135,7 +135,10 @@ def encode_episode(
         return count, stats.result() if count >= 2 else None
     finally:
         stats.close()
-        if container is not None:
+        if container is not None:  # stopped or failed midway: the end of stream still goes to the codec (SVT-AV1
+            with contextlib.suppress(Exception):  # prints an error to the terminal when it does not get one)
+                for _ in stream.encode():
+                    pass
             with contextlib.suppress(Exception):
                 container.close()
 

@@ -132,3 +132,82 @@ def test_the_build_announces_each_episodes_length_to_the_encoder(tmp_path: Path,
     monkeypatch.setattr(encoder._ImageStats, "__init__", spy)
     summary = build_dataset([tmp_path / "raw"], tmp_path / "DS", BuildConfig())
     assert sorted(announced) == [14, 19, 24] == sorted(summary["frames"].values())  # type: ignore[type-var]
+
+
+def _build_ahead(root: Path, frames: list[np.ndarray], fed: int | None = None) -> Path:
+    """``_build``'s dataset with the episode's video from ``EncodeAhead`` (and ``fed`` frames through add_frame)."""
+    quiet_lerobot()
+    from lerobot.configs.video import RGBEncoderConfig
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from magvla_data.dataset.encoder import EncodeAhead
+
+    encoder = RGBEncoderConfig(vcodec="libsvtav1", crf=20, g=2)
+    features = {KEY: {"dtype": "video", "shape": [96, 128, 3], "names": ["height", "width", "channels"]}}
+    ds = LeRobotDataset.create(
+        "test/enc", fps=10, features=features, root=root, use_videos=True, streaming_encoding=True,
+        video_backend="pyav", rgb_encoder=encoder,
+    )  # fmt: skip
+    install(ds)
+    with EncodeAhead(10, encoder, root.parent / f"{root.name}.encoding", threads=1) as ahead:
+        ds.writer._streaming_encoder.encoded = ahead.submit(lambda: iter(frames), len(frames))
+        stand_in = np.broadcast_to(np.zeros((), np.uint8), (96, 128, 3))  # not read: the encoder has the frames
+        for _ in range(len(frames) if fed is None else fed):
+            ds.add_frame({KEY: stand_in, "task": "t"})
+        ds.save_episode()
+    ds.finalize()
+    return root
+
+
+def test_an_episode_encoded_ahead_is_the_one_the_streaming_path_makes(tmp_path: Path) -> None:
+    _build(tmp_path / "streamed", ours=True)
+    _build_ahead(tmp_path / "ahead", _frames())
+    for name in ("streamed", "ahead"):
+        assert not list((tmp_path / name).glob("tmp*")), "no temporary folder is left in the dataset"
+    videos = [sorted((tmp_path / name / "videos").rglob("*.mp4")) for name in ("streamed", "ahead")]
+    assert len(videos[0]) == len(videos[1]) == 1
+    assert videos[0][0].read_bytes() == videos[1][0].read_bytes()  # the same codec, options and frames: same bytes
+    stats = [(tmp_path / name / "meta" / "stats.json").read_text() for name in ("streamed", "ahead")]
+    assert stats[0] == stats[1]
+    assert not list((tmp_path / "ahead.encoding").iterdir())
+
+
+def test_an_episode_encoded_ahead_with_other_frames_than_fed_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="the video encoded ahead has 12 frames, the episode 11"):
+        _build_ahead(tmp_path / "ahead", _frames(), fed=11)
+    assert not list((tmp_path / "ahead.encoding").iterdir())  # the refused video is removed
+
+
+def test_encode_ahead_reports_a_failing_episode_and_stops_the_others_when_closed(tmp_path: Path, capfd) -> None:
+    import gc
+    import threading
+
+    from lerobot.configs.video import RGBEncoderConfig
+
+    from magvla_data.dataset.encoder import EncodeAhead
+
+    started = threading.Event()
+
+    def bad():
+        yield _frames(1)[0]
+        raise ValueError("frame 1 is not a decodable JPEG")
+
+    def endless():
+        frame = _frames(1)[0]
+        while True:
+            started.set()
+            yield frame
+
+    temp = tmp_path / "encoding"
+    ahead = EncodeAhead(10, RGBEncoderConfig(vcodec="libsvtav1", crf=20, g=2), temp, workers=2, threads=1)
+    failing, running, queued = ahead.submit(bad, 2), ahead.submit(endless, 10**9), ahead.submit(endless, 1)
+    with pytest.raises(ValueError, match="not a decodable JPEG"):
+        failing.result(timeout=60)
+    assert started.wait(60)
+    ahead.close()  # stops the running one at its next frame, drops the queued one
+    assert queued.cancelled() or isinstance(queued.exception(), Exception)
+    assert running.done() and running.exception() is not None
+    assert not list(temp.iterdir())  # no temporary video is left
+    del failing, running, queued  # their tracebacks hold the codecs: freed here, not at the interpreter's exit
+    gc.collect()
+    assert "Svt[error]" not in capfd.readouterr().err  # each stopped encoder got its end of stream
