@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import settings
@@ -67,12 +71,71 @@ def fake_camera(monkeypatch: pytest.MonkeyPatch):
     return fake_cv2_capture.FakeCapture
 
 
+def _built_once(
+    tmp_path_factory: pytest.TempPathFactory, folder: str, name: str, make: Callable[[Path], object]
+) -> Path:
+    """``folder/name``, made by ``make(path)`` once per test run: under xdist by the first worker that asks, the
+    others waiting for it (a file lock) and then sharing it, instead of each worker building its own (~26 s of CPU
+    for the three below, twice, on the same two cores). The session fixtures are read-only to the tests that use
+    them; a test that changes one works on a copy. A worker whose build failed leaves no marker: the next retries.
+    """
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        path = tmp_path_factory.mktemp(folder) / name
+        make(path)
+        return path
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp().parent / "shared" / folder  # one folder per run, beside the workers'
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / name
+    with FileLock(str(root / ".lock")):
+        if not (root / ".built").is_file():
+            shutil.rmtree(path, ignore_errors=True)
+            make(path)
+            (root / ".built").touch()
+    return path
+
+
+@pytest.fixture(scope="session")
+def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Callable[[], Any]], Any]:
+    """``computed_once(key, compute)``: ``compute()``'s result, computed once per test run for every test and every
+    xdist worker that asks for ``key`` (pickled under the run's shared folder; a worker that asks while another
+    computes it waits). Only for results that are a function of the key alone, such as seeded simulations."""
+    memo: dict[str, Any] = {}
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    root = tmp_path_factory.getbasetemp().parent / "shared" / "computed" if worker else None
+
+    def computed(key: str, compute: Callable[[], Any]) -> Any:
+        if key in memo:
+            return memo[key]
+        if root is None:
+            memo[key] = compute()
+            return memo[key]
+        import pickle
+
+        from filelock import FileLock
+
+        root.mkdir(parents=True, exist_ok=True)
+        path = root / f"{key}.pickle"
+        with FileLock(str(root / f"{key}.lock")):
+            if path.is_file():
+                memo[key] = pickle.loads(path.read_bytes())
+            else:
+                memo[key] = compute()
+                tmp = path.with_suffix(f".tmp{os.getpid()}")
+                tmp.write_bytes(pickle.dumps(memo[key]))
+                os.replace(tmp, path)
+        return memo[key]
+
+    return computed
+
+
 @pytest.fixture(scope="session")
 def sim_raw(tmp_path_factory: pytest.TempPathFactory):
     """A recorded simulated session of 4 short episodes (tasks A, B, C, A), labelled."""
     from tests.synthetic import record_labelled_session
 
-    return record_labelled_session(tmp_path_factory.mktemp("sim") / "RAW", max_duration_s=10.0)
+    return _built_once(tmp_path_factory, "sim", "RAW", lambda path: record_labelled_session(path, max_duration_s=10.0))
 
 
 @pytest.fixture(scope="session")
@@ -80,9 +143,10 @@ def sim_ds(sim_raw, tmp_path_factory: pytest.TempPathFactory):
     """``sim_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
     from magvla_data.dataset.build import BuildConfig, build_dataset
 
-    out = tmp_path_factory.mktemp("simds") / "DS"
-    build_dataset([sim_raw], out, BuildConfig(seed=0, include_timeout=True))  # 10 s episodes: timeouts
-    return out
+    def build(out: Path) -> None:
+        build_dataset([sim_raw], out, BuildConfig(seed=0, include_timeout=True))  # 10 s episodes: timeouts
+
+    return _built_once(tmp_path_factory, "simds", "DS", build)
 
 
 @pytest.fixture(scope="session")
@@ -94,23 +158,24 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
     from magvla_model.train import train
 
     preset = get_preset("cpu-tiny")
-    run = tmp_path_factory.mktemp("runs") / "RUN"
     cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
-    train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny")
-    return run
+    return _built_once(
+        tmp_path_factory, "runs", "RUN", lambda run: train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny")
+    )
 
 
 # the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
     "test_lerobot_record_teleoperate",  # ~70 s, much of it real time (LeRobot's loop paces a 10 s episode)
-    "lerobot.md",  # 54 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
-    "results.md",  # 49 s
-    "over_20_seeds",  # 32-45 s each
-    "evaluation.md",  # ~42 s
-    "test_every_bad_input_and_fault",  # 40 s
-    "getting-started.md",  # 30 s
-    "curation.md",  # 28 s
-    "test_a_takeover_is_recorded",  # 28 s
+    "results.md",  # 45 s
+    "over_20_seeds",  # 33-67 s each (seeds 0-2 shared with the reduced set: computed_once)
+    "evaluation.md",  # 42 s
+    "getting-started.md",  # 36 s
+    "test_every_bad_input_and_fault",  # 33 s
+    "curation.md",  # 32 s
+    "lerobot.md",  # 32 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
+    "test_quick_demo",  # 27 s
+    "test_a_takeover_is_recorded",  # 25 s
 )
 
 

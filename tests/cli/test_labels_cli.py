@@ -1,4 +1,5 @@
 import json
+import shutil
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -8,8 +9,9 @@ from cli.main import app
 runner = CliRunner()
 
 
-def test_label_phases_json_summary_has_accuracy_per_task_and_switch_error(sim_raw: Path) -> None:
-    result = runner.invoke(app, ["label-phases", str(sim_raw), "--json"])
+def test_label_phases_json_summary_has_accuracy_per_task_and_switch_error(sim_raw: Path, tmp_path: Path) -> None:
+    raw = shutil.copytree(sim_raw, tmp_path / "RAW")  # it rewrites the sidecars: on a copy of the shared session
+    result = runner.invoke(app, ["label-phases", str(raw), "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["frame_accuracy"] >= 0.98

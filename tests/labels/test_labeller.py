@@ -1,6 +1,7 @@
 """The phase labeller (labels/labeller.py): against the simulator's ground truth, confidence, repeatability."""
 
 import hashlib
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +30,8 @@ def test_labels_match_the_simulator_ground_truth(sim_raw: Path) -> None:
         assert len(labels["labels"]) == len(read_episode(path, with_frames=False).frames)
 
 
-def test_labelling_never_touches_the_recording_and_is_repeatable(sim_raw: Path) -> None:
-    path = _episodes(sim_raw)[0]
+def test_labelling_never_touches_the_recording_and_is_repeatable(sim_raw: Path, tmp_path: Path) -> None:
+    path = _episodes(Path(shutil.copytree(sim_raw, tmp_path / "RAW")))[0]  # writes a sidecar: on a copy
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     first = sidecar_path(path).read_text()
     label_file(path)

@@ -1,6 +1,7 @@
 """Sidecars and overrides (labels/sidecar.py): precedence, bad overrides named, damaged sidecars named."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -24,8 +25,13 @@ def test_override_takes_precedence(sim_raw: Path, tmp_path: Path) -> None:
         apply_override(label_episode(episode), override)
 
 
-def test_override_file_next_to_the_episode_is_applied(sim_raw: Path) -> None:
-    path = _episodes(sim_raw)[2]
+def _copy(sim_raw: Path, tmp_path: Path) -> Path:
+    """A copy of the shared session, for the tests that write overrides beside its episodes."""
+    return Path(shutil.copytree(sim_raw, tmp_path / "RAW"))
+
+
+def test_override_file_next_to_the_episode_is_applied(sim_raw: Path, tmp_path: Path) -> None:
+    path = _episodes(_copy(sim_raw, tmp_path))[2]
     override_path(path).write_text(json.dumps({"ranges": [[0, -1, 0]]}))
     try:
         labels = label_file(path)
@@ -57,8 +63,8 @@ def test_bad_overrides_are_refused_with_the_file_and_the_cause(
     assert str(override) in str(info.value)
 
 
-def test_an_override_that_is_a_directory_is_refused(sim_raw: Path) -> None:
-    path = _episodes(sim_raw)[0]
+def test_an_override_that_is_a_directory_is_refused(sim_raw: Path, tmp_path: Path) -> None:
+    path = _episodes(_copy(sim_raw, tmp_path))[0]
     override_path(path).mkdir()
     try:
         with pytest.raises(ValueError, match="not a file"):
@@ -67,8 +73,8 @@ def test_an_override_that_is_a_directory_is_refused(sim_raw: Path) -> None:
         override_path(path).rmdir()
 
 
-def test_an_override_moves_the_switch_time_too(sim_raw: Path) -> None:
-    path = _episodes(sim_raw)[1]
+def test_an_override_moves_the_switch_time_too(sim_raw: Path, tmp_path: Path) -> None:
+    path = _episodes(_copy(sim_raw, tmp_path))[1]
     override_path(path).write_text(json.dumps({"ranges": [[0, 29, 0], [30, -1, 1]]}))
     try:
         labels = label_file(path)

@@ -17,9 +17,10 @@ def _record(tmp_path: Path, **kw) -> tuple[Session, list]:
     return Session.open(tmp_path / "raw"), results
 
 
-def test_recording_does_not_change_the_simulation(tmp_path: Path) -> None:
+def test_recording_does_not_change_the_simulation(tmp_path: Path, computed_once) -> None:
     session, _ = _record(tmp_path, seed=4, max_duration_s=60.0)
-    plain = run_episode(SimRigConfig(task="A", seed=4)).to_dict()
+    # the plain simulation of the same seed (shared with tests/sim/test_episode.py's operator checks)
+    plain = computed_once("operator-A-4", lambda: run_episode(SimRigConfig(task="A", seed=4))).to_dict()
     recorded = session.episodes[0].summary
     assert recorded is not None
     assert {k: recorded[k] for k in plain if k != "frames"} == {k: v for k, v in plain.items() if k != "frames"}

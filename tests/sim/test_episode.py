@@ -3,7 +3,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from magvla_data.sim.episode import run_episode
+from magvla_data.sim.episode import EpisodeSummary, run_episode
 from magvla_data.sim.operator import STYLES, ScriptedOperator, style_for
 from magvla_data.sim.rig import APPROACH, TRANSPORT, SimRig, SimRigConfig
 
@@ -76,18 +76,24 @@ def test_ground_truth_phase_switches_once_and_times_are_consistent() -> None:
     assert summary.duration_s == pytest.approx(summary.approach_time_s + summary.transport_time_s + 0.5, abs=0.01)
 
 
+def _operator_episode(computed_once, task: str, seed: int) -> EpisodeSummary:
+    """The scripted operator's whole episode of ``task`` with ``seed``, simulated once per test run (the reduced
+    and the 20-seed checks below share seeds 0-2; the simulation is deterministic, see the first test)."""
+    return computed_once(f"operator-{task}-{seed}", lambda: run_episode(SimRigConfig(task=task, seed=seed)))
+
+
 @pytest.mark.parametrize("task", "ABC")
-def test_operator_succeeds_on_a_reduced_seed_set(task: str) -> None:
+def test_operator_succeeds_on_a_reduced_seed_set(task: str, computed_once) -> None:
     for seed in (0, 1, 2):
-        s = run_episode(SimRigConfig(task=task, seed=seed))
+        s = _operator_episode(computed_once, task, seed)
         assert s.approach_success and s.transport_success, (task, seed, s)
         assert 12.0 <= s.duration_s <= 45.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", "ABC")
-def test_operator_success_is_at_least_95_percent_over_20_seeds(task: str) -> None:
-    results = [run_episode(SimRigConfig(task=task, seed=seed)) for seed in range(20)]
+def test_operator_success_is_at_least_95_percent_over_20_seeds(task: str, computed_once) -> None:
+    results = [_operator_episode(computed_once, task, seed) for seed in range(20)]
     assert sum(r.transport_success for r in results) >= 19
     durations = [r.duration_s for r in results if r.transport_success]
     assert 15.0 <= float(np.median(durations)) <= 45.0
