@@ -584,7 +584,7 @@ def build_dataset(
 
     with folder_output(out) as partial:
         encoding = partial / ".encoding"
-        with EncodeAhead(config.fps, encoder_config(config), encoding, threads=1) as ahead:
+        with EncodeAhead(config.fps, encoder_config(config), encoding) as ahead:
             videos = {  # every split's, in writing order: the next split's start while this one finishes
                 split: [ahead.submit(_grid_frames(src), len(src.data.frame_indices)) for src, _ in plan[split]]
                 for split in SPLITS

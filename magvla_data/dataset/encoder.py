@@ -187,16 +187,21 @@ class EncodeAhead:
     """Episodes' videos encoded on worker threads, in the order submitted, ``workers`` at a time.
 
     The codec, the colour conversion and the statistics are ``encode_episode``'s, so an episode encoded here is the
-    one LeRobot's streaming path (above) makes, byte for byte (tests/dataset/test_encoder.py). ``threads``: the
-    codec's threads per encoder (None: its default, one per core). The temporary MP4s go under ``temp_dir``.
-    Closing stops the encodings still running at their next frame and drops those not started.
+    one LeRobot's streaming path (above) makes, byte for byte (tests/dataset/test_encoder.py). ``workers``:
+    encoders at once (default 2, one on a single core). ``threads``: the codec's threads per encoder (default: the
+    cores shared out among the encoders, so one each on 2 cores: SVT-AV1 with one thread used 13.5 against 15.2 ms
+    of CPU a 1280x960 frame with its default of one per core, for the same bitstream; docs/benchmarks.md). The
+    temporary MP4s go under ``temp_dir``. Closing stops the encodings still running at their next frame (each
+    codec still gets its end of stream) and drops those not started.
     """
 
     def __init__(
         self, fps: int, rgb_encoder: Any, temp_dir: Path, workers: int | None = None, threads: int | None = None
     ) -> None:
-        self.fps, self.rgb_encoder, self.threads = fps, rgb_encoder, threads
-        self.workers = workers or min(2, os.cpu_count() or 1)
+        cores = os.cpu_count() or 1
+        self.workers = workers or min(2, cores)
+        self.fps, self.rgb_encoder = fps, rgb_encoder
+        self.threads = threads or max(1, cores // self.workers)
         self.temp_dir = Path(temp_dir)
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="magvla-encode")

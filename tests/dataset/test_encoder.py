@@ -211,3 +211,18 @@ def test_encode_ahead_reports_a_failing_episode_and_stops_the_others_when_closed
     del failing, running, queued  # their tracebacks hold the codecs: freed here, not at the interpreter's exit
     gc.collect()
     assert "Svt[error]" not in capfd.readouterr().err  # each stopped encoder got its end of stream
+
+
+@pytest.mark.parametrize(("cores", "workers", "threads"), [(1, 1, 1), (2, 2, 1), (16, 2, 8)])
+def test_encode_ahead_shares_the_cores_among_its_encoders(
+    monkeypatch, tmp_path: Path, cores: int, workers: int, threads: int
+) -> None:
+    from lerobot.configs.video import RGBEncoderConfig
+
+    from magvla_data.dataset import encoder
+
+    monkeypatch.setattr(encoder.os, "cpu_count", lambda: cores)
+    with encoder.EncodeAhead(10, RGBEncoderConfig(vcodec="libsvtav1"), tmp_path) as ahead:
+        assert (ahead.workers, ahead.threads) == (workers, threads)
+        options = ahead.rgb_encoder.get_codec_options(ahead.threads, as_strings=True)
+        assert f"lp={threads}" in options["svtav1-params"]  # what the codec is given
