@@ -6,7 +6,7 @@ inside the encoder thread: 4.4 ms a 1280x960 frame on one core, a fifth of a bui
 decoder assumes for an untagged stream) in 0.75 ms. Everything else is LeRobot's: the queue protocol, the
 per-episode temporary MP4 that ``save_episode`` files into the dataset, the encoder options, and the
 per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled frames.
-When the build announces an episode's length (``episode_frames``), the statistics take the frames LeRobot's
+For an episode whose length is known (the build's, ``EncodeAhead``), the statistics take the frames LeRobot's
 default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of all of them.
 The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
 
@@ -146,8 +146,6 @@ def encode_episode(
 class _Yuv420EncoderThread(_CameraEncoderThread):
     """One episode of one camera: RGB frames from the queue -> ``encode_episode`` -> MP4."""
 
-    episode_frames: int | None = None  # the episode's length, when announced (``_ImageStats``)
-
     def _queued(self) -> Iterator[np.ndarray]:
         while True:
             try:
@@ -163,7 +161,7 @@ class _Yuv420EncoderThread(_CameraEncoderThread):
     def run(self) -> None:
         try:
             _, stats = encode_episode(
-                self._queued(), self.video_path, self.fps, self.video_encoder, self.encoder_threads, self.episode_frames
+                self._queued(), self.video_path, self.fps, self.video_encoder, self.encoder_threads
             )
             self.result_queue.put(("ok", stats))
         except Exception as exc:  # reported to the builder through finish_episode / feed_frame, as LeRobot does
@@ -242,16 +240,12 @@ class EncodeAhead:
 class Yuv420StreamingEncoder(StreamingVideoEncoder):
     """``StreamingVideoEncoder`` whose per-camera threads convert with OpenCV (RGB cameras only).
 
-    ``episode_frames``: set before an episode's first frame to announce its length (the build knows it); its image
-    statistics then take LeRobot's sample of the frames (``_ImageStats``). Used by one episode, then cleared.
-
     ``encoded``: set before an episode's first frame to the future of its video from ``EncodeAhead`` (one camera):
     that episode's ``feed_frame`` calls are counted, not encoded (the frames they carry are not read), and
     ``finish_episode`` hands ``save_episode`` the finished video, refusing one whose frame count differs from the
     frames fed. Used by one episode, then cleared.
     """
 
-    episode_frames: int | None = None
     encoded: Future[EncodedEpisode] | None = None
     _ahead: Future[EncodedEpisode] | None = None
     _ahead_key = ""
@@ -270,7 +264,6 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
                 raise ValueError(f"an episode encoded ahead has one camera, this dataset has {len(video_keys)}")
             self._ahead, self._ahead_key, self._fed, self.encoded = self.encoded, video_keys[0], 0, None
             self._episode_active = True
-            self.episode_frames = None
             return
         for key in video_keys:
             frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=self.queue_maxsize)
@@ -280,12 +273,10 @@ class Yuv420StreamingEncoder(StreamingVideoEncoder):
             thread = _Yuv420EncoderThread(
                 path, self.fps, self._rgb_encoder, frames, results, stop, self._encoder_threads
             )
-            thread.episode_frames = self.episode_frames
             thread.start()
             self._frame_queues[key], self._result_queues[key] = frames, results
             self._threads[key], self._stop_events[key], self._video_paths[key] = thread, stop, path
         self._episode_active = True
-        self.episode_frames = None
 
     def feed_frame(self, video_key: str, image: np.ndarray) -> None:
         if self._ahead is None:
