@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -71,36 +70,14 @@ def fake_camera(monkeypatch: pytest.MonkeyPatch):
     return fake_cv2_capture.FakeCapture
 
 
-def _built_once(
-    tmp_path_factory: pytest.TempPathFactory, folder: str, name: str, make: Callable[[Path], object]
-) -> Path:
-    """``folder/name``, made by ``make(path)`` once per test run: under xdist by the first worker that asks, the
-    others waiting for it (a file lock) and then sharing it, instead of each worker building its own (~26 s of CPU
-    for the three below, twice, on the same two cores). The session fixtures are read-only to the tests that use
-    them; a test that changes one works on a copy. A worker whose build failed leaves no marker: the next retries.
-    """
-    if not os.environ.get("PYTEST_XDIST_WORKER"):
-        path = tmp_path_factory.mktemp(folder) / name
-        make(path)
-        return path
-    from filelock import FileLock
-
-    root = tmp_path_factory.getbasetemp().parent / "shared" / folder  # one folder per run, beside the workers'
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / name
-    with FileLock(str(root / ".lock")):
-        if not (root / ".built").is_file():
-            shutil.rmtree(path, ignore_errors=True)
-            make(path)
-            (root / ".built").touch()
-    return path
-
-
 @pytest.fixture(scope="session")
 def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Callable[[], Any]], Any]:
     """``computed_once(key, compute)``: ``compute()``'s result, computed once per test run for every test and every
     xdist worker that asks for ``key`` (pickled under the run's shared folder; a worker that asks while another
-    computes it waits). Only for results that are a function of the key alone, such as seeded simulations."""
+    computes it waits). Only for results that are a function of the key alone, such as seeded simulations and the
+    session folders below (a path, made once: ~26 s of CPU for the three, which each worker used to build again on
+    the same two cores; they are read-only to the tests, and a test that changes one works on a copy). A failed
+    computation leaves nothing behind: the next to ask computes it again."""
     memo: dict[str, Any] = {}
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     root = tmp_path_factory.getbasetemp().parent / "shared" / "computed" if worker else None
@@ -131,26 +108,30 @@ def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Ca
 
 
 @pytest.fixture(scope="session")
-def sim_raw(tmp_path_factory: pytest.TempPathFactory):
+def sim_raw(computed_once, tmp_path_factory: pytest.TempPathFactory):
     """A recorded simulated session of 4 short episodes (tasks A, B, C, A), labelled."""
     from tests.synthetic import record_labelled_session
 
-    return _built_once(tmp_path_factory, "sim", "RAW", lambda path: record_labelled_session(path, max_duration_s=10.0))
+    return computed_once(
+        "sim_raw", lambda: record_labelled_session(tmp_path_factory.mktemp("sim") / "RAW", max_duration_s=10.0)
+    )
 
 
 @pytest.fixture(scope="session")
-def sim_ds(sim_raw, tmp_path_factory: pytest.TempPathFactory):
+def sim_ds(sim_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
     """``sim_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
     from magvla_data.dataset.build import BuildConfig, build_dataset
 
-    def build(out: Path) -> None:
+    def build() -> Path:
+        out = tmp_path_factory.mktemp("simds") / "DS"
         build_dataset([sim_raw], out, BuildConfig(seed=0, include_timeout=True))  # 10 s episodes: timeouts
+        return out
 
-    return _built_once(tmp_path_factory, "simds", "DS", build)
+    return computed_once("sim_ds", build)
 
 
 @pytest.fixture(scope="session")
-def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
+def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
     """A run of the cpu-tiny preset trained for a few steps on ``sim_ds``."""
     from dataclasses import replace
 
@@ -159,9 +140,13 @@ def tiny_run(sim_ds, tmp_path_factory: pytest.TempPathFactory):
 
     preset = get_preset("cpu-tiny")
     cfg = replace(preset.train, steps=6, batch_size=8, micro_batch=8, eval_every=3, save_every=3, val_samples=16)
-    return _built_once(
-        tmp_path_factory, "runs", "RUN", lambda run: train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny")
-    )
+
+    def make() -> Path:
+        run = tmp_path_factory.mktemp("runs") / "RUN"
+        train(sim_ds, run, preset.policy, cfg, preset="cpu-tiny")
+        return run
+
+    return computed_once("tiny_run", make)
 
 
 # the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
