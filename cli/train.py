@@ -43,6 +43,13 @@ def train(
             "docs/results.md).",
         ),
     ] = False,
+    motion_token_dropout: Annotated[
+        float,
+        typer.Option(
+            help="With --motion-token: the share of training samples whose motion token is masked out "
+            "(0 keeps it always; e.g. 0.5 against the copycat failure, docs/results.md).",
+        ),
+    ] = 0.0,
     resume: Annotated[bool, typer.Option(help="Continue RUN from its latest checkpoint.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -65,8 +72,13 @@ def train(
     policy = chosen.policy
     if head is not None:
         policy = replace(policy, head=replace(policy.head, kind=head))
+    if motion_token_dropout and not motion_token:
+        raise UserError("--motion-token-dropout needs --motion-token")
     if motion_token:
-        policy = replace(policy, motion_token=True)
+        try:
+            policy = replace(policy, motion_token=True, motion_token_dropout=motion_token_dropout)
+        except ValueError as exc:
+            raise UserError(f"--motion-token-dropout {motion_token_dropout}: {exc}") from None
     bb_changes = {k: v for k, v in {"image_size": image_size, "model_id": model_id}.items() if v is not None}
     if bb_changes:
         policy = replace(policy, backbone=replace(policy.backbone, **bb_changes))  # type: ignore[arg-type]

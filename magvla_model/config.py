@@ -159,6 +159,11 @@ class PolicyConfig:
             recent displacements, normalised like actions) as one more memory token. Off in the paper, whose
             decoder sees the current state only and leaves the state history to the phase head; an ablation here
             (docs/results.md, "A motion token for the decoder").
+        motion_token_dropout: Probability, per training sample, that the motion token is masked out of the
+            memory (the decoder and the phase head attend to the rest only); never at inference. Past-motion
+            dropout against the "copycat" failure of policies that read their own action history (Bansal et al.,
+            ChauffeurNet, 2018; Wen et al., NeurIPS 2020): the decoder has to predict from the images and the
+            state alone on a share of the samples. 0 (the default) keeps the token always; needs ``motion_token``.
     """
 
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -167,9 +172,14 @@ class PolicyConfig:
     state_dim: int = 4
     smooth_l1_beta: float = 1.0
     motion_token: bool = False
+    motion_token_dropout: float = 0.0
 
     def __post_init__(self) -> None:
         if self.state_dim < 1:
             raise ValueError("PolicyConfig.state_dim must be >= 1")
+        if not 0 <= self.motion_token_dropout < 1:
+            raise ValueError("PolicyConfig.motion_token_dropout must be in [0, 1)")
+        if self.motion_token_dropout > 0 and not self.motion_token:
+            raise ValueError("PolicyConfig.motion_token_dropout needs motion_token")
         if not self.smooth_l1_beta > 0:
             raise ValueError("PolicyConfig.smooth_l1_beta must be > 0")

@@ -106,7 +106,10 @@ class MagVLAPolicy(nn.Module):
         if self.motion_token is not None:  # the last W-1 displacements, normalised like the actions they were
             steps = self.norm_action(history[:, 1:] - history[:, :-1]).flatten(1)  # (B, (W-1)*4)
             h = torch.cat([h, self.motion_token(steps.to(h.dtype)).unsqueeze(1)], dim=1)  # (B, L+2, D)
-            m = torch.cat([m, torch.ones_like(m[:, :1])], dim=1)
+            kept = torch.ones_like(m[:, :1])
+            if self.training and self.config.motion_token_dropout > 0:  # masked out of the memory, per sample
+                kept = (torch.rand(kept.shape, device=kept.device) >= self.config.motion_token_dropout).to(m.dtype)
+            m = torch.cat([m, kept], dim=1)
         logits = self.phase_head(h, m, s, self.norm_state(history))
         return h, m, logits
 
@@ -266,5 +269,6 @@ def _policy_config(d: dict[str, Any]) -> PolicyConfig:
         head=HeadConfig(**d["head"]),
         state_dim=d["state_dim"],
         smooth_l1_beta=d["smooth_l1_beta"],
-        motion_token=d.get("motion_token", False),  # runs saved before the option have none
+        motion_token=d.get("motion_token", False),  # runs saved before the options have none
+        motion_token_dropout=d.get("motion_token_dropout", 0.0),
     )

@@ -22,6 +22,7 @@ def _one_line_error(result, text: str) -> None:  # noqa: ANN001
 def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
     run = tmp_path / "RUN"
     options = ["--steps", "2", "--batch-size", "4", "--eval-every", "2", "--head", "mlp", "--json"]
+    options += ["--motion-token", "--motion-token-dropout", "0.25"]
     args = train_argv(sim_ds, run, "cpu-tiny", *options)
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -29,6 +30,7 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
     assert summary["steps"] == 2 and summary["val"]["step"] == 2
     config = json.loads((run / "config.json").read_text())
     assert config["policy"]["head"]["kind"] == "mlp" and config["train"]["batch_size"] == 4
+    assert config["policy"]["motion_token"] and config["policy"]["motion_token_dropout"] == 0.25
     _one_line_error(runner.invoke(app, args), "already exists")
 
 
@@ -41,6 +43,11 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
         (
             ["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tiny", "--batch-size", "6", "--micro-batch", "4"],
             "multiple of micro_batch",
+        ),
+        (["train", "{ds}", "--out", "{tmp}/R", "--motion-token-dropout", "0.5"], "needs --motion-token"),
+        (
+            ["train", "{ds}", "--out", "{tmp}/R", "--motion-token", "--motion-token-dropout", "1"],
+            "must be in [0, 1)",
         ),
         (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),

@@ -131,3 +131,27 @@ def test_the_motion_token_gives_the_decoder_the_arms_last_steps(batch: dict, tmp
     policy.save(tmp_path / "policy")
     loaded = MagVLAPolicy.from_pretrained(tmp_path / "policy").eval()
     assert loaded.config.motion_token and torch.equal(chunk, loaded.predict(*args, history)[0])
+
+
+def test_motion_token_dropout_masks_the_token_in_training_only(batch: dict, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    base = make_policy("act")
+    config = replace(base.config, motion_token=True, motion_token_dropout=0.5)
+    policy = MagVLAPolicy(config, base.stats, backbone=base.backbone)
+    args = (batch["frames"], batch["prompts"], batch["state"], batch["state_history"])
+    policy.train()
+    torch.manual_seed(3)
+    kept = torch.stack([policy.encode(*args)[1][:, -1] for _ in range(40)]).float()  # (40 draws, B)
+    assert 0.3 < kept.mean().item() < 0.7  # about half of the samples lose the token
+    assert 0 < kept[:, 0].sum() < 40  # per sample, not per batch
+    policy.eval()  # never at inference: the token is always there, and the output does not vary
+    assert bool(policy.encode(*args)[1][:, -1].all())
+    chunk, _ = policy.predict(*args)
+    assert torch.equal(chunk, policy.predict(*args)[0])
+    policy.save(tmp_path / "policy")
+    assert MagVLAPolicy.from_pretrained(tmp_path / "policy").config.motion_token_dropout == 0.5
+    with pytest.raises(ValueError, match="needs motion_token"):
+        replace(base.config, motion_token_dropout=0.5)
+    with pytest.raises(ValueError, match=r"\[0, 1\)"):
+        replace(config, motion_token_dropout=1.0)
