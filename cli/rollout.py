@@ -104,6 +104,13 @@ def rollout(
             "chunk's action for the step), chunk (each chunk's actions in turn, the next inferred as it runs out)."
         ),
     ] = ExecutionMode.ensemble,
+    ensemble_decay: Annotated[
+        float,
+        typer.Option(
+            help="Temporal-ensembling lambda of w_i = exp(-lambda i), i the action's index in its chunk: 0.01 (the "
+            "paper's) averages the overlapping chunks almost evenly; larger values lean on the newest chunk."
+        ),
+    ] = 0.01,
     latency_ms: Annotated[
         float,
         typer.Option(
@@ -139,8 +146,9 @@ def rollout(
 ) -> None:
     """Closed-loop control at 10 Hz: each frame through the recorders' JPEG and the loader's resize (the pixels
     the policy was trained on), 4-frame history through the frame-feature cache, temporal ensembling (lambda
-    0.01), and every action through the rig's workspace and speed limits. Reports approach and transport success
-    rates (simulator ground truth), the simulated latency and the measured inference time per step.
+    0.01, --ensemble-decay), and every action through the rig's workspace and speed limits. Reports approach and
+    transport success rates (simulator ground truth), the simulated latency and the measured inference time per
+    step.
 
       magvla rollout RUN --backend sim --task B --trials 20 --json
       magvla rollout RUN --backend sim --task B --latency-ms 100 --execution chunk
@@ -154,6 +162,8 @@ def rollout(
     if not 0 <= jpeg_quality <= 100:
         raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
     quality = jpeg_quality or None
+    if not ensemble_decay >= 0:
+        raise UserError(f"--ensemble-decay must be >= 0, got {ensemble_decay:g}")
     if backend is Backend.hardware:
         if latency_ms:
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
@@ -168,6 +178,7 @@ def rollout(
             max_duration,
             mode is ExecutionMode.ensemble,
             quality,
+            decay=ensemble_decay,
             corrections=corrections,
             lead_in_s=lead_in,
             operator=operator,
@@ -200,6 +211,7 @@ def rollout(
             first_seed=first_seed,
             max_duration_s=max_duration,
             execution=mode.value,  # type: ignore[arg-type]  # RolloutConfig turns it into an Execution
+            decay=ensemble_decay,
             latency_ms=latency_ms,
             jpeg_quality=quality,
         )

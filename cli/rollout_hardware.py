@@ -24,6 +24,7 @@ def rollout_hardware(
     lead_in_s: float = 1.0,
     operator: str = "unknown",
     policy_name: str = "",
+    decay: float = 0.01,
 ) -> None:
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
@@ -60,7 +61,7 @@ def rollout_hardware(
         raise
     limits = SafetyLimits.of_mappings(rig.mapping)
     prompt = assign_prompt(task, "hardware", 0, split="test").text
-    controller = PolicyController(policy, prompt, ensemble=ensemble, jpeg_quality=jpeg_quality)
+    controller = PolicyController(policy, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
     handover = None
     if session is not None and hardware is not None:
         handover = _handover(session, hardware, rig, task, operator, policy_name, lead_in_s, jpeg_quality).start()

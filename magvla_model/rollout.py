@@ -50,7 +50,7 @@ class RolloutConfig:
         control_hz: Policy rate, Hz (the dataset's 10 Hz).
         max_duration_s: Longest trial, s.
         hold_s: A trial ends this long after the cargo reaches the goal, s.
-        decay: Temporal-ensembling lambda.
+        decay: Temporal-ensembling lambda of w_i = exp(-lambda i), i the action's index in its chunk (>= 0).
         execution: How chunks become actions: ``ensemble`` (the paper's temporal ensembling), ``newest`` (the
             newest chunk's action for the step), ``chunk`` (each chunk's actions in turn).
         prompt_seed: Seed of the prompt drawn per trial (from the task's 70-prompt pool).
@@ -76,6 +76,8 @@ class RolloutConfig:
             raise ValueError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
         if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
             raise ValueError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
+        if not self.decay >= 0:
+            raise ValueError(f"--ensemble-decay must be >= 0, got {self.decay:g}")
         if not 0 <= self.latency_ms <= 10_000:
             raise ValueError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
         object.__setattr__(self, "execution", Execution(self.execution))

@@ -53,6 +53,7 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
         (["rollout", "{run}", "--task", "D"], "--task 'D'"),
         (["rollout", "{run}", "--backend", "hardware"], "needs --config"),
+        (["rollout", "{run}", "--ensemble-decay", "-1"], "--ensemble-decay must be >= 0"),
         (["replay", "{run}", "--dataset", "{ds}/test", "--episode", "9"], "no episode 9"),
     ],
 )
@@ -113,12 +114,11 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     )
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["episode"] == 0 and rrd.stat().st_size > 0
-    result = runner.invoke(
-        app, ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1", "--json"]
-    )
+    once = ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1"]
+    result = runner.invoke(app, [*once, "--ensemble-decay", "0.5", "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
-    assert summary["task"] == "C" and summary["trials"] == 1
+    assert summary["task"] == "C" and summary["trials"] == 1 and summary["config"]["decay"] == 0.5
     assert {"approach_success_rate", "transport_success_rate"} <= set(summary)
     assert summary["latency_ms"] == 0 and summary["inference_ms"]["count"] == 10
     late = ["--latency-ms", "150", "--execution", "chunk", "--jpeg-quality", "0"]
@@ -154,14 +154,23 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
             return " " if self.held else None
 
     monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
+    from magvla_model import runtime
+
+    decays, init = [], runtime.PolicyController.__init__
+
+    def spy(self, policy, prompt, decay=0.01, **kw) -> None:  # noqa: ANN001, ANN003
+        decays.append(decay)
+        init(self, policy, prompt, decay, **kw)
+
+    monkeypatch.setattr(runtime.PolicyController, "__init__", spy)
     rig = yaml.safe_load((Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml").read_text())
     rig["mapping"]["right"] |= {"workspace_min_ticks": [9990, 9990], "workspace_max_ticks": [10010, 10010]}
     rig["mapping"]["right"]["max_speed_ticks_s"] = 20  # 2 ticks per 0.1 s control step
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
     args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(tmp_path / "rig.yaml")]
-    result = runner.invoke(app, [*args, "--max-duration", "3"])  # room for a loaded CI machine
+    result = runner.invoke(app, [*args, "--max-duration", "3", "--ensemble-decay", "0.3"])  # room for a loaded CI
     assert result.exit_code == 0, result.output
-    assert "ended by time" in result.output
+    assert "ended by time" in result.output and decays == [0.3]
 
     def targets(dev: int) -> np.ndarray:
         """Where each goto_pos sends the arm (the SDK sends NaN for an axis already within 0.5 um)."""
