@@ -50,6 +50,13 @@ def train(
             "(0 keeps it always; e.g. 0.5 against the copycat failure, docs/results.md).",
         ),
     ] = 0.0,
+    keyframe_weight: Annotated[
+        float,
+        typer.Option(
+            help="How much the sample draw favours keyframes, where copying the arms' last step is wrong "
+            "(0 uniform, 1 in proportion to that error; against the copycat failure, docs/training.md).",
+        ),
+    ] = 0.0,
     resume: Annotated[bool, typer.Option(help="Continue RUN from its latest checkpoint.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -99,6 +106,10 @@ def train(
         train_changes["micro_batch"] = min(chosen.train.micro_batch, batch_size)
     if no_augment:
         train_changes["augment"] = None
+    if not 0 <= keyframe_weight <= 1:
+        raise UserError(f"--keyframe-weight {keyframe_weight}: must be in [0, 1]")
+    if keyframe_weight:
+        train_changes["keyframe_weight"] = keyframe_weight
     cfg = replace(chosen.train, **train_changes)  # type: ignore[arg-type]
     from magvla_model.data import DataError
     from magvla_model.train import TrainError

@@ -275,6 +275,22 @@ class SplitData:
             "phase": torch.from_numpy(self.phase[rows]),
         }
 
+    def copycat_error(self) -> np.ndarray:
+        """(N,) per sample: how wrong copying the past is, the mean |a_t+k - a_t-1| / std(a) over the valid
+        steps k of the sample's chunk (a_t-1 = 0 at an episode's first row, as the state history pads it). High
+        where the arms turn, stop or start: the keyframes that a policy reading its own last step gets wrong."""
+        std = np.maximum(self.action.std(0), 1e-3)
+        rows = np.arange(len(self))
+        last = np.where((rows - 1 >= self.ep_start)[:, None], self.action[np.maximum(rows - 1, 0)], 0.0)
+        total = np.zeros(len(self))
+        count = np.zeros(len(self))
+        for k in range(self.chunk):
+            valid = rows + k < self.ep_end
+            ahead = self.action[np.minimum(rows + k, len(self) - 1)]
+            total += np.where(valid, (np.abs(ahead - last) / std).mean(1), 0.0)
+            count += valid
+        return total / np.maximum(count, 1)
+
     def stats(self) -> dict[str, list[float]]:
         """Mean / std of states and actions over this split (use the train split's only)."""
         return {

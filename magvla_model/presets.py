@@ -34,6 +34,10 @@ class TrainConfig:
         log_every: Steps between train-loss lines in metrics.jsonl.
         seed: Seed of the sample order, augmentation, dropout and the heads' initialisation.
         augment: Photometric augmentation, or None.
+        keyframe_weight: How much the step draw favours the samples where the arms change their motion (the
+            keyframes of Wen et al., ICML 2021, against the copycat failure of policies that see their past
+            motion): a sample is drawn with probability proportional to ``1 - w + w * e / mean(e)``, e its
+            copycat error (``SplitData.copycat_error``). 0 (the default) draws uniformly; 1 in proportion to e.
     """
 
     steps: int = 5000
@@ -49,6 +53,7 @@ class TrainConfig:
     log_every: int = 10
     seed: int = 0
     augment: AugmentConfig | None = field(default_factory=AugmentConfig)
+    keyframe_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "micro_batch", "eval_every", "save_every", "log_every"):
@@ -62,6 +67,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.warmup_steps must be >= 0")
         if self.val_samples < 0:
             raise ValueError("TrainConfig.val_samples must be >= 0")
+        if not 0 <= self.keyframe_weight <= 1:
+            raise ValueError(f"TrainConfig.keyframe_weight must be in [0, 1], got {self.keyframe_weight!r}")
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from magvla_model.policy import MagVLAPolicy, NormStats
 from magvla_model.presets import TrainConfig
 from magvla_model.run_dir import RunDir, TrainError
 
-__all__ = ["TrainCallback", "TrainError", "TrainResult", "step_rows", "train", "val_rows"]
+__all__ = ["TrainCallback", "TrainError", "TrainResult", "keyframe_probabilities", "step_rows", "train", "val_rows"]
 
 
 class TrainCallback(Protocol):
@@ -87,10 +87,21 @@ def _seed_of(*parts: int) -> int:
     return int(np.random.SeedSequence(list(parts)).generate_state(1)[0])
 
 
-def step_rows(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
-    """The samples of optimiser step ``step``: a seeded draw without replacement (with, if n < batch_size)."""
+def step_rows(seed: int, step: int, n: int, batch_size: int, p: np.ndarray | None = None) -> np.ndarray:
+    """The samples of optimiser step ``step``: a seeded draw without replacement (with, if n < batch_size),
+    uniform or with the probabilities ``p`` (N,)."""
     rng = np.random.default_rng([seed, step])
-    return rng.choice(n, size=batch_size, replace=n < batch_size)
+    return rng.choice(n, size=batch_size, replace=n < batch_size, p=p)
+
+
+def keyframe_probabilities(copycat_error: np.ndarray, weight: float) -> np.ndarray | None:
+    """The step draw's probabilities for ``TrainConfig.keyframe_weight`` (None: uniform)."""
+    if weight == 0:
+        return None
+    mean = float(copycat_error.mean())
+    w = (1 - weight) + weight * (copycat_error / mean if mean > 0 else np.ones_like(copycat_error))
+    w = np.maximum(w, 1e-6)  # every sample keeps a chance (a perfectly copyable one has e = 0)
+    return w / w.sum()
 
 
 def _lr_lambda(cfg: TrainConfig) -> Callable[[int], float]:
@@ -148,6 +159,7 @@ def train(
     train_data = SplitData.for_policy(ds_root / "train", policy_config)
     val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
+    draw_p = keyframe_probabilities(train_data.copycat_error(), cfg.keyframe_weight)
     torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
     policy = MagVLAPolicy(policy_config, stats)
     params = [p for p in policy.parameters() if p.requires_grad]
@@ -195,7 +207,7 @@ def train(
     view.on_start(cfg.steps, start)
     try:
         for step in range(start, cfg.steps):
-            rows = step_rows(cfg.seed, step, len(train_data), cfg.batch_size)
+            rows = step_rows(cfg.seed, step, len(train_data), cfg.batch_size, draw_p)
             totals = {"loss": 0.0, "action_loss": 0.0, "phase_loss": 0.0}
             for m_i in range(accumulation):
                 k = m_i * world + rank

@@ -19,10 +19,16 @@ def _one_line_error(result, text: str) -> None:  # noqa: ANN001
     assert len(lines) == 1 and lines[0].startswith("magvla: error: ") and text in lines[0], result.output
 
 
-def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
+def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import magvla_model.train as train_module
+    from magvla_model.data import SplitData
+
+    draws: list[np.ndarray | None] = []
+    step_rows = train_module.step_rows
+    monkeypatch.setattr(train_module, "step_rows", lambda *a: draws.append(a[4]) or step_rows(*a))
     run = tmp_path / "RUN"
     options = ["--steps", "2", "--batch-size", "4", "--eval-every", "2", "--head", "mlp", "--json"]
-    options += ["--motion-token", "--motion-token-dropout", "0.25"]
+    options += ["--motion-token", "--motion-token-dropout", "0.25", "--keyframe-weight", "0.5"]
     args = train_argv(sim_ds, run, "cpu-tiny", *options)
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -31,6 +37,10 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
     config = json.loads((run / "config.json").read_text())
     assert config["policy"]["head"]["kind"] == "mlp" and config["train"]["batch_size"] == 4
     assert config["policy"]["motion_token"] and config["policy"]["motion_token_dropout"] == 0.25
+    assert config["train"]["keyframe_weight"] == 0.5
+    e = SplitData(sim_ds / "train", config["policy"]["backbone"]["image_size"]).copycat_error()
+    assert len(draws) == 2 and draws[0] is not None  # the run drew its samples by the keyframe weight
+    np.testing.assert_allclose(draws[0], train_module.keyframe_probabilities(e, 0.5), rtol=1e-6)
     _one_line_error(runner.invoke(app, args), "already exists")
 
 
@@ -49,6 +59,7 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path) -> None:
             ["train", "{ds}", "--out", "{tmp}/R", "--motion-token", "--motion-token-dropout", "1"],
             "must be in [0, 1)",
         ),
+        (["train", "{ds}", "--out", "{tmp}/R", "--keyframe-weight", "2"], "--keyframe-weight 2.0: must be in [0, 1]"),
         (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
         (["rollout", "{run}", "--task", "D"], "--task 'D'"),

@@ -63,6 +63,24 @@ def test_stats_come_from_the_split_itself(sim_ds: Path) -> None:
     np.testing.assert_allclose(s["action_std"], data.action.std(0), rtol=1e-6)
 
 
+def test_copycat_error_is_how_wrong_holding_the_last_step_is(sim_ds: Path) -> None:
+    data = SplitData(sim_ds / "train", 56)
+    e = data.copycat_error()
+    std = np.maximum(data.action.std(0), 1e-3)
+    assert e.shape == (len(data),) and (e >= 0).all()
+    for t in [0, 1, 7, int(data.ep_end[0]) - 2, int(data.ep_end[0]) - 1, len(data) - 1]:  # starts, ends, middle
+        rows = [r for r in range(t, t + data.chunk) if r < data.ep_end[t]]
+        last = data.action[t - 1] if t - 1 >= data.ep_start[t] else np.zeros(4, np.float32)
+        expected = np.mean([np.abs((data.action[r] - last) / std).mean() for r in rows])
+        assert e[t] == pytest.approx(expected, rel=1e-5), t
+    # where the arms keep their motion exactly, copying is right: e = 0
+    held = SplitData(sim_ds / "train", 56)
+    held.action = np.tile(np.array([[3.0, -2.0, 0.5, 1.0]], np.float32), (len(held), 1))
+    inside = np.flatnonzero(np.arange(len(held)) - 1 >= held.ep_start)
+    np.testing.assert_allclose(held.copycat_error()[inside], 0.0, atol=1e-6)
+    assert (held.copycat_error()[held.ep_start == np.arange(len(held))] > 0).all()  # a start: from rest
+
+
 def test_augmentation_is_seeded_and_scales_whole_samples() -> None:
     frames = np.full((4, 8, 8, 3), 100, np.uint8)
     cfg = AugmentConfig(brightness=(1.1, 1.1), brightness_p=1.0, contrast_p=0.0)

@@ -12,8 +12,8 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from magvla_model.presets import PRESETS, PresetError, get_preset
-from magvla_model.train import TrainError, step_rows, train
+from magvla_model.presets import PRESETS, PresetError, TrainConfig, get_preset
+from magvla_model.train import TrainError, keyframe_probabilities, step_rows, train
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -48,6 +48,28 @@ def test_step_draws_do_not_depend_on_the_process_count() -> None:
     np.testing.assert_array_equal(a, step_rows(0, 7, 100, 8))
     assert len(set(a.tolist())) == 8
     assert not np.array_equal(a, step_rows(0, 8, 100, 8))
+
+
+def test_the_keyframe_weight_draws_high_copycat_error_samples_more_often() -> None:
+    e = np.array([0.0, 0.1, 0.2, 0.3, 2.0] * 40)  # one sample in five is a keyframe
+    assert keyframe_probabilities(e, 0.0) is None  # uniform: the draw is the old one, bit for bit
+    np.testing.assert_array_equal(step_rows(3, 5, 200, 16, None), step_rows(3, 5, 200, 16))
+    p = keyframe_probabilities(e, 1.0)
+    assert p is not None and p.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(p[4] / p[1], 20.0)  # in proportion to e ...
+    assert p[0] > 0  # ... but nothing is never drawn
+    half = keyframe_probabilities(e, 0.5)
+    m = e.mean()
+    assert half is not None and half[4] / half[1] == pytest.approx((0.5 + 0.5 * 2.0 / m) / (0.5 + 0.5 * 0.1 / m))
+    drawn = np.concatenate([step_rows(0, s, len(e), 16, p) for s in range(200)])
+    assert np.mean(drawn % 5 == 4) > 0.6  # keyframes: 20 % of the samples, 2.0 / 2.6 of the weight
+    assert np.mean(np.concatenate([step_rows(0, s, len(e), 16) for s in range(200)]) % 5 == 4) < 0.3
+    for s in range(5):
+        rows = step_rows(0, s, len(e), 16, p)
+        assert len(set(rows.tolist())) == 16  # still without replacement
+        np.testing.assert_array_equal(rows, step_rows(0, s, len(e), 16, p))  # and seeded
+    with pytest.raises(ValueError, match="keyframe_weight must be in"):
+        TrainConfig(keyframe_weight=1.5)
 
 
 def test_a_resumed_run_matches_an_uninterrupted_one(sim_ds: Path, tmp_path: Path) -> None:
