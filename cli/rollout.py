@@ -125,6 +125,14 @@ def rollout(
             "policy sees it, as recorded frames did (0: uncompressed frames)."
         ),
     ] = 85,
+    state_envelope: Annotated[
+        float | None,
+        typer.Option(
+            help="Keep every command within the demonstrations' state range (the policy's train split) widened "
+            "by this many ticks, as well as the rig's workspace: the policy is not followed where it was never "
+            "trained (default: the workspace only; docs/evaluation.md)."
+        ),
+    ] = None,
     videos: Annotated[Path | None, typer.Option(help="Folder for one MP4 per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the results (JSON) here.")] = None,
     config: Annotated[Path | None, typer.Option(help="Rig config (YAML/TOML), for --backend hardware.")] = None,
@@ -164,6 +172,8 @@ def rollout(
     quality = jpeg_quality or None
     if not ensemble_decay >= 0:
         raise UserError(f"--ensemble-decay must be >= 0, got {ensemble_decay:g}")
+    if state_envelope is not None and not state_envelope >= 0:
+        raise UserError(f"--state-envelope must be >= 0 ticks, got {state_envelope:g}")
     if backend is Backend.hardware:
         if latency_ms:
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
@@ -179,6 +189,7 @@ def rollout(
             mode is ExecutionMode.ensemble,
             quality,
             decay=ensemble_decay,
+            state_envelope_ticks=state_envelope,
             corrections=corrections,
             lead_in_s=lead_in,
             operator=operator,
@@ -214,10 +225,18 @@ def rollout(
             decay=ensemble_decay,
             latency_ms=latency_ms,
             jpeg_quality=quality,
+            state_envelope_ticks=state_envelope,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     policy = _load(run)
+    if state_envelope is not None:
+        from magvla_model.runtime import state_envelope as envelope_of
+
+        try:
+            envelope_of(policy.stats, state_envelope, f"{run}")
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
     console = Console(stderr=True)
     with contextlib.ExitStack() as stack:
         recorder = None

@@ -25,6 +25,7 @@ def rollout_hardware(
     operator: str = "unknown",
     policy_name: str = "",
     decay: float = 0.01,
+    state_envelope_ticks: float | None = None,
 ) -> None:
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
@@ -60,6 +61,16 @@ def rollout_hardware(
             session.close()
         raise
     limits = SafetyLimits.of_mappings(rig.mapping)
+    if state_envelope_ticks is not None:
+        from magvla_model.runtime import state_envelope
+
+        try:
+            limits = limits.within(*state_envelope(policy.stats, state_envelope_ticks, policy_name))
+        except ValueError as exc:
+            hardware.close()
+            if session is not None:
+                session.close()
+            raise UserError(str(exc)) from None
     prompt = assign_prompt(task, "hardware", 0, split="test").text
     controller = PolicyController(policy, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
     handover = None

@@ -292,8 +292,10 @@ class SplitData:
         return total / np.maximum(count, 1)
 
     def stats(self) -> dict[str, list[float]]:
-        """Mean / std of states and actions over this split (use the train split's only)."""
+        """Mean / std of states and actions, and the states' range, over this split (use the train split's only)."""
         return {
+            "state_min": self.state.min(0).tolist(),
+            "state_max": self.state.max(0).tolist(),
             "state_mean": self.state.mean(0).tolist(),
             "state_std": np.maximum(self.state.std(0), 1e-3).tolist(),
             "action_mean": self.action.mean(0).tolist(),

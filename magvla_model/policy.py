@@ -34,12 +34,15 @@ from magvla_model.heads.phase import PhaseHead, StateToken
 
 @dataclass
 class NormStats:
-    """Mean / std of states and actions (ticks), from the train split only."""
+    """Mean / std of states and actions (ticks), and the states' range, from the train split only (runs saved
+    before the range was kept have None there)."""
 
     state_mean: list[float]
     state_std: list[float]
     action_mean: list[float]
     action_std: list[float]
+    state_min: list[float] | None = None
+    state_max: list[float] | None = None
 
     @staticmethod
     def identity(dim: int = 4) -> NormStats:

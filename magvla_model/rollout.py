@@ -34,7 +34,14 @@ from magvla_data.prompts import assign_prompt
 from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_model.corrections import CorrectionRecorder
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import ChunkExecutor, Execution, PolicyController, SafetyLimits, command_arms
+from magvla_model.runtime import (
+    ChunkExecutor,
+    Execution,
+    PolicyController,
+    SafetyLimits,
+    command_arms,
+    state_envelope,
+)
 
 FIRST_ROLLOUT_SEED = 10_000
 
@@ -57,6 +64,8 @@ class RolloutConfig:
         latency_ms: Simulated inference latency, ms: the action computed from the observation at time t takes
             effect at t + latency; the next inference starts when the previous one has ended.
         jpeg_quality: The JPEG quality the training sessions were recorded with (None: uncompressed frames).
+        state_envelope_ticks: Margin, ticks, of the state envelope: every command also stays within the
+            demonstrations' state range (the policy's stats) widened by it (None: the rig's workspace only).
     """
 
     task: str = "A"
@@ -70,6 +79,7 @@ class RolloutConfig:
     prompt_seed: int = 0
     latency_ms: float = 0.0
     jpeg_quality: int | None = RECORD_QUALITY
+    state_envelope_ticks: float | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -80,6 +90,8 @@ class RolloutConfig:
             raise ValueError(f"--ensemble-decay must be >= 0, got {self.decay:g}")
         if not 0 <= self.latency_ms <= 10_000:
             raise ValueError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
+        if self.state_envelope_ticks is not None and not self.state_envelope_ticks >= 0:
+            raise ValueError(f"--state-envelope must be >= 0 ticks, got {self.state_envelope_ticks:g}")
         object.__setattr__(self, "execution", Execution(self.execution))
 
 
@@ -135,6 +147,8 @@ def run_trial(
     executor = ChunkExecutor(config.execution, config.decay)
     recording = corrections.trial(rig) if corrections is not None else None
     limits = limits_of(rig)
+    if config.state_envelope_ticks is not None:
+        limits = limits.within(*state_envelope(policy.stats, config.state_envelope_ticks))
     dt = 1.0 / config.control_hz
     per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
     latency_physics_steps = round(config.latency_ms / 1000 * rig.world.config.physics_hz)

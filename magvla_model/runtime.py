@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any
 
@@ -106,9 +106,12 @@ class SafetyLimits:
 
     Args:
         arms: Each arm's ``ArmLimits``, left then right.
+        envelope_ticks: (low (4,), high (4,)) that targets are clamped into before the arms' limits, e.g. the
+            demonstrations' state range (``within``, ``state_envelope``); None: none.
     """
 
     arms: tuple[ArmLimits, ArmLimits] = (ArmLimits(), ArmLimits())
+    envelope_ticks: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         if len(self.arms) != 2 or not all(isinstance(a, ArmLimits) for a in self.arms):
@@ -126,13 +129,36 @@ class SafetyLimits:
             raise ValueError(f"SafetyLimits needs the two arms' mappings, got {len(mappings)}")
         return cls((ArmLimits.of_mapping(mappings[0]), ArmLimits.of_mapping(mappings[1])))
 
+    def within(self, low_ticks: np.ndarray, high_ticks: np.ndarray) -> SafetyLimits:
+        """These limits with a state envelope: each target is first clamped into ``low_ticks`` .. ``high_ticks``
+        (4,: x_left, y_left, x_right, y_right), then passes the arms' own limits as before, so an arm outside the
+        envelope goes back toward it at no more than its speed limit, never by a jump."""
+        lo, hi = np.asarray(low_ticks, dtype=float).reshape(4), np.asarray(high_ticks, dtype=float).reshape(4)
+        if not (lo <= hi).all():
+            raise ValueError("SafetyLimits.within: low_ticks must not be above high_ticks")
+        return replace(self, envelope_ticks=(tuple(lo.tolist()), tuple(hi.tolist())))
+
     def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
         """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), each arm through its own teleoperation
         limits (``magvla_data.teleop.limit_target``: into the box, speed-capped, into the box); NaN deltas count
         as 0."""
         position = np.asarray(position_ticks, dtype=float).reshape(2, 2)
         target = position + np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
+        if self.envelope_ticks is not None:
+            lo, hi = (np.asarray(b, dtype=float).reshape(2, 2) for b in self.envelope_ticks)
+            target = np.clip(target, lo, hi)
         return np.stack([arm.limit(position[i], target[i], dt_s) for i, arm in enumerate(self.arms)])
+
+
+def state_envelope(stats: Any, margin_ticks: float, source: str = "the policy") -> tuple[np.ndarray, np.ndarray]:
+    """The demonstrations' state range widened by ``margin_ticks``: (low (4,), high (4,)) for
+    ``SafetyLimits.within``. Commands stay where the policy was trained (``magvla rollout --state-envelope``)."""
+    if not margin_ticks >= 0:
+        raise ValueError(f"--state-envelope must be >= 0 ticks, got {margin_ticks:g}")
+    if getattr(stats, "state_min", None) is None or getattr(stats, "state_max", None) is None:
+        raise ValueError(f"{source} has no state range in its stats.json (trained before it was kept): train it again")
+    low, high = np.asarray(stats.state_min, dtype=float), np.asarray(stats.state_max, dtype=float)
+    return low - margin_ticks, high + margin_ticks
 
 
 def command_arms(

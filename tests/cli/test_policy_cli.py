@@ -65,6 +65,7 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path, monkeypat
         (["rollout", "{run}", "--task", "D"], "--task 'D'"),
         (["rollout", "{run}", "--backend", "hardware"], "needs --config"),
         (["rollout", "{run}", "--ensemble-decay", "-1"], "--ensemble-decay must be >= 0"),
+        (["rollout", "{run}", "--state-envelope", "-5"], "--state-envelope must be >= 0 ticks"),
         (["replay", "{run}", "--dataset", "{ds}/test", "--episode", "9"], "no episode 9"),
     ],
 )
@@ -126,10 +127,11 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)["episode"] == 0 and rrd.stat().st_size > 0
     once = ["rollout", str(tiny_run), "--task", "C", "--trials", "1", "--max-duration", "1"]
-    result = runner.invoke(app, [*once, "--ensemble-decay", "0.5", "--json"])
+    result = runner.invoke(app, [*once, "--ensemble-decay", "0.5", "--state-envelope", "100", "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert summary["task"] == "C" and summary["trials"] == 1 and summary["config"]["decay"] == 0.5
+    assert summary["config"]["state_envelope_ticks"] == 100
     assert {"approach_success_rate", "transport_success_rate"} <= set(summary)
     assert summary["latency_ms"] == 0 and summary["inference_ms"]["count"] == 10
     late = ["--latency-ms", "150", "--execution", "chunk", "--jpeg-quality", "0"]
@@ -174,14 +176,27 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
         init(self, policy, prompt, decay, **kw)
 
     monkeypatch.setattr(runtime.PolicyController, "__init__", spy)
+    from magvla_model import hw_rollout
+
+    envelopes, loop = [], hw_rollout.control_loop
+
+    def loop_spy(arms, camera, controller, limits, *a, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
+        envelopes.append(limits.envelope_ticks)
+        return loop(arms, camera, controller, limits, *a, **kw)
+
+    monkeypatch.setattr(hw_rollout, "control_loop", loop_spy)
     rig = yaml.safe_load((Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml").read_text())
     rig["mapping"]["right"] |= {"workspace_min_ticks": [9990, 9990], "workspace_max_ticks": [10010, 10010]}
     rig["mapping"]["right"]["max_speed_ticks_s"] = 20  # 2 ticks per 0.1 s control step
     (tmp_path / "rig.yaml").write_text(yaml.safe_dump(rig))
     args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(tmp_path / "rig.yaml")]
-    result = runner.invoke(app, [*args, "--max-duration", "3", "--ensemble-decay", "0.3"])  # room for a loaded CI
+    options = ["--max-duration", "3", "--ensemble-decay", "0.3", "--state-envelope", "1e6"]  # room for a loaded CI
+    result = runner.invoke(app, [*args, *options])
     assert result.exit_code == 0, result.output
     assert "ended by time" in result.output and decays == [0.3]
+    stats = json.loads((tiny_run / "policy" / "stats.json").read_text())  # the envelope is the policy's range
+    low, high = np.array(stats["state_min"]) - 1e6, np.array(stats["state_max"]) + 1e6  # (wide: the box decides)
+    assert len(envelopes) == 1 and np.allclose(envelopes[0], [low, high])
 
     def targets(dev: int) -> np.ndarray:
         """Where each goto_pos sends the arm (the SDK sends NaN for an axis already within 0.5 um)."""
@@ -198,6 +213,19 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     float32_ulp = float(np.spacing(np.float32(10010.0)))  # libum takes positions as C floats
     assert steps.max() <= 2.0 + 2 * float32_ulp
     assert np.linalg.norm(np.diff(np.vstack([[10000.0, 10000.0], left]), axis=0), axis=1).max() > 2.0  # left: its own
+
+
+def test_a_state_envelope_needs_a_policy_that_kept_its_state_range(tiny_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    old = tmp_path / "OLD"
+    shutil.copytree(tiny_run, old)
+    stats = old / "policy" / "stats.json"
+    kept = json.loads(stats.read_text())
+    assert {"state_min", "state_max"} <= set(kept)  # what training saves now
+    stats.write_text(json.dumps({k: v for k, v in kept.items() if k not in ("state_min", "state_max")}))
+    result = runner.invoke(app, ["rollout", str(old), "--trials", "1", "--max-duration", "1", "--state-envelope", "0"])
+    _one_line_error(result, "has no state range in its stats.json")
 
 
 def test_hardware_rollout_names_a_missing_device_before_it_loads_a_policy(

@@ -61,6 +61,8 @@ def test_stats_come_from_the_split_itself(sim_ds: Path) -> None:
     s = data.stats()
     np.testing.assert_allclose(s["state_mean"], data.state.mean(0), rtol=1e-6)
     np.testing.assert_allclose(s["action_std"], data.action.std(0), rtol=1e-6)
+    np.testing.assert_array_equal(s["state_min"], data.state.min(0))  # the range the state envelope keeps to
+    np.testing.assert_array_equal(s["state_max"], data.state.max(0))
 
 
 def test_copycat_error_is_how_wrong_holding_the_last_step_is(sim_ds: Path) -> None:

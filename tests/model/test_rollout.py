@@ -44,6 +44,30 @@ def test_policy_actions_pass_the_safety_limits(policy: MagVLAPolicy, monkeypatch
     monkeypatch.setattr(rollout_module, "limits_of", real)
 
 
+def test_the_state_envelope_keeps_the_arms_in_the_demonstrations_range(
+    policy: MagVLAPolicy, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A policy whose train range is a 40-tick box around where the trial starts: with --state-envelope 0 the
+    arms stay in it (the free trial leaves it), and the steps it cut count as clipped."""
+    from dataclasses import replace
+
+    from magvla_data.sim.rig import SimRig, SimRigConfig
+
+    cfg = RolloutConfig(task="B", trials=1, max_duration_s=2.0)
+    free = np.array(run_trial(policy, cfg, seed=10_000).states_ticks)
+    rig = SimRig(SimRigConfig(task="B", seed=10_000))
+    start = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])
+    assert np.abs(free - start).max() > 40  # without the envelope the arms leave the box
+    box = replace(policy.stats, state_min=(start - 20).tolist(), state_max=(start + 20).tolist())
+    monkeypatch.setattr(policy, "stats", box)  # the same policy with another train range in its stats.json
+    trial = run_trial(policy, replace(cfg, state_envelope_ticks=0.0), seed=10_000)
+    states = np.array(trial.states_ticks)
+    assert (states >= start - 20 - 1e-3).all() and (states <= start + 20 + 1e-3).all()
+    assert trial.clipped_steps > 0
+    with pytest.raises(ValueError, match="must be >= 0 ticks"):
+        RolloutConfig(state_envelope_ticks=-1.0)
+
+
 def test_replay_gives_episode_metrics_a_rerun_file_and_a_plot(policy: MagVLAPolicy, sim_ds: Path, tmp_path: Path):
     from rerun.experimental import RrdReader
 

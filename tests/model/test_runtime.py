@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from magvla_data.teleop import ArmMapping, ArmMappingConfig
-from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits, TemporalEnsembler
+from magvla_model.policy import NormStats
+from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits, TemporalEnsembler, state_envelope
 from tests.model.conftest import make_policy
 
 
@@ -91,6 +92,35 @@ def test_each_arm_passes_its_own_mappings_limits() -> None:
     np.testing.assert_allclose(out[1], [11990.0, 3020.0])  # right: 200 ticks/s allows 20 ticks per 0.1 s
     with pytest.raises(ValueError, match="two arms"):
         SafetyLimits.of_mappings((left,))
+
+
+def test_the_state_envelope_clamps_targets_and_returns_an_arm_outside_it_at_its_speed() -> None:
+    lim = SafetyLimits.same(ArmLimits(max_speed_ticks_s=1000.0))  # 100 ticks per 0.1 s
+    env = lim.within(np.array([2000.0, 3000.0, 4000.0, 5000.0]), np.array([9000.0, 9000.0, 9000.0, 9000.0]))
+    assert env.arms == lim.arms and lim.envelope_ticks is None  # the arms' own limits stay; lim is unchanged
+    inside = np.array([[5000.0, 5000.0], [6000.0, 6000.0]])
+    small = np.array([[30.0, -40.0], [-20.0, 10.0]])
+    np.testing.assert_allclose(env.limit(inside, small, 0.1), lim.limit(inside, small, 0.1))  # inside: no change
+    edge = np.array([[2050.0, 5000.0], [8990.0, 5020.0]])
+    out = env.limit(edge, np.array([[-90.0, 0.0], [50.0, -60.0]]), 0.1)
+    np.testing.assert_allclose(out, [[2000.0, 5000.0], [9000.0, 5000.0]])  # stopped at the envelope's edges
+    # an arm outside the envelope (the left one below x = 2000) is taken back toward it at the speed limit only
+    outside = np.array([[500.0, 5000.0], [6000.0, 6000.0]])
+    out = env.limit(outside, np.array([[-50.0, 0.0], [0.0, 0.0]]), 0.1)
+    np.testing.assert_allclose(out[0], [600.0, 5000.0])
+    with pytest.raises(ValueError, match="must not be above"):
+        lim.within(np.full(4, 10.0), np.full(4, 5.0))
+
+
+def test_the_state_envelope_is_the_policys_train_range_widened() -> None:
+    stats = NormStats([0.0] * 4, [1.0] * 4, [0.0] * 4, [1.0] * 4, [1000.0, 2000.0, 3000.0, 4000.0], [9000.0] * 4)
+    low, high = state_envelope(stats, 250.0)
+    np.testing.assert_allclose(low, [750.0, 1750.0, 2750.0, 3750.0])
+    np.testing.assert_allclose(high, [9250.0] * 4)
+    with pytest.raises(ValueError, match="RUN has no state range"):
+        state_envelope(NormStats.identity(), 250.0, "RUN")  # a policy saved before the range was kept
+    with pytest.raises(ValueError, match="must be >= 0 ticks"):
+        state_envelope(stats, -1.0)
 
 
 def test_sim_rollout_takes_each_arms_limits_from_the_rig() -> None:
