@@ -149,51 +149,27 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
     return computed_once("tiny_run", make)
 
 
-# the longest tests: (a part of the node id, seconds on the idle 2-core machine from `make unit`'s durations)
+# the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
-    ("test_lerobot_record_teleoperate", 72),  # much of it real time (LeRobot's loop paces a 10 s episode)
-    ("lerobot.md", 65),  # lerobot-dataset-viz and lerobot-train; its record block is the plugin test's
-    ("evaluation.md", 56),
-    ("results.md", 46),
-    ("test_every_bad_input_and_fault", 44),
-    ("curation.md", 40),
-    ("over_20_seeds[B]", 40),  # seeds 0-2 shared with the reduced set: computed_once
-    ("over_20_seeds[C]", 32),
-    ("getting-started.md", 28),
-    ("over_20_seeds[A]", 27),
-    ("test_a_takeover_is_recorded", 24),
-    ("test_two_processes_hold_identical_weights", 24),
-    ("test_quick_demo", 22),
-    ("dataset.md", 18),
+    "test_lerobot_record_teleoperate",  # ~70 s, much of it real time (LeRobot's loop paces a 10 s episode)
+    "results.md",  # 45 s
+    "over_20_seeds",  # 33-67 s each (seeds 0-2 shared with the reduced set: computed_once)
+    "evaluation.md",  # 42 s
+    "getting-started.md",  # 36 s
+    "test_every_bad_input_and_fault",  # 33 s
+    "curation.md",  # 32 s
+    "lerobot.md",  # 32 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
+    "test_quick_demo",  # 27 s
+    "test_a_takeover_is_recorded",  # 25 s
 )
-SESSION_FOLDERS_S = 40  # building sim_raw -> sim_ds -> tiny_run, which the first test that needs tiny_run does
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Order the tests for two workers under ``--dist worksteal``, which gives the first worker the first half of
-    the list and the second worker the rest, and lets an idle worker take from the end of the other's queue.
-    Both halves start with their share of the heaviest tests (longest first, each to the lighter half), the
-    second half after the test that builds the shared session folders, so that the first half's heavy tests (none
-    of which needs them first) never wait for that build; the light tests fill the halves in collection order,
-    the other slow ones first."""
-    if config.getoption("numprocesses", None) != 2:
-        return
-    heavy = {}
-    for item in items:
-        hit = next(((name, s) for name, s in HEAVIEST if name in item.nodeid), None)
-        if hit is not None:
-            heavy[item.nodeid] = hit[1]
-    builder = next((i for i in items if "tiny_run" in getattr(i, "fixturenames", ()) and i.nodeid not in heavy), None)
-    halves: list[list[pytest.Item]] = [[], [] if builder is None else [builder]]
-    load = [0.0, 0.0 if builder is None else float(SESSION_FOLDERS_S)]
-    for item in sorted((i for i in items if i.nodeid in heavy), key=lambda i: -heavy[i.nodeid]):
-        lighter = int(load[1] < load[0])
-        halves[lighter].append(item)
-        load[lighter] += heavy[item.nodeid]
-    rest = [i for i in items if i.nodeid not in heavy and i is not builder]
-    fill = max(0, len(items) // 2 - len(halves[0]))
+    """The heaviest tests first, then the other slow end-to-end ones (stable order otherwise): the workers share
+    them from the start instead of the last of them becoming the suite's tail."""
 
-    def slow_first(part: list[pytest.Item]) -> list[pytest.Item]:  # the light end is what the other worker takes
-        return sorted(part, key=lambda i: i.get_closest_marker("slow") is None)
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))
+        return (heavy, 0 if item.get_closest_marker("slow") else 1)
 
-    items[:] = halves[0] + slow_first(rest[:fill]) + halves[1] + slow_first(rest[fill:])
+    items.sort(key=rank)
