@@ -54,23 +54,19 @@ def rollout_hardware(
     try:  # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
         policy = load_policy()
         from magvla_model.hw_rollout import control_loop
-        from magvla_model.runtime import PolicyController, SafetyLimits
+        from magvla_model.runtime import PolicyController, SafetyLimits, state_envelope
+
+        limits = SafetyLimits.of_mappings(rig.mapping)
+        if state_envelope_ticks is not None:
+            try:
+                limits = limits.within(*state_envelope(policy.stats, state_envelope_ticks, policy_name))
+            except ValueError as exc:
+                raise UserError(str(exc)) from None
     except BaseException:
         hardware.close()
         if session is not None:
             session.close()
         raise
-    limits = SafetyLimits.of_mappings(rig.mapping)
-    if state_envelope_ticks is not None:
-        from magvla_model.runtime import state_envelope
-
-        try:
-            limits = limits.within(*state_envelope(policy.stats, state_envelope_ticks, policy_name))
-        except ValueError as exc:
-            hardware.close()
-            if session is not None:
-                session.close()
-            raise UserError(str(exc)) from None
     prompt = assign_prompt(task, "hardware", 0, split="test").text
     controller = PolicyController(policy, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
     handover = None

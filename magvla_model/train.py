@@ -159,7 +159,7 @@ def train(
     train_data = SplitData.for_policy(ds_root / "train", policy_config)
     val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
-    draw_p = keyframe_probabilities(train_data.copycat_error(), cfg.keyframe_weight)
+    draw_p = keyframe_probabilities(train_data.copycat_error(), cfg.keyframe_weight) if cfg.keyframe_weight else None
     torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
     policy = MagVLAPolicy(policy_config, stats)
     params = [p for p in policy.parameters() if p.requires_grad]
