@@ -228,6 +228,23 @@ def test_a_state_envelope_needs_a_policy_that_kept_its_state_range(tiny_run: Pat
     _one_line_error(result, "has no state range in its stats.json")
 
 
+def test_the_hardware_path_refuses_a_state_envelope_without_a_range(
+    tiny_run: Path, tmp_path: Path, sensapex_sdk: dict, fake_camera: type
+) -> None:
+    """Over the SDK stand-ins: the devices open, the policy loads, then one line and exit 2; nothing moved."""
+    import shutil
+
+    old = tmp_path / "OLD"
+    shutil.copytree(tiny_run, old)
+    stats = old / "policy" / "stats.json"
+    kept = json.loads(stats.read_text())
+    stats.write_text(json.dumps({k: v for k, v in kept.items() if k not in ("state_min", "state_max")}))
+    config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    args = ["rollout", str(old), "--backend", "hardware", "--config", str(config), "--state-envelope", "0"]
+    _one_line_error(runner.invoke(app, args), "has no state range in its stats.json")
+    assert not any(sensapex_sdk[dev].commands("goto_pos") for dev in (1, 2))
+
+
 def test_hardware_rollout_names_a_missing_device_before_it_loads_a_policy(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
