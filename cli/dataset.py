@@ -79,6 +79,14 @@ def build(
             "leave val and test as they were; repeatable). Intervention episodes (rollout --corrections) always do.",
         ),
     ] = None,
+    history_s: Annotated[
+        float,
+        typer.Option(
+            help="Of a trimmed episode (an intervention's takeover, a curation trim), keep this many seconds before "
+            "the kept span as history-only rows (history_only = 1): the first samples' frame and state history "
+            "as it was, not padded; never samples. 0 pads instead.",
+        ),
+    ] = 0.5,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the build summary as JSON.")] = False,
 ) -> None:
@@ -109,6 +117,7 @@ def build(
         exclude=tuple(exclude or ()),
         duplicates=duplicates,
         train_only=tuple(train_only or ()),
+        history_s=history_s,
     )
     console = Console(stderr=True)
     with progress_bar(console, "[bold]building[/]", "{task.completed}/{task.total} frames", remaining=True) as bar:

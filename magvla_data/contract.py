@@ -15,3 +15,4 @@ ACTION_KEY = "action"
 STATE_NAMES = ["x_left", "y_left", "x_right", "y_right"]  # ticks
 ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]  # ticks per step: next state - state
 SPLIT_FILE = "split.json"  # a dataset's map of every source episode to its split (build-dataset writes it)
+HISTORY_ONLY_KEY = "history_only"  # 1 on rows kept only as the history of the samples after them (before a trim)

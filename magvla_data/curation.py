@@ -232,6 +232,21 @@ def trimmed(episode: RawEpisode, trim: tuple[float, float] | None) -> tuple[RawE
     return replace(episode, frames=[episode.frames[i] for i in keep]), first
 
 
+def with_history(episode: RawEpisode, trim: tuple[float, float] | None, history_s: float) -> tuple[RawEpisode, int]:
+    """The kept span of ``trimmed``, preceded by the recording's last ``history_s`` of frames before it; returns
+    the episode and how many of its first frames are that history (0 when untrimmed or trimmed from the start).
+
+    Those frames are what a policy in control at the trim's start had just seen: build-dataset turns them into
+    history-only rows (the state and frame history of the first kept samples, never samples themselves).
+    """
+    kept, first = trimmed(episode, trim)
+    if trim is None or history_s <= 0 or not kept.frames:
+        return kept, 0
+    earliest = kept.frames[0].host_ns - round(history_s * 1e9)
+    before = [f for f in episode.frames[:first] if f.host_ns >= earliest]
+    return replace(kept, frames=before + kept.frames), len(before)
+
+
 def content_hash(episode: RawEpisode) -> str:
     """A hash of the recorded streams: every frame's JPEG bytes and every arm and haptic sample's values.
 

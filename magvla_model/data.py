@@ -14,6 +14,11 @@ A sample at row t of episode e (rows e0..e1):
                 the metrics (``action_valid``)
     phase       row t
 
+Rows marked ``history_only`` (before a trimmed episode's kept span: an intervention's lead-in) belong to their
+episode's windows, so the first kept samples see the frames and states that really came before them, but they are
+never samples themselves: ``samples`` lists the rows that are, and training draws, validation, evaluation and the
+normalisation stats use only those.
+
 LeRobot's ``LeRobotDataset(delta_timestamps=...)`` gives the same windows but decodes the 4 history frames of
 every sample from the video at full resolution, each time (``benchmarks/loader.py`` measures both).
 """
@@ -30,7 +35,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from magvla_data.atomic import write_atomic
-from magvla_data.contract import ACTION_KEY, IMAGE_KEY, SPLIT_FILE, STATE_KEY
+from magvla_data.contract import ACTION_KEY, HISTORY_ONLY_KEY, IMAGE_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_model.preprocess import to_model_input
 
@@ -157,6 +162,12 @@ class SplitData:
         self.phase = np.asarray(table.column("phase").to_pylist(), dtype=np.int64).reshape(-1)
         self.episode = np.asarray(table.column("episode_index").to_pylist(), dtype=np.int64)
         self.frame_index = np.asarray(table.column("frame_index").to_pylist(), dtype=np.int64)
+        history_only = np.zeros(len(self.phase), dtype=bool)  # datasets built before the column have none
+        if HISTORY_ONLY_KEY in table.column_names:
+            history_only = np.asarray(table.column(HISTORY_ONLY_KEY).to_pylist(), dtype=np.int64).reshape(-1) == 1
+        self.samples = np.flatnonzero(~history_only)  # (M,) the rows that are samples
+        if not len(self.samples):
+            raise DataError(f"{self.root}: every row is history-only (no samples)")
         order = np.lexsort((self.frame_index, self.episode))
         if not (order == np.arange(len(order))).all():
             raise DataError(f"{self.root}: rows are not ordered by episode and frame")
@@ -276,10 +287,11 @@ class SplitData:
         }
 
     def copycat_error(self) -> np.ndarray:
-        """(N,) per sample: how wrong copying the past is, the mean |a_t+k - a_t-1| / std(a) over the valid
-        steps k of the sample's chunk (a_t-1 = 0 at an episode's first row, as the state history pads it). High
-        where the arms turn, stop or start: the keyframes that a policy reading its own last step gets wrong."""
-        std = np.maximum(self.action.std(0), 1e-3)
+        """(N,) per row: how wrong copying the past is, the mean |a_t+k - a_t-1| / std(a) over the valid
+        steps k of the row's chunk (a_t-1 = 0 at an episode's first row, as the state history pads it; at a
+        trimmed episode's first kept row it is the history row's, the motion before the trim). High where the arms
+        turn, stop or start: the keyframes that a policy reading its own last step gets wrong."""
+        std = np.maximum(self.action[self.samples].std(0), 1e-3)
         rows = np.arange(len(self))
         last = np.where((rows - 1 >= self.ep_start)[:, None], self.action[np.maximum(rows - 1, 0)], 0.0)
         total = np.zeros(len(self))
@@ -292,14 +304,16 @@ class SplitData:
         return total / np.maximum(count, 1)
 
     def stats(self) -> dict[str, list[float]]:
-        """Mean / std of states and actions, and the states' range, over this split (use the train split's only)."""
+        """Mean / std of states and actions, and the states' range, over this split's samples (use the train
+        split's only; history-only rows are another controller's motion, not the demonstrations')."""
+        state, action = self.state[self.samples], self.action[self.samples]
         return {
-            "state_min": self.state.min(0).tolist(),
-            "state_max": self.state.max(0).tolist(),
-            "state_mean": self.state.mean(0).tolist(),
-            "state_std": np.maximum(self.state.std(0), 1e-3).tolist(),
-            "action_mean": self.action.mean(0).tolist(),
-            "action_std": np.maximum(self.action.std(0), 1e-3).tolist(),
+            "state_min": state.min(0).tolist(),
+            "state_max": state.max(0).tolist(),
+            "state_mean": state.mean(0).tolist(),
+            "state_std": np.maximum(state.std(0), 1e-3).tolist(),
+            "action_mean": action.mean(0).tolist(),
+            "action_std": np.maximum(action.std(0), 1e-3).tolist(),
         }
 
 

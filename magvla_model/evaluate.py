@@ -49,12 +49,12 @@ def predict_split(
     on_batch: Callable[[int], None] | None = None,
     losses: list[float] | None = None,
 ) -> Predictions:
-    """Predict every row (or ``rows``) of a split in eval mode; generative heads sample with a seeded generator.
+    """Predict every sample (or ``rows``) of a split in eval mode; generative heads sample with a seeded generator.
 
     With ``losses`` (a list), each batch's training loss is appended too, computed on the same frame features:
     validation during training runs the vision tower once per frame, not once for the loss and once for metrics.
     """
-    rows = np.arange(len(data)) if rows is None else np.asarray(rows)
+    rows = data.samples if rows is None else np.asarray(rows)
     was_training = policy.training
     policy.eval()
     cache = FrameFeatureCache(policy.backbone, capacity=max(64, 4 * batch_size * data.history))
@@ -139,7 +139,7 @@ def evaluate_run(
     policy = MagVLAPolicy.from_pretrained(folder)
     data = SplitData.for_policy(split, policy.config)
     if on_start is not None:
-        on_start(len(data))
+        on_start(len(data.samples))
     pred = predict_split(policy, data, on_batch=on_batch)
     return pred.metrics() | {
         "run": str(run),

@@ -24,11 +24,10 @@ from magvla_model.policy import MagVLAPolicy
 
 
 def episode_rows(data: SplitData, episode: int) -> np.ndarray:
-    rows = np.flatnonzero(data.episode == episode)
-    if rows.size == 0:
+    if not (data.episode == episode).any():
         known = sorted(set(data.episode.tolist()))
         raise ValueError(f"{data.root}: no episode {episode} (episodes {known[0]}..{known[-1]})")
-    return rows
+    return data.samples[data.episode[data.samples] == episode]  # its history-only rows are not predicted
 
 
 def replay(policy: MagVLAPolicy, data: SplitData, episode: int) -> tuple[Predictions, dict[str, Any]]:

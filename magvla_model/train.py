@@ -159,7 +159,9 @@ def train(
     train_data = SplitData.for_policy(ds_root / "train", policy_config)
     val_data = SplitData.for_policy(ds_root / "val", policy_config)
     stats = NormStats(**train_data.stats())
-    draw_p = keyframe_probabilities(train_data.copycat_error(), cfg.keyframe_weight) if cfg.keyframe_weight else None
+    samples = train_data.samples  # the draws index these (history-only rows are never drawn)
+    weight = cfg.keyframe_weight
+    draw_p = keyframe_probabilities(train_data.copycat_error()[samples], weight) if weight else None
     torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
     policy = MagVLAPolicy(policy_config, stats)
     params = [p for p in policy.parameters() if p.requires_grad]
@@ -190,7 +192,7 @@ def train(
     view: TrainCallback = callback if callback is not None and main else _Silent()
 
     def validate(step: int) -> dict[str, Any]:
-        rows = val_rows(len(val_data), cfg.val_samples)
+        rows = val_data.samples[val_rows(len(val_data.samples), cfg.val_samples)]
         losses: list[float] = []
         torch.manual_seed(_seed_of(cfg.seed, step, 0xE7A1))  # the generative heads' loss noise
         pred = predict_split(unwrapped, val_data, rows, batch_size=cfg.micro_batch, seed=cfg.seed, losses=losses)
@@ -207,7 +209,7 @@ def train(
     view.on_start(cfg.steps, start)
     try:
         for step in range(start, cfg.steps):
-            rows = step_rows(cfg.seed, step, len(train_data), cfg.batch_size, draw_p)
+            rows = samples[step_rows(cfg.seed, step, len(samples), cfg.batch_size, draw_p)]
             totals = {"loss": 0.0, "action_loss": 0.0, "phase_loss": 0.0}
             for m_i in range(accumulation):
                 k = m_i * world + rank

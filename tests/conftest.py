@@ -7,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import settings
 
@@ -128,6 +129,43 @@ def sim_ds(sim_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
         return out
 
     return computed_once("sim_ds", build)
+
+
+TRIM_S = 1.5  # history_ds: where its trimmed episode's kept span starts
+
+
+def history_state(t_s: np.ndarray | float) -> np.ndarray:
+    """history_ds's trimmed episode: the arms at time t (s), ticks; they move one way, then turn at the trim."""
+    t = np.asarray(t_s, dtype=float)
+    before = np.minimum(t, TRIM_S)
+    after = np.maximum(t - TRIM_S, 0.0)
+    return np.stack([1000 + 200 * before - 300 * after, 2000 + 0 * t, 3000 - 100 * before, 4000 + 50 * t], axis=-1)
+
+
+@pytest.fixture(scope="session")
+def history_ds(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A dataset of 3 synthetic demonstrations (RAW) and one episode of RAW2 trimmed to start at TRIM_S (as an
+    intervention is at its takeover) whose arms turn there, built with the default history_s (0.5 s), RAW2
+    train-only: DS/train holds the trimmed episode, after 5 history-only rows."""
+    from magvla_data.curation import decide
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+    from magvla_data.labels import label_file
+    from magvla_data.record.session import Session
+    from tests.synthetic import regular, write_episode
+
+    def build() -> Path:
+        root = tmp_path_factory.mktemp("history")
+        raw = Session.open(root / "RAW")
+        for task in "ABC":
+            write_episode(raw, task, regular(3.0))
+        raw2 = Session.open(root / "RAW2")
+        path = write_episode(raw2, "B", regular(4.0), state_fn=history_state)
+        _, state = decide(root / "RAW2", 0, "trim", episodes={0: raw2.episodes[0].duration_s}, start_s=TRIM_S)
+        label_file(path, trim=state.trim)
+        build_dataset([root / "RAW", root / "RAW2"], root / "DS", BuildConfig(train_only=("RAW2",)))
+        return root / "DS"
+
+    return computed_once("history_ds", build)
 
 
 @pytest.fixture(scope="session")

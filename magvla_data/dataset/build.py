@@ -35,8 +35,17 @@ import numpy as np
 
 from magvla_data import __version__
 from magvla_data.atomic import folder_output
-from magvla_data.contract import ACTION_KEY, ACTION_NAMES, DATASET_FPS, IMAGE_KEY, SPLIT_FILE, STATE_KEY, STATE_NAMES
-from magvla_data.curation import Curation, CurationError, content_hash, trimmed
+from magvla_data.contract import (
+    ACTION_KEY,
+    ACTION_NAMES,
+    DATASET_FPS,
+    HISTORY_ONLY_KEY,
+    IMAGE_KEY,
+    SPLIT_FILE,
+    STATE_KEY,
+    STATE_NAMES,
+)
+from magvla_data.curation import Curation, CurationError, content_hash, with_history
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
@@ -88,6 +97,10 @@ class BuildConfig:
         license: License in the card's front matter (an SPDX-style id the hub knows, e.g. cc-by-4.0).
         train_only: Sessions (paths or folder names) whose episodes all go to train; the split is drawn over the
             others (extra demonstrations that must not change val and test). Intervention episodes always train.
+        history_s: Of a trimmed episode, the recording's last seconds before the kept span become history-only
+            rows (``history_only`` = 1): the frames and states the first kept samples' history windows reach back
+            to, as a policy in control then saw them (an intervention's lead-in before the takeover), never
+            samples or metric rows themselves. 0 pads those windows with the span's first row instead.
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -108,8 +121,11 @@ class BuildConfig:
     duplicates: str = "refuse"
     license: str = "cc-by-4.0"
     train_only: tuple[str, ...] = ()
+    history_s: float = 0.5
 
     def __post_init__(self) -> None:
+        if not 0 <= self.history_s <= 10:
+            raise ValueError(f"--history-s must be in 0..10 s, got {self.history_s!r}")
         if self.duplicates not in DUPLICATES:
             raise ValueError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
         if self.vcodec not in VIDEO_CODECS:
@@ -145,6 +161,7 @@ def features(frame_shape: tuple[int, int, int]) -> dict[str, dict[str, Any]]:
         ACTION_KEY: {"dtype": "float32", "shape": [4], "names": ACTION_NAMES},
         "phase": {"dtype": "int64", "shape": [1], "names": ["phase"]},
         "capture_time_s": {"dtype": "float64", "shape": [1], "names": ["capture_time_s"]},
+        HISTORY_ONLY_KEY: {"dtype": "int64", "shape": [1], "names": [HISTORY_ONLY_KEY]},
     }
 
 
@@ -318,12 +335,15 @@ def _read_one(
     try:
         recorded = read_checked(path, frames, status)
         digest = content_hash(recorded)
-        raw, _ = trimmed(recorded, trim)
-        labels = read_sidecar(path, frames=len(raw.frames), trim=trim)
-        data = resample(raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps)
+        # the frames within the tolerance of the oldest grid step too (jitter would lose that step otherwise)
+        raw, history = with_history(recorded, trim, config.history_s + config.tolerance_s * (config.history_s > 0))
+        labels = read_sidecar(path, frames=len(raw.frames) - history, trim=trim)
+        data = resample(
+            raw, labels["labels"], key, config.fps, config.tolerance_s, config.allow_gaps, history_frames=history
+        )
     except (DamagedEpisodeError, ValueError) as exc:  # EpisodeDataError is a ValueError
         return exc
-    shape = jpeg_shape(raw.frames[0].jpeg)  # whole frames: read_checked decoded them
+    shape = jpeg_shape(raw.frames[history].jpeg)  # whole frames: read_checked decoded them
     used = set(data.frame_indices.tolist())
     raw.frames = [f if i in used else replace(f, jpeg=b"") for i, f in enumerate(raw.frames)]
     return _Read(raw, labels, digest, data, shape)
@@ -519,6 +539,7 @@ def _write_episode(
                 ACTION_KEY: d.action_ticks[k],
                 "phase": np.array([d.phase[k]], dtype=np.int64),
                 "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
+                HISTORY_ONLY_KEY: np.array([int(k < d.history_rows)], dtype=np.int64),
                 "task": prompt,
             }
         )
@@ -617,6 +638,7 @@ def _write_side_files(
                 "task": source.task,
                 "prompt": prompt,
                 "frames": int(len(source.data.phase)),
+                "history_rows": int(source.data.history_rows),
                 "labels": source.labels_source,
                 "trim": list(source.trim) if source.trim else None,
                 "content_hash": source.content_hash,
@@ -624,10 +646,13 @@ def _write_side_files(
             }
     counts = {s: len(plan[s]) for s in SPLITS}
     frames = {s: int(sum(len(src.data.phase) for src, _ in plan[s])) for s in SPLITS}
+    history_rows = {s: int(sum(src.data.history_rows for src, _ in plan[s])) for s in SPLITS}
     tasks = {s: dict(sorted(Counter(src.task for src, _ in plan[s]).items())) for s in SPLITS}
     summary = {
         "episodes": counts,
         "frames": frames,
+        "history_rows": history_rows,
+        "history_s": config.history_s,
         "tasks": tasks,
         "ratio": list(config.ratio),
         "seed": config.seed,
@@ -649,6 +674,7 @@ def _write_side_files(
         ACTION_KEY: f"ticks per {1 / config.fps:g} s step (next state - state)",
         "phase": "0 approach, 1 transport",
         "capture_time_s": "s since the episode's start (real capture time)",
+        HISTORY_ONLY_KEY: "1: a row before a trimmed episode's kept span, history for the samples after it only",
         "um_per_tick": sorted({float(src.raw.meta.get("um_per_tick", 1.0)) for eps in plan.values() for src, _ in eps}),
         "position_unit": "tick",
     }
@@ -688,7 +714,9 @@ def _write_side_files(
         f"Features: `observation.images.microscope` ({height}x{width}x{channels} video), `observation.state` "
         "(float32, 4: "
         f"{', '.join(STATE_NAMES)}; ticks), `action` (float32, 4: {', '.join(ACTION_NAMES)}; ticks per step), "
-        "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `task` (the prompt).",
+        "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `history_only` (1 on the rows "
+        "before a trimmed episode's kept span: history for the samples after them, not samples; "
+        f"{sum(history_rows.values())} rows here, up to {config.history_s:g} s an episode), `task` (the prompt).",
         "",
         f"Prompts used ({len(used_prompts)} of {len(PROMPTS)}):",
         "",

@@ -4,6 +4,11 @@ camera frames (30 Hz, real capture times) ──► 10 Hz grid from the first fr
 time within ``tolerance_s`` (a missing one is a gap) ──► state = both manipulators' (x, y) in ticks,
 interpolated from their native-rate reports at the chosen frame's capture time ──► action = next state - state
 (the last frame has no next state and is dropped) ──► phase = the label of the chosen frame
+
+With ``history_frames`` (a trimmed episode's frames before its kept span, ``curation.with_history``), the grid is
+continued backwards from the kept span's first frame over them, as far as each step finds a frame within the
+tolerance: those rows (``Resampled.history_rows``, the first ones) hold the states and frames that came before the
+kept span, for the history windows of its first samples; the kept rows are the same as without them.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ class Resampled:
     action_ticks: np.ndarray  # (K, 4) float32: next state - state
     phase: np.ndarray  # (K,) int64
     gaps: int  # grid times with no frame within the tolerance
+    history_rows: int = 0  # the first rows come before the kept span: history only, never samples
 
 
 def _states_at(episode: RawEpisode, t_ns: np.ndarray, key: str) -> np.ndarray:
@@ -56,14 +62,17 @@ def resample(
     tolerance_s: float = 0.02,
     allow_gaps: bool = False,
     min_frames: int = 9,
+    history_frames: int = 0,
 ) -> Resampled:
-    """Put one raw episode on a ``fps`` grid; raises EpisodeDataError with the episode and the cause."""
-    frames_ns = np.array([f.host_ns for f in episode.frames], dtype=np.int64)
+    """Put one raw episode on a ``fps`` grid; raises EpisodeDataError with the episode and the cause. ``labels``
+    cover the frames after the first ``history_frames`` (the kept span)."""
+    all_ns = np.array([f.host_ns for f in episode.frames], dtype=np.int64)
+    frames_ns = all_ns[history_frames:]
     if len(frames_ns) < 2:
         raise EpisodeDataError(f"{key}: fewer than 2 camera frames")
     if len(labels) != len(frames_ns):
         raise EpisodeDataError(f"{key}: {len(labels)} phase labels for {len(frames_ns)} frames (relabel it)")
-    steps = np.diff(frames_ns)
+    steps = np.diff(all_ns)
     if np.any(steps == 0):
         raise EpisodeDataError(f"{key}: duplicate frame timestamps")
     if np.any(steps < 0):
@@ -89,12 +98,15 @@ def resample(
             f"{key}: {len(grid)} frames at {fps:g} Hz; needs {min_frames + 1} for a 4-frame "
             "history plus a 5-step action chunk"
         )
-    t_ns = frames_ns[nearest]
-    states = _states_at(episode, t_ns, key)
-    start = int(episode.meta["start_host_ns"])
     phases = np.asarray(labels, dtype=np.int64)[nearest]
     if not np.isin(phases, (0, 1)).all():
         raise EpisodeDataError(f"{key}: phase labels must be 0 or 1")
+    before = _history_grid(all_ns[:history_frames], int(frames_ns[0]), period_ns, tolerance_s)
+    nearest = np.concatenate([before, nearest + history_frames])
+    phases = np.concatenate([np.full(len(before), phases[0]), phases])  # never a phase target: the span's first
+    t_ns = all_ns[nearest]
+    states = _states_at(episode, t_ns, key)
+    start = int(episode.meta["start_host_ns"])
     return Resampled(
         frame_indices=nearest[:-1],
         capture_time_s=((t_ns - start) / 1e9)[:-1],
@@ -102,4 +114,18 @@ def resample(
         action_ticks=np.diff(states, axis=0).astype(np.float32),
         phase=phases[:-1],
         gaps=gaps,
+        history_rows=len(before),
     )
+
+
+def _history_grid(history_ns: np.ndarray, first_ns: int, period_ns: int, tolerance_s: float) -> np.ndarray:
+    """Indices into ``history_ns`` of the grid times first_ns - k * period (k = 1, 2, ...), oldest first, for as
+    long as each finds a frame within the tolerance (a gap ends the history rather than being bridged)."""
+    picked: list[int] = []
+    for k in range(1, len(history_ns) + 1):
+        t = first_ns - k * period_ns
+        i = int(np.argmin(np.abs(history_ns - t)))
+        if abs(int(history_ns[i]) - t) / 1e9 > tolerance_s:
+            break
+        picked.append(i)
+    return np.array(picked[::-1], dtype=np.int64)

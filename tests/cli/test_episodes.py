@@ -158,7 +158,8 @@ def test_build_and_labels_honour_the_decisions_and_the_card_says_why(tmp_path: P
     assert out["RAW/episode_000004"] == "excluded (--exclude)"
     split = json.loads((tmp_path / "DS" / "split.json").read_text())["episodes"]
     assert set(split) == {"RAW/episode_000000", "RAW/episode_000002", "RAW/episode_000003"}
-    assert split["RAW/episode_000002"]["trim"] == [1.0, 2.5] and split["RAW/episode_000002"]["frames"] == 15
+    assert split["RAW/episode_000002"]["trim"] == [1.0, 2.5] and split["RAW/episode_000002"]["frames"] == 20
+    assert split["RAW/episode_000002"]["history_rows"] == 5  # 0.5 s before the trim, history for its first samples
     card = (tmp_path / "DS" / "README.md").read_text()
     assert "RAW/episode_000001: rejected: operator slipped" in card and "kept 1-2.5 s" in card
     from magvla_data.dataset.build import load_split
@@ -166,11 +167,12 @@ def test_build_and_labels_honour_the_decisions_and_the_card_says_why(tmp_path: P
     entry = split["RAW/episode_000002"]
     ds = load_split(tmp_path / "DS", entry["split"])
     rows = [ds.hf_dataset[i] for i in range(len(ds.hf_dataset))]
-    times = [
-        float(r["capture_time_s"].reshape(-1)[0]) for r in rows if int(r["episode_index"]) == entry["episode_index"]
-    ]
+    mine = [r for r in rows if int(r["episode_index"]) == entry["episode_index"]]
+    times = [float(r["capture_time_s"].reshape(-1)[0]) for r in mine if int(r["history_only"].reshape(-1)[0]) == 0]
     assert len(times) == 15 and times[0] == pytest.approx(1.0) and times[-1] == pytest.approx(2.4)
-    # the kept span, on the recording's own time base
+    # the kept span, on the recording's own time base; before it, the half second of history
+    before = [float(r["capture_time_s"].reshape(-1)[0]) for r in mine if int(r["history_only"].reshape(-1)[0]) == 1]
+    assert before == pytest.approx([0.5, 0.6, 0.7, 0.8, 0.9])
 
 
 def test_selection_specs(tmp_path: Path) -> None:

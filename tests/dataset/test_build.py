@@ -297,3 +297,41 @@ def test_episodes_are_written_without_the_per_row_embedding_pass_and_the_same_ta
         images = datasets.Dataset.from_dict({"img": [None]}, features=datasets.Features({"img": datasets.Image()}))
         dataset_writer.embed_images(images)
     assert len(calls) == 4
+
+
+def test_a_trimmed_episode_is_built_after_history_only_rows_of_what_came_before(history_ds: Path) -> None:
+    """The half second before the kept span (an intervention's lead-in before its takeover) becomes 5 rows with
+    history_only = 1 ahead of the kept rows, which are the rows a build without history gives; LeRobot reads it."""
+    from magvla_data.dataset.build import collect
+    from tests.conftest import TRIM_S, history_state
+
+    split = json.loads((history_ds / "split.json").read_text())
+    info = split["episodes"]["RAW2/episode_000000"]
+    assert info["split"] == "train" and info["history_rows"] == 5
+    assert split["summary"]["history_rows"] == {"train": 5, "val": 0, "test": 0}
+    assert split["summary"]["history_s"] == 0.5
+    assert all(v["history_rows"] == 0 for k, v in split["episodes"].items() if k.startswith("RAW/"))
+    data = pd.concat(pd.read_parquet(p) for p in sorted((history_ds / "train" / "data").rglob("*.parquet")))
+    ep = data[data["episode_index"] == info["episode_index"]].sort_values("frame_index")
+    flags = np.stack(ep["history_only"].to_numpy()).ravel()
+    assert flags.tolist() == [1] * 5 + [0] * (len(ep) - 5) and len(ep) == info["frames"]
+    capture = np.stack(ep["capture_time_s"].to_numpy()).ravel()
+    np.testing.assert_allclose(capture[:6], TRIM_S + np.arange(-5, 1) / 10, atol=1e-6)
+    state = np.stack(ep["observation.state"].to_numpy())
+    np.testing.assert_allclose(state[:6], history_state(capture[:6]), atol=1e-2)  # the motion before the trim
+    # the kept rows are exactly what a build without the history gives
+    root = history_ds.parent
+    (without,) = [s for s in collect([root / "RAW", root / "RAW2"], BuildConfig(history_s=0))[0] if "RAW2" in s.key]
+    assert without.data.history_rows == 0
+    np.testing.assert_array_equal(state[5:], without.data.state_ticks)
+    np.testing.assert_array_equal(np.stack(ep["action"].to_numpy())[5:], without.data.action_ticks)
+    ds = load_split(history_ds, "train", DELTAS)  # LeRobot's own reader: the video has a frame per row
+    assert len(ds) == split["summary"]["frames"]["train"]
+    assert "history_only" in ds.meta.features and "history_only" in (history_ds / "README.md").read_text()
+
+
+def test_history_s_is_checked_and_reaches_the_build(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--history-s must be in 0..10 s"):
+        BuildConfig(history_s=-1)
+    result = runner.invoke(app, ["build-dataset", str(tmp_path), "--out", str(tmp_path / "DS"), "--history-s", "11"])
+    assert result.exit_code == 2 and "--history-s must be in 0..10 s" in result.output

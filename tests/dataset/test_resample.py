@@ -75,3 +75,40 @@ def test_nan_states_and_label_mismatch(tmp_path: Path) -> None:
         _resample(tmp_path, regular(2.0), state_fn=lambda t: np.array([np.nan, 0, 0, 0]))
     with pytest.raises(EpisodeDataError, match="phase labels for 60 frames"):
         _resample(tmp_path / "b", regular(2.0), labels=[0] * 10)
+
+
+def test_history_frames_continue_the_grid_backwards_and_leave_the_kept_rows_as_they_were(tmp_path: Path) -> None:
+    from magvla_data.curation import with_history
+
+    session = Session.open(tmp_path / "raw")
+    path = write_episode(session, "A", regular(4.0))
+    recorded = read_episode(path)
+    trim = (1.5, 4.0)
+    kept, first = with_history(recorded, trim, 0.0)
+    assert first == 0 and kept.frames[0].host_ns == 1_500_000_000  # no history: the plain trim
+    labels = [0] * len(kept.frames)
+    plain = resample(kept, labels, "k")
+    raw, history = with_history(recorded, trim, 0.5)
+    assert history == 15 and raw.frames[history].host_ns == 1_500_000_000  # 0.5 s of 30 Hz frames before it
+    data = resample(raw, labels, "k", history_frames=history)
+    assert data.history_rows == 5
+    np.testing.assert_allclose(data.capture_time_s[:5], [1.0, 1.1, 1.2, 1.3, 1.4], atol=1e-9)
+    np.testing.assert_array_equal(data.state_ticks[5:], plain.state_ticks)
+    np.testing.assert_array_equal(data.action_ticks[5:], plain.action_ticks)
+    np.testing.assert_array_equal(data.frame_indices[5:] - history, plain.frame_indices)
+    np.testing.assert_allclose(data.action_ticks[4], plain.state_ticks[0] - data.state_ticks[4], atol=1e-3)
+    assert (data.phase[:5] == plain.phase[0]).all()
+    # an untrimmed episode has nothing before it
+    assert with_history(recorded, None, 0.5)[1] == 0
+
+
+def test_a_gap_in_the_history_ends_it_instead_of_being_bridged(tmp_path: Path) -> None:
+    from magvla_data.curation import with_history
+
+    session = Session.open(tmp_path / "raw")
+    frames = np.delete(regular(4.0), [36])  # 1.2 s missing: the grid step there has no frame within 20 ms
+    recorded = read_episode(write_episode(session, "A", frames))
+    raw, history = with_history(recorded, (1.5, 4.0), 0.5)
+    data = resample(raw, [0] * (len(raw.frames) - history), "k", history_frames=history)
+    assert data.history_rows == 2 and data.gaps == 0  # 1.3 and 1.4 s
+    np.testing.assert_allclose(data.capture_time_s[:2], [1.3, 1.4], atol=1e-9)

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from magvla_data.curation import Curation
@@ -14,6 +15,7 @@ from magvla_data.labels import label_file
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session
 from magvla_model.corrections import CorrectionConfig, CorrectionRecorder, TakeoverTrigger
+from magvla_model.data import SplitData
 from magvla_model.evaluate import policy_dir
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.rollout import RolloutConfig, rollout, run_trial
@@ -141,5 +143,14 @@ def test_a_takeover_is_recorded_labelled_and_built_into_train_only(
     }  # val and test are the demonstrations' as before
     assert result["interventions"] == {"train": 1, "val": 0, "test": 0}
     kept_s = entry.duration_s - at_s
-    assert split["RAW2/episode_000000"]["frames"] == pytest.approx(10 * kept_s, abs=2)  # from the takeover on
+    built = split["RAW2/episode_000000"]
+    assert built["history_rows"] == 5  # the lead-in's last half second: the first samples' history, as it was
+    assert built["frames"] - 5 == pytest.approx(10 * kept_s, abs=2)  # the samples: from the takeover on
+    train = SplitData(out / "train", 56)
+    rows = np.flatnonzero(train.episode == built["episode_index"])
+    history = rows[~np.isin(rows, train.samples)]
+    assert history.tolist() == rows[:5].tolist()
+    times = pd.concat(pd.read_parquet(f) for f in sorted((out / "train" / "data").rglob("*.parquet")))
+    capture = np.stack(times["capture_time_s"].to_numpy()).ravel()[rows]
+    assert (capture[:5] < at_s).all() and capture[5] == pytest.approx(at_s, abs=0.04)  # before the takeover
     assert "Interventions: 1 episodes" in (out / "README.md").read_text()

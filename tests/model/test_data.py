@@ -98,3 +98,40 @@ def test_augmentation_is_seeded_and_scales_whole_samples() -> None:
 def test_not_a_dataset_is_one_clear_error(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=r"no meta/info.json"):
         SplitData(tmp_path, 56)
+
+
+def test_history_only_rows_are_history_for_the_samples_after_them_and_never_samples(history_ds: Path) -> None:
+    data = SplitData(history_ds / "train", 56)
+    history = np.flatnonzero(~np.isin(np.arange(len(data)), data.samples))
+    assert len(history) == 5 and len(data.samples) == len(data) - 5
+    first = int(history[-1]) + 1  # the trimmed episode's first kept row
+    assert data.ep_start[first] == history[0]  # the history rows belong to its episode
+    b = data.batch(np.array([first]))
+    assert b["frame_ids"][0] == list(range(first - 3, first + 1))  # real frames before it, not the first repeated
+    steps = np.diff(b["state_history"][0].numpy(), axis=0)
+    np.testing.assert_allclose(steps, np.tile([20.0, 0.0, -10.0, 5.0], (3, 1)), atol=1e-2)  # the motion before
+    # the normalisation stats and the copycat error see the samples only; the error at the first kept row is
+    # measured against the motion before the trim (+20 ticks a step, then -30: a keyframe), not against rest
+    s = data.stats()
+    np.testing.assert_allclose(s["action_mean"], data.action[data.samples].mean(0), rtol=1e-6)
+    np.testing.assert_array_equal(s["state_min"], data.state[data.samples].min(0))
+    assert not np.allclose(s["action_mean"], data.action.mean(0))
+    std = np.maximum(data.action[data.samples].std(0), 1e-3)
+    rows = [r for r in range(first, first + data.chunk) if r < data.ep_end[first]]
+    expected = np.mean([np.abs((data.action[r] - data.action[first - 1]) / std).mean() for r in rows])
+    assert data.copycat_error()[first] == pytest.approx(expected, rel=1e-5)
+
+
+def test_a_split_built_before_the_column_has_every_row_a_sample(sim_ds: Path, tmp_path: Path) -> None:
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    split = tmp_path / "train"
+    shutil.copytree(sim_ds / "train", split)
+    for f in (split / "data").rglob("*.parquet"):  # as magvla built it before history_only existed
+        table = pq.read_table(f)
+        pq.write_table(table.drop_columns(["history_only"]), f)
+    data = SplitData(split, 56, cache_dir=tmp_path / "cache")
+    np.testing.assert_array_equal(data.samples, np.arange(len(data)))
+    assert data.stats() == SplitData(sim_ds / "train", 56).stats()

@@ -164,3 +164,30 @@ def test_validation_encodes_each_frame_once_and_reports_the_policys_loss(sim_ds:
     with torch.no_grad():  # the same loss as the plain forward pass on decoded frames
         direct = [float(policy(data.batch(rows[i : i + 8]))["loss"]) for i in range(0, 24, 8)]
     np.testing.assert_allclose(losses, direct, rtol=1e-4)
+
+
+def test_history_only_rows_are_never_drawn_and_never_predicted(
+    history_ds: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from magvla_model.data import SplitData
+    from magvla_model.evaluate import predict_split
+
+    policy_cfg, cfg = _cfg(6)
+    cfg = replace(cfg, batch_size=16, micro_batch=16, keyframe_weight=0.5)
+    drawn: list[int] = []
+    batch = SplitData.batch
+
+    def recording(self: SplitData, rows: np.ndarray, *args: object, **kwargs: object) -> dict:
+        if self.root.name == "train":
+            drawn.extend(int(r) for r in rows)
+        return batch(self, rows, *args, **kwargs)
+
+    monkeypatch.setattr(SplitData, "batch", recording)
+    _, policy = train(history_ds, tmp_path / "run", policy_cfg, cfg)
+    data = SplitData.for_policy(history_ds / "train", policy_cfg)
+    history = set(range(len(data))) - set(data.samples.tolist())
+    assert len(drawn) == 6 * 16 and len(history) == 5 and not history & set(drawn)
+    assert len(set(drawn)) > 40  # the draws cover the split's samples (88 rows), not a corner of them
+    monkeypatch.setattr(SplitData, "batch", batch)
+    pred = predict_split(policy, data, batch_size=32)  # evaluate and replay predict the samples only
+    np.testing.assert_array_equal(pred.rows, data.samples)
