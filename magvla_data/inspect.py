@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.atomic import temp_name
-from magvla_data.contract import ACTION_KEY, ARMS, SPLIT_FILE, STATE_KEY
+from magvla_data.contract import ACTION_KEY, ARMS, HISTORY_ONLY_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
@@ -160,6 +160,8 @@ def log_dataset_episode(rr: Any, root: Path, episode_index: int) -> None:
     for i, name in enumerate(info["features"][ACTION_KEY]["names"]):
         _series(rr, f"action/{name}", t_s, action[:, i])
     _series(rr, "phase/label", t_s, np.stack(ep["phase"].to_numpy()).ravel().astype(float))
+    if HISTORY_ONLY_KEY in ep and (np.stack(ep[HISTORY_ONLY_KEY].to_numpy()) == 1).any():  # before a trim
+        _series(rr, "phase/history_only", t_s, np.stack(ep[HISTORY_ONLY_KEY].to_numpy()).ravel().astype(float))
     tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
     task_index = int(ep["task_index"].iloc[0])
     prompt = next((str(name) for name, r in tasks.iterrows() if int(r["task_index"]) == task_index), "?")

@@ -107,3 +107,18 @@ def test_a_trimmed_raw_episode_shows_its_labels_over_the_kept_span(sim_raw: Path
     assert result.exit_code == 0, result.output
     assert "labels not shown" not in result.output
     assert "/phase/label" in _entities(out)
+
+
+def test_a_trimmed_dataset_episode_shows_its_history_only_rows(history_ds: Path, tmp_path: Path) -> None:
+    import json
+
+    split = json.loads((history_ds / "split.json").read_text())["episodes"]
+    trimmed = split["RAW2/episode_000000"]["episode_index"]
+    plain = next(v["episode_index"] for k, v in split.items() if v["split"] == "train" and k.startswith("RAW/"))
+    for episode, shown in ((trimmed, True), (plain, False)):
+        out = tmp_path / f"ds{episode}.rrd"
+        result = runner.invoke(
+            app, ["inspect", str(history_ds / "train"), "--episode", str(episode), "--save", str(out)]
+        )
+        assert result.exit_code == 0, result.output
+        assert ("/phase/history_only" in _entities(out)) is shown
