@@ -29,17 +29,18 @@ CHUNK = 5
 
 
 def baselines(split: Path) -> dict[str, dict[str, float]]:
-    frames = pd.concat([pd.read_parquet(p) for p in sorted((split / "data").rglob("*.parquet"))])
+    paths = sorted((split / "data").rglob("*.parquet"))
+    frames = pd.concat([pd.read_parquet(p) for p in paths], ignore_index=True)
     preds: dict[str, list[np.ndarray]] = {"zero": [], "last step": [], "mean of the split": [], "smoothed truth": []}
     trues, valids, phases = [], [], []
-    if HISTORY_ONLY_KEY not in frames:  # built before the column: every row a sample
-        frames[HISTORY_ONLY_KEY] = [np.array([0])] * len(frames)
-    history = np.stack(frames[HISTORY_ONLY_KEY].to_numpy()).reshape(-1) == 1
+    history = np.zeros(len(frames), dtype=bool)  # built before the column: every row a sample
+    if HISTORY_ONLY_KEY in frames:
+        history = np.stack(frames[HISTORY_ONLY_KEY].to_numpy()).reshape(-1) == 1
     mean = np.stack(frames[ACTION_KEY].to_numpy()[~history]).astype(np.float64).mean(0)
     for _, episode in frames.groupby("episode_index"):
         a = np.stack(episode[ACTION_KEY].to_numpy()).astype(np.float64)  # (T, 4) ticks per step
         phase = episode["phase"].to_numpy().reshape(-1)
-        only = np.stack(episode[HISTORY_ONLY_KEY].to_numpy()).reshape(-1) == 1  # history, never a sample
+        only = history[episode.index.to_numpy()]  # history, never a sample
         padded = np.concatenate([a, np.zeros((CHUNK, a.shape[1]))])
         for t in range(1, len(a)):
             if only[t]:
