@@ -26,6 +26,16 @@ def _load(run: Path):  # type: ignore[no-untyped-def]
         raise UserError(str(exc)) from None
 
 
+def _load_all(runs: list[Path]) -> list:  # type: ignore[type-arg]
+    """Each run's policy; several must agree on what they see and predict (a seed ensemble)."""
+    from magvla_model.runtime import ensemble_mismatch
+
+    policies = [_load(r) for r in runs]
+    if (mismatch := ensemble_mismatch(policies)) is not None:
+        raise UserError(f"{' '.join(map(str, runs))}: {mismatch}")
+    return policies
+
+
 @user_errors
 def replay(
     run: Annotated[Path, typer.Argument(help="Run folder (or saved policy folder).")],
@@ -82,7 +92,12 @@ class ExecutionMode(StrEnum):  # magvla_model.runtime.Execution, without importi
 
 @user_errors
 def rollout(
-    run: Annotated[Path, typer.Argument(help="Run folder (or saved policy folder).")],
+    runs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Run folder (or saved policy folder). Several: a seed ensemble, every step the mean of their chunks."
+        ),
+    ],
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
     task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
     trials: Annotated[int, typer.Option(help="Trials (sim: unseen layouts, seeds from --first-seed).")] = 20,
@@ -161,9 +176,11 @@ def rollout(
       magvla rollout RUN --backend sim --task B --trials 20 --json
       magvla rollout RUN --backend sim --task B --latency-ms 100 --execution chunk
       magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
+      magvla rollout RUN_SEED0 RUN_SEED1 RUN_SEED2 --backend sim --task C    # a seed ensemble
     """
     if task not in TASKS:
         raise UserError(f"--task {task!r}: choose A, B or C")
+    name = " + ".join(map(str, runs))  # the policy in control, recorded with each takeover
     if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
         raise UserError(f"--no-ensemble and --execution {execution.value} contradict each other: give one")
     mode = ExecutionMode.newest if no_ensemble else execution
@@ -182,7 +199,7 @@ def rollout(
         from cli.rollout_hardware import rollout_hardware
 
         rollout_hardware(
-            lambda: _load(run),  # once the rig is open: a missing device is named before a model loads
+            lambda: _load_all(runs),  # once the rig is open: a missing device is named before a model loads
             config,
             task,
             max_duration,
@@ -193,7 +210,7 @@ def rollout(
             corrections=corrections,
             lead_in_s=lead_in,
             operator=operator,
-            policy_name=str(run),
+            policy_name=name,
         )
         return
     import numpy as np
@@ -229,12 +246,13 @@ def rollout(
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    policy = _load(run)
+    policies = _load_all(runs)
+    policy = policies[0]
     if state_envelope is not None:
         from magvla_model.runtime import state_envelope as envelope_of
 
         try:
-            envelope_of(policy.stats, state_envelope, f"{run}")
+            envelope_of(policy.stats, state_envelope, f"{runs[0]}")
         except ValueError as exc:
             raise UserError(str(exc)) from None
     console = Console(stderr=True)
@@ -243,12 +261,13 @@ def rollout(
         if correction_cfg is not None:
             try:
                 mean, std = np.asarray(policy.stats.state_mean), np.asarray(policy.stats.state_std)
-                recorder = stack.enter_context(CorrectionRecorder(correction_cfg, str(run), mean, std))
+                recorder = stack.enter_context(CorrectionRecorder(correction_cfg, name, mean, std))
             except (SessionError, SessionBusyError) as exc:
                 raise UserError(str(exc)) from None
         bar = stack.enter_context(progress_bar(console))
         job = bar.add_task(f"rollout task {task}", total=trials)
-        summary = run_rollout(policy, cfg, videos, on_trial=lambda _t: bar.advance(job), corrections=recorder)
+        summary = run_rollout(policies, cfg, videos, on_trial=lambda _t: bar.advance(job), corrections=recorder)
+    summary["runs"] = [str(r) for r in runs]
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(summary, indent=1))

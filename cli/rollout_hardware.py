@@ -52,7 +52,8 @@ def rollout_hardware(
             session.close()
         raise UserError(f"{config_path}: {exc}") from None
     try:  # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
-        policy = load_policy()
+        policies = load_policy()  # one or several (a seed ensemble)
+        policy = policies[0] if isinstance(policies, list) else policies
         from magvla_model.hw_rollout import control_loop
         from magvla_model.runtime import PolicyController, SafetyLimits, state_envelope
 
@@ -68,7 +69,7 @@ def rollout_hardware(
             session.close()
         raise
     prompt = assign_prompt(task, "hardware", 0, split="test").text
-    controller = PolicyController(policy, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
+    controller = PolicyController(policies, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
     handover = None
     if session is not None and hardware is not None:
         handover = _handover(session, hardware, rig, task, operator, policy_name, lead_in_s, jpeg_quality).start()

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -129,7 +129,7 @@ def limits_of(rig: SimRig) -> SafetyLimits:
 
 
 def run_trial(
-    policy: MagVLAPolicy,
+    policy: MagVLAPolicy | Sequence[MagVLAPolicy],
     config: RolloutConfig,
     seed: int,
     on_frame: Callable[[np.ndarray, np.ndarray], None] | None = None,
@@ -139,7 +139,8 @@ def run_trial(
 
     With ``corrections`` the trial's streams go to its lead-in buffer, and when the takeover trigger fires the
     scripted operator finishes the trial and the takeover is recorded (``magvla_model/corrections.py``); the
-    policy's success is what it reached before the takeover.
+    policy's success is what it reached before the takeover. Several policies are a seed ensemble (their chunks
+    averaged, ``PolicyController``); the state envelope is then the first one's.
     """
     rig = SimRig(SimRigConfig(task=config.task, seed=seed))
     prompt = assign_prompt(config.task, f"rollout-{seed}", config.prompt_seed, split="test").text
@@ -148,7 +149,7 @@ def run_trial(
     recording = corrections.trial(rig) if corrections is not None else None
     limits = limits_of(rig)
     if config.state_envelope_ticks is not None:
-        limits = limits.within(*state_envelope(policy.stats, config.state_envelope_ticks))
+        limits = limits.within(*state_envelope(controller.policy.stats, config.state_envelope_ticks))
     dt = 1.0 / config.control_hz
     per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
     latency_physics_steps = round(config.latency_ms / 1000 * rig.world.config.physics_hz)
@@ -219,7 +220,7 @@ def run_trial(
 
 
 def rollout(
-    policy: MagVLAPolicy,
+    policy: MagVLAPolicy | Sequence[MagVLAPolicy],
     config: RolloutConfig,
     video_dir: Path | None = None,
     on_trial: Callable[[TrialResult], None] | None = None,

@@ -170,11 +170,32 @@ def command_arms(
         m.move_absolute(np.array([*targets_ticks[arm], np.nan]), speed_um_s=max(1.0, distance * um_per_tick / dt_s))
 
 
+def ensemble_mismatch(policies: Sequence[MagVLAPolicy]) -> str | None:
+    """Why these policies cannot share one controller (a seed ensemble), or None: they must see the same inputs
+    (frame size, frame history, state window) and predict chunks of the same length."""
+    first = policies[0].config
+    for k, p in enumerate(policies[1:], start=2):
+        c = p.config
+        for name, a, b in (
+            ("frame size (image_size)", first.backbone.image_size, c.backbone.image_size),
+            ("frame history", first.backbone.history, c.backbone.history),
+            ("state window (motion_window)", first.phase.motion_window, c.phase.motion_window),
+            ("chunk length", first.head.chunk, c.head.chunk),
+        ):
+            if a != b:
+                return f"policy {k} of the ensemble differs from policy 1 in its {name}: {b} against {a}"
+    return None
+
+
 class PolicyController:
     """The 10 Hz loop's policy side: the frames' preprocessing, histories, the frame-feature cache, ensembling.
 
+    With several policies (a seed ensemble: ``magvla rollout RUN1 RUN2 ...``) each one sees the same observation
+    through its own frame-feature cache, and their chunks are averaged (ticks) before the executor, as are their
+    phase probabilities; they must agree on what they see (``ensemble_mismatch``).
+
     Args:
-        policy: A trained policy (eval mode is set).
+        policy: A trained policy, or several (eval mode is set).
         prompt: The instruction.
         decay: Ensembling lambda.
         ensemble: Off: execute the newest chunk's first action (for the ablation).
@@ -185,26 +206,36 @@ class PolicyController:
 
     def __init__(
         self,
-        policy: MagVLAPolicy,
+        policy: MagVLAPolicy | Sequence[MagVLAPolicy],
         prompt: str,
         decay: float = 0.01,
         ensemble: bool = True,
         seed: int = 0,
         jpeg_quality: int | None = RECORD_QUALITY,
     ) -> None:
-        self.policy = policy.eval()
+        self.policies = [policy] if isinstance(policy, MagVLAPolicy) else list(policy)
+        if not self.policies:
+            raise ValueError("PolicyController needs at least one policy")
+        if (mismatch := ensemble_mismatch(self.policies)) is not None:
+            raise ValueError(mismatch)
+        for p in self.policies:
+            p.eval()
+        self.policy = self.policies[0]
         self.prompt = prompt
-        self.preprocess = ObservationConfig(policy.config.backbone.image_size, jpeg_quality)
-        self.history = policy.config.backbone.history
-        self.window = policy.config.phase.motion_window
-        self.cache = FrameFeatureCache(policy.backbone, capacity=self.history + 4)
+        self.preprocess = ObservationConfig(self.policy.config.backbone.image_size, jpeg_quality)
+        self.history = self.policy.config.backbone.history
+        self.window = self.policy.config.phase.motion_window
+        self.caches = [FrameFeatureCache(p.backbone, capacity=self.history + 4) for p in self.policies]
+        self.cache = self.caches[0]
         self.executor = ChunkExecutor(Execution.ensemble if ensemble else Execution.newest, decay)
-        self.generator = torch.Generator(device=policy.state_mean.device).manual_seed(seed)
+        self.generators = [
+            torch.Generator(device=p.state_mean.device).manual_seed(seed + k) for k, p in enumerate(self.policies)
+        ]
         self.frames: deque[tuple[int, np.ndarray]] = deque(maxlen=self.history)
         self.states: deque[np.ndarray] = deque(maxlen=self.window)
         self.t = 0
         self.last_phase_prob = np.array([1.0, 0.0])
-        self.last_chunk = np.zeros((policy.config.head.chunk, 4))
+        self.last_chunk = np.zeros((self.policy.config.head.chunk, 4))
 
     def observe(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> None:
         """Add this control step's camera frame (H, W, 3) RGB and state (4,) to the histories (every step, whether
@@ -220,22 +251,28 @@ class PolicyController:
         self.t += 1
 
     def infer(self) -> np.ndarray:
-        """The chunk (K, 4) ticks predicted from the latest observation (its step is ``self.t - 1``)."""
+        """The chunk (K, 4) ticks predicted from the latest observation (its step is ``self.t - 1``); with
+        several policies, the mean of their chunks."""
         if not self.frames:
             raise ValueError("observe a frame before inferring")
         ids = [fid for fid, _ in self.frames]
-        features = self.cache.window(ids, [f for _, f in self.frames])
-        dev = self.policy.state_mean.device
-        chunk, prob = self.policy.predict(
-            None,
-            [self.prompt],
-            torch.as_tensor(self.states[-1][None], device=dev),
-            torch.as_tensor(np.stack(self.states)[None], device=dev),
-            frame_features=[features],
-            generator=self.generator,
-        )
-        self.last_chunk = chunk[0].float().cpu().numpy()
-        self.last_phase_prob = prob[0].float().cpu().numpy()
+        frames = [f for _, f in self.frames]
+        state, states = self.states[-1][None], np.stack(self.states)[None]
+        chunks, probs = [], []
+        for policy, cache, generator in zip(self.policies, self.caches, self.generators, strict=True):
+            dev = policy.state_mean.device
+            chunk, prob = policy.predict(
+                None,
+                [self.prompt],
+                torch.as_tensor(state, device=dev),
+                torch.as_tensor(states, device=dev),
+                frame_features=[cache.window(ids, frames)],
+                generator=generator,
+            )
+            chunks.append(chunk[0].float().cpu().numpy())
+            probs.append(prob[0].float().cpu().numpy())
+        self.last_chunk = np.mean(chunks, axis=0)
+        self.last_phase_prob = np.mean(probs, axis=0)
         return self.last_chunk
 
     def step(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> np.ndarray:

@@ -332,3 +332,23 @@ def test_hardware_rollout_with_corrections_records_a_clutch_takeover(
     episode = read_checked(session.path_of(entry), entry.frames, entry.status)
     assert episode.meta["intervention"] is True and episode.meta["takeover"]["arms"] == ["left"]
     assert episode.meta["takeover"]["policy"] == str(tiny_run)
+
+
+def test_rollout_of_several_runs_is_a_seed_ensemble(tiny_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    once = ["--task", "B", "--trials", "1", "--max-duration", "1", "--json"]
+    result = runner.invoke(app, ["rollout", str(tiny_run), str(tiny_run), *once])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["runs"] == [str(tiny_run), str(tiny_run)] and summary["inference_ms"]["count"] == 10
+    other = tmp_path / "OTHER"  # the same weights, but trained (so it says) on larger frames
+    shutil.copytree(tiny_run, other)
+    config = other / "policy" / "config.json"
+    saved = json.loads(config.read_text())
+    saved["backbone"]["image_size"] = 84
+    config.write_text(json.dumps(saved))
+    result = runner.invoke(app, ["rollout", str(tiny_run), str(other), *once])
+    _one_line_error(
+        result, "policy 2 of the ensemble differs from policy 1 in its frame size (image_size): 84 against 56"
+    )

@@ -168,3 +168,48 @@ def test_chunk_execution_infers_only_as_the_chunk_runs_out() -> None:
     assert [ex.wants_inference(t, 0) for t in range(1, 6)] == [False, False, False, False, True]
     assert [ex.wants_inference(t, 2) for t in range(1, 6)] == [False, False, True, True, True]  # arrives in time
     assert all(ChunkExecutor(Execution.ensemble).wants_inference(t, 2) for t in range(6))
+
+
+def test_an_ensemble_of_policies_executes_the_mean_of_their_chunks() -> None:
+    """A seed ensemble: each policy sees the same observation through its own cache, the chunk is their mean."""
+    import torch
+
+    first, second = make_policy("act"), make_policy("act")
+    with torch.no_grad():  # a second "seed": other decoder weights
+        for p in second.head.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 255, (56, 56, 3), dtype=np.uint8) for _ in range(3)]
+    state = np.array([5000.0, 5000.0, 5000.0, 5000.0])
+    alone = []
+    for policy in (first, second):
+        ctl = PolicyController(policy, "go")
+        for k, frame in enumerate(frames):
+            ctl.observe(frame, state + 10 * k)
+        alone.append((ctl.infer(), ctl.last_phase_prob))
+    assert not np.allclose(alone[0][0], alone[1][0])  # the two differ, so the mean is a real test
+    both = PolicyController([first, second], "go")
+    for k, frame in enumerate(frames):
+        both.observe(frame, state + 10 * k)
+    np.testing.assert_allclose(both.infer(), (alone[0][0] + alone[1][0]) / 2, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(both.last_phase_prob, (alone[0][1] + alone[1][1]) / 2, rtol=1e-6)
+    assert [c.misses for c in both.caches] == [3, 3]  # each policy encoded each frame once, with its own backbone
+
+
+def test_an_ensemble_must_see_and_predict_alike() -> None:
+    from dataclasses import replace
+
+    from magvla_model.policy import MagVLAPolicy
+    from magvla_model.runtime import ensemble_mismatch
+
+    policy = make_policy("act")
+    assert ensemble_mismatch([policy, policy]) is None
+    other = MagVLAPolicy(replace(policy.config, head=replace(policy.config.head, chunk=8)), policy.stats)
+    assert (
+        ensemble_mismatch([policy, other])
+        == "policy 2 of the ensemble differs from policy 1 in its chunk length: 8 against 5"
+    )
+    with pytest.raises(ValueError, match="chunk length"):
+        PolicyController([policy, other], "go")
+    with pytest.raises(ValueError, match="at least one policy"):
+        PolicyController([], "go")
