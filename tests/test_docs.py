@@ -65,7 +65,13 @@ INPUTS: dict[str, dict[str, str]] = {
     "dataset.md": {"RAW": "sim_raw"},
     "lerobot.md": {"DS": "sim_ds"},
     "training.md": {"DS": "sim_ds"},
-    "evaluation.md": {"DS": "sim_ds", "RUN": "tiny_run", "RUN_flow": "tiny_run", "RAW": "sim_raw"},
+    "evaluation.md": {
+        "DS": "sim_ds",
+        "RUN": "tiny_run",
+        "RUN_flow": "tiny_run",
+        "RUN_seed1": "tiny_run",
+        "RAW": "sim_raw",
+    },
 }
 
 
