@@ -142,6 +142,20 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     assert summary["config"]["jpeg_quality"] is None and summary["inference_ms"]["count"] == 4  # steps 0, 3, 6, 9
 
 
+class HeldKey:
+    """The operator holds SPACE (the real TerminalKeys reads the terminal)."""
+
+    def __enter__(self):  # noqa: ANN204
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def poll(self) -> str | None:  # SPACE once per control step (the loop drains keys until None)
+        self.held = not getattr(self, "held", False)
+        return " " if self.held else None
+
+
 def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     tiny_run: Path,
     tmp_path: Path,
@@ -154,17 +168,6 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     import yaml
 
     import cli.keys as cli_keys
-
-    class HeldKey:  # the operator holds SPACE (the real TerminalKeys reads the terminal)
-        def __enter__(self):  # noqa: ANN204
-            return self
-
-        def __exit__(self, *exc: object) -> None:
-            pass
-
-        def poll(self) -> str | None:  # SPACE once per control step (the loop drains keys until None)
-            self.held = not getattr(self, "held", False)
-            return " " if self.held else None
 
     monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
     from magvla_model import runtime
@@ -352,3 +355,26 @@ def test_rollout_of_several_runs_is_a_seed_ensemble(tiny_run: Path, tmp_path: Pa
     _one_line_error(
         result, "policy 2 of the ensemble differs from policy 1 in its frame size (image_size): 84 against 56"
     )
+
+
+def test_a_seed_ensemble_drives_the_rig_too(
+    tiny_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sensapex_sdk: dict, fake_camera: type
+) -> None:
+    import cli.keys as cli_keys
+    from magvla_model import hw_rollout
+
+    monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
+    controllers, loop = [], hw_rollout.control_loop
+
+    def loop_spy(arms, camera, controller, *a, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
+        controllers.append(controller)
+        return loop(arms, camera, controller, *a, **kw)
+
+    monkeypatch.setattr(hw_rollout, "control_loop", loop_spy)
+    config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    args = ["rollout", str(tiny_run), str(tiny_run), "--backend", "hardware", "--config", str(config)]
+    result = runner.invoke(app, [*args, "--max-duration", "1"])
+    assert result.exit_code == 0, result.output
+    assert len(controllers) == 1 and len(controllers[0].policies) == 2
+    assert [c.misses for c in controllers[0].caches] == [controllers[0].caches[0].misses] * 2  # both saw every frame
+    assert all(c.misses > 0 for c in controllers[0].caches) and len(sensapex_sdk[1].commands("goto_pos")) > 0
