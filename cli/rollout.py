@@ -6,7 +6,7 @@ import contextlib
 import json
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -26,7 +26,7 @@ def _load(run: Path):  # type: ignore[no-untyped-def]
         raise UserError(str(exc)) from None
 
 
-def _load_all(runs: list[Path]) -> list:  # type: ignore[type-arg]
+def _load_all(runs: list[Path]) -> list[Any]:
     """Each run's policy; several must agree on what they see and predict (a seed ensemble)."""
     from magvla_model.runtime import ensemble_mismatch
 
