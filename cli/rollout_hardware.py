@@ -14,7 +14,7 @@ from cli.errors import UserError
 
 
 def rollout_hardware(
-    load_policy: Callable[[], Any],
+    load_policies: Callable[[], list[Any]],
     config_path: Path | None,
     task: str,
     max_duration_s: float,
@@ -52,8 +52,8 @@ def rollout_hardware(
             session.close()
         raise UserError(f"{config_path}: {exc}") from None
     try:  # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
-        policies = load_policy()  # one or several (a seed ensemble)
-        policy = policies[0] if isinstance(policies, list) else policies
+        policies = load_policies()  # one, or several (a seed ensemble)
+        policy = policies[0]  # its train split's statistics bound the state envelope
         from magvla_model.hw_rollout import control_loop
         from magvla_model.runtime import PolicyController, SafetyLimits, state_envelope
 

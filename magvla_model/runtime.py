@@ -226,7 +226,6 @@ class PolicyController:
         self.history = self.policy.config.backbone.history
         self.window = self.policy.config.phase.motion_window
         self.caches = [FrameFeatureCache(p.backbone, capacity=self.history + 4) for p in self.policies]
-        self.cache = self.caches[0]
         self.executor = ChunkExecutor(Execution.ensemble if ensemble else Execution.newest, decay)
         self.generators = [
             torch.Generator(device=p.state_mean.device).manual_seed(seed + k) for k, p in enumerate(self.policies)
@@ -236,6 +235,11 @@ class PolicyController:
         self.t = 0
         self.last_phase_prob = np.array([1.0, 0.0])
         self.last_chunk = np.zeros((self.policy.config.head.chunk, 4))
+
+    @property
+    def cache(self) -> FrameFeatureCache:
+        """The first policy's frame-feature cache (the only one without an ensemble)."""
+        return self.caches[0]
 
     def observe(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> None:
         """Add this control step's camera frame (H, W, 3) RGB and state (4,) to the histories (every step, whether
