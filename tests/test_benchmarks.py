@@ -53,3 +53,41 @@ def test_the_image_free_direction_baselines_score_a_split(sim_ds: Path) -> None:
     assert (
         scores["smoothed truth"]["rmse_overall"] < scores["last step"]["rmse_overall"] < scores["zero"]["rmse_overall"]
     )
+
+
+def test_contact_losses_count_the_simulators_losses_and_the_kept_spans_start(sim_raw: Path) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from contact_losses import _spans_without, contact_losses, episode_contacts
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    import numpy as np
+
+    from magvla_data.record.reader import read_episode
+    from magvla_data.record.session import Session
+
+    t = np.arange(10) * 0.5
+    contact = np.array([0, 0, 1, 1, 0, 0, 0, 1, 0, 0], dtype=bool)
+    assert _spans_without(t, contact) == [(2.0, 3.5), (4.0, None)]  # before the first contact is approach
+
+    out = contact_losses([sim_raw], min_s=1.0)
+    session = Session.open(sim_raw, create=False)
+    finished = [e for e in session.episodes if e.status in ("complete", "timeout")]
+    assert sum(t["episodes"] for t in out["tasks"].values()) == len(finished) > 0
+    assert set(out["tasks"]) == {e.task for e in finished}
+    for row in out["tasks"].values():
+        assert row["regained"] <= row["losses"] and row["lose_contact"] <= row["episodes"]
+        assert row["start_in_transport"] <= row["start_without_contact"] == row["episodes"]  # demos start apart
+        assert 0.0 <= row["no_contact_share"] <= 1.0
+
+    # a kept span that starts while the robot pushes: the span's start is what counts, not the file's
+    entry = finished[0]
+    episode = read_episode(session.path_of(entry), with_frames=False)
+    truth = episode.topics["/sim/ground_truth"]
+    start_ns = episode.meta["start_host_ns"]
+    pushing = [(g["host_ns"] - start_ns) / 1e9 for g in truth if g["contact"] and g["phase"] == 1]
+    assert pushing, "the fixture's first episode engages the cargo"
+    row = episode_contacts(session.path_of(entry), (pushing[0], pushing[-1]), 1.0)
+    assert row is not None and row["start_contact"] and row["engaged"] and row["start_phase"] == 1
+    whole = episode_contacts(session.path_of(entry), None, 1.0)
+    assert whole is not None and not whole["start_contact"] and whole["start_phase"] == 0
