@@ -280,6 +280,9 @@ def rollout(
         f"transport {100 * summary['transport_success_rate']:.0f}% (latency {latency_ms:g} ms; inference "
         f"{timing.get('p50', float('nan')):.1f} ms p50 over {timing['count']} steps)"
     )
+    failed = {kind.replace("_", " "): n for kind, n in summary["failures"].items() if n}
+    if failed:
+        Console().print("failures: " + ", ".join(f"{n} {kind}" for kind, n in failed.items()))
     if corrections is not None:
         done = sum(bool(r["operator_success"]) for r in summary["results"] if r["takeover_s"] is not None)
         Console().print(

@@ -14,7 +14,10 @@ With ``latency_ms`` 0 this is the synchronous loop (each step's action from its 
 inference starts at the first step after the previous one ended, so at 200 ms one runs every other step. The
 wall time of each inference is measured and reported (``inference_ms``) next to the simulated latency. Success is
 the simulator's ground truth (``GroundTruth``): approach = robot engaged with the cargo, transport = cargo in the
-goal region. A trial ends ``hold_s`` after transport or at ``max_duration_s``.
+goal region. A trial ends ``hold_s`` after transport or at ``max_duration_s``. A failed trial is classified
+by the same ground truth (``TrialResult.failure``): ``never_engaged``, ``lost_contact`` (engaged, then apart from
+the cargo at the end: a stall behind it) or ``in_contact`` (engaged and still touching it: too slow, or pushing
+into a wall); each trial also reports how long after engaging it spent without contact.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import numpy as np
 from magvla_data.contract import TASKS
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
-from magvla_data.sim.rig import SimRig, SimRigConfig
+from magvla_data.sim.rig import TRANSPORT, SimRig, SimRigConfig
 from magvla_model.corrections import CorrectionRecorder
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.runtime import (
@@ -44,6 +47,7 @@ from magvla_model.runtime import (
 )
 
 FIRST_ROLLOUT_SEED = 10_000
+FAILURES = ("never_engaged", "lost_contact", "in_contact")  # TrialResult.failure, in the summary's order
 
 
 @dataclass(frozen=True)
@@ -111,12 +115,26 @@ class TrialResult:
     trigger: str | None = None  # why (corrections.TRIGGERS)
     operator_success: bool | None = None  # whether the operator then finished
     intervention_episode: int | None = None  # its episode index in the corrections session
+    contact_at_end: bool = False  # robot touching the cargo when the trial (or the policy's part) ended
+    no_contact_after_engage_s: float = 0.0  # control-step time after the engagement without contact, s
     inference_ms: list[float] = field(default_factory=list, repr=False)  # wall time of each inference
     states_ticks: list[list[float]] = field(default_factory=list, repr=False)
     phase_transport_prob: list[float] = field(default_factory=list, repr=False)
 
+    @property
+    def failure(self) -> str | None:
+        """None for a transport; else ``never_engaged``, ``lost_contact`` or ``in_contact`` (``FAILURES``), at
+        the end of the trial or, with a takeover, of the policy's part of it."""
+        if self.transport_success:
+            return None
+        if not self.approach_success:
+            return "never_engaged"
+        return "in_contact" if self.contact_at_end else "lost_contact"
+
     def to_dict(self, trajectory: bool = False) -> dict[str, Any]:
         d = asdict(self)
+        d["failure"] = self.failure
+        d["no_contact_after_engage_s"] = round(self.no_contact_after_engage_s, 3)
         d["inferences"] = len(d.pop("inference_ms"))
         if not trajectory:
             d.pop("states_ticks")
@@ -195,6 +213,8 @@ def run_trial(
             clipped = command(t, state)
             result.clipped_steps += clipped
             result.steps += 1
+            if rig.ground_truth.phase == TRANSPORT and not rig.ground_truth.contact:
+                result.no_contact_after_engage_s += dt
             result.states_ticks.append(state.tolist())
             result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
             if on_frame is not None:
@@ -204,7 +224,7 @@ def run_trial(
                 result.takeover_s, result.trigger = rig.t_s, hit[0]
                 gt = rig.ground_truth  # what the policy reached by itself
                 result.approach_success, result.approach_time_s = gt.approach_success, gt.approach_time_s
-                result.duration_s = rig.t_s
+                result.duration_s, result.contact_at_end = rig.t_s, gt.contact
                 result.intervention_episode, result.operator_success = recording.take_over(*hit, seed)
                 return result
         rig.step()
@@ -215,7 +235,7 @@ def run_trial(
     gt = rig.ground_truth
     result.approach_success, result.transport_success = gt.approach_success, gt.transport_success
     result.approach_time_s, result.transport_time_s = gt.approach_time_s, gt.transport_time_s
-    result.duration_s = rig.t_s
+    result.duration_s, result.contact_at_end = rig.t_s, gt.contact
     return result
 
 
@@ -267,6 +287,7 @@ def summarise(config: RolloutConfig, trials: list[TrialResult]) -> dict[str, Any
         "clipped_step_fraction": sum(t.clipped_steps for t in trials) / max(1, sum(t.steps for t in trials)),
         "latency_ms": config.latency_ms,
         "takeovers": sum(t.takeover_s is not None for t in trials),
+        "failures": {kind: sum(t.failure == kind for t in trials) for kind in FAILURES},
         "inference_ms": _stats_ms([ms for t in trials for ms in t.inference_ms]),
         "config": asdict(config),
         "results": [t.to_dict() for t in trials],

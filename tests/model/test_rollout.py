@@ -193,3 +193,39 @@ def test_the_summary_reports_the_latency_and_the_measured_inference_time(policy:
     assert summary["results"][0]["inferences"] == 10
     with pytest.raises(ValueError, match="latency-ms"):
         RolloutConfig(latency_ms=-5)
+
+
+@pytest.mark.parametrize(
+    ("contact_until_s", "failure", "apart_s"), [(1.0, "lost_contact", 1.0), (None, "in_contact", 0.0)]
+)
+def test_a_failed_trial_says_whether_it_lost_the_cargo_or_kept_pushing(
+    policy: MagVLAPolicy, monkeypatch: pytest.MonkeyPatch, contact_until_s: float | None, failure: str, apart_s: float
+) -> None:
+    """The simulator's ground truth forced at its narrowest point: engaged at 0.5 s, in contact until
+    ``contact_until_s`` (None: to the end); the 2 s trial fails and is classified by where the robot ended."""
+    from magvla_data.sim import rig as rig_module
+
+    real = rig_module.GroundTruth.update
+
+    def update(self, t_s, contact, cargo_xy_um, cargo_in_goal):  # type: ignore[no-untyped-def]
+        real(self, t_s, contact, cargo_xy_um, False)
+        if t_s >= 0.5:
+            self.phase, self.approach_success = rig_module.TRANSPORT, True
+            self.approach_time_s = self.approach_time_s or t_s
+            self.contact = contact_until_s is None or t_s < contact_until_s
+
+    monkeypatch.setattr(rig_module.GroundTruth, "update", update)
+    summary = rollout(policy, RolloutConfig(task="C", trials=1, max_duration_s=2.0))
+    trial = summary["results"][0]
+    assert trial["approach_success"] and not trial["transport_success"]
+    assert trial["failure"] == failure and trial["contact_at_end"] == (contact_until_s is None)
+    assert trial["no_contact_after_engage_s"] == pytest.approx(apart_s, abs=0.1 + 1e-9)  # one control step
+    assert summary["failures"] == {"never_engaged": 0, "lost_contact": 0, "in_contact": 0} | {failure: 1}
+
+
+def test_a_trial_that_never_engages_is_classified_so(policy: MagVLAPolicy) -> None:
+    summary = rollout(policy, RolloutConfig(task="A", trials=1, max_duration_s=1.0))
+    trial = summary["results"][0]
+    assert not trial["approach_success"]  # 1 s of an untrained policy does not reach the cargo
+    assert trial["failure"] == "never_engaged" and trial["no_contact_after_engage_s"] == 0.0
+    assert summary["failures"]["never_engaged"] == 1
