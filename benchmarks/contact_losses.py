@@ -13,7 +13,7 @@ finished episode of simulated sessions (``/sim/ground_truth``: robot-cargo conta
   and was then lost). For intervention episodes (``rollout --corrections``) the kept span starts at the takeover,
   so these say what state the policy left the operator in.
 
-docs/results.md ("DAgger with the motion-token policy's own corrections") uses it on the paper-scale session and on
+docs/results.md ("DAgger with the token policy's own corrections") uses it on the paper-scale session and on
 the token policy's corrections. Real sessions (no ground truth) are skipped and counted.
 """
 
