@@ -28,7 +28,8 @@ import numpy as np
 
 from magvla_data.curation import Curation
 from magvla_data.record.reader import read_episode
-from magvla_data.record.session import Session
+from magvla_data.record.session import FINISHED, Session
+from magvla_data.sim.rig import TRANSPORT
 
 
 def _spans_without(t_s: np.ndarray, contact: np.ndarray) -> list[tuple[float, float | None]]:
@@ -91,7 +92,7 @@ def contact_losses(roots: list[Path], min_s: float = 1.0) -> dict[str, Any]:
         curation = Curation.load(session.root)
         for entry in session.episodes:
             state = curation.state(entry.index)
-            if entry.status not in ("complete", "timeout") or state.rejected:
+            if entry.status not in FINISHED or state.rejected:
                 continue
             row = episode_contacts(session.path_of(entry), state.trim, min_s)
             if row is None:
@@ -116,7 +117,7 @@ def contact_losses(roots: list[Path], min_s: float = 1.0) -> dict[str, Any]:
                 t[key] += row[key]
             if not row["start_contact"]:
                 t["start_without_contact"] += 1
-                t["start_in_transport"] += row["start_phase"] == 1
+                t["start_in_transport"] += row["start_phase"] == TRANSPORT
     for t in tasks.values():
         t["no_contact_share"] = t["no_contact_s"] / t["after_contact_s"] if t["after_contact_s"] else 0.0
         t["no_contact_s"] = round(t["no_contact_s"], 2)
