@@ -24,6 +24,7 @@ from cli import (
     report,
     rig,
     rollout,
+    select,
     sim,
     train,
 )
@@ -81,6 +82,7 @@ app.command("train")(train.train)
 app.command("evaluate")(evaluate.evaluate)
 app.command("replay")(rollout.replay)
 app.command("rollout")(rollout.rollout)
+app.command("select")(select.select)
 app.command("export")(export.export)
 app.command("demo")(demo.demo)
 

@@ -90,3 +90,45 @@ def write_evaluation(results: dict[str, dict[str, Any]], out: Path) -> list[Path
     files[1].write_text(markdown_table(results) + "\n")
     direction_chart(results, str(files[2]))
     return files
+
+
+def selection_table(selection: dict[str, Any]) -> str:
+    """``magvla select``'s ranking as markdown: approach / transport per task, the means, best first."""
+    tasks = list(selection["config"]["tasks"])
+    head = "| candidate | " + " | ".join(f"{t}: approach / transport" for t in tasks) + " | mean transport |"
+    lines = [head, "|---|" + "---|" * len(tasks) + "---:|"]
+    for rank, c in enumerate(selection["candidates"]):
+        rates = [c["tasks"][t] for t in tasks]
+        cells = [f"{100 * r['approach_success_rate']:.0f}% / {100 * r['transport_success_rate']:.0f}%" for r in rates]
+        name = f"**{c['name']}** (selected)" if rank == 0 else c["name"]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {100 * c['transport_success_rate']:.1f} % |")
+    return "\n".join(lines)
+
+
+def selection_chart(selection: dict[str, Any], path: Path) -> None:
+    """Transport success per task (grouped bars) for every candidate, in ranked order, the selected one first."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    tasks = list(selection["config"]["tasks"])
+    cands = selection["candidates"]
+    x = np.arange(len(cands))
+    width = 0.8 / len(tasks)
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.9 * len(cands) + 2), 3.6))
+    for k, (task, colour) in enumerate(zip(tasks, ["#3b6ea8", "#d98c3f", "#5a9e5a"], strict=False)):
+        vals = [100 * c["tasks"][task]["transport_success_rate"] for c in cands]
+        ax.bar(x + (k - (len(tasks) - 1) / 2) * width, vals, width, label=f"task {task}", color=colour)
+    ax.plot(x, [100 * c["transport_success_rate"] for c in cands], "k_", markersize=18, mew=2, label="mean")
+    ax.set_xticks(x, [c["name"] for c in cands], rotation=25, ha="right", fontsize=8)
+    ax.set_ylabel("transport success (%)")
+    ax.set_ylim(0, 105)
+    n = selection["config"]["trials"]
+    ax.set_title(f"closed-loop validation, {n} layouts a task from {selection['config']['first_seed']}")
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -52,7 +52,7 @@ HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 # depends on what the environment held at import time stay in a subprocess with its own environment: hardware
 # (the libum stand-in), push (HF_HUB_OFFLINE), hub presets (the empty HF cache under HOME), and LeRobot's tools.
 IN_PROCESS = {"record", "recover", "label-phases", "build-dataset", "train", "evaluate", "replay", "rollout"}
-IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export"}
+IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export", "select"}
 # lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 15 s episode), reading
 # the commands from the page, so running them here again at a shorter length would only repeat it
 PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
@@ -118,6 +118,8 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(args, "--trials", "1"), "--max-duration", "2")
         if "--corrections" in args:  # long enough for a takeover after the policy's first 2 s
             args = _set(_set(args, "--max-duration", "4"), "--stall", "1")
+    if args[0] == "select":  # one short trial per task and candidate, in this process
+        args = _set(_set(_set(args, "--trials", "1"), "--max-duration", "2"), "--jobs", "1")
     return args
 
 

@@ -67,6 +67,12 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path, monkeypat
         (["rollout", "{run}", "--ensemble-decay", "-1"], "--ensemble-decay must be >= 0"),
         (["rollout", "{run}", "--state-envelope", "-5"], "--state-envelope must be >= 0 ticks"),
         (["replay", "{run}", "--dataset", "{ds}/test", "--episode", "9"], "no episode 9"),
+        (["select", "{run}", "--first-seed", "10000"], "selection layouts must lie in 13000-19999"),
+        (["select", "{run}", "--step", "4"], "no checkpoint at step 4 (it has 3, 6)"),
+        (["select", "{run}", "--task", "D"], "--task 'D'"),
+        (["select", "{run}", "--plot", "{tmp}/select.jpg"], "--plot writes a PNG"),
+        (["select", "{run}", "--jobs", "0"], "--jobs must be >= 1"),
+        (["select", "{tmp}/NO_RUN"], "not a training run"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, text, sim_ds: Path, tiny_run: Path, tmp_path: Path) -> None:  # noqa: ANN001
@@ -140,6 +146,31 @@ def test_replay_and_rollout_from_the_cli(tiny_run: Path, sim_ds: Path, tmp_path:
     summary = json.loads(result.output)
     assert summary["latency_ms"] == 150 and summary["config"]["execution"] == "chunk"
     assert summary["config"]["jpeg_quality"] is None and summary["inference_ms"]["count"] == 4  # steps 0, 3, 6, 9
+
+
+def test_select_from_the_cli_ranks_the_checkpoints_and_names_the_chosen_one(tiny_run: Path, tmp_path: Path) -> None:
+    out, plot = tmp_path / "sel" / "select.json", tmp_path / "select.png"
+    args = ["select", str(tiny_run), "--task", "A", "--trials", "1", "--max-duration", "1", "--first-seed", "13500"]
+    result = runner.invoke(app, [*args, "--out", str(out), "--plot", str(plot), "--json"])
+    assert result.exit_code == 0, result.output
+    ranking = json.loads(result.output)
+    assert ranking == json.loads(out.read_text()) and plot.read_bytes()[:4] == b"\x89PNG"
+    assert [c["step"] for c in ranking["candidates"]] in ([3, 6], [6, 3])
+    assert ranking["candidates"][0]["tasks"]["A"]["trials_detail"][0]["seed"] == 13_500
+    result = runner.invoke(app, [*args, "--step", "6"])
+    assert result.exit_code == 0, result.output
+    assert "| **RUN@step-000006** (selected) | " in result.output
+    assert f"selected RUN@step-000006: {tiny_run / 'checkpoints' / 'step-000006' / 'policy'}" in result.output
+
+
+def test_select_names_a_damaged_candidate_before_any_rollout(tiny_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    broken = tmp_path / "RUN"
+    shutil.copytree(tiny_run / "checkpoints" / "step-000003", broken / "checkpoints" / "step-000003")
+    (broken / "checkpoints" / "step-000003" / "policy" / "heads.safetensors").write_bytes(b"not a safetensors file")
+    result = runner.invoke(app, ["select", str(broken), "--trials", "1"])
+    _one_line_error(result, f"{broken / 'checkpoints' / 'step-000003' / 'policy'}: cannot load the policy")
 
 
 class HeldKey:

@@ -1,0 +1,118 @@
+"""``magvla select``: the checkpoint (of one or more runs) to deploy, chosen by closed-loop validation rollouts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from cli.errors import UserError, user_errors
+from cli.progress import progress_bar
+from cli.rollout import ExecutionMode
+from magvla_data.contract import TASKS
+
+
+@user_errors
+def select(
+    runs: Annotated[
+        list[Path],
+        typer.Argument(help="Run folders (their checkpoints are the candidates) or saved policy folders."),
+    ],
+    task: Annotated[
+        list[str] | None, typer.Option(help="Task to validate on, repeatable (default: A, B and C).")
+    ] = None,
+    trials: Annotated[int, typer.Option(help="Validation layouts per task.")] = 10,
+    first_seed: Annotated[
+        int,
+        typer.Option(
+            help="Layout seed of the first trial; all must lie in 13000-19999, the selection layouts (not the "
+            "evaluation's 10000-12999 nor the corrections' 20000+)."
+        ),
+    ] = 13_000,
+    step: Annotated[
+        list[int] | None, typer.Option(help="Only the checkpoints at this training step, repeatable (default: all).")
+    ] = None,
+    max_duration: Annotated[float, typer.Option(help="Longest trial, s.")] = 60.0,
+    execution: Annotated[
+        ExecutionMode, typer.Option(help="How chunks become actions (as in magvla rollout).")
+    ] = ExecutionMode.ensemble,
+    ensemble_decay: Annotated[float, typer.Option(help="Temporal-ensembling lambda (as in magvla rollout).")] = 0.01,
+    latency_ms: Annotated[float, typer.Option(help="Simulated inference latency, ms.")] = 0.0,
+    jpeg_quality: Annotated[
+        int, typer.Option(help="JPEG quality the training sessions were recorded with (0: uncompressed frames).")
+    ] = 85,
+    jobs: Annotated[int, typer.Option(help="Rollouts run side by side, one process (and one core) each.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Write the ranking (JSON) here.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Write a bar chart of transport per candidate (PNG).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the ranking as JSON.")] = False,
+) -> None:
+    """Closed-loop model selection on the simulated rig: every checkpoint of the runs (RUN/checkpoints/step-*)
+    rolled out on validation layouts kept for it (13000-19999), ranked by mean transport success over the tasks,
+    then approach success, then speed. Offline validation does not tell policies apart in closed loop
+    (docs/results.md); measure the selected one afterwards on the evaluation layouts with magvla rollout.
+
+      magvla select RUN --trials 10 --jobs 2 --out SELECT.json
+      magvla select RUN_SEED0 RUN_SEED1 --step 4000 --step 5000 --task C --plot select.png
+    """
+    from magvla_model.select import SelectConfig, SelectError, candidates
+    from magvla_model.select import select as run_select
+    from magvla_model.tables import selection_chart, selection_table
+
+    tasks = tuple(task or TASKS)
+    for t in tasks:
+        if t not in TASKS:
+            raise UserError(f"--task {t!r}: choose A, B or C")
+    if not 0 <= jpeg_quality <= 100:
+        raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise UserError(f"{plot}: --plot writes a PNG (name it .png)")
+    try:
+        config = SelectConfig(
+            tasks=tasks,
+            trials=trials,
+            first_seed=first_seed,
+            max_duration_s=max_duration,
+            execution=execution.value,
+            decay=ensemble_decay,
+            latency_ms=latency_ms,
+            jpeg_quality=jpeg_quality or None,
+        )
+        cands = candidates(runs, step)
+        if jobs < 1:
+            raise SelectError(f"--jobs must be >= 1, got {jobs}")
+        for c in cands:  # a broken candidate is named before any rollout runs
+            _check_loads(c.path)
+    except SelectError as exc:
+        raise UserError(str(exc)) from None
+    console = Console(stderr=True)
+    with progress_bar(console) as bar:
+        job = bar.add_task(f"select: {len(cands)} candidates x {len(tasks)} tasks", total=len(cands) * len(tasks))
+        result = run_select(cands, config, jobs, on_rollout=lambda *_: bar.advance(job))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".partial")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(out)
+    if plot is not None:
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        selection_chart(result, plot)
+    if as_json:
+        print(json.dumps(result, indent=1))
+        return
+    console = Console(soft_wrap=True, markup=False)  # a table and a path to copy: never wrapped
+    console.print(selection_table(result))
+    best: dict[str, Any] = result["selected"]
+    console.print(f"selected {best['name']}: {best['path']} (next: magvla rollout {best['path']} --task T --trials 20)")
+
+
+def _check_loads(path: Path) -> None:
+    """The candidate's policy config reads (a damaged or foreign folder is one line, not a worker's traceback)."""
+    from magvla_model.policy import MagVLAPolicy
+
+    try:
+        MagVLAPolicy.from_pretrained(path)
+    except Exception as exc:  # noqa: BLE001 - any damage is named, with its cause, as one line
+        raise UserError(f"{path}: cannot load the policy ({exc})") from None

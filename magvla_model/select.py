@@ -1,0 +1,234 @@
+"""Closed-loop selection: which checkpoint of which run to deploy, chosen by rollouts on validation layouts.
+
+Offline validation does not tell policies apart in closed loop (docs/results.md: two training seeds with alike
+val RMSE transported in 97 and 55 % of the same trials). ``select`` rolls every candidate out on the simulated rig
+on layouts kept for it — seeds 13000-19999, never a recorded layout, an evaluation layout (10000-12999, where the
+chosen policy is then measured) or a corrections layout (20000 and up, which later rounds train on) — and ranks the
+candidates by mean transport success over the tasks, then mean approach success, then the mean of the tasks'
+median transport times (faster first), then the later training step.
+
+    candidates([RUN_S0, RUN_S1])                 every checkpoint of both runs (RUN/checkpoints/step-*/policy)
+    candidates([RUN], steps=(3000, 5000))        two of them
+    select(cands, SelectConfig(trials=10), jobs=2)   -> {"candidates": [...ranked...], "selected": {...}}
+
+Each rollout is one (candidate, task) job; with ``jobs`` > 1 the jobs run in that many processes (one torch
+thread each). Rollouts are deterministic, so the ranking does not depend on ``jobs``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from magvla_data.contract import TASKS
+from magvla_data.jpeg import RECORD_QUALITY
+from magvla_model.evaluate import policy_dir
+
+FIRST_VALIDATION_SEED = 13_000
+VALIDATION_SEEDS = range(13_000, 20_000)  # after the evaluation layouts (10000-12999), before the corrections'
+
+
+class SelectError(ValueError):
+    """Candidates or a configuration that cannot be selected from; the message names the path or the field."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One policy to try.
+
+    Args:
+        name: ``RUN@step-NNNNNN`` for a checkpoint, the run's folder name for its final policy.
+        path: The saved policy folder.
+        step: The checkpoint's training step (None: a run's final policy or a saved policy folder).
+    """
+
+    name: str
+    path: Path
+    step: int | None = None
+
+
+def candidates(runs: Sequence[Path], steps: Sequence[int] | None = None) -> list[Candidate]:
+    """Each run's checkpoints (``RUN/checkpoints/step-*/policy``; only ``steps`` when given), or the run's final
+    policy (or the saved policy folder itself) when it has none."""
+    found: list[Candidate] = []
+    for run in map(Path, runs):
+        ckpts = sorted((run / "checkpoints").glob("step-*/policy/config.json"))
+        if not ckpts:
+            if steps:
+                raise SelectError(f"{run}: has no checkpoints (RUN/checkpoints/step-*/policy) to pick steps from")
+            try:
+                found.append(Candidate(run.name, policy_dir(run)))
+            except FileNotFoundError as exc:
+                raise SelectError(str(exc)) from None
+            continue
+        by_step = {int(c.parent.parent.name.removeprefix("step-")): c.parent for c in ckpts}
+        missing = sorted(set(steps or ()) - set(by_step))
+        if missing:
+            have = ", ".join(map(str, sorted(by_step)))
+            raise SelectError(f"{run}: no checkpoint at step {', '.join(map(str, missing))} (it has {have})")
+        for step, path in sorted(by_step.items()):
+            if not steps or step in steps:
+                found.append(Candidate(f"{run.name}@step-{step:06d}", path, step))
+    names = [c.name for c in found]
+    if len(set(names)) != len(names):  # two runs with one folder name: name them by path instead
+        found = [replace(c, name=str(c.path)) for c in found]
+    if not found:
+        raise SelectError("no candidates: give one or more run folders")
+    return found
+
+
+@dataclass(frozen=True)
+class SelectConfig:
+    """The validation rollouts every candidate gets (``RolloutConfig``'s options, the same for all of them).
+
+    Args:
+        tasks: The tasks to roll out, a subset of A, B, C.
+        trials: Trials per task (layout seeds first_seed, first_seed + 1, ...).
+        first_seed: Layout seed of the first trial; every seed must lie in 13000-19999 (``VALIDATION_SEEDS``).
+        max_duration_s: Longest trial, s.
+        execution: ``ensemble``, ``newest`` or ``chunk`` (``RolloutConfig.execution``).
+        decay: Temporal-ensembling lambda (``RolloutConfig.decay``).
+        latency_ms: Simulated inference latency, ms.
+        jpeg_quality: The JPEG quality of the training sessions (None: uncompressed frames).
+    """
+
+    tasks: tuple[str, ...] = TASKS
+    trials: int = 10
+    first_seed: int = FIRST_VALIDATION_SEED
+    max_duration_s: float = 60.0
+    execution: str = "ensemble"
+    decay: float = 0.01
+    latency_ms: float = 0.0
+    jpeg_quality: int | None = RECORD_QUALITY
+
+    def __post_init__(self) -> None:
+        if not self.tasks or any(t not in TASKS for t in self.tasks) or len(set(self.tasks)) != len(self.tasks):
+            raise SelectError(f"SelectConfig.tasks must be distinct tasks of A, B, C, got {list(self.tasks)}")
+        if self.trials < 1:
+            raise SelectError(f"--trials must be >= 1, got {self.trials}")
+        last = self.first_seed + self.trials - 1
+        if self.first_seed not in VALIDATION_SEEDS or last not in VALIDATION_SEEDS:
+            raise SelectError(
+                f"--first-seed {self.first_seed} with --trials {self.trials}: selection layouts must lie in "
+                f"{VALIDATION_SEEDS.start}-{VALIDATION_SEEDS.stop - 1} (10000-12999 are the evaluation's, where the "
+                "chosen policy is measured; 20000 and up the corrections', which later rounds train on)"
+            )
+        self.rollout_config(self.tasks[0])  # RolloutConfig validates the rest
+
+    def rollout_config(self, task: str) -> Any:
+        from magvla_model.rollout import RolloutConfig
+
+        return RolloutConfig(
+            task=task,
+            trials=self.trials,
+            first_seed=self.first_seed,
+            max_duration_s=self.max_duration_s,
+            execution=self.execution,  # type: ignore[arg-type]  # RolloutConfig turns it into an Execution
+            decay=self.decay,
+            latency_ms=self.latency_ms,
+            jpeg_quality=self.jpeg_quality,
+        )
+
+
+@dataclass
+class Scored:
+    """A candidate's validation rollouts: per task the rollout summary without its per-trial details, plus each
+    trial's seed, success and failure kind (``trials``)."""
+
+    candidate: Candidate
+    tasks: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def mean(self, key: str) -> float:
+        return sum(s[key] for s in self.tasks.values()) / len(self.tasks)
+
+    def median_time_s(self) -> float:
+        """Mean of the tasks' median transport times, s (inf where a task transported nothing)."""
+        times = [s["median_transport_time_s"] for s in self.tasks.values()]
+        return float("inf") if None in times else sum(times) / len(times)
+
+    def key(self) -> tuple[float, float, float, int]:
+        """The ranking key, larger first: transport, approach, faster, later step."""
+        step = self.candidate.step if self.candidate.step is not None else -1
+        return (self.mean("transport_success_rate"), self.mean("approach_success_rate"), -self.median_time_s(), step)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.candidate.name,
+            "path": str(self.candidate.path),
+            "step": self.candidate.step,
+            "transport_success_rate": round(self.mean("transport_success_rate"), 6),
+            "approach_success_rate": round(self.mean("approach_success_rate"), 6),
+            "median_transport_time_s": None if self.median_time_s() == float("inf") else self.median_time_s(),
+            "tasks": self.tasks,
+        }
+
+
+def compact(summary: dict[str, Any]) -> dict[str, Any]:
+    """A rollout summary without its configuration and per-trial records, plus each trial's outcome."""
+    kept = {k: v for k, v in summary.items() if k not in ("config", "results", "inference_ms", "task")}
+    kept["inference_ms_p50"] = summary["inference_ms"].get("p50")
+    kept["trials_detail"] = [
+        {
+            "seed": r["seed"],
+            "approach": r["approach_success"],
+            "transport": r["transport_success"],
+            "failure": r["failure"],
+        }
+        for r in summary["results"]
+    ]
+    return kept
+
+
+def _job(path: Path, config: SelectConfig, task: str) -> dict[str, Any]:
+    """One candidate on one task (a worker process's unit of work, or the caller's with ``jobs`` 1)."""
+    from magvla_model.policy import MagVLAPolicy
+    from magvla_model.rollout import rollout
+
+    return compact(rollout(MagVLAPolicy.from_pretrained(path), config.rollout_config(task)))
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def select(
+    cands: Sequence[Candidate],
+    config: SelectConfig,
+    jobs: int = 1,
+    on_rollout: Callable[[Candidate, str, dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Every candidate on every task; returns ``{"config", "candidates": [ranked, best first], "selected"}``.
+
+    ``on_rollout(candidate, task, compact_summary)`` is called as each rollout ends (in the order they end).
+    """
+    if jobs < 1:
+        raise SelectError(f"--jobs must be >= 1, got {jobs}")
+    scored = {c.name: Scored(c) for c in cands}
+    work = [(c, t) for c in cands for t in config.tasks]
+
+    def done(c: Candidate, task: str, result: dict[str, Any]) -> None:
+        scored[c.name].tasks[task] = result
+        if on_rollout is not None:
+            on_rollout(c, task, result)
+
+    if jobs == 1 or len(work) == 1:
+        for c, task in work:
+            done(c, task, _job(c.path, config, task))
+    else:
+        workers = min(jobs, len(work), os.cpu_count() or 1)
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
+            futures = {pool.submit(_job, c.path, config, task): (c, task) for c, task in work}
+            for future in as_completed(futures):
+                done(*futures[future], future.result())
+    ranked = sorted(scored.values(), key=Scored.key, reverse=True)
+    for s in ranked:  # the tasks in the configuration's order, whatever order the jobs ended in
+        s.tasks = {t: s.tasks[t] for t in config.tasks}
+    table = [s.to_dict() for s in ranked]
+    return {"config": asdict(config), "candidates": table, "selected": table[0]}
