@@ -18,6 +18,7 @@ thread each). Rollouts are deterministic, so the ranking does not depend on ``jo
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
@@ -31,6 +32,9 @@ from magvla_model.evaluate import policy_dir
 
 FIRST_VALIDATION_SEED = 13_000
 VALIDATION_SEEDS = range(13_000, 20_000)  # after the evaluation layouts (10000-12999), before the corrections'
+
+
+_STEP = re.compile(r"step-\d+")
 
 
 class SelectError(ValueError):
@@ -57,7 +61,9 @@ def candidates(runs: Sequence[Path], steps: Sequence[int] | None = None) -> list
     policy (or the saved policy folder itself) when it has none."""
     found: list[Candidate] = []
     for run in map(Path, runs):
-        ckpts = sorted((run / "checkpoints").glob("step-*/policy/config.json"))
+        ckpts = [  # a checkpoint being written (step-NNNNNN.partial, RunDir.checkpoint) is not one yet
+            c for c in sorted((run / "checkpoints").glob("step-*/policy/config.json")) if _STEP.fullmatch(c.parts[-3])
+        ]
         if not ckpts:
             if steps:
                 raise SelectError(f"{run}: has no checkpoints (RUN/checkpoints/step-*/policy) to pick steps from")

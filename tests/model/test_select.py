@@ -26,6 +26,9 @@ def test_the_candidates_are_each_checkpoint_or_else_the_final_policy(tiny_run: P
     shutil.copytree(tiny_run / "checkpoints" / "step-000003" / "policy", other / "checkpoints/step-000003/policy")
     both = candidates([tiny_run, other])
     assert len(both) == 3 and len({c.name for c in both}) == 3 and all("/" in c.name for c in both)
+    (other / "checkpoints" / "step-000006.partial" / "policy").mkdir(parents=True)  # a checkpoint being written
+    shutil.copy(other / "checkpoints/step-000003/policy/config.json", other / "checkpoints/step-000006.partial/policy")
+    assert [c.step for c in candidates([other])] == [3]
 
 
 @pytest.mark.parametrize(
