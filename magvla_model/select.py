@@ -1,7 +1,7 @@
 """Closed-loop selection: which checkpoint of which run to deploy, chosen by rollouts on validation layouts.
 
 Offline validation does not tell policies apart in closed loop (docs/results.md: two training seeds with alike
-val RMSE transported in 97 and 55 % of the same trials). ``select`` rolls every candidate out on the simulated rig
+val RMSE transported in 90 and 55 % of the same trials). ``select`` rolls every candidate out on the simulated rig
 on layouts kept for it — seeds 13000-19999, never a recorded layout, an evaluation layout (10000-12999, where the
 chosen policy is then measured) or a corrections layout (20000 and up, which later rounds train on) — and ranks the
 candidates by mean transport success over the tasks, then mean approach success, then the mean of the tasks'
