@@ -57,7 +57,7 @@ def select(
       magvla select RUN --trials 10 --jobs 2 --out SELECT.json
       magvla select RUN_SEED0 RUN_SEED1 --step 4000 --step 5000 --task C --plot select.png
     """
-    from magvla_model.select import SelectConfig, SelectError, candidates
+    from magvla_model.select import SelectConfig, SelectError, SelectProgress, candidates
     from magvla_model.select import select as run_select
     from magvla_model.tables import selection_chart, selection_table
 
@@ -87,15 +87,31 @@ def select(
             _check_loads(c.path)
     except SelectError as exc:
         raise UserError(str(exc)) from None
+    progress = SelectProgress(out, config) if out is not None else None
+    try:
+        done = progress.load() if progress is not None else {}
+    except SelectError as exc:
+        raise UserError(str(exc)) from None
+    done = {key: summary for key, summary in done.items() if key[0] in {str(c.path) for c in cands}}
     console = Console(stderr=True)
+    if done and progress is not None:
+        console.print(f"resuming: {len(done)} of {len(cands) * len(tasks)} rollouts from {progress.path}")
+
+    def on_rollout(c: Any, t: str, summary: dict[str, Any]) -> None:
+        if progress is not None:
+            progress.add(c, t, summary)
+        bar.advance(job)
+
     with progress_bar(console) as bar:
         job = bar.add_task(f"select: {len(cands)} candidates x {len(tasks)} tasks", total=len(cands) * len(tasks))
-        result = run_select(cands, config, jobs, on_rollout=lambda *_: bar.advance(job))
-    if out is not None:
+        bar.advance(job, len(done))
+        result = run_select(cands, config, jobs, on_rollout=on_rollout, done=done)
+    if out is not None and progress is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".partial")
+        tmp = out.with_name(out.name + ".tmp")
         tmp.write_text(json.dumps(result, indent=1))
         tmp.replace(out)
+        progress.finish()
     if plot is not None:
         plot.parent.mkdir(parents=True, exist_ok=True)
         selection_chart(result, plot)

@@ -12,14 +12,16 @@ median transport times (faster first), then the later training step.
     select(cands, SelectConfig(trials=10), jobs=2)   -> {"candidates": [...ranked...], "selected": {...}}
 
 Each rollout is one (candidate, task) job; with ``jobs`` > 1 the jobs run in that many processes (one torch
-thread each). Rollouts are deterministic, so the ranking does not depend on ``jobs``.
+thread each). Rollouts are deterministic, so the ranking does not depend on ``jobs``, nor on whether some rollouts
+come from an interrupted selection's progress file (``SelectProgress``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
@@ -209,32 +211,80 @@ def select(
     config: SelectConfig,
     jobs: int = 1,
     on_rollout: Callable[[Candidate, str, dict[str, Any]], None] | None = None,
+    done: Mapping[tuple[str, str], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Every candidate on every task; returns ``{"config", "candidates": [ranked, best first], "selected"}``.
 
-    ``on_rollout(candidate, task, compact_summary)`` is called as each rollout ends (in the order they end).
+    ``on_rollout(candidate, task, compact_summary)`` is called as each rollout ends (in the order they end);
+    ``done`` maps (policy path, task) to rollouts already made with this configuration (``SelectProgress``),
+    which are not run again.
     """
     if jobs < 1:
         raise SelectError(f"--jobs must be >= 1, got {jobs}")
     scored = {c.name: Scored(c) for c in cands}
-    work = [(c, t) for c in cands for t in config.tasks]
+    work = []
+    for c, task in ((c, t) for c in cands for t in config.tasks):
+        if done is not None and (str(c.path), task) in done:
+            scored[c.name].tasks[task] = done[str(c.path), task]
+        else:
+            work.append((c, task))
 
-    def done(c: Candidate, task: str, result: dict[str, Any]) -> None:
+    def finished(c: Candidate, task: str, result: dict[str, Any]) -> None:
         scored[c.name].tasks[task] = result
         if on_rollout is not None:
             on_rollout(c, task, result)
 
-    if jobs == 1 or len(work) == 1:
+    if jobs == 1 or len(work) <= 1:
         for c, task in work:
-            done(c, task, _job(c.path, config, task))
+            finished(c, task, _job(c.path, config, task))
     else:
         workers = min(jobs, len(work), os.cpu_count() or 1)
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
             futures = {pool.submit(_job, c.path, config, task): (c, task) for c, task in work}
             for future in as_completed(futures):
-                done(*futures[future], future.result())
+                finished(*futures[future], future.result())
     ranked = sorted(scored.values(), key=Scored.key, reverse=True)
     for s in ranked:  # the tasks in the configuration's order, whatever order the jobs ended in
         s.tasks = {t: s.tasks[t] for t in config.tasks}
     table = [s.to_dict() for s in ranked]
     return {"config": asdict(config), "candidates": table, "selected": table[0]}
+
+
+class SelectProgress:
+    """``OUT.partial``: the rollouts of a selection so far, rewritten (atomically) as each one ends, so that an
+    interrupted ``magvla select --out OUT`` goes on where it stopped instead of starting again.
+
+    Args:
+        out: The selection's result file; the progress lives beside it as ``OUT.partial``.
+        config: The selection's configuration; progress made with another one is not reused (it is replaced).
+    """
+
+    def __init__(self, out: Path, config: SelectConfig) -> None:
+        self.path = Path(out).with_name(Path(out).name + ".partial")
+        self.config = json.loads(json.dumps(asdict(config)))
+        self.rollouts: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def load(self) -> dict[tuple[str, str], dict[str, Any]]:
+        """The rollouts saved with this configuration (empty: none, or another configuration's)."""
+        if not self.path.is_file():
+            return {}
+        try:
+            saved = json.loads(self.path.read_text())
+            if saved["config"] == self.config:
+                self.rollouts = {(r["path"], r["task"]): r["summary"] for r in saved["rollouts"]}
+        except (ValueError, KeyError, TypeError) as exc:
+            message = f"{self.path}: not a selection's progress file ({exc}); remove it to start again"
+            raise SelectError(message) from None
+        return dict(self.rollouts)
+
+    def add(self, candidate: Candidate, task: str, summary: dict[str, Any]) -> None:
+        self.rollouts[str(candidate.path), task] = summary
+        rollouts = [{"path": p, "task": t, "summary": s} for (p, t), s in self.rollouts.items()]
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps({"config": self.config, "rollouts": rollouts}))
+        tmp.replace(self.path)
+
+    def finish(self) -> None:
+        """The result is written: the progress is no longer needed."""
+        self.path.unlink(missing_ok=True)

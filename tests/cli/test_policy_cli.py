@@ -163,6 +163,51 @@ def test_select_from_the_cli_ranks_the_checkpoints_and_names_the_chosen_one(tiny
     assert f"selected RUN@step-000006: {tiny_run / 'checkpoints' / 'step-000006' / 'policy'}" in result.output
 
 
+def test_an_interrupted_select_goes_on_where_it_stopped(
+    tiny_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import magvla_model.select as select_module
+
+    real_job, calls, killed = select_module._job, [], []
+
+    def job(path: Path, config, task: str):  # noqa: ANN001, ANN202 - the third rollout is "killed", once
+        calls.append((path.parent.name, task))
+        if len(calls) == 3 and not killed:
+            killed.append(task)
+            raise KeyboardInterrupt
+        return real_job(path, config, task)
+
+    monkeypatch.setattr(select_module, "_job", job)
+    out = tmp_path / "sel" / "select.json"
+    args = ["select", str(tiny_run), "--task", "A", "--task", "B", "--trials", "1", "--max-duration", "1"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code != 0 and not out.exists()
+    partial = json.loads((out.parent / "select.json.partial").read_text())
+    assert [(Path(r["path"]).parent.name, r["task"]) for r in partial["rollouts"]] == calls[:2]
+    calls.clear()
+    result = runner.invoke(app, [*args, "--out", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    assert "resuming: 2 of 4 rollouts" in result.output and len(calls) == 2  # only the two not yet made
+    assert not (out.parent / "select.json.partial").exists()
+    resumed = json.loads(out.read_text())
+    calls.clear()
+    fresh = runner.invoke(app, [*args, "--json"])  # no --out: nothing to resume, every rollout made again
+    assert fresh.exit_code == 0 and len(calls) == 4
+
+    def outcomes(ranking: dict) -> list:  # all but the measured inference time
+        return [
+            (c["name"], {t: s | {"inference_ms_p50": 0} for t, s in c["tasks"].items()}) for c in ranking["candidates"]
+        ]
+
+    assert outcomes(json.loads(fresh.output)) == outcomes(resumed)
+    (out.parent / "select.json.partial").write_text("{not json")
+    _one_line_error(runner.invoke(app, [*args, "--out", str(out)]), "not a selection's progress file")
+    other = {"config": {"trials": 99}, "rollouts": [{"path": "x", "task": "A", "summary": {}}]}
+    (out.parent / "select.json.partial").write_text(json.dumps(other))  # another configuration's: not reused
+    calls.clear()
+    assert runner.invoke(app, [*args, "--out", str(out)]).exit_code == 0 and len(calls) == 4
+
+
 def test_select_names_a_damaged_candidate_before_any_rollout(tiny_run: Path, tmp_path: Path) -> None:
     import shutil
 
