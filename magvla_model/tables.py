@@ -127,7 +127,7 @@ def selection_chart(selection: dict[str, Any], path: Path) -> None:
     ax.set_ylim(0, 105)
     n = selection["config"]["trials"]
     ax.set_title(f"closed-loop validation, {n} layouts a task from {selection['config']['first_seed']}")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
