@@ -30,10 +30,12 @@ from typing import Any
 
 from magvla_data.contract import TASKS
 from magvla_data.jpeg import RECORD_QUALITY
+from magvla_model.corrections import FIRST_CORRECTION_SEED
 from magvla_model.evaluate import policy_dir
+from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig, rollout
 
-FIRST_VALIDATION_SEED = 13_000
-VALIDATION_SEEDS = range(13_000, 20_000)  # after the evaluation layouts (10000-12999), before the corrections'
+FIRST_VALIDATION_SEED = 13_000  # the evaluation layouts are FIRST_ROLLOUT_SEED (10000) up to it
+VALIDATION_SEEDS = range(FIRST_VALIDATION_SEED, FIRST_CORRECTION_SEED)  # 13000-19999
 
 
 _STEP = re.compile(r"step-\d+")
@@ -123,14 +125,14 @@ class SelectConfig:
         if self.first_seed not in VALIDATION_SEEDS or last not in VALIDATION_SEEDS:
             raise SelectError(
                 f"--first-seed {self.first_seed} with --trials {self.trials}: selection layouts must lie in "
-                f"{VALIDATION_SEEDS.start}-{VALIDATION_SEEDS.stop - 1} (10000-12999 are the evaluation's, where the "
-                "chosen policy is measured; 20000 and up the corrections', which later rounds train on)"
+                f"{VALIDATION_SEEDS.start}-{VALIDATION_SEEDS.stop - 1} "
+                f"({FIRST_ROLLOUT_SEED}-{FIRST_VALIDATION_SEED - 1} are the evaluation's, where the chosen policy is "
+                "measured; "
+                f"{FIRST_CORRECTION_SEED} and up the corrections', which later rounds train on)"
             )
         self.rollout_config(self.tasks[0])  # RolloutConfig validates the rest
 
-    def rollout_config(self, task: str) -> Any:
-        from magvla_model.rollout import RolloutConfig
-
+    def rollout_config(self, task: str) -> RolloutConfig:
         return RolloutConfig(
             task=task,
             trials=self.trials,
@@ -195,7 +197,6 @@ def compact(summary: dict[str, Any]) -> dict[str, Any]:
 def _job(path: Path, config: SelectConfig, task: str) -> dict[str, Any]:
     """One candidate on one task (a worker process's unit of work, or the caller's with ``jobs`` 1)."""
     from magvla_model.policy import MagVLAPolicy
-    from magvla_model.rollout import rollout
 
     return compact(rollout(MagVLAPolicy.from_pretrained(path), config.rollout_config(task)))
 
