@@ -194,11 +194,22 @@ def compact(summary: dict[str, Any]) -> dict[str, Any]:
     return kept
 
 
-def _job(path: Path, config: SelectConfig, task: str) -> dict[str, Any]:
-    """One candidate on one task (a worker process's unit of work, or the caller's with ``jobs`` 1)."""
+_LOADED: dict[str, Any] = {}  # this process's last policy: a candidate's tasks run one after another
+
+
+def _policy(path: Path) -> Any:
+    """The policy at ``path``, loaded once for consecutive jobs of one candidate (one policy held at a time)."""
     from magvla_model.policy import MagVLAPolicy
 
-    return compact(rollout(MagVLAPolicy.from_pretrained(path), config.rollout_config(task)))
+    if str(path) not in _LOADED:
+        _LOADED.clear()
+        _LOADED[str(path)] = MagVLAPolicy.from_pretrained(path)
+    return _LOADED[str(path)]
+
+
+def _job(path: Path, config: SelectConfig, task: str) -> dict[str, Any]:
+    """One candidate on one task (a worker process's unit of work, or the caller's with ``jobs`` 1)."""
+    return compact(rollout(_policy(path), config.rollout_config(task)))
 
 
 def _one_thread() -> None:
@@ -235,15 +246,18 @@ def select(
         if on_rollout is not None:
             on_rollout(c, task, result)
 
-    if jobs == 1 or len(work) <= 1:
-        for c, task in work:
-            finished(c, task, _job(c.path, config, task))
-    else:
-        workers = min(jobs, len(work), os.cpu_count() or 1)
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
-            futures = {pool.submit(_job, c.path, config, task): (c, task) for c, task in work}
-            for future in as_completed(futures):
-                finished(*futures[future], future.result())
+    try:
+        if jobs == 1 or len(work) <= 1:
+            for c, task in work:
+                finished(c, task, _job(c.path, config, task))
+        else:
+            workers = min(jobs, len(work), os.cpu_count() or 1)
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
+                futures = {pool.submit(_job, c.path, config, task): (c, task) for c, task in work}
+                for future in as_completed(futures):
+                    finished(*futures[future], future.result())
+    finally:
+        _LOADED.clear()  # the last policy is not held after the selection
     ranked = sorted(scored.values(), key=Scored.key, reverse=True)
     for s in ranked:  # the tasks in the configuration's order, whatever order the jobs ended in
         s.tasks = {t: s.tasks[t] for t in config.tasks}

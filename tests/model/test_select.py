@@ -78,7 +78,14 @@ def test_select_rolls_out_every_candidate_on_every_task_and_ranks_them(tiny_run:
     config = SelectConfig(tasks=("C", "A"), trials=2, first_seed=13_000, max_duration_s=1.0)
     cands = candidates([tiny_run])
     seen: list[tuple[str, str]] = []
-    result = select(cands, config, on_rollout=lambda c, t, _s: seen.append((c.name, t)))
+    from magvla_model.policy import MagVLAPolicy
+
+    loads: list[Path] = []
+    load = MagVLAPolicy.from_pretrained
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(MagVLAPolicy, "from_pretrained", lambda path: loads.append(path) or load(path))
+        result = select(cands, config, on_rollout=lambda c, t, _s: seen.append((c.name, t)))
+    assert loads == [c.path for c in cands]  # each candidate loaded once for both of its tasks
     assert sorted(seen) == sorted((c.name, t) for c in cands for t in "CA")
     table = result["candidates"]
     assert {c["name"] for c in table} == {c.name for c in cands} and result["selected"] == table[0]
@@ -89,8 +96,6 @@ def test_select_rolls_out_every_candidate_on_every_task_and_ranks_them(tiny_run:
         for task, summary in row["tasks"].items():
             assert [t["seed"] for t in summary["trials_detail"]] == [13_000, 13_001]
             # the same numbers as magvla rollout of that policy on those layouts (rollouts are deterministic)
-            from magvla_model.policy import MagVLAPolicy
-
             direct = compact(rollout(MagVLAPolicy.from_pretrained(Path(row["path"])), config.rollout_config(task)))
             assert summary == direct | {"inference_ms_p50": summary["inference_ms_p50"]}
     assert result["config"]["tasks"] == ("C", "A") and result["config"]["first_seed"] == 13_000
