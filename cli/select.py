@@ -12,6 +12,7 @@ from rich.console import Console
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from cli.rollout import ExecutionMode
+from magvla_data.atomic import write_atomic
 from magvla_data.contract import TASKS
 
 
@@ -92,7 +93,8 @@ def select(
         done = progress.load() if progress is not None else {}
     except SelectError as exc:
         raise UserError(str(exc)) from None
-    done = {key: summary for key, summary in done.items() if key[0] in {str(c.path) for c in cands}}
+    paths = {str(c.path) for c in cands}
+    done = {key: summary for key, summary in done.items() if key[0] in paths}  # others' rollouts stay unused
     console = Console(stderr=True)
     if done and progress is not None:
         console.print(f"resuming: {len(done)} of {len(cands) * len(tasks)} rollouts from {progress.path}")
@@ -108,9 +110,7 @@ def select(
         result = run_select(cands, config, jobs, on_rollout=on_rollout, done=done)
     if out is not None and progress is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=1))
-        tmp.replace(out)
+        write_atomic(out, json.dumps(result, indent=1))
         progress.finish()
     if plot is not None:
         plot.parent.mkdir(parents=True, exist_ok=True)

@@ -28,6 +28,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from magvla_data.atomic import write_atomic
 from magvla_data.contract import TASKS
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_model.corrections import FIRST_CORRECTION_SEED
@@ -296,9 +297,7 @@ class SelectProgress:
         self.rollouts[str(candidate.path), task] = summary
         rollouts = [{"path": p, "task": t, "summary": s} for (p, t), s in self.rollouts.items()]
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text(json.dumps({"config": self.config, "rollouts": rollouts}))
-        tmp.replace(self.path)
+        write_atomic(self.path, json.dumps({"config": self.config, "rollouts": rollouts}))
 
     def finish(self) -> None:
         """The result is written: the progress is no longer needed."""
