@@ -46,7 +46,10 @@ def select(
         int, typer.Option(help="JPEG quality the training sessions were recorded with (0: uncompressed frames).")
     ] = 85,
     jobs: Annotated[int, typer.Option(help="Rollouts run side by side, one process (and one core) each.")] = 1,
-    out: Annotated[Path | None, typer.Option(help="Write the ranking (JSON) here.")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Write the ranking (JSON) here; rollouts so far are kept in OUT.partial, a rerun resumes."),
+    ] = None,
     plot: Annotated[Path | None, typer.Option(help="Write a bar chart of transport per candidate (PNG).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the ranking as JSON.")] = False,
 ) -> None:
