@@ -54,12 +54,14 @@ def test_walls_push_back_while_recording_and_stop_with_it(
         rig.close()
     episode = read_episode(session.path_of(session.episodes[0]))
     right = episode.topics["/haptic_force/right"]
-    # a force record at every control tick of the 1.5 s (180 at 120 Hz; a loaded 2-core CI machine ran 94)
-    assert len(right) == len(episode.topics["/command/right"]) >= 40 and all(m["engaged"] for m in right)
-    late = np.array([m["force_n"] for m in right[-20:]])
+    # A force record at every control tick that was sent. How many ticks a loaded machine lets the loop send in the
+    # 1.5 s is the machine's (180 at 120 Hz; loaded 2-core CI runs sent 94 and 11): the test asks what each says.
+    assert len(right) == len(episode.topics["/command/right"]) >= 5 and all(m["engaged"] for m in right)
+    assert right[-1]["wall_mm"][0] < -0.3  # by the end the hand (6 mm/s to -x) is well past the -x wall
+    past = [m for m in right if m["wall_mm"][0] < -0.3]  # past it by more than 0.3 mm: a spring force above 0.15 N
+    late = np.array([m["force_n"] for m in past[len(past) // 2 :]])  # the later half (no engage detent left)
     assert (late[:, 0] > 0.1).all() and np.allclose(late[:, 1:], 0.0)  # hand past -x: pushed back along +x
     assert max(np.linalg.norm(m["force_n"]) for m in right) <= 0.4 + 1e-9
-    assert np.array([m["wall_mm"] for m in right[-20:]])[:, 0].max() < 0  # the hand is past the -x wall
     left = np.array([m["force_n"] for m in episode.topics["/haptic_force/left"]])
     assert np.abs(left[:, 0]).max() == 0.0 and left[:, 1].max() > 0  # no wall on the left; its engage detent
     rendered = np.array([f for _, f in seen])

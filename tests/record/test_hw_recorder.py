@@ -56,8 +56,15 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     # taking the 's' key and opening the episode later in the same tick (a loaded CI machine: 0.978 s)
     span_s = session.episodes[0].duration_s
     assert 0.9 <= span_s < 3.0
-    # the camera's 30 Hz: never more frames than that; fewer only as far as a loaded machine starves its thread
-    assert 0.5 * 30 * span_s - 1 <= len(episode.frames) <= 30 * span_s + 2
+    # Every frame the camera gave while the episode was open is in the file, or counted as dropped by the sink (a
+    # full writer queue): the camera's own sequence numbers between the first and the last stored frame leave no
+    # gap that the count does not explain. Never more frames than the camera's 30 Hz. How many frames a loaded
+    # machine lets the camera thread read is the machine's (13.5 a second on a loaded CI run, with no gap at all):
+    # the lower bound only asks that the camera ran.
+    seqs = np.array([f.seq for f in episode.frames])
+    assert episode.end is not None and (np.diff(seqs) > 0).all()
+    assert seqs[-1] - seqs[0] + 1 <= len(seqs) + episode.end["dropped_frames"], (seqs, episode.end)
+    assert 5 <= len(episode.frames) <= 30 * span_s + 2
     assert episode.frames[0].decode().shape == (960, 1280, 3)
     haptic = episode.topics["/haptic/left"]
     seqs = [h["seq"] for h in haptic]
@@ -155,7 +162,19 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
                 return "s"
             return "q" if self.stalled_at is not None and now - self.stalled_at > 1.3 else None
 
-    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), StallKeys())
+    keys = StallKeys()
+    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), keys)
     episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
-    assert [e["kind"] for e in episode.topics["/events"]].count("camera_stall") == 1
-    assert episode.end is not None and episode.end["camera_stalls"] == 1
+    stalls = [e for e in episode.topics["/events"] if e["kind"] == "camera_stall"]
+    assert episode.end is not None and episode.end["camera_stalls"] == len(stalls) >= 1
+    # Every stall marked is a real one: no frame for more than 0.5 s after the one it names. A loaded machine can
+    # starve the camera thread into a stall of its own (a CI run marked two), so the count is not fixed; the
+    # injected 0.8 s stall must be among them.
+    frame_ns = np.array([f.host_ns for f in episode.frames])
+    end_ns = episode.end["end_host_ns"]
+    since_ns = [e["detail"]["since_ns"] for e in stalls]
+    gaps_s = [(min(frame_ns[frame_ns > t], default=end_ns) - t) / 1e9 for t in since_ns]
+    assert all(g > 0.5 for g in gaps_s), gaps_s
+    stalled_ns = keys.stalled_at * 1e9
+    injected = [g for t, g in zip(since_ns, gaps_s, strict=True) if t <= stalled_ns + 0.1e9 and g >= 0.6]
+    assert injected, (stalls, gaps_s)
