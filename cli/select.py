@@ -128,10 +128,11 @@ def select(
 
 
 def _check_loads(path: Path) -> None:
-    """The candidate's policy config reads (a damaged or foreign folder is one line, not a worker's traceback)."""
+    """The candidate's saved policy is whole and its base weights are here (a damaged or foreign folder is one
+    line, not a worker's traceback), checked without loading it: a 7B candidate loads once, in its rollouts."""
     from magvla_model.policy import MagVLAPolicy
 
     try:
-        MagVLAPolicy.from_pretrained(path)
+        MagVLAPolicy.check_saved(path)
     except Exception as exc:  # noqa: BLE001 - any damage is named, with its cause, as one line
         raise UserError(f"{path}: cannot load the policy ({exc})") from None

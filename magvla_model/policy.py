@@ -192,7 +192,7 @@ class MagVLAPolicy(nn.Module):
             peft_lora_config(self.config.backbone.lora, getattr(self.backbone, "source", None)).save_pretrained(
                 str(out)
             )
-        if self.config.backbone.name.endswith("-tiny"):  # no hub has these weights: keep the base model too
+        if _saves_base(self.config):  # no hub has these weights: keep the base model too
             base = {k: v.contiguous() for k, v in self.backbone.vlm.state_dict().items() if "lora_" not in k}
             save_file(base, str(out / "backbone.safetensors"))
         elif getattr(self.backbone, "source", None):  # the base stays where it is: record which weights it was
@@ -206,26 +206,12 @@ class MagVLAPolicy(nn.Module):
         from peft import set_peft_model_state_dict
 
         src = Path(directory)
-        if not (src / "config.json").is_file():
-            raise ValueError(f"{src}: not a saved Mag-VLA policy (no config.json)")
-        try:
-            config = _policy_config(json.loads((src / "config.json").read_text()))
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
-        model_id = config.backbone.model_id
-        if model_id and not Path(model_id).is_absolute() and (src / model_id).is_dir():  # an exported backbone
-            config = replace(config, backbone=replace(config.backbone, model_id=str(src / model_id)))
-        try:
-            stats = NormStats(**json.loads((src / "stats.json").read_text()))
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
-            raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
-        if (src / "base.json").is_file():
-            saved = json.loads((src / "base.json").read_text())
-            _check_base(src, saved, config.backbone.model_id or saved.get("model_id"))
+        config, stats = _read_saved(src)
+        _check_weights(src, config)  # before the model is built: damage is named in a moment, not after minutes
         policy = cls(config, stats)
-        if (src / "backbone.safetensors").is_file():
+        if _saves_base(config):
             policy.backbone.vlm.load_state_dict(_tensors(src / "backbone.safetensors"), strict=False)
-        if (src / "adapter_model.safetensors").is_file():
+        if config.backbone.lora is not None:
             from magvla_model.backbones.base import PEFT_PREFIX
 
             # PEFT's names (full model) or, in runs saved before 0.2, names relative to the inner model
@@ -236,6 +222,76 @@ class MagVLAPolicy(nn.Module):
         if unexpected:
             raise ValueError(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
         return policy
+
+    @staticmethod
+    def check_saved(directory: Path) -> PolicyConfig:
+        """The saved policy's config, after checking the folder without building the model: config.json and
+        stats.json read, every weights file it needs there and whole (safetensors headers cover each file), a hub
+        backbone's base weights on this machine and the ones it was trained on. A ValueError names what is
+        missing or damaged. Cheap where ``from_pretrained`` is not (a 7B backbone): for checking before long work."""
+        from magvla_model.backbones import weights_source
+        from magvla_model.backbones.base import require_weights
+
+        src = Path(directory)
+        config, _ = _read_saved(src)
+        _check_weights(src, config)
+        weights = weights_source(config.backbone)
+        if weights is not None:
+            require_weights(*weights)
+        return config
+
+
+def _read_saved(src: Path) -> tuple[PolicyConfig, NormStats]:
+    """config.json (a bundled backbone resolved to its folder) and stats.json of the saved policy at ``src``,
+    with the base weights checked against the ones it was trained on; one line for what is missing or damaged."""
+    if not (src / "config.json").is_file():
+        raise ValueError(f"{src}: not a saved Mag-VLA policy (no config.json)")
+    try:
+        config = _policy_config(json.loads((src / "config.json").read_text()))
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
+    model_id = config.backbone.model_id
+    if model_id and not Path(model_id).is_absolute() and (src / model_id).is_dir():  # an exported backbone
+        config = replace(config, backbone=replace(config.backbone, model_id=str(src / model_id)))
+    try:
+        stats = NormStats(**json.loads((src / "stats.json").read_text()))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
+        raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
+    if (src / "base.json").is_file():
+        saved = json.loads((src / "base.json").read_text())
+        _check_base(src, saved, config.backbone.model_id or saved.get("model_id"))
+    return config, stats
+
+
+def _saves_base(config: PolicyConfig) -> bool:
+    """Whether the saved policy holds its base model: the tiny backbones, which no hub has."""
+    return config.backbone.name.endswith("-tiny")
+
+
+def _weights_files(src: Path, config: PolicyConfig) -> list[Path]:
+    """The weights files a policy saved with ``config`` has (``save``): the heads, the LoRA adapter where it was
+    trained with LoRA, the base model where it is a tiny one. A missing one is damage, never a silent default."""
+    files = [src / "heads.safetensors"]
+    if config.backbone.lora is not None:
+        files.append(src / "adapter_model.safetensors")
+    if _saves_base(config):
+        files.append(src / "backbone.safetensors")
+    return files
+
+
+def _check_weights(src: Path, config: PolicyConfig) -> None:
+    """Every weights file the policy saved with ``config`` needs is there and whole (its safetensors header
+    parses and covers the file); one line naming the first that is missing or damaged."""
+    from safetensors import safe_open
+
+    for path in _weights_files(src, config):
+        if not path.is_file():
+            raise ValueError(f"{path}: missing (the policy folder is incomplete)")
+        try:
+            with safe_open(str(path), "pt"):
+                pass
+        except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for damaged files
+            raise ValueError(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
 
 
 def _check_base(src: Path, saved: dict[str, Any], model_id: str | None) -> None:

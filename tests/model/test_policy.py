@@ -84,6 +84,51 @@ def test_loading_something_else_is_a_clear_error(tmp_path: Path) -> None:
         MagVLAPolicy.from_pretrained(tmp_path)
 
 
+@pytest.mark.parametrize("damage", ["missing", "cut short"])
+@pytest.mark.parametrize("name", ["adapter_model.safetensors", "backbone.safetensors", "heads.safetensors"])
+def test_a_missing_or_cut_weights_file_is_named_and_never_replaced_by_defaults(
+    name: str, damage: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    make_policy("act").save(tmp_path / "policy")
+    weights = tmp_path / "policy" / name
+    if damage == "missing":  # a LoRA run without its adapter, a tiny run without its base: not a default model
+        weights.unlink()
+    else:
+        weights.write_bytes(weights.read_bytes()[:-64])
+    expected = f"{weights}: {'missing' if damage == 'missing' else 'damaged or cut short'}"
+    with pytest.raises(ValueError, match=expected):
+        MagVLAPolicy.from_pretrained(tmp_path / "policy")
+
+    def build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the check builds no model")
+
+    monkeypatch.setattr(MagVLAPolicy, "__init__", build)
+    with pytest.raises(ValueError, match=expected):
+        MagVLAPolicy.check_saved(tmp_path / "policy")
+
+
+def test_the_check_of_a_saved_policy_builds_no_model_and_names_missing_hub_weights(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+
+    policy = make_policy("flow")
+    policy.save(tmp_path / "policy")
+
+    def build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the check builds no model")
+
+    monkeypatch.setattr(MagVLAPolicy, "__init__", build)
+    assert MagVLAPolicy.check_saved(tmp_path / "policy") == policy.config
+    config = json.loads((tmp_path / "policy" / "config.json").read_text())
+    config["backbone"] |= {"name": "qwen2.5-vl-7b", "model_id": str(tmp_path / "weights" / "Qwen2.5-VL-7B")}
+    (tmp_path / "policy" / "config.json").write_text(json.dumps(config))
+    (tmp_path / "policy" / "backbone.safetensors").unlink()  # a hub backbone's base is not saved with the policy
+    monkeypatch.delenv("HF_HUB_OFFLINE", raising=False)
+    with pytest.raises(ValueError, match="Qwen2.5-VL-7B: the weights are not on this machine"):
+        MagVLAPolicy.check_saved(tmp_path / "policy")
+
+
 def test_history_lengths_are_checked(batch: dict) -> None:
     policy = make_policy("act").eval()
     with pytest.raises(ValueError, match="4-frame histories, got 3"):
