@@ -72,6 +72,12 @@ class BackboneConfig:
         if self.history < 1:
             raise ValueError("BackboneConfig.history must be >= 1")
 
+    @property
+    def tiny(self) -> bool:
+        """A ``*-tiny`` variant: random, built from a config, offline; no hub has its weights, so a saved policy
+        keeps its base model (``backbone.safetensors``) and ``model_id`` is ignored."""
+        return self.name.endswith("-tiny")
+
 
 @dataclass(frozen=True)
 class PhaseHeadConfig:

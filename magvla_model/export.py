@@ -18,8 +18,12 @@ import os
 import shutil
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from magvla_data.atomic import partial_path, remove_stale_partials
+
+if TYPE_CHECKING:
+    from magvla_model.config import PolicyConfig
 
 
 class ExportError(ValueError):
@@ -43,11 +47,11 @@ def export_policy(policy_folder: Path, out: Path, merged: bool = False) -> Path:
         if not merged:
             shutil.copytree(src, tmp)
         else:
-            source = config["backbone"].get("model_id")
-            if config["backbone"]["name"].endswith("-tiny") or config["backbone"].get("lora") is None:
+            source = config.backbone.model_id
+            if config.backbone.tiny or config.backbone.lora is None:
                 raise ExportError(
                     f"{src}: --merged needs a policy with LoRA on a hub backbone (this one is "
-                    f"{config['backbone']['name']}{' without LoRA' if config['backbone'].get('lora') is None else ''})"
+                    f"{config.backbone.name}{' without LoRA' if config.backbone.lora is None else ''})"
                 )
             policy = MagVLAPolicy.from_pretrained(src)
             _write_merged(policy, src, tmp, source)
@@ -58,23 +62,16 @@ def export_policy(policy_folder: Path, out: Path, merged: bool = False) -> Path:
     return out
 
 
-def _check_files(src: Path) -> dict:
-    """The policy's config, after checking that every file an export copies is whole (not just copying damage)."""
-    from safetensors import safe_open
+def _check_files(src: Path) -> PolicyConfig:
+    """The policy's config, after checking that the folder is whole (``MagVLAPolicy.check_saved``: every weights
+    file it needs there and not cut short), so that an export never just copies damage; the base weights need not
+    be on this machine for a plain export (``export_policy`` loads them for a merged one)."""
+    from magvla_model.policy import MagVLAPolicy
 
     try:
-        config = json.loads((src / "config.json").read_text())
-        json.loads((src / "stats.json").read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ExportError(f"{src}: config.json or stats.json missing or damaged ({exc})") from None
-    for f in sorted(src.glob("*.safetensors")):
-        try:
-            with safe_open(str(f), "pt") as handle:
-                for key in handle.keys():  # noqa: SIM118 - safe_open has no __iter__
-                    handle.get_slice(key)
-        except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types
-            raise ExportError(f"{f}: damaged or cut short ({str(exc).splitlines()[0]})") from None
-    return config
+        return MagVLAPolicy.check_saved(src, base=False)
+    except ValueError as exc:
+        raise ExportError(str(exc)) from None
 
 
 def _write_merged(policy: object, src: Path, tmp: Path, source: str | None) -> None:

@@ -192,7 +192,7 @@ class MagVLAPolicy(nn.Module):
             peft_lora_config(self.config.backbone.lora, getattr(self.backbone, "source", None)).save_pretrained(
                 str(out)
             )
-        if _saves_base(self.config):  # no hub has these weights: keep the base model too
+        if self.config.backbone.tiny:  # no hub has these weights: keep the base model too
             base = {k: v.contiguous() for k, v in self.backbone.vlm.state_dict().items() if "lora_" not in k}
             save_file(base, str(out / "backbone.safetensors"))
         elif getattr(self.backbone, "source", None):  # the base stays where it is: record which weights it was
@@ -209,7 +209,7 @@ class MagVLAPolicy(nn.Module):
         config, stats = _read_saved(src)
         _check_weights(src, config)  # before the model is built: damage is named in a moment, not after minutes
         policy = cls(config, stats)
-        if _saves_base(config):
+        if config.backbone.tiny:
             policy.backbone.vlm.load_state_dict(_tensors(src / "backbone.safetensors"), strict=False)
         if config.backbone.lora is not None:
             from magvla_model.backbones.base import PEFT_PREFIX
@@ -224,18 +224,18 @@ class MagVLAPolicy(nn.Module):
         return policy
 
     @staticmethod
-    def check_saved(directory: Path) -> PolicyConfig:
+    def check_saved(directory: Path, base: bool = True) -> PolicyConfig:
         """The saved policy's config, after checking the folder without building the model: config.json and
         stats.json read, every weights file it needs there and whole (safetensors headers cover each file), a hub
-        backbone's base weights on this machine and the ones it was trained on. A ValueError names what is
-        missing or damaged. Cheap where ``from_pretrained`` is not (a 7B backbone): for checking before long work."""
+        backbone's base weights the ones it was trained on and (``base``) on this machine. A ValueError names what
+        is missing or damaged. Cheap where ``from_pretrained`` is not (a 7B backbone): for checking before long work."""
         from magvla_model.backbones import weights_source
         from magvla_model.backbones.base import require_weights
 
         src = Path(directory)
         config, _ = _read_saved(src)
         _check_weights(src, config)
-        weights = weights_source(config.backbone)
+        weights = weights_source(config.backbone) if base else None
         if weights is not None:
             require_weights(*weights)
         return config
@@ -263,18 +263,13 @@ def _read_saved(src: Path) -> tuple[PolicyConfig, NormStats]:
     return config, stats
 
 
-def _saves_base(config: PolicyConfig) -> bool:
-    """Whether the saved policy holds its base model: the tiny backbones, which no hub has."""
-    return config.backbone.name.endswith("-tiny")
-
-
 def _weights_files(src: Path, config: PolicyConfig) -> list[Path]:
     """The weights files a policy saved with ``config`` has (``save``): the heads, the LoRA adapter where it was
     trained with LoRA, the base model where it is a tiny one. A missing one is damage, never a silent default."""
     files = [src / "heads.safetensors"]
     if config.backbone.lora is not None:
         files.append(src / "adapter_model.safetensors")
-    if _saves_base(config):
+    if config.backbone.tiny:
         files.append(src / "backbone.safetensors")
     return files
 

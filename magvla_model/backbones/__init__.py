@@ -20,7 +20,7 @@ from magvla_model.config import BackboneConfig
 
 def weights_source(config: BackboneConfig) -> tuple[str, str | None] | None:
     """(where a hub backbone's weights come from, its published hub id); None for the tiny, offline ones."""
-    if config.name.endswith("-tiny"):
+    if config.tiny:
         return None
     hub_id = {**QWEN_HUB_IDS, **GEMMA_HUB_IDS, **MINICPM_HUB_IDS}.get(config.name)
     source = config.model_id or hub_id

@@ -189,7 +189,7 @@ class FrameBackbone(nn.Module, ABC):
         self.config = config
         if prebuilt is not None:
             full, processor = prebuilt
-        elif config.name.endswith("-tiny"):
+        elif config.tiny:
             full, processor = tiny()
         else:
             import transformers

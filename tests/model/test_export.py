@@ -30,6 +30,16 @@ def test_a_damaged_weights_file_is_named_and_nothing_is_written(tiny_run: Path, 
     assert not (tmp_path / "OUT").exists() and not list(tmp_path.glob("*partial*"))
 
 
+@pytest.mark.parametrize("name", ["adapter_model.safetensors", "backbone.safetensors"])
+def test_a_policy_missing_a_weights_file_is_not_exported(name: str, tiny_run: Path, tmp_path: Path) -> None:
+    src = tmp_path / "policy"
+    shutil.copytree(tiny_run / "policy", src)
+    (src / name).unlink()  # the copy would load as a policy without its LoRA / with a random base
+    with pytest.raises(ExportError, match=f"{src / name}: missing"):
+        export_policy(src, tmp_path / "OUT")
+    assert not (tmp_path / "OUT").exists() and not list(tmp_path.glob("*partial*"))
+
+
 def test_merging_a_tiny_backbone_is_refused_with_the_reason(tiny_run: Path, tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="--merged needs a policy with LoRA on a hub backbone"):
         export_policy(tiny_run / "policy", tmp_path / "OUT", merged=True)
