@@ -258,7 +258,12 @@ def _read_saved(src: Path) -> tuple[PolicyConfig, NormStats]:
     except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
         raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
     if (src / "base.json").is_file():
-        saved = json.loads((src / "base.json").read_text())
+        try:
+            saved = json.loads((src / "base.json").read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            saved = None
+        if not isinstance(saved, dict):
+            raise ValueError(f"{src / 'base.json'}: damaged (it names the base weights the policy was trained on)")
         _check_base(src, saved, config.backbone.model_id or saved.get("model_id"))
     return config, stats
 

@@ -107,6 +107,15 @@ def test_a_missing_or_cut_weights_file_is_named_and_never_replaced_by_defaults(
         MagVLAPolicy.check_saved(tmp_path / "policy")
 
 
+@pytest.mark.parametrize("damage", [b"{not json", b"[1, 2]", b"\xff\xfe"])
+def test_a_damaged_base_record_is_named(damage: bytes, tmp_path: Path) -> None:
+    make_policy("act").save(tmp_path / "policy")
+    (tmp_path / "policy" / "base.json").write_bytes(damage)
+    for load in (MagVLAPolicy.from_pretrained, MagVLAPolicy.check_saved):
+        with pytest.raises(ValueError, match=f"{tmp_path / 'policy' / 'base.json'}: damaged"):
+            load(tmp_path / "policy")
+
+
 def test_the_check_of_a_saved_policy_builds_no_model_and_names_missing_hub_weights(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
