@@ -16,6 +16,7 @@ robust to the head's mistakes, which is what it sees at inference.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -284,14 +285,12 @@ def _check_weights(src: Path, config: PolicyConfig) -> None:
     parses and covers the file); one line naming the first that is missing or damaged."""
     from safetensors import safe_open
 
+    def header(path: str) -> None:
+        with safe_open(path, "pt"):
+            pass
+
     for path in _weights_files(src, config):
-        if not path.is_file():
-            raise ValueError(f"{path}: missing (the policy folder is incomplete)")
-        try:
-            with safe_open(str(path), "pt"):
-                pass
-        except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for damaged files
-            raise ValueError(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
+        _safetensors(path, header)
 
 
 def _check_base(src: Path, saved: dict[str, Any], model_id: str | None) -> None:
@@ -309,11 +308,17 @@ def _check_base(src: Path, saved: dict[str, Any], model_id: str | None) -> None:
 
 
 def _tensors(path: Path) -> dict[str, torch.Tensor]:
-    """A safetensors file, or one line naming it when it is missing, cut short or not safetensors."""
+    """A safetensors file's tensors, or one line naming it when it is missing, cut short or not safetensors."""
+    return _safetensors(path, load_file)
+
+
+def _safetensors[T](path: Path, read: Callable[[str], T]) -> T:
+    """``read(path)`` of a policy's safetensors file, or one line naming it when it is missing, cut short or not
+    safetensors (the check before a load and the load itself say the same)."""
     if not path.is_file():
         raise ValueError(f"{path}: missing (the policy folder is incomplete)")
     try:
-        return load_file(str(path))
+        return read(str(path))
     except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for damaged files
         raise ValueError(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
 
