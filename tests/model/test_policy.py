@@ -84,6 +84,15 @@ def test_loading_something_else_is_a_clear_error(tmp_path: Path) -> None:
         MagVLAPolicy.from_pretrained(tmp_path)
 
 
+def _no_model_built(monkeypatch: pytest.MonkeyPatch) -> None:
+    """From here on, building a MagVLAPolicy fails the test: what follows checks a folder without loading it."""
+
+    def build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the check builds no model")
+
+    monkeypatch.setattr(MagVLAPolicy, "__init__", build)
+
+
 @pytest.mark.parametrize("damage", ["missing", "cut short"])
 @pytest.mark.parametrize("name", ["adapter_model.safetensors", "backbone.safetensors", "heads.safetensors"])
 def test_a_missing_or_cut_weights_file_is_named_and_never_replaced_by_defaults(
@@ -98,11 +107,7 @@ def test_a_missing_or_cut_weights_file_is_named_and_never_replaced_by_defaults(
     expected = f"{weights}: {'missing' if damage == 'missing' else 'damaged or cut short'}"
     with pytest.raises(ValueError, match=expected):
         MagVLAPolicy.from_pretrained(tmp_path / "policy")
-
-    def build(*args: object, **kwargs: object) -> None:
-        raise AssertionError("the check builds no model")
-
-    monkeypatch.setattr(MagVLAPolicy, "__init__", build)
+    _no_model_built(monkeypatch)
     with pytest.raises(ValueError, match=expected):
         MagVLAPolicy.check_saved(tmp_path / "policy")
 
@@ -123,11 +128,7 @@ def test_the_check_of_a_saved_policy_builds_no_model_and_names_missing_hub_weigh
 
     policy = make_policy("flow")
     policy.save(tmp_path / "policy")
-
-    def build(*args: object, **kwargs: object) -> None:
-        raise AssertionError("the check builds no model")
-
-    monkeypatch.setattr(MagVLAPolicy, "__init__", build)
+    _no_model_built(monkeypatch)
     assert MagVLAPolicy.check_saved(tmp_path / "policy") == policy.config
     config = json.loads((tmp_path / "policy" / "config.json").read_text())
     config["backbone"] |= {"name": "qwen2.5-vl-7b", "model_id": str(tmp_path / "weights" / "Qwen2.5-VL-7B")}
