@@ -365,28 +365,40 @@ def test_hardware_rollout_with_corrections_records_a_clutch_takeover(
     from magvla_data.record.reader import read_checked
     from magvla_data.record.session import Session
 
-    class Keys:  # SPACE held, the left clutch held from 1.0 s to 2.0 s, then q once the episode is written
+    # Timed from the control loop's start (loading the policy and connecting the stand-ins take seconds on a loaded
+    # machine): the left clutch goes down 1.0 s in and stays down until the takeover's episode file exists (and at
+    # least 1.0 s), then q comes once the episode has had time to end (release_s = 1 s after the release).
+    started, stop = threading.Event(), threading.Event()
+    released: list[float] = []
+
+    def taken_over() -> bool:
+        return bool(list((tmp_path / "RAW2").glob("episode_*.mcap")))
+
+    class Keys:  # SPACE held, q once the episode is written
         def __enter__(self):  # noqa: ANN204
             self.t0 = time.monotonic()
+            started.set()
             return self
 
         def __exit__(self, *exc: object) -> None:
             pass
 
         def poll(self) -> str | None:
-            t = time.monotonic() - self.t0
-            if t > 20 or (t > 3.5 and list((tmp_path / "RAW2").glob("episode_*.mcap"))):
+            now = time.monotonic()
+            if now - self.t0 > 25 or (released and now - released[0] > 2.0):
                 return "q"
             self.held = not getattr(self, "held", False)
             return " " if self.held else None
 
-    stop = threading.Event()
-
     def hands() -> None:
+        started.wait(60)
         t0 = time.monotonic()
         while not stop.is_set():
             t = time.monotonic() - t0
-            openhaptics_sdk.set("Left Touch", [5.0 * max(0.0, t - 1.0), 0.0, 0.0], 1 if 1.0 <= t < 2.0 else 0)
+            down = not released and 1.0 <= t < 20 and (t < 2.0 or not taken_over())
+            if not down and t >= 1.0 and not released:
+                released.append(time.monotonic())
+            openhaptics_sdk.set("Left Touch", [5.0 * max(0.0, t - 1.0), 0.0, 0.0], 1 if down else 0)
             time.sleep(0.002)
 
     monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)

@@ -45,8 +45,10 @@ def test_an_intact_episode_has_no_problems(recorded: Path) -> None:
     assert episode.problems(session.episodes[0].frames) == [] and episode.bad_frames == 0
 
 
-def _middle_chunk_body(path: Path) -> tuple[int, int]:
-    """(offset, length) of the compressed records of the file's middle chunk (MCAP opcode 0x06)."""
+def _framed_chunk_body(path: Path) -> tuple[int, int]:
+    """(offset, length) of the compressed records of a chunk (MCAP opcode 0x06) in the file's middle that holds
+    frames: the largest of the middle half. Chunks close on wall time too (every 0.5 s), so on a loaded machine a
+    chunk can hold a single arm report; the frames (JPEG) make a chunk that holds them the largest by far."""
     import struct
 
     data, offset, chunks = path.read_bytes(), 8, []
@@ -55,14 +57,15 @@ def _middle_chunk_body(path: Path) -> tuple[int, int]:
         if opcode == 0x06:
             chunks.append((offset, length))
         offset += 9 + length
-    start, length = chunks[len(chunks) // 2]
+    middle = chunks[len(chunks) // 4 : max(len(chunks) // 4 + 1, 3 * len(chunks) // 4)]
+    start, length = max(middle, key=lambda chunk: chunk[1])
     return start + 9, length
 
 
 @pytest.mark.parametrize("n_bytes", [1, 64])
 def test_flipped_bytes_mid_file_fail_the_chunk_crc(recorded: Path, tmp_path: Path, n_bytes: int) -> None:
     raw, path = _copy(recorded, tmp_path)
-    body, length = _middle_chunk_body(path)  # inside a chunk (a flip between chunks is the data CRC's, below)
+    body, length = _framed_chunk_body(path)  # inside a chunk (a flip between chunks is the data CRC's, below)
     data = bytearray(path.read_bytes())
     for k in range(n_bytes):
         data[body + length // 2 + k] ^= 0x10 if n_bytes > 1 else 0x01
@@ -76,7 +79,7 @@ def test_flipped_bytes_mid_file_fail_the_chunk_crc(recorded: Path, tmp_path: Pat
 
 def test_a_flip_between_chunks_fails_the_data_section_crc(recorded: Path, tmp_path: Path) -> None:
     raw, path = _copy(recorded, tmp_path)
-    body, length = _middle_chunk_body(path)
+    body, length = _framed_chunk_body(path)
     data = bytearray(path.read_bytes())
     data[body + length + 12] ^= 0x01  # in the message index that follows the chunk
     path.write_bytes(bytes(data))
