@@ -134,29 +134,29 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
     from magvla_data.rig.config import load_rig_config
 
     config = load_rig_config(EXAMPLE)
-    path = tmp_path / "rig.yaml"
-    path.write_text(EXAMPLE.read_text())
+    path = tmp_path / "rig.yaml"  # a starved stand-in servo must not read as a lost device (tests/rig/test_touch.py)
+    path.write_text(EXAMPLE.read_text() + "haptic_timeout_s: 2.0\n")
     teleop = MagvlaTouch(MagvlaTouchConfig(rig_config=str(path), calibration_dir=tmp_path))
     assert set(teleop.feedback_features) == {f"force_{a}_{x}" for a in ("left", "right") for x in "xyz"}
     openhaptics_sdk.set("Left Touch", [0.0, 0.0, 0.0], 0)
     openhaptics_sdk.set("Right Touch", [0.0, 0.0, 0.0], 0)
     teleop.connect()
     try:
-        time.sleep(0.05)
+        openhaptics_sdk.wait_frames()
         assert all(v == 0 for v in teleop.get_action().values())  # clutch released: the arms stay
         openhaptics_sdk.set("Left Touch", [0.0, 0.0, 0.0], config.mapping[0].clutch_button)
-        time.sleep(0.05)
+        openhaptics_sdk.wait_frames()
         teleop.get_action()  # engaging re-centres on the hand
         openhaptics_sdk.set("Left Touch", [0.5, 0.0, 0.0], config.mapping[0].clutch_button)
-        time.sleep(0.05)
+        openhaptics_sdk.wait_frames()
         total = 0.0
         for _ in range(20):
             total += teleop.get_action()["dx_left"]
-            time.sleep(0.01)
+            time.sleep(0.01)  # >= 0.2 s in all: at the 1500 ticks/s limit the 100 ticks take 67 ms
         assert total == pytest.approx(0.5 * config.mapping[0].scale_ticks_per_mm, rel=0.05)  # 0.5 mm -> 100 ticks
         teleop.send_feedback({"force_right_y": 0.5})
         teleop.get_action()
-        time.sleep(0.05)
+        openhaptics_sdk.wait_frames()
         assert openhaptics_sdk.rendered_force("Right Touch")[1] == pytest.approx(0.5, abs=1e-6)
         with pytest.raises(ValueError, match="finite"):
             teleop.send_feedback({"force_left_x": float("nan")})

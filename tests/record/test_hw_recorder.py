@@ -1,6 +1,8 @@
 """The hardware recorder on the real sensapex and pyOpenHaptics over their C stand-ins, and a cv2.VideoCapture fake."""
 
+import contextlib
 import dataclasses
+import json
 import threading
 import time
 from pathlib import Path
@@ -96,22 +98,36 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
 
 def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> None:
     hw, _, fake, _ = rig
-    stop = threading.Event()
+    polling, stop = threading.Event(), threading.Event()
+    manifest = tmp_path / "raw" / "session.json"
+
+    def statuses() -> list[str]:
+        with contextlib.suppress(OSError, ValueError):  # not written yet
+            return [e["status"] for e in json.loads(manifest.read_text())["episodes"]]
+        return []
 
     def press() -> None:
-        time.sleep(0.2)
-        for _ in range(2):  # two presses of ~0.2 s, like a hand's (long enough to survive a starved fake servo)
-            for _ in range(100):
+        """A press starts the episode, a second ends it. Each is held until the manifest shows it was seen, then
+        released long enough to be seen released (a loaded machine starves the stand-in's servo and the loop, so
+        a press too short or too soon is retried, never timed)."""
+        polling.wait(30)  # the recording loop runs
+        for seen in (lambda: statuses() == ["recording"], lambda: statuses() == ["complete"]):
+            deadline = time.monotonic() + 30
+            while not seen() and time.monotonic() < deadline:
                 fake.press("Right Touch", 2)
-                time.sleep(0.002)
-            fake.release("Right Touch", 2)
-            time.sleep(0.6)
+                held = time.monotonic()
+                while not seen() and time.monotonic() - held < 2.0:
+                    time.sleep(0.002)
+                fake.release("Right Touch", 2)
+                fake.wait_frames(5)
+                time.sleep(0.2)
         stop.set()
 
     threading.Thread(target=press, daemon=True).start()
 
     class UntilDone:
         def poll(self):
+            polling.set()
             return "q" if stop.is_set() else None
 
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), UntilDone())

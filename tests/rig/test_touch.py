@@ -31,7 +31,8 @@ def test_two_named_devices_one_scheduler_per_device_frames(openhaptics_sdk) -> N
     assert (left.buttons, right.buttons) == (1, 3)
     # each device gets its own frame in the one callback, made current first (the stand-in reads the current one)
     assert openhaptics_sdk.frames("Left Touch") > 0 and openhaptics_sdk.frames("Right Touch") > 0
-    time.sleep(0.2)
+    pair.devices[0].drain()
+    openhaptics_sdk.wait_frames(8)
     samples = pair.devices[0].drain()
     assert len(samples) > 5 and all(b.seq == a.seq + 1 for a, b in zip(samples, samples[1:], strict=False))
     pair.close()

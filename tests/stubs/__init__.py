@@ -93,6 +93,19 @@ class TouchStand:
     def frames(self, name: str) -> int:
         return int(self.lib.stub_frames(self.index[name]))
 
+    def wait_frames(self, n: int = 2, timeout_s: float = 10.0) -> None:
+        """Wait until every device's servo has run ``n`` more frames: what was ``set`` before has been read (and
+        a force sent has been rendered). The servo is a Python callback, which a loaded machine can starve for far
+        longer than a fixed sleep; AssertionError after ``timeout_s``."""
+        import time
+
+        start = {name: self.frames(name) for name in self.index}
+        deadline = time.monotonic() + timeout_s
+        while any(self.frames(name) < start[name] + n for name in self.index):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the Touch stand-in's servo ran no {n} frames in {timeout_s:g} s")
+            time.sleep(0.002)
+
     def rendered_force(self, name: str) -> np.ndarray:
         out = (ctypes.c_double * 3)()
         self.lib.stub_rendered_force(self.index[name], out)
