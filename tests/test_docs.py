@@ -53,7 +53,7 @@ HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 # (the libum stand-in), push (HF_HUB_OFFLINE), hub presets (the empty HF cache under HOME), and LeRobot's tools.
 IN_PROCESS = {"record", "recover", "label-phases", "build-dataset", "train", "evaluate", "replay", "rollout"}
 IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export", "select"}
-# lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 15 s episode), reading
+# lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 10 s episode), reading
 # the commands from the page, so running them here again at a shorter length would only repeat it
 PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
 
