@@ -189,7 +189,7 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
 
 # the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
-    "test_lerobot_record_teleoperate",  # ~70 s, much of it real time (LeRobot's loop paces a 10 s episode)
+    "test_lerobot_record_teleoperate",  # ~47 s, much of it real time (LeRobot's loop paces a 10 s episode, replay too)
     "results.md",  # 45 s
     "over_20_seeds",  # 33-67 s each (seeds 0-2 shared with the reduced set: computed_once)
     "evaluation.md",  # 42 s
