@@ -1,6 +1,6 @@
 """``magvla record`` against ``lerobot-record`` (through magvla's plugins) on the same simulated rig and machine.
 
-    python benchmarks/lerobot_record.py --duration 20 --kill-at 8 [--json]
+    python benchmarks/lerobot_record.py --duration 20 --kill-at 8 [--streaming] [--json]
 
 Both record task B at 1280x960, 30 Hz, paced to the wall clock. Measured:
 - frames kept against the frames a 30 Hz camera gives in that time (dropped frames);
@@ -9,6 +9,9 @@ Both record task B at 1280x960, 30 Hz, paced to the wall clock. Measured:
   since LeRobot's own timestamps are frame_index / fps and cannot show jitter);
 - what a ``kill -9`` at ``--kill-at`` s into the episode costs: the seconds of that episode still readable
   afterwards (magvla: after ``magvla recover``; LeRobot: what ``LeRobotDataset`` loads).
+
+``--streaming``: ``lerobot-record`` with ``--dataset.streaming_encoding=true`` (video encoded while recording, as
+docs/lerobot.md runs it) instead of its default (a PNG per frame, encoded when the episode ends).
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ def _magvla_cmd(out: Path, duration: float) -> list[str]:
     ]
 
 
-def _lerobot_cmd(root: Path, duration: float) -> list[str]:
+def _lerobot_cmd(root: Path, duration: float, streaming: bool = False) -> list[str]:
     return [
         str(BIN / "lerobot-record"),
         "--robot.type=magvla_sim",
@@ -67,6 +70,7 @@ def _lerobot_cmd(root: Path, duration: float) -> list[str]:
         "--dataset.push_to_hub=false",
         "--display_data=false",
         "--play_sounds=false",
+        *(["--dataset.streaming_encoding=true"] if streaming else []),
     ]
 
 
@@ -94,11 +98,12 @@ def magvla_run(work: Path, duration: float) -> dict[str, object]:
     }
 
 
-def lerobot_run(work: Path, duration: float) -> dict[str, object]:
+def lerobot_run(work: Path, duration: float, streaming: bool = False) -> dict[str, object]:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     root, trace = work / "LR", work / "trace.txt"
-    subprocess.run(_lerobot_cmd(root, duration), check=True, capture_output=True, env=_env(work, trace))
+    cmd = _lerobot_cmd(root, duration, streaming)
+    subprocess.run(cmd, check=True, capture_output=True, env=_env(work, trace))
     ds = LeRobotDataset("local/bench", root=root, video_backend="pyav")
     t = np.array([int(x) for x in trace.read_text().split()])
     return {"frames": int(ds.meta.total_frames), "expected": int(round(duration * 30)), "jitter": _jitter(t)}
@@ -121,9 +126,10 @@ def magvla_kill(work: Path, duration: float, kill_at: float) -> dict[str, object
     return {"status": entry.status, "kept_s": round(entry.duration_s, 2), "frames": entry.frames}
 
 
-def lerobot_kill(work: Path, duration: float, kill_at: float) -> dict[str, object]:
+def lerobot_kill(work: Path, duration: float, kill_at: float, streaming: bool = False) -> dict[str, object]:
     root, trace = work / "LR_kill", work / "trace_kill.txt"
-    _kill_after(_lerobot_cmd(root, duration), _env(work, trace), kill_at + 6.0)  # LeRobot takes ~6 s to start
+    cmd = _lerobot_cmd(root, duration, streaming)
+    _kill_after(cmd, _env(work, trace), kill_at + 6.0)  # LeRobot takes ~6 s to start
     observed_s = 0.0
     if trace.is_file():
         t = np.array([int(x) for x in trace.read_text().split()])
@@ -144,17 +150,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--kill-at", type=float, default=8.0)
+    parser.add_argument("--streaming", action="store_true", help="lerobot-record with --dataset.streaming_encoding")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="magvla-bench-"))
     try:
         result = {
             "duration_s": args.duration,
+            "lerobot_streaming_encoding": args.streaming,
             "magvla": magvla_run(work, args.duration),
-            "lerobot": lerobot_run(work, args.duration),
+            "lerobot": lerobot_run(work, args.duration, args.streaming),
             "kill_at_s": args.kill_at,
             "magvla_kill": magvla_kill(work, args.duration, args.kill_at),
-            "lerobot_kill": lerobot_kill(work, args.duration, args.kill_at),
+            "lerobot_kill": lerobot_kill(work, args.duration, args.kill_at, args.streaming),
         }
     finally:
         shutil.rmtree(work, ignore_errors=True)
