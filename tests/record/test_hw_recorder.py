@@ -100,6 +100,7 @@ def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> N
     hw, _, fake, _ = rig
     polling, stop = threading.Event(), threading.Event()
     manifest = tmp_path / "raw" / "session.json"
+    after_release: list[list[str]] = []
 
     def statuses() -> list[str]:
         with contextlib.suppress(OSError, ValueError):  # not written yet
@@ -121,6 +122,7 @@ def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> N
                 fake.release("Right Touch", 2)
                 fake.wait_frames(5)
                 time.sleep(0.2)
+            after_release.append(statuses())  # a release toggles nothing
         stop.set()
 
     threading.Thread(target=press, daemon=True).start()
@@ -131,6 +133,7 @@ def test_episode_button_on_the_touch_toggles_recording(tmp_path: Path, rig) -> N
             return "q" if stop.is_set() else None
 
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), UntilDone())
+    assert after_release == [["recording"], ["complete"]]
     assert [e.status for e in session.episodes] == ["complete"]
 
 
