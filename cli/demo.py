@@ -21,6 +21,7 @@ from rich.console import Console
 
 from cli.errors import UserError, user_errors
 from magvla_data.contract import TASKS
+from magvla_data.errors import BadInput
 
 
 class Stages:
@@ -36,7 +37,7 @@ class Stages:
         start = time.perf_counter()
         try:
             result = stage()
-        except ValueError as exc:
+        except BadInput as exc:
             raise UserError(f"demo stage '{title}' failed (magvla {' '.join(command)}): {exc}") from None
         self.timings.append((title, time.perf_counter() - start))
         return result

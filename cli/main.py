@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Sequence
 from typing import Annotated, Any
@@ -15,6 +14,7 @@ from cli import (
     dataset,
     demo,
     episodes,
+    errors,
     evaluate,
     export,
     inspect,
@@ -28,6 +28,7 @@ from cli import (
     sim,
     train,
 )
+from cli.errors import classify
 
 # typer >= 0.29 parses with its own copy of click (pinned in pyproject.toml); errors are its classes
 _USAGE_ERRORS = (click.UsageError, _typer_click.UsageError)
@@ -108,7 +109,8 @@ def one_line(exc: Exception) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; usage errors are one line on stderr and exit code 2, like every bad input."""
+    """Run the command line; every error is one line on stderr, with the exit code of its cause (cli/errors.py)."""
+    errors.command_line = list(argv) if argv is not None else sys.argv[1:]
     command = typer.main.get_command(app)
     _keep_examples(command)
     try:
@@ -125,9 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _ABORTS:
         print("magvla: aborted", file=sys.stderr)
         code = 130
-    except BrokenPipeError:  # `magvla ... | head`: the reader left; say nothing more
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        code = 0
+    except Exception as exc:  # outside a command's own handling (cli/errors.py): by cause, a bug by default
+        code = classify(exc).exit_code
     if argv is not None:
         return int(code or 0)
     sys.exit(int(code or 0))

@@ -80,3 +80,6 @@ class TrainBar:
 
     def on_end(self) -> None:
         self.bar.stop()
+
+    def on_notice(self, message: str) -> None:
+        self.console.print(f"warning: {message}", markup=False, highlight=False)

@@ -14,6 +14,7 @@ from rich.console import Console
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from magvla_data.contract import TASKS
+from magvla_data.errors import BadInput
 
 
 def _load(run: Path):  # type: ignore[no-untyped-def]
@@ -244,7 +245,7 @@ def rollout(
             jpeg_quality=quality,
             state_envelope_ticks=state_envelope,
         )
-    except ValueError as exc:
+    except BadInput as exc:
         raise UserError(str(exc)) from None
     policies = _load_all(runs)
     policy = policies[0]
@@ -253,7 +254,7 @@ def rollout(
 
         try:
             envelope_of(policy.stats, state_envelope, f"{runs[0]}")
-        except ValueError as exc:
+        except BadInput as exc:
             raise UserError(str(exc)) from None
     console = Console(stderr=True)
     with contextlib.ExitStack() as stack:

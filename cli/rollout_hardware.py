@@ -11,6 +11,7 @@ from typing import Any
 import typer
 
 from cli.errors import UserError
+from magvla_data.errors import BadInput
 
 
 def rollout_hardware(
@@ -61,7 +62,7 @@ def rollout_hardware(
         if state_envelope_ticks is not None:
             try:
                 limits = limits.within(*state_envelope(policy.stats, state_envelope_ticks, policy_name))
-            except ValueError as exc:
+            except BadInput as exc:
                 raise UserError(str(exc)) from None
     except BaseException:
         hardware.close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Annotated, Any
@@ -12,7 +13,7 @@ from rich.console import Console
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from cli.rollout import ExecutionMode
-from magvla_data.atomic import write_atomic
+from magvla_data.atomic import OutputLock, write_atomic
 from magvla_data.contract import TASKS
 
 
@@ -91,40 +92,45 @@ def select(
             _check_loads(c.path)
     except SelectError as exc:
         raise UserError(str(exc)) from None
-    progress = SelectProgress(out, config) if out is not None else None
-    try:
-        done = progress.load() if progress is not None else {}
-    except SelectError as exc:
-        raise UserError(str(exc)) from None
-    paths = {str(c.path) for c in cands}
-    done = {key: summary for key, summary in done.items() if key[0] in paths}  # others' rollouts stay unused
-    console = Console(stderr=True)
-    if done and progress is not None:
-        console.print(f"resuming: {len(done)} of {len(cands) * len(tasks)} rollouts from {progress.path}")
+    with contextlib.ExitStack() as stack:
+        if out is not None:  # one writer: a second selection into OUT is refused, naming this one
+            stack.enter_context(OutputLock(out, "magvla select"))
+        progress = SelectProgress(out, config) if out is not None else None
+        try:
+            done = progress.load() if progress is not None else {}
+        except SelectError as exc:
+            raise UserError(str(exc)) from None
+        paths = {str(c.path) for c in cands}
+        done = {key: summary for key, summary in done.items() if key[0] in paths}  # others' rollouts stay unused
+        console = Console(stderr=True)
+        if done and progress is not None:
+            console.print(f"resuming: {len(done)} of {len(cands) * len(tasks)} rollouts from {progress.path}")
 
-    def on_rollout(c: Any, t: str, summary: dict[str, Any]) -> None:
-        if progress is not None:
-            progress.add(c, t, summary)
-        bar.advance(job)
+        def on_rollout(c: Any, t: str, summary: dict[str, Any]) -> None:
+            if progress is not None:
+                progress.add(c, t, summary)
+            bar.advance(job)
 
-    with progress_bar(console) as bar:
-        job = bar.add_task(f"select: {len(cands)} candidates x {len(tasks)} tasks", total=len(cands) * len(tasks))
-        bar.advance(job, len(done))
-        result = run_select(cands, config, jobs, on_rollout=on_rollout, done=done)
-    if out is not None and progress is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(out, json.dumps(result, indent=1))
-        progress.finish()
-    if plot is not None:
-        plot.parent.mkdir(parents=True, exist_ok=True)
-        selection_chart(result, plot)
-    if as_json:
-        print(json.dumps(result, indent=1))
-        return
-    console = Console(soft_wrap=True, markup=False)  # a table and a path to copy: never wrapped
-    console.print(selection_table(result))
-    best: dict[str, Any] = result["selected"]
-    console.print(f"selected {best['name']}: {best['path']} (next: magvla rollout {best['path']} --task T --trials 20)")
+        with progress_bar(console) as bar:
+            job = bar.add_task(f"select: {len(cands)} candidates x {len(tasks)} tasks", total=len(cands) * len(tasks))
+            bar.advance(job, len(done))
+            result = run_select(cands, config, jobs, on_rollout=on_rollout, done=done)
+        if out is not None and progress is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(out, json.dumps(result, indent=1))
+            progress.finish()
+        if plot is not None:
+            plot.parent.mkdir(parents=True, exist_ok=True)
+            selection_chart(result, plot)
+        if as_json:
+            print(json.dumps(result, indent=1))
+            return
+        console = Console(soft_wrap=True, markup=False)  # a table and a path to copy: never wrapped
+        console.print(selection_table(result))
+        best: dict[str, Any] = result["selected"]
+        console.print(
+            f"selected {best['name']}: {best['path']} (next: magvla rollout {best['path']} --task T --trials 20)"
+        )
 
 
 def _check_loads(path: Path) -> None:

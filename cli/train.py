@@ -13,6 +13,7 @@ from rich.console import Console
 
 from cli.errors import UserError, user_errors
 from cli.progress import TrainBar
+from magvla_data.errors import BadInput
 from magvla_model.config import HEADS
 from magvla_model.presets import PRESETS, get_preset
 
@@ -72,7 +73,7 @@ def train(
     """
     try:
         chosen = get_preset(preset)
-    except ValueError as exc:
+    except BadInput as exc:
         raise UserError(str(exc)) from None
     if head is not None and head not in HEADS:
         raise UserError(f"--head {head!r}: choose one of {', '.join(HEADS)}")
@@ -84,7 +85,7 @@ def train(
     if motion_token:
         try:
             policy = replace(policy, motion_token=True, motion_token_dropout=motion_token_dropout)
-        except ValueError as exc:
+        except BadInput as exc:
             raise UserError(f"--motion-token-dropout {motion_token_dropout}: {exc}") from None
     bb_changes = {k: v for k, v in {"image_size": image_size, "model_id": model_id}.items() if v is not None}
     if bb_changes:

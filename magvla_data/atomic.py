@@ -95,10 +95,13 @@ def remove_stale_partials(out: Path) -> list[Path]:
 
 
 @contextlib.contextmanager
-def folder_output(out: Path) -> Iterator[Path]:
+def folder_output(out: Path, replace: bool = False) -> Iterator[Path]:
     """Build a folder output in a partial folder beside ``out`` (yielded) and rename it into place when the block
     ends without an error: readers see the old folder or the new one, never a half-written one. Partials left by
-    builders that are gone are removed first; on an error the partial is removed and ``out`` stays as it was."""
+    builders that are gone are removed first; on an error the partial is removed and ``out`` stays as it was.
+
+    The caller holds ``OutputLock(out)`` (one writer); an ``out`` that exists at the end is replaced only with
+    ``replace`` (the user's --overwrite), so a folder that appeared meanwhile is never renamed over."""
     out = Path(out)
     remove_stale_partials(out)
     partial = partial_path(out)
@@ -106,6 +109,10 @@ def folder_output(out: Path) -> Iterator[Path]:
     partial.mkdir()
     try:
         yield partial
+        if out.exists() and not replace:
+            from magvla_data.errors import OutputBusyError
+
+            raise OutputBusyError(f"{out}: appeared while this output was written; not replaced (see --overwrite)")
         if out.exists():
             old = temp_name(out, f"old-{os.getpid()}")
             os.replace(out, old)
@@ -116,3 +123,61 @@ def folder_output(out: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
+
+
+class OutputLock:
+    """One writer per output: an exclusive ``flock`` on ``.<name>.lock`` beside the output ``out`` (a folder or a
+    file, which need not exist yet), held while the output is written, with the holder's pid and command in it.
+
+    A second writer is refused with OutputBusyError naming the holder; the lock dies with its process (a kill -9
+    leaves nothing stale). The lock file is removed on release; an acquirer that finds its file was removed by a
+    releasing holder in the meantime tries again, so two writers never hold two different files.
+    """
+
+    def __init__(self, out: Path, owner: str) -> None:
+        self.out = Path(out)
+        self.path = temp_name(self.out, "lock")
+        self.owner = owner
+        self._fd: int | None = None
+
+    def __enter__(self) -> OutputLock:
+        import fcntl
+
+        from magvla_data.errors import OutputBusyError
+
+        for _ in range(100):
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            except OSError as exc:  # read-only media, no permission, disk full: name the user's path
+                raise OSError(exc.errno, exc.strerror, str(self.out)) from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                text = os.pread(fd, 200, 0).decode(errors="replace").strip()
+                os.close(fd)
+                pid, _, command = text.partition(" ")
+                who = f"{command or 'magvla'} (pid {pid})" if pid.isdigit() else "another magvla process"
+                raise OutputBusyError(
+                    f"{self.out}: being written by {who}; wait for it to finish (a killed process releases it)"
+                ) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()} {self.owner}\n".encode(), 0)
+                self._fd = fd
+                return self
+            os.close(fd)  # the file was removed by the holder that just released it: lock the new one
+        raise OSError(f"{self.path}: could not be locked")
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)
+            os.close(fd)

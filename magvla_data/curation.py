@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from magvla_data.atomic import write_atomic
+from magvla_data.errors import BadInput
 from magvla_data.record.reader import RawEpisode
 
 CURATION = "curation.json"
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 
-class CurationError(ValueError):
+class CurationError(BadInput):
     """A decision that cannot be made, or a curation file that cannot be read; names the file and the cause."""
 
 

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.errors import ConfigError
+
 TOUCH_CONTINUOUS_N = 0.88  # the Touch's continuous exertable force (datasheet); every cap stays below it
 DETENT_AXIS = np.array([0.0, 1.0, 0.0])  # the detent is a short upward tick of the stylus
 
@@ -44,11 +46,11 @@ class ForceFeedbackConfig:
         for name in ("stiffness_n_per_mm", "damping", "detent_n", "detent_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"force_feedback.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"force_feedback.{name} must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.max_n) and 0 < self.max_n <= TOUCH_CONTINUOUS_N):
-            raise ValueError(f"force_feedback.max_n must be in (0, {TOUCH_CONTINUOUS_N}] N, got {self.max_n!r}")
+            raise ConfigError(f"force_feedback.max_n must be in (0, {TOUCH_CONTINUOUS_N}] N, got {self.max_n!r}")
         if self.detent_n > self.max_n:
-            raise ValueError("force_feedback.detent_n must not exceed max_n")
+            raise ConfigError("force_feedback.detent_n must not exceed max_n")
 
     @property
     def active(self) -> bool:

@@ -26,15 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.atomic import temp_name
+from magvla_data.atomic import OutputLock, temp_name
 from magvla_data.contract import ACTION_KEY, ARMS, HISTORY_ONLY_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
+from magvla_data.errors import BadInput
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
 
 
-class InspectError(ValueError):
+class InspectError(BadInput):
     """A path or episode that cannot be shown; the message names it and the cause."""
 
 
@@ -106,7 +107,7 @@ def log_raw_episode(rr: Any, path: Path) -> list[str]:
             labels = np.array(data["labels"], dtype=float)
             first = int((data.get("span") or {}).get("first_frame", 0))  # a trimmed episode's labels: its kept span
             if first + len(labels) > len(frame_s):
-                raise ValueError(f"{path}: {len(labels)} labels from frame {first} for {len(frame_s)} frames")
+                raise BadInput(f"{path}: {len(labels)} labels from frame {first} for {len(frame_s)} frames")
             _series(rr, "phase/label", frame_s[first : first + len(labels)], labels)
         except ValueError as exc:
             problems.append(f"labels not shown: {str(exc).split(': ', 1)[-1]}")
@@ -241,6 +242,13 @@ def inspect(
     kind, target = resolve(path, episode)
     if spawn and not shutil.which("rerun") and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise InspectError("--spawn needs a display and the Rerun viewer; use --save FILE.rrd or --serve here")
+    with OutputLock(save, "magvla inspect") if save is not None else contextlib.nullcontext():
+        return _log(rr, kind, target, episode, save, spawn, serve)
+
+
+def _log(
+    rr: Any, kind: str, target: Path, episode: int, save: Path | None, spawn: bool, serve: bool
+) -> tuple[str, list[str]]:
     rec = rr.RecordingStream("magvla-inspect")
     tmp = temp_name(save, f"{os.getpid()}.rrd") if save is not None else None
     problems: list[str] = []

@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from magvla_data.errors import BadInput
+
 RECORD_QUALITY = 85  # the recorders' default --jpeg-quality
 IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", cv2.IMREAD_COLOR)  # OpenCV >= 4.10 decodes straight to RGB
 
@@ -39,10 +41,10 @@ def jpeg_shape(data: bytes) -> tuple[int, int, int]:
     try:
         with Image.open(io.BytesIO(data)) as image:
             if image.format != "JPEG":
-                raise ValueError(f"not a JPEG ({image.format})")
+                raise BadInput(f"not a JPEG ({image.format})")
             width, height = image.size
     except UnidentifiedImageError:
-        raise ValueError("not a JPEG (no image header)") from None
+        raise BadInput("not a JPEG (no image header)") from None
     return height, width, 3
 
 

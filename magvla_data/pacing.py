@@ -18,6 +18,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from magvla_data.errors import BadInput
+
 
 class FixedRate:
     """Ticks every ``period_ns`` on ``clock`` (ns), sleeping with ``sleep`` (s); both injectable for tests."""
@@ -29,7 +31,7 @@ class FixedRate:
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if period_ns <= 0:
-            raise ValueError(f"period must be positive, got {period_ns} ns")
+            raise BadInput(f"period must be positive, got {period_ns} ns")
         self.period_ns, self._clock, self._sleep = int(period_ns), clock, sleep
         self._next_ns = clock()
         self.dropped = 0  # ticks skipped after stalls

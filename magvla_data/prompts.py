@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.errors import BadInput
+
 ACTIONS: tuple[str, ...] = (
     "Push the cargo into {target}.",
     "Use the microrobot to move the cargo to {target}.",
@@ -54,7 +56,7 @@ PROMPTS: tuple[Prompt, ...] = _all_prompts()
 
 def prompts_for(task: str) -> tuple[Prompt, ...]:
     if task not in TARGETS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TARGETS)}")
+        raise BadInput(f"unknown task {task!r}; choose one of {', '.join(TARGETS)}")
     return tuple(p for p in PROMPTS if p.task == task)
 
 
@@ -67,7 +69,7 @@ def held_out_prompts(task: str, count: int, seed: int) -> frozenset[int]:
     """Indices of ``count`` prompts of ``task`` kept out of training."""
     pool = prompts_for(task)
     if not 0 <= count < len(pool):
-        raise ValueError(f"--holdout-prompts must be in 0..{len(pool) - 1} for task {task}, got {count}")
+        raise BadInput(f"--holdout-prompts must be in 0..{len(pool) - 1} for task {task}, got {count}")
     chosen = _rng(seed, f"holdout-{task}").choice(len(pool), size=count, replace=False)
     return frozenset(pool[int(i)].index for i in chosen)
 

@@ -20,17 +20,18 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.atomic import folder_output
+from magvla_data.atomic import OutputLock, folder_output
 from magvla_data.contract import ARMS
 from magvla_data.curation import trimmed
 from magvla_data.episodes import episode_rows
+from magvla_data.errors import BadInput
 from magvla_data.labels import ground_truth_phase, sidecar_path
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode
 
 REPORT_MARK = "report.json"
 
 
-class ReportError(ValueError):
+class ReportError(BadInput):
     """An output that cannot be written; the message names the path and the cause."""
 
 
@@ -167,16 +168,24 @@ def write_report(
 ) -> dict[str, Any]:
     """Write the QA report of the sessions at ``roots`` to ``out``; returns its summary."""
     out = Path(out)
-    if out.exists() and not (overwrite and (out / REPORT_MARK).is_file()):
-        why = "pass --overwrite to replace it" if (out / REPORT_MARK).is_file() else "not a magvla report"
-        raise ReportError(f"{out}: already exists ({why})")
-    if not out.parent.is_dir():
+    if not out.exists() and not out.parent.is_dir():
         raise ReportError(f"{out.parent}: directory does not exist")
+    with OutputLock(out, "magvla report"):  # one writer: a second report into OUT is refused, naming this one
+        if out.exists() and not (overwrite and (out / REPORT_MARK).is_file()):
+            why = "pass --overwrite to replace it" if (out / REPORT_MARK).is_file() else "not a magvla report"
+            raise ReportError(f"{out}: already exists ({why})")
+        return _write_locked(roots, out, overwrite, on_episode)
+
+
+def _write_locked(
+    roots: list[Path], out: Path, overwrite: bool, on_episode: Callable[[], None] | None
+) -> dict[str, Any]:
     rows = episode_rows(roots)
     for row in rows:
         row["flags"] = flags(row)
     ordered = sorted(rows, key=lambda r: (not r["flags"], r["key"]))
-    with folder_output(out) as partial:
+    used: set[str] = set()
+    with folder_output(out, replace=overwrite) as partial:
         (partial / "episodes").mkdir()
         for row in ordered:
             row["png"] = None
@@ -187,7 +196,7 @@ def write_report(
                 except RawEpisodeError:
                     episode = None
                 if episode is not None:
-                    png = Path("episodes") / f"{row['key'].replace('/', '__')}.png"
+                    png = Path("episodes") / _unique(row["key"].replace("/", "__"), used)
                     _strip(episode, row, partial / png)
                     row["png"] = str(png)
             if on_episode:
@@ -201,6 +210,16 @@ def write_report(
         (partial / REPORT_MARK).write_text(json.dumps(summary, indent=1))
         (partial / "README.md").write_text(_markdown(summary))
     return {k: v for k, v in summary.items() if k != "rows"} | {"out": str(out)}
+
+
+def _unique(stem: str, used: set[str]) -> str:
+    """``stem.png``, or ``stem-2.png``, ... when two sessions' folders share a name (their keys are alike)."""
+    name, n = f"{stem}.png", 1
+    while name in used:
+        n += 1
+        name = f"{stem}-{n}.png"
+    used.add(name)
+    return name
 
 
 def _markdown(summary: dict[str, Any]) -> str:

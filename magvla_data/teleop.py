@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import DeviceLostError, HapticDevice, HapticSample, Manipulator
 from magvla_data.vec import norm
 
@@ -53,19 +54,19 @@ class ArmMappingConfig:
 
     def __post_init__(self) -> None:
         if not self.scale_ticks_per_mm > 0:
-            raise ValueError(f"ArmMappingConfig.scale_ticks_per_mm must be > 0, got {self.scale_ticks_per_mm!r}")
+            raise ConfigError(f"ArmMappingConfig.scale_ticks_per_mm must be > 0, got {self.scale_ticks_per_mm!r}")
         a = np.asarray(self.axis_matrix, dtype=float)
         if a.shape != (2, 3) or not np.isfinite(a).all() or np.linalg.matrix_rank(a) < 2:
-            raise ValueError("ArmMappingConfig.axis_matrix must be a finite 2x3 matrix of rank 2")
+            raise ConfigError("ArmMappingConfig.axis_matrix must be a finite 2x3 matrix of rank 2")
         if self.clutch_button < 0:
-            raise ValueError(f"ArmMappingConfig.clutch_button must be >= 0, got {self.clutch_button!r}")
+            raise ConfigError(f"ArmMappingConfig.clutch_button must be >= 0, got {self.clutch_button!r}")
         if self.deadband_mm < 0:
-            raise ValueError(f"ArmMappingConfig.deadband_mm must be >= 0, got {self.deadband_mm!r}")
+            raise ConfigError(f"ArmMappingConfig.deadband_mm must be >= 0, got {self.deadband_mm!r}")
         lo, hi = np.asarray(self.workspace_min_ticks), np.asarray(self.workspace_max_ticks)
         if lo.shape != (2,) or hi.shape != (2,) or not (lo < hi).all():
-            raise ValueError("ArmMappingConfig.workspace_min_ticks must be below workspace_max_ticks on both axes")
+            raise ConfigError("ArmMappingConfig.workspace_min_ticks must be below workspace_max_ticks on both axes")
         if not self.max_speed_ticks_s > 0:
-            raise ValueError(f"ArmMappingConfig.max_speed_ticks_s must be > 0, got {self.max_speed_ticks_s!r}")
+            raise ConfigError(f"ArmMappingConfig.max_speed_ticks_s must be > 0, got {self.max_speed_ticks_s!r}")
 
     @functools.cached_property
     def gain(self) -> np.ndarray:

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from magvla_data.errors import BadInput
+
 
 class FrameFeatureCache:
     """LRU map from a frame id to its vision features (tokens, D).
@@ -25,7 +27,7 @@ class FrameFeatureCache:
 
     def __init__(self, backbone: Any, capacity: int = 16) -> None:
         if capacity < 1:
-            raise ValueError("FrameFeatureCache capacity must be >= 1")
+            raise BadInput("FrameFeatureCache capacity must be >= 1")
         self.backbone = backbone
         self.capacity = capacity
         self._store: OrderedDict[Hashable, torch.Tensor] = OrderedDict()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from magvla_data.errors import ConfigError
+
 BACKBONES = (
     "qwen2.5-vl-tiny",
     "qwen2.5-vl-3b",
@@ -34,11 +36,11 @@ class LoRAConfig:
 
     def __post_init__(self) -> None:
         if self.r < 1 or self.alpha < 1:
-            raise ValueError("LoRAConfig.r and alpha must be >= 1")
+            raise ConfigError("LoRAConfig.r and alpha must be >= 1")
         if not 0 <= self.dropout < 1:
-            raise ValueError(f"LoRAConfig.dropout must be in [0, 1), got {self.dropout!r}")
+            raise ConfigError(f"LoRAConfig.dropout must be in [0, 1), got {self.dropout!r}")
         if not self.targets:
-            raise ValueError("LoRAConfig.targets must name at least one projection")
+            raise ConfigError("LoRAConfig.targets must name at least one projection")
 
 
 @dataclass(frozen=True)
@@ -64,13 +66,13 @@ class BackboneConfig:
 
     def __post_init__(self) -> None:
         if self.name not in BACKBONES:
-            raise ValueError(f"BackboneConfig.name must be one of {', '.join(BACKBONES)}, got {self.name!r}")
+            raise ConfigError(f"BackboneConfig.name must be one of {', '.join(BACKBONES)}, got {self.name!r}")
         if self.image_size < 28 or self.image_size % 28:
-            raise ValueError(
+            raise ConfigError(
                 f"BackboneConfig.image_size must be a multiple of 28 (patch 14 x merge 2), got {self.image_size}"
             )
         if self.history < 1:
-            raise ValueError("BackboneConfig.history must be >= 1")
+            raise ConfigError("BackboneConfig.history must be >= 1")
 
     @property
     def tiny(self) -> bool:
@@ -98,13 +100,13 @@ class PhaseHeadConfig:
 
     def __post_init__(self) -> None:
         if self.motion_window < 2:
-            raise ValueError("PhaseHeadConfig.motion_window must be >= 2 (a motion feature needs two states)")
+            raise ConfigError("PhaseHeadConfig.motion_window must be >= 2 (a motion feature needs two states)")
         if self.hidden < 1:
-            raise ValueError("PhaseHeadConfig.hidden must be >= 1")
+            raise ConfigError("PhaseHeadConfig.hidden must be >= 1")
         if not 0 <= self.teacher_forcing <= 1:
-            raise ValueError("PhaseHeadConfig.teacher_forcing must be in [0, 1]")
+            raise ConfigError("PhaseHeadConfig.teacher_forcing must be in [0, 1]")
         if self.loss_weight < 0:
-            raise ValueError("PhaseHeadConfig.loss_weight must be >= 0")
+            raise ConfigError("PhaseHeadConfig.loss_weight must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -138,17 +140,17 @@ class HeadConfig:
 
     def __post_init__(self) -> None:
         if self.kind not in HEADS:
-            raise ValueError(f"HeadConfig.kind must be one of {', '.join(HEADS)}, got {self.kind!r}")
+            raise ConfigError(f"HeadConfig.kind must be one of {', '.join(HEADS)}, got {self.kind!r}")
         if self.chunk < 1 or self.action_dim < 1 or self.layers < 1:
-            raise ValueError("HeadConfig.chunk, action_dim and layers must be >= 1")
+            raise ConfigError("HeadConfig.chunk, action_dim and layers must be >= 1")
         if self.d_model % self.heads:
-            raise ValueError("HeadConfig.d_model must be divisible by heads")
+            raise ConfigError("HeadConfig.d_model must be divisible by heads")
         if not 0 <= self.dropout < 1:
-            raise ValueError("HeadConfig.dropout must be in [0, 1)")
+            raise ConfigError("HeadConfig.dropout must be in [0, 1)")
         if self.inference_steps < 1 or self.diffusion_steps < self.inference_steps:
-            raise ValueError("HeadConfig.inference_steps must be in 1..diffusion_steps")
+            raise ConfigError("HeadConfig.inference_steps must be in 1..diffusion_steps")
         if not self.clip_sample > 0:
-            raise ValueError("HeadConfig.clip_sample must be > 0")
+            raise ConfigError("HeadConfig.clip_sample must be > 0")
 
 
 @dataclass(frozen=True)
@@ -182,10 +184,10 @@ class PolicyConfig:
 
     def __post_init__(self) -> None:
         if self.state_dim < 1:
-            raise ValueError("PolicyConfig.state_dim must be >= 1")
+            raise ConfigError("PolicyConfig.state_dim must be >= 1")
         if not 0 <= self.motion_token_dropout < 1:
-            raise ValueError("PolicyConfig.motion_token_dropout must be in [0, 1)")
+            raise ConfigError("PolicyConfig.motion_token_dropout must be in [0, 1)")
         if self.motion_token_dropout > 0 and not self.motion_token:
-            raise ValueError("PolicyConfig.motion_token_dropout needs motion_token")
+            raise ConfigError("PolicyConfig.motion_token_dropout needs motion_token")
         if not self.smooth_l1_beta > 0:
-            raise ValueError("PolicyConfig.smooth_l1_beta must be > 0")
+            raise ConfigError("PolicyConfig.smooth_l1_beta must be > 0")

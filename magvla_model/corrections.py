@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from magvla_data.contract import ARMS
+from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
@@ -80,13 +81,13 @@ class CorrectionConfig:
         for name in ("stall_s", "progress_um", "state_z", "operator_max_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"CorrectionConfig.{name} must be a finite number > 0, got {value!r}")
+                raise ConfigError(f"CorrectionConfig.{name} must be a finite number > 0, got {value!r}")
         for name in ("min_policy_s", "lead_in_s", "hold_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"CorrectionConfig.{name} must be a finite number >= 0, got {value!r}")
+                raise ConfigError(f"CorrectionConfig.{name} must be a finite number >= 0, got {value!r}")
         if self.clipped_steps < 1:
-            raise ValueError(f"CorrectionConfig.clipped_steps must be >= 1, got {self.clipped_steps!r}")
+            raise ConfigError(f"CorrectionConfig.clipped_steps must be >= 1, got {self.clipped_steps!r}")
         if self.style is not None:
             style_for(0, self.style)
 

@@ -37,13 +37,14 @@ import pyarrow.parquet as pq
 from magvla_data.atomic import write_atomic
 from magvla_data.contract import ACTION_KEY, HISTORY_ONLY_KEY, IMAGE_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
+from magvla_data.errors import BadInput, ConfigError
 from magvla_model.preprocess import to_model_input
 
 if TYPE_CHECKING:
     import torch
 
 
-class DataError(ValueError):
+class DataError(BadInput):
     """A split that cannot be used for training; the message names the path and the cause."""
 
 
@@ -67,10 +68,10 @@ class AugmentConfig:
         for name in ("brightness", "contrast"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
-                raise ValueError(f"AugmentConfig.{name} must be a range 0 < lo <= hi, got {(lo, hi)!r}")
+                raise ConfigError(f"AugmentConfig.{name} must be a range 0 < lo <= hi, got {(lo, hi)!r}")
         for name in ("brightness_p", "contrast_p"):
             if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"AugmentConfig.{name} must be in [0, 1]")
+                raise ConfigError(f"AugmentConfig.{name} must be in [0, 1]")
 
 
 def augment(frames_u8: np.ndarray, config: AugmentConfig, rng: np.random.Generator) -> np.ndarray:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from magvla_data.errors import BadInput
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.data import SplitData, batch_to
 from magvla_model.metrics import all_metrics
@@ -107,7 +108,7 @@ def per_task(pred: Predictions, data: SplitData) -> dict[str, dict[str, Any]]:
     return {t: pred.subset(letters == t).metrics() for t in sorted(set(letters.tolist()))}
 
 
-class EvaluateError(ValueError):
+class EvaluateError(BadInput):
     """A run or a split that cannot be evaluated; the message names it and the cause."""
 
 

@@ -20,25 +20,32 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from magvla_data.atomic import partial_path, remove_stale_partials
+from magvla_data.atomic import OutputLock, partial_path, remove_stale_partials
+from magvla_data.errors import BadInput
 
 if TYPE_CHECKING:
     from magvla_model.config import PolicyConfig
 
 
-class ExportError(ValueError):
+class ExportError(BadInput):
     """A run that cannot be exported as asked; the message names it and the cause."""
 
 
 def export_policy(policy_folder: Path, out: Path, merged: bool = False) -> Path:
     """Write ``out`` from the saved policy in ``policy_folder``; returns ``out``."""
-    from magvla_model.policy import MagVLAPolicy
 
     src, out = Path(policy_folder), Path(out)
-    if out.exists():
-        raise ExportError(f"{out}: already exists; choose a new folder")
     if not out.parent.is_dir():
         raise ExportError(f"{out.parent}: directory does not exist")
+    with OutputLock(out, "magvla export"):  # one writer: a second export into OUT is refused, naming this one
+        if out.exists():
+            raise ExportError(f"{out}: already exists; choose a new folder")
+        return _export_locked(src, out, merged)
+
+
+def _export_locked(src: Path, out: Path, merged: bool) -> Path:
+    from magvla_model.policy import MagVLAPolicy
+
     config = _check_files(src)
     remove_stale_partials(out)
     tmp = partial_path(out)

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
+from magvla_data.errors import BadInput
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session
@@ -85,7 +86,7 @@ class ClutchHandover:
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         if substeps < 1:
-            raise ValueError(f"substeps must be >= 1, got {substeps!r}")
+            raise BadInput(f"substeps must be >= 1, got {substeps!r}")
         self.session, self.manipulators, self.haptics = session, manipulators, haptics
         self.mapping_configs = mappings
         self.camera, self.origin, self.policy_name = camera, origin, policy_name

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from magvla_data.errors import BadInput
 from magvla_model.backbones import build_backbone
 from magvla_model.config import BackboneConfig, HeadConfig, LoRAConfig, PhaseHeadConfig, PolicyConfig
 from magvla_model.heads.action import build_head
@@ -95,11 +96,11 @@ class MagVLAPolicy(nn.Module):
             len(frame_features[0]) if frame_features is not None else (frames.shape[1] if frames is not None else 0)
         )
         if frames_given != self.config.backbone.history:
-            raise ValueError(
+            raise BadInput(
                 f"the policy takes {self.config.backbone.history}-frame histories, got {frames_given} frames"
             )
         if history.shape[1] != self.config.phase.motion_window:
-            raise ValueError(
+            raise BadInput(
                 f"the phase head takes {self.config.phase.motion_window} past states, got {history.shape[1]}"
             )
         hidden, mask = self.backbone(frames, prompts, frame_features)
@@ -221,7 +222,7 @@ class MagVLAPolicy(nn.Module):
         missing = policy.load_state_dict(_tensors(src / "heads.safetensors"), strict=False)
         unexpected = [k for k in missing.unexpected_keys if not k.startswith("backbone.")]
         if unexpected:
-            raise ValueError(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
+            raise BadInput(f"{src}: heads.safetensors has unknown weights {unexpected[:3]}")
         return policy
 
     @staticmethod
@@ -246,25 +247,25 @@ def _read_saved(src: Path) -> tuple[PolicyConfig, NormStats]:
     """config.json (a bundled backbone resolved to its folder) and stats.json of the saved policy at ``src``,
     with the base weights checked against the ones it was trained on; one line for what is missing or damaged."""
     if not (src / "config.json").is_file():
-        raise ValueError(f"{src}: not a saved Mag-VLA policy (no config.json)")
+        raise BadInput(f"{src}: not a saved Mag-VLA policy (no config.json)")
     try:
         config = _policy_config(json.loads((src / "config.json").read_text()))
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
+        raise BadInput(f"{src / 'config.json'}: not a valid policy config ({exc})") from None
     model_id = config.backbone.model_id
     if model_id and not Path(model_id).is_absolute() and (src / model_id).is_dir():  # an exported backbone
         config = replace(config, backbone=replace(config.backbone, model_id=str(src / model_id)))
     try:
         stats = NormStats(**json.loads((src / "stats.json").read_text()))
     except (OSError, json.JSONDecodeError, UnicodeDecodeError, TypeError) as exc:
-        raise ValueError(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
+        raise BadInput(f"{src / 'stats.json'}: missing or damaged ({exc})") from None
     if (src / "base.json").is_file():
         try:
             saved = json.loads((src / "base.json").read_text())
         except (json.JSONDecodeError, UnicodeDecodeError):
             saved = None
         if not isinstance(saved, dict):
-            raise ValueError(f"{src / 'base.json'}: damaged (it names the base weights the policy was trained on)")
+            raise BadInput(f"{src / 'base.json'}: damaged (it names the base weights the policy was trained on)")
         _check_base(src, saved, config.backbone.model_id or saved.get("model_id"))
     return config, stats
 
@@ -301,7 +302,7 @@ def _check_base(src: Path, saved: dict[str, Any], model_id: str | None) -> None:
         return
     now = base_weights(model_id)
     if now["fingerprint"] is not None and now["fingerprint"] != saved["fingerprint"]:
-        raise ValueError(
+        raise BadInput(
             f"{src}: trained on base weights {saved['fingerprint'][:12]} from {saved['model_id']}, but {model_id} now "
             f"holds {now['fingerprint'][:12]}; point it at the weights the policy was trained on"
         )
@@ -316,11 +317,11 @@ def _safetensors[T](path: Path, read: Callable[[str], T]) -> T:
     """``read(path)`` of a policy's safetensors file, or one line naming it when it is missing, cut short or not
     safetensors (the check before a load and the load itself say the same)."""
     if not path.is_file():
-        raise ValueError(f"{path}: missing (the policy folder is incomplete)")
+        raise BadInput(f"{path}: missing (the policy folder is incomplete)")
     try:
         return read(str(path))
     except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for damaged files
-        raise ValueError(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
+        raise BadInput(f"{path}: damaged or cut short ({str(exc).splitlines()[0]})") from None
 
 
 def _policy_config(d: dict[str, Any]) -> PolicyConfig:

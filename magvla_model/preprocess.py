@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY, as_recorded
 
 
@@ -46,9 +47,9 @@ class ObservationConfig:
 
     def __post_init__(self) -> None:
         if self.image_size < 1:
-            raise ValueError(f"ObservationConfig.image_size must be >= 1 px, got {self.image_size}")
+            raise ConfigError(f"ObservationConfig.image_size must be >= 1 px, got {self.image_size}")
         if self.jpeg_quality is not None and not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality}")
+            raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality}")
 
     def __call__(self, frame_rgb: np.ndarray) -> np.ndarray:
         """The model input (S, S, 3) uint8 of a camera frame (H, W, 3) uint8 RGB."""

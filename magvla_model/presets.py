@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field, replace
 
+from magvla_data.errors import BadInput, ConfigError
 from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
 from magvla_model.data import AugmentConfig
 
@@ -58,17 +59,17 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "micro_batch", "eval_every", "save_every", "log_every"):
             if getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+                raise ConfigError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if self.batch_size % self.micro_batch:
-            raise ValueError(f"TrainConfig.batch_size {self.batch_size} must be a multiple of micro_batch")
+            raise ConfigError(f"TrainConfig.batch_size {self.batch_size} must be a multiple of micro_batch")
         if not self.lr > 0 or self.weight_decay < 0 or self.grad_clip < 0:
-            raise ValueError("TrainConfig.lr must be > 0, weight_decay and grad_clip >= 0")
+            raise ConfigError("TrainConfig.lr must be > 0, weight_decay and grad_clip >= 0")
         if self.warmup_steps < 0:
-            raise ValueError("TrainConfig.warmup_steps must be >= 0")
+            raise ConfigError("TrainConfig.warmup_steps must be >= 0")
         if self.val_samples < 0:
-            raise ValueError("TrainConfig.val_samples must be >= 0")
+            raise ConfigError("TrainConfig.val_samples must be >= 0")
         if not 0 <= self.keyframe_weight <= 1:
-            raise ValueError(f"TrainConfig.keyframe_weight must be in [0, 1], got {self.keyframe_weight!r}")
+            raise ConfigError(f"TrainConfig.keyframe_weight must be in [0, 1], got {self.keyframe_weight!r}")
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-class PresetError(ValueError):
+class PresetError(BadInput):
     """An unknown preset name."""
 
 

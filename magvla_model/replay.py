@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS, STATE_NAMES
+from magvla_data.errors import BadInput
 from magvla_model.data import SplitData
 from magvla_model.evaluate import Predictions, predict_split
 from magvla_model.policy import MagVLAPolicy
@@ -26,7 +27,7 @@ from magvla_model.policy import MagVLAPolicy
 def episode_rows(data: SplitData, episode: int) -> np.ndarray:
     if not (data.episode == episode).any():
         known = sorted(set(data.episode.tolist()))
-        raise ValueError(f"{data.root}: no episode {episode} (episodes {known[0]}..{known[-1]})")
+        raise BadInput(f"{data.root}: no episode {episode} (episodes {known[0]}..{known[-1]})")
     return data.samples[data.episode[data.samples] == episode]  # its history-only rows are not predicted
 
 

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import TASKS
+from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
 from magvla_data.sim.rig import TRANSPORT, SimRig, SimRigConfig
@@ -87,15 +88,15 @@ class RolloutConfig:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
-            raise ValueError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
+            raise ConfigError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
         if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
-            raise ValueError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
+            raise ConfigError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
         if not self.decay >= 0:
-            raise ValueError(f"--ensemble-decay must be >= 0, got {self.decay:g}")
+            raise ConfigError(f"--ensemble-decay must be >= 0, got {self.decay:g}")
         if not 0 <= self.latency_ms <= 10_000:
-            raise ValueError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
+            raise ConfigError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
         if self.state_envelope_ticks is not None and not self.state_envelope_ticks >= 0:
-            raise ValueError(f"--state-envelope must be >= 0 ticks, got {self.state_envelope_ticks:g}")
+            raise ConfigError(f"--state-envelope must be >= 0 ticks, got {self.state_envelope_ticks:g}")
         object.__setattr__(self, "execution", Execution(self.execution))
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.teleop import ArmMappingConfig, limit_target
 from magvla_model.cache import FrameFeatureCache
@@ -40,7 +41,7 @@ class TemporalEnsembler:
 
     def __init__(self, decay: float = 0.01) -> None:
         if decay < 0:
-            raise ValueError("TemporalEnsembler decay must be >= 0")
+            raise BadInput("TemporalEnsembler decay must be >= 0")
         self.decay = decay
         self._chunks: deque[tuple[int, np.ndarray]] = deque()
 
@@ -85,9 +86,9 @@ class ArmLimits:
 
     def __post_init__(self) -> None:
         if not (np.asarray(self.workspace_min_ticks) < np.asarray(self.workspace_max_ticks)).all():
-            raise ValueError("ArmLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
+            raise ConfigError("ArmLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
         if not self.max_speed_ticks_s > 0:
-            raise ValueError("ArmLimits.max_speed_ticks_s must be > 0")
+            raise ConfigError("ArmLimits.max_speed_ticks_s must be > 0")
 
     @classmethod
     def of_mapping(cls, mapping: ArmMappingConfig) -> ArmLimits:
@@ -115,7 +116,7 @@ class SafetyLimits:
 
     def __post_init__(self) -> None:
         if len(self.arms) != 2 or not all(isinstance(a, ArmLimits) for a in self.arms):
-            raise ValueError("SafetyLimits.arms must be two ArmLimits (left, right)")
+            raise ConfigError("SafetyLimits.arms must be two ArmLimits (left, right)")
 
     @classmethod
     def same(cls, arm: ArmLimits) -> SafetyLimits:
@@ -126,7 +127,7 @@ class SafetyLimits:
     def of_mappings(cls, mappings: Sequence[ArmMappingConfig]) -> SafetyLimits:
         """The limits of the rig's two teleoperation mappings (left, right), each arm its own."""
         if len(mappings) != 2:
-            raise ValueError(f"SafetyLimits needs the two arms' mappings, got {len(mappings)}")
+            raise BadInput(f"SafetyLimits needs the two arms' mappings, got {len(mappings)}")
         return cls((ArmLimits.of_mapping(mappings[0]), ArmLimits.of_mapping(mappings[1])))
 
     def within(self, low_ticks: np.ndarray, high_ticks: np.ndarray) -> SafetyLimits:
@@ -135,7 +136,7 @@ class SafetyLimits:
         envelope goes back toward it at no more than its speed limit, never by a jump."""
         lo, hi = np.asarray(low_ticks, dtype=float).reshape(4), np.asarray(high_ticks, dtype=float).reshape(4)
         if not (lo <= hi).all():
-            raise ValueError("SafetyLimits.within: low_ticks must not be above high_ticks")
+            raise BadInput("SafetyLimits.within: low_ticks must not be above high_ticks")
         return replace(self, envelope_ticks=(tuple(lo.tolist()), tuple(hi.tolist())))
 
     def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
@@ -154,9 +155,9 @@ def state_envelope(stats: Any, margin_ticks: float, source: str = "the policy") 
     """The demonstrations' state range widened by ``margin_ticks``: (low (4,), high (4,)) for
     ``SafetyLimits.within``. Commands stay where the policy was trained (``magvla rollout --state-envelope``)."""
     if not margin_ticks >= 0:
-        raise ValueError(f"--state-envelope must be >= 0 ticks, got {margin_ticks:g}")
+        raise BadInput(f"--state-envelope must be >= 0 ticks, got {margin_ticks:g}")
     if getattr(stats, "state_min", None) is None or getattr(stats, "state_max", None) is None:
-        raise ValueError(f"{source} has no state range in its stats.json (trained before it was kept): train it again")
+        raise BadInput(f"{source} has no state range in its stats.json (trained before it was kept): train it again")
     low, high = np.asarray(stats.state_min, dtype=float), np.asarray(stats.state_max, dtype=float)
     return low - margin_ticks, high + margin_ticks
 
@@ -217,7 +218,7 @@ class PolicyController:
         if not self.policies:
             raise ValueError("PolicyController needs at least one policy")
         if (mismatch := ensemble_mismatch(self.policies)) is not None:
-            raise ValueError(mismatch)
+            raise BadInput(mismatch)
         for p in self.policies:
             p.eval()
         self.policy = self.policies[0]

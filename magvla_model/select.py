@@ -30,6 +30,7 @@ from typing import Any
 
 from magvla_data.atomic import write_atomic
 from magvla_data.contract import TASKS
+from magvla_data.errors import BadInput
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_model.corrections import FIRST_CORRECTION_SEED
 from magvla_model.evaluate import policy_dir
@@ -42,7 +43,7 @@ VALIDATION_SEEDS = range(FIRST_VALIDATION_SEED, FIRST_CORRECTION_SEED)  # 13000-
 _STEP = re.compile(r"step-\d+")
 
 
-class SelectError(ValueError):
+class SelectError(BadInput):
     """Candidates or a configuration that cannot be selected from; the message names the path or the field."""
 
 

@@ -4,7 +4,7 @@
     step s: rows = seeded draw (seed, s) of batch_size samples, the same for any process count;
             process r of W takes micro-batches r, r+W, ... and accumulates batch_size / (micro_batch W) of them
     every eval_every: val loss + the paper's metrics on val_samples of DS/val ──► metrics.jsonl, loss.png
-    every save_every: RUN/checkpoints/step-NNNNNN/{training_state.pt, policy/}; the end: RUN/policy/
+    every save_every: RUN/checkpoints/step-NNNNNN/{training_state.safetensors + .json, policy/}; the end: RUN/policy/
     (the run folder, its checkpoints and resume: ``run_dir.py``; what a caller sees: ``TrainCallback``)
 
 Everything random in a step (the draw, augmentation, dropout, teacher forcing, noise of generative heads) is
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -25,6 +26,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from magvla_data.atomic import OutputLock
 from magvla_model.backbones import weights_source
 from magvla_model.backbones.base import require_weights
 from magvla_model.config import PolicyConfig
@@ -52,6 +54,9 @@ class TrainCallback(Protocol):
     def on_end(self) -> None:
         """After the last step, or when the run stops on an error."""
 
+    def on_notice(self, message: str) -> None:
+        """Something the user should know that does not stop the run (a damaged checkpoint passed over)."""
+
 
 class _Silent:
     def on_start(self, total_steps: int, start_step: int) -> None:
@@ -64,6 +69,9 @@ class _Silent:
         pass
 
     def on_end(self) -> None:
+        pass
+
+    def on_notice(self, message: str) -> None:
         pass
 
 
@@ -129,8 +137,26 @@ def train(
 ) -> tuple[TrainResult, MagVLAPolicy]:
     """Train a policy on DS/train, validating on DS/val, into the run folder ``run`` (``run_dir.py``).
 
-    Returns the summary and the (unwrapped) policy.
+    Returns the summary and the (unwrapped) policy. The writing process holds ``run``'s output lock throughout: a
+    second ``train`` into the same folder (a new run or a resume) is refused, naming this one.
     """
+    run = Path(run)
+    writer = int(os.environ.get("RANK", "0")) == 0  # under torchrun / accelerate, process 0 writes
+    if writer and not run.parent.is_dir():
+        raise TrainError(f"{run.parent}: directory does not exist")
+    with OutputLock(run, "magvla train") if writer else contextlib.nullcontext():
+        return _train(Path(ds_root), run, policy_config, train_config, preset, resume, callback)
+
+
+def _train(
+    ds_root: Path,
+    run: Path,
+    policy_config: PolicyConfig,
+    train_config: TrainConfig,
+    preset: str,
+    resume: bool,
+    callback: TrainCallback | None,
+) -> tuple[TrainResult, MagVLAPolicy]:
     from accelerate import Accelerator, DistributedDataParallelKwargs
 
     started = time.perf_counter()
@@ -169,7 +195,7 @@ def train(
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, _lr_lambda(cfg))
     start = 0
     if ckpt is not None:
-        state = RunDir.load_state(ckpt)
+        state = run_dir.load_state(ckpt)
         policy.load_state_dict(state["trainable"], strict=False)
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -204,8 +230,11 @@ def train(
         }
 
     model.train()
-    last_loss = float("nan")
-    val: dict[str, Any] = {}
+    resumed = ckpt is not None and main
+    last_loss = float(run_dir.last_record("train").get("loss", float("nan"))) if resumed else float("nan")
+    val: dict[str, Any] = run_dir.last_record("val") if resumed else {}
+    for damaged in run_dir.damaged:
+        view.on_notice(f"passed over a damaged checkpoint: {damaged}")
     view.on_start(cfg.steps, start)
     try:
         for step in range(start, cfg.steps):

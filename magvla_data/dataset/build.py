@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from magvla_data import __version__
-from magvla_data.atomic import folder_output
+from magvla_data.atomic import OutputLock, folder_output
 from magvla_data.contract import (
     ACTION_KEY,
     ACTION_NAMES,
@@ -49,6 +49,7 @@ from magvla_data.curation import Curation, CurationError, content_hash, with_his
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.jpeg import decode_jpeg, jpeg_shape
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
@@ -65,7 +66,7 @@ DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
 DUPLICATES = ("refuse", "drop", "keep")
 
 
-class DatasetBuildError(ValueError):
+class DatasetBuildError(BadInput):
     """Input that cannot be built; the message names the episode or path and the cause."""
 
 
@@ -125,17 +126,17 @@ class BuildConfig:
 
     def __post_init__(self) -> None:
         if not 0 <= self.history_s <= 10:
-            raise ValueError(f"--history-s must be in 0..10 s, got {self.history_s!r}")
+            raise ConfigError(f"--history-s must be in 0..10 s, got {self.history_s!r}")
         if self.duplicates not in DUPLICATES:
-            raise ValueError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
+            raise ConfigError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
         if self.vcodec not in VIDEO_CODECS:
-            raise ValueError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
+            raise ConfigError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
         if not 1 <= self.gop <= 300:
-            raise ValueError(f"--gop must be in 1..300 frames, got {self.gop!r}")
+            raise ConfigError(f"--gop must be in 1..300 frames, got {self.gop!r}")
         if self.fps < 1 or 30 % self.fps:
-            raise ValueError(f"fps must divide the camera's 30 Hz, got {self.fps!r}")
+            raise ConfigError(f"fps must divide the camera's 30 Hz, got {self.fps!r}")
         if not 0 < self.tolerance_s < 0.5 / self.fps:
-            raise ValueError(f"tolerance_s must be in (0, {0.5 / self.fps}) s")
+            raise ConfigError(f"tolerance_s must be in (0, {0.5 / self.fps}) s")
 
 
 @dataclass
@@ -570,6 +571,15 @@ def build_dataset(
     folders that killed builds left behind are removed first.
     """
     out = Path(out)
+    if not out.exists() and not out.parent.is_dir():
+        raise DatasetBuildError(f"{out.parent}: directory does not exist")
+    with OutputLock(out, "magvla build-dataset"):  # one writer: a second build of OUT is refused, naming this one
+        return _build_locked(raw_paths, out, config, on_progress)
+
+
+def _build_locked(
+    raw_paths: list[Path], out: Path, config: BuildConfig, on_progress: Callable[[int, int], None] | None
+) -> dict[str, Any]:
     _check_out(out, config)
     dropped: list[dict[str, str]] = []
     left_out: list[dict[str, str]] = []
@@ -603,7 +613,7 @@ def build_dataset(
     frame_shape = sources[0].frame_shape  # every episode's (collect checked it)
     from magvla_data.dataset.encoder import EncodeAhead  # LeRobot's (4.5 s to import): only when writing
 
-    with folder_output(out) as partial:
+    with folder_output(out, replace=config.overwrite) as partial:
         encoding = partial / ".encoding"
         with EncodeAhead(config.fps, encoder_config(config), encoding) as ahead:
             videos = {  # every split's, in writing order: the next split's start while this one finishes

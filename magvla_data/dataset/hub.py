@@ -14,6 +14,7 @@ from typing import Any
 
 from magvla_data.contract import SPLIT_FILE
 from magvla_data.dataset.split import SPLITS
+from magvla_data.errors import BadInput
 
 TAGS = ("LeRobot", "magvla", "robotics", "microrobot", "magnetic-manipulation")
 HUB_SPLIT_NAMES = {"train": "train", "val": "validation", "test": "test"}
@@ -21,7 +22,7 @@ NEVER_UPLOADED = (".magvla_cache", ".partial-", ".old-", ".tmp", ".lock")
 _REPO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,95}/[A-Za-z0-9][A-Za-z0-9._-]{0,95}$")
 
 
-class HubError(ValueError):
+class HubError(BadInput):
     """A dataset or repository id that cannot be pushed; the message names it and the cause."""
 
 

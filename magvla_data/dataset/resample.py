@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from magvla_data.contract import ARMS, CAMERA_FPS
+from magvla_data.errors import BadInput
 from magvla_data.record.reader import RawEpisode
 
 
-class EpisodeDataError(ValueError):
+class EpisodeDataError(BadInput):
     """A raw episode that cannot become dataset episodes; the message names the episode and the cause."""
 
 

@@ -6,6 +6,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from magvla_data.errors import BadInput
+
 SPLITS = ("train", "val", "test")
 
 
@@ -13,16 +15,16 @@ def parse_ratio(text: str) -> tuple[int, int, int]:
     try:
         parts = tuple(int(p) for p in text.split(":"))
     except ValueError:
-        raise ValueError(f"--split {text!r}: expected three integers like 60:9:6") from None
+        raise BadInput(f"--split {text!r}: expected three integers like 60:9:6") from None
     if len(parts) != 3 or min(parts) < 1:
-        raise ValueError(f"--split {text!r}: expected three positive integers like 60:9:6")
+        raise BadInput(f"--split {text!r}: expected three positive integers like 60:9:6")
     return parts[0], parts[1], parts[2]
 
 
 def split_counts(n: int, ratio: tuple[int, int, int]) -> tuple[int, int, int]:
     """Episodes per split; every split gets at least one (e.g. 12 -> 10/1/1, 75 at 60:9:6 -> 60/9/6)."""
     if n < 3:
-        raise ValueError(f"{n} episode(s) cannot make train, val and test splits; record at least 3")
+        raise BadInput(f"{n} episode(s) cannot make train, val and test splits; record at least 3")
     total = sum(ratio)
     val = max(1, round(n * ratio[1] / total))
     test = max(1, round(n * ratio[2] / total))

@@ -10,16 +10,23 @@ from pathlib import Path
 from typing import Any
 
 from magvla_data.contract import IMAGE_KEY
+from magvla_data.errors import BadInput
+from magvla_data.paths import inside
 
 
 def video_file(split_root: Path, info: Mapping[str, Any], episode: Mapping[str, Any], key: str = IMAGE_KEY) -> Path:
     """The MP4 that holds ``episode``'s frames (``episode``: its row of meta/episodes; ``info``: meta/info.json)."""
-    relative = info["video_path"].format(
-        video_key=key,
-        chunk_index=int(episode[f"videos/{key}/chunk_index"]),
-        file_index=int(episode[f"videos/{key}/file_index"]),
-    )
-    return Path(split_root) / relative
+    where = f"{Path(split_root) / 'meta' / 'info.json'}: video_path"
+    template = info.get("video_path")
+    try:
+        relative = str(template).format(
+            video_key=key,
+            chunk_index=int(episode[f"videos/{key}/chunk_index"]),
+            file_index=int(episode[f"videos/{key}/file_index"]),
+        )
+    except (KeyError, IndexError, AttributeError, ValueError, TypeError) as exc:
+        raise BadInput(f"{where}: {template!r} is not LeRobot's video path template ({exc!r})") from None
+    return inside(Path(split_root), relative, where)
 
 
 def video_span_s(episode: Mapping[str, Any], key: str = IMAGE_KEY) -> tuple[float, float]:

@@ -16,6 +16,7 @@ import numpy as np
 
 from magvla_data.contract import ARMS
 from magvla_data.curation import trimmed
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.labels.sidecar import EpisodeLabels, apply_override, override_path, sidecar_path, write_sidecar
 from magvla_data.labels.tracking import SCALE, track_cargo
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, RawEpisodeError, read_episode
@@ -57,21 +58,21 @@ class LabelerConfig:
 
     def __post_init__(self) -> None:
         if not self.um_per_px > 0:
-            raise ValueError(f"LabelerConfig.um_per_px must be > 0, got {self.um_per_px!r}")
+            raise ConfigError(f"LabelerConfig.um_per_px must be > 0, got {self.um_per_px!r}")
         lo, hi = self.cargo_radius_um
         if not 0 < lo < hi:
-            raise ValueError("LabelerConfig.cargo_radius_um must be an increasing (min, max) pair > 0")
+            raise ConfigError("LabelerConfig.cargo_radius_um must be an increasing (min, max) pair > 0")
         if not 0 < self.onset_um < self.move_um:
-            raise ValueError("LabelerConfig.onset_um must be > 0 and below move_um")
+            raise ConfigError("LabelerConfig.onset_um must be > 0 and below move_um")
         for f in ("hold_s", "sustain_s", "sustain_um", "arm_speed_ticks_s"):
             if getattr(self, f) < 0:
-                raise ValueError(f"LabelerConfig.{f} must be >= 0")
+                raise ConfigError(f"LabelerConfig.{f} must be >= 0")
         if not 0 <= self.low_confidence <= 1 or not 0 <= self.min_track_score < self.good_track_score <= 1:
-            raise ValueError(
+            raise ConfigError(
                 "LabelerConfig needs 0 <= min_track_score < good_track_score <= 1, low_confidence in [0, 1]"
             )
         if not self.max_step_um > 0:
-            raise ValueError("LabelerConfig.max_step_um must be > 0")
+            raise ConfigError("LabelerConfig.max_step_um must be > 0")
 
 
 # -- arm cue ----------------------------------------------------------------------------------------------------
@@ -120,7 +121,7 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
     cfg = config or LabelerConfig()
     n = len(episode.frames)
     if n == 0:
-        raise ValueError(f"{episode.path}: the episode has no camera frames")
+        raise BadInput(f"{episode.path}: the episode has no camera frames")
     um_per_px = _um_per_px(episode, cfg)
     start = episode.meta["start_host_ns"]
     frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9

@@ -15,12 +15,13 @@ from typing import Any
 import numpy as np
 
 from magvla_data.curation import Curation
+from magvla_data.errors import BadInput
 from magvla_data.labels.labeller import LabelerConfig, label_file
 from magvla_data.record.reader import DamagedEpisodeError
 from magvla_data.record.session import FINISHED, Session
 
 
-class LabelSelectionError(ValueError):
+class LabelSelectionError(BadInput):
     """Nothing that can be labelled was given; the message names the path and the cause."""
 
 

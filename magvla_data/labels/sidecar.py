@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.atomic import write_atomic
+from magvla_data.errors import BadInput
 
 LABELS_VERSION = 1
 
@@ -91,15 +92,15 @@ def apply_override(
     ``recorded_frames`` and the ranges are clipped to the kept span.
     """
     if not override_file.is_file():
-        raise ValueError(f"{override_file}: not a file (an override is a JSON file)")
+        raise BadInput(f"{override_file}: not a file (an override is a JSON file)")
     try:
         data = json.loads(override_file.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{override_file}: not valid JSON ({exc})") from None
+        raise BadInput(f"{override_file}: not valid JSON ({exc})") from None
     total = recorded_frames if recorded_frames is not None else labels.frames
     problem = _override_labels(data, total)
     if isinstance(problem, str):
-        raise ValueError(f'{override_file}: bad override: {problem}; expected {{"ranges": [[first, last, phase]]}}')
+        raise BadInput(f'{override_file}: bad override: {problem}; expected {{"ranges": [[first, last, phase]]}}')
     out = list(labels.labels)
     for first, last, phase in data["ranges"]:
         last = total - 1 if last == -1 else last
@@ -108,7 +109,7 @@ def apply_override(
             out[lo : hi + 1] = [phase] * (hi - lo + 1)
     if any(a > b for a, b in zip(out, out[1:], strict=False)):
         back = next(i for i in range(1, len(out)) if out[i - 1] > out[i])
-        raise ValueError(
+        raise BadInput(
             f"{override_file}: bad override: the labels go back from transport to approach at frame {back} "
             "(phases are monotonic: approach, then transport)"
         )
@@ -137,23 +138,21 @@ def read_sidecar(
     path = sidecar_path(episode_path)
     if not path.is_file():
         if path.exists():
-            raise ValueError(f"{path}: not a file (expected the episode's phase labels)")
-        raise ValueError(f"{episode_path}: no phase labels (run magvla label-phases first)")
+            raise BadInput(f"{path}: not a file (expected the episode's phase labels)")
+        raise BadInput(f"{episode_path}: no phase labels (run magvla label-phases first)")
     try:
         data = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+        raise BadInput(f"{path}: not valid JSON ({exc})") from None
     labels = data.get("labels") if isinstance(data, dict) else None
     if not isinstance(labels, list) or not all(_is_int(v) and v in (0, 1) for v in labels):
-        raise ValueError(f'{path}: damaged labels (needs "labels": a list of 0/1; run magvla label-phases again)')
+        raise BadInput(f'{path}: damaged labels (needs "labels": a list of 0/1; run magvla label-phases again)')
     span = data.get("span")
     if (None if not isinstance(span, dict) else {k: span.get(k) for k in ("start_s", "end_s")}) != span_of(trim):
         now = f"trimmed to {trim[0]:g}-{trim[1]:g} s" if trim else "not trimmed"
-        raise ValueError(
-            f"{path}: labelled under another trim (the episode is now {now}); run magvla label-phases again"
-        )
+        raise BadInput(f"{path}: labelled under another trim (the episode is now {now}); run magvla label-phases again")
     if frames is not None and len(labels) != frames:
-        raise ValueError(
+        raise BadInput(
             f"{path}: {len(labels)} labels for {frames} frames (stale or damaged; run magvla label-phases again)"
         )
     return data

@@ -11,6 +11,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from magvla_data.errors import BadInput
 from magvla_data.record.reader import FrameRecord
 
 SCALE = 2  # track on half-resolution grey frames (JPEG can decode straight to that)
@@ -19,7 +20,7 @@ SCALE = 2  # track on half-resolution grey frames (JPEG can decode straight to t
 def _grey(frame: FrameRecord) -> np.ndarray:
     img = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_2)
     if img is None:
-        raise ValueError(f"frame {frame.seq}: not a decodable JPEG")
+        raise BadInput(f"frame {frame.seq}: not a decodable JPEG")
     return img
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from magvla_data.contract import ARMS, TASKS
+from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
@@ -53,11 +54,11 @@ class HardwareRecordConfig:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
-            raise ValueError(f"task must be A, B or C, got {self.task!r}")
+            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
         if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
-            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
+            raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
+            raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
 
 
 class _Episode(RecordingEpisode):

@@ -14,10 +14,12 @@ import fcntl
 import os
 from pathlib import Path
 
+from magvla_data.errors import BadInput
+
 LOCK_FILE = ".magvla.lock"
 
 
-class SessionBusyError(ValueError):
+class SessionBusyError(BadInput):
     """Another process owns the session; the message names the session and the owner's pid."""
 
 

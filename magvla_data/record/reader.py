@@ -25,10 +25,11 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
+from magvla_data.errors import BadInput
 from magvla_data.record.writer import IMAGE_TOPIC, decode_metadata, log_offset_ns
 
 
-class RawEpisodeError(ValueError):
+class RawEpisodeError(BadInput):
     """A raw episode file that cannot be read; the message names the file and the cause."""
 
 

@@ -26,7 +26,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,9 @@ from mcap.writer import CompressionType, Writer
 
 from magvla_data import __version__
 from magvla_data.atomic import fsync_dir, temp_name, write_atomic
+from magvla_data.contract import TASKS
+from magvla_data.errors import BadInput
+from magvla_data.paths import inside, plain_name
 from magvla_data.record.lock import SessionBusyError, SessionLock, holder
 from magvla_data.record.reader import RawEpisodeError, iter_records, read_episode
 from magvla_data.record.writer import (
@@ -55,7 +58,7 @@ FINISHED = ("complete", "timeout", "recovered")  # statuses whose file must be w
 __all__ = ["FINISHED", "QUARANTINE", "STATUSES", "EpisodeEntry", "Session", "SessionBusyError", "SessionError"]
 
 
-class SessionError(ValueError):
+class SessionError(BadInput):
     """A session folder that cannot be used; the message names the path and the cause."""
 
 
@@ -156,19 +159,29 @@ class Session:
         path = root / MANIFEST
         try:
             data = json.loads(path.read_text())
-            episodes = [EpisodeEntry(**e) for e in data["episodes"]]
-            bad = [e.index for e in episodes if e.status not in STATUSES]
-            if bad:
-                raise ValueError(f"episode {bad[0]} has an unknown status")
-            return cls(
-                root=root,
-                backend=data["backend"],
-                created_wall=data["created_wall"],
-                software_version=data.get("software_version", "?"),
-                episodes=episodes,
-            )
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise SessionError(f"{path}: not a valid session manifest ({exc})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+            raise SessionError(f'{path}: not a valid session manifest (needs an "episodes" list)')
+        for key in ("backend", "created_wall"):
+            if not isinstance(data.get(key), str):
+                raise SessionError(f"{path}: field {key!r} must be a string, got {data.get(key)!r}")
+        version = data.get("software_version", "?")
+        episodes = [_entry(path, k, e) for k, e in enumerate(data["episodes"])]
+        for name in ("index", "file"):
+            seen: set[object] = set()
+            for e in episodes:
+                value = getattr(e, name)
+                if value in seen:
+                    raise SessionError(f"{path}: two episodes have {name} {value!r}")
+                seen.add(value)
+        return cls(
+            root=root,
+            backend=data["backend"],
+            created_wall=data["created_wall"],
+            software_version=version if isinstance(version, str) else "?",
+            episodes=episodes,
+        )
 
     # -- manifest --------------------------------------------------------------------------------------------
     def save(self) -> None:
@@ -214,7 +227,8 @@ class Session:
         self.save()
 
     def path_of(self, entry: EpisodeEntry) -> Path:
-        return self.root / entry.file
+        """The episode's file, inside the session folder (a link that leads outside is refused)."""
+        return inside(self.root, entry.file, f"{self.root / MANIFEST}: episode {entry.index}: file")
 
     # -- recovery --------------------------------------------------------------------------------------------
     def recover(self) -> list[EpisodeEntry]:
@@ -285,9 +299,14 @@ class Session:
         folder.mkdir(exist_ok=True)
         target = folder / path.name
         n = 1
-        while target.exists() and not (not move and os.path.samefile(target, path)):
+        while target.exists() and not (not move and not path.is_symlink() and os.path.samefile(target, path)):
             target, n = folder / f"{path.stem}.{n}{path.suffix}", n + 1
-        if move:
+        if path.is_symlink():  # the bytes themselves, never a link (path_of checked that it stays inside)
+            if not target.exists():
+                shutil.copy2(path, target)
+            if move:
+                path.unlink()
+        elif move:
             os.replace(path, target)
         elif not target.exists():
             try:
@@ -359,3 +378,44 @@ def _rebuild(path: Path, tmp: Path) -> None:
         writer.finish()
         out.flush()
         os.fsync(out.fileno())
+
+
+_OPTIONAL = {"seed": int, "reason": str, "end_host_ns": int, "summary": dict, "quarantined": str, "operator": str}
+_COUNTS = ("frames", "start_host_ns")
+
+
+def _entry(path: Path, k: int, raw: object) -> EpisodeEntry:
+    """Manifest entry ``k``, every field checked (type, range); SessionError names the entry and the field."""
+    if not isinstance(raw, dict):
+        raise SessionError(f"{path}: episode entry {k} is not an object")
+    index = raw.get("index")
+    if not isinstance(index, int) or isinstance(index, bool) or index < 0:
+        raise SessionError(f"{path}: episode entry {k}: field 'index' must be an integer >= 0, got {index!r}")
+    where = f"{path}: episode {index}"
+    known = {f.name for f in fields(EpisodeEntry)}
+    unknown = sorted(set(raw) - known)
+    missing = sorted({"file", "task", "seed"} - set(raw))
+    if unknown or missing:
+        what = f"unknown field {unknown[0]!r}" if unknown else f"missing field {missing[0]!r}"
+        raise SessionError(f"{where}: {what}")
+    file = plain_name(raw["file"], f"{where}: file")
+    if not file.endswith(".mcap"):
+        raise SessionError(f"{where}: field 'file' must name an .mcap file, got {file!r}")
+    if raw["task"] not in TASKS:
+        raise SessionError(f"{where}: field 'task' must be one of {', '.join(TASKS)}, got {raw['task']!r}")
+    if raw.get("status", "recording") not in STATUSES:
+        raise SessionError(f"{where}: field 'status' must be one of {', '.join(STATUSES)}, got {raw['status']!r}")
+    for name, kind in _OPTIONAL.items():
+        value = raw.get(name)
+        if value is not None and (not isinstance(value, kind) or isinstance(value, bool)):
+            raise SessionError(f"{where}: field {name!r} must be {kind.__name__} or null, got {value!r}")
+    for name in _COUNTS:
+        value = raw.get(name, 0)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise SessionError(f"{where}: field {name!r} must be an integer >= 0, got {value!r}")
+    duration = raw.get("duration_s", 0.0)
+    if not isinstance(duration, int | float) or isinstance(duration, bool) or not 0 <= duration < float("inf"):
+        raise SessionError(f"{where}: field 'duration_s' must be a number of seconds >= 0, got {duration!r}")
+    if raw.get("quarantined") is not None:
+        inside(path.parent, raw["quarantined"], f"{where}: quarantined")
+    return EpisodeEntry(**raw)

@@ -33,6 +33,7 @@ import numpy as np
 
 from magvla_data.contract import TASKS
 from magvla_data.curation import Curation
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import cap
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.reader import RawEpisodeError, read_episode
@@ -69,13 +70,13 @@ class FaultPlan:
 
     def __post_init__(self) -> None:
         if self.kind not in FAULT_KINDS:
-            raise ValueError(f"unknown fault {self.kind!r}; choose one of {', '.join(FAULT_KINDS)}")
+            raise ConfigError(f"unknown fault {self.kind!r}; choose one of {', '.join(FAULT_KINDS)}")
         if self.arm not in (0, 1):
-            raise ValueError(f"FaultPlan.arm must be 0 (left) or 1 (right), got {self.arm!r}")
+            raise ConfigError(f"FaultPlan.arm must be 0 (left) or 1 (right), got {self.arm!r}")
         if not (math.isfinite(self.at_s) and math.isfinite(self.duration_s)) or self.at_s < 0 or self.duration_s <= 0:
-            raise ValueError("FaultPlan.at_s must be a finite number >= 0 and duration_s > 0")
+            raise ConfigError("FaultPlan.at_s must be a finite number >= 0 and duration_s > 0")
         if self.episode < 0:
-            raise ValueError(f"FaultPlan.episode must be >= 0, got {self.episode!r}")
+            raise ConfigError(f"FaultPlan.episode must be >= 0, got {self.episode!r}")
 
 
 @dataclass(frozen=True)
@@ -114,17 +115,17 @@ class SimRecordConfig:
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
-            raise ValueError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
+            raise ConfigError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
         if self.task not in TASKS:
-            raise ValueError(f"task must be A, B or C, got {self.task!r}")
+            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
         if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+            raise ConfigError(f"episodes must be >= 1, got {self.episodes!r}")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
+            raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
         if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
-            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
+            raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not math.isfinite(self.hold_s) or self.hold_s < 0:
-            raise ValueError(f"hold_s must be a finite number >= 0, got {self.hold_s!r}")
+            raise ConfigError(f"hold_s must be a finite number >= 0, got {self.hold_s!r}")
         if self.style is not None:
             style_for(0, self.style)  # unknown styles are refused before anything is created
 
@@ -211,7 +212,7 @@ def record_sim_session(
         return results
 
 
-class DuplicateEpisodeError(ValueError):
+class DuplicateEpisodeError(BadInput):
     """A simulated episode that would repeat one the session already holds (same task, seed and operator)."""
 
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
+from magvla_data.errors import BadInput
 from magvla_data.record.sink import (
     command_payload,
     force_payload,
@@ -96,7 +97,7 @@ class LeadInBuffer:
 
     def __init__(self, lead_in_s: float) -> None:
         if not lead_in_s >= 0:
-            raise ValueError(f"lead-in must be >= 0 s, got {lead_in_s!r}")
+            raise BadInput(f"lead-in must be >= 0 s, got {lead_in_s!r}")
         self.lead_in_ns = round(lead_in_s * 1e9)
         self._items: deque[tuple[int, str, tuple[Any, ...]]] = deque()
 

@@ -35,13 +35,14 @@ from typing import Any
 
 import yaml
 
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import ForceFeedbackConfig
 from magvla_data.teleop import ArmMappingConfig
 
 CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
 
 
-class RigConfigError(ValueError):
+class RigConfigError(BadInput):
     """A bad rig config file; the message names the file and the field."""
 
 
@@ -65,13 +66,13 @@ class ManipulatorConfig:
 
     def __post_init__(self) -> None:
         if self.device_id < 0:
-            raise ValueError("device_id must be >= 0")
+            raise ConfigError("device_id must be >= 0")
         if not self.max_speed_um_s > 0 or not self.max_acceleration_um_s2 > 0:
-            raise ValueError("max_speed_um_s and max_acceleration_um_s2 must be > 0")
+            raise ConfigError("max_speed_um_s and max_acceleration_um_s2 must be > 0")
         if len(self.workspace_min_ticks) != 3 or len(self.workspace_max_ticks) != 3:
-            raise ValueError("workspace_min_ticks and workspace_max_ticks need 3 values (x, y, z)")
+            raise ConfigError("workspace_min_ticks and workspace_max_ticks need 3 values (x, y, z)")
         if not all(lo < hi for lo, hi in zip(self.workspace_min_ticks, self.workspace_max_ticks, strict=True)):
-            raise ValueError("workspace_min_ticks must be below workspace_max_ticks on every axis")
+            raise ConfigError("workspace_min_ticks must be below workspace_max_ticks on every axis")
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class HapticConfig:
 
     def __post_init__(self) -> None:
         if not self.name:
-            raise ValueError("name must not be empty")
+            raise ConfigError("name must not be empty")
 
 
 @dataclass(frozen=True)
@@ -117,13 +118,13 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.um_per_px, int | float) and math.isfinite(self.um_per_px) and self.um_per_px > 0):
-            raise ValueError(f"um_per_px must be a finite number > 0, got {self.um_per_px!r}")
+            raise ConfigError(f"um_per_px must be a finite number > 0, got {self.um_per_px!r}")
         if self.backend not in CAMERA_BACKENDS:
-            raise ValueError(f"backend must be one of {', '.join(CAMERA_BACKENDS)}, got {self.backend!r}")
+            raise ConfigError(f"backend must be one of {', '.join(CAMERA_BACKENDS)}, got {self.backend!r}")
         if self.width < 16 or self.height < 16 or not self.fps > 0:
-            raise ValueError("width, height must be >= 16 and fps > 0")
+            raise ConfigError("width, height must be >= 16 and fps > 0")
         if len(self.fourcc) != 4:
-            raise ValueError(f"fourcc must have 4 characters, got {self.fourcc!r}")
+            raise ConfigError(f"fourcc must have 4 characters, got {self.fourcc!r}")
 
 
 @dataclass(frozen=True)
@@ -156,18 +157,18 @@ class RigConfig:
 
     def __post_init__(self) -> None:
         if not 0.01 <= self.haptic_timeout_s <= 2.0:
-            raise ValueError("haptic_timeout_s must be within 0.01-2 s")
+            raise ConfigError("haptic_timeout_s must be within 0.01-2 s")
         if not self.um_per_tick > 0:
-            raise ValueError("um_per_tick must be > 0")
+            raise ConfigError("um_per_tick must be > 0")
         if self.control_hz < 100:
-            raise ValueError("control_hz must be >= 100")
+            raise ConfigError("control_hz must be >= 100")
         if self.episode_button < 0:
-            raise ValueError("episode_button must be >= 0")
+            raise ConfigError("episode_button must be >= 0")
         for m in self.mapping:
             if self.episode_button and m.clutch_button & self.episode_button:
-                raise ValueError("episode_button must differ from the clutch buttons")
+                raise ConfigError("episode_button must differ from the clutch buttons")
         if self.manipulators[0].device_id == self.manipulators[1].device_id:
-            raise ValueError("the left and right manipulators need different device ids")
+            raise ConfigError("the left and right manipulators need different device ids")
 
 
 def _conforms(value: Any, hint: Any) -> bool:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magvla_data.contract import CAMERA_FPS
+from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import (
     CameraFrame,
     DeviceLostError,
@@ -102,9 +103,9 @@ class SimManipulatorConfig:
             "travel_ticks",
         ):
             if not getattr(self, f) > 0:
-                raise ValueError(f"SimManipulatorConfig.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"SimManipulatorConfig.{f} must be > 0, got {getattr(self, f)!r}")
         if not 0.015 <= self.update_period_s <= 0.05:
-            raise ValueError("SimManipulatorConfig.update_period_s must be within 15-50 ms like the real uMp")
+            raise ConfigError("SimManipulatorConfig.update_period_s must be within 15-50 ms like the real uMp")
 
 
 class SimManipulator:

@@ -10,6 +10,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
+from magvla_data.errors import BadInput
 from magvla_data.rig.interfaces import CameraFrame
 from magvla_data.sim.operator import OperatorStyle, ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
@@ -46,7 +47,7 @@ class EpisodeRunner:
         hold_s: float = 0.5,
     ) -> None:
         if not math.isfinite(max_duration_s) or max_duration_s <= 0:
-            raise ValueError(f"--max-duration must be a finite number of seconds > 0, got {max_duration_s!r}")
+            raise BadInput(f"--max-duration must be a finite number of seconds > 0, got {max_duration_s!r}")
         self.rig = SimRig(config)
         self.style = style or style_for(config.seed)
         self.operator = ScriptedOperator(self.rig, config.seed, self.style)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magvla_data.contract import CAMERA_FPS, TASKS
+from magvla_data.errors import ConfigError
 from magvla_data.pacing import caller_dt_s
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
@@ -50,9 +51,9 @@ class LiveSimConfig:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
-            raise ValueError(f"task must be A, B or C, got {self.task!r}")
+            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
         if not self.hold_s > 0 or not self.max_catch_up_s > 0:
-            raise ValueError("hold_s and max_catch_up_s must be > 0")
+            raise ConfigError("hold_s and max_catch_up_s must be > 0")
 
 
 class LiveSim:

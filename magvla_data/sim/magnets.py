@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.errors import ConfigError
+
 MU0 = 4e-7 * math.pi  # vacuum permeability, T m / A
 _K = MU0 / (4.0 * math.pi)  # 1e-7
 
@@ -46,9 +48,9 @@ class MagnetConfig:
     def __post_init__(self) -> None:
         for name in ("diameter_mm", "length_mm", "remanence_t", "height_um"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"MagnetConfig.{name} must be > 0, got {getattr(self, name)!r}")
+                raise ConfigError(f"MagnetConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0.0 <= self.tilt_deg <= 180.0:
-            raise ValueError(f"MagnetConfig.tilt_deg must be in [0, 180], got {self.tilt_deg!r}")
+            raise ConfigError(f"MagnetConfig.tilt_deg must be in [0, 180], got {self.tilt_deg!r}")
 
     @property
     def size_m(self) -> float:

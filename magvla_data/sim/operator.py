@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.sim.physics import Calibration, single_magnet_force_n
 from magvla_data.sim.rig import SimRig
 from magvla_data.vec import clamp, norm
@@ -67,12 +68,12 @@ class OperatorStyle:
     def __post_init__(self) -> None:
         for f in ("speed_um_s", "approach_speed_um_s", "hand_tau_s", "reclutch_radius_mm", "lookahead_um"):
             if not getattr(self, f) > 0:
-                raise ValueError(f"OperatorStyle.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"OperatorStyle.{f} must be > 0, got {getattr(self, f)!r}")
         for f in ("reaction_delay_s", "tremor_mm", "pause_rate_hz", "correction_rate_hz", "slip_mm"):
             if getattr(self, f) < 0:
-                raise ValueError(f"OperatorStyle.{f} must be >= 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"OperatorStyle.{f} must be >= 0, got {getattr(self, f)!r}")
         if not 0 <= self.pause_s[0] <= self.pause_s[1]:
-            raise ValueError("OperatorStyle.pause_s must be an increasing (min, max) pair >= 0")
+            raise ConfigError("OperatorStyle.pause_s must be an increasing (min, max) pair >= 0")
 
 
 STYLES: dict[str, OperatorStyle] = {
@@ -87,7 +88,7 @@ def style_for(seed: int, name: str | None = None) -> OperatorStyle:
     """The named style, or one drawn from the seed."""
     if name is not None:
         if name not in STYLES:
-            raise ValueError(f"unknown operator style {name!r}; choose one of {', '.join(STYLES)}")
+            raise BadInput(f"unknown operator style {name!r}; choose one of {', '.join(STYLES)}")
         return STYLES[name]
     keys = sorted(STYLES)
     return STYLES[keys[int(np.random.default_rng([seed, 7]).integers(len(keys)))]]

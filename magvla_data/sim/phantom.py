@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from magvla_data.errors import BadInput, ConfigError
+
 FOV_UM = (6400.0, 4800.0)  # microscope field of view, (width, height) in um: 1280x960 px at 5 um/px
 
 
@@ -47,7 +49,7 @@ class TaskGeometry:
     def __post_init__(self) -> None:
         for f in ("entry_um", "bend_radius_um", "exit_um"):
             if not getattr(self, f) > 0:
-                raise ValueError(f"TaskGeometry.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"TaskGeometry.{f} must be > 0, got {getattr(self, f)!r}")
 
 
 TASK_GEOMETRY: dict[str, TaskGeometry] = {
@@ -76,7 +78,7 @@ class PhantomConfig:
     def __post_init__(self) -> None:
         for f in ("channel_width_um", "wall_thickness_um", "goal_length_um", "arc_step_deg"):
             if not getattr(self, f) > 0:
-                raise ValueError(f"PhantomConfig.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"PhantomConfig.{f} must be > 0, got {getattr(self, f)!r}")
 
 
 @dataclass
@@ -203,7 +205,7 @@ def _offset_polygon(points: np.ndarray, half_width: float) -> np.ndarray:
 def build_phantom(task: str, config: PhantomConfig | None = None) -> Phantom:
     """Geometry of task ``task`` ("A", "B" or "C")."""
     if task not in TASK_GEOMETRY:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_GEOMETRY)}")
+        raise BadInput(f"unknown task {task!r}; choose one of {', '.join(TASK_GEOMETRY)}")
     cfg = config or PhantomConfig()
     geometry = TASK_GEOMETRY[task]
     centre = _centreline_points(geometry, cfg.arc_step_deg)

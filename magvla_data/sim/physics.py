@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+from magvla_data.errors import BadInput, ConfigError
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom
 from magvla_data.vec import clamp, norm
@@ -71,7 +72,7 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         if self.physics_hz < 240.0:
-            raise ValueError(f"WorldConfig.physics_hz must be >= 240, got {self.physics_hz!r}")
+            raise ConfigError(f"WorldConfig.physics_hz must be >= 240, got {self.physics_hz!r}")
         for f in (
             "robot_length_um",
             "robot_width_um",
@@ -86,13 +87,13 @@ class WorldConfig:
             "rotation_tau_s",
         ):
             if not getattr(self, f) > 0:
-                raise ValueError(f"WorldConfig.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"WorldConfig.{f} must be > 0, got {getattr(self, f)!r}")
         if self.robot_width_um >= self.robot_length_um:
-            raise ValueError("WorldConfig.robot_width_um must be smaller than robot_length_um (elongated robot)")
+            raise ConfigError("WorldConfig.robot_width_um must be smaller than robot_length_um (elongated robot)")
         if self.friction_distance_um <= self.calib_distance_um:
-            raise ValueError("WorldConfig.friction_distance_um must exceed calib_distance_um")
+            raise ConfigError("WorldConfig.friction_distance_um must exceed calib_distance_um")
         if self.wall_friction < 0:
-            raise ValueError(f"WorldConfig.wall_friction must be >= 0, got {self.wall_friction!r}")
+            raise ConfigError(f"WorldConfig.wall_friction must be >= 0, got {self.wall_friction!r}")
 
     @property
     def robot_moment_am2(self) -> float:
@@ -124,7 +125,7 @@ class Calibration:
         f_cal = single_magnet_force_n(world.calib_distance_um, magnet, world.robot_moment_am2)
         f_fric = single_magnet_force_n(world.friction_distance_um, magnet, world.robot_moment_am2)
         if f_fric >= f_cal:
-            raise ValueError("friction_distance_um gives a larger force than calib_distance_um; check the magnets")
+            raise BadInput("friction_distance_um gives a larger force than calib_distance_um; check the magnets")
         return Calibration(mobility_um_s_per_n=world.calib_speed_um_s / (f_cal - f_fric), friction_n=f_fric)
 
     def speed_um_s(self, force_n: float) -> float:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import FRAME_HEIGHT_PX, FRAME_WIDTH_PX
 from magvla_data.sim.phantom import Phantom
 
@@ -43,13 +44,13 @@ class RenderConfig:
 
     def __post_init__(self) -> None:
         if not self.um_per_px > 0:
-            raise ValueError(f"RenderConfig.um_per_px must be > 0, got {self.um_per_px!r}")
+            raise ConfigError(f"RenderConfig.um_per_px must be > 0, got {self.um_per_px!r}")
         if self.width_px < 16 or self.height_px < 16:
-            raise ValueError("RenderConfig.width_px and height_px must be >= 16")
+            raise ConfigError("RenderConfig.width_px and height_px must be >= 16")
         if not 0.0 <= self.vignette < 1.0:
-            raise ValueError(f"RenderConfig.vignette must be in [0, 1), got {self.vignette!r}")
+            raise ConfigError(f"RenderConfig.vignette must be in [0, 1), got {self.vignette!r}")
         if self.noise_sigma < 0:
-            raise ValueError(f"RenderConfig.noise_sigma must be >= 0, got {self.noise_sigma!r}")
+            raise ConfigError(f"RenderConfig.noise_sigma must be >= 0, got {self.noise_sigma!r}")
 
 
 ROBOT_RGB = (52, 40, 34)

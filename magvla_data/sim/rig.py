@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from magvla_data.contract import ARMS, TASKS
+from magvla_data.errors import ConfigError
 from magvla_data.sim.devices import SimCamera, SimClock, SimHaptic, SimManipulator, SimManipulatorConfig
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom, PhantomConfig, build_phantom
@@ -49,7 +50,7 @@ class GroundTruthConfig:
     def __post_init__(self) -> None:
         for f in ("contact_tol_um", "engage_hold_s", "engage_cargo_move_um", "contact_break_s"):
             if not getattr(self, f) > 0:
-                raise ValueError(f"GroundTruthConfig.{f} must be > 0, got {getattr(self, f)!r}")
+                raise ConfigError(f"GroundTruthConfig.{f} must be > 0, got {getattr(self, f)!r}")
 
 
 @dataclass
@@ -140,13 +141,13 @@ class SimRigConfig:
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
-            raise ValueError(f"SimRigConfig.task must be 'A', 'B' or 'C', got {self.task!r}")
+            raise ConfigError(f"SimRigConfig.task must be 'A', 'B' or 'C', got {self.task!r}")
         ratio = self.world.physics_hz / self.control_hz
         if self.control_hz < 100 or abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError("SimRigConfig.control_hz must be >= 100 and divide world.physics_hz")
+            raise ConfigError("SimRigConfig.control_hz must be >= 100 and divide world.physics_hz")
         cam_ratio = self.world.physics_hz / 30.0
         if abs(cam_ratio - round(cam_ratio)) > 1e-9:
-            raise ValueError("SimRigConfig.world.physics_hz must be a multiple of the camera's 30 Hz")
+            raise ConfigError("SimRigConfig.world.physics_hz must be a multiple of the camera's 30 Hz")
 
 
 class SimRig:

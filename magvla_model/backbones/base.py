@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from magvla_data.errors import BadInput
 from magvla_model.config import LoRAConfig
 
 # adapter weights in PEFT's own files are named from the full model (``*ForConditionalGeneration``) that
@@ -81,7 +82,7 @@ def base_weights(source: str) -> dict[str, str | None]:
     return {"model_id": source, "fingerprint": weights_fingerprint(folder) if folder is not None else None}
 
 
-class WeightsMissing(ValueError):
+class WeightsMissing(BadInput):
     """A hub backbone whose weights are not on this machine; the message says what to download."""
 
 

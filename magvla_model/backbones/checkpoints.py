@@ -12,6 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from magvla_data.errors import BadInput
+
 FAMILIES = ("qwen2.5-vl", "gemma-3", "minicpm-v")
 PRESET_OF = {"qwen2.5-vl": "magvla-7b", "gemma-3": "gemma3-4b", "minicpm-v": "minicpm-v"}
 
@@ -69,7 +71,7 @@ def tiny_parts(family: str, image_size: int = 112) -> tuple[Any, Any]:
         video = MiniCPMV4_6VideoProcessor()
         processor = MiniCPMV4_6Processor(image_processor=image_processor, video_processor=video, tokenizer=tokenizer)
         return model, processor
-    raise ValueError(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
+    raise BadInput(f"unknown family {family!r}; choose one of {', '.join(FAMILIES)}")
 
 
 def write_tiny_checkpoint(family: str, out: Path, image_size: int = 112) -> Path:

@@ -37,7 +37,7 @@ def test_a_checkpoint_is_whole_and_resume_drops_the_later_log(tmp_path: Path) ->
     ckpt = run.latest_checkpoint()
     assert ckpt is not None and ckpt.name == "step-000002" and not list(ckpt.parent.glob("*.partial"))
     assert (ckpt / "policy" / "config.json").is_file() and (tmp_path / "RUN" / "loss.png").is_file()
-    state = RunDir.load_state(ckpt)
+    state = run.load_state(ckpt)
     trainable = {n for n, p in policy.named_parameters() if p.requires_grad}
     assert state["step"] == 2 and set(state["trainable"]) == trainable  # the frozen backbone is not copied
     assert run.check_start(resume=True, policy_config=policy.config) == ckpt

@@ -191,3 +191,44 @@ def test_history_only_rows_are_never_drawn_and_never_predicted(
     monkeypatch.setattr(SplitData, "batch", batch)
     pred = predict_split(policy, data, batch_size=32)  # evaluate and replay predict the samples only
     np.testing.assert_array_equal(pred.rows, data.samples)
+
+
+@pytest.mark.slow
+def test_kill_9_at_every_stage_then_resume_ends_as_an_uninterrupted_run(sim_ds: Path, tmp_path: Path) -> None:
+    """A real ``magvla train --resume`` killed (SIGKILL) at 15 exact moments: mid-checkpoint (each file, half
+    written, before the rename), mid-validation, a log line cut short, during the final policy and the summary;
+    resumed after each, it ends with the steps, metrics, summary and weights of a run never interrupted."""
+    from magvla_model.policy import MagVLAPolicy
+
+    args = ["--preset", "cpu-tiny", "--steps", "6", "--batch-size", "4", "--micro-batch", "2"]
+    args += ["--eval-every", "3", "--save-every", "1"]
+    env = os.environ | {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    helper = ROOT / "tests" / "model" / "_kill_train.py"
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    done = subprocess.run(
+        [sys.executable, str(helper), str(sim_ds), str(full), str(cut), json.dumps(args)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout.splitlines()[-1])
+    assert report["reference"] == 0 and report["final"] == 0, report
+    assert len(report["attempts"]) >= 10 and all(code == -9 for _, code in report["attempts"]), report
+    a, b = MagVLAPolicy.from_pretrained(full / "policy"), MagVLAPolicy.from_pretrained(cut / "policy")
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for name in sa:
+        torch.testing.assert_close(sa[name], sb[name], rtol=0, atol=1e-6, msg=name)
+
+    def steps(run: Path) -> list[tuple[int, str]]:
+        return [(r["step"], r["split"]) for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines())]
+
+    assert steps(cut) == steps(full)
+    summary_cut, summary_full = (json.loads((r / "train_summary.json").read_text()) for r in (cut, full))
+    assert summary_cut["steps"] == summary_full["steps"] == 6
+    assert summary_cut["val"] == pytest.approx(summary_full["val"])
+    assert summary_cut["final_train_loss"] == pytest.approx(summary_full["final_train_loss"])
+    assert sorted(p.name for p in (cut / "checkpoints").iterdir()) == [f"step-00000{k}" for k in range(1, 7)]
+    assert not list(cut.glob(".*"))  # no temporary left in the run folder

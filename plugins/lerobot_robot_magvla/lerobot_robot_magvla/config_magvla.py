@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from lerobot.robots.config import RobotConfig
 
 from magvla_data.contract import TASKS
+from magvla_data.errors import ConfigError
 
 
 @RobotConfig.register_subclass("magvla_sim")
@@ -29,7 +30,7 @@ class MagvlaSimConfig(RobotConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.task not in TASKS:
-            raise ValueError(f"--robot.task must be A, B or C, got {self.task!r}")
+            raise ConfigError(f"--robot.task must be A, B or C, got {self.task!r}")
 
 
 @RobotConfig.register_subclass("magvla_rig")

@@ -14,6 +14,7 @@ from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
 from magvla_data.contract import ACTION_NAMES, STATE_NAMES
+from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
@@ -29,7 +30,7 @@ def _features(height: int, width: int) -> tuple[dict[str, Any], dict[str, Any]]:
 def _action_vector(action: dict[str, Any]) -> np.ndarray:
     missing = [n for n in ACTION_NAMES if n not in action]
     if missing:
-        raise ValueError(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ACTION_NAMES)}, ticks)")
+        raise BadInput(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ACTION_NAMES)}, ticks)")
     return np.array([float(action[n]) for n in ACTION_NAMES])
 
 

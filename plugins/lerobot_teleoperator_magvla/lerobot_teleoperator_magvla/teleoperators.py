@@ -12,6 +12,7 @@ from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
 from magvla_data.contract import ACTION_NAMES, ARMS
+from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.sim.live import ScriptedHands, lookup
@@ -142,7 +143,7 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
         """Extra force (N) per device, added to the workspace walls: ``force_{left,right}_{x,y,z}``."""
         values = np.array([float(feedback.get(n, 0.0)) for n in FEEDBACK_NAMES]).reshape(2, 3)
         if not np.isfinite(values).all():
-            raise ValueError("magvla_touch feedback must be finite forces in newtons")
+            raise BadInput("magvla_touch feedback must be finite forces in newtons")
         self._feedback = values
 
     def disconnect(self) -> None:
