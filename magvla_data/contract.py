@@ -9,6 +9,7 @@ ARMS = ("left", "right")
 TASKS = ("A", "B", "C")
 CAMERA_FPS = 30.0  # the microscope camera, Hz
 DATASET_FPS = 10  # the training timeline, Hz
+STALL_S = 0.5  # a gap longer than this in the camera's frames, or in every stream at once, is a stall
 IMAGE_KEY = "observation.images.microscope"
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"

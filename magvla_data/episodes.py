@@ -34,6 +34,7 @@ COLUMNS = (
     "duration_s",
     "dropped_frames",
     "camera_stalls",
+    "stalls",
     "label_confidence",
     "switch_time_s",
     "trim",
@@ -55,6 +56,7 @@ def _check(path: str, frames: int, status: str) -> dict[str, Any]:
         "content_hash": content_hash(raw),
         "dropped_frames": end.get("dropped_frames"),
         "camera_stalls": end.get("camera_stalls"),
+        "stalls": end.get("stalls"),
         "intervention": bool(raw.meta.get("intervention", False)),
         "operator": raw.meta.get("operator"),
     }
@@ -108,6 +110,7 @@ def episode_rows(
                 "duration_s": round(e.duration_s, 3),
                 "dropped_frames": None,
                 "camera_stalls": None,
+                "stalls": None,
                 "label_confidence": None,
                 "low_confidence": None,
                 "switch_time_s": None,

@@ -54,6 +54,8 @@ def flags(row: dict[str, Any]) -> list[str]:
         out.append(f"{row['dropped_frames']} dropped frame(s)")
     if row.get("camera_stalls"):
         out.append(f"{row['camera_stalls']} camera stall(s)")
+    if row.get("stalls"):
+        out.append(f"{row['stalls']} recorder stall(s) (no stream recorded for > 0.5 s)")
     if row.get("duplicate_of"):
         out.append(f"duplicate of {row['duplicate_of']}")
     if row.get("intervention"):

@@ -80,6 +80,7 @@ def write_episode(
             "frames": len(frame_s),
             "dropped_frames": 0,
             "camera_stalls": 0,
+            "stalls": 0,
             "summary": None,
         }
     )

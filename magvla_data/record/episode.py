@@ -176,6 +176,7 @@ class RecordingEpisode:
                     "frames": self.writer.frames,
                     "dropped_frames": self.sink.dropped_frames,
                     "camera_stalls": self.camera_stalls,
+                    "stalls": self.sink.stalls,
                     "summary": summary,
                 }
             )

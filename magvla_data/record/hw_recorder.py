@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from magvla_data.contract import ARMS, TASKS
+from magvla_data.contract import ARMS, STALL_S, TASKS
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
@@ -32,7 +32,6 @@ from magvla_data.record.sink import command_payload, force_payload, haptic_paylo
 from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError, KeySource
 
-CAMERA_STALL_S = 0.5
 KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit"
 
 
@@ -158,7 +157,7 @@ def _record_loop(
                         ep.sink.json(
                             f"/manipulator/{name}", manipulator_payload(report, report.host_ns), seq=report.seq
                         )
-                stalled = host - ep.last_frame_ns > CAMERA_STALL_S * 1e9
+                stalled = host - ep.last_frame_ns > STALL_S * 1e9
                 if stalled and not ep.in_stall:
                     ep.camera_stalls += 1
                     ep.sink.event(host, "camera_stall", since_ns=ep.last_frame_ns)

@@ -372,6 +372,7 @@ def _rebuild(path: Path, tmp: Path) -> None:
             "frames": frames,
             "dropped_frames": None,
             "camera_stalls": None,
+            "stalls": None,
             "summary": None,
         }
         writer.add_metadata("magvla.episode_end", encode_metadata(end, version))

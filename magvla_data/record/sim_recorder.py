@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import STALL_S, TASKS
 from magvla_data.curation import Curation
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import cap
@@ -47,7 +47,6 @@ from magvla_data.sim.operator import style_for
 from magvla_data.sim.rig import SimRigConfig
 
 FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "disk_full")
-CAMERA_STALL_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -315,7 +314,7 @@ def _record_episode(
                 else:
                     if stall_from is not None:
                         gap = rig.t_s - stall_from
-                        if gap > CAMERA_STALL_S:
+                        if gap > STALL_S:
                             episode.camera_stalls += 1
                             sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
                         stall_from = None
@@ -342,7 +341,9 @@ def _record_episode(
             "timeout",
             f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal",
         )
-    entry = episode.finish(status, reason, clock.host_ns(), duration_s=rig.t_s, summary=summary)
+    # paced to the wall clock, the episode lasts as long as its file spans (a stopped recorder included)
+    duration_s = None if config.realtime else rig.t_s
+    entry = episode.finish(status, reason, clock.host_ns(), duration_s=duration_s, summary=summary)
     return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
 
 

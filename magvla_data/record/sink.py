@@ -3,6 +3,10 @@
 Acquisition never blocks on the disk in threaded mode: a full queue drops the FRAME (counted, never silent) while
 the small state messages always go through. In inline mode (the faster-than-real-time simulator) everything is
 written in order on the caller's thread, which makes the files deterministic.
+
+Every gap in time is on the record: the sink watches the host clock of everything it is handed (every stream), and
+when nothing at all arrived for more than ``STALL_S`` (a stopped or starved recorder, a hung USB read), it writes
+a ``stall`` event with the gap's length and counts it (``stalls``), whatever the camera's sequence numbers say.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, STALL_S
 from magvla_data.jpeg import RECORD_QUALITY, encode_jpeg
 from magvla_data.record.writer import EpisodeWriter
 from magvla_data.rig.interfaces import CameraFrame
@@ -42,6 +46,9 @@ class RecordSink:
         self.dropped_frames = 0
         self.error: BaseException | None = None
         self.frame_lag_s: list[float] = []  # time from hand-over to fsync-able write, per frame
+        self.stalls = 0  # gaps of more than STALL_S in every stream at once
+        self._last_host_ns: int | None = None
+        self._watch_lock = threading.Lock()
         self._frames_waiting = threading.BoundedSemaphore(max_queued_frames)
         self._queue: queue.Queue[Any] = queue.Queue()
         self._thread: threading.Thread | None = None
@@ -52,6 +59,7 @@ class RecordSink:
     # -- producer side ---------------------------------------------------------------------------------------
     def frame(self, frame: CameraFrame) -> None:
         self.raise_if_failed()
+        self._watch(frame.host_ns)
         if not self.threaded:
             self._write_frame(frame, time.monotonic())
             return
@@ -62,6 +70,12 @@ class RecordSink:
 
     def json(self, topic: str, payload: dict[str, Any], seq: int = 0, device_time_s: float | None = None) -> None:
         self.raise_if_failed()
+        host_ns = payload.get("host_ns")
+        if isinstance(host_ns, int):
+            self._watch(host_ns)
+        self._json(topic, payload, seq, device_time_s)
+
+    def _json(self, topic: str, payload: dict[str, Any], seq: int = 0, device_time_s: float | None = None) -> None:
         if self.threaded:
             self._queue.put(("json", topic, payload, seq, device_time_s))
         else:
@@ -69,6 +83,20 @@ class RecordSink:
 
     def event(self, host_ns: int, kind: str, **detail: Any) -> None:
         self.json("/events", {"host_ns": host_ns, "kind": kind, "detail": detail})
+
+    def _watch(self, host_ns: int) -> None:
+        """Note ``host_ns``; a jump past the latest time seen by more than STALL_S is a stall, recorded at once."""
+        with self._watch_lock:
+            last = self._last_host_ns
+            if last is not None and host_ns <= last:
+                return
+            self._last_host_ns = host_ns
+            if last is None or host_ns - last <= STALL_S * 1e9:
+                return
+            self.stalls += 1
+        gap_s = (host_ns - last) / 1e9
+        detail = {"duration_s": round(gap_s, 3), "from_host_ns": last, "to_host_ns": host_ns}
+        self._json("/events", {"host_ns": last, "kind": "stall", "detail": detail})
 
     def raise_if_failed(self) -> None:
         if self.error is not None:

@@ -35,7 +35,7 @@ TOPICS
 METADATA
     name                  keys
     magvla.episode        format_version episode_index task operator seed backend software_version position_unit um_per_tick rig_config clock_offsets start_host_ns
-    magvla.episode_end    status reason end_host_ns frames dropped_frames camera_stalls summary
+    magvla.episode_end    status reason end_host_ns frames dropped_frames camera_stalls stalls summary
 
 Units: positions of the haptic devices in mm, of the manipulators in ticks (``um_per_tick`` µm each), of the
 simulated bodies in µm in the phantom's image frame (x right, y down); angles in radians; ``phase`` 0 approach,
@@ -133,7 +133,16 @@ EPISODE_META_KEYS = [
     "clock_offsets",
     "start_host_ns",
 ]
-EPISODE_END_KEYS = ["status", "reason", "end_host_ns", "frames", "dropped_frames", "camera_stalls", "summary"]
+EPISODE_END_KEYS = [
+    "status",
+    "reason",
+    "end_host_ns",
+    "frames",
+    "dropped_frames",
+    "camera_stalls",
+    "stalls",
+    "summary",
+]
 STRING_KEYS = frozenset({"task", "operator", "backend", "software_version", "position_unit", "status", "reason"})
 
 

@@ -67,7 +67,7 @@ def test_control_frames_go_through_the_recorders_jpeg(tmp_path: Path) -> None:
     sink.frame(CameraFrame(host_ns=1, seq=0, image=raw))
     sink.close()
     writer.close({"status": "complete", "reason": None, "end_host_ns": 2, "frames": 1, "dropped_frames": 0,
-                  "camera_stalls": 0, "summary": None})  # fmt: skip
+                  "camera_stalls": 0, "stalls": 0, "summary": None})  # fmt: skip
     recorded = read_episode(tmp_path / "episode_000000.mcap").frames[0].decode()
     np.testing.assert_array_equal(as_recorded(raw, RECORD_QUALITY), recorded)
     assert not np.array_equal(recorded, raw)  # the JPEG changed it: uncompressed frames are not what was trained on

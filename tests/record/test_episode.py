@@ -48,9 +48,11 @@ def test_an_episode_goes_from_a_recording_entry_to_a_finished_file(tmp_path: Pat
     assert raw.meta["start_host_ns"] == 1_000_000_000 and raw.meta["episode_index"] == 0
     assert raw.end is not None and raw.end["camera_stalls"] == 1 and raw.end["frames"] == 5
     events = raw.topics["/events"]
-    assert [e["kind"] for e in events] == ["episode_start", "episode_end"]
+    # nothing at all was recorded between the last frame (1.13 s) and the end (3.5 s): a stall, on the record
+    assert [e["kind"] for e in events] == ["episode_start", "stall", "episode_end"]
     assert events[0]["detail"]["why"] == "test" and events[0]["detail"]["task"] == origin.task
-    assert events[1]["detail"] == {"status": "complete", "reason": None}
+    assert events[1]["detail"]["duration_s"] == pytest.approx(2.367, abs=1e-3) and raw.end["stalls"] == 1
+    assert events[2]["detail"] == {"status": "complete", "reason": None}
 
 
 def test_the_origins_record_their_clocks() -> None:

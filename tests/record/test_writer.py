@@ -116,6 +116,7 @@ def test_writer_fsyncs_at_least_every_half_second_of_episode_time(tmp_path: Path
             "frames": 90,
             "dropped_frames": 0,
             "camera_stalls": 0,
+            "stalls": 0,
             "summary": {},
         }
     )
@@ -167,6 +168,7 @@ def test_format_1_files_still_read(tmp_path: Path) -> None:
             "frames": 0,
             "dropped_frames": 0,
             "camera_stalls": 0,
+            "stalls": 0,
             "summary": None,
         }
     )
@@ -183,6 +185,7 @@ def test_format_1_files_still_read(tmp_path: Path) -> None:
         "frames": 0,
         "dropped_frames": 0,
         "camera_stalls": 0,
+        "stalls": 0,
         "summary": None,
     }
     assert episode.last_log_ns == 6_000
