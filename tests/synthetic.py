@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,9 +35,12 @@ def write_episode(
     report_hz: float = 40.0,
     with_labels: bool = True,
     frame_shape: tuple[int, int] = (960, 1280),
+    extra_messages: list[tuple[str, object]] = (),  # type: ignore[assignment]
+    end_changes: dict[str, object] | None = None,
 ) -> Path:
     """One raw episode with frames at ``frame_s`` (seconds), (H, W) ``frame_shape``, and manipulator reports at
-    ``report_hz``."""
+    ``report_hz``; ``extra_messages`` (topic, payload) are written as they are before the end record, whose values
+    ``end_changes`` replaces (a test's malformed content in a file whose CRCs are fine)."""
     entry = session.begin(task, 0, 0)
     meta = {k: None for k in EPISODE_META_KEYS} | {
         "format_version": 1,
@@ -72,6 +76,9 @@ def write_episode(
                     },
                     seq=int(i) + 1,
                 )
+    for topic, payload in extra_messages:
+        t_ns = round(end_s * 1e9) - 1
+        w._add(topic, t_ns, t_ns, 0, json.dumps(payload).encode())
     w.close(
         {
             "status": "complete",
@@ -83,6 +90,7 @@ def write_episode(
             "stalls": 0,
             "summary": None,
         }
+        | (end_changes or {})
     )
     session.finish(entry, "complete", None, frames=len(frame_s), duration_s=end_s)
     path = session.path_of(entry)

@@ -26,6 +26,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metad
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
 from magvla_data.errors import BadInput
+from magvla_data.record.validate import end_problem, message_problem, meta_problem
 from magvla_data.record.writer import IMAGE_TOPIC, decode_metadata, log_offset_ns
 
 
@@ -283,6 +284,11 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             except (ValueError, TypeError):
                 scan.damage.append(Damage(-1, f"metadata {record.name!r} is not valid"))
                 continue
+            if record.name == "magvla.episode" and (why := meta_problem(values)) is not None:
+                raise RawEpisodeError(f"{path}: not a valid magvla episode (its magvla.episode record: {why})")
+            if record.name == "magvla.episode_end" and (why := end_problem(values)) is not None:
+                scan.damage.append(Damage(-1, f"metadata 'magvla.episode_end': {why}"))
+                continue  # the episode reads as unfinished, and damaged; its data stays readable
             if record.name == "magvla.episode":
                 meta = values
             elif record.name == "magvla.episode_end":
@@ -296,15 +302,26 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             if channel.topic == IMAGE_TOPIC:
                 jpeg = b""
                 if with_frames:
-                    _, jpeg, _ = decode_compressed_image(record.data)
+                    try:
+                        _, jpeg, _ = decode_compressed_image(record.data)
+                    except (RawEpisodeError, IndexError, UnicodeDecodeError):
+                        jpeg = b""
                     if not _looks_like_jpeg(jpeg):
                         episode.bad_frames += 1
                 episode.frames.append(FrameRecord(host_ns, record.publish_time, record.sequence, jpeg))
             else:
+                messages = episode.topics[channel.topic]
                 try:
-                    episode.topics[channel.topic].append(json.loads(record.data))
-                except json.JSONDecodeError:
+                    message = json.loads(record.data)
+                except (json.JSONDecodeError, UnicodeDecodeError):
                     scan.damage.append(Damage(-1, f"a {channel.topic} message is not valid JSON", host_ns))
+                    continue
+                why = message_problem(channel.topic, message)
+                if why is not None:  # left out, and named: the episode reads as damaged
+                    n = len(messages) + sum(d.cause.startswith(f"{channel.topic} message") for d in scan.damage)
+                    scan.damage.append(Damage(-1, f"{channel.topic} message {n}: {why}", host_ns))
+                    continue
+                messages.append(message)
         elif isinstance(record, Footer):
             episode.complete = episode.end is not None
     if meta is None:

@@ -68,13 +68,14 @@ FLUSH_INTERVAL_S = 0.5
 CHUNK_SIZE = 512 * 1024
 
 _NUM = {"type": "number"}
-_VEC = {"type": "array", "items": _NUM}
+_VEC = {"type": "array", "items": _NUM, "minItems": 2}  # x, y first (readers take [:2])
+_VEC3 = {"type": "array", "items": _NUM, "minItems": 3, "maxItems": 3}
 JSON_SCHEMAS: dict[str, dict[str, Any]] = {
     "magvla.HapticSample": {
         "host_ns": {"type": "integer"},
         "seq": {"type": "integer"},
         "device_time_s": {"type": ["number", "null"]},
-        "position_mm": _VEC,
+        "position_mm": _VEC3,
         "buttons": {"type": "integer"},
     },
     "magvla.ManipulatorState": {
