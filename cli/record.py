@@ -15,7 +15,7 @@ from rich.table import Table
 
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.record.session import Session
+from magvla_data.record.session import Session, SessionError, episode_files
 from magvla_data.record.sim_recorder import FAULT_KINDS, FaultPlan, SimRecordConfig, record_sim_session
 from magvla_data.record.writer import DiskFullError
 
@@ -141,19 +141,29 @@ def recover(
     raw: Annotated[Path, typer.Argument(help="Session folder to recover.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the recovered episodes as JSON.")] = False,
 ) -> None:
-    """Rebuild episodes that a crash or a kill left unfinished, keeping everything that reached the disk.
+    """Rebuild episodes that a crash or a kill left unfinished, keeping everything that reached the disk; and a
+    session.json that is lost or damaged, from the episode files themselves (each holds its metadata and end
+    record), keeping the curation decisions and label files.
 
     Nothing is deleted: the original bytes of every file it rebuilds, or cannot read at all, stay in
-    RAW/quarantine/ (the manifest's "quarantined" and "reason" say which and why). A session that is being
-    recorded is refused (its recorder holds the session's lock). Any command that opens a session does this
-    first; run it by hand to see what was recovered.
+    RAW/quarantine/ (the manifest's "quarantined" and "reason" say which and why; a damaged session.json is kept
+    there too). A session that is being recorded is refused (its recorder holds the session's lock). Any command
+    that opens a session recovers unfinished episodes first; run it by hand to see what was recovered.
 
     Example: magvla recover RAW
     """
-    if not (raw / "session.json").is_file():
-        raise UserError(f"{raw}: no recording session here (no session.json)")
+    notes: list[str] = []
     try:
-        with Session.open(raw, create=False, owner="magvla recover") as session:
+        if not raw.is_dir():
+            raise UserError(f"{raw}: no such session folder")
+        try:
+            session = Session.open(raw, create=False, owner="magvla recover")
+        except SessionError:
+            if not (raw / "session.json").exists() and not episode_files(raw):
+                raise
+            session, notes = Session.rebuild(raw)
+            notes.insert(0, f"rebuilt session.json from {len(session.episodes)} episode file(s)")
+        with session:
             recovered = session.recovered
     except DiskFullError as exc:
         raise UserError(f"{exc.filename}: disk full; free some space and run magvla recover again") from None
@@ -161,6 +171,8 @@ def recover(
         print(json.dumps([asdict(e) for e in recovered]))
         return
     console = Console()
+    for note in notes:
+        print(f"{raw}: {note}")
     if not recovered:
         print(f"{raw}: nothing to recover; every episode is finished")
     else:

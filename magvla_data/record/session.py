@@ -24,6 +24,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -37,7 +38,7 @@ from magvla_data import __version__
 from magvla_data.atomic import fsync_dir, temp_name, write_atomic
 from magvla_data.contract import TASKS
 from magvla_data.errors import BadInput
-from magvla_data.paths import inside, plain_name
+from magvla_data.paths import OutsideFolderError, inside, plain_name
 from magvla_data.record.lock import SessionBusyError, SessionLock, holder
 from magvla_data.record.reader import RawEpisodeError, iter_records, read_episode
 from magvla_data.record.writer import (
@@ -50,6 +51,8 @@ from magvla_data.record.writer import (
 )
 
 MANIFEST = "session.json"
+REBUILD_HINT = "magvla recover rebuilds it from the episode files"
+EPISODE_FILE = re.compile(r"episode_(\d{6,})\.mcap")
 MANIFEST_VERSION = 1
 QUARANTINE = "quarantine"
 STATUSES = ("recording", "complete", "timeout", "aborted", "recovered")
@@ -125,6 +128,8 @@ class Session:
             return session
         if root.exists() and not root.is_dir():
             raise SessionError(f"{root}: is a file, not a session folder")
+        if root.is_dir() and episode_files(root):
+            raise SessionError(f"{root}: holds episode files but no {MANIFEST}; magvla recover {root} rebuilds it")
         if root.exists() and any(root.iterdir()):
             raise SessionError(f"{root}: folder exists, is not empty and has no {MANIFEST}")
         if not create:
@@ -160,9 +165,9 @@ class Session:
         try:
             data = json.loads(path.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SessionError(f"{path}: not a valid session manifest ({exc})") from None
+            raise SessionError(f"{path}: not a valid session manifest ({exc}); {REBUILD_HINT}") from None
         if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
-            raise SessionError(f'{path}: not a valid session manifest (needs an "episodes" list)')
+            raise SessionError(f'{path}: not a valid session manifest (needs an "episodes" list); {REBUILD_HINT}')
         for key in ("backend", "created_wall"):
             if not isinstance(data.get(key), str):
                 raise SessionError(f"{path}: field {key!r} must be a string, got {data.get(key)!r}")
@@ -182,6 +187,50 @@ class Session:
             software_version=version if isinstance(version, str) else "?",
             episodes=episodes,
         )
+
+    @classmethod
+    def rebuild(cls, root: Path) -> tuple[Session, list[str]]:
+        """Write ``root``'s manifest anew from its episode files (each describes itself: its ``magvla.episode``
+        metadata and end record), as rosbag2's reindex or ``mcap recover`` do; returns the session and notes.
+
+        A damaged manifest is kept in quarantine/ first; an episode file that cannot be read is moved there (and
+        named in the notes); an unfinished one is listed ``recording`` and recovered as at any open. Curation
+        decisions and label files are kept: they refer to episodes by index, which the file names carry.
+        """
+        root = Path(root)
+        lock = SessionLock.acquire(root, "magvla recover")
+        notes: list[str] = []
+        try:
+            session = cls(root=root, backend="sim", created_wall=time.strftime("%Y-%m-%dT%H:%M:%S%z"), _lock=lock)
+            if (root / MANIFEST).exists():
+                notes.append(f"the damaged manifest is kept in {session._quarantine(root / MANIFEST, move=True)}")
+            backends, walls = set(), []
+            for index, path in episode_files(root):
+                try:
+                    inside(root, path.name, str(path))
+                except OutsideFolderError as exc:  # never read, moved or listed
+                    notes.append(f"{path.name}: left out ({exc})")
+                    continue
+                try:
+                    episode = read_episode(path, with_frames=False)
+                except RawEpisodeError as exc:
+                    cause = str(exc).removeprefix(f"{path}: ")
+                    notes.append(f"{path.name}: unreadable ({cause}); moved to {session._quarantine(path, move=True)}")
+                    continue
+                entry, backend, wall = _entry_of(index, path.name, episode)
+                session.episodes.append(entry)
+                backends.add(backend)
+                if wall is not None:
+                    walls.append(wall)
+            session.backend = backends.pop() if len(backends) == 1 else "hardware" if backends else "sim"
+            if walls:
+                session.created_wall = time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(min(walls) / 1e9))
+            session.save()
+            session.recovered = session.recover()
+        except BaseException:
+            lock.release()
+            raise
+        return session, notes
 
     # -- manifest --------------------------------------------------------------------------------------------
     def save(self) -> None:
@@ -420,3 +469,31 @@ def _entry(path: Path, k: int, raw: object) -> EpisodeEntry:
     if raw.get("quarantined") is not None:
         inside(path.parent, raw["quarantined"], f"{where}: quarantined")
     return EpisodeEntry(**raw)
+
+
+def episode_files(root: Path) -> list[tuple[int, Path]]:
+    """The session folder's episode files (``episode_NNNNNN.mcap``) by index."""
+    found = [(int(m.group(1)), p) for p in Path(root).iterdir() if (m := EPISODE_FILE.fullmatch(p.name))]
+    return sorted(found)
+
+
+def _entry_of(index: int, name: str, episode: Any) -> tuple[EpisodeEntry, str, int | None]:
+    """The manifest entry an episode file describes, its backend, and its start on the wall clock (ns)."""
+    meta, end = episode.meta, episode.end or {}
+    start = int(meta.get("start_host_ns") or 0)
+    seed = meta.get("seed") if isinstance(meta.get("seed"), int) else None
+    operator = meta.get("operator") if isinstance(meta.get("operator"), str) else None
+    entry = EpisodeEntry(index=index, file=name, task=str(meta["task"]), seed=seed, start_host_ns=start)
+    entry.operator = operator
+    if episode.complete and end.get("status") in STATUSES:
+        entry.status = str(end["status"])
+        entry.reason = end.get("reason") if isinstance(end.get("reason"), str) else None
+        entry.frames = len(episode.frames)
+        end_ns = end.get("end_host_ns")
+        entry.end_host_ns = end_ns if isinstance(end_ns, int) else episode.last_log_ns
+        entry.duration_s = max(0.0, (entry.end_host_ns - start) / 1e9)
+        entry.summary = end.get("summary") if isinstance(end.get("summary"), dict) else None
+    # else: unfinished (the recorder died): "recording", and recover() rebuilds it
+    offset = (meta.get("clock_offsets") or {}).get("wall_minus_master_ns")
+    wall = start + offset if isinstance(offset, int) else None
+    return entry, str(meta.get("backend") or "sim"), wall
