@@ -92,7 +92,7 @@ def _write_merged(policy: object, src: Path, tmp: Path, source: str | None) -> N
     from magvla_model.backbones.base import base_weights
 
     backbone = policy.backbone  # type: ignore[attr-defined]
-    full = AutoModelForImageTextToText.from_pretrained(backbone.source)
+    full = AutoModelForImageTextToText.from_pretrained(backbone.source, use_safetensors=True, trust_remote_code=False)
     merged = PeftModel.from_pretrained(full, str(src)).merge_and_unload()
     tmp.mkdir(parents=True)
     merged.save_pretrained(tmp / "backbone")

@@ -92,6 +92,9 @@ def from_pretrained(loader: Any, source: str, **kwargs: Any) -> Any:
     A hub id that is neither a local folder nor in the local Hugging Face cache is refused at once, without a
     network attempt (no hang on an offline machine, no surprise 15 GB download), unless ``HF_HUB_OFFLINE=0`` is set
     explicitly to let transformers download it.
+
+    Nothing in the folder runs: remote code stays off, and a model's weights load from safetensors only (a
+    ``pytorch_model.bin`` is a pickle, which can run code; it is refused, not read).
     """
     from transformers.utils import logging as hf_logging
 
@@ -99,7 +102,7 @@ def from_pretrained(loader: Any, source: str, **kwargs: Any) -> Any:
     require_weights(source)
     how = f"download it where there is network (`hf download {source} --local-dir DIR`) and pass --model-id DIR"
     try:
-        return loader.from_pretrained(source, **kwargs)
+        return loader.from_pretrained(source, **({"trust_remote_code": False} | kwargs))
     except OSError as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise WeightsMissing(f"{source}: cannot load the weights ({first[:160]}); {how}") from None
@@ -199,7 +202,7 @@ class FrameBackbone(nn.Module, ABC):
             self.source = source
             processor = from_pretrained(transformers.AutoProcessor, source, **processor_kwargs)
             dtype = torch.bfloat16 if config.bf16 else torch.float32
-            full = from_pretrained(getattr(transformers, model_class), source, dtype=dtype)
+            full = from_pretrained(getattr(transformers, model_class), source, dtype=dtype, use_safetensors=True)
         self.processor = processor
         self.tokenizer, self.image_processor = processor.tokenizer, processor.image_processor
         self.vlm = full.model  # hidden states only: the LM head (150k+ vocabulary) is left out

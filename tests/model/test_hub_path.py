@@ -204,3 +204,33 @@ def test_a_missing_weights_folder_says_what_to_download_into_it(sim_ds: Path, tm
     assert result.exit_code == 2 and not (tmp_path / "RUN").exists()
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and f"hf download Qwen/Qwen2.5-VL-7B-Instruct --local-dir {missing}" in lines[0]
+
+
+def test_a_weights_folder_with_only_a_pickle_is_refused_without_running_it(
+    checkpoints: dict[str, Path], tmp_path: Path
+) -> None:
+    """A downloaded model folder whose weights are ``pytorch_model.bin`` (a pickle) instead of safetensors: refused
+    in one line; the pickle is never loaded (its payload would run)."""
+    import pickle
+    import shutil
+    from dataclasses import replace
+
+    from magvla_model.backbones import build_backbone
+    from magvla_model.backbones.base import WeightsMissing
+    from magvla_model.presets import get_preset
+
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self) -> tuple:
+            return (Path.write_text, (marker, "code from a weights folder ran"))
+
+    folder = tmp_path / "weights"
+    shutil.copytree(checkpoints["qwen2.5-vl"], folder)
+    for f in folder.glob("*.safetensors*"):
+        f.unlink()
+    (folder / "pytorch_model.bin").write_bytes(pickle.dumps({"x": Payload()}))
+    backbone = get_preset(PRESET_OF["qwen2.5-vl"]).policy.backbone
+    with pytest.raises(WeightsMissing, match=r"weights: cannot load the weights") as info:
+        build_backbone(replace(backbone, model_id=str(folder)))
+    assert "\n" not in str(info.value) and not marker.exists()
