@@ -117,8 +117,9 @@ def report_bug(exc: BaseException) -> int:
     return EXIT_BUG
 
 
-def classify(exc: BaseException) -> typer.Exit:
-    """The one line and the Exit for an exception a command raised (see the table at the top)."""
+def classify(exc: BaseException, given: list[Path] | None = None) -> typer.Exit:
+    """The one line and the Exit for an exception a command raised (see the table at the top); ``given``: the
+    paths the user passed (the command's path options), else the words of the command line."""
     if isinstance(exc, BadInput):
         return fail(str(exc))
     if isinstance(exc, BrokenPipeError):
@@ -126,21 +127,33 @@ def classify(exc: BaseException) -> typer.Exit:
         return typer.Exit(0)
     if isinstance(exc, OSError) and is_environment(exc):
         return fail(os_error_line(exc), EXIT_ENVIRONMENT)
-    if isinstance(exc, OSError) and _names_a_given_path(exc):
+    if isinstance(exc, OSError) and _names_a_given_path(exc, given):
         return fail(os_error_line(exc), EXIT_BAD_INPUT)
     return typer.Exit(report_bug(exc))  # a file magvla expected of itself was not there: a bug, not the user's
 
 
-def _names_a_given_path(exc: OSError) -> bool:
-    """Whether a missing-path error is about a path on the command line (or the folder it was to go in)."""
+def _names_a_given_path(exc: OSError, given: list[Path] | None) -> bool:
+    """Whether a missing-path error is about a path the user gave (or the folder it was to go in)."""
     if exc.filename is None:
         return False
+    words = given if given is not None else [Path(a) for a in command_line if a and not a.startswith("-")]
     try:
         named = Path(os.fsdecode(exc.filename)).resolve()
-        given = {Path(a).resolve() for a in command_line if a and not a.startswith("-")}
+        paths = {p.resolve() for p in words}
     except (OSError, ValueError, RuntimeError):
         return False
-    return named in given or any(named == g.parent for g in given)
+    return named in paths or any(named == g.parent for g in paths)
+
+
+def _paths_in(values: object) -> list[Path]:
+    """The paths among a command's arguments (a Path, or a list of them)."""
+    out: list[Path] = []
+    for v in values if isinstance(values, list | tuple) else [values]:
+        if isinstance(v, Path):
+            out.append(v)
+        elif isinstance(v, list | tuple):
+            out.extend(x for x in v if isinstance(x, Path))
+    return out
 
 
 def user_errors[**P, R](func: Callable[P, R]) -> Callable[P, R]:
@@ -153,7 +166,7 @@ def user_errors[**P, R](func: Callable[P, R]) -> Callable[P, R]:
         except PASS_THROUGH:
             raise
         except Exception as exc:
-            raise classify(exc) from None
+            raise classify(exc, _paths_in([*args, *kwargs.values()])) from None
 
     return wrapper
 

@@ -94,6 +94,7 @@ def select(
         raise UserError(str(exc)) from None
     with contextlib.ExitStack() as stack:
         if out is not None:  # one writer: a second selection into OUT is refused, naming this one
+            out.parent.mkdir(parents=True, exist_ok=True)
             stack.enter_context(OutputLock(out, "magvla select"))
         progress = SelectProgress(out, config) if out is not None else None
         try:

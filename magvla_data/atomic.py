@@ -120,8 +120,13 @@ def folder_output(out: Path, replace: bool = False) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(partial, out)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(partial, ignore_errors=True)
+        from magvla_data.errors import as_environment_error
+
+        refused = as_environment_error(exc, out)  # disk full inside a library: name the output the user gave
+        if refused is not None:
+            raise refused from exc
         raise
 
 

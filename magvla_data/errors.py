@@ -14,7 +14,9 @@ never treats a plain ``ValueError`` (from numpy, LeRobot or magvla's own bugs) a
 
 from __future__ import annotations
 
-__all__ = ["BadInput", "ConfigError", "OutputBusyError"]
+import errno
+
+__all__ = ["BadInput", "ConfigError", "OutputBusyError", "as_environment_error", "environment_cause"]
 
 
 class BadInput(ValueError):
@@ -27,3 +29,37 @@ class ConfigError(BadInput):
 
 class OutputBusyError(BadInput):
     """Another process is writing the output folder; the message names it and the holder's pid."""
+
+
+_ENVIRONMENT = {
+    errno.ENOSPC: "disk full",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+}
+_TEXTS = {"no space left on device": errno.ENOSPC, "disk quota exceeded": errno.EDQUOT}
+
+
+def environment_cause(exc: BaseException) -> int | None:
+    """The errno of the machine's refusal behind ``exc`` (disk full, read-only, permission), also when a library
+    wrapped it (pyarrow's and FFmpeg's errors carry it as text, or as a cause); None when there is none."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in _ENVIRONMENT:
+            return exc.errno
+        text = str(exc).lower()
+        for phrase, code in _TEXTS.items():
+            if phrase in text:
+                return code
+        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    return None
+
+
+def as_environment_error(exc: BaseException, path: object) -> OSError | None:
+    """An OSError naming ``path`` (the output the user gave) for a refusal of the machine behind ``exc``."""
+    code = environment_cause(exc)
+    if code is None:
+        return None
+    return OSError(code, _ENVIRONMENT[code], str(path))

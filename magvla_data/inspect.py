@@ -29,7 +29,7 @@ import numpy as np
 from magvla_data.atomic import OutputLock, temp_name
 from magvla_data.contract import ACTION_KEY, ARMS, HISTORY_ONLY_KEY, SPLIT_FILE, STATE_KEY
 from magvla_data.dataset.videos import video_file, video_span_s
-from magvla_data.errors import BadInput
+from magvla_data.errors import BadInput, as_environment_error
 from magvla_data.labels import ground_truth_phase, read_sidecar, sidecar_path
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
@@ -270,11 +270,14 @@ def _log(
         if tmp is not None and save is not None:
             rec.disconnect()  # completes the .rrd file (footer)
             os.replace(tmp, save)
-    except BaseException:
+    except BaseException as exc:
         if tmp is not None:
             with contextlib.suppress(Exception):
                 rec.disconnect()
             with contextlib.suppress(OSError):
                 tmp.unlink()
+        refused = as_environment_error(exc, save) if save is not None else None
+        if refused is not None:
+            raise refused from exc
         raise
     return kind, problems

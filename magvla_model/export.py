@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from magvla_data.atomic import OutputLock, partial_path, remove_stale_partials
-from magvla_data.errors import BadInput
+from magvla_data.errors import BadInput, as_environment_error
 
 if TYPE_CHECKING:
     from magvla_model.config import PolicyConfig
@@ -63,8 +63,11 @@ def _export_locked(src: Path, out: Path, merged: bool) -> Path:
             policy = MagVLAPolicy.from_pretrained(src)
             _write_merged(policy, src, tmp, source)
         os.replace(tmp, out)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        refused = as_environment_error(exc, out)
+        if refused is not None:
+            raise refused from exc
         raise
     return out
 

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from magvla_data.atomic import OutputLock
+from magvla_data.errors import BadInput, as_environment_error
 from magvla_model.backbones import weights_source
 from magvla_model.backbones.base import require_weights
 from magvla_model.config import PolicyConfig
@@ -144,8 +145,14 @@ def train(
     writer = int(os.environ.get("RANK", "0")) == 0  # under torchrun / accelerate, process 0 writes
     if writer and not run.parent.is_dir():
         raise TrainError(f"{run.parent}: directory does not exist")
-    with OutputLock(run, "magvla train") if writer else contextlib.nullcontext():
-        return _train(Path(ds_root), run, policy_config, train_config, preset, resume, callback)
+    try:
+        with OutputLock(run, "magvla train") if writer else contextlib.nullcontext():
+            return _train(Path(ds_root), run, policy_config, train_config, preset, resume, callback)
+    except Exception as exc:
+        refused = as_environment_error(exc, run)  # disk full while writing a checkpoint: name RUN, not a temp file
+        if refused is not None and not isinstance(exc, BadInput):
+            raise refused from exc
+        raise
 
 
 def _train(

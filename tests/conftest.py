@@ -211,3 +211,25 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         return (heavy, 0 if item.get_closest_marker("slow") else 1)
 
     items.sort(key=rank)
+
+
+@pytest.fixture
+def tmpfs(tmp_path: Path):
+    """``tmpfs(size)``: a real small file system (a tmpfs of ``size``, e.g. "3m") for the test's life, so that a
+    test can fill a disk (CI runs as root). Skipped where mounting is not allowed."""
+    import subprocess
+
+    mounts: list[Path] = []
+
+    def mount(size: str) -> Path:
+        mnt = tmp_path / f"fs{len(mounts)}"
+        mnt.mkdir()
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
+        mounts.append(mnt)
+        return mnt
+
+    yield mount
+    for mnt in mounts:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)

@@ -58,7 +58,7 @@ def test_a_folder_output_appears_whole_or_not_at_all(tmp_path: Path) -> None:
         (partial / "a.txt").write_text("half")
         raise RuntimeError("the build failed midway")
     assert (out / "a.txt").read_text() == "first"  # the old output stays
-    with folder_output(out) as partial:
+    with folder_output(out, replace=True) as partial:  # the caller's --overwrite
         (partial / "b.txt").write_text("second")
     assert sorted(p.name for p in out.iterdir()) == ["b.txt"]  # replaced as a whole
     assert sorted(p.name for p in tmp_path.iterdir()) == ["DS"]  # no partial or old folder left beside it

@@ -96,3 +96,17 @@ def test_every_reader_names_the_damaged_episode_without_a_traceback(tmp_path: Pa
             assert '"status": "damaged"' in captured.out.replace('"status":"damaged"', '"status": "damaged"')
         if code == 2:
             assert name in captured.err, (argv, captured.err)
+
+
+def test_the_schemas_the_writer_declares_are_the_ones_checked() -> None:
+    from magvla_data.record.validate import end_problem, message_problem
+    from magvla_data.record.writer import JSON_SCHEMAS, TOPIC_SCHEMAS
+
+    assert message_problem("/manipulator/left", GOOD_STATE) is None
+    assert message_problem("/someone_elses/topic", {"anything": None}) is None  # not magvla's: taken as it is
+    for topic, schema in TOPIC_SCHEMAS.items():  # every declared field is required
+        for name in JSON_SCHEMAS[schema]:
+            assert message_problem(topic, {}) is not None
+            assert message_problem(topic, {name: object()}) is not None
+    assert end_problem({"status": "complete", "frames": 3, "summary": None}) is None
+    assert "frames" in (end_problem({"status": "complete", "frames": 2.5}) or "")

@@ -1,5 +1,6 @@
 """A real full disk (a small tmpfs): one line naming the file, no zero-length temp files, recover once freed."""
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -10,17 +11,9 @@ from magvla_data.record.session import Session
 
 
 @pytest.fixture
-def small_fs(tmp_path: Path):
-    """An 8 MiB tmpfs (CI runs as root); skipped where mounting is not allowed."""
-    mnt = tmp_path / "fs"
-    mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)], capture_output=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.decode().strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
+def small_fs(tmpfs) -> Path:
+    """An 8 MiB tmpfs."""
+    return tmpfs("8m")
 
 
 @pytest.mark.slow
@@ -40,3 +33,51 @@ def test_a_full_disk_stops_cleanly_and_recover_restores_the_episode(small_fs: Pa
     assert entry.status == "recovered" and entry.frames >= 10 and entry.quarantined
     # the manifest could not take the reason while the disk was full; recover says what it found
     assert entry.reason is not None and "kept everything that reached the disk" in entry.reason
+
+
+def _leftovers(folder: Path) -> list[Path]:
+    """Temporaries, partial folders and empty files a failed writer left behind."""
+    return [
+        p
+        for p in folder.rglob("*")
+        if ".partial" in p.name or ".tmp" in p.name or ".lock" in p.name or (p.is_file() and p.stat().st_size == 0)
+    ]
+
+
+@pytest.mark.slow
+def test_a_full_disk_under_train_names_the_run_leaves_no_partial_and_resumes(sim_ds: Path, tmpfs, capsys) -> None:
+    mnt = tmpfs("16m")  # room for one checkpoint (11 MB with the cpu-tiny preset), not two
+    run = mnt / "RUN"
+    argv = ["train", str(sim_ds), "--out", str(run), "--preset", "cpu-tiny", "--steps", "3", "--save-every", "1"]
+    argv += ["--batch-size", "4", "--micro-batch", "2", "--eval-every", "3"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"magvla: error: {run}: disk full"), err
+    assert "Traceback" not in err[0] and _leftovers(mnt) == []
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["step-000001"]  # whole, usable
+    subprocess.run(["mount", "-o", "remount,size=64m", str(mnt)], check=True)
+    assert main([*argv, "--resume"]) == 0
+    assert json.loads((run / "train_summary.json").read_text())["resumed_from"] == 1
+
+
+@pytest.mark.slow
+def test_a_full_disk_under_build_dataset_names_the_output_and_leaves_nothing(sim_raw: Path, tmpfs, capsys) -> None:
+    mnt = tmpfs("300k")
+    assert main(["build-dataset", str(sim_raw), "--out", str(mnt / "DS"), "--include-timeout"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"magvla: error: {mnt / 'DS'}: disk full"), err
+    assert list(mnt.iterdir()) == []  # no partial dataset, no temp file, no lock
+
+
+@pytest.mark.slow
+def test_a_read_only_output_is_one_line_naming_it(sim_raw: Path, tmpfs, capsys) -> None:
+    mnt = tmpfs("1m")
+    subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
+    for argv in (
+        ["inspect", str(sim_raw), "--episode", "0", "--save", str(mnt / "x.rrd")],
+        ["build-dataset", str(sim_raw), "--out", str(mnt / "DS")],
+        ["report", str(sim_raw), "--out", str(mnt / "QA")],
+    ):
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(mnt) in err[0] and "read-only file system" in err[0], (argv, err)

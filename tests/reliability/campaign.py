@@ -141,6 +141,17 @@ def _override(d: Path, fx: Fixtures, content: str | None, directory: bool = Fals
         target.write_text(content or "")
 
 
+def _rebuilt(d: Path, fx: Fixtures) -> str | None:
+    """The manifest rebuilt from the episode files lists what the original did; the damaged one is in quarantine."""
+    raw = d / "RAW"
+    if not (raw / "quarantine" / "session.json").is_file():
+        return "the damaged manifest was not kept in quarantine/"
+    keys = ("index", "file", "task", "seed", "status", "frames")
+    got = [{k: e[k] for k in keys} for e in _manifest(raw)["episodes"]]
+    want = [{k: e[k] for k in keys} for e in _manifest(fx.raw)["episodes"]]
+    return None if got == want else f"rebuilt manifest differs: {got} != {want}"
+
+
 def _quarantined(d: Path, _fx: Fixtures) -> str | None:
     entry = _manifest(d / "RAW")["episodes"][-1]
     kept = d / "RAW" / (entry.get("quarantined") or "missing")
@@ -300,27 +311,35 @@ def cases() -> list[Case]:
         "in use by magvla record (pid",
         setup=lambda d, fx: _lock(_copy_raw(d, fx)),
     )
-    add(
-        "recover: manifest not JSON",
-        lambda d, fx: ["recover", _r(d, fx)],
-        "not a valid session manifest",
-        setup=lambda d, fx: (_copy_raw(d, fx) / "session.json").write_text("{not json"),
-    )
-    add(
-        "recover: unknown status",
-        lambda d, fx: ["recover", _r(d, fx)],
-        "unknown status",
-        setup=lambda d, fx: _set_manifest(
-            _copy_raw(d, fx),
-            {**_manifest(fx.raw), "episodes": [dict(_manifest(fx.raw)["episodes"][0], status="great")]},
-        ),
-    )
-    add(
-        "recover: manifest of the wrong shape",
-        lambda d, fx: ["recover", _r(d, fx)],
-        "not a valid session manifest",
-        setup=lambda d, fx: (_copy_raw(d, fx) / "session.json").write_text('{"episodes": 3, "backend": "sim"}'),
-    )
+    for what, bad in (
+        ("not JSON", "{not json"),
+        ("unknown status", "STATUS"),
+        ("of the wrong shape", '{"episodes": 3, "backend": "sim"}'),
+    ):
+
+        def damage(d: Path, fx: Fixtures, bad: str = bad) -> None:
+            raw = _copy_raw(d, fx)
+            if bad == "STATUS":
+                episodes = [dict(_manifest(fx.raw)["episodes"][0], status="great")]
+                _set_manifest(raw, {**_manifest(fx.raw), "episodes": episodes})
+            else:
+                (raw / "session.json").write_text(bad)
+
+        add(  # a reader names it and says how to mend it
+            f"episodes: manifest {what}",
+            lambda d, fx: ["episodes", _r(d, fx), "--quick"],
+            "magvla recover rebuilds it" if what != "unknown status" else "field 'status' must be one of",
+            setup=damage,
+        )
+        add(  # recover rebuilds it from the episode files, keeping the damaged one's bytes
+            f"recover: manifest {what} is rebuilt",
+            lambda d, fx: ["recover", _r(d, fx)],
+            "",
+            code=0,
+            setup=damage,
+            check=_rebuilt,
+            changes=("RAW/session.json", "RAW/quarantine/session.json"),
+        )
     add(
         "recover: unreadable in-flight file is kept",
         lambda d, fx: ["recover", _r(d, fx)],
