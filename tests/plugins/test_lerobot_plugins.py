@@ -214,3 +214,53 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
             timeout=120,
         )
         assert ran.returncode == 0, f"{tool}: {ran.stderr[-3000:]}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("options", "says"),
+    [
+        (["--robot.type=magvla_sim", "--robot.task=D"], "error: `robot.task`: must be one of A, B, C, got 'D'"),
+        (["--robot.type=magvla_rig", "--robot.rig_config=BAD"], "error: `robot.rig_config`: "),
+    ],
+    ids=["task", "bad-rig-config"],
+)
+def test_lerobots_cli_prints_a_bad_plugin_option_in_one_line(tmp_path: Path, options: list[str], says: str) -> None:
+    bad = tmp_path / "rig.yaml"
+    bad.write_text(EXAMPLE.read_text().replace("um_per_tick: 1.0", "um_per_tick: -3", 1))
+    argv = [a.replace("BAD", str(bad)) for a in options]
+    done = subprocess.run(
+        [str(BIN / "lerobot-teleoperate"), *argv, "--teleop.type=magvla_scripted"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert done.returncode == 1 and len(lines) == 1 and lines[0].startswith(says), done.stderr[-2000:]
+
+
+def test_every_plugin_config_names_its_bad_field(tmp_path: Path) -> None:
+    """Each config checks its fields as it is built, in the error LeRobot's parser prints in one line."""
+    from lerobot_robot_magvla import MagvlaRigConfig, MagvlaSimConfig
+    from lerobot_teleoperator_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
+
+    from magvla_data.plugin_config import PluginConfigError
+
+    bad = tmp_path / "rig.yaml"
+    bad.write_text(EXAMPLE.read_text().replace("um_per_tick: 1.0", "um_per_tick: -3", 1))
+    cases = [
+        (lambda: MagvlaSimConfig(task="D"), "`robot.task`: must be one of A, B, C"),
+        (lambda: MagvlaSimConfig(seed=-1), "`robot.seed`: must be an integer >= 0"),
+        (lambda: MagvlaSimConfig(hold_s=float("nan")), "`robot.hold_s`: must be a finite number > 0"),
+        (lambda: MagvlaSimConfig(sim_name=""), "`robot.sim_name`: must not be empty"),
+        (lambda: MagvlaRigConfig(rig_config=str(tmp_path / "none.yaml")), "`robot.rig_config`: "),
+        (lambda: MagvlaRigConfig(rig_config=str(bad)), "um_per_tick"),
+        (lambda: MagvlaScriptedConfig(style="wild"), "`teleop.style`: must be one of steady"),
+        (lambda: MagvlaTouchConfig(rig_config=str(bad)), "`teleop.rig_config`: "),
+    ]
+    for make, says in cases:
+        with pytest.raises(PluginConfigError) as info:
+            make()
+        assert says in str(info.value) and "\n" not in str(info.value)
+    assert MagvlaRigConfig(rig_config=str(EXAMPLE)).rig_config == str(EXAMPLE)

@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 from lerobot.robots.config import RobotConfig
 
-from magvla_data.contract import TASKS
-from magvla_data.errors import ConfigError
+from magvla_data.plugin_config import PluginConfigError, check_positive, check_rig_config, check_task
 
 
 @RobotConfig.register_subclass("magvla_sim")
@@ -29,8 +28,12 @@ class MagvlaSimConfig(RobotConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.task not in TASKS:
-            raise ConfigError(f"--robot.task must be A, B or C, got {self.task!r}")
+        check_task("robot", self.task)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise PluginConfigError("robot", "seed", f"must be an integer >= 0, got {self.seed!r}")
+        check_positive("robot", "hold_s", self.hold_s)
+        if not self.sim_name:
+            raise PluginConfigError("robot", "sim_name", "must not be empty")
 
 
 @RobotConfig.register_subclass("magvla_rig")
@@ -45,3 +48,7 @@ class MagvlaRigConfig(RobotConfig):
 
     rig_config: str = "rig.yaml"
     rig_name: str = "magvla_rig"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_rig_config("robot", self.rig_config)

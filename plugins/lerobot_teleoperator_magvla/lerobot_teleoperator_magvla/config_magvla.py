@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from magvla_data.plugin_config import PluginConfigError, check_rig_config
+
 
 @TeleoperatorConfig.register_subclass("magvla_scripted")
 @dataclass(kw_only=True)
@@ -20,6 +22,12 @@ class MagvlaScriptedConfig(TeleoperatorConfig):
     style: str | None = None
     sim_name: str = "magvla_sim"
 
+    def __post_init__(self) -> None:
+        from magvla_data.sim.operator import STYLES
+
+        if self.style is not None and self.style not in STYLES:
+            raise PluginConfigError("teleop", "style", f"must be one of {', '.join(STYLES)}, got {self.style!r}")
+
 
 @TeleoperatorConfig.register_subclass("magvla_touch")
 @dataclass(kw_only=True)
@@ -33,3 +41,6 @@ class MagvlaTouchConfig(TeleoperatorConfig):
 
     rig_config: str = "rig.yaml"
     rig_name: str = "magvla_rig"
+
+    def __post_init__(self) -> None:
+        check_rig_config("teleop", self.rig_config)
