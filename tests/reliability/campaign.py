@@ -813,7 +813,9 @@ def cases() -> list[Case]:
         "is a file",
         setup=lambda d, fx: (d / "f").write_text("x"),
     )
-    return c
+    from tests.reliability.anywhere import more_cases
+
+    return c + more_cases()
 
 
 def _cut_cache(d: Path, fx: Fixtures) -> None:

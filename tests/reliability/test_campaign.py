@@ -1,4 +1,5 @@
-"""The fault campaign (campaign.py) in CI: every case clean, at least 60 of them, over every command."""
+"""The fault campaign (campaign.py, anywhere.py) in CI: every case clean, at least 180 of them, over every command
+and every class of fault (crafted files, paths outside, two writers, kills, malformed content, manifest fields)."""
 
 from pathlib import Path
 
@@ -10,9 +11,9 @@ COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "tr
 COMMANDS |= {"rollout", "sim", "demo", "rig", "export"}
 
 
-def test_the_campaign_covers_every_command_with_60_distinct_cases(tmp_path: Path) -> None:
+def test_the_campaign_covers_every_command_with_180_distinct_cases(tmp_path: Path) -> None:
     all_cases = cases()
-    assert len(all_cases) >= 60 and len({c.name for c in all_cases}) == len(all_cases)
+    assert len(all_cases) >= 180 and len({c.name for c in all_cases}) == len(all_cases)
     probe = tmp_path
     from tests.reliability.campaign import Fixtures
 
