@@ -155,7 +155,7 @@ def recover(
     notes: list[str] = []
     try:
         if not raw.is_dir():
-            raise UserError(f"{raw}: no such session folder")
+            raise UserError(f"{raw}: no recording session here (no such folder)")
         try:
             session = Session.open(raw, create=False, owner="magvla recover")
         except SessionError:

@@ -145,6 +145,12 @@ def _checked(d: Decision, path: Path) -> Decision:
     spans = [v for v in (d.start_s, d.end_s) if v is not None]
     if any(isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) for v in spans):
         raise CurationError(f"{path}: episode {d.episode}: trim span {d.start_s!r}..{d.end_s!r} is not two numbers")
+    if len(spans) == 1 or (len(spans) == 2 and not 0 <= spans[0] < spans[1]):
+        raise CurationError(
+            f"{path}: episode {d.episode}: trim span {d.start_s!r}..{d.end_s!r} must be 0 <= start < end seconds"
+        )
+    if not isinstance(d.at, str) or (d.reason is not None and not isinstance(d.reason, str)):
+        raise CurationError(f"{path}: episode {d.episode}: 'at' must be a time and 'reason' text or null")
     return d
 
 

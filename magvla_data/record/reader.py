@@ -267,6 +267,7 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
     version, offset_ns = 1, 0
     episode = RawEpisode(path=path, meta={}, end=None, complete=False)
     scan = episode.scan
+    malformed: dict[str, list[Any]] = {}  # topic -> [count, index of the first, its problem, first, last host_ns]
     for record in iter_records(path, scan):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -318,12 +319,16 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
                     continue
                 why = message_problem(channel.topic, message)
                 if why is not None:  # left out, and named: the episode reads as damaged
-                    n = len(messages) + sum(d.cause.startswith(f"{channel.topic} message") for d in scan.damage)
-                    scan.damage.append(Damage(-1, f"{channel.topic} message {n}: {why}", host_ns))
+                    seen = malformed.setdefault(channel.topic, [0, len(messages), why, host_ns, host_ns])
+                    seen[0] += 1
+                    seen[4] = host_ns
                     continue
                 messages.append(message)
         elif isinstance(record, Footer):
             episode.complete = episode.end is not None
+    for topic, (count, first, why, first_ns, last_ns) in malformed.items():
+        what = f"{topic} message {first}: {why}" + (f" (and {count - 1} more like it)" if count > 1 else "")
+        scan.damage.append(Damage(-1, what, first_ns, last_ns))
     if meta is None:
         if scan.damage:
             raise RawEpisodeError(

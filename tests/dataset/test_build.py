@@ -187,7 +187,7 @@ def test_the_readers_hand_back_only_the_jpegs_the_grid_uses(tmp_path: Path) -> N
     [
         ("unlabelled", "no phase labels (run magvla label-phases first)"),
         ("two", "2 usable episode(s)"),
-        ("nan", "NaN or Inf"),
+        ("nan", "field 'position_ticks[0]' must be number, got inf (and 86 more like it)"),
         ("fps", "camera runs at 20.0 Hz"),
     ],
 )

@@ -71,8 +71,13 @@ def test_bad_timelines_are_refused_with_the_cause(tmp_path: Path, frames: np.nda
 
 
 def test_nan_states_and_label_mismatch(tmp_path: Path) -> None:
-    with pytest.raises(EpisodeDataError, match="NaN or Inf"):
-        _resample(tmp_path, regular(2.0), state_fn=lambda t: np.array([np.nan, 0, 0, 0]))
+    # a NaN state never reaches the resampler: the reader leaves the message out and names the episode damaged
+    path = write_episode(
+        Session.open(tmp_path / "nan"), "A", regular(2.0), state_fn=lambda t: np.array([np.nan, 0, 0, 0])
+    )
+    problems = read_episode(path).problems()
+    assert len(problems) == 1 and "/manipulator/left message 0: field 'position_ticks[0]' must be number" in problems[0]
+    assert "more like it" in problems[0]
     with pytest.raises(EpisodeDataError, match="phase labels for 60 frames"):
         _resample(tmp_path / "b", regular(2.0), labels=[0] * 10)
 

@@ -92,7 +92,8 @@ def test_writer_refuses_to_overwrite_and_requires_metadata(tmp_path: Path) -> No
 
 def test_writer_fsyncs_at_least_every_half_second_of_episode_time(tmp_path: Path, monkeypatch) -> None:
     syncs: list[int] = []
-    meta = {k: 0 for k in EPISODE_META_KEYS} | {"software_version": "x"}
+    meta = {k: 0 for k in EPISODE_META_KEYS} | {"software_version": "x", "task": "A", "um_per_tick": 1.0}
+    meta |= {"rig_config": None, "clock_offsets": None}
     w = EpisodeWriter(tmp_path / "e.mcap", meta)
     original = w._sync
     state = {"t": 0}

@@ -117,6 +117,12 @@ def _field(d: Path, fx: Fixtures, changes: dict[str, object]) -> None:
     _set_manifest(raw, data)
 
 
+def _curation(d: Path, fx: Fixtures, decision: dict[str, object]) -> None:
+    raw = _copy_raw(d, fx)
+    entry = {"episode": 1, "at": "2026-12-21T10:00:00+0000"} | decision
+    (raw / "curation.json").write_text(json.dumps({"format_version": 1, "decisions": [entry]}))
+
+
 def _holder(target: str) -> Callable[[Path, Fixtures], object]:
     """Another writer holding ``target``'s output lock for the case's life."""
 
@@ -217,6 +223,22 @@ def more_cases() -> list[Case]:
                 READERS[reader],
                 says,
                 setup=lambda d, fx, f=field, v=value: _field(d, fx, {f: v}),
+                absent=("DS",),
+            )
+
+    # curation decisions of every kind
+    for what, decision, says in (
+        ("a trim whose start is past its end", {"action": "trim", "start_s": 3.0, "end_s": 1.0}, "must be 0 <= start"),
+        ("a trim with one end", {"action": "trim", "start_s": 1.0}, "must be 0 <= start < end"),
+        ("a reason that is a number", {"action": "reject", "reason": 7}, "'reason' text or null"),
+        ("an episode index as text", {"action": "accept", "episode": "1"}, "is not an episode index"),
+    ):
+        for reader in ("episodes", "build"):
+            add(
+                f"{reader}: curation {what}",
+                READERS[reader],
+                says,
+                setup=lambda d, fx, dec=decision: _curation(d, fx, dec),
                 absent=("DS",),
             )
 
