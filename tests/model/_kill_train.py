@@ -2,15 +2,16 @@
 
     python tests/model/_kill_train.py DS RUN_FULL RUN_CUT ARGS_JSON
 
-Each attempt is a real process forked from this one (the imports are paid once) that runs the command line's
-``main`` on ``train DS --out RUN --resume ARGS...``. Before it starts, the child wraps one function of the
+Each attempt is a real process forked from this one (the imports are paid once, by the reference run) that
+runs the command line's ``main`` on ``train DS --out RUN --resume ARGS...``. Before it starts, the child wraps one function of the
 training code so that its n-th call sends SIGKILL to the child itself: before the call, after it, or halfway
 through the bytes it writes (a line or a file cut short). Nothing in magvla is changed for this; the hook lives
-in the child only. RUN_FULL is trained in one attempt with no kill, as the reference. Prints one JSON line.
+in the child only. RUN_FULL is trained first, in this process, with no kill, as the reference. Prints one JSON line.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -107,10 +108,14 @@ def _attempt(argv: list[str], hook: Callable[[], None] | None) -> int:
 
 def main() -> None:
     ds, full, cut, extra = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), json.loads(sys.argv[4])
-    import cli.main  # noqa: F401  # the heavy imports once, before any fork
-    import magvla_model.train  # noqa: F401
+    import torch
 
-    report: dict[str, Any] = {"reference": _attempt(["train", str(ds), "--out", str(full), *extra], None)}
+    torch.set_num_threads(1)  # one thread (OMP_NUM_THREADS=1 too): nothing of OpenMP's for a fork to inherit
+    from cli.main import main as magvla
+
+    # the reference, uninterrupted, in this process: it also pays every lazy import once, before any fork
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet), contextlib.redirect_stderr(quiet):
+        report: dict[str, Any] = {"reference": magvla(["train", str(ds), "--out", str(full), *extra])}
     argv = ["train", str(ds), "--out", str(cut), "--resume", *extra]
     report["attempts"] = [(name, _attempt(argv, hook)) for name, hook in moments()]
     report["final"] = _attempt(argv, None)
