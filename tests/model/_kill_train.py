@@ -3,8 +3,8 @@
     python tests/model/_kill_train.py DS RUN_FULL RUN_CUT ARGS_JSON
 
 Each attempt is a real process forked from this one (the imports are paid once, by the reference run) that
-runs the command line's ``main`` on ``train DS --out RUN --resume ARGS...``. Before it starts, the child wraps one function of the
-training code so that its n-th call sends SIGKILL to the child itself: before the call, after it, or halfway
+runs the command line's ``main`` on ``train DS --out RUN --resume ARGS...``. Before it starts, the child wraps
+one function of the training code so that its n-th call sends SIGKILL to the child itself: before the call, after it, or halfway
 through the bytes it writes (a line or a file cut short). Nothing in magvla is changed for this; the hook lives
 in the child only. RUN_FULL is trained first, in this process, with no kill, as the reference. Prints one JSON line.
 """
