@@ -4,9 +4,10 @@
 
 Each attempt is a real process forked from this one (the imports are paid once, by the reference run) that
 runs the command line's ``main`` on ``train DS --out RUN --resume ARGS...``. Before it starts, the child wraps
-one function of the training code so that its n-th call sends SIGKILL to the child itself: before the call, after it, or halfway
-through the bytes it writes (a line or a file cut short). Nothing in magvla is changed for this; the hook lives
-in the child only. RUN_FULL is trained first, in this process, with no kill, as the reference. Prints one JSON line.
+one function of the training code so that its n-th call sends SIGKILL to the child itself: before the call,
+after it, or halfway through the bytes it writes (a line or a file cut short). Nothing in magvla is changed for
+this; the hook lives in the child only. RUN_FULL is trained first, in this process, with no kill, as the
+reference. Prints one JSON line.
 """
 
 from __future__ import annotations
