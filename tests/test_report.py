@@ -69,3 +69,19 @@ def test_the_simulator_maps_ticks_onto_the_image_and_hardware_sessions_are_drawn
     }
     to_px = _tick_to_px(meta)
     assert to_px is not None and list(to_px(1, np.array([10.0, 20.0]))) == [64.0, 88.0]
+
+
+def test_two_sessions_of_the_same_folder_name_keep_their_own_strips(tmp_path: Path) -> None:
+    from magvla_data.record.session import Session
+    from magvla_data.report import write_report
+    from tests.synthetic import regular, write_episode
+
+    roots = []
+    for lab in ("lab-a", "lab-b"):
+        raw = Session.open(tmp_path / lab / "RAW")
+        write_episode(raw, "A", regular(1.0))
+        roots.append(tmp_path / lab / "RAW")
+    write_report(roots, tmp_path / "QA")
+    summary = json.loads((tmp_path / "QA" / "report.json").read_text())
+    pngs = [row["png"] for row in summary["rows"]]
+    assert len(pngs) == 2 and len(set(pngs)) == 2 and all((tmp_path / "QA" / p).is_file() for p in pngs)

@@ -8,13 +8,16 @@ The frame cache (``.magvla_cache``) and leftovers of interrupted builds are neve
 
 from __future__ import annotations
 
+import errno
 import re
 from pathlib import Path
 from typing import Any
 
+from magvla_data.atomic import OutputLock
 from magvla_data.contract import SPLIT_FILE
 from magvla_data.dataset.split import SPLITS
 from magvla_data.errors import BadInput
+from magvla_data.paths import OutsideFolderError, inside
 
 TAGS = ("LeRobot", "magvla", "robotics", "microrobot", "magnetic-manipulation")
 HUB_SPLIT_NAMES = {"train": "train", "val": "validation", "test": "test"}
@@ -61,11 +64,16 @@ def hub_card(card: str, repo_id: str, license: str) -> str:
 
 
 def upload_files(ds_root: Path) -> list[Path]:
-    """The files of a dataset folder that go to the hub (relative paths), in sorted order."""
+    """The files of a dataset folder that go to the hub (relative paths), in sorted order; a link that leads
+    outside the folder is refused (its target's bytes would be uploaded)."""
     out = []
     for p in sorted(Path(ds_root).rglob("*")):
         rel = p.relative_to(ds_root)
         if p.is_file() and not any(mark in part for part in rel.parts for mark in NEVER_UPLOADED):
+            try:
+                inside(Path(ds_root), rel.as_posix(), f"{ds_root}: {rel}")
+            except OutsideFolderError as exc:
+                raise HubError(str(exc)) from None
             out.append(rel)
     return out
 
@@ -92,6 +100,21 @@ def push(
     if not _REPO_ID.match(repo_id):
         raise HubError(f"--repo-id {repo_id!r}: expected ORG/NAME (letters, digits, '.', '_', '-')")
     check_dataset(ds_root)
+    lock = OutputLock(ds_root, "magvla push")  # no build --overwrite replaces the folder while it is uploaded
+    try:
+        lock.__enter__()
+    except OSError as exc:  # read-only media: nobody can write the folder there either
+        if exc.errno not in (errno.EROFS, errno.EACCES, errno.EPERM):
+            raise
+    try:
+        return _push_locked(ds_root, repo_id, private, license, token, message)
+    finally:
+        lock.__exit__(None, None, None)
+
+
+def _push_locked(
+    ds_root: Path, repo_id: str, private: bool, license: str, token: str | None, message: str | None
+) -> dict[str, Any]:
     from huggingface_hub import CommitOperationAdd, HfApi, constants
 
     if constants.HF_HUB_OFFLINE:

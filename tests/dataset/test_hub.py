@@ -151,3 +151,22 @@ def test_a_hub_that_refuses_is_one_line(sim_ds: Path, fake_hub: FakeHub) -> None
     result = runner.invoke(app, ["push", str(sim_ds), "--repo-id", "my-lab/phantom"])
     assert result.exit_code == 2 and "my-lab/phantom: the upload failed" in result.stderr, result.output
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_a_link_out_of_the_dataset_is_never_uploaded(sim_ds: Path, fake_hub: FakeHub, tmp_path: Path) -> None:
+    ds = Path(shutil.copytree(sim_ds, tmp_path / "DS"))
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for the hub")
+    (ds / "train" / "notes.txt").symlink_to(secret)
+    result = runner.invoke(app, ["push", str(ds), "--repo-id", "my-lab/phantom"])
+    assert result.exit_code == 2 and "notes.txt" in result.stderr and "outside" in result.stderr
+    assert fake_hub.files == {} and fake_hub.created == []
+
+
+def test_a_dataset_being_rebuilt_is_not_pushed(sim_ds: Path, fake_hub: FakeHub) -> None:
+    from magvla_data.atomic import OutputLock
+
+    with OutputLock(sim_ds, "magvla build-dataset"):
+        result = runner.invoke(app, ["push", str(sim_ds), "--repo-id", "my-lab/phantom"])
+    assert result.exit_code == 2 and "being written by magvla build-dataset" in result.stderr
+    assert fake_hub.files == {}
