@@ -25,7 +25,7 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from magvla_data.errors import BadInput
+from magvla_data.errors import BadInput, environment_cause
 
 EXIT_BAD_INPUT = 2
 EXIT_ENVIRONMENT = 1
@@ -76,16 +76,19 @@ def os_error_line(exc: OSError) -> str:
     """``PATH: cause`` of an OSError (the path the system call was given, as the user wrote it where it came in)."""
     where = f"{exc.filename}: " if exc.filename else ""
     cause = exc.strerror or str(exc)
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+    code = exc.errno if exc.errno is not None else environment_cause(exc)
+    if code in (errno.ENOSPC, errno.EDQUOT):
         cause = "disk full (free some space and run the command again)"
-    elif exc.errno == errno.EROFS:
+    elif code == errno.EROFS:
         cause = "read-only file system"
     return f"{where}{cause}"
 
 
 def is_environment(exc: OSError) -> bool:
-    """Whether an OSError is the machine refusing (exit 1) rather than a path that is not there (exit 2)."""
-    return exc.errno in _ENVIRONMENT_ERRNOS or exc.errno is None
+    """Whether an OSError is the machine refusing (exit 1): its errno says so, or the text of a library that lost
+    the errno does ("No space left on device"). An OSError without either (a library's "cannot read this") is not
+    the environment."""
+    return exc.errno in _ENVIRONMENT_ERRNOS or environment_cause(exc) is not None
 
 
 def crash_report(exc: BaseException) -> Path | None:

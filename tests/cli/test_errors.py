@@ -45,8 +45,9 @@ def test_bad_input_is_one_line_and_exit_2(raw: Path, monkeypatch, capsys) -> Non
         (OSError(errno.ENOSPC, "No space left on device"), 1, "disk full"),
         (OSError(errno.EROFS, "Read-only file system"), 1, "read-only file system"),
         (PermissionError(errno.EACCES, "Permission denied"), 1, "Permission denied"),
+        (OSError(None, "pyarrow: No space left on device"), 1, "disk full"),  # a library lost the errno
     ],
-    ids=["disk-full", "read-only", "permission"],
+    ids=["disk-full", "read-only", "permission", "errno-lost"],
 )
 def test_the_environment_names_the_path_and_exits_1(raw: Path, monkeypatch, capsys, err, code, says) -> None:
     err.filename = str(raw / "out.json")
@@ -80,10 +81,7 @@ def test_a_bug_is_never_dressed_as_bad_input(raw: Path, tmp_path: Path, monkeypa
     monkeypatch.setattr("cli.episodes.episode_rows", _raising(bug))
     code = main(["episodes", str(raw)])
     lines = _lines(capsys.readouterr().err)
-    if isinstance(bug, OSError):  # an OSError without an errno: the environment, not a bug (exit 1)
-        assert code == 1 and len(lines) == 1
-        return
-    assert code == 70
+    assert code == 70  # an OSError with no errno (a library's "cannot read this") is no refusal of the machine
     assert len(lines) == 1 and lines[0].startswith("magvla: internal error") and type(bug).__name__ in lines[0]
     (report,) = (tmp_path / "crashes").iterdir()
     assert str(report) in lines[0]
