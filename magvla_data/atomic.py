@@ -94,6 +94,32 @@ def remove_stale_partials(out: Path) -> list[Path]:
     return removed
 
 
+def replace_folder(new: Path, dest: Path) -> None:
+    """Put the finished folder ``new`` at ``dest``: an old ``dest`` is moved aside first and removed after, so
+    ``dest`` is always the old folder or the new one, never a mix."""
+    if dest.exists():
+        old = temp_name(dest, f"old-{os.getpid()}")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(dest, old)
+        os.replace(new, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, dest)
+    fsync_dir(dest.parent)
+
+
+def lock_holder(fd: int) -> str:
+    """Who holds the lock file open at ``fd``, from the ``PID COMMAND`` line its holder wrote in it."""
+    try:
+        text = os.pread(fd, 200, 0).decode(errors="replace").strip()
+    except OSError:
+        text = ""
+    pid, _, command = text.partition(" ")
+    if not pid.isdigit():
+        return "another magvla process"
+    return f"{command or 'magvla'} (pid {pid})"
+
+
 @contextlib.contextmanager
 def folder_output(out: Path, replace: bool = False) -> Iterator[Path]:
     """Build a folder output in a partial folder beside ``out`` (yielded) and rename it into place when the block
@@ -113,13 +139,7 @@ def folder_output(out: Path, replace: bool = False) -> Iterator[Path]:
             from magvla_data.errors import OutputBusyError
 
             raise OutputBusyError(f"{out}: appeared while this output was written; not replaced (see --overwrite)")
-        if out.exists():
-            old = temp_name(out, f"old-{os.getpid()}")
-            os.replace(out, old)
-            os.replace(partial, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(partial, out)
+        replace_folder(partial, out)
     except BaseException as exc:
         shutil.rmtree(partial, ignore_errors=True)
         from magvla_data.errors import as_environment_error
@@ -158,10 +178,8 @@ class OutputLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                text = os.pread(fd, 200, 0).decode(errors="replace").strip()
+                who = lock_holder(fd)
                 os.close(fd)
-                pid, _, command = text.partition(" ")
-                who = f"{command or 'magvla'} (pid {pid})" if pid.isdigit() else "another magvla process"
                 raise OutputBusyError(
                     f"{self.out}: being written by {who}; wait for it to finish (a killed process releases it)"
                 ) from None

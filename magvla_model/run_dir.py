@@ -19,7 +19,6 @@ checkpoint (and a line cut short by a kill) are dropped, so the resumed run's lo
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 from dataclasses import asdict
@@ -28,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.atomic import fsync_dir, temp_name, write_atomic
+from magvla_data.atomic import fsync_dir, replace_folder, temp_name, write_atomic
 from magvla_data.errors import BadInput
 from magvla_model.config import PolicyConfig
 from magvla_model.policy import MagVLAPolicy
@@ -155,7 +154,7 @@ class RunDir:
             save_training_state(tmp, state | {"step": step})
             policy.save(tmp / "policy")
             fsync_dir(tmp)
-            _replace_folder(tmp, folder)
+            replace_folder(tmp, folder)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -171,25 +170,11 @@ class RunDir:
         shutil.rmtree(tmp, ignore_errors=True)
         try:
             policy.save(tmp)
-            _replace_folder(tmp, final)
+            replace_folder(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         write_atomic(self.root / "train_summary.json", json.dumps(summary, indent=1))
-
-
-def _replace_folder(new: Path, dest: Path) -> None:
-    """Put the finished folder ``new`` at ``dest``: the old one (if any) is moved aside first and removed after,
-    so ``dest`` is always either the old folder or the new one."""
-    if dest.exists():
-        old = temp_name(dest, f"old-{os.getpid()}")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(dest, old)
-        os.replace(new, dest)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(new, dest)
-    fsync_dir(dest.parent)
 
 
 def _records(metrics_path: Path) -> list[tuple[str, dict[str, Any]]]:

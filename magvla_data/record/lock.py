@@ -14,6 +14,7 @@ import fcntl
 import os
 from pathlib import Path
 
+from magvla_data.atomic import lock_holder
 from magvla_data.errors import BadInput
 
 LOCK_FILE = ".magvla.lock"
@@ -41,7 +42,7 @@ class SessionLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = _read_holder(fd)
+            holder = lock_holder(fd)
             os.close(fd)
             raise SessionBusyError(
                 f"{root}: in use by {holder}; wait for it to finish (a killed process releases it at once)"
@@ -66,17 +67,6 @@ class SessionLock:
         self.release()
 
 
-def _read_holder(fd: int) -> str:
-    try:
-        text = os.pread(fd, 200, 0).decode(errors="replace").strip()
-    except OSError:
-        text = ""
-    pid, _, command = text.partition(" ")
-    if not pid.isdigit():
-        return "another magvla process"
-    return f"{command or 'magvla'} (pid {pid})"
-
-
 def holder(root: Path) -> str | None:
     """Who holds the lock on ``root`` right now ("magvla record (pid 123)"), or None if nobody does."""
     path = Path(root) / LOCK_FILE
@@ -87,7 +77,7 @@ def holder(root: Path) -> str | None:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
-            return _read_holder(fd)
+            return lock_holder(fd)
         fcntl.flock(fd, fcntl.LOCK_UN)
         return None
     finally:

@@ -70,7 +70,7 @@ def moments() -> list[tuple[str, Callable[[], None]]]:
         ("first checkpoint: tensors written, structure not yet", at(state, "write_atomic", 1, "after")),
         ("first checkpoint: structure file half written", at(state, "write_atomic", 2, "half")),
         ("first checkpoint: state whole, policy not yet", at(MagVLAPolicy, "save", 1, "before")),
-        ("first checkpoint: folder complete, not yet renamed", at(run_dir, "_replace_folder", 1, "before")),
+        ("first checkpoint: folder complete, not yet renamed", at(run_dir, "replace_folder", 1, "before")),
         ("first checkpoint whole, loss plot not yet", at(run_dir, "loss_plot", 1, "before")),
         ("validation at step 3", at(train, "predict_split", 1, "before")),
         ("step 5's train line half written", at(run_dir.RunDir, "log", 2, "half")),
@@ -79,7 +79,7 @@ def moments() -> list[tuple[str, Callable[[], None]]]:
         ("the last checkpoint whole", at(run_dir, "loss_plot", 1, "after")),
         ("all steps done, the final policy not yet", at(run_dir.RunDir, "finish", 1, "before")),
         ("the final policy being saved", at(MagVLAPolicy, "save", 1, "before")),
-        ("the final policy saved, not yet renamed", at(run_dir, "_replace_folder", 1, "before")),
+        ("the final policy saved, not yet renamed", at(run_dir, "replace_folder", 1, "before")),
         ("the summary half written", at(run_dir, "write_atomic", 3, "half")),
     ]
 
