@@ -54,11 +54,60 @@ def _problem(value: Any, spec: dict[str, Any], name: str) -> str | None:
     return None
 
 
+_NUMBERS = (int, float)  # exact types: a bool is no number here
+
+
+def _fast_check(spec: dict[str, Any]) -> Any:
+    """A quick yes/no test of one field against its schema (the common, valid case: a few type checks)."""
+    kinds = spec.get("type")
+    kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds or ())
+    if kinds == ("integer",):
+        return lambda v: type(v) is int
+    if kinds == ("boolean",):
+        return lambda v: type(v) is bool
+    if kinds == ("string",):
+        return lambda v: type(v) is str
+    if kinds == ("object",):
+        return lambda v: type(v) is dict
+    if kinds == ("number",):
+        return lambda v: type(v) in _NUMBERS and math.isfinite(v)
+    if kinds == ("number", "null"):
+        return lambda v: v is None or (type(v) in _NUMBERS and math.isfinite(v))
+    items = spec.get("items") or {}
+    lo, hi = spec.get("minItems", 0), spec.get("maxItems", 1 << 30)
+    if kinds == ("array",) and items.get("type") == "number":  # a vector: every element a finite number
+        return lambda v: (
+            type(v) is list and lo <= len(v) <= hi and all(type(x) in _NUMBERS for x in v) and math.isfinite(sum(v))
+        )
+    if kinds == ("array",):
+        inner = _fast_check(items)
+        return lambda v: type(v) is list and lo <= len(v) <= hi and all(inner(x) for x in v)
+    return lambda v: False  # anything else: the full check decides
+
+
+_FAST = {name: [(field, _fast_check(spec)) for field, spec in schema.items()] for name, schema in JSON_SCHEMAS.items()}
+_BY_TOPIC = {topic: _FAST[name] for topic, name in TOPIC_SCHEMAS.items()}
+
+
 def message_problem(topic: str, message: Any) -> str | None:
-    """What is wrong with one JSON message of ``topic`` (None when it is as its schema says)."""
-    schema = JSON_SCHEMAS.get(TOPIC_SCHEMAS.get(topic, ""))
-    if schema is None:  # a topic magvla does not know (another tool's): taken as it is
+    """What is wrong with one JSON message of ``topic`` (None when it is as its schema says).
+
+    Called for every recorded message, so the valid case is a handful of exact type checks per field; only a
+    message that fails them is taken apart to say why.
+    """
+    checks = _BY_TOPIC.get(topic)
+    if checks is None:  # a topic magvla does not know (another tool's): taken as it is
         return None
+    if type(message) is dict:
+        try:
+            if all(check(message[name]) for name, check in checks):
+                return None
+        except (KeyError, TypeError, OverflowError):
+            pass
+    return _why(JSON_SCHEMAS[TOPIC_SCHEMAS[topic]], message)
+
+
+def _why(schema: dict[str, Any], message: Any) -> str:
     if not isinstance(message, dict):
         return "not a JSON object"
     for name, spec in schema.items():
@@ -67,7 +116,7 @@ def message_problem(topic: str, message: Any) -> str | None:
         why = _problem(message[name], spec, name)
         if why is not None:
             return why
-    return None
+    return "not as its schema says"
 
 
 def meta_problem(meta: dict[str, Any]) -> str | None:

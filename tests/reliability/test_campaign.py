@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.reliability.campaign import cases, make_fixtures, report, run_campaign, run_in_process
+from tests.reliability.campaign import cases, make_fixtures, report, run_case, run_in_process
 
 COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay"}
 COMMANDS |= {"rollout", "sim", "demo", "rig", "export"}
@@ -21,10 +21,19 @@ def test_the_campaign_covers_every_command_with_180_distinct_cases(tmp_path: Pat
     assert used >= COMMANDS
 
 
+CHUNKS = 4  # the cases in four tests, so that two workers share them (one fixture set for all, made once)
+
+
+@pytest.fixture(scope="session")
+def campaign_fixtures(computed_once, tmp_path_factory: pytest.TempPathFactory):
+    return computed_once("campaign_fixtures", lambda: make_fixtures(tmp_path_factory.mktemp("campaign")))
+
+
 @pytest.mark.slow
-def test_every_bad_input_and_fault_is_handled_cleanly(tmp_path: Path) -> None:
-    fx = make_fixtures(tmp_path)
-    outcomes = run_campaign(fx, tmp_path, run_in_process)
+@pytest.mark.parametrize("chunk", range(CHUNKS))
+def test_every_bad_input_and_fault_is_handled_cleanly(campaign_fixtures, tmp_path: Path, chunk: int) -> None:
+    mine = cases()[chunk::CHUNKS]
+    outcomes = [run_case(case, campaign_fixtures, tmp_path, run_in_process) for case in mine]
     summary = report(outcomes)
     print(summary)
     assert all(o.clean for o in outcomes), summary
