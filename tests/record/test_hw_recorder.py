@@ -197,3 +197,38 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     stalled_ns = keys.stalled_at * 1e9
     injected = [g for t, g in zip(since_ns, gaps_s, strict=True) if t <= stalled_ns + 0.1e9 and g >= 0.6]
     assert injected, (stalls, gaps_s)
+
+
+def test_a_stopped_hardware_recorder_records_the_gap(tmp_path: Path, rig, monkeypatch) -> None:
+    """The hardware recorder's master clock jumps 1.2 s between two loop ticks (the process was stopped, a USB read
+    hung): the gap is a ``stall`` event with its length, counted in the end record, and the episode's duration is
+    the span of its file. The jump stays under the devices' lost-device timeouts, so the episode goes on."""
+    import magvla_data.record.hw_recorder as hw_recorder
+
+    hw, _, _, _ = rig
+    real = time.monotonic_ns
+    jump = {"at": None, "ns": 0}
+
+    class _Clock:
+        @staticmethod
+        def monotonic_ns() -> int:
+            now = real()
+            if jump["at"] is None:
+                jump["at"] = now + 600_000_000  # 0.6 s after the recorder starts
+            if now >= jump["at"]:
+                jump["ns"] = 1_200_000_000
+            return now + jump["ns"]
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(time, name)
+
+    monkeypatch.setattr(hw_recorder, "time", _Clock())
+    keys = ScriptedKeys([(0.1, "s"), (1.5, "e"), (0.2, "q")])
+    session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(task="B", operator="ana"), keys)
+    entry = session.episodes[0]
+    episode = read_episode(session.path_of(entry))
+    stalls = [e for e in episode.topics["/events"] if e["kind"] == "stall"]
+    assert entry.status == "complete" and len(stalls) == 1, [e["kind"] for e in episode.topics["/events"]]
+    assert 1.0 <= stalls[0]["detail"]["duration_s"] <= 1.5 and episode.end is not None and episode.end["stalls"] == 1
+    span_s = (episode.last_log_ns - int(episode.meta["start_host_ns"])) / 1e9
+    assert entry.duration_s == pytest.approx(span_s, abs=0.1)
