@@ -207,15 +207,17 @@ def test_a_stopped_hardware_recorder_records_the_gap(tmp_path: Path, rig, monkey
 
     hw, _, _, _ = rig
     real = time.monotonic_ns
-    jump = {"at": None, "ns": 0}
+    jump: dict[str, int | None] = {"at": None, "ns": 0}
+
+    first_file = tmp_path / "raw" / "episode_000000.mcap"
 
     class _Clock:
         @staticmethod
         def monotonic_ns() -> int:
             now = real()
-            if jump["at"] is None:
-                jump["at"] = now + 600_000_000  # 0.6 s after the recorder starts
-            if now >= jump["at"]:
+            if jump["at"] is None and first_file.exists():
+                jump["at"] = now + 600_000_000  # 0.6 s into the episode, however late a loaded machine starts it
+            if jump["at"] is not None and now >= jump["at"]:
                 jump["ns"] = 1_200_000_000
             return now + jump["ns"]
 
