@@ -8,6 +8,7 @@ a kill leaves only a name that ``stale_partials`` recognises and a later run cle
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import os
 import re
@@ -108,6 +109,28 @@ def replace_folder(new: Path, dest: Path) -> None:
     fsync_dir(dest.parent)
 
 
+def try_flock(path: Path) -> tuple[int, None] | tuple[None, str]:
+    """Open ``path`` (created if missing) and take its exclusive ``flock`` without waiting: ``(fd, None)``, or
+    ``(None, who holds it)`` when another open file holds it. The lock dies with the process that holds the fd."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        who = lock_holder(fd)
+        os.close(fd)
+        return None, who
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, None
+
+
+def write_holder(fd: int, owner: str) -> None:
+    """Write ``PID OWNER`` into a held lock file, for ``lock_holder`` of those it refuses."""
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()} {owner}\n".encode(), 0)
+
+
 def lock_holder(fd: int) -> str:
     """Who holds the lock file open at ``fd``, from the ``PID COMMAND`` line its holder wrote in it."""
     try:
@@ -166,33 +189,24 @@ class OutputLock:
         self._fd: int | None = None
 
     def __enter__(self) -> OutputLock:
-        import fcntl
 
         from magvla_data.errors import OutputBusyError
 
         for _ in range(100):
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+                fd, who = try_flock(self.path)
             except OSError as exc:  # read-only media, no permission, disk full: name the user's path
                 raise OSError(exc.errno, exc.strerror, str(self.out)) from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                who = lock_holder(fd)
-                os.close(fd)
+            if fd is None:
                 raise OutputBusyError(
                     f"{self.out}: being written by {who}; wait for it to finish (a killed process releases it)"
-                ) from None
-            except BaseException:
-                os.close(fd)
-                raise
+                )
             try:
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
             except FileNotFoundError:
                 same = False
             if same:
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, f"{os.getpid()} {self.owner}\n".encode(), 0)
+                write_holder(fd, self.owner)
                 self._fd = fd
                 return self
             os.close(fd)  # the file was removed by the holder that just released it: lock the new one

@@ -14,7 +14,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from magvla_data.atomic import lock_holder
+from magvla_data.atomic import lock_holder, try_flock, write_holder
 from magvla_data.errors import BadInput
 
 LOCK_FILE = ".magvla.lock"
@@ -38,22 +38,14 @@ class SessionLock:
         ``owner=None`` takes the lock quietly (a reader recovering orphaned episodes) and leaves the file as it is.
         """
         root = Path(root)
-        fd = os.open(root / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = lock_holder(fd)
-            os.close(fd)
+        fd, who = try_flock(root / LOCK_FILE)
+        if fd is None:
             raise SessionBusyError(
-                f"{root}: in use by {holder}; wait for it to finish (a killed process releases it at once)"
-            ) from None
-        except BaseException:
-            os.close(fd)
-            raise
+                f"{root}: in use by {who}; wait for it to finish (a killed process releases it at once)"
+            )
         if owner is not None:
             with contextlib.suppress(OSError):
-                os.ftruncate(fd, 0)
-                os.pwrite(fd, f"{os.getpid()} {owner}\n".encode(), 0)
+                write_holder(fd, owner)
         return cls(root, fd)
 
     def release(self) -> None:
