@@ -195,8 +195,6 @@ def rollout(
     if backend is Backend.hardware:
         if latency_ms:
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
-        if mode is ExecutionMode.chunk:
-            raise UserError("--execution chunk runs on --backend sim only")
         from cli.rollout_hardware import rollout_hardware
 
         rollout_hardware(
@@ -204,7 +202,7 @@ def rollout(
             config,
             task,
             max_duration,
-            mode is ExecutionMode.ensemble,
+            mode.value,
             quality,
             decay=ensemble_decay,
             state_envelope_ticks=state_envelope,
@@ -216,8 +214,8 @@ def rollout(
         return
     import numpy as np
 
+    from magvla_data.record.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
     from magvla_data.record.session import SessionBusyError, SessionError
-    from magvla_model.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
     from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
     from magvla_model.rollout import rollout as run_rollout
 

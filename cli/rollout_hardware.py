@@ -1,4 +1,9 @@
-"""The hardware side of ``magvla rollout`` (imported only for --backend hardware)."""
+"""The hardware side of ``magvla rollout`` (imported only for --backend hardware).
+
+Every device, the corrections session and the handover close themselves on every path (``with``): a lost device,
+Ctrl-C and a bug alike leave the arms stopped, the forces zeroed, an open intervention episode finished (aborted,
+naming why) and the session unlocked.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,6 @@ from typing import Any
 import typer
 
 from cli.errors import UserError
-from magvla_data.errors import BadInput
 
 
 def rollout_hardware(
@@ -19,7 +23,7 @@ def rollout_hardware(
     config_path: Path | None,
     task: str,
     max_duration_s: float,
-    ensemble: bool,
+    execution: str,
     jpeg_quality: int | None,
     corrections: Path | None = None,
     lead_in_s: float = 1.0,
@@ -30,75 +34,59 @@ def rollout_hardware(
 ) -> None:
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
-    from magvla_data.rig.config import load_rig_config
-    from magvla_data.rig.hardware import HardwareRig
-    from magvla_data.rig.interfaces import DeviceLostError
-    from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
+    from magvla_data.record.clutch import ClutchHandover
+    from magvla_data.record.episode import EpisodeOrigin
+    from magvla_data.rig.hardware import open_rig
+    from magvla_data.rig.limits import SafetyLimits
 
     if config_path is None:
         raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
-    rig = load_rig_config(config_path)
-    session = _corrections_session(corrections) if corrections is not None else None
-    hardware: Any = None
-    try:
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(_corrections_session(corrections)) if corrections is not None else None
         # the arms and the camera as `record` opens them; the Touch devices too when an operator may take over
-        hardware = HardwareRig(rig, haptics=session is not None)
-        arms, camera = list(hardware.manipulators), hardware.camera
-    except HardwareSDKMissing as exc:
-        if session is not None:
-            session.close()
-        raise UserError(str(exc)) from None
-    except DeviceLostError as exc:
-        if session is not None:
-            session.close()
-        raise UserError(f"{config_path}: {exc}") from None
-    try:  # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
+        rig = stack.enter_context(open_rig(config_path, haptics=session is not None))
+        # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
         policies = load_policies()  # one, or several (a seed ensemble)
-        policy = policies[0]  # its train split's statistics bound the state envelope
         from magvla_model.hw_rollout import control_loop
-        from magvla_model.runtime import PolicyController, SafetyLimits, state_envelope
+        from magvla_model.runtime import Execution, PolicyController, state_envelope
 
-        limits = SafetyLimits.of_mappings(rig.mapping)
-        if state_envelope_ticks is not None:
-            try:
-                limits = limits.within(*state_envelope(policy.stats, state_envelope_ticks, policy_name))
-            except BadInput as exc:
-                raise UserError(str(exc)) from None
-    except BaseException:
-        hardware.close()
+        limits = SafetyLimits.of_mappings(rig.config.mapping)
+        if state_envelope_ticks is not None:  # the first policy's train split bounds the state envelope
+            limits = limits.within(*state_envelope(policies[0].stats, state_envelope_ticks, policy_name))
+        prompt = assign_prompt(task, "hardware", 0, split="test").text
+        controller = PolicyController(policies, prompt, jpeg_quality=jpeg_quality)
+        handover = None
         if session is not None:
-            session.close()
-        raise
-    prompt = assign_prompt(task, "hardware", 0, split="test").text
-    controller = PolicyController(policies, prompt, decay, ensemble=ensemble, jpeg_quality=jpeg_quality)
-    handover = None
-    if session is not None and hardware is not None:
-        handover = _handover(session, hardware, rig, task, operator, policy_name, lead_in_s, jpeg_quality).start()
-    print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
-    if handover is not None:
-        print("press a Touch clutch to take that arm over (recorded in the corrections session)", file=sys.stderr)
-    try:
+            handover = ClutchHandover(
+                session,
+                rig.manipulators,
+                rig.haptics.devices,
+                rig.config.mapping,
+                rig.camera,
+                EpisodeOrigin.hardware(rig.config, task, operator),
+                policy_name,
+                lead_in_s=lead_in_s,
+                jpeg_quality=jpeg_quality or 85,
+            )
+            stack.enter_context(handover)
+        print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
+        if handover is not None:
+            print("press a Touch clutch to take that arm over (recorded in the corrections session)", file=sys.stderr)
         with terminal.TerminalKeys() as keys:
             result = control_loop(
-                arms,
-                camera,
+                rig.manipulators,
+                rig.camera,
                 controller,
                 limits,
                 keys,
                 max_duration_s,
-                um_per_tick=rig.um_per_tick,
+                um_per_tick=rig.config.um_per_tick,
+                execution=Execution(execution),
+                decay=decay,
                 handover=handover,
             )
-        if handover is not None:  # an open intervention episode ends with the run, aborted if a device was lost
-            lost = result.ended_by == "device_lost"
-            handover.close(*(("aborted", result.reason) if lost else ("complete", None)))
-    finally:
-        if handover is not None:  # after an unexpected error: stop the camera thread, keep what was recorded
-            with contextlib.suppress(Exception):
-                handover.close("aborted", "rollout stopped unexpectedly")
-        hardware.close()
-        if session is not None:
-            session.close()
+        if handover is not None and result.ended_by == "device_lost":  # the open episode ends aborted
+            handover.close("aborted", result.reason)
     print(
         f"ended by {result.ended_by} after {result.steps} steps ({result.commanded_steps} commanded)", file=sys.stderr
     )
@@ -120,29 +108,3 @@ def _corrections_session(path: Path) -> Any:
         session.close()
         raise UserError(f"{path}: a {session.backend} session; corrections on the rig go into a hardware session")
     return session
-
-
-def _handover(
-    session: Any,
-    hardware: Any,
-    rig: Any,
-    task: str,
-    operator: str,
-    policy_name: str,
-    lead_in_s: float,
-    jpeg_quality: int | None,
-) -> Any:
-    from magvla_data.record.episode import EpisodeOrigin
-    from magvla_model.hw_corrections import ClutchHandover
-
-    return ClutchHandover(
-        session,
-        hardware.manipulators,
-        hardware.haptics.devices,
-        rig.mapping,
-        hardware.camera,
-        EpisodeOrigin.hardware(rig, task, operator),
-        policy_name,
-        lead_in_s=lead_in_s,
-        jpeg_quality=jpeg_quality or 85,
-    )

@@ -8,8 +8,9 @@ One mapping per arm, used unchanged by the hardware recorder and the simulated r
 - Clutch: while the clutch button is held the arm follows the hand; releasing freezes the arm; re-engaging
   re-centres (the hand's new position becomes the anchor, the arm continues from where it is).
 - Deadband: hand motion smaller than ``deadband_mm`` from the last accepted hand position is ignored (tremor).
-- Limits: every commanded position lies inside ``workspace_min_ticks``..``workspace_max_ticks`` and no step
-  exceeds ``max_speed_ticks_s * dt``. ``tests/test_teleop.py`` checks both with hypothesis.
+- Limits: the mapping config is the arm's ``ArmLimits`` (``magvla_data/rig/limits.py``): every commanded position
+  lies inside ``workspace_min_ticks``..``workspace_max_ticks`` and no step exceeds ``max_speed_ticks_s * dt``.
+  ``tests/test_teleop.py`` checks both with hypothesis.
 """
 
 from __future__ import annotations
@@ -23,12 +24,14 @@ import numpy as np
 
 from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import DeviceLostError, HapticDevice, HapticSample, Manipulator
+from magvla_data.rig.limits import ArmLimits
 from magvla_data.vec import norm
 
 
 @dataclass(frozen=True)
-class ArmMappingConfig:
-    """Mapping and limits of one arm.
+class ArmMappingConfig(ArmLimits):
+    """Mapping and limits of one arm: its ``ArmLimits`` (workspace box and speed, ``magvla_data/rig/limits.py``)
+    and how the hand drives it.
 
     Args:
         scale_ticks_per_mm: Manipulator ticks per millimetre of hand displacement.
@@ -36,9 +39,9 @@ class ArmMappingConfig:
             (pushing the stylus away from you moves the magnet up on screen).
         clutch_button: Bitmask of the button that engages the arm (0 = always engaged).
         deadband_mm: Hand motion below this is ignored, mm.
-        workspace_min_ticks: Lower (x, y) bound for commanded positions, ticks.
-        workspace_max_ticks: Upper (x, y) bound for commanded positions, ticks.
-        max_speed_ticks_s: Largest commanded speed, ticks/s.
+        workspace_min_ticks: Lower (x, y) bound for commanded positions, ticks (``ArmLimits``).
+        workspace_max_ticks: Upper (x, y) bound for commanded positions, ticks (``ArmLimits``).
+        max_speed_ticks_s: Largest commanded speed, ticks/s (``ArmLimits``).
     """
 
     scale_ticks_per_mm: float = 200.0
@@ -48,11 +51,11 @@ class ArmMappingConfig:
     )
     clutch_button: int = 1
     deadband_mm: float = 0.05
-    workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
-    workspace_max_ticks: tuple[float, float] = (19500.0, 19500.0)
-    max_speed_ticks_s: float = 1500.0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.axes != 2:
+            raise ConfigError("ArmMappingConfig.workspace_min_ticks and workspace_max_ticks need 2 values (x, y)")
         if not self.scale_ticks_per_mm > 0:
             raise ConfigError(f"ArmMappingConfig.scale_ticks_per_mm must be > 0, got {self.scale_ticks_per_mm!r}")
         a = np.asarray(self.axis_matrix, dtype=float)
@@ -62,11 +65,15 @@ class ArmMappingConfig:
             raise ConfigError(f"ArmMappingConfig.clutch_button must be >= 0, got {self.clutch_button!r}")
         if self.deadband_mm < 0:
             raise ConfigError(f"ArmMappingConfig.deadband_mm must be >= 0, got {self.deadband_mm!r}")
-        lo, hi = np.asarray(self.workspace_min_ticks), np.asarray(self.workspace_max_ticks)
-        if lo.shape != (2,) or hi.shape != (2,) or not (lo < hi).all():
-            raise ConfigError("ArmMappingConfig.workspace_min_ticks must be below workspace_max_ticks on both axes")
-        if not self.max_speed_ticks_s > 0:
-            raise ConfigError(f"ArmMappingConfig.max_speed_ticks_s must be > 0, got {self.max_speed_ticks_s!r}")
+
+    def clutch_pressed(self, buttons: int) -> bool:
+        """Whether the clutch button is down in ``buttons`` (an arm without one, ``clutch_button`` 0, has no press:
+        it is always engaged in teleoperation and never handed over in a rollout)."""
+        return bool(self.clutch_button and buttons & self.clutch_button)
+
+    def engaged(self, buttons: int) -> bool:
+        """Whether the hand drives the arm: always without a clutch button, else while it is pressed."""
+        return self.clutch_button == 0 or self.clutch_pressed(buttons)
 
     @functools.cached_property
     def gain(self) -> np.ndarray:
@@ -84,34 +91,11 @@ class ArmMappingConfig:
         return inverse
 
 
-def limit_target(
-    current_ticks: np.ndarray,
-    target_ticks: np.ndarray,
-    workspace_min_ticks: tuple[float, float],
-    workspace_max_ticks: tuple[float, float],
-    max_step_ticks: float,
-) -> np.ndarray:
-    """The next commanded position (..., 2) of each arm toward ``target_ticks`` (..., 2) from ``current_ticks``.
-
-    The one set of limits teleoperation and policy actions both pass: the target is clamped into the workspace
-    box, the step toward it is capped at ``max_step_ticks`` (Euclidean, per arm; = max speed x period), and the
-    result is clamped into the box again (a no-op when the current position is inside the convex box). Clamping
-    the target first lets an arm at the box's edge still slide along it at full speed.
-    """
-    lo, hi = np.asarray(workspace_min_ticks, dtype=float), np.asarray(workspace_max_ticks, dtype=float)
-    current = np.asarray(current_ticks, dtype=float)
-    step = np.clip(np.asarray(target_ticks, dtype=float), lo, hi) - current
-    norm = np.linalg.norm(step, axis=-1, keepdims=True)
-    cap = max(float(max_step_ticks), 0.0)
-    step = np.where(norm > cap, step * (cap / np.maximum(norm, 1e-12)), step)
-    return np.clip(current + step, lo, hi)
-
-
 def move_arms(
-    manipulators: Sequence[Manipulator], limits: Sequence[ArmMappingConfig], delta_ticks: np.ndarray, dt_s: float
+    manipulators: Sequence[Manipulator], limits: Sequence[ArmLimits], delta_ticks: np.ndarray, dt_s: float
 ) -> np.ndarray:
     """Move both arms by ``delta_ticks`` (4,: x_left, y_left, x_right, y_right) through each arm's workspace and
-    speed limits (``limit_target``, the speed applied over ``dt_s``); returns the delta (4,) actually commanded.
+    speed limits (``ArmLimits.limit``, the speed applied over ``dt_s``); returns the delta (4,) actually commanded.
 
     Each arm goes to its limited target at the speed that reaches it in ``dt_s``; NaN counts as 0.
     """
@@ -119,9 +103,7 @@ def move_arms(
     applied = np.zeros((2, 2))
     for arm, (manip, cfg) in enumerate(zip(manipulators, limits, strict=True)):
         state = np.asarray(manip.read().position_ticks[:2], dtype=float)
-        target = limit_target(
-            state, state + delta[arm], cfg.workspace_min_ticks, cfg.workspace_max_ticks, cfg.max_speed_ticks_s * dt_s
-        )
+        target = cfg.limit(state, state + delta[arm], dt_s)
         applied[arm] = target - state
         distance = norm(applied[arm])
         if distance > 0:
@@ -152,11 +134,10 @@ class ArmMapping:
     @classmethod
     def start(cls, config: ArmMappingConfig, position_ticks: np.ndarray) -> ArmMapping:
         """A mapping that starts from the arm's current (x, y) position (clamped into the workspace)."""
-        lo, hi = np.asarray(config.workspace_min_ticks), np.asarray(config.workspace_max_ticks)
-        return cls(config=config, command_ticks=np.clip(np.asarray(position_ticks[:2], dtype=float), lo, hi))
+        return cls(config=config, command_ticks=config.clamp(np.asarray(position_ticks[:2], dtype=float)))
 
     def engaged(self, buttons: int) -> bool:
-        return self.config.clutch_button == 0 or bool(buttons & self.config.clutch_button)
+        return self.config.engaged(buttons)
 
     def update(self, hand_mm: np.ndarray, buttons: int, dt_s: float) -> ArmCommand:
         """Map one hand sample to the next command; ``dt_s`` is the time since the previous update."""
@@ -176,9 +157,7 @@ class ArmMapping:
         return self._limited(target, dt_s)
 
     def _limited(self, target_ticks: np.ndarray, dt_s: float) -> ArmCommand:
-        cfg = self.config
-        max_step = cfg.max_speed_ticks_s * max(dt_s, 0.0)
-        new = limit_target(self.command_ticks, target_ticks, cfg.workspace_min_ticks, cfg.workspace_max_ticks, max_step)
+        new = self.config.limit(self.command_ticks, target_ticks, dt_s)
         delta = new - self.command_ticks
         self.command_ticks = new
         return ArmCommand(new.copy(), delta, engaged=True)
@@ -190,7 +169,7 @@ class ArmMapping:
             return np.zeros(3)
         cfg = self.config
         target = self._anchor_cmd_ticks + cfg.gain @ (np.asarray(hand_mm, dtype=float) - self._anchor_hand_mm)
-        over = target - np.clip(target, cfg.workspace_min_ticks, cfg.workspace_max_ticks)
+        over = target - cfg.clamp(target)
         return cfg.hand_per_tick @ over
 
     def hand_target_for(self, command_ticks: np.ndarray, hand_mm: np.ndarray) -> np.ndarray:

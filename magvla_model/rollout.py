@@ -2,7 +2,8 @@
 
 Per trial: a fresh ``SimRig`` (task, seed: seeds from 10000 up are layouts no recorded episode used); physics at
 240 Hz; every 0.1 s (a control step) the microscope frame and both arm positions go to ``PolicyController``'s
-histories (the frame through the recorders' JPEG and the loader's resize). Inference and execution, as an
+histories (the frame through the recorders' JPEG and the loader's resize). The loop is ``control.ControlLoop``,
+the one the lab rig runs (``hw_rollout.py``), here on ``SimulatedTime``: inference and execution as an
 asynchronous loop on a rig runs them:
 
     step t: observe ──► inference idle? start one ──► its chunk arrives at t + latency (physics time)
@@ -22,8 +23,6 @@ into a wall); each trial also reports how long after engaging it spent without c
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,17 +34,12 @@ from magvla_data.contract import TASKS
 from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
+from magvla_data.record.corrections import CorrectionRecorder
+from magvla_data.rig.limits import SafetyLimits
 from magvla_data.sim.rig import TRANSPORT, SimRig, SimRigConfig
-from magvla_model.corrections import CorrectionRecorder
+from magvla_model.control import ControlLoop, ControlStep, SimulatedTime
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import (
-    ChunkExecutor,
-    Execution,
-    PolicyController,
-    SafetyLimits,
-    command_arms,
-    state_envelope,
-)
+from magvla_model.runtime import ChunkExecutor, Execution, PolicyController, state_envelope
 
 FIRST_ROLLOUT_SEED = 10_000
 FAILURES = ("never_engaged", "lost_contact", "in_contact")  # TrialResult.failure, in the summary's order
@@ -147,6 +141,18 @@ def limits_of(rig: SimRig) -> SafetyLimits:
     return SafetyLimits.of_mappings(rig.config.mapping)
 
 
+class _SimControlRig:
+    """The simulated rig as the control loop sees it: its manipulators, and each step's frame and state."""
+
+    def __init__(self, rig: SimRig) -> None:
+        self.rig, self.manipulators = rig, rig.manipulators
+        self.um_per_tick = rig.config.manipulator.um_per_tick
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        state = np.concatenate([m.read().position_ticks[:2] for m in self.manipulators])  # (4,)
+        return self.rig.render(), state
+
+
 def run_trial(
     policy: MagVLAPolicy | Sequence[MagVLAPolicy],
     config: RolloutConfig,
@@ -157,82 +163,58 @@ def run_trial(
     """One closed-loop trial; ``on_frame(frame_rgb, phase_prob)`` sees every control step's frame.
 
     With ``corrections`` the trial's streams go to its lead-in buffer, and when the takeover trigger fires the
-    scripted operator finishes the trial and the takeover is recorded (``magvla_model/corrections.py``); the
+    scripted operator finishes the trial and the takeover is recorded (``magvla_data/record/corrections.py``); the
     policy's success is what it reached before the takeover. Several policies are a seed ensemble (their chunks
     averaged, ``PolicyController``); the state envelope is then the first one's.
     """
     rig = SimRig(SimRigConfig(task=config.task, seed=seed))
     prompt = assign_prompt(config.task, f"rollout-{seed}", config.prompt_seed, split="test").text
-    controller = PolicyController(policy, prompt, config.decay, seed=seed, jpeg_quality=config.jpeg_quality)
-    executor = ChunkExecutor(config.execution, config.decay)
+    controller = PolicyController(policy, prompt, seed=seed, jpeg_quality=config.jpeg_quality)
     recording = corrections.trial(rig) if corrections is not None else None
     limits = limits_of(rig)
     if config.state_envelope_ticks is not None:
         limits = limits.within(*state_envelope(controller.policy.stats, config.state_envelope_ticks))
     dt = 1.0 / config.control_hz
-    per_control = max(1, round(rig.world.config.physics_hz / config.control_hz))
-    latency_physics_steps = round(config.latency_ms / 1000 * rig.world.config.physics_hz)
-    latency_steps = math.ceil(latency_physics_steps / per_control)  # control steps an inference spans
-    upt = rig.config.manipulator.um_per_tick
     result = TrialResult(config.task, seed, prompt, False, False, None, None, 0.0, 0, 0)
-    pending: tuple[int, int, np.ndarray] | None = None  # (arrives at physics step, t_r, chunk)
 
-    def arm_state() -> np.ndarray:
-        return np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])  # (4,)
+    def done() -> bool:
+        return rig.t_s >= config.max_duration_s or rig.ground_truth.held_in_goal(rig.t_s, config.hold_s)
 
-    def command(t: int, state: np.ndarray) -> bool:
-        """The executor's action for step t to the arms (None: they hold); whether the limits clipped it."""
-        action = executor.action(t)
-        if action is None:
-            return False
-        targets = limits.limit(state, action, dt)  # (2, 2)
-        command_arms(rig.manipulators, state, targets, dt, upt)
+    def on_step(step: ControlStep) -> str | None:
+        gt = rig.ground_truth
+        if gt.phase == TRANSPORT and not gt.contact:
+            result.no_contact_after_engage_s += dt
+        result.states_ticks.append(step.state_ticks.tolist())
+        result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
+        if on_frame is not None:
+            on_frame(step.frame_rgb, controller.last_phase_prob)
+        hit = recording.check(step.state_ticks, step.clipped) if recording is not None else None
+        if recording is None or hit is None:
+            return None
+        result.takeover_s, result.trigger = rig.t_s, hit[0]
+        result.approach_success, result.approach_time_s = gt.approach_success, gt.approach_time_s  # the policy's
+        result.duration_s, result.contact_at_end = rig.t_s, gt.contact
+        result.intervention_episode, result.operator_success = recording.take_over(*hit, seed)
+        return "takeover"
+
+    def on_command(state: np.ndarray, targets: np.ndarray, _arms: list[int]) -> None:
         if recording is not None:
             recording.commanded(state, targets)
-        return not np.allclose(targets.reshape(-1), state + action, atol=1e-6)
 
-    while True:
-        on_step = rig.steps % per_control == 0
-        t = rig.steps // per_control  # the control step the physics is in
-        if pending is not None and rig.steps >= pending[0]:  # the inference has ended: its chunk takes effect
-            executor.add(pending[1], pending[2])
-            pending = None
-            if not on_step:
-                command(t, arm_state())
-        if on_step:
-            state = arm_state()
-            frame = rig.render()
-            controller.observe(frame, state)
-            if pending is None and executor.wants_inference(t, latency_steps):
-                started = time.perf_counter()
-                chunk = controller.infer()
-                result.inference_ms.append(1000 * (time.perf_counter() - started))
-                if latency_physics_steps == 0:
-                    executor.add(t, chunk)
-                else:
-                    pending = (rig.steps + latency_physics_steps, t, chunk)
-            clipped = command(t, state)
-            result.clipped_steps += clipped
-            result.steps += 1
-            if rig.ground_truth.phase == TRANSPORT and not rig.ground_truth.contact:
-                result.no_contact_after_engage_s += dt
-            result.states_ticks.append(state.tolist())
-            result.phase_transport_prob.append(float(controller.last_phase_prob[1]))
-            if on_frame is not None:
-                on_frame(frame, controller.last_phase_prob)
-            hit = recording.check(state, clipped) if recording is not None else None
-            if recording is not None and hit is not None:
-                result.takeover_s, result.trigger = rig.t_s, hit[0]
-                gt = rig.ground_truth  # what the policy reached by itself
-                result.approach_success, result.approach_time_s = gt.approach_success, gt.approach_time_s
-                result.duration_s, result.contact_at_end = rig.t_s, gt.contact
-                result.intervention_episode, result.operator_success = recording.take_over(*hit, seed)
-                return result
-        rig.step()
-        if recording is not None:
-            recording.after_step()
-        if rig.t_s >= config.max_duration_s or rig.ground_truth.held_in_goal(rig.t_s, config.hold_s):
-            break
+    loop = ControlLoop(
+        controller,
+        ChunkExecutor(config.execution, config.decay),
+        limits,
+        _SimControlRig(rig),
+        SimulatedTime(rig, config.latency_ms, done, recording.after_step if recording is not None else None),
+        config.control_hz,
+        on_command=on_command,
+        on_step=on_step,
+    )
+    ran = loop.run()
+    result.steps, result.clipped_steps, result.inference_ms = ran.steps, ran.clipped_steps, ran.inference_ms
+    if ran.ended_by == "takeover":
+        return result
     gt = rig.ground_truth
     result.approach_success, result.transport_success = gt.approach_success, gt.transport_success
     result.approach_time_s, result.transport_time_s = gt.approach_time_s, gt.transport_time_s

@@ -1,10 +1,10 @@
-"""Closed-loop execution: temporal ensembling, safety limits, and the 10 Hz policy controller.
+"""The policy's side of closed-loop control: the controller that observes and infers, and the executors that
+turn its chunks into actions (the loop that runs them on a rig is ``control.py``; the limits ``rig/limits.py``).
 
 Every control step t (10 Hz, as the dataset):
     microscope frame ──► the recorders' JPEG + the loader's resize (preprocess.py: the training pixels)
       + arm states ──► 4-frame history (frame-feature cache: one new frame encoded per step)
-      ──► policy ──► chunk (5, 4) ticks ──► ensembler.add(t, chunk) ──► a_t = ensembler.action(t)
-      ──► per arm: target = position + a_t, limited (workspace box, speed) ──► manipulators
+      ──► PolicyController.infer ──► chunk (5, 4) ticks ──► ChunkExecutor.add(t, chunk) ──► a_t = action(t)
 
 Temporal ensembling follows the paper's equation exactly: a chunk predicted at step t_r covers t_r .. t_r+K-1;
 at step t every active chunk r contributes its action i = t - t_r with weight w_i = exp(-lambda i), lambda 0.01,
@@ -17,16 +17,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any
 
 import numpy as np
 import torch
 
-from magvla_data.errors import BadInput, ConfigError
+from magvla_data.errors import BadInput
 from magvla_data.jpeg import RECORD_QUALITY
-from magvla_data.teleop import ArmMappingConfig, limit_target
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.preprocess import ObservationConfig
@@ -70,87 +68,6 @@ class TemporalEnsembler:
         return len(self._chunks)
 
 
-@dataclass(frozen=True)
-class ArmLimits:
-    """The limits one arm's policy actions pass (the same numbers as teleoperation's ``ArmMappingConfig``).
-
-    Args:
-        workspace_min_ticks: Lower (x, y) bound of commanded positions.
-        workspace_max_ticks: Upper (x, y) bound.
-        max_speed_ticks_s: Largest commanded speed of the arm.
-    """
-
-    workspace_min_ticks: tuple[float, float] = (500.0, 500.0)
-    workspace_max_ticks: tuple[float, float] = (19500.0, 19500.0)
-    max_speed_ticks_s: float = 1500.0
-
-    def __post_init__(self) -> None:
-        if not (np.asarray(self.workspace_min_ticks) < np.asarray(self.workspace_max_ticks)).all():
-            raise ConfigError("ArmLimits.workspace_min_ticks must be below workspace_max_ticks on both axes")
-        if not self.max_speed_ticks_s > 0:
-            raise ConfigError("ArmLimits.max_speed_ticks_s must be > 0")
-
-    @classmethod
-    def of_mapping(cls, mapping: ArmMappingConfig) -> ArmLimits:
-        """The limits of one arm's teleoperation mapping (the rig's config)."""
-        return cls(mapping.workspace_min_ticks, mapping.workspace_max_ticks, mapping.max_speed_ticks_s)
-
-    def limit(self, position_ticks: np.ndarray, target_ticks: np.ndarray, dt_s: float) -> np.ndarray:
-        """The next commanded (x, y) toward ``target_ticks`` through ``magvla_data.teleop.limit_target``."""
-        max_step = self.max_speed_ticks_s * max(dt_s, 0.0)
-        return limit_target(position_ticks, target_ticks, self.workspace_min_ticks, self.workspace_max_ticks, max_step)
-
-
-@dataclass(frozen=True)
-class SafetyLimits:
-    """The limits every policy action passes, per arm (left, right), as the rig's teleoperation mapping has them.
-
-    Args:
-        arms: Each arm's ``ArmLimits``, left then right.
-        envelope_ticks: (low (4,), high (4,)) that targets are clamped into before the arms' limits, e.g. the
-            demonstrations' state range (``within``, ``state_envelope``); None: none.
-    """
-
-    arms: tuple[ArmLimits, ArmLimits] = (ArmLimits(), ArmLimits())
-    envelope_ticks: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-
-    def __post_init__(self) -> None:
-        if len(self.arms) != 2 or not all(isinstance(a, ArmLimits) for a in self.arms):
-            raise ConfigError("SafetyLimits.arms must be two ArmLimits (left, right)")
-
-    @classmethod
-    def same(cls, arm: ArmLimits) -> SafetyLimits:
-        """Both arms with the same limits."""
-        return cls((arm, arm))
-
-    @classmethod
-    def of_mappings(cls, mappings: Sequence[ArmMappingConfig]) -> SafetyLimits:
-        """The limits of the rig's two teleoperation mappings (left, right), each arm its own."""
-        if len(mappings) != 2:
-            raise BadInput(f"SafetyLimits needs the two arms' mappings, got {len(mappings)}")
-        return cls((ArmLimits.of_mapping(mappings[0]), ArmLimits.of_mapping(mappings[1])))
-
-    def within(self, low_ticks: np.ndarray, high_ticks: np.ndarray) -> SafetyLimits:
-        """These limits with a state envelope: each target is first clamped into ``low_ticks`` .. ``high_ticks``
-        (4,: x_left, y_left, x_right, y_right), then passes the arms' own limits as before, so an arm outside the
-        envelope goes back toward it at no more than its speed limit, never by a jump."""
-        lo, hi = np.asarray(low_ticks, dtype=float).reshape(4), np.asarray(high_ticks, dtype=float).reshape(4)
-        if not (lo <= hi).all():
-            raise BadInput("SafetyLimits.within: low_ticks must not be above high_ticks")
-        return replace(self, envelope_ticks=(tuple(lo.tolist()), tuple(hi.tolist())))
-
-    def limit(self, position_ticks: np.ndarray, delta_ticks: np.ndarray, dt_s: float) -> np.ndarray:
-        """Per arm, the target (2, 2) for positions (2, 2) + deltas (2, 2), each arm through its own teleoperation
-        limits (``magvla_data.teleop.limit_target``: into the box, speed-capped, into the box); NaN deltas count
-        as 0."""
-        position = np.asarray(position_ticks, dtype=float).reshape(2, 2)
-        target = position + np.nan_to_num(np.asarray(delta_ticks, dtype=float).reshape(2, 2))
-        if self.envelope_ticks is not None:
-            lo, hi = (np.asarray(b, dtype=float).reshape(2, 2) for b in self.envelope_ticks)
-            target = np.clip(target, lo, hi)
-        return np.stack([arm.limit(position[i], target[i], dt_s) for i, arm in enumerate(self.arms)])
-
-
 def state_envelope(stats: Any, margin_ticks: float, source: str = "the policy") -> tuple[np.ndarray, np.ndarray]:
     """The demonstrations' state range widened by ``margin_ticks``: (low (4,), high (4,)) for
     ``SafetyLimits.within``. Commands stay where the policy was trained (``magvla rollout --state-envelope``)."""
@@ -160,15 +77,6 @@ def state_envelope(stats: Any, margin_ticks: float, source: str = "the policy") 
         raise BadInput(f"{source} has no state range in its stats.json (trained before it was kept): train it again")
     low, high = np.asarray(stats.state_min, dtype=float), np.asarray(stats.state_max, dtype=float)
     return low - margin_ticks, high + margin_ticks
-
-
-def command_arms(
-    manipulators: Any, state_ticks: np.ndarray, targets_ticks: np.ndarray, dt_s: float, um_per_tick: float
-) -> None:
-    """Send each arm to its limited target (2, 2) at the speed that reaches it in one control period."""
-    for arm, m in enumerate(manipulators):
-        distance = float(np.linalg.norm(targets_ticks[arm] - state_ticks[2 * arm : 2 * arm + 2]))
-        m.move_absolute(np.array([*targets_ticks[arm], np.nan]), speed_um_s=max(1.0, distance * um_per_tick / dt_s))
 
 
 def ensemble_mismatch(policies: Sequence[MagVLAPolicy]) -> str | None:
@@ -189,7 +97,8 @@ def ensemble_mismatch(policies: Sequence[MagVLAPolicy]) -> str | None:
 
 
 class PolicyController:
-    """The 10 Hz loop's policy side: the frames' preprocessing, histories, the frame-feature cache, ensembling.
+    """The 10 Hz loop's policy side: the frames' preprocessing, histories and frame-feature cache; it observes and
+    infers, and knows nothing of the rig, the clock or how its chunks are executed (``ControlLoop``).
 
     With several policies (a seed ensemble: ``magvla rollout RUN1 RUN2 ...``) each one sees the same observation
     through its own frame-feature cache, and their chunks are averaged (ticks) before the executor, as are their
@@ -198,8 +107,6 @@ class PolicyController:
     Args:
         policy: A trained policy, or several (eval mode is set).
         prompt: The instruction.
-        decay: Ensembling lambda.
-        ensemble: Off: execute the newest chunk's first action (for the ablation).
         seed: Seed of generative heads' sampling.
         jpeg_quality: The training sessions' JPEG quality: each frame goes through that JPEG, then the loader's
             resize, before the policy sees it (``magvla_model/preprocess.py``); None: uncompressed frames.
@@ -209,8 +116,6 @@ class PolicyController:
         self,
         policy: MagVLAPolicy | Sequence[MagVLAPolicy],
         prompt: str,
-        decay: float = 0.01,
-        ensemble: bool = True,
         seed: int = 0,
         jpeg_quality: int | None = RECORD_QUALITY,
     ) -> None:
@@ -227,7 +132,6 @@ class PolicyController:
         self.history = self.policy.config.backbone.history
         self.window = self.policy.config.phase.motion_window
         self.caches = [FrameFeatureCache(p.backbone, capacity=self.history + 4) for p in self.policies]
-        self.executor = ChunkExecutor(Execution.ensemble if ensemble else Execution.newest, decay)
         self.generators = [
             torch.Generator(device=p.state_mean.device).manual_seed(seed + k) for k, p in enumerate(self.policies)
         ]
@@ -279,15 +183,6 @@ class PolicyController:
         self.last_chunk = np.mean(chunks, axis=0)
         self.last_phase_prob = np.mean(probs, axis=0)
         return self.last_chunk
-
-    def step(self, frame_rgb: np.ndarray, state_ticks: np.ndarray) -> np.ndarray:
-        """One synchronous control step: observe, infer, execute -> the action (4,) ticks for this step."""
-        self.observe(frame_rgb, state_ticks)
-        t = self.t - 1
-        self.executor.add(t, self.infer())
-        action = self.executor.action(t)
-        assert action is not None  # the chunk just added covers its own step
-        return action
 
 
 class Execution(StrEnum):

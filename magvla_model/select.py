@@ -32,7 +32,7 @@ from magvla_data.atomic import write_atomic
 from magvla_data.contract import TASKS
 from magvla_data.errors import BadInput
 from magvla_data.jpeg import RECORD_QUALITY
-from magvla_model.corrections import FIRST_CORRECTION_SEED
+from magvla_data.record.corrections import FIRST_CORRECTION_SEED
 from magvla_model.evaluate import policy_dir
 from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig, rollout
 

@@ -10,6 +10,10 @@ record corrections.
                 ──► manifest entry finished; a full disk leaves the file ``recording`` (recoverable), named
     .abandon    while handling a failure: the file stays as far as it got, ``recording``; the next open recovers it
 
+As a context manager an episode ends itself on every path: finished ``complete`` when the block ends without
+``finish``; a lost device finishes it ``aborted`` with the device's message; Ctrl-C or any other error finishes
+it ``aborted`` naming what stopped it (the error goes on); a full disk leaves it ``recording`` (recoverable).
+
 ``EpisodeOrigin`` is what the ``magvla.episode`` metadata says of where an episode comes from (task, operator,
 backend, units, rig configuration, clocks); ``EpisodeOrigin.simulated`` and ``EpisodeOrigin.hardware`` build it
 from a rig's configuration, so that every recorder writes the same fields the same way.
@@ -22,13 +26,15 @@ import dataclasses
 import errno
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from types import TracebackType
+from typing import Any, Self
 
 from magvla_data import __version__
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink
 from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
 from magvla_data.rig.config import RigConfig, rig_config_dict
+from magvla_data.rig.interfaces import DeviceLostError
 
 
 @dataclass(frozen=True)
@@ -140,11 +146,47 @@ class RecordingEpisode:
         meta = origin.metadata(self.entry.index, seed, start_host_ns, **(extra_meta or {}))
         self.writer = EpisodeWriter(session.path_of(self.entry), meta, with_ground_truth=with_ground_truth)
         self.sink = RecordSink(self.writer, threaded=threaded, jpeg_quality=jpeg_quality)
+        self._ended = False
         self.sink.event(start_host_ns, "episode_start", task=origin.task, **(start_detail or {}))
 
     @property
     def frames(self) -> int:
         return self.writer.frames
+
+    @property
+    def finished(self) -> bool:
+        """Whether ``finish`` (or ``abandon``) has ended the episode."""
+        return self._ended
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if self._ended:
+            return
+        now = time.monotonic_ns() if self.sink.threaded else max(self.start_ns, self._last_host_ns())
+        if exc is None:
+            self.finish("complete", None, now)
+        elif isinstance(exc, DiskFullError) or (isinstance(exc, OSError) and exc.errno == errno.ENOSPC):
+            self.abandon()
+            self.mark_disk_full()
+        else:
+            if isinstance(exc, DeviceLostError):
+                reason = str(exc)
+                with contextlib.suppress(Exception):
+                    self.abort(now, reason)
+            elif isinstance(exc, KeyboardInterrupt):
+                reason = "interrupted (Ctrl-C)"
+            else:
+                reason = f"recorder stopped unexpectedly ({type(exc).__name__})"
+            try:
+                self.finish("aborted", reason, now)
+            except Exception:  # noqa: BLE001 - the original error goes on; what reached the disk is recoverable
+                self.abandon()
+
+    def _last_host_ns(self) -> int:
+        last = self.sink.last_host_ns
+        return last if last is not None else self.start_ns
 
     def abort(self, host_ns: int, reason: str) -> None:
         """Mark a fault in ``/events``; finish the episode ``aborted`` with the same reason afterwards."""
@@ -164,6 +206,7 @@ class RecordingEpisode:
         ``recording`` with the reason (what reached the disk is recoverable) and raises ``DiskFullError``.
         """
         duration_s = (end_host_ns - self.start_ns) / 1e9 if duration_s is None else duration_s
+        self._ended = True
         summary = self._end_summary(summary)
         self.sink.event(end_host_ns, "episode_end", status=status, reason=reason)
         try:
@@ -208,6 +251,7 @@ class RecordingEpisode:
 
     def abandon(self) -> None:
         """Leave the file as far as it got, ``recording`` (the next open recovers it); used while handling a failure."""
+        self._ended = True
         with contextlib.suppress(Exception):  # we are already handling a failure
             self.sink.close()
         self.writer.abandon()

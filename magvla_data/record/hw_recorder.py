@@ -3,32 +3,37 @@
 Threads (one master clock, ``time.monotonic_ns()``):
 
     Touch servo (SDK, ~1 kHz)  ─► samples kept per device ─┐
-    camera thread (30 Hz)      ─► frames ──────────────────┼─► RecordSink (writer thread) ─► episode_NNNNNN.mcap
+    CameraThread (30 Hz)       ─► frames ──────────────────┼─► StreamLogger ─► RecordSink (writer thread) ─► .mcap
     control loop (control_hz)  ─► teleop mapping ─► take_step to both uMp; commands, uMp reports, keys ─┘
+
+The devices are the rig's (``HardwareRig``): real drivers, or simulated ones where rig.yaml says ``simulated``
+(``rig/simulated.py``), behind the same interfaces; the loop and what it logs (``record/streams.py``) are the
+same code either way.
 
 The control loop runs whether or not an episode is being recorded (the operator can reposition between episodes
 with the clutch). Keys: ``s`` start an episode, ``n`` end it and start the next, ``r`` re-record (the current one is
 kept, marked aborted "re-recorded"), ``e`` end it, ``q`` quit. The configured Touch button toggles start/end.
-A lost device stops both manipulators at once, keeps the episode marked aborted and ends the session.
+A lost device stops both manipulators at once, keeps the episode marked aborted and ends the session; Ctrl-C or
+any other error ends the episode (``aborted``, the cause named) and stops the arms the same way.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from magvla_data.contract import ARMS, STALL_S, TASKS
+from magvla_data.contract import TASKS
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
-from magvla_data.record.sink import command_payload, force_payload, haptic_payload, manipulator_payload
+from magvla_data.record.streams import StreamLogger, SwitchSink
+from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError, KeySource
 
@@ -61,16 +66,25 @@ class HardwareRecordConfig:
 
 
 class _Episode(RecordingEpisode):
-    """The episode being recorded, with the loop's per-episode counters."""
+    """The episode being recorded, with whether it reached ``--max-duration``."""
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
-        now = time.monotonic_ns()
         origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator)
-        super().__init__(session, origin, now, jpeg_quality=cfg.jpeg_quality, threaded=True)
-        self.last_frame_ns = now
-        self.in_stall = False
-        self.last_report = [-1, -1]
+        super().__init__(session, origin, time.monotonic_ns(), jpeg_quality=cfg.jpeg_quality, threaded=True)
         self.timed_out = False
+
+
+class _Nowhere:
+    """Where the streams go between episodes (the live view still gets the frames)."""
+
+    def json(self, topic: str, payload: dict[str, Any], seq: int = 0, device_time_s: float | None = None) -> None:
+        pass
+
+    def frame(self, frame: Any) -> None:
+        pass
+
+    def event(self, host_ns: int, kind: str, **detail: Any) -> None:
+        pass
 
 
 def record_hardware_session(
@@ -86,7 +100,14 @@ def record_hardware_session(
     The session is locked while the loop runs: another recorder, ``recover`` or ``label-phases`` is refused.
     """
     with Session.open(out, backend="hardware", owner="magvla record") as session:
-        return _record_loop(session, rig, cfg, keys, on_status, live)
+        try:
+            _record_loop(session, rig, cfg, keys, on_status, live)
+        except DeviceLostError as exc:
+            on_status(f"stopped: {exc}")
+            raise
+        finally:
+            rig.stop_motion()
+        return session
 
 
 def _record_loop(
@@ -96,41 +117,30 @@ def _record_loop(
     keys: KeySource,
     on_status: Callable[[str], None],
     live: Any,
-) -> Session:
+) -> None:
     touch = rig.haptics  # the Touch devices drive the arms: a rig opened without them is refused here
     teleop = rig.teleop
     assert teleop is not None  # opened with the Touch devices, so with their teleop loop
     period_ns = int(1e9 / rig.config.control_hz)
-    episode: _Episode | None = None
-    lock = threading.Lock()
-    stop = threading.Event()
-    camera_error: list[BaseException] = []
+    streams = StreamLogger(rig.manipulators, touch.devices)
+    nowhere = _Nowhere()
+    sink = SwitchSink(nowhere)
 
-    def camera_loop() -> None:
-        while not stop.is_set():
-            try:
-                frame = rig.camera.read()
-            except DeviceLostError as exc:
-                camera_error.append(exc)
-                return
-            with lock:
-                if episode is not None:
-                    episode.last_frame_ns = frame.host_ns
-                    episode.sink.frame(frame)
-            if live is not None:
-                live.frame(frame)
+    def on_frame(frame: Any) -> None:
+        streams.frame(sink, frame)
+        if live is not None:
+            live.frame(frame)
 
-    camera_thread = threading.Thread(target=camera_loop, name="magvla-camera", daemon=True)
-    camera_thread.start()
-    on_status(KEYS_HELP)
-    button_was_down = False
     rate = FixedRate(period_ns)  # after a stall, the missed ticks are dropped, never sent back to back
     dropped_seen = 0
-    try:
+    button_was_down = False
+    episode: _Episode | None = None
+    # the open episode ends itself on every path (ExitStack); the camera thread stops first
+    with contextlib.ExitStack() as open_episode, CameraThread(rig.camera, on_frame) as camera:
+        on_status(KEYS_HELP)
         while True:
             rate.wait()
-            if camera_error:
-                raise camera_error[0]
+            camera.check()
             tick = teleop.tick(period_ns / 1e9)
             host = time.monotonic_ns()
             key = keys.poll()
@@ -139,66 +149,32 @@ def _record_loop(
             if down and not button_was_down:
                 key = "e" if episode is not None else "s"
             button_was_down = down
-            with lock:
-                ep = episode
-            forces = rig.render_forces(tick, recording=ep is not None)
-            if ep is not None:
+            forces = rig.render_forces(tick, recording=episode is not None)
+            if episode is not None:
                 if rate.dropped > dropped_seen:  # the loop stalled: say how many commands were never sent
-                    ep.sink.event(host, "control_stall", dropped_ticks=rate.dropped - dropped_seen)
-                for arm, name in enumerate(ARMS):
-                    force, wall = forces[arm]
-                    ep.sink.json(f"/haptic_force/{name}", force_payload(force, tick.commands[arm].engaged, wall, host))
-                    for sample in touch.devices[arm].drain():
-                        ep.sink.json(f"/haptic/{name}", haptic_payload(sample, sample.host_ns), seq=sample.seq)
-                    ep.sink.json(f"/command/{name}", command_payload(tick.commands[arm], host))
-                    report = rig.manipulators[arm].read()
-                    if report.seq != ep.last_report[arm]:
-                        ep.last_report[arm] = report.seq
-                        ep.sink.json(
-                            f"/manipulator/{name}", manipulator_payload(report, report.host_ns), seq=report.seq
-                        )
-                stalled = host - ep.last_frame_ns > STALL_S * 1e9
-                if stalled and not ep.in_stall:
-                    ep.camera_stalls += 1
-                    ep.sink.event(host, "camera_stall", since_ns=ep.last_frame_ns)
-                ep.in_stall = stalled
-                if host - ep.start_ns >= cfg.max_duration_s * 1e9 and key is None:
-                    key, ep.timed_out = "n", True
+                    sink.event(host, "control_stall", dropped_ticks=rate.dropped - dropped_seen)
+                streams.teleop(sink, tick, host, forces)
+                streams.reports(sink, host)
+                if streams.camera_stalled(sink, host):
+                    episode.camera_stalls += 1
+                if host - episode.start_ns >= cfg.max_duration_s * 1e9 and key is None:
+                    key, episode.timed_out = "n", True
             else:
-                for device in touch.devices:
-                    device.drain()
+                streams.discard_haptics()
             dropped_seen = rate.dropped
-            if key in ("e", "n", "r", "q") and ep is not None:
+            if key in ("e", "n", "r", "q") and episode is not None:
                 status, reason = ("aborted", "re-recorded by the operator") if key == "r" else ("complete", None)
-                if ep.timed_out and key == "n":
+                if episode.timed_out and key == "n":
                     status, reason = "timeout", f"--max-duration {cfg.max_duration_s:g} s reached"
-                with lock:
-                    episode = None
-                ep.finish(status, reason, time.monotonic_ns())
-                on_status(f"episode {ep.entry.index} {status} ({ep.writer.frames} frames)")
+                sink.switch(nowhere)
+                episode.finish(status, reason, time.monotonic_ns())
+                open_episode.close()
+                on_status(f"episode {episode.entry.index} {status} ({episode.writer.frames} frames)")
+                episode = None
             if key in ("s", "n", "r") and episode is None:
-                new = _Episode(session, rig, cfg)
-                with lock:
-                    episode = new
-                on_status(f"recording episode {new.entry.index} (task {cfg.task})")
+                episode = open_episode.enter_context(_Episode(session, rig, cfg))
+                streams.resend_reports()  # the new file starts with both arms' reports
+                sink.switch(episode.sink)
+                on_status(f"recording episode {episode.entry.index} (task {cfg.task})")
             if key == "q":
-                return session
-    except DeviceLostError as exc:
-        rig.zero_forces()
-        teleop.stop_all()
-        with lock:
-            ep, episode = episode, None
-        if ep is not None:
-            ep.abort(time.monotonic_ns(), str(exc))
-            ep.finish("aborted", str(exc), time.monotonic_ns())
-        on_status(f"stopped: {exc}")
-        raise
-    finally:
-        rig.zero_forces()
-        stop.set()
-        camera_thread.join(timeout=2.0)
-        with lock:
-            ep, episode = episode, None
-        if ep is not None:  # an unexpected error: keep what was recorded
-            with contextlib.suppress(Exception):
-                ep.finish("aborted", "recorder stopped unexpectedly", time.monotonic_ns())
+                return

@@ -24,7 +24,7 @@ from typing import Any
 from magvla_data.curation import MIN_KEPT_S, CurationError, decide
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
-from magvla_data.record.sim_streams import LeadInBuffer
+from magvla_data.record.streams import LeadInBuffer
 
 
 @dataclass(frozen=True)

@@ -38,8 +38,8 @@ from magvla_data.force import cap
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session
-from magvla_data.record.sim_streams import SimStreams
 from magvla_data.record.sink import lag_stats_ms
+from magvla_data.record.streams import StreamLogger, ground_truth
 from magvla_data.record.writer import DiskFullError
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.sim.episode import EpisodeRunner
@@ -264,10 +264,8 @@ def _record_episode(
     rig = runner.rig
     clock = _Clock(runner, config.realtime, *wall_clock)
     disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
-    streams = SimStreams(rig)
-
-    def force_cue(arm: int, hand_mm: np.ndarray, engaged: bool) -> tuple[np.ndarray, np.ndarray]:
-        return _force_cue(rig, arm, hand_mm, engaged, config.force_cue_n_per_un)
+    streams = StreamLogger(rig.manipulators, rig.haptics, restamp=True)
+    cue_n_per_un = config.force_cue_n_per_un
 
     stall_from: float | None = None
     status, reason = "complete", None
@@ -305,8 +303,13 @@ def _record_episode(
             clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
             host = clock.host_ns()
             if tick is not None:
-                streams.teleop(sink, tick, host, force_cue)
-            streams.state(sink, host)
+                cues = [
+                    _force_cue(rig, arm, tick.haptic[arm].position_mm, tick.commands[arm].engaged, cue_n_per_un)
+                    for arm in (0, 1)
+                ]
+                streams.teleop(sink, tick, host, cues)
+            streams.reports(sink, host)
+            ground_truth(sink, rig, host)
             if rig.frame_due:
                 stalled = any(f.kind == "camera_stall" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults)
                 if stalled:

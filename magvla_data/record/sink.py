@@ -98,6 +98,11 @@ class RecordSink:
         detail = {"duration_s": round(gap_s, 3), "from_host_ns": last, "to_host_ns": host_ns}
         self._json("/events", {"host_ns": last, "kind": "stall", "detail": detail})
 
+    @property
+    def last_host_ns(self) -> int | None:
+        """The latest host time of anything handed to the sink."""
+        return self._last_host_ns
+
     def raise_if_failed(self) -> None:
         if self.error is not None:
             raise self.error

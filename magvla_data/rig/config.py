@@ -37,6 +37,7 @@ import yaml
 
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import ForceFeedbackConfig
+from magvla_data.rig.limits import ArmLimits
 from magvla_data.teleop import ArmMappingConfig
 
 CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
@@ -71,8 +72,12 @@ class ManipulatorConfig:
             raise ConfigError("max_speed_um_s and max_acceleration_um_s2 must be > 0")
         if len(self.workspace_min_ticks) != 3 or len(self.workspace_max_ticks) != 3:
             raise ConfigError("workspace_min_ticks and workspace_max_ticks need 3 values (x, y, z)")
-        if not all(lo < hi for lo, hi in zip(self.workspace_min_ticks, self.workspace_max_ticks, strict=True)):
-            raise ConfigError("workspace_min_ticks must be below workspace_max_ticks on every axis")
+        self.limits(1.0)  # the box as ArmLimits checks it
+
+    def limits(self, um_per_tick: float) -> ArmLimits:
+        """The device's own travel and speed, (x, y, z) ticks and ticks/s: what the driver clamps every command to
+        (below the arm's mapping limits, which the commands pass first)."""
+        return ArmLimits(self.workspace_min_ticks, self.workspace_max_ticks, self.max_speed_um_s / um_per_tick)
 
 
 @dataclass(frozen=True)
@@ -197,6 +202,8 @@ def _conforms(value: Any, hint: Any) -> bool:
 
 def _type_name(hint: Any) -> str:
     origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        return f"a list of {_type_name(args[0]).removeprefix('a ').removeprefix('an ')}s"
     if origin is tuple:
         return f"a list of {len(args)} ({', '.join(_type_name(a) for a in args)})"
     if origin in (typing.Union, types.UnionType):

@@ -1,17 +1,26 @@
-"""The lab rig opened as one object (``HardwareRig``) by ``magvla record`` and ``magvla rollout``."""
+"""The lab rig opened as one object (``HardwareRig``) by ``magvla record``, ``magvla rollout`` and the corrections.
+
+with open_rig(config_path, haptics=True) as rig:   # every device, or one line naming the file and the device
+    ...                                             # rig.manipulators, rig.camera, rig.haptics, rig.teleop
+# closed on every path: forces zeroed, both arms stopped, each device closed (even if another fails)
+"""
 
 from __future__ import annotations
 
 import contextlib
 import time
+from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
 
+from magvla_data.errors import BadInput
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
-from magvla_data.rig.config import RigConfig
+from magvla_data.rig.config import RigConfig, load_rig_config
+from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
-from magvla_data.rig.sensapex_uMp import open_manipulators
+from magvla_data.rig.sensapex_uMp import HardwareSDKMissing, open_manipulators
 from magvla_data.rig.touch import TouchPair
 from magvla_data.teleop import ArmMapping, TeleopLoop
 
@@ -23,6 +32,7 @@ class HardwareRig:
 
     def __init__(self, config: RigConfig, haptics: bool = True) -> None:
         self.config = config
+        self._closed = False
         self.touch: TouchPair | None = None
         self.teleop: TeleopLoop | None = None
         opened: list[Any] = []
@@ -81,16 +91,41 @@ class HardwareRig:
                 self.forces[i].reset()
                 self.touch.devices[i].set_force(np.zeros(3))
 
-    def close(self) -> None:
-        """Zero the forces, stop both arms, close every device (each one even if another fails)."""
+    def stop_motion(self) -> None:
+        """Zero the forces and stop both arms at once (an arm that is gone is passed over)."""
         self.zero_forces()
-        if self.teleop is not None:
-            self.teleop.stop_all()
-        else:
-            for arm in self.manipulators:
-                with contextlib.suppress(Exception):
-                    arm.stop()
+        for arm in self.manipulators:
+            with contextlib.suppress(Exception):
+                arm.stop()
+
+    def __enter__(self) -> HardwareRig:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Zero the forces, stop both arms, close every device (each one even if another fails); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.stop_motion()
         devices: list[Any] = [self.camera, *([self.touch] if self.touch is not None else []), *self.manipulators]
         for device in devices:
             with contextlib.suppress(Exception):
                 device.close()
+
+
+class RigOpenError(BadInput):
+    """A device of the rig config did not open (missing, not answering, its SDK not installed); names the file."""
+
+
+def open_rig(config_path: Path, haptics: bool = True) -> HardwareRig:
+    """The rig of ``config_path`` opened, or RigOpenError naming the file and the device (nothing left open)."""
+    config = load_rig_config(config_path)
+    try:
+        return HardwareRig(config, haptics=haptics)
+    except HardwareSDKMissing as exc:
+        raise RigOpenError(str(exc)) from None
+    except DeviceLostError as exc:
+        raise RigOpenError(f"{config_path}: {exc}") from None

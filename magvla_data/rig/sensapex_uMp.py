@@ -99,8 +99,7 @@ class SensapexManipulator:
             seen = ", ".join(map(str, devices)) or "none"
             raise DeviceLostError(f"{name}: Sensapex device {config.device_id} not found (devices seen: {seen})")
         self._dev = ump.get_device(config.device_id)
-        self._lo = np.asarray(config.workspace_min_ticks, dtype=float)
-        self._hi = np.asarray(config.workspace_max_ticks, dtype=float)
+        self.limits = config.limits(um_per_tick)  # the device's travel (x, y, z) and speed
         self._lost: str | None = None
         self._seq = 0
         self._last: np.ndarray | None = None
@@ -157,7 +156,7 @@ class SensapexManipulator:
     def move_relative(self, delta_ticks: np.ndarray, speed_um_s: float) -> None:
         self._check()
         delta = np.nan_to_num(np.asarray(delta_ticks, dtype=float)[:3], nan=0.0)
-        target = np.clip(self._target_ticks + delta, self._lo, self._hi)
+        target = self.limits.clamp(self._target_ticks + delta)
         step_ticks = target - self._target_ticks
         if not np.any(step_ticks):
             return
@@ -175,7 +174,7 @@ class SensapexManipulator:
     def move_absolute(self, position_ticks: np.ndarray, speed_um_s: float) -> None:
         self._check()
         p = np.asarray(position_ticks, dtype=float)[:3]
-        target = np.where(np.isnan(p), np.nan, np.clip(p, self._lo, self._hi))
+        target = np.where(np.isnan(p), np.nan, self.limits.clamp(p))
         dest = [*(target * self.um_per_tick), *[np.nan] * (self._axes - 3)]  # the SDK wants one value per axis
         try:
             with np.errstate(invalid="ignore", divide="ignore"):  # the SDK's speed maths meets the NaN axes

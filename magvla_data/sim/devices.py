@@ -7,6 +7,7 @@ wall clock. Each device can be made to fail (``lose()``) so tests can inject fau
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -48,6 +49,7 @@ class SimHaptic:
         self.force_n: np.ndarray = np.zeros(3)  # what the rig last sent to the device (the scripted hand ignores it)
         self._seq = 0
         self._lost = False
+        self._read: deque[HapticSample] = deque(maxlen=4096)  # read since the last drain (as the Touch keeps them)
 
     def set(self, position_mm: np.ndarray, buttons: int) -> None:
         self.position_mm = np.asarray(position_mm, dtype=float).copy()
@@ -61,13 +63,21 @@ class SimHaptic:
         if self._lost:
             raise DeviceLostError(f"haptic device {self.name!r} lost")
         self._seq += 1
-        return HapticSample(
+        sample = HapticSample(
             host_ns=self._clock.now_ns,
             seq=self._seq,
             position_mm=self.position_mm.copy(),
             buttons=self.buttons,
             device_time_s=self._clock.now_s,
         )
+        self._read.append(sample)
+        return sample
+
+    def drain(self) -> list[HapticSample]:
+        """Every sample read since the last drain, oldest first (the Touch driver's ``drain``)."""
+        out = list(self._read)
+        self._read.clear()
+        return out
 
     def lose(self) -> None:
         self._lost = True

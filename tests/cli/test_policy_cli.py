@@ -246,21 +246,13 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     import cli.keys as cli_keys
 
     monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
-    from magvla_model import runtime
-
-    decays, init = [], runtime.PolicyController.__init__
-
-    def spy(self, policy, prompt, decay=0.01, **kw) -> None:  # noqa: ANN001, ANN003
-        decays.append(decay)
-        init(self, policy, prompt, decay, **kw)
-
-    monkeypatch.setattr(runtime.PolicyController, "__init__", spy)
     from magvla_model import hw_rollout
 
-    envelopes, loop = [], hw_rollout.control_loop
+    envelopes, decays, loop = [], [], hw_rollout.control_loop
 
     def loop_spy(arms, camera, controller, limits, *a, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
         envelopes.append(limits.envelope_ticks)
+        decays.append(kw["decay"])
         return loop(arms, camera, controller, limits, *a, **kw)
 
     monkeypatch.setattr(hw_rollout, "control_loop", loop_spy)

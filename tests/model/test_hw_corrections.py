@@ -12,16 +12,17 @@ import numpy as np
 import pytest
 
 from magvla_data.curation import Curation
+from magvla_data.record.clutch import ClutchHandover
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session
 from magvla_data.rig.config import load_rig_config
 from magvla_data.rig.hardware import HardwareRig
+from magvla_data.rig.limits import SafetyLimits
 from magvla_model.evaluate import policy_dir
-from magvla_model.hw_corrections import ClutchHandover
 from magvla_model.hw_rollout import control_loop
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import PolicyController, SafetyLimits
+from magvla_model.runtime import PolicyController
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
 

@@ -1,19 +1,21 @@
 """Closed loop on the simulated rig, open-loop replay, and the hardware loop's dead man against fakes."""
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.rig.limits import ArmLimits, SafetyLimits
 from magvla_model.data import SplitData
 from magvla_model.evaluate import policy_dir
 from magvla_model.hw_rollout import control_loop
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.replay import phase_timeline_plot, replay, save_rerun
 from magvla_model.rollout import RolloutConfig, rollout, run_trial
-from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits
+from magvla_model.runtime import PolicyController
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +108,10 @@ class FakeArm:
 
 
 class FakeCamera:
+    name = "microscope"
+
     def read(self):  # noqa: ANN201
+        time.sleep(0.005)  # read on the camera's own thread: a real camera blocks until its next frame
         return type("F", (), {"image": np.zeros((960, 1280, 3), np.uint8)})()
 
 
@@ -123,13 +128,13 @@ class ScriptedKeys:
 
 
 def _loop(policy: MagVLAPolicy, keys: ScriptedKeys, arms: list[FakeArm], steps: int):  # noqa: ANN202
-    t = [0.0]
+    t = [0]
 
-    def clock() -> float:
+    def clock_ns() -> int:
         return t[0]
 
     def sleep(s: float) -> None:
-        t[0] += 0.1
+        t[0] += 100_000_000
 
     return control_loop(
         arms,
@@ -138,7 +143,7 @@ def _loop(policy: MagVLAPolicy, keys: ScriptedKeys, arms: list[FakeArm], steps: 
         SafetyLimits(),
         keys,  # type: ignore[arg-type]
         max_duration_s=steps * 0.1 - 1e-9,
-        clock=clock,
+        clock_ns=clock_ns,
         sleep=sleep,
     )
 

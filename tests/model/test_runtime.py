@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from magvla_data.rig.limits import ArmLimits, SafetyLimits
 from magvla_data.teleop import ArmMapping, ArmMappingConfig
 from magvla_model.policy import NormStats
-from magvla_model.runtime import ArmLimits, PolicyController, SafetyLimits, TemporalEnsembler, state_envelope
+from magvla_model.runtime import PolicyController, TemporalEnsembler, state_envelope
 from tests.model.conftest import make_policy
 
 
@@ -134,13 +135,19 @@ def test_sim_rollout_takes_each_arms_limits_from_the_rig() -> None:
 
 def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
     policy = make_policy("act")
-    ctl = PolicyController(policy, "Push the cargo into the top outlet.")
+    from magvla_model.runtime import ChunkExecutor
+
+    ctl, executor = PolicyController(policy, "Push the cargo into the top outlet."), ChunkExecutor()
     rng = np.random.default_rng(0)
     state = np.array([5000.0, 5000.0, 5000.0, 5000.0])
-    actions = [ctl.step(rng.integers(0, 255, (56, 56, 3), dtype=np.uint8), state + k) for k in range(6)]
-    assert all(a.shape == (4,) and np.isfinite(a).all() for a in actions)
+    actions = []
+    for k in range(6):
+        ctl.observe(rng.integers(0, 255, (56, 56, 3), dtype=np.uint8), state + k)
+        executor.add(k, ctl.infer())
+        actions.append(executor.action(k))
+    assert all(a is not None and a.shape == (4,) and np.isfinite(a).all() for a in actions)
     assert ctl.cache.misses == 6  # one new frame encoded per step
-    assert ctl.executor.ensembler.active == 5  # chunks predicted at t = 1..5 still cover t = 5
+    assert executor.ensembler.active == 5  # chunks predicted at t = 1..5 still cover t = 5
 
 
 def test_executor_indexes_late_chunks_by_time_and_holds_when_none_covers_the_step() -> None:

@@ -7,7 +7,7 @@ from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import Session
-from magvla_data.record.sim_streams import LeadInBuffer
+from magvla_data.record.streams import LeadInBuffer
 from magvla_data.rig.interfaces import CameraFrame
 from magvla_data.sim.rig import SimRigConfig
 

@@ -40,7 +40,7 @@ from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session, SessionError
-from magvla_data.record.sim_streams import LeadInBuffer, SimStreams
+from magvla_data.record.streams import LeadInBuffer, StreamLogger, ground_truth
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig
 
@@ -198,7 +198,7 @@ class TrialRecording:
         self.rig = rig
         self.config = recorder.config
         self.buffer = LeadInBuffer(self.config.lead_in_s)
-        self.streams = SimStreams(rig)
+        self.streams = StreamLogger(rig.manipulators, rig.haptics, restamp=True)
         self.trigger = TakeoverTrigger(self.config, recorder.state_mean, recorder.state_std)
         self.camera = rig.extra_camera()  # the policy's frames stay what they are without recording
 
@@ -206,12 +206,13 @@ class TrialRecording:
         """Record what the rig published in the physics step just taken (states, ground truth, a frame when due)."""
         rig = self.rig
         host = rig.clock.now_ns
-        self.streams.state(self.buffer, host)
+        self.streams.reports(self.buffer, host)
+        ground_truth(self.buffer, rig, host)
         if rig.frame_due:
             self.buffer.frame(self.camera.read())
 
     def commanded(self, state_ticks: np.ndarray, targets_ticks: np.ndarray) -> None:
-        self.streams.commands(self.buffer, state_ticks, targets_ticks, self.rig.clock.now_ns)
+        self.streams.policy_commands(self.buffer, state_ticks, targets_ticks, self.rig.clock.now_ns)
 
     def check(self, state_ticks: np.ndarray, clipped: bool) -> tuple[str, str] | None:
         rig = self.rig
@@ -242,7 +243,8 @@ class TrialRecording:
                 host = rig.clock.now_ns
                 if tick is not None:
                     self.streams.teleop(episode.sink, tick, host)
-                self.streams.state(episode.sink, host)
+                self.streams.reports(episode.sink, host)
+                ground_truth(episode.sink, rig, host)
                 if rig.frame_due:
                     episode.sink.frame(self.camera.read())
                 if rig.t_s >= end_s or rig.ground_truth.held_in_goal(rig.t_s, cfg.hold_s):

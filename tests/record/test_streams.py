@@ -1,9 +1,9 @@
-"""The simulated rig's streams (record/sim_streams.py) and the lead-in buffer that holds the last seconds of them."""
+"""The rigs' streams (record/streams.py) and the lead-in buffer that holds the last seconds of them."""
 
 import numpy as np
 import pytest
 
-from magvla_data.record.sim_streams import LeadInBuffer, SimStreams
+from magvla_data.record.streams import LeadInBuffer, StreamLogger, ground_truth
 from magvla_data.rig.interfaces import CameraFrame
 from magvla_data.sim.rig import SimRig, SimRigConfig
 
@@ -64,10 +64,11 @@ def test_a_negative_lead_in_is_refused() -> None:
 
 def test_the_rig_publishes_its_state_reports_once_and_ground_truth_every_step() -> None:
     rig = SimRig(SimRigConfig(task="A", seed=3))
-    streams, sink = SimStreams(rig), Calls()
+    streams, sink = StreamLogger(rig.manipulators, rig.haptics, restamp=True), Calls()
     for _ in range(60):
         rig.step()
-        streams.state(sink, rig.clock.now_ns)
+        streams.reports(sink, rig.clock.now_ns)
+        ground_truth(sink, rig, rig.clock.now_ns)
     topics = [i[1] for i in sink.items]
     assert topics.count("/sim/ground_truth") == 60
     left = [i[2] for i in sink.items if i[1] == "/manipulator/left"]
