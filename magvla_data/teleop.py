@@ -139,6 +139,12 @@ class ArmMapping:
     def engaged(self, buttons: int) -> bool:
         return self.config.engaged(buttons)
 
+    def restart(self, position_ticks: np.ndarray) -> None:
+        """The arm was moved by other means (a new scene laid out, another controller): continue from
+        ``position_ticks`` (clamped into the workspace), re-anchoring on the hand at the next update."""
+        self.command_ticks = self.config.clamp(np.asarray(position_ticks[:2], dtype=float))
+        self._anchor_hand_mm = None
+
     def update(self, hand_mm: np.ndarray, buttons: int, dt_s: float) -> ArmCommand:
         """Map one hand sample to the next command; ``dt_s`` is the time since the previous update."""
         cfg = self.config

@@ -32,7 +32,7 @@ from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
-from magvla_data.record.streams import StreamLogger, SwitchSink
+from magvla_data.record.streams import StreamLogger, SwitchSink, ground_truth
 from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError, KeySource
@@ -70,7 +70,16 @@ class _Episode(RecordingEpisode):
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
         origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator)
-        super().__init__(session, origin, time.monotonic_ns(), jpeg_quality=cfg.jpeg_quality, threaded=True)
+        sim = rig.simulator  # a rig with simulated parts also records the simulator's truth, and its layout seed
+        super().__init__(
+            session,
+            origin,
+            time.monotonic_ns(),
+            seed=sim.seed if sim is not None else None,
+            jpeg_quality=cfg.jpeg_quality,
+            threaded=True,
+            with_ground_truth=sim is not None,
+        )
         self.timed_out = False
 
 
@@ -155,6 +164,9 @@ def _record_loop(
                     sink.event(host, "control_stall", dropped_ticks=rate.dropped - dropped_seen)
                 streams.teleop(sink, tick, host, forces)
                 streams.reports(sink, host)
+                if rig.simulator is not None:
+                    with rig.simulator.lock:
+                        ground_truth(sink, rig.simulator.rig, host)
                 if streams.camera_stalled(sink, host):
                     episode.camera_stalls += 1
                 if host - episode.start_ns >= cfg.max_duration_s * 1e9 and key is None:

@@ -19,6 +19,15 @@ Example (``docs/hardware.md`` explains every field)::
       right: {...}
     episode_button: 2        # a Touch button that starts / ends an episode (0 = keyboard only)
 
+Any device may be ``simulated`` (``left: simulated``, ``camera: simulated``): the manipulators and the microscope
+from the simulator running on the wall clock, the Touch devices replaced by the scripted operator; the
+``simulator`` section says which task and layout (``rig/simulated.py``, docs/hardware.md "Rehearsing")::
+
+    simulator: {task: A, seed: 0}
+    manipulators: {left: simulated, right: simulated}
+    haptics: {left: simulated, right: simulated}
+    camera: simulated
+
 Every problem is reported as one line naming the file and the field.
 """
 
@@ -35,6 +44,7 @@ from typing import Any
 
 import yaml
 
+from magvla_data.contract import TASKS
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import ForceFeedbackConfig
 from magvla_data.rig.limits import ArmLimits
@@ -52,22 +62,24 @@ class ManipulatorConfig:
     """One Sensapex uMp.
 
     Args:
-        device_id: The uMp's device id (as listed by the Sensapex SDK).
+        device_id: The uMp's device id (as listed by the Sensapex SDK); not used when simulated.
         max_speed_um_s: Speed limit applied to every command, um/s.
         max_acceleration_um_s2: Acceleration limit passed to the device, um/s^2.
         workspace_min_ticks: Lowest (x, y, z) position any command may reach, ticks.
         workspace_max_ticks: Highest (x, y, z) position any command may reach, ticks.
+        simulated: The simulator's manipulator instead of a uMp (``rig/simulated.py``).
     """
 
-    device_id: int
+    device_id: int = -1
     max_speed_um_s: float = 1500.0
     max_acceleration_um_s2: float = 10000.0
     workspace_min_ticks: tuple[float, float, float] = (0.0, 0.0, 0.0)
     workspace_max_ticks: tuple[float, float, float] = (20000.0, 20000.0, 20000.0)
+    simulated: bool = False
 
     def __post_init__(self) -> None:
-        if self.device_id < 0:
-            raise ConfigError("device_id must be >= 0")
+        if self.device_id < 0 and not self.simulated:
+            raise ConfigError("device_id must be >= 0 (or the manipulator simulated)")
         if not self.max_speed_um_s > 0 or not self.max_acceleration_um_s2 > 0:
             raise ConfigError("max_speed_um_s and max_acceleration_um_s2 must be > 0")
         if len(self.workspace_min_ticks) != 3 or len(self.workspace_max_ticks) != 3:
@@ -87,13 +99,15 @@ class HapticConfig:
     Args:
         name: The device name configured in the Touch Setup utility (e.g. "Left Touch").
         force_feedback: Walls at the arm's workspace limits and the clutch detent (``magvla_data/force.py``).
+        simulated: The scripted operator's hand instead of a Touch (``rig/simulated.py``).
     """
 
-    name: str
+    name: str = ""
     force_feedback: ForceFeedbackConfig = dataclasses.field(default_factory=ForceFeedbackConfig)
+    simulated: bool = False
 
     def __post_init__(self) -> None:
-        if not self.name:
+        if not self.name and not self.simulated:
             raise ConfigError("name must not be empty")
 
 
@@ -111,6 +125,7 @@ class CameraConfig:
             replay a recorded microscope video through the same driver) or "any" (OpenCV chooses).
         um_per_px: Image scale at the sample, micrometres per pixel (calibrate with a stage micrometer; recorded
             with every episode, used by the phase labeller to size the cargo and its motion).
+        simulated: The simulator's microscope instead of a camera (``rig/simulated.py``).
     """
 
     source: int | str = 0
@@ -120,6 +135,7 @@ class CameraConfig:
     fourcc: str = "MJPG"
     backend: str = "v4l2"
     um_per_px: float = 5.0
+    simulated: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.um_per_px, int | float) and math.isfinite(self.um_per_px) and self.um_per_px > 0):
@@ -130,6 +146,33 @@ class CameraConfig:
             raise ConfigError("width, height must be >= 16 and fps > 0")
         if len(self.fourcc) != 4:
             raise ConfigError(f"fourcc must have 4 characters, got {self.fourcc!r}")
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """The simulator behind a rig's simulated devices.
+
+    Args:
+        task: "A", "B" or "C": the phantom it simulates.
+        seed: Layout of the first scene; each scene after a finished episode takes the next.
+        style: The scripted operator's style (None: drawn from each scene's seed).
+        settle_s: The scripted operator presses the episode button this long after a scene is laid out, s.
+        hold_s: ... and again this long after the cargo entered the goal, s (the episode's end).
+    """
+
+    task: str = "A"
+    seed: int = 0
+    style: str | None = None
+    settle_s: float = 0.5
+    hold_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed!r}")
+        if not (math.isfinite(self.settle_s) and math.isfinite(self.hold_s)) or self.settle_s < 0 or self.hold_s < 0:
+            raise ConfigError("settle_s and hold_s must be finite numbers >= 0")
 
 
 @dataclass(frozen=True)
@@ -147,6 +190,7 @@ class RigConfig:
         sensapex_group: Sensapex device group.
         episode_button: Touch button bitmask that starts and ends an episode (0 = keyboard only).
         haptic_timeout_s: A Touch whose last servo sample is older than this counts as lost, s.
+        simulator: What the simulated devices simulate (used only where a device is ``simulated``).
     """
 
     manipulators: tuple[ManipulatorConfig, ManipulatorConfig]
@@ -159,6 +203,7 @@ class RigConfig:
     sensapex_group: int = 0
     episode_button: int = 2
     haptic_timeout_s: float = 0.25
+    simulator: SimulatorConfig = dataclasses.field(default_factory=SimulatorConfig)
 
     def __post_init__(self) -> None:
         if not 0.01 <= self.haptic_timeout_s <= 2.0:
@@ -172,8 +217,22 @@ class RigConfig:
         for m in self.mapping:
             if self.episode_button and m.clutch_button & self.episode_button:
                 raise ConfigError("episode_button must differ from the clutch buttons")
-        if self.manipulators[0].device_id == self.manipulators[1].device_id:
+        real = [m.device_id for m in self.manipulators if not m.simulated]
+        if len(set(real)) < len(real):
             raise ConfigError("the left and right manipulators need different device ids")
+        if self.manipulators[0].simulated != self.manipulators[1].simulated:
+            raise ConfigError("simulate both manipulators or neither (the simulator moves both magnets)")
+        if self.haptics[0].simulated != self.haptics[1].simulated:
+            raise ConfigError("simulate both haptic devices or neither (the scripted operator uses both hands)")
+        if (self.haptics[0].simulated or self.camera.simulated) and not self.manipulators[0].simulated:
+            raise ConfigError(
+                "a simulated Touch or camera needs simulated manipulators (they act on and see the simulator)"
+            )
+
+    @property
+    def simulated(self) -> bool:
+        """Whether any device is the simulator's."""
+        return self.manipulators[0].simulated or self.haptics[0].simulated or self.camera.simulated
 
 
 def _conforms(value: Any, hint: Any) -> bool:
@@ -241,11 +300,22 @@ def _build(cls: type, data: Any, where: str) -> Any:
         raise RigConfigError(f"{where}: {exc}") from None
 
 
+SIMULATED = "simulated"  # a device entry that is the simulator's (``left: simulated``, ``camera: simulated``)
+
+
+def _device(cls: type, data: Any, where: str) -> Any:
+    """A device section, or the word ``simulated`` for the simulator's device."""
+    if data == SIMULATED:
+        data = {"simulated": True}
+    return _build(cls, data, where)
+
+
 def _pair(data: dict[str, Any], key: str, cls: type, path: Path) -> tuple[Any, Any]:
     section = data.get(key)
     if not isinstance(section, dict) or set(section) != {"left", "right"}:
         raise RigConfigError(f"{path}: {key}: needs exactly 'left' and 'right'")
-    return (_build(cls, section["left"], f"{path}: {key}.left"), _build(cls, section["right"], f"{path}: {key}.right"))
+    build = _device if cls is not ArmMappingConfig else _build
+    return (build(cls, section["left"], f"{path}: {key}.left"), build(cls, section["right"], f"{path}: {key}.right"))
 
 
 def load_rig_config(path: Path) -> RigConfig:
@@ -274,12 +344,16 @@ def load_rig_config(path: Path) -> RigConfig:
     kwargs: dict[str, Any] = {
         "manipulators": _pair(top, "manipulators", ManipulatorConfig, path),
         "haptics": _pair(top, "haptics", HapticConfig, path),
-        "mapping": _pair(top, "mapping", ArmMappingConfig, path),
+        "mapping": _pair(top, "mapping", ArmMappingConfig, path)
+        if "mapping" in top
+        else (ArmMappingConfig(), ArmMappingConfig()),
     }
     for key in ("manipulators", "haptics", "mapping"):
         top.pop(key, None)
     if "camera" in top:
-        kwargs["camera"] = _build(CameraConfig, top.pop("camera"), f"{path}: camera")
+        kwargs["camera"] = _device(CameraConfig, top.pop("camera"), f"{path}: camera")
+    if "simulator" in top:
+        kwargs["simulator"] = _build(SimulatorConfig, top.pop("simulator"), f"{path}: simulator")
     if not isinstance(sensapex, dict):
         raise RigConfigError(f"{path}: sensapex: expected a mapping {{address, group}}")
     unknown = sorted(set(sensapex) - {"address", "group"})

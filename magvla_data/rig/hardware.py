@@ -21,6 +21,7 @@ from magvla_data.rig.config import RigConfig, load_rig_config
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing, open_manipulators
+from magvla_data.rig.simulated import LiveSimulator, SimulatedCamera, SimulatedManipulator, SimulatedTouchPair
 from magvla_data.rig.touch import TouchPair
 from magvla_data.teleop import ArmMapping, TeleopLoop
 
@@ -33,13 +34,21 @@ class HardwareRig:
     def __init__(self, config: RigConfig, haptics: bool = True) -> None:
         self.config = config
         self._closed = False
-        self.touch: TouchPair | None = None
+        self.touch: TouchPair | SimulatedTouchPair | None = None
         self.teleop: TeleopLoop | None = None
         opened: list[Any] = []
+        sim = self.simulator = None
+        if config.simulated:  # the simulator's parts of the rig (rig/simulated.py)
+            sim = self.simulator = LiveSimulator(config, operator=haptics and config.haptics[0].simulated)
         try:
-            self.manipulators = open_manipulators(config)
+            if sim is not None and config.manipulators[0].simulated:
+                self.manipulators: tuple[Any, Any] = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1))
+            else:
+                self.manipulators = open_manipulators(config)
             opened.extend(self.manipulators)
-            if haptics:
+            if haptics and sim is not None and config.haptics[0].simulated:
+                self.touch = SimulatedTouchPair(sim)
+            elif haptics:
                 feedback = any(h.force_feedback.active for h in config.haptics)
                 self.touch = TouchPair(
                     (config.haptics[0].name, config.haptics[1].name),
@@ -47,7 +56,9 @@ class HardwareRig:
                     max_force_n=TOUCH_CONTINUOUS_N if feedback else None,
                 )
                 opened.append(self.touch)
-            self.camera = OpenCVCamera(config.camera)
+            self.camera = (
+                SimulatedCamera(sim) if sim is not None and config.camera.simulated else OpenCVCamera(config.camera)
+            )
             opened.append(self.camera)
         except BaseException:
             for device in reversed(opened):
@@ -60,9 +71,12 @@ class HardwareRig:
         self.forces = tuple(HapticForce(config.haptics[i].force_feedback) for i in range(2))
         if self.touch is not None:
             self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
+        if sim is not None:
+            sim.use_mappings(self.mappings)  # the scripted operator plans its hands through the rig's mappings
+            sim.start()
 
     @property
-    def haptics(self) -> TouchPair:
+    def haptics(self) -> TouchPair | SimulatedTouchPair:
         """Both Touch devices (a rig opened with ``haptics=False`` has none)."""
         if self.touch is None:
             raise RuntimeError("this rig was opened without its Touch devices (haptics=False)")
@@ -114,6 +128,8 @@ class HardwareRig:
         for device in devices:
             with contextlib.suppress(Exception):
                 device.close()
+        if self.simulator is not None:
+            self.simulator.close()
 
 
 class RigOpenError(BadInput):

@@ -1,0 +1,268 @@
+"""The simulator as parts of a real rig: where rig.yaml says ``simulated``, ``HardwareRig`` opens these devices in
+place of the uMp drivers, the Touch devices or the camera, and every loop on the rig (``record``, ``rollout
+--backend hardware``, corrections, ``rig check``) runs its hardware code path unchanged over them.
+
+    LiveSimulator thread (wall clock): physics at 240 Hz ◄── the arms' commands (SimulatedManipulator)
+      └─ scripted operator at the Touch devices' place (when they are simulated), 120 Hz, through the rig's own
+         teleop mappings (the inverse an operator has learnt), pressing the episode button to start an episode
+         ``settle_s`` after a scene is laid out and to end it ``hold_s`` after the cargo reached the goal; a new
+         scene (the next seed) follows each finished episode
+    SimulatedCamera: the microscope rendered at 30 Hz on the wall clock, blocking like a camera
+
+Every reading is stamped with the master clock (``time.monotonic_ns``) as the real drivers stamp theirs. One lock
+keeps the simulator's state whole between the physics thread and the rig's loops. A rig whose manipulators are
+simulated and whose Touch devices are real lets an operator practise with their own hands on the simulated
+phantom (or record simulated demonstrations); an all-simulated rig rehearses the whole chain unattended
+(docs/hardware.md, "Rehearsing").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from magvla_data.contract import ARMS, CAMERA_FPS
+from magvla_data.rig.config import RigConfig
+from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSample, ManipulatorState
+from magvla_data.sim.devices import SimManipulatorConfig
+from magvla_data.sim.operator import ScriptedOperator, style_for
+from magvla_data.sim.rig import SimRig, SimRigConfig
+
+MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
+BUTTON_HOLD_S = 0.15  # how long the scripted operator holds the episode button (the loop sees one press)
+
+
+class LiveSimulator:
+    """The simulator on the wall clock, in its own thread (module docstring).
+
+    Args:
+        config: The rig config (its ``simulator`` section, its mappings, ``um_per_tick``, ``episode_button``).
+        operator: Whether the scripted operator holds the (simulated) Touch devices.
+        clock_ns: The master clock.
+    """
+
+    def __init__(self, config: RigConfig, operator: bool, clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
+        self.config, self.operator_on, self.clock_ns = config, operator, clock_ns
+        self.lock = threading.RLock()
+        self.scene = 0
+        self.mappings: Sequence[Any] | None = None  # the rig's teleop mappings, once the rig has made them
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="magvla-simulator", daemon=True)
+        self._new_scene()
+
+    # -- scenes ----------------------------------------------------------------------------------------------
+    @property
+    def seed(self) -> int:
+        return self.config.simulator.seed + self.scene
+
+    def _new_scene(self) -> None:
+        sim = self.config.simulator
+        arm = self.config.manipulators[0]  # the uMp's speed and acceleration as rig.yaml sets them
+        manipulator = SimManipulatorConfig(
+            um_per_tick=self.config.um_per_tick,
+            max_speed_um_s=arm.max_speed_um_s,
+            max_acceleration_um_s2=arm.max_acceleration_um_s2,
+        )
+        self.rig = SimRig(
+            SimRigConfig(task=sim.task, seed=self.seed, mapping=self.config.mapping, manipulator=manipulator)
+        )
+        self.operator = ScriptedOperator(self.rig, self.seed, style_for(self.seed, sim.style))
+        self._laid_out_s = self.rig.t_s
+        self._pressed_at: float | None = None
+        self._recording = False  # the operator's own idea: it pressed the button to start
+        self._ended = False  # ... and again to end: the scene is done
+        self._t0_ns = self.clock_ns() - self.rig.clock.now_ns
+        if self.mappings is not None:  # the arms are where the new layout put them: the mappings go on from there
+            for mapping, manipulator in zip(self.mappings, self.rig.manipulators, strict=True):
+                mapping.restart(manipulator.read().position_ticks)
+            self.use_mappings(self.mappings)
+
+    def use_mappings(self, mappings: Sequence[Any]) -> None:
+        """The rig's teleop mappings drive the arms: the scripted operator plans its hands through them."""
+        self.mappings = mappings
+        self.rig.mappings = tuple(mappings)
+
+    # -- the thread ------------------------------------------------------------------------------------------
+    def start(self) -> LiveSimulator:
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            with self.lock:
+                self.advance_to(self.clock_ns())
+            time.sleep(0.002)
+
+    def advance_to(self, now_ns: int) -> None:
+        """Physics (and the operator on control ticks) up to the master clock's ``now_ns``."""
+        rig = self.rig
+        target_ns = now_ns - self._t0_ns
+        if target_ns - rig.clock.now_ns > MAX_CATCH_UP_S * 1e9:  # stalled: lose the time, do not jump
+            self._t0_ns += target_ns - rig.clock.now_ns - round(MAX_CATCH_UP_S * 1e9)
+            target_ns = rig.clock.now_ns + round(MAX_CATCH_UP_S * 1e9)
+        dt_control = rig.steps_per_control * rig.world.dt_s
+        while rig.clock.now_ns + rig.world.dt_s * 1e9 <= target_ns:
+            if self.operator_on and rig.control_due:
+                self.operator.act(dt_control)
+                self._episode_button(rig)
+            rig.step()
+        if self.operator_on and self._scene_done(rig):
+            self.scene += 1
+            self._new_scene()
+
+    def _episode_button(self, rig: SimRig) -> None:
+        """Press the episode button to start (after ``settle_s``) and to end (``hold_s`` in the goal)."""
+        button, sim, t = self.config.episode_button, self.config.simulator, rig.t_s
+        if not button:
+            return
+        if self._pressed_at is not None and t - self._pressed_at >= BUTTON_HOLD_S:  # let go
+            self._pressed_at = None
+            self._ended = not self._recording
+        if self._pressed_at is None and not self._ended:
+            start = not self._recording and t - self._laid_out_s >= sim.settle_s
+            end = self._recording and rig.ground_truth.held_in_goal(t, sim.hold_s)
+            if start or end:
+                self._pressed_at, self._recording = t, not self._recording
+        for haptic in rig.haptics:
+            down = self._pressed_at is not None
+            haptic.buttons = (haptic.buttons | button) if down else (haptic.buttons & ~button)
+
+    def _scene_done(self, rig: SimRig) -> bool:
+        """The operator pressed the button to end its episode and let go: lay out the next scene."""
+        return self._ended
+
+
+class SimulatedManipulator:
+    """One of the simulator's arms behind the ``Manipulator`` interface, clamped like the uMp driver clamps (the
+    device's travel and speed from rig.yaml's ``manipulators`` section)."""
+
+    def __init__(self, sim: LiveSimulator, arm: int) -> None:
+        self.sim, self.arm = sim, arm
+        self.name = f"{ARMS[arm]}_manipulator"
+        config = sim.config.manipulators[arm]
+        self.um_per_tick = sim.config.um_per_tick
+        self.max_speed_um_s = config.max_speed_um_s
+        self.max_acceleration_um_s2 = config.max_acceleration_um_s2
+        self.limits = config.limits(self.um_per_tick)
+
+    def _device(self) -> Any:
+        return self.sim.rig.manipulators[self.arm]
+
+    def read(self) -> ManipulatorState:
+        with self.sim.lock:
+            report = self._device().read()
+            # a new scene starts its own sequence: keep ours increasing across scenes
+            seq = report.seq + 1_000_000 * self.sim.scene
+        return dataclasses.replace(report, host_ns=self.sim.clock_ns(), seq=seq, device_time_s=None)
+
+    def move_relative(self, delta_ticks: np.ndarray, speed_um_s: float) -> None:
+        with self.sim.lock:
+            device = self._device()
+            delta = np.nan_to_num(np.asarray(delta_ticks, dtype=float)[:3], nan=0.0)
+            device.move_absolute(self.limits.clamp(device.target_ticks + delta), min(speed_um_s, self.max_speed_um_s))
+
+    def move_absolute(self, position_ticks: np.ndarray, speed_um_s: float) -> None:
+        p = np.asarray(position_ticks, dtype=float)[:3]
+        target = np.where(np.isnan(p), np.nan, self.limits.clamp(p))
+        with self.sim.lock:
+            self._device().move_absolute(target, min(speed_um_s, self.max_speed_um_s))
+
+    def stop(self) -> None:
+        with self.sim.lock:
+            self._device().stop()
+
+    def lose(self) -> None:
+        """Pull the cable (tests)."""
+        with self.sim.lock:
+            self._device().lose()
+
+    def close(self) -> None:
+        pass
+
+
+class SimulatedTouch:
+    """The scripted operator's hand behind the Touch driver's interface (``read``, ``drain``, ``set_force``)."""
+
+    def __init__(self, sim: LiveSimulator, arm: int, keep_samples: int = 4096) -> None:
+        self.sim, self.arm = sim, arm
+        self.name = f"{ARMS[arm]}_touch"
+        self._samples: deque[HapticSample] = deque(maxlen=keep_samples)
+        self._seq = 0
+        self.force_n = np.zeros(3)
+
+    def read(self) -> HapticSample:
+        with self.sim.lock:
+            device = self.sim.rig.haptics[self.arm]
+            device.read()  # raises DeviceLostError when lost
+            position, buttons = device.position_mm.copy(), device.buttons
+        self._seq += 1
+        sample = HapticSample(self.sim.clock_ns(), self._seq, position, int(buttons))
+        self._samples.append(sample)
+        return sample
+
+    def drain(self) -> list[HapticSample]:
+        out = list(self._samples)
+        self._samples.clear()
+        return out
+
+    def set_force(self, force_n: np.ndarray) -> np.ndarray:
+        self.force_n = np.asarray(force_n, dtype=float).copy()  # the scripted hand does not feel it
+        return self.force_n.copy()
+
+    def close(self) -> None:
+        pass
+
+
+class SimulatedTouchPair:
+    """Both simulated hands, shaped like the Touch driver's ``TouchPair`` (``devices``, ``close``)."""
+
+    def __init__(self, sim: LiveSimulator) -> None:
+        self.devices = (SimulatedTouch(sim, 0), SimulatedTouch(sim, 1))
+
+    def close(self) -> None:
+        pass
+
+
+class SimulatedCamera:
+    """The simulator's microscope on the wall clock: ``read`` blocks until the next frame time (30 Hz)."""
+
+    def __init__(self, sim: LiveSimulator, fps: float = CAMERA_FPS) -> None:
+        self.sim, self.fps, self.name = sim, fps, "microscope"
+        self._period_ns = round(1e9 / fps)
+        self._next_ns = sim.clock_ns()
+        self._seq = 0
+        self._closed = False
+
+    def read(self) -> CameraFrame:
+        if self._closed:
+            raise DeviceLostError("camera 'microscope' closed")
+        delay = (self._next_ns - self.sim.clock_ns()) / 1e9
+        if delay > 0:
+            time.sleep(delay)
+        self._next_ns = max(self._next_ns + self._period_ns, self.sim.clock_ns())
+        with self.sim.lock:
+            self.sim.advance_to(self.sim.clock_ns())  # the frame shows the scene as it is now
+            rig = self.sim.rig
+            pose = (
+                np.array(rig.world.robot.position),
+                float(rig.world.robot.angle),
+                np.array(rig.world.cargo.position),
+            )
+            renderer = rig.renderer
+        image = renderer.render(*pose)  # outside the lock: the physics goes on while the frame is drawn
+        self._seq += 1
+        return CameraFrame(host_ns=self.sim.clock_ns(), seq=self._seq, image=image)
+
+    def close(self) -> None:
+        self._closed = True
