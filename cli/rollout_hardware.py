@@ -44,7 +44,7 @@ def rollout_hardware(
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(_corrections_session(corrections)) if corrections is not None else None
         # the arms and the camera as `record` opens them; the Touch devices too when an operator may take over
-        rig = stack.enter_context(open_rig(config_path, haptics=session is not None))
+        rig = stack.enter_context(open_rig(config_path, haptics=session is not None, operator_role="takeover"))
         # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
         policies = load_policies()  # one, or several (a seed ensemble)
         from magvla_model.hw_rollout import control_loop

@@ -37,6 +37,7 @@ class HardwareRunResult:
     commanded_steps: int
     ended_by: str  # "emergency_stop", "time", "device_lost"
     reason: str = ""
+    inferences: int = 0
 
 
 class _Operator:
@@ -120,4 +121,6 @@ def control_loop(
     else:
         with camera_thread:
             result = loop.run()
-    return HardwareRunResult(result.steps, result.commanded_steps, result.ended_by, result.reason)
+    return HardwareRunResult(
+        result.steps, result.commanded_steps, result.ended_by, result.reason, len(result.inference_ms)
+    )

@@ -158,6 +158,8 @@ class SimulatorConfig:
         style: The scripted operator's style (None: drawn from each scene's seed).
         settle_s: The scripted operator presses the episode button this long after a scene is laid out, s.
         hold_s: ... and again this long after the cargo entered the goal, s (the episode's end).
+        takeover_stall_s: In a rollout with corrections the scripted operator watches the policy and takes both
+            arms over (the clutches) when the task made no progress for this long, s (``TakeoverTrigger``).
     """
 
     task: str = "A"
@@ -165,6 +167,7 @@ class SimulatorConfig:
     style: str | None = None
     settle_s: float = 0.5
     hold_s: float = 0.5
+    takeover_stall_s: float = 4.0
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -173,6 +176,8 @@ class SimulatorConfig:
             raise ConfigError(f"seed must be >= 0, got {self.seed!r}")
         if not (math.isfinite(self.settle_s) and math.isfinite(self.hold_s)) or self.settle_s < 0 or self.hold_s < 0:
             raise ConfigError("settle_s and hold_s must be finite numbers >= 0")
+        if not (math.isfinite(self.takeover_stall_s) and self.takeover_stall_s > 0):
+            raise ConfigError(f"takeover_stall_s must be a finite number > 0, got {self.takeover_stall_s!r}")
 
 
 @dataclass(frozen=True)

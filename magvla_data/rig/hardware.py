@@ -31,7 +31,7 @@ class HardwareRig:
     their teleop mappings and force feedback. ``magvla record`` and ``magvla rollout`` open the rig with it; a
     rollout without corrections opens no Touch (``haptics=False``)."""
 
-    def __init__(self, config: RigConfig, haptics: bool = True) -> None:
+    def __init__(self, config: RigConfig, haptics: bool = True, operator_role: str = "record") -> None:
         self.config = config
         self._closed = False
         self.touch: TouchPair | SimulatedTouchPair | None = None
@@ -39,7 +39,8 @@ class HardwareRig:
         opened: list[Any] = []
         sim = self.simulator = None
         if config.simulated:  # the simulator's parts of the rig (rig/simulated.py)
-            sim = self.simulator = LiveSimulator(config, operator=haptics and config.haptics[0].simulated)
+            operator = haptics and config.haptics[0].simulated
+            sim = self.simulator = LiveSimulator(config, operator=operator, role=operator_role)
         try:
             if sim is not None and config.manipulators[0].simulated:
                 self.manipulators: tuple[Any, Any] = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1))
@@ -136,11 +137,14 @@ class RigOpenError(BadInput):
     """A device of the rig config did not open (missing, not answering, its SDK not installed); names the file."""
 
 
-def open_rig(config_path: Path, haptics: bool = True) -> HardwareRig:
-    """The rig of ``config_path`` opened, or RigOpenError naming the file and the device (nothing left open)."""
+def open_rig(config_path: Path, haptics: bool = True, operator_role: str = "record") -> HardwareRig:
+    """The rig of ``config_path`` opened, or RigOpenError naming the file and the device (nothing left open).
+
+    ``operator_role``: what a simulated operator at the Touch devices' place does (``rig/simulated.py``): ``record``
+    (``magvla record``) or ``takeover`` (a rollout with corrections)."""
     config = load_rig_config(config_path)
     try:
-        return HardwareRig(config, haptics=haptics)
+        return HardwareRig(config, haptics=haptics, operator_role=operator_role)
     except HardwareSDKMissing as exc:
         raise RigOpenError(str(exc)) from None
     except DeviceLostError as exc:

@@ -4,9 +4,12 @@ place of the uMp drivers, the Touch devices or the camera, and every loop on the
 
     LiveSimulator thread (wall clock): physics at 240 Hz ◄── the arms' commands (SimulatedManipulator)
       └─ scripted operator at the Touch devices' place (when they are simulated), 120 Hz, through the rig's own
-         teleop mappings (the inverse an operator has learnt), pressing the episode button to start an episode
-         ``settle_s`` after a scene is laid out and to end it ``hold_s`` after the cargo reached the goal; a new
-         scene (the next seed) follows each finished episode
+         teleop mappings (the inverse an operator has learnt). Its role:
+           record    it presses the episode button to start an episode ``settle_s`` after a scene is laid out and
+                     to end it ``hold_s`` after the cargo reached the goal; a new scene (the next seed) follows
+           takeover  (a rollout with corrections) hands off, it watches the policy; when the task makes no
+                     progress for ``takeover_stall_s`` (``TakeoverTrigger``) it presses both clutches, finishes the
+                     task through mappings anchored as the clutch handover anchors its own, and lets go
     SimulatedCamera: the microscope rendered at 30 Hz on the wall clock, blocking like a camera
 
 Every reading is stamped with the master clock (``time.monotonic_ns``) as the real drivers stamp theirs. One lock
@@ -23,19 +26,24 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from magvla_data.contract import ARMS, CAMERA_FPS
+from magvla_data.errors import BadInput
+from magvla_data.record.corrections import CorrectionConfig, TakeoverTrigger, task_progress_um
 from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSample, ManipulatorState
 from magvla_data.sim.devices import SimManipulatorConfig
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
+from magvla_data.teleop import ArmMapping
 
 MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
-BUTTON_HOLD_S = 0.15  # how long the scripted operator holds the episode button (the loop sees one press)
+BUTTON_HOLD_S = 0.15  # how long the scripted operator holds a button still (the loop sees one press)
+ROLES = ("record", "takeover")
 
 
 class LiveSimulator:
@@ -44,11 +52,21 @@ class LiveSimulator:
     Args:
         config: The rig config (its ``simulator`` section, its mappings, ``um_per_tick``, ``episode_button``).
         operator: Whether the scripted operator holds the (simulated) Touch devices.
+        role: ``record`` or ``takeover`` (module docstring).
         clock_ns: The master clock.
     """
 
-    def __init__(self, config: RigConfig, operator: bool, clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
-        self.config, self.operator_on, self.clock_ns = config, operator, clock_ns
+    def __init__(
+        self,
+        config: RigConfig,
+        operator: bool,
+        role: str = "record",
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        if role not in ROLES:
+            raise BadInput(f"the scripted operator's role must be one of {', '.join(ROLES)}, got {role!r}")
+        self.config, self.operator_on, self.role, self.clock_ns = config, operator, role, clock_ns
+        self.takeovers = 0
         self.lock = threading.RLock()
         self.scene = 0
         self.mappings: Sequence[Any] | None = None  # the rig's teleop mappings, once the rig has made them
@@ -78,6 +96,12 @@ class LiveSimulator:
         self._recording = False  # the operator's own idea: it pressed the button to start
         self._ended = False  # ... and again to end: the scene is done
         self._t0_ns = self.clock_ns() - self.rig.clock.now_ns
+        self._watch = "watching"  # takeover role: watching -> pressing -> operating -> done
+        self._trigger = TakeoverTrigger(
+            CorrectionConfig(out=Path(), stall_s=sim.takeover_stall_s), np.zeros(4), np.full(4, np.inf)
+        )
+        self._mirror: list[ArmMapping | None] = [None, None]
+        self._clutch_was = [False, False]
         if self.mappings is not None:  # the arms are where the new layout put them: the mappings go on from there
             for mapping, manipulator in zip(self.mappings, self.rig.manipulators, strict=True):
                 mapping.restart(manipulator.read().position_ticks)
@@ -114,10 +138,13 @@ class LiveSimulator:
         dt_control = rig.steps_per_control * rig.world.dt_s
         while rig.clock.now_ns + rig.world.dt_s * 1e9 <= target_ns:
             if self.operator_on and rig.control_due:
-                self.operator.act(dt_control)
-                self._episode_button(rig)
+                if self.role == "record":
+                    self.operator.act(dt_control)
+                    self._episode_button(rig)
+                else:
+                    self._take_over_when_stalled(rig, dt_control)
             rig.step()
-        if self.operator_on and self._scene_done(rig):
+        if self.operator_on and self.role == "record" and self._scene_done(rig):
             self.scene += 1
             self._new_scene()
 
@@ -137,6 +164,44 @@ class LiveSimulator:
         for haptic in rig.haptics:
             down = self._pressed_at is not None
             haptic.buttons = (haptic.buttons | button) if down else (haptic.buttons & ~button)
+
+    def _take_over_when_stalled(self, rig: SimRig, dt_s: float) -> None:
+        """The takeover role at one control tick (module docstring)."""
+        t = rig.t_s
+        if self._watch == "watching":
+            state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])
+            if self._trigger.update(t, rig.ground_truth.phase, task_progress_um(rig), state, False) is not None:
+                self._watch, self._pressed_at = "pressing", t
+                self.takeovers += 1
+                self.operator = ScriptedOperator(rig, self.seed, style_for(self.seed, self.config.simulator.style))
+            return
+        if self._watch == "done":
+            return
+        if self._watch == "pressing":  # both clutches down, the hands still, until the handover has taken over
+            for haptic in rig.haptics:
+                haptic.buttons = 1
+            if t - self._pressed_at >= BUTTON_HOLD_S:  # the hands still at the press: anchor there
+                self._watch = "operating"
+                self._anchor_mirrors(rig, dt_s, pressed_only=False)
+            return
+        self.operator.act(dt_s)
+        self._anchor_mirrors(rig, dt_s, pressed_only=True)  # a re-clutch re-anchors, as the handover does
+        if rig.ground_truth.held_in_goal(t, self.config.simulator.hold_s):  # done: let go
+            self._watch = "done"
+            for haptic in rig.haptics:
+                haptic.buttons = 0
+
+    def _anchor_mirrors(self, rig: SimRig, dt_s: float, pressed_only: bool) -> None:
+        """The operator plans through mappings anchored where the clutch handover anchors its own: at the press,
+        from where the arm is and the hand is (``pressed_only``: only arms whose clutch just went down)."""
+        for arm, haptic in enumerate(rig.haptics):
+            clutch = self.config.mapping[arm].clutch_pressed(haptic.buttons)
+            if clutch and (not pressed_only or not self._clutch_was[arm]):
+                mirror = ArmMapping.start(self.config.mapping[arm], rig.manipulators[arm].read().position_ticks)
+                mirror.update(haptic.position_mm, haptic.buttons, dt_s)
+                self._mirror[arm] = mirror
+            self._clutch_was[arm] = clutch
+        rig.mappings = tuple(m if m is not None else rig.mappings[i] for i, m in enumerate(self._mirror))
 
     def _scene_done(self, rig: SimRig) -> bool:
         """The operator pressed the button to end its episode and let go: lay out the next scene."""

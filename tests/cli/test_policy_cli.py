@@ -458,3 +458,95 @@ def test_a_seed_ensemble_drives_the_rig_too(
     assert len(controllers) == 1 and len(controllers[0].policies) == 2
     assert [c.misses for c in controllers[0].caches] == [controllers[0].caches[0].misses] * 2  # both saw every frame
     assert all(c.misses > 0 for c in controllers[0].caches) and len(sensapex_sdk[1].commands("goto_pos")) > 0
+
+
+@pytest.mark.parametrize("execution", ["chunk", "ensemble"])
+def test_a_hardware_rollout_runs_on_a_simulated_rig_with_every_executor(
+    tiny_run: Path, monkeypatch: pytest.MonkeyPatch, execution: str
+) -> None:
+    """`magvla rollout --backend hardware --config rig-simulated.yaml`: the rig's code path (open_rig, the wall-clock
+    ControlLoop, the dead-man key) over the simulator's devices; chunk execution infers once per chunk there too."""
+    import cli.keys as cli_keys
+    from magvla_model import hw_rollout
+
+    monkeypatch.setattr(cli_keys, "TerminalKeys", HeldKey)
+    runs, loop = [], hw_rollout.control_loop
+
+    def loop_spy(arms, *a, **kw):  # noqa: ANN001, ANN002, ANN003, ANN202
+        start = np.concatenate([m.read().position_ticks[:2] for m in arms])
+        result = loop(arms, *a, **kw)
+        runs.append((result, np.concatenate([m.read().position_ticks[:2] for m in arms]) - start, kw["execution"]))
+        return result
+
+    monkeypatch.setattr(hw_rollout, "control_loop", loop_spy)
+    config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig-simulated.yaml"
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(config), "--max-duration", "2"]
+    result = runner.invoke(app, [*args, "--execution", execution])
+    assert result.exit_code == 0, result.output
+    ((ran, moved, used),) = runs
+    assert "ended by time" in result.output and used == execution and ran.commanded_steps >= 5
+    assert np.abs(moved).max() > 0  # the policy moved the simulator's arms
+    chunk = json.loads((tiny_run / "policy" / "config.json").read_text())["head"]["chunk"]
+    if execution == "chunk":
+        assert ran.inferences == -(-ran.steps // chunk)  # one inference per chunk
+    else:
+        assert ran.inferences == ran.steps
+
+
+@pytest.mark.slow
+def test_a_clutch_takeover_on_the_simulated_rig_records_an_intervention_episode(
+    tiny_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`magvla rollout --backend hardware --corrections RAW2` on the all-simulated rig: the scripted operator watches
+    the (untrained) policy make no progress, presses both clutches, and the clutch handover records the takeover
+    with the policy's lead-in, exactly as on the lab rig."""
+    import time
+
+    import yaml
+
+    import cli.keys as cli_keys
+    from magvla_data.record.reader import read_episode
+    from magvla_data.record.session import Session
+
+    def episode_written() -> bool:
+        return bool(list((tmp_path / "RAW2").glob("episode_*.mcap")))
+
+    class Keys:  # SPACE held; q 3 s after the takeover's episode exists
+        def __enter__(self):  # noqa: ANN204
+            self.t0, self.seen = time.monotonic(), None
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            pass
+
+        def poll(self) -> str | None:
+            now = time.monotonic()
+            if self.seen is None and episode_written():
+                self.seen = now
+            if now - self.t0 > 40 or (self.seen is not None and now - self.seen > 3.0):
+                return "q"
+            self.held = not getattr(self, "held", False)
+            return " " if self.held else None
+
+    monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig-simulated.yaml"
+    rig = yaml.safe_load(example.read_text())
+    rig["simulator"] |= {"takeover_stall_s": 1.0}
+    config = tmp_path / "rig.yaml"
+    config.write_text(yaml.safe_dump(rig))
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(config), "--max-duration", "45"]
+    result = runner.invoke(app, [*args, "--corrections", str(tmp_path / "RAW2"), "--operator", "ana"])
+    assert result.exit_code == 0, result.output
+    assert "1 intervention episode(s) recorded" in result.output
+    session = Session.open(tmp_path / "RAW2")
+    (entry,) = session.episodes
+    assert session.backend == "hardware" and entry.status == "complete" and entry.operator == "ana"
+    episode = read_episode(session.path_of(entry))
+    takeover = episode.meta["takeover"]
+    assert (
+        episode.meta["intervention"] and takeover["trigger"] == "clutch" and set(takeover["arms"]) <= {"left", "right"}
+    )
+    at_ns = episode.meta["start_host_ns"] + takeover["at_s"] * 1e9
+    commands = [m["host_ns"] for m in episode.topics["/command/left"]]
+    assert min(commands) < at_ns < max(commands)  # the policy's lead-in, then the operator's commands
+    assert any(m["host_ns"] > at_ns for m in episode.topics["/haptic/left"]) and len(episode.frames) > 30
