@@ -92,7 +92,7 @@ class LiveSimulator:
         )
         self.operator = ScriptedOperator(self.rig, self.seed, style_for(self.seed, sim.style))
         self._laid_out_s = self.rig.t_s
-        self._pressed_at: float | None = None
+        self._pressed_at: float | None = None  # when the operator's button (or clutches) went down, s
         self._recording = False  # the operator's own idea: it pressed the button to start
         self._ended = False  # ... and again to end: the scene is done
         self._t0_ns = self.clock_ns() - self.rig.clock.now_ns
@@ -103,8 +103,8 @@ class LiveSimulator:
         self._mirror: list[ArmMapping | None] = [None, None]
         self._clutch_was = [False, False]
         if self.mappings is not None:  # the arms are where the new layout put them: the mappings go on from there
-            for mapping, manipulator in zip(self.mappings, self.rig.manipulators, strict=True):
-                mapping.restart(manipulator.read().position_ticks)
+            for mapping, device in zip(self.mappings, self.rig.manipulators, strict=True):
+                mapping.restart(device.read().position_ticks)
             self.use_mappings(self.mappings)
 
     def use_mappings(self, mappings: Sequence[Any]) -> None:
@@ -180,7 +180,7 @@ class LiveSimulator:
         if self._watch == "pressing":  # both clutches down, the hands still, until the handover has taken over
             for haptic in rig.haptics:
                 haptic.buttons = 1
-            if t - self._pressed_at >= BUTTON_HOLD_S:  # the hands still at the press: anchor there
+            if self._pressed_at is None or t - self._pressed_at >= BUTTON_HOLD_S:  # still at the press: anchor there
                 self._watch = "operating"
                 self._anchor_mirrors(rig, dt_s, pressed_only=False)
             return
@@ -264,7 +264,7 @@ class SimulatedTouch:
         self.name = f"{ARMS[arm]}_touch"
         self._samples: deque[HapticSample] = deque(maxlen=keep_samples)
         self._seq = 0
-        self.force_n = np.zeros(3)
+        self.force_n: np.ndarray = np.zeros(3)
 
     def read(self) -> HapticSample:
         with self.sim.lock:
@@ -282,7 +282,7 @@ class SimulatedTouch:
         return out
 
     def set_force(self, force_n: np.ndarray) -> np.ndarray:
-        self.force_n = np.asarray(force_n, dtype=float).copy()  # the scripted hand does not feel it
+        self.force_n = np.array(force_n, dtype=float)  # the scripted hand does not feel it
         return self.force_n.copy()
 
     def close(self) -> None:
