@@ -53,7 +53,10 @@ def record(
     out: Annotated[Path, typer.Option(help="Session folder (created, or appended to).")],
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
     task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
-    episodes: Annotated[int, typer.Option(help="Episodes to record (sim).")] = 1,
+    episodes: Annotated[
+        int | None,
+        typer.Option(help="Episodes to record (sim: default 1; hardware: the session ends once this many are kept)."),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the first simulated episode (episode k uses seed + k).")] = 0,
     realtime: Annotated[bool, typer.Option(help="Pace the simulation to the wall clock.")] = False,
     config: Annotated[Path | None, typer.Option(help="Rig config file (YAML or TOML), for --backend hardware.")] = None,
@@ -98,12 +101,12 @@ def record(
 
         if config is None:
             raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
-        record_hardware(config, out, task, max_duration, jpeg_quality, operator, live)
+        record_hardware(config, out, task, max_duration, jpeg_quality, operator, live, episodes)
         return
     faults = tuple(_parse_fault(f) for f in inject_fault or [])
     cfg = SimRecordConfig(
         task=task,
-        episodes=episodes,
+        episodes=1 if episodes is None else episodes,
         seed=seed,
         realtime=realtime,
         style=style,
@@ -118,7 +121,7 @@ def record(
     try:
         title = "[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"
         with progress_bar(console, title, "{task.completed:.0f}/{task.total:.0f} s", elapsed=True) as progress:
-            bar = progress.add_task("rec", total=max_duration, ep=1, n=episodes)
+            bar = progress.add_task("rec", total=max_duration, ep=1, n=cfg.episodes)
             record_sim_session(
                 out, cfg, on_progress=lambda k, t, total: progress.update(bar, completed=t, total=total, ep=k + 1)
             )

@@ -192,6 +192,7 @@ def test_documented_commands_run(
 ) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
+    shutil.copy(ROOT / "docs" / "examples" / "rig-simulated.yaml", tmp_path / "rig-simulated.yaml")
     for name, fixture in INPUTS.get(doc.name, {}).items():
         shutil.copytree(request.getfixturevalue(fixture), tmp_path / name, ignore=shutil.ignore_patterns(".magvla*"))
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
@@ -227,7 +228,8 @@ def test_documented_commands_run(
         args = small(shlex.split(command)[1:])
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
             continue
-        hardware = "hardware" in args or args[0] in ("rig", "push")  # push: no network here
+        rehearsal = "rig-simulated.yaml" in args  # the simulated rig: the hardware path runs, and succeeds
+        hardware = not rehearsal and ("hardware" in args or args[0] in ("rig", "push"))  # push: no network here
         needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
         if args[0] in IN_PROCESS and not hardware and not needs_weights:
             result = _in_process(args, tmp_path, env, monkeypatch)

@@ -49,12 +49,15 @@ class HardwareRecordConfig:
         operator: Who operates (recorded).
         max_duration_s: An episode ends by itself after this long, s.
         jpeg_quality: JPEG quality of the stored frames.
+        episodes: The session ends once this many episodes are kept (complete or timeout; a re-recorded one does
+            not count); None: at ``q``.
     """
 
     task: str = "A"
     operator: str = "unknown"
     max_duration_s: float = 120.0
     jpeg_quality: int = 85
+    episodes: int | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -63,6 +66,8 @@ class HardwareRecordConfig:
             raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
 
 
 class _Episode(RecordingEpisode):
@@ -127,6 +132,9 @@ def _record_loop(
     on_status: Callable[[str], None],
     live: Any,
 ) -> None:
+    if rig.simulator is not None and rig.simulator.config.simulator.task != cfg.task:
+        simulated = rig.simulator.config.simulator.task
+        raise ConfigError(f"the rig config simulates task {simulated}, not --task {cfg.task}: give --task {simulated}")
     touch = rig.haptics  # the Touch devices drive the arms: a rig opened without them is refused here
     teleop = rig.teleop
     assert teleop is not None  # opened with the Touch devices, so with their teleop loop
@@ -144,6 +152,7 @@ def _record_loop(
     dropped_seen = 0
     button_was_down = False
     episode: _Episode | None = None
+    kept = 0
     # the open episode ends itself on every path (ExitStack); the camera thread stops first
     with contextlib.ExitStack() as open_episode, CameraThread(rig.camera, on_frame) as camera:
         on_status(KEYS_HELP)
@@ -183,6 +192,10 @@ def _record_loop(
                 open_episode.close()
                 on_status(f"episode {episode.entry.index} {status} ({episode.writer.frames} frames)")
                 episode = None
+                kept += status != "aborted"
+                if cfg.episodes is not None and kept >= cfg.episodes:
+                    on_status(f"{kept} episode(s) recorded")
+                    return
             if key in ("s", "n", "r") and episode is None:
                 episode = open_episode.enter_context(_Episode(session, rig, cfg))
                 streams.resend_reports()  # the new file starts with both arms' reports

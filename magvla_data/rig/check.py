@@ -90,25 +90,39 @@ def check_rig(
     """Open every device of ``config``, read each for ``seconds`` and report; ``jog(arm)`` confirms a jog."""
     from magvla_data.rig.opencv_camera import OpenCVCamera
     from magvla_data.rig.sensapex_uMp import SensapexManipulator, open_ump
+    from magvla_data.rig.simulated import simulated_parts
     from magvla_data.rig.touch import TouchPair
 
     failed: list[DeviceReport] = []
     opened: list[Any] = []
-    ump = _open(failed, "sensapex", "manipulator", lambda: open_ump(config.sensapex_address, config.sensapex_group))
+    parts = simulated_parts(config)  # the simulator's devices (rig.yaml "simulated"), checked like the real ones
+    if parts is not None:
+        parts.simulator.start()
     manipulators: list[Any] = [None, None]
-    if ump is None:
-        failed[-1:] = [DeviceReport(f"{arm}_manipulator", "manipulator", False, failed[-1].error) for arm in ARMS]
+    ump = None
+    if parts is not None and parts.manipulators is not None:
+        manipulators = list(parts.manipulators)
     else:
+        ump = _open(failed, "sensapex", "manipulator", lambda: open_ump(config.sensapex_address, config.sensapex_group))
+        if ump is None:
+            failed[-1:] = [DeviceReport(f"{arm}_manipulator", "manipulator", False, failed[-1].error) for arm in ARMS]
+    if ump is not None:
         for i, arm in enumerate(ARMS):
             name = f"{arm}_manipulator"
             opener = functools.partial(SensapexManipulator, name, ump, config.manipulators[i], config.um_per_tick)
             manipulators[i] = _open(failed, name, "manipulator", opener)
     names = (config.haptics[0].name, config.haptics[1].name)
-    touch = _open(failed, "haptics", "haptic", lambda: TouchPair(names, stale_s=config.haptic_timeout_s))
-    if touch is None:
-        error = failed.pop().error
-        failed += [DeviceReport(f"{arm}_touch ({names[i]})", "haptic", False, error) for i, arm in enumerate(ARMS)]
-    camera = _open(failed, "camera", "camera", lambda: OpenCVCamera(config.camera))
+    if parts is not None and parts.touch is not None:
+        touch: Any = parts.touch
+    else:
+        touch = _open(failed, "haptics", "haptic", lambda: TouchPair(names, stale_s=config.haptic_timeout_s))
+        if touch is None:
+            error = failed.pop().error
+            failed += [DeviceReport(f"{arm}_touch ({names[i]})", "haptic", False, error) for i, arm in enumerate(ARMS)]
+    if parts is not None and parts.camera is not None:
+        camera: Any = parts.camera
+    else:
+        camera = _open(failed, "camera", "camera", lambda: OpenCVCamera(config.camera))
     opened = [d for d in (*manipulators, touch, camera) if d is not None]
     try:
         reports = _measure(config, manipulators, touch, camera, seconds)
@@ -121,6 +135,8 @@ def check_rig(
                     device.stop()
             with contextlib.suppress(Exception):
                 device.close()
+        if parts is not None:
+            parts.simulator.close()
     order = [f"{a}_manipulator" for a in ARMS]
     devices = sorted(reports + failed, key=lambda d: (order.index(d.name) if d.name in order else 9, d.kind, d.name))
     return RigReport(devices, seconds, time.time_ns() - time.monotonic_ns())

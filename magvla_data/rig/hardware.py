@@ -21,7 +21,7 @@ from magvla_data.rig.config import RigConfig, load_rig_config
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing, open_manipulators
-from magvla_data.rig.simulated import LiveSimulator, SimulatedCamera, SimulatedManipulator, SimulatedTouchPair
+from magvla_data.rig.simulated import SimulatedTouchPair, simulated_parts
 from magvla_data.rig.touch import TouchPair
 from magvla_data.teleop import ArmMapping, TeleopLoop
 
@@ -37,18 +37,16 @@ class HardwareRig:
         self.touch: TouchPair | SimulatedTouchPair | None = None
         self.teleop: TeleopLoop | None = None
         opened: list[Any] = []
-        sim = self.simulator = None
-        if config.simulated:  # the simulator's parts of the rig (rig/simulated.py)
-            operator = haptics and config.haptics[0].simulated
-            sim = self.simulator = LiveSimulator(config, operator=operator, role=operator_role)
+        parts = simulated_parts(config, haptics, operator_role)  # where rig.yaml says simulated (rig/simulated.py)
+        sim = self.simulator = parts.simulator if parts is not None else None
         try:
-            if sim is not None and config.manipulators[0].simulated:
-                self.manipulators: tuple[Any, Any] = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1))
+            if parts is not None and parts.manipulators is not None:
+                self.manipulators: tuple[Any, Any] = parts.manipulators
             else:
                 self.manipulators = open_manipulators(config)
             opened.extend(self.manipulators)
-            if haptics and sim is not None and config.haptics[0].simulated:
-                self.touch = SimulatedTouchPair(sim)
+            if parts is not None and parts.touch is not None:
+                self.touch = parts.touch
             elif haptics:
                 feedback = any(h.force_feedback.active for h in config.haptics)
                 self.touch = TouchPair(
@@ -57,9 +55,8 @@ class HardwareRig:
                     max_force_n=TOUCH_CONTINUOUS_N if feedback else None,
                 )
                 opened.append(self.touch)
-            self.camera = (
-                SimulatedCamera(sim) if sim is not None and config.camera.simulated else OpenCVCamera(config.camera)
-            )
+            simulated_camera = parts.camera if parts is not None else None
+            self.camera = simulated_camera if simulated_camera is not None else OpenCVCamera(config.camera)
             opened.append(self.camera)
         except BaseException:
             for device in reversed(opened):

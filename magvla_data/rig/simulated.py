@@ -26,6 +26,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_data.teleop import ArmMapping
 
 MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
+SERVO_PERIOD_S = 0.002  # the simulated Touch servo samples at ~500 Hz (the real one at 1 kHz)
 BUTTON_HOLD_S = 0.15  # how long the scripted operator holds a button still (the loop sees one press)
 ROLES = ("record", "takeover")
 
@@ -67,6 +69,7 @@ class LiveSimulator:
             raise BadInput(f"the scripted operator's role must be one of {', '.join(ROLES)}, got {role!r}")
         self.config, self.operator_on, self.role, self.clock_ns = config, operator, role, clock_ns
         self.takeovers = 0
+        self.servos: list[Callable[[], None]] = []  # called after every advance (the simulated Touch servo loops)
         self.lock = threading.RLock()
         self.scene = 0
         self.mappings: Sequence[Any] | None = None  # the rig's teleop mappings, once the rig has made them
@@ -126,7 +129,9 @@ class LiveSimulator:
         while not self._stop.is_set():
             with self.lock:
                 self.advance_to(self.clock_ns())
-            time.sleep(0.002)
+                for servo in self.servos:
+                    servo()
+            time.sleep(SERVO_PERIOD_S)
 
     def advance_to(self, now_ns: int) -> None:
         """Physics (and the operator on control ticks) up to the master clock's ``now_ns``."""
@@ -215,7 +220,7 @@ class SimulatedManipulator:
     def __init__(self, sim: LiveSimulator, arm: int) -> None:
         self.sim, self.arm = sim, arm
         self.name = f"{ARMS[arm]}_manipulator"
-        config = sim.config.manipulators[arm]
+        self.config = config = sim.config.manipulators[arm]
         self.um_per_tick = sim.config.um_per_tick
         self.max_speed_um_s = config.max_speed_um_s
         self.max_acceleration_um_s2 = config.max_acceleration_um_s2
@@ -257,28 +262,44 @@ class SimulatedManipulator:
 
 
 class SimulatedTouch:
-    """The scripted operator's hand behind the Touch driver's interface (``read``, ``drain``, ``set_force``)."""
+    """The scripted operator's hand behind the Touch driver's interface: a servo loop (the simulator's thread) keeps
+    every sample, ``read`` gives the newest, ``drain`` every one since the last drain."""
 
     def __init__(self, sim: LiveSimulator, arm: int, keep_samples: int = 4096) -> None:
         self.sim, self.arm = sim, arm
         self.name = f"{ARMS[arm]}_touch"
         self._samples: deque[HapticSample] = deque(maxlen=keep_samples)
         self._seq = 0
+        self._newest: HapticSample | None = None
+        self._lost: str | None = None
         self.force_n: np.ndarray = np.zeros(3)
+        sim.servos.append(self._servo)
+        with sim.lock:
+            self._servo()
+
+    def _servo(self) -> None:
+        """One servo sample (under the simulator's lock)."""
+        device = self.sim.rig.haptics[self.arm]
+        try:
+            device.read()  # DeviceLostError once the device is lost
+        except DeviceLostError as exc:
+            self._lost = str(exc)
+            return
+        self._seq += 1
+        self._newest = HapticSample(self.sim.clock_ns(), self._seq, device.position_mm.copy(), int(device.buttons))
+        self._samples.append(self._newest)
 
     def read(self) -> HapticSample:
         with self.sim.lock:
-            device = self.sim.rig.haptics[self.arm]
-            device.read()  # raises DeviceLostError when lost
-            position, buttons = device.position_mm.copy(), device.buttons
-        self._seq += 1
-        sample = HapticSample(self.sim.clock_ns(), self._seq, position, int(buttons))
-        self._samples.append(sample)
-        return sample
+            if self._lost is not None:
+                raise DeviceLostError(self._lost)
+            assert self._newest is not None  # a sample was taken at construction
+            return self._newest
 
     def drain(self) -> list[HapticSample]:
-        out = list(self._samples)
-        self._samples.clear()
+        with self.sim.lock:
+            out = list(self._samples)
+            self._samples.clear()
         return out
 
     def set_force(self, force_n: np.ndarray) -> np.ndarray:
@@ -308,6 +329,7 @@ class SimulatedCamera:
         self._next_ns = sim.clock_ns()
         self._seq = 0
         self._closed = False
+        self.dropped_frames = 0  # frames whose time passed while the last one was drawn (the driver counts its own)
 
     def read(self) -> CameraFrame:
         if self._closed:
@@ -315,6 +337,9 @@ class SimulatedCamera:
         delay = (self._next_ns - self.sim.clock_ns()) / 1e9
         if delay > 0:
             time.sleep(delay)
+        late = (self.sim.clock_ns() - self._next_ns) // self._period_ns
+        if late > 0:
+            self.dropped_frames += int(late)
         self._next_ns = max(self._next_ns + self._period_ns, self.sim.clock_ns())
         with self.sim.lock:
             self.sim.advance_to(self.sim.clock_ns())  # the frame shows the scene as it is now
@@ -331,3 +356,28 @@ class SimulatedCamera:
 
     def close(self) -> None:
         self._closed = True
+
+
+@dataclass
+class SimulatedParts:
+    """The simulator's devices of a rig config: each None where rig.yaml names a real one."""
+
+    simulator: LiveSimulator
+    manipulators: tuple[SimulatedManipulator, SimulatedManipulator] | None
+    touch: SimulatedTouchPair | None
+    camera: SimulatedCamera | None
+
+
+def simulated_parts(config: RigConfig, haptics: bool = True, role: str = "record") -> SimulatedParts | None:
+    """The simulated devices of ``config`` (None when it has none); the simulator is started by the caller."""
+    if not config.simulated:
+        return None
+    operator = haptics and config.haptics[0].simulated
+    sim = LiveSimulator(config, operator=operator, role=role)
+    arms = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1)) if config.manipulators[0].simulated else None
+    return SimulatedParts(
+        sim,
+        arms,
+        SimulatedTouchPair(sim) if operator else None,
+        SimulatedCamera(sim) if config.camera.simulated else None,
+    )

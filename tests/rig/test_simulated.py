@@ -36,10 +36,11 @@ def test_every_device_of_the_example_is_simulated_and_opens_behind_the_device_in
         assert all(isinstance(m, SimulatedManipulator) for m in rig.manipulators)
         assert all(isinstance(d, SimulatedTouch) for d in rig.haptics.devices)
         assert isinstance(rig.camera, SimulatedCamera)
+        before = time.monotonic_ns()
         first = rig.manipulators[0].read()
         frame = rig.camera.read()
-        assert frame.image.shape == (960, 1280, 3) and frame.host_ns >= first.host_ns  # the master clock
-        assert abs(first.host_ns - time.monotonic_ns()) < 1e9
+        assert frame.image.shape == (960, 1280, 3)
+        assert before <= first.host_ns <= frame.host_ns <= time.monotonic_ns()  # stamped with the master clock
         assert rig.mappings[0].command_ticks == pytest.approx(first.position_ticks[:2])  # starts where the arm is
 
 
