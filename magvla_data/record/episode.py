@@ -32,7 +32,13 @@ from typing import Any, Self
 from magvla_data import __version__
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink
-from magvla_data.record.writer import FORMAT_VERSION, DiskFullError, EpisodeWriter
+from magvla_data.record.writer import (
+    FLUSH_INTERVAL_S,
+    FORMAT_VERSION,
+    REALTIME_FLUSH_INTERVAL_S,
+    DiskFullError,
+    EpisodeWriter,
+)
 from magvla_data.rig.config import RigConfig, rig_config_dict
 from magvla_data.rig.interfaces import DeviceLostError
 
@@ -144,7 +150,10 @@ class RecordingEpisode:
         self.camera_stalls = 0
         self.entry: EpisodeEntry = session.begin(origin.task, seed, start_host_ns, operator=origin.operator)
         meta = origin.metadata(self.entry.index, seed, start_host_ns, **(extra_meta or {}))
-        self.writer = EpisodeWriter(session.path_of(self.entry), meta, with_ground_truth=with_ground_truth)
+        flush_s = REALTIME_FLUSH_INTERVAL_S if threaded else FLUSH_INTERVAL_S  # threaded: on the wall clock
+        self.writer = EpisodeWriter(
+            session.path_of(self.entry), meta, with_ground_truth=with_ground_truth, flush_interval_s=flush_s
+        )
         self.sink = RecordSink(self.writer, threaded=threaded, jpeg_quality=jpeg_quality)
         self._ended = False
         self.sink.event(start_host_ns, "episode_start", task=origin.task, **(start_detail or {}))

@@ -5,8 +5,10 @@ other streams are JSON with JSON schemas embedded in the file). ``tests/record/t
 below and checks every recorded file against them.
 
 File: ``<RAW>/episode_<NNNNNN>.mcap``, MCAP profile ``magvla-raw``, zstd chunks of at most 512 KiB.
-Crash safety: every 0.5 s (wall clock or episode time, whichever comes first) the open chunk is closed, written and
-fsynced, so a kill loses at most the last 0.5 s; ``magvla recover`` rebuilds the index of an unfinished file.
+Crash safety: every 0.5 s (wall clock or episode time, whichever comes first; every 0.2 s for a recorder on the wall
+clock: the lab rig, a realtime simulation) the open chunk is closed, written and fsynced, so a kill loses at most
+the last 0.5 s (0.2 s plus what waited in the writer's queue, on the wall clock); ``magvla recover`` rebuilds the
+index of an unfinished file.
 
 Time: the master clock is the host receive time (``time.monotonic_ns()`` on hardware, the simulated clock in the
 simulator); JSON messages carry it as ``host_ns`` (with ``device_time_s`` and ``seq``). ``log_time`` is that time
@@ -65,6 +67,7 @@ PROFILE = "magvla-raw"
 FORMAT_VERSION = 2
 IMAGE_TOPIC = "/microscope/image"
 FLUSH_INTERVAL_S = 0.5
+REALTIME_FLUSH_INTERVAL_S = 0.2  # a kill on the rig costs at most the last ~0.25 s of an episode
 CHUNK_SIZE = 512 * 1024
 
 _NUM = {"type": "number"}

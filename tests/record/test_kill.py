@@ -61,3 +61,42 @@ def test_sigkill_loses_at_most_one_second_of_the_episode_in_flight(tmp_path: Pat
     kept = out / (inflight.quarantined or "")
     assert inflight.quarantined and kept.is_file()  # recovery deletes nothing: the original bytes stay aside
     assert len(statuses) == k + 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kill_after_s", [1.3, 2.9])
+def test_sigkill_of_the_hardware_recorder_loses_at_most_a_quarter_second(tmp_path: Path, kill_after_s: float) -> None:
+    """`magvla record --backend hardware` (its code path, on the simulated rig) killed with SIGKILL mid-episode: the
+    recovered episode holds everything up to 0.25 s before the kill (the master clock is CLOCK_MONOTONIC, the same
+    in both processes). Frames and state streams alike."""
+    import time
+
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    out = tmp_path / "RAW"
+    config = root / "docs" / "examples" / "rig-simulated.yaml"
+    args = ["record", "--backend", "hardware", "--config", str(config), "--episodes", "1", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli.main", *args], stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env
+    )
+    assert proc.stderr is not None
+    said = []
+    for line in proc.stderr:  # the scripted operator starts the episode with the episode button
+        said.append(line)
+        if line.startswith("recording episode 0"):
+            break
+    time.sleep(kill_after_s)
+    killed_ns = time.monotonic_ns()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "".join(said) + proc.stderr.read()
+
+    session = Session.open(out)  # opening recovers
+    (entry,) = session.episodes
+    assert entry.status == "recovered"
+    episode = read_episode(session.path_of(entry), with_frames=True)
+    for topic in ("/manipulator/left", "/command/right", "/haptic/left", "/sim/ground_truth"):
+        last_ns = max(m["host_ns"] for m in episode.topics[topic])
+        assert killed_ns - last_ns <= 0.25e9, (topic, (killed_ns - last_ns) / 1e9)
+    assert killed_ns - episode.frames[-1].host_ns <= 0.25e9 + 1e9 / 30  # plus the frame period
+    episode.frames[-1].decode()
