@@ -113,6 +113,9 @@ def record_hardware_session(
 
     The session is locked while the loop runs: another recorder, ``recover`` or ``label-phases`` is refused.
     """
+    if rig.simulator is not None and rig.simulator.config.simulator.task != cfg.task:
+        simulated = rig.simulator.config.simulator.task
+        raise ConfigError(f"the rig config simulates task {simulated}, not --task {cfg.task}: give --task {simulated}")
     with Session.open(out, backend="hardware", owner="magvla record") as session:
         try:
             _record_loop(session, rig, cfg, keys, on_status, live)
@@ -132,9 +135,6 @@ def _record_loop(
     on_status: Callable[[str], None],
     live: Any,
 ) -> None:
-    if rig.simulator is not None and rig.simulator.config.simulator.task != cfg.task:
-        simulated = rig.simulator.config.simulator.task
-        raise ConfigError(f"the rig config simulates task {simulated}, not --task {cfg.task}: give --task {simulated}")
     touch = rig.haptics  # the Touch devices drive the arms: a rig opened without them is refused here
     teleop = rig.teleop
     assert teleop is not None  # opened with the Touch devices, so with their teleop loop

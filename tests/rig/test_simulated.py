@@ -140,3 +140,11 @@ def test_a_hardware_rig_closes_itself_on_every_path(tmp_path: Path) -> None:
     device = rig.simulator.rig.manipulators[0]
     assert np.allclose(device.target_ticks, device.position_ticks)  # stopped where it was
     assert isinstance(rig, HardwareRig)
+
+
+def test_recording_another_task_than_the_simulated_one_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    from magvla_data.errors import ConfigError
+
+    with open_rig(SIMULATED) as rig, pytest.raises(ConfigError, match="simulates task A, not --task B"):
+        record_hardware_session(tmp_path / "RAW", rig, HardwareRecordConfig(task="B"), _QuitAfter(0, 0))
+    assert not (tmp_path / "RAW").exists()
