@@ -105,6 +105,11 @@ class LiveSimulator:
         )
         self._mirror: list[ArmMapping | None] = [None, None]
         self._clutch_was = [False, False]
+        self._watch_from_s: float | None = None
+        if self.role == "takeover":  # hands off the clutches while the policy drives
+            for haptic in self.rig.haptics:
+                haptic.buttons = 0
+        self._layout_ticks = np.concatenate([m.read().position_ticks[:2] for m in self.rig.manipulators])
         if self.mappings is not None:  # the arms are where the new layout put them: the mappings go on from there
             for mapping, device in zip(self.mappings, self.rig.manipulators, strict=True):
                 mapping.restart(device.read().position_ticks)
@@ -175,7 +180,12 @@ class LiveSimulator:
         t = rig.t_s
         if self._watch == "watching":
             state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])
-            if self._trigger.update(t, rig.ground_truth.phase, task_progress_um(rig), state, False) is not None:
+            if self._watch_from_s is None:  # the policy's time runs from its first move (not from the layout)
+                if np.abs(state - self._layout_ticks).max() < 1.0:
+                    return
+                self._watch_from_s = t
+            policy_s = t - self._watch_from_s
+            if self._trigger.update(policy_s, rig.ground_truth.phase, task_progress_um(rig), state, False) is not None:
                 self._watch, self._pressed_at = "pressing", t
                 self.takeovers += 1
                 self.operator = ScriptedOperator(rig, self.seed, style_for(self.seed, self.config.simulator.style))

@@ -139,6 +139,9 @@ def load_libum() -> ctypes.CDLL:
         _UM.stub_um_add_device.argtypes = [ctypes.c_int, ctypes.c_float, ctypes.c_float, ctypes.c_float, ctypes.c_int]
         _UM.stub_um_position.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
         _UM.stub_um_command.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)]
+        _UM.stub_um_set_follow.argtypes = [ctypes.c_int, ctypes.c_int]
+        _UM.stub_um_set_position.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double]
+        _UM.stub_um_motion.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
     return _UM
 
 
@@ -157,6 +160,20 @@ class UmpDevice:
     def lost(self, value: bool) -> None:
         self._lost = bool(value)
         self._stand.lib.stub_um_set_unreachable(self.dev_id, int(value))
+
+    def follow(self, on: bool = True) -> None:
+        """Moves only set the target and speed (``motion``); ``set_position`` moves the device (the simulator)."""
+        self._stand.lib.stub_um_set_follow(self.dev_id, int(on))
+
+    def set_position(self, pos_um: np.ndarray) -> None:
+        x, y, z = (float(v) for v in pos_um[:3])
+        self._stand.lib.stub_um_set_position(self.dev_id, x, y, z)
+
+    def motion(self) -> tuple[np.ndarray, float, int]:
+        """The last move (follow mode): target (4,) um, speed um/s, and how many stops were sent."""
+        out = (ctypes.c_double * 6)()
+        self._stand.lib.stub_um_motion(self.dev_id, out)
+        return np.array(out[:4], dtype=float), float(out[4]), int(out[5])
 
     @property
     def pos_um(self) -> np.ndarray:

@@ -3,7 +3,12 @@
  *
  * What the real SDK does without devices is kept: um_get_device_list finds nothing, and reading a device that does
  * not answer fails with LIBUM_TIMEOUT (-3, "Timeout") through um_last_error. Positions are micrometres (floats);
- * moves land at once (the wrapper's MoveRequest then sees the target reached).
+ * moves land at once (the wrapper's MoveRequest then sees the target reached), unless the device FOLLOWS: then a
+ * move only sets its target and speed (stub_um_motion), something else moves it (stub_um_set_position: the
+ * simulator, tests/stubs/sim_bridge.py) and the drive status is busy until the position reaches the target, as
+ * a real uMp reports while it moves. A take_step while a move is in progress adds to that move's target: what
+ * magvla's driver assumes (it accumulates its own target); whether the uMp firmware steps from its target or from
+ * where it is when a step arrives mid-move is to be confirmed on a rig (docs/hardware.md, "What the drivers do").
  *
  * Test control: the stub_um_* functions (add devices, make one stop answering, read the command log). */
 #include <math.h>
@@ -16,8 +21,9 @@ enum { LIBUM_TIMEOUT = -3, LIBUM_INVALID_DEV = -5 };
 enum { CMD_STEP = 1, CMD_GOTO = 2, CMD_STOP = 3, CMD_READ = 4 };
 
 typedef struct {
-    int id, axes, unreachable;
+    int id, axes, unreachable, follow, stops;
     float pos[4];
+    double target[4], speed; /* the last move's target (um) and speed (um/s), in follow mode */
 } Device;
 
 typedef struct {
@@ -119,10 +125,13 @@ int um_take_step(State *s, int dev, float dx, float dy, float dz, float dw, int 
     if (!d || d->unreachable) return fail(s, LIBUM_TIMEOUT);
     double v[10] = {dx, dy, dz, dw, sx, sy, sz, sw, mode, acceleration};
     log_cmd(dev, CMD_STEP, v);
-    d->pos[0] += dx;
-    d->pos[1] += dy;
-    d->pos[2] += dz;
-    d->pos[3] += dw;
+    float step[4] = {dx, dy, dz, dw};
+    if (d->follow) { /* a step adds to the move in progress (ASSUMED: magvla's driver relies on it; see below) */
+        for (int k = 0; k < 4; k++) d->target[k] += step[k];
+        d->speed = sqrt((double)sx * sx + (double)sy * sy + (double)sz * sz);
+        return 0;
+    }
+    for (int k = 0; k < 4; k++) d->pos[k] += step[k];
     return 0;
 }
 
@@ -133,6 +142,15 @@ int um_goto_position_ext(State *s, int dev, float x, float y, float z, float w, 
     float target[4] = {x, y, z, w};
     double v[10] = {x, y, z, w, sx, sy, sz, sw, mode, acceleration};
     log_cmd(dev, CMD_GOTO, v);
+    if (d->follow) {
+        double s2 = 0;
+        float speeds[3] = {sx, sy, sz};
+        for (int k = 0; k < 4; k++) d->target[k] = isnan(target[k]) ? d->pos[k] : target[k];
+        for (int k = 0; k < 3; k++)
+            if (!isnan(speeds[k])) s2 += (double)speeds[k] * speeds[k];
+        d->speed = sqrt(s2);
+        return 0;
+    }
     for (int k = 0; k < 4; k++)
         if (!isnan(target[k])) d->pos[k] = target[k];
     return 0;
@@ -143,6 +161,10 @@ int um_stop(State *s, int dev) {
     if (!d || d->unreachable) return fail(s, LIBUM_TIMEOUT);
     double v[10] = {0};
     log_cmd(dev, CMD_STOP, v);
+    if (d->follow) {
+        for (int k = 0; k < 4; k++) d->target[k] = d->pos[k];
+        d->stops++;
+    }
     return 0;
 }
 
@@ -155,7 +177,10 @@ int um_receive(State *s, int timeout) {
 int um_get_drive_status(State *s, int dev) {
     Device *d = find(dev);
     if (!d || d->unreachable) return fail(s, LIBUM_TIMEOUT);
-    return 0; /* idle: every move lands at once */
+    if (d->follow)
+        for (int k = 0; k < d->axes && k < 4; k++)
+            if (fabs(d->pos[k] - d->target[k]) > 0.5) return 1; /* busy: moving */
+    return 0; /* idle */
 }
 
 int um_ping(State *s, int dev) {
@@ -174,6 +199,8 @@ int stub_um_add_device(int id, float x, float y, float z, int axes) {
     devs[ndev].id = id;
     devs[ndev].axes = axes;
     devs[ndev].unreachable = 0;
+    devs[ndev].follow = 0;
+    devs[ndev].stops = 0;
     devs[ndev].pos[0] = x;
     devs[ndev].pos[1] = y;
     devs[ndev].pos[2] = z;
@@ -189,6 +216,32 @@ void stub_um_set_unreachable(int id, int unreachable) {
 void stub_um_position(int id, double *out) {
     Device *d = find(id);
     for (int k = 0; k < 4; k++) out[k] = d ? d->pos[k] : NAN;
+}
+
+/* follow mode: moves set the target; the position comes from stub_um_set_position */
+void stub_um_set_follow(int id, int follow) {
+    Device *d = find(id);
+    if (!d) return;
+    d->follow = follow;
+    for (int k = 0; k < 4; k++) d->target[k] = d->pos[k];
+}
+
+void stub_um_set_position(int id, double x, double y, double z) {
+    Device *d = find(id);
+    if (!d) return;
+    d->pos[0] = (float)x;
+    d->pos[1] = (float)y;
+    d->pos[2] = (float)z;
+}
+
+/* the last move: target x y z w (um), speed (um/s), stops so far */
+void stub_um_motion(int id, double *out) {
+    Device *d = find(id);
+    for (int k = 0; k < 6; k++) out[k] = NAN;
+    if (!d) return;
+    for (int k = 0; k < 4; k++) out[k] = d->target[k];
+    out[4] = d->speed;
+    out[5] = d->stops;
 }
 
 int stub_um_command_count(void) { return ncmd; }

@@ -1,0 +1,124 @@
+"""The lab rig's code path closed loop in CI: the real ``sensapex`` and ``pyOpenHaptics`` packages over their C
+stand-ins and a real ``cv2.VideoCapture`` (FFmpeg, from a named pipe), all three fed by the simulator
+(``tests/stubs/sim_bridge.py``): the uMp stand-in moves with the simulator's uMp dynamics, the Touch stand-in holds
+the scripted operator's hands, the pipe carries the rendered microscope."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from magvla_data.labels import label_episode
+from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
+from magvla_data.record.reader import read_episode
+from magvla_data.rig.config import load_rig_config
+from magvla_data.rig.hardware import HardwareRig
+from magvla_data.rig.opencv_camera import OpenCVCamera
+from magvla_data.rig.sensapex_uMp import SensapexManipulator
+from magvla_data.rig.touch import TouchPair
+from tests.rig.test_simulated import _QuitAfter
+from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+
+
+@pytest.fixture
+def bridged(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sensapex_sdk, openhaptics_sdk):  # noqa: ANN001, ANN201
+    """The example rig config (the camera a pipe) and the simulator bridged to the stand-ins behind it."""
+    monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS)
+    data = yaml.safe_load(EXAMPLE.read_text())
+    fifo = tmp_path / "microscope.mjpeg"
+    data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
+    data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 0}}  # a loaded CI starves the servo
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    config = load_rig_config(path)
+    bridge = SimBridge(config, sensapex_sdk, openhaptics_sdk, fifo).start()
+    yield config, bridge
+    bridge.close()
+
+
+@pytest.mark.slow
+def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_right(tmp_path: Path, bridged) -> None:  # noqa: ANN001
+    config, bridge = bridged
+    keys = _QuitAfter(episodes=1, deadline_s=90)
+    with HardwareRig(config) as rig:
+        assert isinstance(rig.manipulators[0], SensapexManipulator) and isinstance(rig.haptics, TouchPair)
+        assert isinstance(rig.camera, OpenCVCamera)
+        bridge.use_mappings(rig.mappings)  # the scripted operator plans its hands through the rig's mappings
+        session = record_hardware_session(
+            tmp_path / "RAW", rig, HardwareRecordConfig(task="A", operator="bridge"), keys, on_status=keys.status
+        )
+    entry = session.episodes[0]
+    assert entry.status == "complete", entry
+    episode = read_episode(session.path_of(entry))
+    truth = bridge.phase_at(np.array([f.host_ns for f in episode.frames]))
+    assert truth[0] == 0 and truth[-1] == 1  # the operator engaged the cargo and pushed it through the real SDKs
+    labels = np.array(label_episode(episode).labels)
+    assert float(np.mean(labels == truth)) >= 0.98
+    assert len(episode.frames) / entry.duration_s == pytest.approx(30, rel=0.2)  # through the pipe at 30 Hz
+
+
+@pytest.mark.slow
+def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    sensapex_sdk,
+    openhaptics_sdk,
+    tiny_run: Path,  # noqa: ANN001
+) -> None:
+    """`magvla rollout --backend hardware --corrections RAW2` as a lab runs it, over the bridged stand-ins: the
+    policy's gotos move the simulated arms through the real sensapex package; the scripted operator watches, and
+    when the task stalls it presses both clutches on the stand-in Touch devices (the real pyOpenHaptics reads
+    them), and the clutch handover records the takeover."""
+    import time
+
+    from typer.testing import CliRunner
+
+    import cli.keys as cli_keys
+    from cli.main import app
+    from magvla_data.record.session import Session
+
+    monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS)
+    data = yaml.safe_load(EXAMPLE.read_text())
+    fifo = tmp_path / "microscope.mjpeg"
+    data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
+    data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 3, "takeover_stall_s": 3.0}}
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    bridge = SimBridge(load_rig_config(path), sensapex_sdk, openhaptics_sdk, fifo, role="takeover").start()
+    start = [m.position_ticks.copy() for m in bridge.sim.rig.manipulators]
+
+    class Keys:  # SPACE held; q 3 s after the takeover's episode exists
+        def __enter__(self):  # noqa: ANN204
+            self.t0, self.seen = time.monotonic(), None
+            return self
+
+        def __exit__(self, *exc: object) -> None:
+            pass
+
+        def poll(self) -> str | None:
+            now = time.monotonic()
+            if self.seen is None and list((tmp_path / "RAW2").glob("episode_*.mcap")):
+                self.seen = now
+            if now - self.t0 > 45 or (self.seen is not None and now - self.seen > 3.0):
+                return "q"
+            self.held = not getattr(self, "held", False)
+            return " " if self.held else None
+
+    monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(path), "--max-duration", "50"]
+    try:
+        result = CliRunner().invoke(app, [*args, "--corrections", str(tmp_path / "RAW2"), "--execution", "chunk"])
+    finally:
+        bridge.close()
+    assert result.exit_code == 0, result.output
+    gotos = len(sensapex_sdk[1].commands("goto_pos"))
+    assert gotos > 5 and bridge.sim.takeovers == 1, (gotos, result.output)  # the policy's moves, then the hands
+    moved = [np.abs(m.position_ticks - s).max() for m, s in zip(bridge.sim.rig.manipulators, start, strict=True)]
+    assert max(moved) > 10
+    (entry,) = Session.open(tmp_path / "RAW2").episodes
+    episode = read_episode(Session.open(tmp_path / "RAW2").path_of(entry))
+    assert episode.meta["intervention"] and episode.meta["takeover"]["trigger"] == "clutch"
+    assert len(episode.frames) > 30 and episode.topics["/haptic/left"]
