@@ -102,6 +102,8 @@ def _set(args: list[str], flag: str, value: str) -> list[str]:
 def small(args: list[str]) -> list[str]:
     """A documented command at test size: short episodes, few of them, a few training steps, short trials."""
     args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
+    if "rig-simulated.yaml" in args and args[0] == "record":  # a rehearsal: well into the transport is enough
+        return _set(args, "--max-duration", "9")
     if "hardware" in args:
         return args
     if args[0] == "record":

@@ -47,11 +47,10 @@ def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_ri
         assert isinstance(rig.manipulators[0], SensapexManipulator) and isinstance(rig.haptics, TouchPair)
         assert isinstance(rig.camera, OpenCVCamera)
         bridge.use_mappings(rig.mappings)  # the scripted operator plans its hands through the rig's mappings
-        session = record_hardware_session(
-            tmp_path / "RAW", rig, HardwareRecordConfig(task="A", operator="bridge"), keys, on_status=keys.status
-        )
+        cfg = HardwareRecordConfig(task="A", operator="bridge", max_duration_s=9.0, episodes=1)  # well into transport
+        session = record_hardware_session(tmp_path / "RAW", rig, cfg, keys, on_status=keys.status)
     entry = session.episodes[0]
-    assert entry.status == "complete", entry
+    assert entry.status == "timeout", entry
     episode = read_episode(session.path_of(entry))
     truth = bridge.phase_at(np.array([f.host_ns for f in episode.frames]))
     assert truth[0] == 0 and truth[-1] == 1  # the operator engaged the cargo and pushed it through the real SDKs

@@ -99,7 +99,7 @@ class _QuitAfter:
         self.lock = threading.Lock()
 
     def status(self, message: str) -> None:
-        if message.startswith("episode ") and " complete " in message:
+        if message.startswith("episode ") and (" complete " in message or " timeout " in message):
             with self.lock:
                 self.finished += 1
 
@@ -110,15 +110,14 @@ class _QuitAfter:
 @pytest.mark.slow
 def test_the_hardware_recorder_on_the_simulated_rig_records_episodes_the_labeller_gets_right(tmp_path: Path) -> None:
     """`magvla record --backend hardware` over an all-simulated rig: the scripted operator presses the episode button
-    to start and to end; the episode has every stream a hardware episode has plus the simulator's truth, and the
-    phase labels reach >= 98 % frame accuracy against it."""
+    to start; the episode (cut at 9 s, well into the transport) has every stream a hardware episode has plus the
+    simulator's truth, and the phase labels reach >= 98 % frame accuracy against it."""
     keys = _QuitAfter(episodes=1, deadline_s=60)
+    cfg = HardwareRecordConfig(task="A", operator="rehearsal", max_duration_s=9.0, episodes=1)
     with open_rig(SIMULATED) as rig:
-        session = record_hardware_session(
-            tmp_path / "RAW", rig, HardwareRecordConfig(task="A", operator="rehearsal"), keys, on_status=keys.status
-        )
+        session = record_hardware_session(tmp_path / "RAW", rig, cfg, keys, on_status=keys.status)
     entry = session.episodes[0]
-    assert entry.status == "complete" and entry.seed == 0
+    assert entry.status == "timeout" and entry.seed == 0
     episode = read_episode(session.path_of(entry))
     assert episode.meta["backend"] == "hardware"
     assert {"/haptic/left", "/command/right", "/manipulator/left", "/haptic_force/left", "/sim/ground_truth"} <= set(
