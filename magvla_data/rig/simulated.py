@@ -115,6 +115,10 @@ class LiveSimulator:
                 mapping.restart(device.read().position_ticks)
             self.use_mappings(self.mappings)
 
+    def restart_clock(self) -> None:
+        """The simulated time goes on from now (nothing happened while the simulator was held)."""
+        self._t0_ns = self.clock_ns() - self.rig.clock.now_ns
+
     def use_mappings(self, mappings: Sequence[Any]) -> None:
         """The rig's teleop mappings drive the arms: the scripted operator plans its hands through them."""
         self.mappings = mappings

@@ -121,3 +121,86 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     episode = read_episode(Session.open(tmp_path / "RAW2").path_of(entry))
     assert episode.meta["intervention"] and episode.meta["takeover"]["trigger"] == "clutch"
     assert len(episode.frames) > 30 and episode.topics["/haptic/left"]
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_the_arms_stop(tmp_path: Path) -> None:
+    """`magvla record --backend hardware` in its own process, over the real SDK packages whose stand-ins share their
+    devices with this process (the simulator moves them): SIGKILL mid-episode loses <= 0.25 s of every stream, and
+    the arms stop by themselves: each teleop command moves an arm by at most one tick's travel beyond where it is
+    commanded, so after the kill they come to rest within the uMp's braking time."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from magvla_data.record.session import Session
+    from tests.stubs import TouchStand, UmpStand, share_with_children
+
+    env_shared = share_with_children(tmp_path / "um.shm", tmp_path / "hd.shm")
+    try:
+        ump = UmpStand({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
+        touch = TouchStand(["Left Touch", "Right Touch"])
+        data = yaml.safe_load(EXAMPLE.read_text())
+        fifo = tmp_path / "microscope.mjpeg"
+        data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
+        data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 1}}
+        path = tmp_path / "rig.yaml"
+        path.write_text(yaml.safe_dump(data))
+        bridge = SimBridge(load_rig_config(path), ump.devices, touch, fifo).start(running=False)
+        root = Path(__file__).resolve().parents[2]
+        env = dict(os.environ, PYTHONPATH=str(root), OPENCV_FFMPEG_CAPTURE_OPTIONS=FFMPEG_OPTIONS, **env_shared)
+        args = ["record", "--backend", "hardware", "--config", str(path), "--out", str(tmp_path / "RAW")]
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "cli.main", *args],
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        assert proc.stderr is not None
+        said = []
+        for line in proc.stderr:  # the scripted operator starts the episode with the episode button
+            said.append(line)
+            if line.startswith("keys:"):  # the rig is open: the simulator's time runs from here
+                bridge.go()
+            if line.startswith("recording episode 0"):
+                break
+        time.sleep(2.0)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:  # kill while an arm moves (>= 200 ticks/s over the last 20 ms)
+            (t0, xy0), (t1, xy1) = bridge.positions[-10], bridge.positions[-1]
+            if np.abs(xy1 - xy0).max() / max((t1 - t0) / 1e9, 1e-3) >= 200:
+                break
+            time.sleep(0.005)
+        killed_ns = time.monotonic_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        assert proc.returncode == -signal.SIGKILL, "".join(said) + proc.stderr.read()
+        time.sleep(1.0)  # the simulator goes on: the arms finish what they were sent
+        bridge.close()
+        ump.close()
+        touch.close()
+    finally:
+        share_with_children(None, None)
+
+    session = Session.open(tmp_path / "RAW")  # opening recovers
+    (entry,) = session.episodes
+    episode = read_episode(session.path_of(entry), with_frames=True)
+    for topic in ("/command/left", "/command/right", "/haptic/left", "/haptic/right"):  # 120 Hz and the servo's
+        last_ns = max(m["host_ns"] for m in episode.topics[topic])
+        assert killed_ns - last_ns <= 0.25e9, (topic, (killed_ns - last_ns) / 1e9)
+    reports = [m["host_ns"] for arm in ("left", "right") for m in episode.topics[f"/manipulator/{arm}"]]
+    assert killed_ns - max(reports) <= 0.25e9  # reports come when an arm moves (the moving one's)
+    assert killed_ns - episode.frames[-1].host_ns <= 0.25e9 + 1e9 / 30
+    t = np.array([p[0] for p in bridge.positions])
+    xy = np.array([p[1] for p in bridge.positions])
+    before = xy[t <= killed_ns]
+    assert np.abs(before[-1] - before[0]).max() > 20  # the arms were moving when the process died
+    moving = np.flatnonzero(np.abs(np.diff(xy, axis=0)).max(axis=(1, 2)) > 0.05)
+    rest_s = (t[moving[-1] + 1] - killed_ns) / 1e9 if len(moving) else 0.0
+    after = np.abs(xy[-1] - xy[t <= killed_ns][-1]).max()
+    print(f"arms at rest {rest_s:.3f} s after the kill, {after:.1f} ticks further")
+    # no command outlives the process by more than the uMp's braking from a teleop step (speed / acceleration)
+    assert rest_s <= 0.25 and after <= 1500 * 0.25, (rest_s, after)

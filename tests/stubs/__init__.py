@@ -60,6 +60,7 @@ def load_libhd() -> ctypes.CDLL:
         _HD.stub_set_state.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         _HD.stub_rendered_force.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
         _HD.stub_frames.restype = ctypes.c_ulong
+        _HD.stub_share.argtypes = [ctypes.c_char_p]
     return _HD
 
 
@@ -142,6 +143,7 @@ def load_libum() -> ctypes.CDLL:
         _UM.stub_um_set_follow.argtypes = [ctypes.c_int, ctypes.c_int]
         _UM.stub_um_set_position.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double]
         _UM.stub_um_motion.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+        _UM.stub_um_share.argtypes = [ctypes.c_char_p]
     return _UM
 
 
@@ -230,3 +232,20 @@ class UmpStand:
         self.close_ump()
         self.sensapex.UMP._lib = self.lib  # never back to the real libum (it broadcasts on the network)
         self.lib.stub_um_reset()
+
+
+# -- shared with a magvla process ---------------------------------------------------------------------------------
+def share_with_children(um_file: Path | None, hd_file: Path | None) -> dict[str, str]:
+    """Put the stand-ins' device tables in files that a magvla process started with the returned environment maps
+    too (its own copies of the stand-ins, loaded where the real SDK packages look: ``$MAGVLA_LIBUM`` and libHD.so on
+    ``LD_LIBRARY_PATH``); None: back to this process's own tables. Call before making the stands."""
+    load_libum().stub_um_share(str(um_file).encode() if um_file is not None else None)
+    load_libhd().stub_share(str(hd_file).encode() if hd_file is not None else None)
+    if um_file is None or hd_file is None:
+        return {}
+    return {
+        "MAGVLA_LIBUM": str(build("libum")),
+        "MAGVLA_UM_SHM": str(um_file),
+        "MAGVLA_HD_SHM": str(hd_file),
+        "LD_LIBRARY_PATH": str(build("libHD").parent),
+    }

@@ -48,10 +48,12 @@ class SimBridge:
         self.sim = LiveSimulator(config, operator=True, role=role)
         self.upt = config.um_per_tick
         self.phases: list[tuple[int, int]] = []
+        self.positions: list[tuple[int, np.ndarray]] = []  # (master clock ns, (2, 2) arm x, y ticks)
         self.forces: list[np.ndarray] = []
         self._scene = -1
         self._seen: list[tuple[Any, ...]] = [(), ()]
         self._stop = threading.Event()
+        self._go = threading.Event()
         with self.sim.lock:
             self._sync_out()
         if self.fifo.exists():
@@ -62,10 +64,19 @@ class SimBridge:
             threading.Thread(target=self._camera, name="sim-bridge-camera", daemon=True),
         ]
 
-    def start(self) -> SimBridge:
+    def start(self, running: bool = True) -> SimBridge:
+        """Start the threads; the simulator's time runs from ``go`` (``running``: at once). A magvla process that is
+        still opening the rig would otherwise miss the scripted operator's first press of the episode button."""
+        if running:
+            self._go.set()
         for thread in self._threads:
             thread.start()
         return self
+
+    def go(self) -> None:
+        with self.sim.lock:
+            self.sim.restart_clock()
+        self._go.set()
 
     def use_mappings(self, mappings: Any) -> None:
         with self.sim.lock:
@@ -109,13 +120,16 @@ class SimBridge:
         for arm, name in enumerate(self.names):
             hand = rig.haptics[arm]
             self.touch.set(name, list(hand.position_mm), hand.buttons)
-        self.phases.append((self.sim.clock_ns(), rig.ground_truth.phase))
+        now = self.sim.clock_ns()
+        self.phases.append((now, rig.ground_truth.phase))
+        self.positions.append((now, np.stack([m.position_ticks[:2].copy() for m in rig.manipulators])))
 
     def _run(self) -> None:
         while not self._stop.is_set():
             with self.sim.lock:
                 self._sync_in()
-                self.sim.advance_to(self.sim.clock_ns())
+                if self._go.is_set():
+                    self.sim.advance_to(self.sim.clock_ns())
                 self._sync_out()
             time.sleep(0.002)
 
