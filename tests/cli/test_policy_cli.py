@@ -500,35 +500,14 @@ def test_a_clutch_takeover_on_the_simulated_rig_records_an_intervention_episode(
     """`magvla rollout --backend hardware --corrections RAW2` on the all-simulated rig: the scripted operator watches
     the (untrained) policy make no progress, presses both clutches, and the clutch handover records the takeover
     with the policy's lead-in, exactly as on the lab rig."""
-    import time
-
     import yaml
 
     import cli.keys as cli_keys
     from magvla_data.record.reader import read_episode
     from magvla_data.record.session import Session
+    from tests.record.keys import DeadManUntilTakeover
 
-    def episode_written() -> bool:
-        return bool(list((tmp_path / "RAW2").glob("episode_*.mcap")))
-
-    class Keys:  # SPACE held; q 3 s after the takeover's episode exists
-        def __enter__(self):  # noqa: ANN204
-            self.t0, self.seen = time.monotonic(), None
-            return self
-
-        def __exit__(self, *exc: object) -> None:
-            pass
-
-        def poll(self) -> str | None:
-            now = time.monotonic()
-            if self.seen is None and episode_written():
-                self.seen = now
-            if now - self.t0 > 40 or (self.seen is not None and now - self.seen > 3.0):
-                return "q"
-            self.held = not getattr(self, "held", False)
-            return " " if self.held else None
-
-    monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)
+    monkeypatch.setattr(cli_keys, "TerminalKeys", DeadManUntilTakeover(tmp_path / "RAW2", deadline_s=40))
     example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig-simulated.yaml"
     rig = yaml.safe_load(example.read_text())
     rig["simulator"] |= {"takeover_stall_s": 1.0}

@@ -71,13 +71,12 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     policy's gotos move the simulated arms through the real sensapex package; the scripted operator watches, and
     when the task stalls it presses both clutches on the stand-in Touch devices (the real pyOpenHaptics reads
     them), and the clutch handover records the takeover."""
-    import time
-
     from typer.testing import CliRunner
 
     import cli.keys as cli_keys
     from cli.main import app
     from magvla_data.record.session import Session
+    from tests.record.keys import DeadManUntilTakeover
 
     monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS)
     data = yaml.safe_load(EXAMPLE.read_text())
@@ -89,24 +88,7 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     bridge = SimBridge(load_rig_config(path), sensapex_sdk, openhaptics_sdk, fifo, role="takeover").start()
     start = [m.position_ticks.copy() for m in bridge.sim.rig.manipulators]
 
-    class Keys:  # SPACE held; q 3 s after the takeover's episode exists
-        def __enter__(self):  # noqa: ANN204
-            self.t0, self.seen = time.monotonic(), None
-            return self
-
-        def __exit__(self, *exc: object) -> None:
-            pass
-
-        def poll(self) -> str | None:
-            now = time.monotonic()
-            if self.seen is None and list((tmp_path / "RAW2").glob("episode_*.mcap")):
-                self.seen = now
-            if now - self.t0 > 45 or (self.seen is not None and now - self.seen > 3.0):
-                return "q"
-            self.held = not getattr(self, "held", False)
-            return " " if self.held else None
-
-    monkeypatch.setattr(cli_keys, "TerminalKeys", Keys)
+    monkeypatch.setattr(cli_keys, "TerminalKeys", DeadManUntilTakeover(tmp_path / "RAW2", deadline_s=45))
     args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(path), "--max-duration", "50"]
     try:
         result = CliRunner().invoke(app, [*args, "--corrections", str(tmp_path / "RAW2"), "--execution", "chunk"])

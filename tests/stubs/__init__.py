@@ -28,9 +28,9 @@ class StubBuildError(RuntimeError):
 
 
 def build(name: str) -> Path:
-    """``lib<name>.so`` compiled from ``<name>.c`` (cached by the source's hash)."""
+    """``lib<name>.so`` compiled from ``<name>.c`` (cached by the hash of the sources and the headers beside them)."""
     source = HERE / f"{name}.c"
-    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [source, *sorted(HERE.glob("*.h"))])).hexdigest()[:16]
     out = Path(tempfile.gettempdir()) / f"magvla-stubs-{digest}" / f"{name}.so"
     if out.is_file():
         return out

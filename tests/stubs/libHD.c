@@ -8,11 +8,7 @@
  * asynchronous callback at the servo rate until it returns HD_CALLBACK_DONE.
  *
  * Test control: the stub_* functions (add devices, move them, press buttons, make one fail, read the forces). */
-#include <fcntl.h>
 #include <math.h>
-#include <stdlib.h>
-#include <sys/mman.h>
-#include <unistd.h>
 #include <pthread.h>
 #include <string.h>
 #include <time.h>
@@ -58,43 +54,8 @@ typedef struct {
 } Device;
 
 #define SHM_ENV "MAGVLA_HD_SHM"
-/* The device table, in this process or (SHM environment variable set to a file path) in a file mapped by every
- * process that loads the stand-in: a test process and a magvla process it starts share the devices. */
-typedef struct {
-    int ndev;
-    Device devs[MAXDEV];
-} Table;
-
-static Table local_table, *shared_table = 0;
-
-static Table *map_table(const char *path) {
-    Table *t = 0;
-    int fd = open(path, O_RDWR | O_CREAT, 0600);
-    if (fd >= 0 && ftruncate(fd, sizeof(Table)) == 0) {
-        void *m = mmap(0, sizeof(Table), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
-        if (m != MAP_FAILED) t = (Table *)m;
-    }
-    if (fd >= 0) close(fd);
-    return t;
-}
-
-static Table *table(void) {
-    if (!shared_table) {
-        const char *path = getenv(SHM_ENV);
-        shared_table = (path && *path) ? map_table(path) : 0;
-        if (!shared_table) shared_table = &local_table;
-    }
-    return shared_table;
-}
-
-/* test control: share the device table through the file at path from now on (NULL: this process's own again) */
-void stub_share(const char *path) {
-    Table *t = path ? map_table(path) : &local_table;
-    if (t) shared_table = t;
-}
-
-#define devs (table()->devs)
-#define ndev (table()->ndev)
+#define STUB_SHARE stub_share
+#include "shared_table.h"
 static int current = -1;
 static HDErrorInfo errors[MAXERR];
 static int nerr = 0;
