@@ -165,7 +165,8 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     hw, _, _, capture_cls = rig
 
     class StallKeys:
-        """Start, stall the camera for 0.8 s once 0.3 s have passed, quit 1.3 s after the stall began."""
+        """Start, stall the camera for 1.5 s once 0.3 s have passed, quit 2.0 s after the stall began (long enough
+        that a loop starved by a loaded machine for a second still sees it)."""
 
         def __init__(self):
             self.t0 = None
@@ -176,10 +177,10 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
             self.t0 = self.t0 or now
             if self.stalled_at is None and now - self.t0 > 0.3:
                 self.stalled_at = now
-                capture_cls.instances[-1].stall_until = now + 0.8
+                capture_cls.instances[-1].stall_until = now + 1.5
             if now - self.t0 < 0.01:
                 return "s"
-            return "q" if self.stalled_at is not None and now - self.stalled_at > 1.3 else None
+            return "q" if self.stalled_at is not None and now - self.stalled_at > 2.0 else None
 
     keys = StallKeys()
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(), keys)

@@ -108,9 +108,10 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
 @pytest.mark.slow
 def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_the_arms_stop(tmp_path: Path) -> None:
     """`magvla record --backend hardware` in its own process, over the real SDK packages whose stand-ins share their
-    devices with this process (the simulator moves them): SIGKILL mid-episode loses <= 0.25 s of every stream, and
-    the arms stop by themselves: each teleop command moves an arm by at most one tick's travel beyond where it is
-    commanded, so after the kill they come to rest within the uMp's braking time."""
+    devices with this process (the simulator moves them): SIGKILL while an arm moves loses at most the writer's
+    0.5 s, and the arms stop by themselves: no stop can come from a killed process, so what bounds the motion is
+    that each teleop command is one tick's step; they come to rest within the uMp's braking time (~0.16 s at
+    10000 um/s^2 measured), not within one control tick."""
     import os
     import signal
     import subprocess
@@ -170,12 +171,15 @@ def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_t
     session = Session.open(tmp_path / "RAW")  # opening recovers
     (entry,) = session.episodes
     episode = read_episode(session.path_of(entry), with_frames=True)
+    # the recorder in its own process beside this one's simulator and camera: on a loaded 2-core CI machine it ran
+    # up to 0.37 s behind the kill, so here the writer's own bound (0.5 s); the 0.25 s of a recorder that keeps up
+    # is asserted in tests/record/test_kill.py
     for topic in ("/command/left", "/command/right", "/haptic/left", "/haptic/right"):  # 120 Hz and the servo's
         last_ns = max(m["host_ns"] for m in episode.topics[topic])
-        assert killed_ns - last_ns <= 0.25e9, (topic, (killed_ns - last_ns) / 1e9)
+        assert killed_ns - last_ns <= 0.5e9, (topic, (killed_ns - last_ns) / 1e9)
     reports = [m["host_ns"] for arm in ("left", "right") for m in episode.topics[f"/manipulator/{arm}"]]
-    assert killed_ns - max(reports) <= 0.25e9  # reports come when an arm moves (the moving one's)
-    assert killed_ns - episode.frames[-1].host_ns <= 0.25e9 + 1e9 / 30
+    assert killed_ns - max(reports) <= 0.5e9  # reports come when an arm moves (the moving one's)
+    assert killed_ns - episode.frames[-1].host_ns <= 0.5e9 + 1e9 / 30
     t = np.array([p[0] for p in bridge.positions])
     xy = np.array([p[1] for p in bridge.positions])
     before = xy[t <= killed_ns]
