@@ -44,7 +44,7 @@ from magvla_data.teleop import ArmMapping
 
 MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
 SERVO_PERIOD_S = 0.002  # the simulated Touch servo samples at ~500 Hz (the real one at 1 kHz)
-BUTTON_HOLD_S = 0.15  # how long the scripted operator holds a button still (the loop sees one press)
+BUTTON_HOLD_S = 0.4  # how long the scripted operator holds a button (a loop starved for a moment still sees it)
 ROLES = ("record", "takeover")
 
 
