@@ -31,7 +31,7 @@ import numpy as np
 
 from magvla_data.pacing import FixedRate
 from magvla_data.rig.interfaces import DeviceLostError
-from magvla_data.rig.limits import SafetyLimits, command_arms
+from magvla_data.rig.limits import SafetyLimits, arm_state_ticks, command_arms
 from magvla_model.runtime import ChunkExecutor, PolicyController
 
 
@@ -215,7 +215,7 @@ class ControlLoop:
         self._holding = False
 
     def _state(self) -> np.ndarray:
-        return np.concatenate([m.read().position_ticks[:2] for m in self.rig.manipulators])  # (4,)
+        return arm_state_ticks(self.rig.manipulators)  # (4,)
 
     def _command(self, k: int, state: np.ndarray) -> tuple[np.ndarray | None, list[int], bool]:
         """The executor's action for step k to the policy's arms (none: they hold); (targets, arms, clipped)."""

@@ -23,7 +23,7 @@ import numpy as np
 from magvla_data.record.clutch import ClutchHandover
 from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.interfaces import Camera, KeySource, Manipulator
-from magvla_data.rig.limits import SafetyLimits
+from magvla_data.rig.limits import SafetyLimits, arm_state_ticks
 from magvla_model.control import ControlLoop, StopMotion, WallTime
 from magvla_model.runtime import ChunkExecutor, Execution, PolicyController
 
@@ -77,7 +77,7 @@ class _HardwareControlRig:
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         frame = self.frames()
-        return frame, np.concatenate([m.read().position_ticks[:2] for m in self.manipulators])
+        return frame, arm_state_ticks(self.manipulators)
 
 
 def control_loop(

@@ -35,7 +35,7 @@ from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
 from magvla_data.record.corrections import CorrectionRecorder
-from magvla_data.rig.limits import SafetyLimits
+from magvla_data.rig.limits import SafetyLimits, arm_state_ticks
 from magvla_data.sim.rig import TRANSPORT, SimRig, SimRigConfig
 from magvla_model.control import ControlLoop, ControlStep, SimulatedTime
 from magvla_model.policy import MagVLAPolicy
@@ -149,7 +149,7 @@ class _SimControlRig:
         self.um_per_tick = rig.config.manipulator.um_per_tick
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        state = np.concatenate([m.read().position_ticks[:2] for m in self.manipulators])  # (4,)
+        state = arm_state_ticks(self.manipulators)  # (4,)
         return self.rig.render(), state
 
 

@@ -136,6 +136,12 @@ class SafetyLimits:
         return np.stack([arm.limit(position[i], target[i], dt_s) for i, arm in enumerate(self.arms)])
 
 
+def arm_state_ticks(manipulators: Sequence[Any]) -> np.ndarray:
+    """The arms' latest reported (x, y) positions, (2n,) ticks: x_left, y_left, x_right, y_right — the state a
+    policy observes and ``command_arms`` moves from."""
+    return np.concatenate([np.asarray(m.read().position_ticks, dtype=float)[:2] for m in manipulators])
+
+
 def command_arms(
     manipulators: Sequence[Any], state_ticks: np.ndarray, targets_ticks: np.ndarray, dt_s: float, um_per_tick: float
 ) -> None:

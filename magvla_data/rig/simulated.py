@@ -37,6 +37,7 @@ from magvla_data.errors import BadInput
 from magvla_data.record.corrections import CorrectionConfig, TakeoverTrigger, task_progress_um
 from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSample, ManipulatorState
+from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.sim.devices import SimManipulatorConfig
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
@@ -109,7 +110,7 @@ class LiveSimulator:
         if self.role == "takeover":  # hands off the clutches while the policy drives
             for haptic in self.rig.haptics:
                 haptic.buttons = 0
-        self._layout_ticks = np.concatenate([m.read().position_ticks[:2] for m in self.rig.manipulators])
+        self._layout_ticks = arm_state_ticks(self.rig.manipulators)
         if self.mappings is not None:  # the arms are where the new layout put them: the mappings go on from there
             for mapping, device in zip(self.mappings, self.rig.manipulators, strict=True):
                 mapping.restart(device.read().position_ticks)
@@ -183,7 +184,7 @@ class LiveSimulator:
         """The takeover role at one control tick (module docstring)."""
         t = rig.t_s
         if self._watch == "watching":
-            state = np.concatenate([m.read().position_ticks[:2] for m in rig.manipulators])
+            state = arm_state_ticks(rig.manipulators)
             if self._watch_from_s is None:  # the policy's time runs from its first move (not from the layout)
                 if np.abs(state - self._layout_ticks).max() < 1.0:
                     return

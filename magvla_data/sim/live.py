@@ -26,6 +26,7 @@ import numpy as np
 from magvla_data.contract import CAMERA_FPS, TASKS
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import caller_dt_s
+from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
 from magvla_data.teleop import move_arms
@@ -88,7 +89,7 @@ class LiveSim:
 
     def state_ticks(self) -> np.ndarray:
         """(4,) x_left, y_left, x_right, y_right in ticks."""
-        return np.concatenate([m.read().position_ticks[:2] for m in self.rig.manipulators]).astype(float)
+        return arm_state_ticks(self.rig.manipulators)
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Catch up, then the state (4,) ticks and the microscope frame (H, W, 3) uint8 RGB."""

@@ -17,6 +17,7 @@ from magvla_data.contract import ACTION_NAMES, STATE_NAMES
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
+from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 from magvla_data.teleop import move_arms
 
@@ -159,7 +160,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
     def get_observation(self) -> dict[str, Any]:
         if not self.is_connected:
             raise RuntimeError(f"{self} is not connected")
-        state = np.concatenate([m.read().position_ticks[:2] for m in self.manipulators])
+        state = arm_state_ticks(self.manipulators)
         frame = self.camera.read()
         return {**{n: float(v) for n, v in zip(STATE_NAMES, state, strict=True)}, "microscope": frame.image}
 
