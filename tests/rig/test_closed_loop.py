@@ -190,3 +190,88 @@ def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_t
     print(f"arms at rest {rest_s:.3f} s after the kill, {after:.1f} ticks further")
     # no command outlives the process by more than the uMp's braking from a teleop step (speed / acceleration)
     assert rest_s <= 0.25 and after <= 1500 * 0.25, (rest_s, after)
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_hardware_rollout_stops_the_arms_within_a_control_tick(tmp_path: Path, tiny_run: Path) -> None:
+    """`magvla rollout --backend hardware` in its own process, at a real terminal (a pty: the operator holds SPACE,
+    the terminal repeating it), over the real SDK packages whose stand-ins share their devices with this process:
+    SIGKILL while the policy moves an arm. No stop can come from a killed process; what bounds the motion is that
+    each of the policy's gotos reaches its target in one control period (0.1 s at 10 Hz), so the arms come to rest
+    within one control tick plus the uMp's braking, no further than one tick's step."""
+    import os
+    import pty
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from tests.stubs import TouchStand, UmpStand, share_with_children
+
+    env_shared = share_with_children(tmp_path / "um.shm", tmp_path / "hd.shm")
+    master, slave = pty.openpty()
+    holding = threading.Event()
+
+    def hold_space() -> None:  # a held key at the terminal's repeat rate
+        while holding.is_set():
+            os.write(master, b" ")
+            time.sleep(0.03)
+
+    try:
+        ump = UmpStand({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
+        touch = TouchStand(["Left Touch", "Right Touch"])
+        data = yaml.safe_load(EXAMPLE.read_text())
+        fifo = tmp_path / "microscope.mjpeg"
+        data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
+        data |= {"simulator": {"task": "A", "seed": 2, "takeover_stall_s": 1000.0}}  # the hands stay off
+        path = tmp_path / "rig.yaml"
+        path.write_text(yaml.safe_dump(data))
+        bridge = SimBridge(load_rig_config(path), ump.devices, touch, fifo, role="takeover").start(running=False)
+        start = bridge.positions[-1][1].copy()
+        root = Path(__file__).resolve().parents[2]
+        env = dict(os.environ, PYTHONPATH=str(root), OPENCV_FFMPEG_CAPTURE_OPTIONS=FFMPEG_OPTIONS, **env_shared)
+        args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(path), "--max-duration", "60"]
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "cli.main", *args], stdin=slave, stderr=subprocess.PIPE, text=True, env=env
+        )
+        assert proc.stderr is not None
+        said = []
+        for line in proc.stderr:
+            said.append(line)
+            if line.startswith("hold SPACE"):  # the rig is open and the policy loaded
+                break
+        bridge.go()
+        holding.set()
+        threading.Thread(target=hold_space, daemon=True).start()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # kill while an arm moves (over the last ~50 ms)
+            (t0, xy0), (t1, xy1) = bridge.positions[-25], bridge.positions[-1]
+            if np.abs(xy1 - start).max() > 3 and np.abs(xy1 - xy0).max() / max((t1 - t0) / 1e9, 1e-3) >= 20:
+                break
+            time.sleep(0.005)
+        killed_ns = time.monotonic_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        holding.clear()
+        assert proc.returncode == -signal.SIGKILL, "".join(said) + proc.stderr.read()
+        time.sleep(1.0)  # the simulator goes on: the arms finish what they were sent
+        bridge.close()
+        ump.close()
+        touch.close()
+    finally:
+        holding.clear()
+        os.close(master)
+        os.close(slave)
+        share_with_children(None, None)
+
+    t = np.array([p[0] for p in bridge.positions])
+    xy = np.array([p[1] for p in bridge.positions])
+    before = xy[t <= killed_ns]
+    assert np.abs(before[-1] - start).max() > 3, "".join(said)  # the policy moved the arms before the kill
+    moving = np.flatnonzero(np.abs(np.diff(xy, axis=0)).max(axis=(1, 2)) > 0.05)
+    rest_s = (t[moving[-1] + 1] - killed_ns) / 1e9 if len(moving) else 0.0
+    after = np.abs(xy[-1] - before[-1]).max()
+    print(f"arms at rest {rest_s:.3f} s after the kill, {after:.1f} ticks further")
+    # one control tick (0.1 s) of the last goto, then the uMp's braking (~0.16 s from full speed measured)
+    assert rest_s <= 0.1 + 0.16 and after <= 1500 * 0.1 + 1500 * 0.16 / 2, (rest_s, after)
