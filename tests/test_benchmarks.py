@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 BLOCKER = """
 import importlib.abc, runpy, sys
@@ -91,3 +93,27 @@ def test_contact_losses_count_the_simulators_losses_and_the_kept_spans_start(sim
     assert row is not None and row["start_contact"] and row["engaged"] and row["start_phase"] == 1
     whole = episode_contacts(session.path_of(entry), None, 1.0)
     assert whole is not None and not whole["start_contact"] and whole["start_phase"] == 0
+
+
+@pytest.mark.slow
+def test_the_hardware_against_sim_benchmark_runs_both_backends_on_the_same_layout(
+    tiny_run: Path, tmp_path: Path
+) -> None:
+    """benchmarks/hw_vs_sim.py at toy size: one layout through the sim rollout and through the lab rig's code path
+    (the real SDK packages over the stand-ins, FFmpeg reading the pipe), scored from the simulator's truth."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from hw_vs_sim import compare, table, wilson
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    assert wilson(16, 20) == pytest.approx((0.5840, 0.9193), abs=1e-4)  # the textbook 80 % of 20
+    assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0
+    out = compare(tiny_run, "B", trials=1, first_seed=10003, max_duration_s=2.0, hold_s=0.5)
+    sim, hw = out["sim"]["results"][0], out["hardware"]["results"][0]
+    assert sim["seed"] == hw["seed"] == 10003 and sim["steps"] == 20  # 2 s at 10 Hz, simulated
+    assert hw["ended_by"] == "emergency_stop" and hw["duration_s"] >= 2.0  # the simulator's clock ended it
+    assert 5 <= hw["inferences"] <= hw["steps"] and hw["moved_ticks"] > 1  # the policy's gotos moved the uMp
+    assert out["transport_hardware_within_sim_interval"] in (True, False)
+    path = tmp_path / "B.json"
+    path.write_text(json.dumps(out))
+    assert "| B | 1 |" in table([path])
