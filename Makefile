@@ -3,6 +3,7 @@ SHELL := /bin/bash
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+INSTALL_LOG := $(VENV)/install.log
 # python3.12 from PATH, else the usual pyenv / system locations
 PY312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
 	if $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1; then echo $$p; break; fi; done)
@@ -18,8 +19,13 @@ $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 	@if [ ! -x $(BIN)/python ]; then \
 		if [ -z "$(PY312)" ]; then echo "magvla needs Python 3.12: install python3.12 and retry" >&2; exit 1; fi; \
 		echo "creating $(VENV) with $(PY312)"; $(PY312) -m venv $(VENV); fi
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]' $(addprefix -e ,$(PLUGINS))
+	@echo "installing magvla[dev] and the LeRobot plugins ($(notdir $(PLUGINS))) into $(VENV): a few minutes"
+	@echo "  (pip's own output goes to $(INSTALL_LOG))"
+	@{ $(BIN)/python -m pip install --upgrade pip && \
+	   $(BIN)/python -m pip install -e '.[dev]' $(addprefix -e ,$(PLUGINS)); } > $(INSTALL_LOG) 2>&1 || \
+	 { echo "make install: pip failed; the end of $(INSTALL_LOG):" >&2; tail -n 40 $(INSTALL_LOG) >&2; exit 1; }
+	@$(BIN)/python -c "import importlib.metadata as m; \
+	print('installed:', ', '.join(f'{d} {m.version(d)}' for d in ('magvla', 'lerobot', 'torch', 'transformers', 'sensapex', 'pyOpenHaptics')))"
 	@touch $(STAMP)
 
 lint: $(STAMP)

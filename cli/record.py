@@ -15,6 +15,7 @@ from rich.table import Table
 
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
+from magvla_data.contract import RECORD_QUALITY, TASK_HELP
 from magvla_data.record.session import Session, SessionError, episode_files
 from magvla_data.record.sim_recorder import FAULT_KINDS, FaultPlan, SimRecordConfig, record_sim_session
 from magvla_data.record.writer import DiskFullError
@@ -52,7 +53,7 @@ def _episodes_table(session: Session, title: str) -> Table:
 def record(
     out: Annotated[Path, typer.Option(help="Session folder (created, or appended to).")],
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
-    task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
+    task: Annotated[str, typer.Option(help=TASK_HELP)] = "A",
     episodes: Annotated[
         int | None,
         typer.Option(help="Episodes to record (sim: default 1; hardware: the session ends once this many are kept)."),
@@ -64,7 +65,7 @@ def record(
         str | None, typer.Option(help="Scripted operator style (sim); drawn per episode if omitted.")
     ] = None,
     max_duration: Annotated[float, typer.Option(help="Longest episode in seconds.")] = 60.0,
-    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored microscope frames.")] = 85,
+    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored microscope frames.")] = RECORD_QUALITY,
     inject_fault: Annotated[
         list[str] | None,
         typer.Option(help=f"Simulate a fault: KIND@SECONDS[:ARM][/EPISODE], KIND one of {', '.join(FAULT_KINDS)}."),

@@ -13,7 +13,7 @@ from rich.console import Console
 
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.contract import TASKS
+from magvla_data.contract import RECORD_QUALITY, TASK_HELP, task_error
 from magvla_data.errors import BadInput
 
 
@@ -100,7 +100,7 @@ def rollout(
         ),
     ],
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
-    task: Annotated[str, typer.Option(help="Task: A, B or C.")] = "A",
+    task: Annotated[str, typer.Option(help=TASK_HELP)] = "A",
     trials: Annotated[int, typer.Option(help="Trials (sim: unseen layouts, seeds from --first-seed).")] = 20,
     first_seed: Annotated[
         int | None,
@@ -140,7 +140,7 @@ def rollout(
             help="JPEG quality the training sessions were recorded with: every frame goes through it before the "
             "policy sees it, as recorded frames did (0: uncompressed frames)."
         ),
-    ] = 85,
+    ] = RECORD_QUALITY,
     state_envelope: Annotated[
         float | None,
         typer.Option(
@@ -179,8 +179,8 @@ def rollout(
       magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
       magvla rollout RUN_SEED0 RUN_SEED1 RUN_SEED2 --backend sim --task C    # a seed ensemble
     """
-    if task not in TASKS:
-        raise UserError(f"--task {task!r}: choose A, B or C")
+    if (why := task_error(task)) is not None:
+        raise UserError(f"--task {why}")
     name = " + ".join(map(str, runs))  # the policy in control, recorded with each takeover
     if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
         raise UserError(f"--no-ensemble and --execution {execution.value} contradict each other: give one")

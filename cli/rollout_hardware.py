@@ -16,6 +16,7 @@ from typing import Any
 import typer
 
 from cli.errors import UserError
+from magvla_data.contract import RECORD_QUALITY
 
 
 def rollout_hardware(
@@ -66,7 +67,7 @@ def rollout_hardware(
                 EpisodeOrigin.hardware(rig.config, task, operator),
                 policy_name,
                 lead_in_s=lead_in_s,
-                jpeg_quality=jpeg_quality or 85,
+                jpeg_quality=jpeg_quality or RECORD_QUALITY,
             )
             stack.enter_context(handover)
         print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)

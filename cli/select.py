@@ -14,7 +14,7 @@ from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from cli.rollout import ExecutionMode
 from magvla_data.atomic import OutputLock, write_atomic
-from magvla_data.contract import TASKS
+from magvla_data.contract import RECORD_QUALITY, TASKS, task_error
 
 
 @user_errors
@@ -24,7 +24,7 @@ def select(
         typer.Argument(help="Run folders (their checkpoints are the candidates) or saved policy folders."),
     ],
     task: Annotated[
-        list[str] | None, typer.Option(help="Task to validate on, repeatable (default: A, B and C).")
+        list[str] | None, typer.Option(help=f"Task to validate on, repeatable (default: {', '.join(TASKS)}).")
     ] = None,
     trials: Annotated[int, typer.Option(help="Validation layouts per task.")] = 10,
     first_seed: Annotated[
@@ -45,7 +45,7 @@ def select(
     latency_ms: Annotated[float, typer.Option(help="Simulated inference latency, ms.")] = 0.0,
     jpeg_quality: Annotated[
         int, typer.Option(help="JPEG quality the training sessions were recorded with (0: uncompressed frames).")
-    ] = 85,
+    ] = RECORD_QUALITY,
     jobs: Annotated[int, typer.Option(help="Rollouts run side by side, one process (and one core) each.")] = 1,
     out: Annotated[
         Path | None,
@@ -68,8 +68,8 @@ def select(
 
     tasks = tuple(task or TASKS)
     for t in tasks:
-        if t not in TASKS:
-            raise UserError(f"--task {t!r}: choose A, B or C")
+        if (why := task_error(t)) is not None:
+            raise UserError(f"--task {why}")
     if not 0 <= jpeg_quality <= 100:
         raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
     if plot is not None and plot.suffix.lower() != ".png":

@@ -12,7 +12,7 @@ from rich.table import Table
 
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.contract import TASKS
+from magvla_data.contract import TASK_HELP, task_error
 from magvla_data.sim.operator import STYLES
 from magvla_data.sim.preview import run_preview
 
@@ -25,7 +25,7 @@ app = typer.Typer(
 @app.command()
 @user_errors
 def preview(
-    task: Annotated[str, typer.Option(help="Task: A, B or C (increasing bend of the transport path).")] = "A",
+    task: Annotated[str, typer.Option(help=TASK_HELP)] = "A",
     seed: Annotated[int, typer.Option(help="Seed of the start layout and of the operator.")] = 0,
     out: Annotated[Path, typer.Option(help="Where to write the microscope video (.mp4).")] = Path("preview.mp4"),
     style: Annotated[
@@ -42,8 +42,8 @@ def preview(
 
     Example: magvla sim preview --task B --seed 3 --out preview.mp4 --json
     """
-    if task not in TASKS:
-        raise UserError(f"--task must be A, B or C, got {task!r}")
+    if (why := task_error(task)) is not None:
+        raise UserError(f"--task {why}")
     if out.suffix.lower() != ".mp4":
         raise UserError(f"{out}: the preview is an MP4 video; give a path ending in .mp4")
     if not out.parent.exists():

@@ -5,10 +5,25 @@ Define a literal of the contract here and import it; a test checks that no other
 
 from __future__ import annotations
 
+from enum import StrEnum
+
+from magvla_data.errors import ConfigError
+
+
+class Task(StrEnum):
+    """The phantom's three channels, in increasing bend of the transport path."""
+
+    A = "A"
+    B = "B"
+    C = "C"
+
+
 ARMS = ("left", "right")
-TASKS = ("A", "B", "C")
+TASKS = tuple(t.value for t in Task)  # ("A", "B", "C"), plain strings (they go into JSON, YAML and MCAP)
+TASK_HELP = f"Task: {', '.join(TASKS[:-1])} or {TASKS[-1]} (increasing bend of the transport path)."
 CAMERA_FPS = 30.0  # the microscope camera, Hz
 DATASET_FPS = 10  # the training timeline, Hz
+RECORD_QUALITY = 85  # the JPEG quality the recorders store microscope frames with by default (--jpeg-quality)
 STALL_S = 0.5  # a gap longer than this in the camera's frames, or in every stream at once, is a stall
 IMAGE_KEY = "observation.images.microscope"
 STATE_KEY = "observation.state"
@@ -17,3 +32,14 @@ STATE_NAMES = ["x_left", "y_left", "x_right", "y_right"]  # ticks
 ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]  # ticks per step: next state - state
 SPLIT_FILE = "split.json"  # a dataset's map of every source episode to its split (build-dataset writes it)
 HISTORY_ONLY_KEY = "history_only"  # 1 on rows kept only as the history of the samples after them (before a trim)
+
+
+def task_error(task: object) -> str | None:
+    """None for one of ``TASKS``; else why not, as every message says it: "must be one of A, B, C, got 'D'"."""
+    return None if task in TASKS else f"must be one of {', '.join(TASKS)}, got {task!r}"
+
+
+def check_task(task: object, field: str) -> None:
+    """ConfigError "``field`` must be one of A, B, C, got ..." unless ``task`` is one of ``TASKS``."""
+    if (why := task_error(task)) is not None:
+        raise ConfigError(f"{field} {why}")

@@ -10,9 +10,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from magvla_data.contract import RECORD_QUALITY
 from magvla_data.errors import BadInput
 
-RECORD_QUALITY = 85  # the recorders' default --jpeg-quality
+__all__ = ["RECORD_QUALITY", "as_recorded", "decode_jpeg", "encode_jpeg"]
 IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", cv2.IMREAD_COLOR)  # OpenCV >= 4.10 decodes straight to RGB
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 from draccus.utils import DecodingError
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import task_error
 from magvla_data.errors import BadInput
 
 __all__ = ["PluginConfigError", "check_rig_config", "check_task"]
@@ -27,8 +27,8 @@ class PluginConfigError(DecodingError):
 
 
 def check_task(group: str, task: Any) -> None:
-    if task not in TASKS:
-        raise PluginConfigError(group, "task", f"must be one of {', '.join(TASKS)}, got {task!r}")
+    if (why := task_error(task)) is not None:
+        raise PluginConfigError(group, "task", why)
 
 
 def check_positive(group: str, field: str, value: Any) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import check_task
 from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
@@ -81,8 +81,7 @@ class RolloutConfig:
     state_envelope_ticks: float | None = None
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ConfigError(f"RolloutConfig.task must be A, B or C, got {self.task!r}")
+        check_task(self.task, "RolloutConfig.task")
         if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
             raise ConfigError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
         if not self.decay >= 0:

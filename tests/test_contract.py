@@ -55,3 +55,49 @@ def test_no_module_spells_out_a_key_or_a_file_name_of_the_contract() -> None:
         if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in values
     ]
     assert offenders == [], offenders
+
+
+def test_every_task_message_and_help_comes_from_the_contract() -> None:
+    """Errors and --help about the task are derived from ``contract.Task`` (``task_error``, ``TASK_HELP``): none
+    spells "A, B or C" by hand, so adding a phantom changes them all."""
+    import re
+
+    import pytest
+
+    from magvla_data.errors import ConfigError
+
+    assert contract.TASKS == tuple(t.value for t in contract.Task) == ("A", "B", "C")
+    assert contract.task_error("B") is None and contract.task_error("D") == "must be one of A, B, C, got 'D'"
+    with pytest.raises(ConfigError, match=r"^RolloutConfig.task must be one of A, B, C, got 'a'$"):
+        contract.check_task("a", "RolloutConfig.task")
+    spelled = re.compile(r"\bA, B,? (or|and) C\b|'A', 'B'")
+    offenders = []
+    for path, node in _nodes():
+        scopes = [node.exc] if isinstance(node, ast.Raise) and node.exc is not None else []
+        scopes += [k.value for k in getattr(node, "keywords", []) if k.arg == "help"]
+        for scope in scopes:
+            for leaf in ast.walk(scope):
+                if isinstance(leaf, ast.Constant) and isinstance(leaf.value, str) and spelled.search(leaf.value):
+                    offenders.append(f"{path.relative_to(ROOT)}:{leaf.lineno} {leaf.value!r}")
+    assert offenders == [], offenders
+
+
+def test_the_record_quality_is_defined_once() -> None:
+    """Every ``jpeg_quality`` default is ``contract.RECORD_QUALITY``, never the number spelled out."""
+    offenders = []
+    for path, node in _nodes():
+        pairs: list[tuple[str, ast.AST | None]] = []
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            pairs.append((node.target.id, node.value))
+        if isinstance(node, ast.FunctionDef):
+            args = node.args.args + node.args.kwonlyargs
+            defaults = [None] * (len(node.args.args) - len(node.args.defaults)) + list(node.args.defaults)
+            pairs += [(a.arg, d) for a, d in zip(args, defaults + list(node.args.kw_defaults), strict=False)]
+        for name, default in pairs:
+            if (
+                "jpeg_quality" in name
+                and isinstance(default, ast.Constant)
+                and default.value == contract.RECORD_QUALITY
+            ):
+                offenders.append(f"{path.relative_to(ROOT)}:{node.lineno} {name}")
+    assert offenders == [], offenders

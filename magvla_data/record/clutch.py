@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, RECORD_QUALITY
 from magvla_data.errors import BadInput
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
@@ -67,7 +67,7 @@ class ClutchHandover:
         substeps: int = 10,
         lead_in_s: float = 1.0,
         release_s: float = 1.0,
-        jpeg_quality: int = 85,
+        jpeg_quality: int = RECORD_QUALITY,
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         if substeps < 1:

@@ -30,6 +30,7 @@ from types import TracebackType
 from typing import Any, Self
 
 from magvla_data import __version__
+from magvla_data.contract import RECORD_QUALITY
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink
 from magvla_data.record.writer import (
@@ -138,7 +139,7 @@ class RecordingEpisode:
         origin: EpisodeOrigin,
         start_host_ns: int,
         seed: int | None = None,
-        jpeg_quality: int = 85,
+        jpeg_quality: int = RECORD_QUALITY,
         threaded: bool = False,
         with_ground_truth: bool = False,
         extra_meta: dict[str, Any] | None = None,

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import RECORD_QUALITY, check_task
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
@@ -56,12 +56,11 @@ class HardwareRecordConfig:
     task: str = "A"
     operator: str = "unknown"
     max_duration_s: float = 120.0
-    jpeg_quality: int = 85
+    jpeg_quality: int = RECORD_QUALITY
     episodes: int | None = None
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
+        check_task(self.task, "task")
         if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
             raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not 1 <= self.jpeg_quality <= 100:

@@ -36,7 +36,7 @@ from mcap.writer import CompressionType, Writer
 
 from magvla_data import __version__
 from magvla_data.atomic import fsync_dir, temp_name, write_atomic
-from magvla_data.contract import TASKS
+from magvla_data.contract import task_error
 from magvla_data.errors import BadInput
 from magvla_data.paths import OutsideFolderError, inside, plain_name
 from magvla_data.record.lock import SessionBusyError, SessionLock, holder
@@ -451,8 +451,8 @@ def _entry(path: Path, k: int, raw: object) -> EpisodeEntry:
     file = plain_name(raw["file"], f"{where}: file")
     if not file.endswith(".mcap"):
         raise SessionError(f"{where}: field 'file' must name an .mcap file, got {file!r}")
-    if raw["task"] not in TASKS:
-        raise SessionError(f"{where}: field 'task' must be one of {', '.join(TASKS)}, got {raw['task']!r}")
+    if (why := task_error(raw["task"])) is not None:
+        raise SessionError(f"{where}: field 'task' {why}")
     if raw.get("status", "recording") not in STATUSES:
         raise SessionError(f"{where}: field 'status' must be one of {', '.join(STATUSES)}, got {raw['status']!r}")
     for name, kind in _OPTIONAL.items():

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import STALL_S, TASKS
+from magvla_data.contract import RECORD_QUALITY, STALL_S, check_task
 from magvla_data.curation import Curation
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import cap
@@ -108,15 +108,14 @@ class SimRecordConfig:
     allow_duplicates: bool = False
     max_duration_s: float = 60.0
     hold_s: float = 0.5
-    jpeg_quality: int = 85
+    jpeg_quality: int = RECORD_QUALITY
     faults: tuple[FaultPlan, ...] = field(default_factory=tuple)
     force_cue_n_per_un: float = 0.0
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
             raise ConfigError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
-        if self.task not in TASKS:
-            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
+        check_task(self.task, "task")
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes!r}")
         if not 1 <= self.jpeg_quality <= 100:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import task_error
 from magvla_data.record.writer import JSON_SCHEMAS, TOPIC_SCHEMAS
 
 __all__ = ["end_problem", "message_problem", "meta_problem"]
@@ -121,8 +121,8 @@ def _why(schema: dict[str, Any], message: Any) -> str:
 
 def meta_problem(meta: dict[str, Any]) -> str | None:
     """What is wrong with a ``magvla.episode`` record's values that readers rely on (None when they are fine)."""
-    if meta.get("task") not in TASKS:
-        return f"field 'task' must be one of {', '.join(TASKS)}, got {meta.get('task')!r}"
+    if (why := task_error(meta.get("task"))) is not None:
+        return f"field 'task' {why}"
     for name, kind in (("start_host_ns", "integer"), ("episode_index", "integer"), ("um_per_tick", "number")):
         value = meta.get(name)
         if value is not None and not _type_ok(value, kind):

@@ -44,7 +44,7 @@ from typing import Any
 
 import yaml
 
-from magvla_data.contract import TASKS
+from magvla_data.contract import check_task
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import ForceFeedbackConfig
 from magvla_data.rig.limits import ArmLimits
@@ -170,8 +170,7 @@ class SimulatorConfig:
     takeover_stall_s: float = 4.0
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
+        check_task(self.task, "task")
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed!r}")
         if not (math.isfinite(self.settle_s) and math.isfinite(self.hold_s)) or self.settle_s < 0 or self.hold_s < 0:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magvla_data.contract import CAMERA_FPS, TASKS
+from magvla_data.contract import CAMERA_FPS, check_task
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig.limits import arm_state_ticks
@@ -51,8 +51,7 @@ class LiveSimConfig:
     max_catch_up_s: float = 0.25
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ConfigError(f"task must be A, B or C, got {self.task!r}")
+        check_task(self.task, "task")
         if not self.hold_s > 0 or not self.max_catch_up_s > 0:
             raise ConfigError("hold_s and max_catch_up_s must be > 0")
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from magvla_data.contract import ARMS, TASKS
+from magvla_data.contract import ARMS, check_task
 from magvla_data.errors import ConfigError
 from magvla_data.sim.devices import SimCamera, SimClock, SimHaptic, SimManipulator, SimManipulatorConfig
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
@@ -140,8 +140,7 @@ class SimRigConfig:
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ConfigError(f"SimRigConfig.task must be 'A', 'B' or 'C', got {self.task!r}")
+        check_task(self.task, "SimRigConfig.task")
         ratio = self.world.physics_hz / self.control_hz
         if self.control_hz < 100 or abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError("SimRigConfig.control_hz must be >= 100 and divide world.physics_hz")

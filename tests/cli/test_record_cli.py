@@ -60,7 +60,7 @@ def test_record_bad_input_gives_one_line_and_exit_2(tmp_path: Path) -> None:
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "x.txt").write_text("x")
     cases = [
-        (["record", "--out", str(tmp_path / "r"), "--task", "Z"], "task must be A, B or C"),
+        (["record", "--out", str(tmp_path / "r"), "--task", "Z"], "task must be one of A, B, C, got 'Z'"),
         (["record", "--out", str(tmp_path / "r"), "--episodes", "0"], "episodes must be >= 1"),
         (["record", "--out", str(tmp_path / "foreign")], "has no session.json"),
         (["record", "--out", str(tmp_path / "r"), "--inject-fault", "meteor@1"], "unknown fault"),

@@ -47,7 +47,7 @@ def test_preview_writes_a_video_and_a_json_summary(tmp_path: Path) -> None:
 
 def test_preview_rejects_bad_input_with_one_line_and_exit_2(tmp_path: Path) -> None:
     cases = [
-        (["--task", "D"], "--task must be A, B or C"),
+        (["--task", "D"], "--task must be one of A, B, C, got 'D'"),
         (["--out", str(tmp_path / "x.avi")], "x.avi"),
         (["--out", str(tmp_path / "missing" / "x.mp4")], "does not exist"),
         (["--style", "sloppy", "--out", str(tmp_path / "y.mp4")], "unknown operator style"),

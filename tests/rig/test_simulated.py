@@ -54,7 +54,7 @@ def test_every_device_of_the_example_is_simulated_and_opens_behind_the_device_in
         ),
         ({"haptics": {"left": "simulated", "right": {"name": "Right Touch"}}}, "simulate both haptic devices"),
         ({"camera": "simulatd"}, "camera: expected a mapping"),
-        ({"simulator": {"task": "D"}}, "simulator: task must be A, B or C"),
+        ({"simulator": {"task": "D"}}, "simulator: task must be one of A, B, C, got 'D'"),
         ({"manipulators": {"left": {}, "right": "simulated"}}, "device_id must be >= 0 (or the manipulator simulated)"),
     ],
 )
