@@ -10,14 +10,17 @@
 Both score from the simulator's ground truth (engaged; delivered and held ``hold_s`` in the goal; at most
 ``max_duration_s`` of simulated time). The hardware rate is compared with the sim rate's 95 % Wilson interval.
 
-    python benchmarks/hw_vs_sim.py RUN --task A --trials 20 --out OUT/hw_vs_sim_A.json
-    python benchmarks/hw_vs_sim.py OUT/hw_vs_sim_A.json OUT/hw_vs_sim_B.json ... --table      (the markdown rows)
+    python benchmarks/hw_vs_sim.py RUN --backend sim --task A --trials 20 --out OUT          (OUT/sim_A.json)
+    python benchmarks/hw_vs_sim.py RUN --backend hardware --task A --trials 20 --out OUT     (OUT/hardware_A.json)
+    python benchmarks/hw_vs_sim.py OUT --table                                               (the markdown rows)
+
+The sim backend is deterministic and may run beside anything; the hardware backend runs on the wall clock (give it
+a quiet machine: one process, about one core).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -143,76 +146,96 @@ def sim_trial(policies: list[Any], task: str, seed: int, max_duration_s: float, 
     }
 
 
-def compare(run: Path, task: str, trials: int, first_seed: int, max_duration_s: float, hold_s: float) -> dict:
+BACKENDS = {"sim": sim_trial, "hardware": hardware_trial}
+
+
+def run_backend(
+    run: Path, backend: str, task: str, trials: int, first_seed: int, max_duration_s: float, hold_s: float
+) -> dict:
+    """``trials`` layouts from ``first_seed`` through one backend: per-trial outcomes, rates, 95 % intervals."""
     from magvla_model.evaluate import policy_dir
     from magvla_model.policy import MagVLAPolicy
 
     policies = [MagVLAPolicy.from_pretrained(policy_dir(run))]
-    out: dict[str, Any] = {"run": str(run), "task": task, "max_duration_s": max_duration_s, "hold_s": hold_s}
-    for backend, trial in (("sim", sim_trial), ("hardware", hardware_trial)):
-        started = time.monotonic()
-        results = []
-        for seed in range(first_seed, first_seed + trials):
-            results.append(trial(policies, task, seed, max_duration_s, hold_s))
-            print(f"{backend} {task} {seed}: {results[-1]}", file=sys.stderr)
-        out[backend] = {"results": results, "wall_s": round(time.monotonic() - started, 1)}
-        for outcome in ("approach", "transport"):
-            k = sum(r[f"{outcome}_success"] for r in results)
-            out[backend][f"{outcome}_success_rate"] = k / trials
-            out[backend][f"{outcome}_interval95"] = [round(v, 4) for v in wilson(k, trials)]
+    out: dict[str, Any] = {"run": str(run), "backend": backend, "task": task, "max_duration_s": max_duration_s}
+    out["hold_s"], started, results = hold_s, time.monotonic(), []
+    for seed in range(first_seed, first_seed + trials):
+        results.append(BACKENDS[backend](policies, task, seed, max_duration_s, hold_s))
+        print(f"{backend} {task} {seed}: {results[-1]}", file=sys.stderr)
+    out |= {"results": results, "wall_s": round(time.monotonic() - started, 1)}
     for outcome in ("approach", "transport"):
-        lo, hi = out["sim"][f"{outcome}_interval95"]
-        out[f"{outcome}_hardware_within_sim_interval"] = lo <= out["hardware"][f"{outcome}_success_rate"] <= hi
+        k = sum(r[f"{outcome}_success"] for r in results)
+        out[f"{outcome}_success_rate"] = k / trials
+        out[f"{outcome}_interval95"] = [round(v, 4) for v in wilson(k, trials)]
+    return out
+
+
+def compare(sim: dict, hardware: dict) -> dict:
+    """The hardware rates against the sim rates' 95 % intervals, on the same layouts."""
+    seeds = [r["seed"] for r in sim["results"]]
+    if seeds != [r["seed"] for r in hardware["results"]] or sim["task"] != hardware["task"]:
+        raise ValueError("the two backends ran different layouts")
+    out: dict[str, Any] = {"task": sim["task"], "trials": len(seeds), "layouts": [seeds[0], seeds[-1]]}
+    for outcome in ("approach", "transport"):
+        lo, hi = sim[f"{outcome}_interval95"]
+        rate = hardware[f"{outcome}_success_rate"]
+        out[outcome] = {"sim": sim[f"{outcome}_success_rate"], "sim_interval95": [lo, hi], "hardware": rate}
+        out[outcome]["hardware_within_sim_interval"] = lo <= rate <= hi
     out["same_outcome_trials"] = sum(
         (s["approach_success"], s["transport_success"]) == (h["approach_success"], h["transport_success"])
-        for s, h in zip(out["sim"]["results"], out["hardware"]["results"], strict=True)
+        for s, h in zip(sim["results"], hardware["results"], strict=True)
     )
     return out
 
 
-def table(paths: list[Path]) -> str:
+def table(folder: Path) -> str:
+    """The markdown rows of ``folder``'s sim_T.json / hardware_T.json pairs."""
     rows = [
-        "| task | trials | sim: approach / transport (95 % interval of transport) | lab rig's code path: approach / "
-        "transport | within the interval | same outcome |",
-        "|---|---:|---|---|---|---:|",
+        "| task | layouts | sim: approach / transport | 95 % interval (transport) | lab rig's code path: approach / "
+        "transport | within the intervals | same outcome |",
+        "|---|---|---|---|---|---|---:|",
     ]
-    for path in paths:
-        r = json.loads(path.read_text())
-        s, h, n = r["sim"], r["hardware"], len(r["sim"]["results"])
-        lo, hi = s["transport_interval95"]
-        ok = r["approach_hardware_within_sim_interval"] and r["transport_hardware_within_sim_interval"]
+    for task in ("A", "B", "C"):
+        paths = [folder / f"{backend}_{task}.json" for backend in BACKENDS]
+        if not all(p.is_file() for p in paths):
+            continue
+        c = compare(*(json.loads(p.read_text()) for p in paths))
+        a, t = c["approach"], c["transport"]
+        ok = a["hardware_within_sim_interval"] and t["hardware_within_sim_interval"]
+        lo, hi = t["sim_interval95"]
         rows.append(
-            f"| {r['task']} | {n} | {s['approach_success_rate']:.0%} / {s['transport_success_rate']:.0%} "
-            f"({lo:.0%}–{hi:.0%}) | {h['approach_success_rate']:.0%} / {h['transport_success_rate']:.0%} | "
-            f"{'yes' if ok else 'no'} | {r['same_outcome_trials']}/{n} |"
+            f"| {task} | {c['layouts'][0]}–{c['layouts'][1]} | {a['sim']:.0%} / {t['sim']:.0%} | {lo:.0%}–{hi:.0%} | "
+            f"{a['hardware']:.0%} / {t['hardware']:.0%} | {'yes' if ok else 'no'} | {c['same_outcome_trials']}/"
+            f"{c['trials']} |"
         )
     return "\n".join(rows)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("paths", nargs="+", type=Path, help="a run folder; with --table, result JSONs")
+    parser.add_argument("path", type=Path, help="a run folder; with --table, the folder of result JSONs")
+    parser.add_argument("--backend", default="sim", choices=tuple(BACKENDS))
     parser.add_argument("--task", default="A", choices=("A", "B", "C"))
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--first-seed", type=int, default=10000, help="unseen layouts start at 10000")
     parser.add_argument("--max-duration", type=float, default=60.0, help="simulated seconds per trial")
     parser.add_argument("--hold", type=float, default=0.5, help="seconds the cargo stays in the goal")
-    parser.add_argument("--out", type=Path, help="the result JSON (default: stdout)")
-    parser.add_argument("--table", action="store_true", help="print the markdown table of result JSONs")
+    parser.add_argument("--out", type=Path, help="folder of the result JSONs (BACKEND_TASK.json); default: stdout")
+    parser.add_argument("--table", action="store_true", help="print the markdown table of a folder's results")
     args = parser.parse_args()
     if args.table:
-        print(table(args.paths))
+        print(table(args.path))
         return
-    result = compare(args.paths[0], args.task, args.trials, args.first_seed, args.max_duration, args.hold)
+    result = run_backend(args.path, args.backend, args.task, args.trials, args.first_seed, args.max_duration, args.hold)
     text = json.dumps(result, indent=1)
     if args.out is None:
         print(text)
         return
-    tmp = args.out.with_suffix(".tmp")
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / f"{args.backend}_{args.task}.json"
+    tmp = path.with_suffix(".tmp")
     tmp.write_text(text)
-    with contextlib.suppress(FileNotFoundError):
-        args.out.unlink()
-    tmp.rename(args.out)
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

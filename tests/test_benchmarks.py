@@ -103,17 +103,20 @@ def test_the_hardware_against_sim_benchmark_runs_both_backends_on_the_same_layou
     (the real SDK packages over the stand-ins, FFmpeg reading the pipe), scored from the simulator's truth."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
-        from hw_vs_sim import compare, table, wilson
+        from hw_vs_sim import compare, run_backend, table, wilson
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
     assert wilson(16, 20) == pytest.approx((0.5840, 0.9193), abs=1e-4)  # the textbook 80 % of 20
     assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0
-    out = compare(tiny_run, "B", trials=1, first_seed=10003, max_duration_s=2.0, hold_s=0.5)
-    sim, hw = out["sim"]["results"][0], out["hardware"]["results"][0]
+    runs = {b: run_backend(tiny_run, b, "B", 1, 10003, 2.0, 0.5) for b in ("sim", "hardware")}
+    sim, hw = runs["sim"]["results"][0], runs["hardware"]["results"][0]
     assert sim["seed"] == hw["seed"] == 10003 and sim["steps"] == 20  # 2 s at 10 Hz, simulated
     assert hw["ended_by"] == "emergency_stop" and hw["duration_s"] >= 2.0  # the simulator's clock ended it
     assert 5 <= hw["inferences"] <= hw["steps"] and hw["moved_ticks"] > 1  # the policy's gotos moved the uMp
-    assert out["transport_hardware_within_sim_interval"] in (True, False)
-    path = tmp_path / "B.json"
-    path.write_text(json.dumps(out))
-    assert "| B | 1 |" in table([path])
+    c = compare(runs["sim"], runs["hardware"])
+    assert c["trials"] == 1 and c["transport"]["sim_interval95"] == [0.0, pytest.approx(0.7935, abs=1e-4)]
+    for backend, result in runs.items():
+        (tmp_path / f"{backend}_B.json").write_text(json.dumps(result))
+    assert "| B | 10003–10003 |" in table(tmp_path)
+    with pytest.raises(ValueError, match="different layouts"):
+        compare(runs["sim"], {**runs["hardware"], "results": [{**hw, "seed": 1}]})

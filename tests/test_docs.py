@@ -135,6 +135,18 @@ def small_lerobot(tool: str, args: list[str]) -> list[str]:
     return [f"{flag}={sized[flag]}" if flag in sized else a for flag, a in zip(flags, args, strict=True)]
 
 
+def _time_command(path: Path, doc: str, command: str, _started: dict[str, tuple[float, str]] = {}) -> None:  # noqa: B006
+    """Append the previous command's seconds of ``doc`` to ``path`` (called before each command, and at the end)."""
+    import time
+
+    now = time.monotonic()
+    if doc in _started:
+        t0, previous = _started[doc]
+        with path.open("a") as f:
+            f.write(f"{doc}\t{now - t0:.2f}\t{previous[:150]}\n")
+    _started[doc] = (now, command)
+
+
 def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
     """``magvla ARGS`` run by ``cli.main.main`` in this process, in ``cwd`` with ``env``; a CompletedProcess."""
     from cli.main import main
@@ -205,7 +217,10 @@ def test_documented_commands_run(
     # LeRobot's tools spread torch's and Arrow's pools over both cores, into the other worker's, and under that
     # load lerobot-edit-dataset twice died at exit in Arrow's thread-pool teardown (apache/arrow#34314)
     env.update({k: os.environ[k] for k in THREAD_VARS if k in os.environ})
+    times = os.environ.get("MAGVLA_DOCS_TIMES")  # a file: each command's seconds appended (where a page's time goes)
     for doc_name, command in documented_commands(with_python=True, docs=[doc]):
+        if times:
+            _time_command(Path(times), doc_name, command)
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
             if Path(tool).name in PLUGIN_TOOLS:  # tests/plugins/test_lerobot_plugins.py runs these as written
