@@ -38,7 +38,9 @@ typecheck: $(STAMP)
 unit: $(STAMP)
 	$(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15
 
-test: lint typecheck unit
+test: $(STAMP)
+	@start=$$(date +%s); $(MAKE) --no-print-directory lint typecheck unit; rc=$$?; \
+	 echo "make test: $$(( $$(date +%s) - start )) s wall (lint, typecheck, unit); exit $$rc"; exit $$rc
 
 demo: $(STAMP)
 	$(BIN)/magvla demo --out $(DEMO_OUT) --overwrite

@@ -1,6 +1,7 @@
 """Dataset build: magvla's path vs LeRobot's default path on the same raw session, and the codec choice.
 
     python benchmarks/build_dataset.py [--episodes 6] [--json]
+    python benchmarks/build_dataset.py --episodes 3 --max-duration 2 --codec-frames 6 --json      (toy size, CI)
 
 magvla: ``build_dataset`` (the whole build: reading and checking the raw files, hashing, resampling, each episode's
 video encoded ahead on threads of their own, two episodes at a time, decoding its JPEGs as it goes, OpenCV's colour
@@ -27,7 +28,8 @@ import av
 import cv2
 import numpy as np
 
-from magvla_data.dataset.build import BuildConfig, build_dataset, collect, features, quiet_lerobot
+from magvla_data.contract import RECORD_QUALITY
+from magvla_data.dataset.build import BuildConfig, build_dataset, collect, features, frame_values, quiet_lerobot
 from magvla_data.labels import label_file
 from magvla_data.record.session import Session
 from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
@@ -35,10 +37,11 @@ from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
 PAPER_FRAMES = 20004  # the simulated paper-scale session of docs/results.md (the paper's has 20,724)
 
 
-def labelled_session(raw: Path, episodes: int) -> Path:
+def labelled_session(raw: Path, episodes: int, max_duration_s: float = 60.0) -> Path:
     """A simulated session of ``episodes`` full episodes over tasks A, B, C (seeds 200...), JPEG q85, labelled."""
     for k in range(episodes):
-        record_sim_session(raw, SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, jpeg_quality=85))
+        config = SimRecordConfig(task="ABC"[k % 3], episodes=1, seed=200 + k, max_duration_s=max_duration_s)
+        record_sim_session(raw, config)
     session = Session.open(raw)
     for entry in session.episodes:
         label_file(session.path_of(entry))
@@ -63,16 +66,7 @@ def _lerobot_default(raw: Path, out: Path) -> tuple[float, int]:
     for src in sources:
         for k, idx in enumerate(src.data.frame_indices):
             bgr = cv2.imdecode(np.frombuffer(src.raw.frames[int(idx)].jpeg, np.uint8), cv2.IMREAD_COLOR)
-            ds.add_frame(
-                {
-                    "observation.images.microscope": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
-                    "observation.state": src.data.state_ticks[k],
-                    "action": src.data.action_ticks[k],
-                    "phase": np.array([src.data.phase[k]]),
-                    "capture_time_s": np.array([src.data.capture_time_s[k]]),
-                    "task": "bench",
-                }
-            )
+            ds.add_frame(frame_values(src.data, k, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "bench"))
             frames += 1
         ds.save_episode()
     ds.finalize()
@@ -121,7 +115,7 @@ def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
     while len(frames) < n_frames and not runner.done:
         runner.advance()
         if runner.rig.steps % 24 == 0:  # 10 Hz
-            jpeg = cv2.imencode(".jpg", runner.rig.render(), [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
+            jpeg = cv2.imencode(".jpg", runner.rig.render(), [cv2.IMWRITE_JPEG_QUALITY, RECORD_QUALITY])[1]
             frames.append(cv2.cvtColor(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
 
     def cpu() -> float:
@@ -174,15 +168,17 @@ def codec_table(n_frames: int = 150) -> dict[str, dict[str, float]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--max-duration", type=float, default=60.0, help="longest recorded episode, s")
+    parser.add_argument("--codec-frames", type=int, default=150, help="frames of the codec comparison")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--codecs-only", action="store_true", help="only the codec table")
     args = parser.parse_args()
     if args.codecs_only:
-        print(json.dumps(codec_table(), indent=None if args.json else 2))
+        print(json.dumps(codec_table(args.codec_frames), indent=None if args.json else 2))
         return
     work = Path(tempfile.mkdtemp(prefix="magvla-build-"))
     try:
-        raw = labelled_session(work / "RAW", args.episodes)
+        raw = labelled_session(work / "RAW", args.episodes, args.max_duration)
         quiet_lerobot()
         import lerobot.datasets.lerobot_dataset  # noqa: F401  (both paths timed after LeRobot's 5 s import)
 
@@ -200,7 +196,7 @@ def main() -> None:
             "magvla_ms_per_frame": round(ours_s / frames * 1e3, 1),
             "lerobot_default_ms_per_frame": round(theirs_s / theirs_frames * 1e3, 1),
             "speedup": round((theirs_s / theirs_frames) / (ours_s / frames), 2),
-            "codecs": codec_table(),
+            "codecs": codec_table(args.codec_frames),
             "paper_scale_estimate_min_magvla": round(PAPER_FRAMES * ours_s / frames / 60, 1),
             "paper_scale_estimate_min_lerobot_default": round(PAPER_FRAMES * theirs_s / theirs_frames / 60, 1),
         }

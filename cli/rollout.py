@@ -163,6 +163,10 @@ def rollout(
     ] = None,
     lead_in: Annotated[float, typer.Option(help="Seconds of policy control recorded before each takeover.")] = 1.0,
     stall: Annotated[float, typer.Option(help="No progress for this long is a stall (--corrections), s.")] = 4.0,
+    takeover_max: Annotated[
+        float,
+        typer.Option(help="Longest simulated takeover (--corrections), s: the intervention episode then ends."),
+    ] = 60.0,
     operator: Annotated[
         str, typer.Option(help="Who corrects on the rig (recorded with the intervention episodes).")
     ] = "unknown",
@@ -231,7 +235,9 @@ def rollout(
     try:
         correction_cfg = None
         if corrections is not None:
-            correction_cfg = CorrectionConfig(out=corrections, lead_in_s=lead_in, stall_s=stall)
+            correction_cfg = CorrectionConfig(
+                out=corrections, lead_in_s=lead_in, stall_s=stall, operator_max_s=takeover_max
+            )
         cfg = RolloutConfig(
             task=task,
             trials=trials,

@@ -189,9 +189,10 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
 
 # the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
 HEAVIEST = (
-    "test_lerobot_record_teleoperate",  # ~47 s, much of it real time (LeRobot's loop paces a 10 s episode, replay too)
+    "test_lerobot_record_drives",  # ~25 s, much of it real time (LeRobot's loop paces a 10 s episode)
+    "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time
     "results.md",  # 45 s
-    "over_20_seeds",  # 33-67 s each (seeds 0-2 shared with the reduced set: computed_once)
+    "test_operator_episodes_of_20_seeds",  # ~12 s each (5 seeds; seeds 0-2 shared with the reduced set)
     "evaluation.md",  # 42 s
     "getting-started.md",  # 36 s
     "test_every_bad_input_and_fault",  # 33 s
@@ -201,14 +202,18 @@ HEAVIEST = (
     "test_a_takeover_is_recorded",  # 25 s
 )
 
+# checks over what earlier tests computed (computed_once), run last so that they find it made
+LAST = ("test_operator_success_is_at_least_95_percent_over_20_seeds",)
+
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The heaviest tests first, then the other slow end-to-end ones (stable order otherwise): the workers share
     them from the start instead of the last of them becoming the suite's tail."""
 
-    def rank(item: pytest.Item) -> tuple[int, int]:
+    def rank(item: pytest.Item) -> tuple[int, int, int]:
+        last = any(name in item.nodeid for name in LAST)
         heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))
-        return (heavy, 0 if item.get_closest_marker("slow") else 1)
+        return (last, heavy, 0 if item.get_closest_marker("slow") else 1)
 
     items.sort(key=rank)
 

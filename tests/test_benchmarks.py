@@ -4,6 +4,7 @@ without the dataset stack the GPU image lacks."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -120,3 +121,22 @@ def test_the_hardware_against_sim_benchmark_runs_both_backends_on_the_same_layou
     assert "| B | 10003–10003 |" in table(tmp_path)
     with pytest.raises(ValueError, match="different layouts"):
         compare(runs["sim"], {**runs["hardware"], "results": [{**hw, "seed": 1}]})
+
+
+@pytest.mark.slow
+def test_the_build_benchmark_runs_both_paths_at_toy_size() -> None:
+    """benchmarks/build_dataset.py end to end on three 2 s episodes: magvla's build and LeRobot's default path write
+    the same features (LeRobot's add_frame refuses a frame that lacks one), and the ratio comes out."""
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "build_dataset.py"), "--episodes", "3", "--max-duration", "2"]
+        + ["--codec-frames", "6", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert result["episodes"] == 3 and result["frames_10hz"] > 0 and result["speedup"] > 0
+    assert len(result["codecs"]) == 5 and all(c["psnr_db"] > 20 for c in result["codecs"].values())

@@ -74,6 +74,46 @@ INPUTS: dict[str, dict[str, str]] = {
     },
 }
 
+# a long page runs in parts (each test well under 30 s): a part starts at the first command that begins with the
+# given words, and what the page's earlier parts made comes from the session fixtures, as INPUTS does across pages
+PARTS: dict[str, list[tuple[str, dict[str, str]]]] = {
+    "getting-started.md": [("label-phases MY_RAW", {"MY_RAW": "sim_raw"}), ("train MY_DS", {"MY_DS": "sim_ds"})],
+    "curation.md": [(".venv/bin/lerobot-edit-dataset", {"CDS": "sim_ds"})],
+    "lerobot.md": [(".venv/bin/lerobot-train", {})],
+    "training.md": [("train DS --out RUN_7B", {})],
+    "evaluation.md": [
+        ("select RUN ", {}),
+        ("rollout RUN --backend sim --task A --trials 20 --corrections", {}),
+        ("train DS2", {"DS2": "sim_ds"}),
+    ],
+    "results.md": [
+        ("build-dataset BENCH_RAW", {"BENCH_RAW": "sim_raw"}),
+        ("train BENCH_DS --out BENCH_ACT ", {"BENCH_DS": "sim_ds"}),
+        ("rollout BENCH_ACT ", {"BENCH_DS": "sim_ds", "BENCH_ACT": "tiny_run", "BENCH_MLP": "tiny_run"}),
+        ("train BENCH_DS --out BENCH_ACT2000", {"BENCH_DS": "sim_ds", "BENCH_ACT": "tiny_run"}),
+    ],
+}
+
+
+def page_parts(doc: Path) -> list[tuple[list[str], dict[str, str]]]:
+    """(commands, inputs) of each part of ``doc``, in order; the first part's inputs are ``INPUTS``'."""
+    commands = [c for _, c in documented_commands(with_python=True, docs=[doc])]
+    parts: list[tuple[list[str], dict[str, str]]] = [([], INPUTS.get(doc.name, {}))]
+    starts = list(PARTS.get(doc.name, []))
+    for command in commands:
+        words = command.removeprefix(".venv/bin/magvla ")
+        if starts and words.startswith(starts[0][0]):
+            parts.append(([], {**INPUTS.get(doc.name, {}), **starts.pop(0)[1]}))
+        parts[-1][0].append(command)
+    assert not starts, f"{doc.name}: no command begins a part with {starts[0][0]!r}"
+    return parts
+
+
+def _outputs(command: str) -> set[str]:
+    """The folders a documented command makes (its --out, --save, --corrections)."""
+    words = shlex.split(command)
+    return {words[i + 1].split("/")[0] for i, w in enumerate(words[:-1]) if w in ("--out", "--corrections")}
+
 
 def documented_commands(with_python: bool = False, docs: list[Path] | None = None) -> list[tuple[str, str]]:
     """(doc, command) in reading order; python snippets come as ("doc", "python:<code>")."""
@@ -106,8 +146,9 @@ def small(args: list[str]) -> list[str]:
         return _set(args, "--max-duration", "9")
     if "hardware" in args:
         return args
-    if args[0] == "record":
-        args = _set(_set(args, "--max-duration", "5"), "--jpeg-quality", "60")
+    if args[0] == "record":  # 3 s episodes (5 s where a fault is injected at 3 s: it must happen)
+        seconds = "5" if "--inject-fault" in args else "3"
+        args = _set(_set(args, "--max-duration", seconds), "--jpeg-quality", "60")
         if "--episodes" in args:
             args = _set(args, "--episodes", str(min(3, int(args[args.index("--episodes") + 1]))))
     if args[0] == "build-dataset" and "--include-timeout" not in args:
@@ -118,8 +159,8 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(_set(args, "--steps", "2"), "--batch-size", "4"), "--eval-every", "2")
     if args[0] == "rollout":
         args = _set(_set(args, "--trials", "1"), "--max-duration", "2")
-        if "--corrections" in args:  # long enough for a takeover after the policy's first 2 s
-            args = _set(_set(args, "--max-duration", "4"), "--stall", "1")
+        if "--corrections" in args:  # a takeover after the policy's first 2 s, 3 s long
+            args = _set(_set(_set(args, "--max-duration", "4"), "--stall", "1"), "--takeover-max", "3")
     if args[0] == "select":  # one short trial per task and candidate, in this process
         args = _set(_set(_set(args, "--trials", "1"), "--max-duration", "2"), "--jobs", "1")
     return args
@@ -187,6 +228,12 @@ def test_every_page_with_commands_is_run_and_its_inputs_exist() -> None:
     for page, inputs in INPUTS.items():
         made = {c.split("--out ")[1].split()[0] for d, c in documented_commands() if d == page and "--out " in c}
         assert not set(inputs) & made, f"{page} makes {set(inputs) & made} itself; drop it from INPUTS"
+    for page in PARTS:  # a part stands in for what the page's earlier parts made, nothing else
+        parts = page_parts(ROOT / "docs" / page)
+        for k, (_, inputs) in enumerate(parts[1:], start=1):
+            earlier = {out for commands, _ in parts[:k] for c in commands for out in _outputs(c)}
+            extra = set(inputs) - set(INPUTS.get(page, {})) - earlier
+            assert not extra, f"{page} part {k} takes {extra} from fixtures, but no earlier part makes them"
 
 
 def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> None:
@@ -199,15 +246,21 @@ def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> 
     assert {Path(args[0]).name: args[1:] for _, args in shown} == ran and len(shown) == len(ran)
 
 
+PAGE_PARTS = [(d, k) for d in DOCS for k in range(len(page_parts(d))) if page_parts(d)[k][0]]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("doc", [d for d in DOCS if documented_commands(True, [d])], ids=lambda d: d.name)
+@pytest.mark.parametrize(
+    ("doc", "part"), PAGE_PARTS, ids=[d.name if len(page_parts(d)) == 1 else f"{d.name}-{k}" for d, k in PAGE_PARTS]
+)
 def test_documented_commands_run(
-    doc: Path, tmp_path: Path, request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
+    doc: Path, part: int, tmp_path: Path, request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     shutil.copytree(ROOT / "docs" / "examples", tmp_path / "examples")
     shutil.copy(ROOT / "docs" / "examples" / "rig.yaml", tmp_path / "rig.yaml")
     shutil.copy(ROOT / "docs" / "examples" / "rig-simulated.yaml", tmp_path / "rig-simulated.yaml")
-    for name, fixture in INPUTS.get(doc.name, {}).items():
+    commands, inputs = page_parts(doc)[part]
+    for name, fixture in inputs.items():
         shutil.copytree(request.getfixturevalue(fixture), tmp_path / name, ignore=shutil.ignore_patterns(".magvla*"))
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
     env["MAGVLA_LIBUM"] = os.environ["MAGVLA_LIBUM"]  # the stand-in: the real libum would broadcast UDP
@@ -218,7 +271,8 @@ def test_documented_commands_run(
     # load lerobot-edit-dataset twice died at exit in Arrow's thread-pool teardown (apache/arrow#34314)
     env.update({k: os.environ[k] for k in THREAD_VARS if k in os.environ})
     times = os.environ.get("MAGVLA_DOCS_TIMES")  # a file: each command's seconds appended (where a page's time goes)
-    for doc_name, command in documented_commands(with_python=True, docs=[doc]):
+    doc_name = doc.name
+    for command in commands:
         if times:
             _time_command(Path(times), doc_name, command)
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented

@@ -166,6 +166,20 @@ def features(frame_shape: tuple[int, int, int]) -> dict[str, dict[str, Any]]:
     }
 
 
+def frame_values(data: Any, k: int, image: np.ndarray, prompt: str) -> dict[str, Any]:
+    """Row ``k`` of an episode's 10 Hz ``data`` for LeRobot's ``add_frame``: a value for every key of ``features``
+    (and the task), so whatever writes rows writes the same features."""
+    return {
+        IMAGE_KEY: image,
+        STATE_KEY: data.state_ticks[k],
+        ACTION_KEY: data.action_ticks[k],
+        "phase": np.array([data.phase[k]], dtype=np.int64),
+        "capture_time_s": np.array([data.capture_time_s[k]], dtype=np.float64),
+        HISTORY_ONLY_KEY: np.array([int(k < data.history_rows)], dtype=np.int64),
+        "task": prompt,
+    }
+
+
 def parse_episode_specs(specs: tuple[str, ...], raw_paths: list[Path], option: str) -> dict[int, set[int]]:
     """``SESSION:RANGES`` specs -> {index into raw_paths: episode indices}; SESSION is a path given or its name."""
     out: dict[int, set[int]] = {}
@@ -533,17 +547,7 @@ def _write_episode(
     ds.writer._streaming_encoder.encoded = video
     pixels = np.broadcast_to(np.zeros((), np.uint8), frame_shape)
     for k in range(len(d.frame_indices)):
-        ds.add_frame(
-            {
-                IMAGE_KEY: pixels,
-                STATE_KEY: d.state_ticks[k],
-                ACTION_KEY: d.action_ticks[k],
-                "phase": np.array([d.phase[k]], dtype=np.int64),
-                "capture_time_s": np.array([d.capture_time_s[k]], dtype=np.float64),
-                HISTORY_ONLY_KEY: np.array([int(k < d.history_rows)], dtype=np.int64),
-                "task": prompt,
-            }
-        )
+        ds.add_frame(frame_values(d, k, pixels, prompt))
     ds.save_episode()
     for _ in range(len(d.frame_indices)):
         on_frame()

@@ -164,35 +164,47 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
         teleop.disconnect()
 
 
-@pytest.mark.slow
-def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Path) -> None:
-    """lerobot.md's record command as written (a 10 s episode), then LeRobot loads what it recorded; the page's
-    teleoperate and replay commands."""
+def _lerobot_recorded(computed_once, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, str, str]:
+    """lerobot.md's record command as written (a 10 s episode), run once for the tests below: (its folder, the
+    episode's length, s, LeRobot's stderr, the observation trace)."""
     commands = documented_tool_commands()
     [episode_s] = [
         float(a.split("=")[1]) for a in commands["lerobot-record"] if a.startswith("--dataset.episode_time_s=")
     ]
+
+    def record() -> tuple[Path, float, str, str]:
+        root = tmp_path_factory.mktemp("lerobot_record")
+        trace = root / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
+        env = {**_env(root), "MAGVLA_OBSERVATION_TRACE": str(trace)}
+        done = subprocess.run(
+            [str(BIN / "lerobot-record"), *commands["lerobot-record"]],
+            cwd=root,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=400,
+        )
+        assert done.returncode == 0, done.stderr[-4000:]
+        return root, episode_s, done.stderr, trace.read_text()
+
+    return computed_once("lerobot-record", record)
+
+
+@pytest.mark.slow
+def test_lerobot_record_drives_the_simulated_rig_and_lerobot_loads_what_it_recorded(
+    computed_once, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    root, episode_s, _, trace = _lerobot_recorded(computed_once, tmp_path_factory)
     assert episode_s >= 8  # long enough for the checks below (the first observation may wait 1.2 s)
-    trace = tmp_path / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
-    env = {**_env(tmp_path), "MAGVLA_OBSERVATION_TRACE": str(trace)}
-    done = subprocess.run(
-        [str(BIN / "lerobot-record"), *commands["lerobot-record"]],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=400,
-    )
-    assert done.returncode == 0, done.stderr[-4000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset("local/magvla_lr", root=tmp_path / "LR", video_backend="pyav")
+    ds = LeRobotDataset("local/magvla_lr", root=root / "LR", video_backend="pyav")
     # Real time, whatever the machine's load: the observations span the episode on the wall clock (less the
     # first one's wait for the simulator's first frame: up to 1.2 s on a loaded CI machine), one frame per
     # observation, never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the
     # machine's (its default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py
     # measures it): here only that the loop ran (4 fps or more; loaded 2-core CI machines gave 14.5 and less).
-    seen_ns = np.array([int(line) for line in trace.read_text().split()])
+    seen_ns = np.array([int(line) for line in trace.split()])
     assert episode_s - 3.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= episode_s + 0.5
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == len(seen_ns)
     assert 4 * episode_s <= ds.meta.total_frames <= (episode_s + 0.5) * 30  # LeRobot paced the loop: 30 fps at most
@@ -204,16 +216,28 @@ def test_lerobot_record_teleoperate_replay_drive_the_simulated_rig(tmp_path: Pat
     assert sample["observation.images.microscope"].shape[0] == 3 and sample["task"].startswith("push the cargo")
     actions = np.stack([ds.hf_dataset[i]["action"].numpy() for i in range(len(ds.hf_dataset))])
     assert np.abs(actions).sum() > 0  # the operator moved the arms
-    for tool in ("lerobot-teleoperate", "lerobot-replay"):
-        ran = subprocess.run(
-            [str(BIN / tool), *commands[tool]],
-            cwd=tmp_path,
-            env=_env(tmp_path),
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert ran.returncode == 0, f"{tool}: {ran.stderr[-3000:]}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tool", ["lerobot-teleoperate", "lerobot-replay"])
+def test_lerobot_teleoperate_and_replay_drive_the_simulated_rig(
+    tool: str, tmp_path: Path, computed_once, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """lerobot.md's teleoperate command, and its replay of what its record command recorded, as written."""
+    import shutil
+
+    if tool == "lerobot-replay":
+        root = _lerobot_recorded(computed_once, tmp_path_factory)[0]
+        shutil.copytree(root / "LR", tmp_path / "LR")  # the shared recording stays as it was
+    ran = subprocess.run(
+        [str(BIN / tool), *documented_tool_commands()[tool]],
+        cwd=tmp_path,
+        env=_env(tmp_path),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert ran.returncode == 0, f"{tool}: {ran.stderr[-3000:]}"
 
 
 @pytest.mark.slow

@@ -90,10 +90,25 @@ def test_operator_succeeds_on_a_reduced_seed_set(task: str, computed_once) -> No
         assert 12.0 <= s.duration_s <= 45.0
 
 
+SEED_BLOCKS = [range(start, start + 5) for start in range(0, 20, 5)]  # 20 seeds in tests of ~12 s each
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("block", range(len(SEED_BLOCKS)), ids=lambda b: f"seeds{b * 5}-{b * 5 + 4}")
+@pytest.mark.parametrize("task", "ABC")
+def test_operator_episodes_of_20_seeds(task: str, block: int, computed_once) -> None:
+    """A quarter of the 20-seed pool (shared with the check below): at most one of five fails, as >= 19 of 20
+    needs, and none runs past the longest episode."""
+    results = [_operator_episode(computed_once, task, seed) for seed in SEED_BLOCKS[block]]
+    assert sum(not r.transport_success for r in results) <= 1, [r for r in results if not r.transport_success]
+    assert all(r.duration_s <= 60.0 + 0.5 for r in results)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("task", "ABC")
 def test_operator_success_is_at_least_95_percent_over_20_seeds(task: str, computed_once) -> None:
-    results = [_operator_episode(computed_once, task, seed) for seed in range(20)]
+    """Over the pool the tests above simulated (run after them; computed here if they did not run)."""
+    results = [_operator_episode(computed_once, task, seed) for block in SEED_BLOCKS for seed in block]
     assert sum(r.transport_success for r in results) >= 19
     durations = [r.duration_s for r in results if r.transport_success]
     assert 15.0 <= float(np.median(durations)) <= 45.0
