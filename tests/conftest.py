@@ -131,6 +131,29 @@ def sim_ds(sim_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
     return computed_once("sim_ds", build)
 
 
+@pytest.fixture(scope="session")
+def docs_raw(computed_once, tmp_path_factory: pytest.TempPathFactory):
+    """Like ``sim_raw`` with 3 s episodes: what the documentation pages start from (their commands need only run)."""
+    from tests.synthetic import record_labelled_session
+
+    return computed_once(
+        "docs_raw", lambda: record_labelled_session(tmp_path_factory.mktemp("docs") / "RAW", max_duration_s=3.0)
+    )
+
+
+@pytest.fixture(scope="session")
+def docs_ds(docs_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
+    """``docs_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+
+    def build() -> Path:
+        out = tmp_path_factory.mktemp("docsds") / "DS"
+        build_dataset([docs_raw], out, BuildConfig(seed=0, include_timeout=True))
+        return out
+
+    return computed_once("docs_ds", build)
+
+
 TRIM_S = 1.5  # history_ds: where its trimmed episode's kept span starts
 
 

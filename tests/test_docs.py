@@ -60,37 +60,37 @@ PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
 INPUTS: dict[str, dict[str, str]] = {
-    "labels.md": {"RAW": "sim_raw"},
-    "prompts.md": {"RAW": "sim_raw"},
-    "dataset.md": {"RAW": "sim_raw"},
-    "lerobot.md": {"DS": "sim_ds"},
-    "training.md": {"DS": "sim_ds"},
+    "labels.md": {"RAW": "docs_raw"},
+    "prompts.md": {"RAW": "docs_raw"},
+    "dataset.md": {"RAW": "docs_raw"},
+    "lerobot.md": {"DS": "docs_ds"},
+    "training.md": {"DS": "docs_ds"},
     "evaluation.md": {
-        "DS": "sim_ds",
+        "DS": "docs_ds",
         "RUN": "tiny_run",
         "RUN_flow": "tiny_run",
         "RUN_seed1": "tiny_run",
-        "RAW": "sim_raw",
+        "RAW": "docs_raw",
     },
 }
 
 # a long page runs in parts (each test well under 30 s): a part starts at the first command that begins with the
 # given words, and what the page's earlier parts made comes from the session fixtures, as INPUTS does across pages
 PARTS: dict[str, list[tuple[str, dict[str, str]]]] = {
-    "getting-started.md": [("label-phases MY_RAW", {"MY_RAW": "sim_raw"}), ("train MY_DS", {"MY_DS": "sim_ds"})],
-    "curation.md": [(".venv/bin/lerobot-edit-dataset", {"CDS": "sim_ds"})],
+    "getting-started.md": [("label-phases MY_RAW", {"MY_RAW": "docs_raw"}), ("train MY_DS", {"MY_DS": "docs_ds"})],
+    "curation.md": [(".venv/bin/lerobot-edit-dataset", {"CDS": "docs_ds"})],
     "lerobot.md": [(".venv/bin/lerobot-train", {})],
     "training.md": [("train DS --out RUN_7B", {})],
     "evaluation.md": [
         ("select RUN ", {}),
         ("rollout RUN --backend sim --task A --trials 20 --corrections", {}),
-        ("train DS2", {"DS2": "sim_ds"}),
+        ("train DS2", {"DS2": "docs_ds"}),
     ],
     "results.md": [
-        ("build-dataset BENCH_RAW", {"BENCH_RAW": "sim_raw"}),
-        ("train BENCH_DS --out BENCH_ACT ", {"BENCH_DS": "sim_ds"}),
-        ("rollout BENCH_ACT ", {"BENCH_DS": "sim_ds", "BENCH_ACT": "tiny_run", "BENCH_MLP": "tiny_run"}),
-        ("train BENCH_DS --out BENCH_ACT2000", {"BENCH_DS": "sim_ds", "BENCH_ACT": "tiny_run"}),
+        ("build-dataset BENCH_RAW", {"BENCH_RAW": "docs_raw"}),
+        ("train BENCH_DS --out BENCH_ACT ", {"BENCH_DS": "docs_ds"}),
+        ("rollout BENCH_ACT ", {"BENCH_DS": "docs_ds", "BENCH_ACT": "tiny_run", "BENCH_MLP": "tiny_run"}),
+        ("train BENCH_DS --out BENCH_ACT2000", {"BENCH_DS": "docs_ds", "BENCH_ACT": "tiny_run"}),
     ],
 }
 
