@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.curation import Curation
+from magvla_data.record.curation import Curation
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import FINISHED, Session
 from magvla_data.sim.rig import TRANSPORT

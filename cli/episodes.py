@@ -13,8 +13,8 @@ from typer.core import TyperGroup
 
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.curation import Curation, decide
 from magvla_data.episodes import COLUMNS, episode_rows
+from magvla_data.record.curation import Curation, decide
 from magvla_data.record.session import Session
 
 

@@ -19,8 +19,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from magvla_data.curation import Curation, content_hash
 from magvla_data.labels import sidecar_path, span_of
+from magvla_data.record.curation import Curation, content_hash
 from magvla_data.record.reader import DamagedEpisodeError, read_checked
 from magvla_data.record.session import FINISHED, Session
 

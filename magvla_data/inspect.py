@@ -122,7 +122,7 @@ def log_raw_episode(rr: Any, path: Path) -> list[str]:
 
 def _curation_trim(path: Path, meta: dict[str, Any]) -> tuple[float, float] | None:
     """The curator's trim of the episode at ``path`` (its session's curation.json), or None."""
-    from magvla_data.curation import Curation, CurationError
+    from magvla_data.record.curation import Curation, CurationError
 
     index = meta.get("episode_index")
     if not isinstance(index, int):

@@ -22,10 +22,10 @@ import numpy as np
 
 from magvla_data.atomic import OutputLock, folder_output
 from magvla_data.contract import ARMS
-from magvla_data.curation import trimmed
 from magvla_data.episodes import episode_rows
 from magvla_data.errors import BadInput
 from magvla_data.labels import ground_truth_phase, sidecar_path
+from magvla_data.record.curation import trimmed
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode
 
 REPORT_MARK = "report.json"

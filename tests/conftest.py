@@ -170,9 +170,9 @@ def history_ds(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A dataset of 3 synthetic demonstrations (RAW) and one episode of RAW2 trimmed to start at TRIM_S (as an
     intervention is at its takeover) whose arms turn there, built with the default history_s (0.5 s), RAW2
     train-only: DS/train holds the trimmed episode, after 5 history-only rows."""
-    from magvla_data.curation import decide
     from magvla_data.dataset.build import BuildConfig, build_dataset
     from magvla_data.labels import label_file
+    from magvla_data.record.curation import decide
     from magvla_data.record.session import Session
     from tests.synthetic import regular, write_episode
 

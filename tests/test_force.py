@@ -6,7 +6,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from magvla_data.force import TOUCH_CONTINUOUS_N, ForceFeedbackConfig, HapticForce, cap
-from magvla_data.teleop import ArmMapping, ArmMappingConfig
+from magvla_data.rig.teleop import ArmMapping, ArmMappingConfig
 
 MAPPING = ArmMappingConfig(
     scale_ticks_per_mm=100.0,

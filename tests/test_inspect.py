@@ -92,8 +92,8 @@ def test_a_trimmed_raw_episode_shows_its_labels_over_the_kept_span(sim_raw: Path
     instead of calling them damaged (intervention episodes of rollout --corrections come trimmed)."""
     import shutil
 
-    from magvla_data.curation import decide
     from magvla_data.labels import label_file
+    from magvla_data.record.curation import decide
     from magvla_data.record.session import Session
 
     raw = tmp_path / "RAW"

@@ -79,3 +79,36 @@ def test_every_command_is_run_by_a_test() -> None:
     tests = "\n".join(p.read_text() for p in (ROOT / "tests").rglob("*.py") if p.name != "test_layout.py")
     untested = [c for c in commands if not re.search(rf"[\"']{re.escape(c)}[\"']", tests)]
     assert len(commands) >= 16 and untested == [], untested
+
+
+def test_no_two_floors_of_a_library_import_each_other() -> None:
+    """A library's floors (its subpackages, and its top-level modules each as one) import one another one way only:
+    a loop means a shared type sits a floor too high (teleop was rig's, curation record's)."""
+    import ast
+    import itertools
+
+    for lib in LIBRARIES:
+        imports: dict[str, set[str]] = {}
+        for path in (ROOT / lib).rglob("*.py"):
+            floor = path.relative_to(ROOT / lib).parts[0].removesuffix(".py")
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+                for name in names:
+                    parts = name.split(".")
+                    if parts[0] == lib and len(parts) > 1 and parts[1] != floor:
+                        imports.setdefault(floor, set()).add(parts[1])
+        floors = {f for f in imports} | {f for fs in imports.values() for f in fs}
+        loops = [
+            (a, b)
+            for a, b in itertools.combinations(sorted(floors), 2)
+            if b in imports.get(a, set()) and a in imports.get(b, set())
+        ]
+        assert set(loops) == KNOWN_LOOPS.get(lib, set()), f"{lib}: floors that import each other: {loops}"
+
+
+# the loops left, to shrink (the test fails when one goes, so that it comes off this list): rig/simulated.py, the
+# simulator as rig parts, sits in rig but needs sim (the simulated devices) and record's takeover trigger, and
+# rig/hardware.py opens it; the two belong a floor above rig, sim and record
+KNOWN_LOOPS = {"magvla_data": {("record", "rig"), ("rig", "sim")}}

@@ -45,7 +45,6 @@ from magvla_data.contract import (
     STATE_KEY,
     STATE_NAMES,
 )
-from magvla_data.curation import Curation, CurationError, content_hash, with_history
 from magvla_data.dataset.hub import front_matter
 from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.split import SPLITS, stratified_split
@@ -53,6 +52,7 @@ from magvla_data.errors import BadInput, ConfigError
 from magvla_data.jpeg import decode_jpeg, jpeg_shape
 from magvla_data.labels import read_sidecar
 from magvla_data.prompts import PROMPTS, assign_prompt
+from magvla_data.record.curation import Curation, CurationError, content_hash, with_history
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
 from magvla_data.record.session import Session, SessionError
 from magvla_data.video import quiet_ffmpeg

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import ARMS
-from magvla_data.curation import trimmed
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.labels.sidecar import EpisodeLabels, apply_override, override_path, sidecar_path, write_sidecar
 from magvla_data.labels.tracking import SCALE, track_cargo
+from magvla_data.record.curation import trimmed
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, RawEpisodeError, read_episode
 
 

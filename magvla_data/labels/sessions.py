@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.curation import Curation
 from magvla_data.errors import BadInput
 from magvla_data.labels.labeller import LabelerConfig, label_file
+from magvla_data.record.curation import Curation
 from magvla_data.record.reader import DamagedEpisodeError
 from magvla_data.record.session import FINISHED, Session
 

@@ -34,7 +34,7 @@ from magvla_data.record.session import Session
 from magvla_data.record.streams import LeadInBuffer, StreamLogger, SwitchSink
 from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.interfaces import Camera, CameraFrame, DeviceLostError, Manipulator
-from magvla_data.teleop import ArmCommand, ArmMapping, ArmMappingConfig, send
+from magvla_data.rig.teleop import ArmCommand, ArmMapping, ArmMappingConfig, send
 
 
 class ClutchHandover:

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from magvla_data.curation import MIN_KEPT_S, CurationError, decide
+from magvla_data.record.curation import MIN_KEPT_S, CurationError, decide
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.session import Session
 from magvla_data.record.streams import LeadInBuffer

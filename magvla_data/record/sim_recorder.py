@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from magvla_data.contract import RECORD_QUALITY, STALL_S, check_task
-from magvla_data.curation import Curation
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import cap
+from magvla_data.record.curation import Curation
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session

@@ -22,7 +22,7 @@ from magvla_data.contract import ARMS, STALL_S
 from magvla_data.jpeg import RECORD_QUALITY, encode_jpeg
 from magvla_data.record.writer import EpisodeWriter
 from magvla_data.rig.interfaces import CameraFrame
-from magvla_data.teleop import ArmCommand
+from magvla_data.rig.teleop import ArmCommand
 
 _STOP = object()
 

@@ -37,7 +37,7 @@ from magvla_data.record.sink import (
     policy_command_messages,
 )
 from magvla_data.rig.interfaces import CameraFrame
-from magvla_data.teleop import ArmCommand, TeleopTick
+from magvla_data.rig.teleop import ArmCommand, TeleopTick
 
 
 class StreamLogger:

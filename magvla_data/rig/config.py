@@ -48,7 +48,7 @@ from magvla_data.contract import check_task
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import ForceFeedbackConfig
 from magvla_data.rig.limits import ArmLimits
-from magvla_data.teleop import ArmMappingConfig
+from magvla_data.rig.teleop import ArmMappingConfig
 
 CAMERA_BACKENDS = ("v4l2", "ffmpeg", "any")
 

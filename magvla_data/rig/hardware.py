@@ -22,8 +22,8 @@ from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing, open_manipulators
 from magvla_data.rig.simulated import SimulatedTouchPair, simulated_parts
+from magvla_data.rig.teleop import ArmMapping, TeleopLoop
 from magvla_data.rig.touch import TouchPair
-from magvla_data.teleop import ArmMapping, TeleopLoop
 
 
 class HardwareRig:

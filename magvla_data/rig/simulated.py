@@ -38,10 +38,10 @@ from magvla_data.record.corrections import CorrectionConfig, TakeoverTrigger, ta
 from magvla_data.rig.config import RigConfig
 from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSample, ManipulatorState
 from magvla_data.rig.limits import arm_state_ticks
+from magvla_data.rig.teleop import ArmMapping
 from magvla_data.sim.devices import SimManipulatorConfig
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
-from magvla_data.teleop import ArmMapping
 
 MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
 SERVO_PERIOD_S = 0.002  # the simulated Touch servo samples at ~500 Hz (the real one at 1 kHz)

@@ -12,9 +12,9 @@ from dataclasses import asdict, dataclass
 
 from magvla_data.errors import BadInput
 from magvla_data.rig.interfaces import CameraFrame
+from magvla_data.rig.teleop import TeleopTick
 from magvla_data.sim.operator import OperatorStyle, ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
-from magvla_data.teleop import TeleopTick
 
 
 @dataclass(frozen=True)

@@ -27,9 +27,9 @@ from magvla_data.contract import CAMERA_FPS, check_task
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig.limits import arm_state_ticks
+from magvla_data.rig.teleop import move_arms
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
-from magvla_data.teleop import move_arms
 
 _REGISTRY: dict[str, LiveSim] = {}
 

@@ -20,12 +20,12 @@ import numpy as np
 
 from magvla_data.contract import ARMS, check_task
 from magvla_data.errors import ConfigError
+from magvla_data.rig.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
 from magvla_data.sim.devices import SimCamera, SimClock, SimHaptic, SimManipulator, SimManipulatorConfig
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom, PhantomConfig, build_phantom
 from magvla_data.sim.physics import World, WorldConfig
 from magvla_data.sim.render import RenderConfig, Renderer
-from magvla_data.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
 from magvla_data.vec import norm
 
 APPROACH, TRANSPORT = 0, 1

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from magvla_data.curation import CURATION, Curation, decide
+from magvla_data.record.curation import CURATION, Curation, decide
 from magvla_data.record.session import Session
 from tests.synthetic import regular, write_episode
 

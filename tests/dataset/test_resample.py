@@ -83,7 +83,7 @@ def test_nan_states_and_label_mismatch(tmp_path: Path) -> None:
 
 
 def test_history_frames_continue_the_grid_backwards_and_leave_the_kept_rows_as_they_were(tmp_path: Path) -> None:
-    from magvla_data.curation import with_history
+    from magvla_data.record.curation import with_history
 
     session = Session.open(tmp_path / "raw")
     path = write_episode(session, "A", regular(4.0))
@@ -108,7 +108,7 @@ def test_history_frames_continue_the_grid_backwards_and_leave_the_kept_rows_as_t
 
 
 def test_a_gap_in_the_history_ends_it_instead_of_being_bridged(tmp_path: Path) -> None:
-    from magvla_data.curation import with_history
+    from magvla_data.record.curation import with_history
 
     session = Session.open(tmp_path / "raw")
     frames = np.delete(regular(4.0), [36])  # 1.2 s missing: the grid step there has no frame within 20 ms

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from magvla_data.curation import decide
 from magvla_data.labels.sessions import LabelSelectionError, label_sessions
+from magvla_data.record.curation import decide
 from magvla_data.record.session import Session
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from magvla_data.curation import Curation
 from magvla_data.dataset.build import BuildConfig, build_dataset
 from magvla_data.episodes import episode_rows
 from magvla_data.labels import label_file
 from magvla_data.record.corrections import CorrectionConfig, CorrectionRecorder, TakeoverTrigger
+from magvla_data.record.curation import Curation
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session
 from magvla_model.data import SplitData

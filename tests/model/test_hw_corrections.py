@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magvla_data.curation import Curation
 from magvla_data.record.clutch import ClutchHandover
+from magvla_data.record.curation import Curation
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.reader import read_checked
 from magvla_data.record.session import Session

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magvla_data.rig.limits import ArmLimits, SafetyLimits
-from magvla_data.teleop import ArmMapping, ArmMappingConfig
+from magvla_data.rig.teleop import ArmMapping, ArmMappingConfig
 from magvla_model.policy import NormStats
 from magvla_model.runtime import PolicyController, TemporalEnsembler, state_envelope
 from tests.model.conftest import make_policy

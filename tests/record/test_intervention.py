@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from magvla_data.curation import Curation
+from magvla_data.record.curation import Curation
 from magvla_data.record.episode import EpisodeOrigin
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.reader import read_episode

@@ -18,8 +18,8 @@ from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.rig.limits import arm_state_ticks
+from magvla_data.rig.teleop import move_arms
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
-from magvla_data.teleop import move_arms
 
 
 def _features(height: int, width: int) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -101,8 +101,8 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
 
     def connect(self, calibrate: bool = True) -> None:
         from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
+        from magvla_data.rig.teleop import ArmMapping
         from magvla_data.rig.touch import TouchPair
-        from magvla_data.teleop import ArmMapping
 
         cfg = self.rig_config
         feedback = any(h.force_feedback.active for h in cfg.haptics)

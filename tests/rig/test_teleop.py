@@ -4,8 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.rig.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
 from magvla_data.sim.devices import SimClock, SimHaptic, SimManipulator
-from magvla_data.teleop import ArmMapping, ArmMappingConfig, TeleopLoop
 
 CFG = ArmMappingConfig(
     scale_ticks_per_mm=200.0,
