@@ -62,14 +62,14 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path, monkeypat
         (["train", "{ds}", "--out", "{tmp}/R", "--keyframe-weight", "2"], "--keyframe-weight 2.0: must be in [0, 1]"),
         (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
-        (["rollout", "{run}", "--task", "D"], "--task 'D'"),
+        (["rollout", "{run}", "--task", "D"], "--task must be one of A, B, C, got 'D'"),
         (["rollout", "{run}", "--backend", "hardware"], "needs --config"),
         (["rollout", "{run}", "--ensemble-decay", "-1"], "--ensemble-decay must be >= 0"),
         (["rollout", "{run}", "--state-envelope", "-5"], "--state-envelope must be >= 0 ticks"),
         (["replay", "{run}", "--dataset", "{ds}/test", "--episode", "9"], "no episode 9"),
         (["select", "{run}", "--first-seed", "10000"], "selection layouts must lie in 13000-19999"),
         (["select", "{run}", "--step", "4"], "no checkpoint at step 4 (it has 3, 6)"),
-        (["select", "{run}", "--task", "D"], "--task 'D'"),
+        (["select", "{run}", "--task", "D"], "--task must be one of A, B, C, got 'D'"),
         (["select", "{run}", "--plot", "{tmp}/select.jpg"], "--plot writes a PNG"),
         (["select", "{run}", "--jobs", "0"], "--jobs must be >= 1"),
         (["select", "{tmp}/NO_RUN"], "not a training run"),
@@ -270,12 +270,9 @@ def test_hardware_rollout_from_the_cli_limits_each_arm_by_its_own_mapping(
     assert len(envelopes) == 1 and np.allclose(envelopes[0], [low, high])
 
     def targets(dev: int) -> np.ndarray:
-        """Where each goto_pos sends the arm (the SDK sends NaN for an axis already within 0.5 um)."""
-        pos, out = np.array([10000.0, 10000.0]), []
-        for c in sensapex_sdk[dev].commands("goto_pos"):
-            pos = np.where(np.isnan(c[1][:2]), pos, c[1][:2])
-            out.append(pos)
-        return np.array(out)
+        """Where each move sent the arm: gotos at rest, steps from the target while it moves (the SDK sends NaN
+        for an axis already within 0.5 um)."""
+        return sensapex_sdk[dev].targets_um(np.array([10000.0, 10000.0, 5000.0]))[:, :2]
 
     left, right = targets(1), targets(2)
     assert len(right) >= 5 and len(left) == len(right)
@@ -313,7 +310,7 @@ def test_the_hardware_path_refuses_a_state_envelope_without_a_range(
     config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
     args = ["rollout", str(old), "--backend", "hardware", "--config", str(config), "--state-envelope", "0"]
     _one_line_error(runner.invoke(app, args), "has no state range in its stats.json")
-    assert not any(sensapex_sdk[dev].commands("goto_pos") for dev in (1, 2))
+    assert not any(sensapex_sdk[dev].commands(("goto_pos", "take_step")) for dev in (1, 2))
 
 
 def test_hardware_rollout_names_a_missing_device_before_it_loads_a_policy(
@@ -457,7 +454,7 @@ def test_a_seed_ensemble_drives_the_rig_too(
     assert result.exit_code == 0, result.output
     assert len(controllers) == 1 and len(controllers[0].policies) == 2
     assert [c.misses for c in controllers[0].caches] == [controllers[0].caches[0].misses] * 2  # both saw every frame
-    assert all(c.misses > 0 for c in controllers[0].caches) and len(sensapex_sdk[1].commands("goto_pos")) > 0
+    assert all(c.misses > 0 for c in controllers[0].caches) and sensapex_sdk[1].commands(("goto_pos", "take_step"))
 
 
 @pytest.mark.parametrize("execution", ["chunk", "ensemble"])
@@ -484,7 +481,8 @@ def test_a_hardware_rollout_runs_on_a_simulated_rig_with_every_executor(
     result = runner.invoke(app, [*args, "--execution", execution])
     assert result.exit_code == 0, result.output
     ((ran, moved, used),) = runs
-    assert "ended by time" in result.output and used == execution and ran.commanded_steps >= 5
+    # 20 steps in the 2 s on an idle machine; a loaded one starves the wall-clock loop (5 seen): that it ran
+    assert "ended by time" in result.output and used == execution and ran.commanded_steps >= 3
     assert np.abs(moved).max() > 0  # the policy moved the simulator's arms
     chunk = json.loads((tiny_run / "policy" / "config.json").read_text())["head"]["chunk"]
     if execution == "chunk":

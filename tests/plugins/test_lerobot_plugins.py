@@ -112,7 +112,7 @@ def test_rig_robot_over_the_sdk_stand_ins(
         assert obs["x_left"] == pytest.approx(10000.0) and obs["microscope"].shape[2] == 3
         sent = robot.send_action({"dx_left": 5.0, "dy_left": -5.0, "dx_right": 0.0, "dy_right": 0.0})
         assert sent["dx_left"] == pytest.approx(5.0) and sent["dy_left"] == pytest.approx(-5.0)
-        assert sensapex_sdk[1].commands("goto_pos"), "the uMp got the move"
+        assert sensapex_sdk[1].commands(("goto_pos", "take_step")), "the uMp got the move"
         far = robot.send_action({"dx_left": 0.0, "dy_left": 0.0, "dx_right": 1e7, "dy_right": 0.0})
         assert far["dx_right"] <= 1500 * 0.1 + 1e-6  # speed-capped; the workspace box holds the target
         sensapex_sdk[2].lost = True

@@ -95,7 +95,7 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     finally:
         bridge.close()
     assert result.exit_code == 0, result.output
-    gotos = len(sensapex_sdk[1].commands("goto_pos"))
+    gotos = len(sensapex_sdk[1].commands(("goto_pos", "take_step")))
     assert gotos > 5 and bridge.sim.takeovers == 1, (gotos, result.output)  # the policy's moves, then the hands
     moved = [np.abs(m.position_ticks - s).max() for m, s in zip(bridge.sim.rig.manipulators, start, strict=True)]
     assert max(moved) > 10

@@ -183,7 +183,7 @@ class UmpDevice:
         self._stand.lib.stub_um_position(self.dev_id, out)
         return np.array(out[:], dtype=float)
 
-    def commands(self, kind: str) -> list[tuple]:
+    def commands(self, kind: str | tuple[str, ...]) -> list[tuple]:
         """What the wrapper sent, oldest first: ("take_step", [dx, dy, dz, dw] um, speed um/s, acceleration),
         ("goto_pos", [x, y, z, w] um, speed um/s, acceleration), ("stop",) and ("get_pos", timeout_ms).
 
@@ -193,7 +193,7 @@ class UmpDevice:
         dev, values = ctypes.c_int(), (ctypes.c_double * 10)()
         for i in range(lib.stub_um_command_count()):
             name = _KINDS.get(lib.stub_um_command(i, ctypes.byref(dev), values))
-            if dev.value != self.dev_id or name != kind:
+            if dev.value != self.dev_id or name not in ((kind,) if isinstance(kind, str) else kind):
                 continue
             v = list(values)
             if name in ("take_step", "goto_pos"):
@@ -204,6 +204,16 @@ class UmpDevice:
             else:
                 out.append((name,))
         return out
+
+    def targets_um(self, start_um: np.ndarray) -> np.ndarray:
+        """(n, 3) where each move sent the device, from ``start_um``: a goto sets the target (NaN: an axis left
+        alone), a step adds to it (the stand-in's follow semantics)."""
+        target, out = np.asarray(start_um, dtype=float)[:3].copy(), []
+        for name, values, *_ in self.commands(("goto_pos", "take_step")):
+            v = np.asarray(values[:3], dtype=float)
+            target = np.where(np.isnan(v), target, v) if name == "goto_pos" else target + np.nan_to_num(v)
+            out.append(target.copy())
+        return np.array(out).reshape(-1, 3)
 
 
 class UmpStand:
