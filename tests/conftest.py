@@ -105,6 +105,15 @@ def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Ca
                 os.replace(tmp, path)
         return memo[key]
 
+    def peek(key: str) -> Any:
+        """What ``key`` holds if some test has computed it by now, else None (never computes, never waits)."""
+        if key not in memo and root is not None and (root / f"{key}.pickle").is_file():
+            import pickle
+
+            memo[key] = pickle.loads((root / f"{key}.pickle").read_bytes())  # written whole (os.replace)
+        return memo.get(key)
+
+    computed.peek = peek  # type: ignore[attr-defined]
     return computed
 
 
@@ -215,7 +224,7 @@ HEAVIEST = (
     "test_lerobot_record_drives",  # ~25 s, much of it real time (LeRobot's loop paces a 10 s episode)
     "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time
     "results.md",  # 45 s
-    "test_operator_episodes_of_20_seeds",  # ~12 s each (5 seeds; seeds 0-2 shared with the reduced set)
+    "over_20_seeds",  # ~12 s each (5 seeds; seeds 0-2 shared with the reduced set)
     "evaluation.md",  # 42 s
     "getting-started.md",  # 36 s
     "test_every_bad_input_and_fault",  # 33 s
@@ -225,18 +234,14 @@ HEAVIEST = (
     "test_a_takeover_is_recorded",  # 25 s
 )
 
-# checks over what earlier tests computed (computed_once), run last so that they find it made
-LAST = ("test_operator_success_is_at_least_95_percent_over_20_seeds",)
-
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The heaviest tests first, then the other slow end-to-end ones (stable order otherwise): the workers share
     them from the start instead of the last of them becoming the suite's tail."""
 
-    def rank(item: pytest.Item) -> tuple[int, int, int]:
-        last = any(name in item.nodeid for name in LAST)
+    def rank(item: pytest.Item) -> tuple[int, int]:
         heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))
-        return (last, heavy, 0 if item.get_closest_marker("slow") else 1)
+        return (heavy, 0 if item.get_closest_marker("slow") else 1)
 
     items.sort(key=rank)
 

@@ -208,7 +208,12 @@ def cases() -> list[Case]:
     add("option without value", lambda d, fx: ["record", "--out"], "--out")
     # record
     rec = ["record", "--max-duration", "1"]
-    add("record: task Z", lambda d, fx: [*rec, "--out", str(d / "NEW"), "--task", "Z"], "task must be A", absent=new)
+    add(
+        "record: task Z",
+        lambda d, fx: [*rec, "--out", str(d / "NEW"), "--task", "Z"],
+        "task must be one of A, B, C, got 'Z'",
+        absent=new,
+    )
     add("record: 0 episodes", lambda d, fx: [*rec, "--out", str(d / "NEW"), "--episodes", "0"], ">= 1", absent=new)
     for bad in ("nan", "inf", "-1", "0"):
         add(
@@ -689,7 +694,7 @@ def cases() -> list[Case]:
         setup=lambda d, fx: _cut_cache(d, fx),
     )
     ro = ["rollout"]
-    add("rollout: task Z", lambda d, fx: [*ro, str(fx.run), "--task", "Z"], "--task 'Z'")
+    add("rollout: task Z", lambda d, fx: [*ro, str(fx.run), "--task", "Z"], "--task must be one of A, B, C, got 'Z'")
     add("rollout: 0 trials", lambda d, fx: [*ro, str(fx.run), "--trials", "0"], "trials")
     add(
         "rollout: --max-duration nan", lambda d, fx: [*ro, str(fx.run), "--trials", "1", "--max-duration", "nan"], "max"

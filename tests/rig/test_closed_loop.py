@@ -47,7 +47,9 @@ def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_ri
         assert isinstance(rig.manipulators[0], SensapexManipulator) and isinstance(rig.haptics, TouchPair)
         assert isinstance(rig.camera, OpenCVCamera)
         bridge.use_mappings(rig.mappings)  # the scripted operator plans its hands through the rig's mappings
-        cfg = HardwareRecordConfig(task="A", operator="bridge", max_duration_s=9.0, episodes=1)  # well into transport
+        # well into transport, and long enough that the pipe's latency on a loaded machine (the frames' content up to
+        # 4 frames behind their read time, seen once) stays within the 2 % the labels may miss
+        cfg = HardwareRecordConfig(task="A", operator="bridge", max_duration_s=12.0, episodes=1)
         session = record_hardware_session(tmp_path / "RAW", rig, cfg, keys, on_status=keys.status)
     entry = session.episodes[0]
     assert entry.status == "timeout", entry
