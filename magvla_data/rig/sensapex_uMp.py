@@ -172,17 +172,9 @@ class SensapexManipulator:
         self._target_ticks = target
 
     def move_absolute(self, position_ticks: np.ndarray, speed_um_s: float) -> None:
-        """A move to ``position_ticks``. While the arm moves, it continues as a relative step from the driver's
-        target (``take_step``, as teleoperation sends), because the SDK's ``goto_pos`` stops an unfinished move
-        before it starts the next (``MoveRequest.interrupt``): a policy's goto every control period would start
-        each arm from rest every period. At rest, an absolute ``goto_pos``."""
         self._check()
         p = np.asarray(position_ticks, dtype=float)[:3]
         target = np.where(np.isnan(p), np.nan, self.limits.clamp(p))
-        moving = self._last is not None and bool(np.any(np.abs(self._target_ticks - self._last) > 0.5))
-        if moving:
-            self.move_relative(np.where(np.isnan(target), 0.0, target - self._target_ticks), speed_um_s)
-            return
         dest = [*(target * self.um_per_tick), *[np.nan] * (self._axes - 3)]  # the SDK wants one value per axis
         try:
             with np.errstate(invalid="ignore", divide="ignore"):  # the SDK's speed maths meets the NaN axes

@@ -116,23 +116,3 @@ def test_no_devices_at_all_is_what_the_real_sdk_says(tmp_path) -> None:
             sensapex.UMP.get_ump().get_pos(1, timeout=0)
     finally:
         stand.close()
-
-
-def test_a_move_under_way_continues_with_a_step_instead_of_being_stopped(sensapex_sdk) -> None:
-    """The SDK's goto_pos stops an unfinished move before the next (MoveRequest.interrupt): a policy that sends a
-    goto every control period would start the arm from rest each period. At rest a goto; while the arm moves, a
-    step from the driver's target, and no stop."""
-    device = sensapex_sdk[1]
-    device.follow(True)  # the stand-in holds the arm where it is: the first move stays under way
-    m = _manip()
-    m.read()
-    m.move_absolute(np.array([12000.0, 8000.0, np.nan]), 1000.0)
-    assert len(device.commands("goto_pos")) == 1 and device.motion()[2] == 0
-    m.read()  # still at (10000, 10000): moving
-    m.move_absolute(np.array([12500.0, 8000.0, np.nan]), 1000.0)
-    m.move_absolute(np.array([12500.0, 8100.0, 4000.0]), 1000.0)
-    assert len(device.commands("goto_pos")) == 1 and not device.commands("stop") and device.motion()[2] == 0
-    steps = [c[1][:3] for c in device.commands("take_step")]
-    assert steps == [[500.0, 0.0, 0.0], [0.0, 100.0, -1000.0]]
-    np.testing.assert_allclose(device.targets_um(np.array([10000.0, 10000.0, 5000.0]))[-1], [12500, 8100, 4000])
-    m.close()
