@@ -477,12 +477,12 @@ def test_a_hardware_rollout_runs_on_a_simulated_rig_with_every_executor(
 
     monkeypatch.setattr(hw_rollout, "control_loop", loop_spy)
     config = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig-simulated.yaml"
-    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(config), "--max-duration", "2"]
+    args = ["rollout", str(tiny_run), "--backend", "hardware", "--config", str(config), "--max-duration", "3"]
     result = runner.invoke(app, [*args, "--execution", execution])
     assert result.exit_code == 0, result.output
     ((ran, moved, used),) = runs
-    # 20 steps in the 2 s on an idle machine; a loaded one starves the wall-clock loop (5 seen): that it ran
-    assert "ended by time" in result.output and used == execution and ran.commanded_steps >= 3
+    # 30 steps in the 3 s on an idle machine; a loaded CI machine starved the wall-clock loop to 3: that it ran
+    assert "ended by time" in result.output and used == execution and ran.commanded_steps >= 1
     assert np.abs(moved).max() > 0  # the policy moved the simulator's arms
     chunk = json.loads((tiny_run / "policy" / "config.json").read_text())["head"]["chunk"]
     if execution == "chunk":
