@@ -34,9 +34,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-
-EXAMPLE = ROOT / "docs" / "examples" / "rig.yaml"
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -80,16 +77,12 @@ def hardware_trial(policies: list[Any], task: str, seed: int, max_duration_s: fl
     from magvla_model.hw_rollout import control_loop
     from magvla_model.runtime import PolicyController
     from tests.stubs import TouchStand, UmpStand
-    from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge
+    from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
     os.environ["OPENCV_FFMPEG_CAPTURE_OPTIONS"] = FFMPEG_OPTIONS
     with tempfile.TemporaryDirectory(prefix="magvla-hw-vs-sim-") as tmp:
-        fifo = Path(tmp) / "microscope.mjpeg"
-        data = yaml.safe_load(EXAMPLE.read_text())
-        data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
-        data |= {"simulator": {"task": task, "seed": seed, "takeover_stall_s": 1e6}}  # the hands stay off
-        path = Path(tmp) / "rig.yaml"
-        path.write_text(yaml.safe_dump(data))
+        simulator = {"task": task, "seed": seed, "takeover_stall_s": 1e6}  # the hands stay off
+        path, fifo = bridged_rig_yaml(Path(tmp), simulator=simulator)
         config = load_rig_config(path)
         ump = UmpStand({m.device_id: (10000.0, 10000.0, 5000.0) for m in config.manipulators})
         touch = TouchStand([h.name for h in config.haptics])

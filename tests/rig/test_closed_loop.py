@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from magvla_data.labels import label_episode
 from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
@@ -18,21 +17,16 @@ from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import SensapexManipulator
 from magvla_data.rig.touch import TouchPair
 from tests.rig.test_simulated import _QuitAfter
-from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge
-
-EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
 
 @pytest.fixture
 def bridged(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sensapex_sdk, openhaptics_sdk):  # noqa: ANN001, ANN201
     """The example rig config (the camera a pipe) and the simulator bridged to the stand-ins behind it."""
     monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS)
-    data = yaml.safe_load(EXAMPLE.read_text())
-    fifo = tmp_path / "microscope.mjpeg"
-    data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
-    data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 0}}  # a loaded CI starves the servo
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path, fifo = bridged_rig_yaml(
+        tmp_path, haptic_timeout_s=2.0, simulator={"task": "A", "seed": 0}
+    )  # a loaded CI starves the servo
     config = load_rig_config(path)
     bridge = SimBridge(config, sensapex_sdk, openhaptics_sdk, fifo).start()
     yield config, bridge
@@ -81,12 +75,9 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     from tests.record.keys import DeadManUntilTakeover
 
     monkeypatch.setenv("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS)
-    data = yaml.safe_load(EXAMPLE.read_text())
-    fifo = tmp_path / "microscope.mjpeg"
-    data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
-    data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 3, "takeover_stall_s": 3.0}}
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path, fifo = bridged_rig_yaml(
+        tmp_path, haptic_timeout_s=2.0, simulator={"task": "A", "seed": 3, "takeover_stall_s": 3.0}
+    )
     bridge = SimBridge(load_rig_config(path), sensapex_sdk, openhaptics_sdk, fifo, role="takeover").start()
     start = [m.position_ticks.copy() for m in bridge.sim.rig.manipulators]
 
@@ -127,12 +118,7 @@ def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_t
     try:
         ump = UmpStand({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
         touch = TouchStand(["Left Touch", "Right Touch"])
-        data = yaml.safe_load(EXAMPLE.read_text())
-        fifo = tmp_path / "microscope.mjpeg"
-        data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
-        data |= {"haptic_timeout_s": 2.0, "simulator": {"task": "A", "seed": 1}}
-        path = tmp_path / "rig.yaml"
-        path.write_text(yaml.safe_dump(data))
+        path, fifo = bridged_rig_yaml(tmp_path, haptic_timeout_s=2.0, simulator={"task": "A", "seed": 1})
         bridge = SimBridge(load_rig_config(path), ump.devices, touch, fifo).start(running=False)
         root = Path(__file__).resolve().parents[2]
         env = dict(os.environ, PYTHONPATH=str(root), OPENCV_FFMPEG_CAPTURE_OPTIONS=FFMPEG_OPTIONS, **env_shared)
@@ -223,12 +209,9 @@ def test_sigkill_of_a_hardware_rollout_stops_the_arms_within_a_control_tick(tmp_
     try:
         ump = UmpStand({1: (10000.0, 10000.0, 5000.0), 2: (10000.0, 10000.0, 5000.0)})
         touch = TouchStand(["Left Touch", "Right Touch"])
-        data = yaml.safe_load(EXAMPLE.read_text())
-        fifo = tmp_path / "microscope.mjpeg"
-        data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
-        data |= {"simulator": {"task": "A", "seed": 2, "takeover_stall_s": 1000.0}}  # the hands stay off
-        path = tmp_path / "rig.yaml"
-        path.write_text(yaml.safe_dump(data))
+        path, fifo = bridged_rig_yaml(
+            tmp_path, simulator={"task": "A", "seed": 2, "takeover_stall_s": 1000.0}
+        )  # the hands stay off
         bridge = SimBridge(load_rig_config(path), ump.devices, touch, fifo, role="takeover").start(running=False)
         start = bridge.positions[-1][1].copy()
         root = Path(__file__).resolve().parents[2]

@@ -28,6 +28,20 @@ from magvla_data.rig.config import RigConfig
 from magvla_data.rig.simulated import LiveSimulator
 
 FFMPEG_OPTIONS = "probesize;32|analyzeduration;0|fflags;nobuffer|f;mjpeg"  # a live stream: no probing delay
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+
+
+def bridged_rig_yaml(folder: Path, **fields: Any) -> tuple[Path, Path]:
+    """docs/examples/rig.yaml written to ``folder`` with the camera a pipe read by FFmpeg and ``fields`` added (e.g.
+    ``simulator``): (the rig.yaml, the pipe the bridge writes the microscope to)."""
+    import yaml
+
+    data = yaml.safe_load(EXAMPLE.read_text())
+    fifo = Path(folder) / "microscope.mjpeg"
+    data["camera"] |= {"source": str(fifo), "backend": "ffmpeg"}
+    path = Path(folder) / "rig.yaml"
+    path.write_text(yaml.safe_dump(data | fields))
+    return path, fifo
 
 
 class SimBridge:
