@@ -117,50 +117,47 @@ def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Ca
     return computed
 
 
-@pytest.fixture(scope="session")
-def sim_raw(computed_once, tmp_path_factory: pytest.TempPathFactory):
-    """A recorded simulated session of 4 short episodes (tasks A, B, C, A), labelled."""
+def _labelled_session(computed_once, tmp_path_factory: pytest.TempPathFactory, key: str, seconds: float) -> Path:
+    """A recorded simulated session of 4 episodes of at most ``seconds`` (tasks A, B, C, A), labelled, made once."""
     from tests.synthetic import record_labelled_session
 
-    return computed_once(
-        "sim_raw", lambda: record_labelled_session(tmp_path_factory.mktemp("sim") / "RAW", max_duration_s=10.0)
-    )
+    return computed_once(key, lambda: record_labelled_session(tmp_path_factory.mktemp(key) / "RAW", seconds))
+
+
+def _built(computed_once, tmp_path_factory: pytest.TempPathFactory, key: str, raw: Path) -> Path:
+    """``raw`` built into a dataset (train 2, val 1, test 1 episodes; its short episodes end as timeouts), once."""
+    from magvla_data.dataset.build import BuildConfig, build_dataset
+
+    def build() -> Path:
+        out = tmp_path_factory.mktemp(key) / "DS"
+        build_dataset([raw], out, BuildConfig(seed=0, include_timeout=True))
+        return out
+
+    return computed_once(key, build)
+
+
+@pytest.fixture(scope="session")
+def sim_raw(computed_once, tmp_path_factory: pytest.TempPathFactory):
+    """A recorded simulated session of 4 short episodes (10 s; tasks A, B, C, A), labelled."""
+    return _labelled_session(computed_once, tmp_path_factory, "sim_raw", 10.0)
 
 
 @pytest.fixture(scope="session")
 def sim_ds(sim_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
     """``sim_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
-    from magvla_data.dataset.build import BuildConfig, build_dataset
-
-    def build() -> Path:
-        out = tmp_path_factory.mktemp("simds") / "DS"
-        build_dataset([sim_raw], out, BuildConfig(seed=0, include_timeout=True))  # 10 s episodes: timeouts
-        return out
-
-    return computed_once("sim_ds", build)
+    return _built(computed_once, tmp_path_factory, "sim_ds", sim_raw)
 
 
 @pytest.fixture(scope="session")
 def docs_raw(computed_once, tmp_path_factory: pytest.TempPathFactory):
     """Like ``sim_raw`` with 3 s episodes: what the documentation pages start from (their commands need only run)."""
-    from tests.synthetic import record_labelled_session
-
-    return computed_once(
-        "docs_raw", lambda: record_labelled_session(tmp_path_factory.mktemp("docs") / "RAW", max_duration_s=3.0)
-    )
+    return _labelled_session(computed_once, tmp_path_factory, "docs_raw", 3.0)
 
 
 @pytest.fixture(scope="session")
 def docs_ds(docs_raw, computed_once, tmp_path_factory: pytest.TempPathFactory):
     """``docs_raw`` built into a dataset (train 2, val 1, test 1 episodes)."""
-    from magvla_data.dataset.build import BuildConfig, build_dataset
-
-    def build() -> Path:
-        out = tmp_path_factory.mktemp("docsds") / "DS"
-        build_dataset([docs_raw], out, BuildConfig(seed=0, include_timeout=True))
-        return out
-
-    return computed_once("docs_ds", build)
+    return _built(computed_once, tmp_path_factory, "docs_ds", docs_raw)
 
 
 TRIM_S = 1.5  # history_ds: where its trimmed episode's kept span starts
