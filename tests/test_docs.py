@@ -110,7 +110,7 @@ def page_parts(doc: Path) -> list[tuple[list[str], dict[str, str]]]:
 
 
 def _outputs(command: str) -> set[str]:
-    """The folders a documented command makes (its --out, --save, --corrections)."""
+    """The folders a documented command makes (its --out and --corrections)."""
     words = shlex.split(command)
     return {words[i + 1].split("/")[0] for i, w in enumerate(words[:-1]) if w in ("--out", "--corrections")}
 
