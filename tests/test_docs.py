@@ -188,6 +188,16 @@ def _time_command(path: Path, doc: str, command: str, _started: dict[str, tuple[
     _started[doc] = (now, command)
 
 
+def _arrow_exit_abort(result: subprocess.CompletedProcess) -> bool:
+    """Whether a LeRobot tool died at interpreter exit in Arrow's thread-pool teardown (apache/arrow#34314) after it
+    had saved its dataset, as docs/curation.md tells users: the page's next command loads what it saved."""
+    return (
+        result.returncode in (-6, 134)
+        and "terminate called without an active exception" in result.stderr
+        and "Dataset saved to" in result.stderr
+    )
+
+
 def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
     """``magvla ARGS`` run by ``cli.main.main`` in this process, in ``cwd`` with ``env``; a CompletedProcess."""
     from cli.main import main
@@ -288,7 +298,9 @@ def test_documented_commands_run(
                 timeout=600,
                 env=env,
             )
-            assert result.returncode == 0, f"{doc_name}: {command}\n{result.stderr[-2000:]}"
+            assert result.returncode == 0 or _arrow_exit_abort(result), (
+                f"{doc_name}: {command}\n{result.stderr[-2000:]}"
+            )
             continue
         if command.startswith("python:"):
             result = subprocess.run(
@@ -328,3 +340,14 @@ def test_documented_commands_run(
             assert len(lines) == 1 or args[0] == "rig", where
         else:
             assert result.returncode == 0, where
+
+
+def test_only_arrows_abort_after_the_save_passes_for_a_lerobot_tool() -> None:
+    def done(code: int, err: str) -> subprocess.CompletedProcess:
+        return subprocess.CompletedProcess([], code, "", err)
+
+    teardown = "terminate called without an active exception\n"
+    assert _arrow_exit_abort(done(-6, "INFO Dataset saved to CDS/train\n" + teardown))
+    assert not _arrow_exit_abort(done(-6, teardown))  # died before the dataset was saved
+    assert not _arrow_exit_abort(done(1, "INFO Dataset saved to CDS/train\n" + teardown))
+    assert not _arrow_exit_abort(done(-11, "INFO Dataset saved to CDS/train\n"))
