@@ -9,9 +9,9 @@
 ``to_model_input`` is the only resize: INTER_AREA to the backbone's ``image_size`` (every backbone gets S x S
 frames, in training and in control, and its processor only normalises them). A frame at control time goes through
 the JPEG a recorded frame went through. The dataset codec's round trip on top is not repeated at control time:
-the dataset's AV1 encoder holds back 42 frames (4.2 s at 10 Hz) before its first output and costs 16 ms of CPU a
-frame; what it leaves between the control input and the training input of the same frame is measured instead
-(``benchmarks/preprocess_parity.py``: 45.7 dB PSNR, 1.1 grey levels on average at S = 56; 43.7 dB at 448).
+the dataset's AV1 encoder holds back seconds of frames before its first output and costs CPU on every frame;
+what it leaves between the control input and the training input of the same frame is measured instead
+(``benchmarks/preprocess_parity.py``, docs/benchmarks.md "Control-time pixels against training pixels").
 """
 
 from __future__ import annotations

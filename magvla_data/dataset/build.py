@@ -368,9 +368,9 @@ def _read_all(
     reads: list[tuple[int, int, str, Path, Any, tuple[float, float] | None]], config: BuildConfig
 ) -> list[Any]:
     """``_read_one`` for every episode, in order, over both cores from 4 episodes on (reading, the integrity
-    check and the hash are pure Python: 3 ms a 10 Hz frame on one core, the build's serial part).
+    check and the hash are pure Python, the build's serial part).
 
-    While the workers read, this process imports LeRobot for the writing that follows (4.5 s on one core, which
+    While the workers read, this process imports LeRobot for the writing that follows (seconds of one core, which
     otherwise ran alone after the reading, the other core idle); nothing is written before every read is back.
     """
     jobs = [(path, entry.frames, entry.status, trim, key, config) for _, _, key, path, entry, trim in reads]
@@ -431,9 +431,9 @@ def _embedding_only_what_needs_it() -> Iterator[None]:
 
     Before writing an episode's Parquet file, LeRobot's writer runs ``datasets``' ``embed_table_storage`` over
     the table one row at a time (``embed_images``), which embeds image and audio files. A build's features are
-    videos and numbers, so each row is rebuilt unchanged, at ~0.6 ms a frame on the main thread (a twentieth of
-    the build). Within this block an episode whose features need no embedding is written as it is: the same
-    tables (tests/dataset/test_build.py), without the skipped pass's ``datasets`` fingerprint in the metadata.
+    videos and numbers, so each row would be rebuilt unchanged, on the main thread (docs/benchmarks.md).
+    Within this block an episode whose features need no embedding is written as it is: the same tables
+    (tests/dataset/test_build.py), without the skipped pass's ``datasets`` fingerprint in the metadata.
     """
     import datasets
     from lerobot.datasets import dataset_writer

@@ -1,9 +1,9 @@
 """The build's video encoder: LeRobot's streaming encoder with the colour conversion done by OpenCV.
 
 LeRobot's ``StreamingVideoEncoder`` hands every RGB frame to PIL and lets FFmpeg's swscale convert it to yuv420p
-inside the encoder thread: 4.4 ms a 1280x960 frame on one core, a fifth of a build's time. OpenCV's
-``COLOR_RGB2YUV_I420`` does the same conversion (BT.601, limited range, 4:2:0: what swscale does and what a
-decoder assumes for an untagged stream) in 0.75 ms. Everything else is LeRobot's: the queue protocol, the
+inside the encoder thread, a large share of a build's time. OpenCV's ``COLOR_RGB2YUV_I420`` does the same
+conversion (BT.601, limited range, 4:2:0: what swscale does and what a decoder assumes for an untagged stream)
+several times faster (docs/benchmarks.md, "Dataset build"). Everything else is LeRobot's: the queue protocol, the
 per-episode temporary MP4 that ``save_episode`` files into the dataset, the encoder options, and the
 per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled frames.
 For an episode whose length is known (the build's, ``EncodeAhead``), the statistics take the frames LeRobot's
@@ -42,7 +42,7 @@ from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderTh
 class _ImageStats:
     """LeRobot's per-channel image statistics of one episode (``RunningQuantileStats`` over its frames, downsampled
     as LeRobot does, in frame order), updated on a thread of their own so that they overlap the encoder instead of
-    adding to it (2-4 ms a 1280x960 frame on the encoder's thread).
+    adding to its time.
 
     ``frames``: the episode's length when known: then only LeRobot's sample of it (``sample_indices(frames)``, the
     frames its default, non-streaming path computes image statistics from) is used, a third of a 270-frame
@@ -187,8 +187,8 @@ class EncodeAhead:
     The codec, the colour conversion and the statistics are ``encode_episode``'s, so an episode encoded here is the
     one LeRobot's streaming path (above) makes, byte for byte (tests/dataset/test_encoder.py). ``workers``:
     encoders at once (default 2, one on a single core). ``threads``: the codec's threads per encoder (default: the
-    cores shared out among the encoders, so one each on 2 cores: SVT-AV1 with one thread used 13.5 against 15.2 ms
-    of CPU a 1280x960 frame with its default of one per core, for the same bitstream; docs/benchmarks.md). The
+    cores shared out among the encoders, so one each on 2 cores: SVT-AV1 with one thread spends less CPU a frame
+    than with its default of one per core, for the same bitstream; docs/benchmarks.md). The
     temporary MP4s go under ``temp_dir``. Closing stops the encodings still running at their next frame (each
     codec still gets its end of stream) and drops those not started.
     """

@@ -135,11 +135,10 @@ BACKBONE_CLASSES: dict[str, type[FrameBackbone]] = {}
 class CpuFp32Conv2d(nn.Conv2d):
     """A ``Conv2d`` that computes in float32 when a bf16 / fp16 input is on the CPU, and casts the result back.
 
-    PyTorch's CPU kernel for a half-precision convolution is a slow fallback on wide images: a SigLIP patch
-    embedding (kernel = stride = 14, 1152 channels) took 744 ms on MiniCPM-V's packed 14 x 14336 row of patches of
-    a 448 px frame and 107 ms on a 896 x 896 Gemma 3 frame, against 19 and 55 ms this way (one core,
-    ``benchmarks/cpu_conv.py``; the outputs differ by at most one bf16 step). The weights stay as they are; on a GPU
-    nothing changes.
+    PyTorch's CPU kernel for a half-precision convolution is a slow fallback on wide images such as a SigLIP patch
+    embedding (kernel = stride = 14) of MiniCPM-V's packed row of patches; in float32 it is many times faster
+    (``benchmarks/cpu_conv.py``, docs/benchmarks.md "bf16 patch embeddings on the CPU"), and the outputs differ by
+    at most one bf16 step. The weights stay as they are; on a GPU nothing changes.
     """
 
     def _conv_forward(self, input: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
