@@ -82,8 +82,8 @@ def test_a_stopped_realtime_recorder_records_the_gap_and_the_files_span(tmp_path
     episode = read_episode(session.path_of(entry), with_frames=False)
     stalls = [e for e in episode.topics["/events"] if e["kind"] == "stall"]
     # the frozen 2 s, once; a loaded CI machine can starve the recorder for a real stall of its own too (0.9 s seen),
-    # which it must mark as well
-    frozen = [e for e in stalls if 1.8 <= e["detail"]["duration_s"] <= 2.6]
+    # which it must mark as well, or right beside the frozen one, which then reads longer (2.86 s seen)
+    frozen = [e for e in stalls if 1.8 <= e["detail"]["duration_s"] <= 4.0]
     assert len(frozen) == 1 and all(e["detail"]["duration_s"] < 1.8 for e in stalls if e not in frozen), stalls
     span_s = (episode.last_log_ns - int(episode.meta["start_host_ns"])) / 1e9
     assert entry.duration_s == pytest.approx(span_s, abs=0.1) and entry.duration_s > 4 + 1.8
