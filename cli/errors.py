@@ -2,6 +2,7 @@
 
     bad input (BadInput, a missing path)            magvla: error: ...                     exit 2
     the environment (disk full, read-only, denied)  magvla: error: PATH: ...               exit 1
+    the wrong version of a package (WrongEnvironment) magvla: error: ...                   exit 1
     a bug (anything else)                           magvla: internal error: ... (traceback kept in FILE)   exit 70
     the reader of stdout left (| head)              nothing                                exit 0
 
@@ -25,7 +26,7 @@ import click
 import typer
 from typer._click import exceptions as _typer_click
 
-from magvla_data.errors import BadInput, environment_cause
+from magvla_data.errors import BadInput, WrongEnvironment, environment_cause
 
 EXIT_BAD_INPUT = 2
 EXIT_ENVIRONMENT = 1
@@ -125,6 +126,8 @@ def classify(exc: BaseException, given: list[Path] | None = None) -> typer.Exit:
     paths the user passed (the command's path options), else the words of the command line."""
     if isinstance(exc, BadInput):
         return fail(str(exc))
+    if isinstance(exc, WrongEnvironment):
+        return fail(str(exc), EXIT_ENVIRONMENT)
     if isinstance(exc, BrokenPipeError):
         _silence_stdout()
         return typer.Exit(0)

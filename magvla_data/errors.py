@@ -16,7 +16,14 @@ from __future__ import annotations
 
 import errno
 
-__all__ = ["BadInput", "ConfigError", "OutputBusyError", "as_environment_error", "environment_cause"]
+__all__ = [
+    "BadInput",
+    "ConfigError",
+    "OutputBusyError",
+    "WrongEnvironment",
+    "as_environment_error",
+    "environment_cause",
+]
 
 
 class BadInput(ValueError):
@@ -63,3 +70,8 @@ def as_environment_error(exc: BaseException, path: object) -> OSError | None:
     if code is None:
         return None
     return OSError(code, _ENVIRONMENT[code], str(path))
+
+
+class WrongEnvironment(Exception):
+    """The installed packages are not the ones magvla was written for; the message names the package, the version
+    found and the one needed. The command line prints it as one line and exits 1 (the environment)."""

@@ -389,7 +389,7 @@ def _import_the_writer() -> None:
     quiet_lerobot()
     import lerobot.datasets.lerobot_dataset  # noqa: F401
 
-    import magvla_data.dataset.encoder  # noqa: F401
+    import magvla_data.dataset.lerobot_compat  # noqa: F401  (checks the LeRobot version)
 
 
 def _handle_duplicates(sources: list[SourceEpisode], mode: str, left_out: list[dict[str, str]]) -> list[SourceEpisode]:
@@ -423,32 +423,6 @@ def quiet_lerobot() -> None:
         datasets.disable_progress_bars()
     logging.getLogger("lerobot").setLevel(logging.ERROR)
     quiet_ffmpeg()
-
-
-@contextlib.contextmanager
-def _embedding_only_what_needs_it() -> Iterator[None]:
-    """LeRobot's ``save_episode`` without its per-row pass over an episode's table when nothing needs embedding.
-
-    Before writing an episode's Parquet file, LeRobot's writer runs ``datasets``' ``embed_table_storage`` over
-    the table one row at a time (``embed_images``), which embeds image and audio files. A build's features are
-    videos and numbers, so each row would be rebuilt unchanged, on the main thread (docs/benchmarks.md).
-    Within this block an episode whose features need no embedding is written as it is: the same tables
-    (tests/dataset/test_build.py), without the skipped pass's ``datasets`` fingerprint in the metadata.
-    """
-    import datasets
-    from lerobot.datasets import dataset_writer
-
-    original = dataset_writer.embed_images
-
-    def embed_images(dataset: Any) -> Any:
-        needs = datasets.features.features.require_storage_embed
-        return original(dataset) if any(needs(f) for f in dataset.features.values()) else dataset
-
-    dataset_writer.embed_images = embed_images
-    try:
-        yield
-    finally:
-        dataset_writer.embed_images = original
 
 
 def encoder_config(config: BuildConfig) -> Any:
@@ -495,11 +469,11 @@ def _write_split(
         video_backend="pyav",
         rgb_encoder=encoder_config(config),
     )
-    from magvla_data.dataset.encoder import install
+    from magvla_data.dataset import lerobot_compat
 
-    install(ds)  # LeRobot's encoder, which takes each episode's video from EncodeAhead
+    lerobot_compat.install_encoder(ds)  # LeRobot's encoder, which takes each episode's video from EncodeAhead
     try:
-        with _embedding_only_what_needs_it():
+        with lerobot_compat.embedding_only_what_needs_it():
             for source, prompt, video in episodes:
                 _write_episode(ds, source, prompt, video, on_frame, frame_shape)
     except BaseException:
@@ -511,23 +485,7 @@ def _write_split(
             ds.finalize()
         raise
     ds.finalize()
-    _order_stats(root / split, list(ds.meta.features))
-
-
-def _order_stats(split_root: Path, keys: list[str]) -> None:
-    """``meta/stats.json`` with its features in the dataset's feature order.
-
-    LeRobot aggregates the episodes' statistics over a ``set`` of feature names, so the file's key order followed
-    the interpreter's string-hash seed and two builds of the same sessions differed in it; the values are kept
-    exactly as written (the JSON is reordered, not re-serialised from numbers).
-    """
-    from lerobot.datasets.utils import STATS_PATH
-    from lerobot.utils.io_utils import write_json
-
-    path = split_root / STATS_PATH
-    stats = json.loads(path.read_text())
-    order = [k for k in keys if k in stats] + sorted(k for k in stats if k not in keys)
-    write_json({k: stats[k] for k in order}, path)
+    lerobot_compat.order_stats(root / split, list(ds.meta.features))
 
 
 def _write_episode(
@@ -543,8 +501,10 @@ def _write_episode(
     ``add_frame`` checks each frame's features and counts the video's frames; the pixels it is given for the
     video are not read (the encoder has them), so a read-only view of one zero of the frame's shape stands in.
     """
+    from magvla_data.dataset.lerobot_compat import use_encoded
+
     d = source.data
-    ds.writer._streaming_encoder.encoded = video
+    use_encoded(ds, video)
     pixels = np.broadcast_to(np.zeros((), np.uint8), frame_shape)
     for k in range(len(d.frame_indices)):
         ds.add_frame(frame_values(d, k, pixels, prompt))
@@ -615,7 +575,8 @@ def _build_locked(
             on_progress(done[0], total)
 
     frame_shape = sources[0].frame_shape  # every episode's (collect checked it)
-    from magvla_data.dataset.encoder import EncodeAhead  # LeRobot's (4.5 s to import): only when writing
+    _import_the_writer()  # LeRobot (seconds to import: only when writing), its version checked before any write
+    from magvla_data.dataset.encoder import EncodeAhead
 
     with folder_output(out, replace=config.overwrite) as partial:
         encoding = partial / ".encoding"

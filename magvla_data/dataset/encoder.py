@@ -1,20 +1,19 @@
-"""The build's video encoder: LeRobot's streaming encoder with the colour conversion done by OpenCV.
+"""The build's video encoding: ``encode_episode`` (one episode's RGB frames -> an MP4) and ``EncodeAhead``.
 
 LeRobot's ``StreamingVideoEncoder`` hands every RGB frame to PIL and lets FFmpeg's swscale convert it to yuv420p
 inside the encoder thread, a large share of a build's time. OpenCV's ``COLOR_RGB2YUV_I420`` does the same
 conversion (BT.601, limited range, 4:2:0: what swscale does and what a decoder assumes for an untagged stream)
-several times faster (docs/benchmarks.md, "Dataset build"). Everything else is LeRobot's: the queue protocol, the
-per-episode temporary MP4 that ``save_episode`` files into the dataset, the encoder options, and the
-per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled frames.
-For an episode whose length is known (the build's, ``EncodeAhead``), the statistics take the frames LeRobot's
-default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of all of them.
-The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
+several times faster (docs/benchmarks.md, "Dataset build"). Everything else is LeRobot's: the encoder options and
+the per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled
+frames. For an episode whose length is known (the build's, ``EncodeAhead``), the statistics take the frames
+LeRobot's default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of
+all of them. The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
 
 The build does not feed frames through ``add_frame``: ``EncodeAhead`` encodes whole episodes on worker threads,
-two at a time and ahead of LeRobot's bookkeeping, and ``Yuv420StreamingEncoder`` hands each finished video to
-``save_episode`` (``encoded``). LeRobot's encoder takes one episode at a time, and while ``save_episode`` wrote
-an episode's Parquet, waited for the encoder to drain and appended the video to the chunk file, no next episode
-was being encoded.
+two at a time and ahead of LeRobot's bookkeeping, and the encoder that ``lerobot_compat`` puts into LeRobot's
+writer hands each finished video to ``save_episode``. LeRobot's encoder takes one episode at a time, and while
+``save_episode`` wrote an episode's Parquet, waited for the encoder to drain and appended the video to the chunk
+file, no next episode was being encoded. Only public LeRobot names are used here.
 """
 
 from __future__ import annotations
@@ -36,7 +35,6 @@ import av
 import cv2
 import numpy as np
 from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width, sample_indices
-from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderThread
 
 
 class _ImageStats:
@@ -143,31 +141,6 @@ def encode_episode(
                 container.close()
 
 
-class _Yuv420EncoderThread(_CameraEncoderThread):
-    """One episode of one camera: RGB frames from the queue -> ``encode_episode`` -> MP4."""
-
-    def _queued(self) -> Iterator[np.ndarray]:
-        while True:
-            try:
-                rgb = self.frame_queue.get(timeout=1)
-            except queue.Empty:
-                if self.stop_event.is_set():
-                    return
-                continue
-            if rgb is None:  # the sentinel: flush and close
-                return
-            yield rgb
-
-    def run(self) -> None:
-        try:
-            _, stats = encode_episode(
-                self._queued(), self.video_path, self.fps, self.video_encoder, self.encoder_threads
-            )
-            self.result_queue.put(("ok", stats))
-        except Exception as exc:  # reported to the builder through finish_episode / feed_frame, as LeRobot does
-            self.result_queue.put(("error", f"{type(exc).__name__}: {exc}"))
-
-
 @dataclass(frozen=True)
 class EncodedEpisode:
     """One episode's video, encoded ahead (``EncodeAhead``)."""
@@ -235,93 +208,3 @@ class EncodeAhead:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-class Yuv420StreamingEncoder(StreamingVideoEncoder):
-    """``StreamingVideoEncoder`` whose per-camera threads convert with OpenCV (RGB cameras only).
-
-    ``encoded``: set before an episode's first frame to the future of its video from ``EncodeAhead`` (one camera):
-    that episode's ``feed_frame`` calls are counted, not encoded (the frames they carry are not read), and
-    ``finish_episode`` hands ``save_episode`` the finished video, refusing one whose frame count differs from the
-    frames fed. Used by one episode, then cleared.
-    """
-
-    encoded: Future[EncodedEpisode] | None = None
-    _ahead: Future[EncodedEpisode] | None = None
-    _ahead_key = ""
-    _fed = 0
-
-    def start_episode(self, video_keys: list[str], temp_dir: Path, depth_video_keys: list[str] | None = None) -> None:
-        if depth_video_keys:
-            raise ValueError("the build's encoder takes RGB cameras only")
-        if self._rgb_encoder.pix_fmt != "yuv420p":
-            raise ValueError(f"the build's encoder writes yuv420p, not {self._rgb_encoder.pix_fmt}")
-        if self._episode_active:  # type: ignore[has-type]  # LeRobot's attribute, untyped there
-            self.cancel_episode()
-        self._dropped_frames.clear()
-        if self.encoded is not None:
-            if len(video_keys) != 1:
-                raise ValueError(f"an episode encoded ahead has one camera, this dataset has {len(video_keys)}")
-            self._ahead, self._ahead_key, self._fed, self.encoded = self.encoded, video_keys[0], 0, None
-            self._episode_active = True
-            return
-        for key in video_keys:
-            frames: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=self.queue_maxsize)
-            results: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=1)
-            stop = threading.Event()
-            path = Path(tempfile.mkdtemp(dir=temp_dir)) / f"{key.replace('/', '_')}_streaming.mp4"
-            thread = _Yuv420EncoderThread(
-                path, self.fps, self._rgb_encoder, frames, results, stop, self._encoder_threads
-            )
-            thread.start()
-            self._frame_queues[key], self._result_queues[key] = frames, results
-            self._threads[key], self._stop_events[key], self._video_paths[key] = thread, stop, path
-        self._episode_active = True
-
-    def feed_frame(self, video_key: str, image: np.ndarray) -> None:
-        if self._ahead is None:
-            return super().feed_frame(video_key, image)
-        if video_key != self._ahead_key:
-            raise RuntimeError(f"no camera {video_key!r} in this episode (it has {self._ahead_key!r})")
-        self._fed += 1
-
-    def finish_episode(self) -> dict[str, tuple[Path, dict | None]]:
-        if self._ahead is None:
-            return super().finish_episode()
-        future, self._ahead = self._ahead, None
-        self._episode_active = False
-        episode = future.result()
-        if episode.frames != self._fed:
-            shutil.rmtree(episode.path.parent, ignore_errors=True)
-            raise RuntimeError(f"the video encoded ahead has {episode.frames} frames, the episode {self._fed}")
-        return {self._ahead_key: (episode.path, episode.stats)}
-
-    def cancel_episode(self) -> None:
-        if self._ahead is None:
-            return super().cancel_episode()
-        future, self._ahead = self._ahead, None
-        self._episode_active = False
-        if not future.cancel():  # running or done: its video, once there, is not used (no wait here)
-            future.add_done_callback(_discard)
-
-
-def _discard(future: Future[EncodedEpisode]) -> None:
-    if not future.cancelled() and future.exception() is None:
-        shutil.rmtree(future.result().path.parent, ignore_errors=True)
-
-
-def install(dataset: Any) -> None:
-    """Replace a freshly created ``LeRobotDataset``'s streaming encoder with ``Yuv420StreamingEncoder``."""
-    writer: Any = getattr(dataset, "writer", None)
-    current = getattr(writer, "_streaming_encoder", None)
-    if not isinstance(current, StreamingVideoEncoder):
-        raise RuntimeError("this LeRobot version has no streaming encoder where magvla expects it (writer)")
-    if current._episode_active:
-        raise RuntimeError("the streaming encoder is in the middle of an episode")
-    writer._streaming_encoder = Yuv420StreamingEncoder(
-        current.fps,
-        rgb_encoder=current._rgb_encoder,
-        queue_maxsize=current.queue_maxsize,
-        encoder_threads=current._encoder_threads,
-    )
-    current.close()

@@ -260,45 +260,6 @@ def test_two_camera_modes_in_one_build_are_refused_naming_the_episode(tmp_path: 
     assert not (tmp_path / "ds").exists()
 
 
-def test_episodes_are_written_without_the_per_row_embedding_pass_and_the_same_tables(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import contextlib
-
-    import datasets
-    import pyarrow.parquet as pq
-    from lerobot.datasets import dataset_writer
-
-    import magvla_data.dataset.build as build
-
-    session = Session.open(tmp_path / "raw")
-    for i in range(3):
-        write_episode(session, "ABC"[i], regular(1.5 + 0.5 * i))
-    original = dataset_writer.embed_images
-    calls: list[int] = []
-
-    def counted(dataset: datasets.Dataset) -> datasets.Dataset:
-        calls.append(len(dataset))
-        return original(dataset)
-
-    monkeypatch.setattr(dataset_writer, "embed_images", counted)
-    build_dataset([tmp_path / "raw"], tmp_path / "ours", BuildConfig())
-    assert calls == [] and dataset_writer.embed_images is counted  # skipped, and put back afterwards
-    with monkeypatch.context() as m:
-        m.setattr(build, "_embedding_only_what_needs_it", contextlib.nullcontext)
-        build_dataset([tmp_path / "raw"], tmp_path / "lerobots", BuildConfig())
-    assert len(calls) == 3  # LeRobot's own pass, once per episode
-    for split in ("train", "val", "test"):
-        for part in ("data", "meta/episodes"):
-            [ours] = (tmp_path / "ours" / split / part).rglob("*.parquet")
-            [theirs] = (tmp_path / "lerobots" / split / part).rglob("*.parquet")
-            assert pq.read_table(ours).equals(pq.read_table(theirs)), (split, part)
-    with build._embedding_only_what_needs_it():  # a table with an image feature still gets LeRobot's pass
-        images = datasets.Dataset.from_dict({"img": [None]}, features=datasets.Features({"img": datasets.Image()}))
-        dataset_writer.embed_images(images)
-    assert len(calls) == 4
-
-
 def test_a_trimmed_episode_is_built_after_history_only_rows_of_what_came_before(history_ds: Path) -> None:
     """The half second before the kept span (an intervention's lead-in before its takeover) becomes 5 rows with
     history_only = 1 ahead of the kept rows, which are the rows a build without history gives; LeRobot reads it."""

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from magvla_data.dataset.build import quiet_lerobot
-from magvla_data.dataset.encoder import Yuv420StreamingEncoder, install
+from magvla_data.dataset.lerobot_compat import Yuv420StreamingEncoder, install_encoder, use_encoded
 
 KEY = "observation.images.cam"
 
@@ -36,7 +36,7 @@ def _build(root: Path, ours: bool) -> tuple[np.ndarray, dict]:
         video_backend="pyav", rgb_encoder=RGBEncoderConfig(vcodec="libsvtav1", crf=20, g=2),
     )  # fmt: skip
     if ours:
-        install(ds)
+        install_encoder(ds)
         assert isinstance(ds.writer._streaming_encoder, Yuv420StreamingEncoder)
     for frame in _frames():
         ds.add_frame({KEY: frame, "task": "t"})
@@ -63,7 +63,7 @@ def test_install_refuses_a_dataset_without_a_streaming_encoder() -> None:
         writer = None
 
     with pytest.raises(RuntimeError, match="no streaming encoder"):
-        install(NoEncoder())
+        install_encoder(NoEncoder())
 
 
 def test_image_stats_on_their_own_thread_are_lerobots_running_stats_exactly() -> None:
@@ -148,9 +148,9 @@ def _build_ahead(root: Path, frames: list[np.ndarray], fed: int | None = None) -
         "test/enc", fps=10, features=features, root=root, use_videos=True, streaming_encoding=True,
         video_backend="pyav", rgb_encoder=encoder,
     )  # fmt: skip
-    install(ds)
+    install_encoder(ds)
     with EncodeAhead(10, encoder, root.parent / f"{root.name}.encoding", threads=1) as ahead:
-        ds.writer._streaming_encoder.encoded = ahead.submit(lambda: iter(frames), len(frames))
+        use_encoded(ds, ahead.submit(lambda: iter(frames), len(frames)))
         stand_in = np.broadcast_to(np.zeros((), np.uint8), (96, 128, 3))  # not read: the encoder has the frames
         for _ in range(len(frames) if fed is None else fed):
             ds.add_frame({KEY: stand_in, "task": "t"})
