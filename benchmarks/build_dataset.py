@@ -29,7 +29,9 @@ import cv2
 import numpy as np
 
 from magvla_data.contract import RECORD_QUALITY
-from magvla_data.dataset.build import BuildConfig, build_dataset, collect, features, frame_values, quiet_lerobot
+from magvla_data.dataset.build import BuildConfig, build_dataset
+from magvla_data.dataset.collect import collect
+from magvla_data.dataset.write import features, frame_values, quiet_lerobot
 from magvla_data.labels import label_file
 from magvla_data.record.session import Session
 from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session

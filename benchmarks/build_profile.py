@@ -24,8 +24,9 @@ import cv2
 import numpy as np
 from build_dataset import labelled_session  # benchmarks/ is on the path when a benchmark runs as a script
 
-from magvla_data.dataset.build import BuildConfig, build_dataset, encoder_config, quiet_lerobot
+from magvla_data.dataset.build import BuildConfig, build_dataset
 from magvla_data.dataset.resample import resample
+from magvla_data.dataset.write import encoder_config, quiet_lerobot
 from magvla_data.labels import read_sidecar
 from magvla_data.record.curation import content_hash
 from magvla_data.record.reader import read_checked

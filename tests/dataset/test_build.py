@@ -153,7 +153,7 @@ def test_twelve_episodes_split_10_1_1_stratified(tmp_path: Path) -> None:
     session = Session.open(tmp_path / "raw")
     for i in range(12):
         write_episode(session, "ABC"[i % 3], regular(1.5))
-    from magvla_data.dataset.build import collect
+    from magvla_data.dataset.collect import collect
     from magvla_data.dataset.split import stratified_split
 
     sources, _ = collect([tmp_path / "raw"], BuildConfig())
@@ -168,7 +168,7 @@ def test_the_readers_hand_back_only_the_jpegs_the_grid_uses(tmp_path: Path) -> N
     session = Session.open(tmp_path / "raw")
     for i in range(4):
         write_episode(session, "ABC"[i % 3], regular(1.5))
-    from magvla_data.dataset.build import collect
+    from magvla_data.dataset.collect import collect
     from magvla_data.record.reader import read_episode
 
     sources, _ = collect([tmp_path / "raw"], BuildConfig())
@@ -263,7 +263,7 @@ def test_two_camera_modes_in_one_build_are_refused_naming_the_episode(tmp_path: 
 def test_a_trimmed_episode_is_built_after_history_only_rows_of_what_came_before(history_ds: Path) -> None:
     """The half second before the kept span (an intervention's lead-in before its takeover) becomes 5 rows with
     history_only = 1 ahead of the kept rows, which are the rows a build without history gives; LeRobot reads it."""
-    from magvla_data.dataset.build import collect
+    from magvla_data.dataset.collect import collect
     from tests.conftest import TRIM_S, history_state
 
     split = json.loads((history_ds / "split.json").read_text())

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from magvla_data.dataset.build import quiet_lerobot
 from magvla_data.dataset.lerobot_compat import Yuv420StreamingEncoder, install_encoder, use_encoded
+from magvla_data.dataset.write import quiet_lerobot
 
 KEY = "observation.images.cam"
 
