@@ -11,6 +11,7 @@ clamps once more to the device's own travel (``ManipulatorConfig``, in ``ArmLimi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -34,6 +35,10 @@ def limit_target(
     position is inside the convex box). Clamping the target first lets an arm at the box's edge still slide along
     it at full speed.
     """
+    if isinstance(current_ticks, np.ndarray) and current_ticks.ndim == 1 and np.ndim(target_ticks) == 1:
+        fast = _limit_one(current_ticks, target_ticks, workspace_min_ticks, workspace_max_ticks, max_step_ticks)
+        if fast is not None:
+            return fast
     lo, hi = np.asarray(workspace_min_ticks, dtype=float), np.asarray(workspace_max_ticks, dtype=float)
     current = np.asarray(current_ticks, dtype=float)
     step = np.clip(np.asarray(target_ticks, dtype=float), lo, hi) - current
@@ -41,6 +46,30 @@ def limit_target(
     cap = max(float(max_step_ticks), 0.0)
     step = np.where(norm > cap, step * (cap / np.maximum(norm, 1e-12)), step)
     return np.clip(current + step, lo, hi)
+
+
+def _limit_one(
+    current_ticks: np.ndarray,
+    target_ticks: Any,
+    workspace_min_ticks: Sequence[float],
+    workspace_max_ticks: Sequence[float],
+    max_step_ticks: float,
+) -> np.ndarray | None:
+    """``limit_target`` of one arm (1 or 2 axes, finite values) in scalars, the same operations value for value (each
+    control tick of every arm passes here: numpy's per-call dispatch on 2-vectors cost more than the arithmetic);
+    None for anything else (NaN, infinities, other shapes), which the array path handles."""
+    current = current_ticks.tolist()
+    target = [float(x) for x in target_ticks]
+    lo, hi = [float(x) for x in workspace_min_ticks], [float(x) for x in workspace_max_ticks]
+    if not len(current) == len(target) == len(lo) == len(hi) <= 2 or not all(map(math.isfinite, current + target)):
+        return None  # (three axes: numpy's norm may sum them in another order)
+    step = [min(max(x, a), b) - c for x, a, b, c in zip(target, lo, hi, current, strict=True)]
+    size = math.sqrt(sum(x * x for x in step))
+    cap = max(float(max_step_ticks), 0.0)
+    if size > cap:
+        scale = cap / max(size, 1e-12)
+        step = [x * scale for x in step]
+    return np.array([min(max(c + x, a), b) for c, x, a, b in zip(current, step, lo, hi, strict=True)])
 
 
 @dataclass(frozen=True)

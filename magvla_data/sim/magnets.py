@@ -23,6 +23,7 @@ from magvla_data.errors import ConfigError
 
 MU0 = 4e-7 * math.pi  # vacuum permeability, T m / A
 _K = MU0 / (4.0 * math.pi)  # 1e-7
+_3K = 3.0 * _K  # the gradient's factor, as the vectorised formula computes it
 
 
 @dataclass(frozen=True)
@@ -107,8 +108,48 @@ def field_and_gradient_at(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Superposed B (3,) and dB/dr (3, 3) at one point from K dipoles (sources (K, 3), moments (K, 3)).
 
-    Written out by hand for the hot path of the simulator (one robot, two magnets, 240+ Hz).
+    The simulator's hot path (one robot, two magnets, 240 Hz) in scalar arithmetic, as numpy's per-call dispatch
+    on 3-vectors cost more than the arithmetic. Each dipole's terms are formed and summed in the order the
+    vectorised formula's ``einsum`` takes them (a 3-term dot product as ``(x0 + x2) + x1``), so the values are the
+    vectorised ones bit for bit (tests/sim/test_magnets.py); more than two dipoles take the vectorised formula.
     """
+    if len(sources_m) > 2:
+        return _field_and_gradient_vectorised(point_m, sources_m, moments_am2)
+    px, py, pz = point_m.tolist()
+    fields, grads = [], []
+    for (sx, sy, sz), m in zip(sources_m.tolist(), moments_am2.tolist(), strict=True):
+        r = (px - sx, py - sy, pz - sz)
+        r2 = (r[0] * r[0] + r[2] * r[2]) + r[1] * r[1]
+        inv_r2 = 1.0 / r2
+        inv_r3 = inv_r2 / math.sqrt(r2)
+        m_dot_r = (m[0] * r[0] + m[2] * r[2]) + m[1] * r[1]
+        c = m_dot_r * inv_r2
+        w = _3K * inv_r3 * inv_r2
+        e = w * m_dot_r * inv_r2
+        fields.append([inv_r3 * ((3.0 * r[i]) * c - m[i]) for i in range(3)])
+        grads.append(([[w * m[i] * r[j] for j in range(3)] for i in range(3)],
+                      [[w * r[i] * m[j] for j in range(3)] for i in range(3)],
+                      w * m_dot_r,
+                      [[e * r[i] * r[j] for j in range(3)] for i in range(3)]))  # fmt: skip
+    if len(fields) == 1:
+        (a, b, diagonal, e5), field = grads[0], fields[0]
+    else:  # two terms: a sum of two is the same in either order
+        (a0, b0, d0, f0), (a1, b1, d1, f1) = grads
+        a = [[a0[i][j] + a1[i][j] for j in range(3)] for i in range(3)]
+        b = [[b0[i][j] + b1[i][j] for j in range(3)] for i in range(3)]
+        diagonal = d0 + d1
+        e5 = [[f0[i][j] + f1[i][j] for j in range(3)] for i in range(3)]
+        field = [fields[0][i] + fields[1][i] for i in range(3)]
+    grad = [
+        [((a[i][j] + b[i][j]) + (diagonal if i == j else 0.0)) - 5.0 * e5[i][j] for j in range(3)] for i in range(3)
+    ]
+    return np.array([_K * x for x in field]), np.array(grad)
+
+
+def _field_and_gradient_vectorised(
+    point_m: np.ndarray, sources_m: np.ndarray, moments_am2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``field_and_gradient_at`` over any number of dipoles, vectorised (the formula the scalar path follows)."""
     r = point_m[None, :] - sources_m  # (K, 3)
     r2 = np.einsum("ki,ki->k", r, r)  # (K,)
     inv_r2 = 1.0 / r2

@@ -97,6 +97,9 @@ class Path:
         self.seg_dir = d / self.seg_len[:, None]
         self.seg_start = self.points_um[:-1]
         self.s_at_point = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        # the same per axis, for ``project`` (a hot path: one call per physics step and per operator tick)
+        self._start_x, self._start_y = self.seg_start[:, 0].copy(), self.seg_start[:, 1].copy()
+        self._dir_x, self._dir_y = self.seg_dir[:, 0].copy(), self.seg_dir[:, 1].copy()
 
     @property
     def length_um(self) -> float:
@@ -115,14 +118,13 @@ class Path:
 
     def project(self, p_um: np.ndarray) -> tuple[float, float]:
         """Closest point on the path to p: (arc length s, signed lateral offset; + is left of the heading)."""
-        rel = p_um[None, :] - self.seg_start  # (N-1, 2)
-        t = np.minimum(np.maximum(np.einsum("ni,ni->n", rel, self.seg_dir), 0.0), self.seg_len)  # = np.clip
-        foot = self.seg_start + self.seg_dir * t[:, None]
-        dist2 = np.einsum("ni,ni->n", p_um - foot, p_um - foot)
-        i = int(np.argmin(dist2))
-        d = self.seg_dir[i]
-        r = p_um - foot[i]
-        lateral = float(d[0] * r[1] - d[1] * r[0])  # z of d x r; y is down, so + is to the right on screen
+        px, py = float(p_um[0]), float(p_um[1])
+        along = (px - self._start_x) * self._dir_x + (py - self._start_y) * self._dir_y  # (N-1,) rel . dir
+        t = np.minimum(np.maximum(along, 0.0), self.seg_len)  # = np.clip
+        off_x = px - (self._start_x + self._dir_x * t)  # p - foot, per axis
+        off_y = py - (self._start_y + self._dir_y * t)
+        i = int(np.argmin(off_x * off_x + off_y * off_y))
+        lateral = float(self._dir_x[i] * off_y[i] - self._dir_y[i] * off_x[i])  # z of d x r; y is down, + is right
         return float(self.s_at_point[i] + t[i]), -lateral
 
     def cumulative_turning_deg(self) -> float:

@@ -29,7 +29,7 @@ import pymunk
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.sim.magnets import MagnetConfig, field_and_gradient_at
 from magvla_data.sim.phantom import Phantom
-from magvla_data.vec import clamp, norm
+from magvla_data.vec import clamp
 
 _ROBOT, _CARGO, _WALL = 1, 2, 3
 
@@ -245,13 +245,13 @@ class World:
     # -- observation ---------------------------------------------------------------------------------------------
     def robot_cargo_gap_um(self) -> float:
         """Distance between the robot's and the cargo's surfaces (negative when overlapping), um."""
-        a = self.robot.angle
-        axis = np.array([math.cos(a), math.sin(a)])
-        r = np.array(self.robot.position)
-        c = np.array(self.cargo.position)
-        t = clamp(float(np.dot(c - r, axis)), -self._robot_half, self._robot_half)
-        closest = r + axis * t
-        return norm(c - closest) - self.config.robot_width_um / 2.0 - self.config.cargo_radius_um
+        a = self.robot.angle  # in scalars (a hot path): the same operations as with 2-vectors, value for value
+        ux, uy = math.cos(a), math.sin(a)
+        rx, ry = self.robot.position
+        cx, cy = self.cargo.position
+        t = clamp((cx - rx) * ux + (cy - ry) * uy, -self._robot_half, self._robot_half)
+        dx, dy = cx - (rx + ux * t), cy - (ry + uy * t)
+        return math.sqrt(dx * dx + dy * dy) - self.config.robot_width_um / 2.0 - self.config.cargo_radius_um
 
     def state(self, contact_tol_um: float = 6.0) -> BodyState:
         return BodyState(

@@ -159,6 +159,7 @@ class SimRig:
         rng = np.random.default_rng([config.seed, ord(config.task)])
         robot_xy, cargo_xy, magnets_xy = self._initial_layout(rng)
         self.mount_origin_um = np.asarray(config.mount_origin_um, dtype=float)  # (2, 2)
+        self._mount_origin = self.mount_origin_um.tolist()
         upt = config.manipulator.um_per_tick
         self.manipulators = tuple(
             SimManipulator(
@@ -218,7 +219,10 @@ class SimRig:
     def magnets_xy_um(self) -> np.ndarray:
         """(2, 2) true in-plane magnet centres in um (left, right)."""
         upt = self.config.manipulator.um_per_tick
-        return np.stack([self.mount_origin_um[i] + self.manipulators[i].position_ticks[:2] * upt for i in range(2)])
+        (ox0, oy0), (ox1, oy1) = self._mount_origin
+        x0, y0 = self.manipulators[0].position_ticks[:2].tolist()
+        x1, y1 = self.manipulators[1].position_ticks[:2].tolist()
+        return np.array([[ox0 + x0 * upt, oy0 + y0 * upt], [ox1 + x1 * upt, oy1 + y1 * upt]])  # in scalars: a hot path
 
     def ticks_for_magnet(self, arm: int, magnet_xy_um: np.ndarray) -> np.ndarray:
         """Manipulator (x, y) ticks that put magnet ``arm`` at ``magnet_xy_um``."""

@@ -105,3 +105,27 @@ def test_lost_haptic_device_stops_both_manipulators() -> None:
     for m in manips:
         np.testing.assert_allclose(m.target_ticks, m.position_ticks)
         assert np.linalg.norm(m.velocity_ticks_s) == 0.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    current=st.lists(st.floats(-2000, 22000), min_size=2, max_size=2),
+    target=st.lists(st.floats(-1e6, 1e6) | st.sampled_from([float("nan"), float("inf")]), min_size=2, max_size=2),
+    cap=st.sampled_from([0.0, 1.0, 37.5, 150.0, 1e9]),
+)
+def test_one_arms_limit_in_scalars_is_the_array_paths_bit_for_bit(current, target, cap) -> None:
+    """Every manipulator command passes ``limit_target``; its scalar path for one arm takes the array path's
+    values exactly, and leaves NaN and infinities to it."""
+    from magvla_data.rig.limits import _limit_one, limit_target
+
+    lo, hi = (500.0, 500.0), (19500.0, 19500.0)
+    cur, tgt = np.array(current), np.array(target)
+    fast = _limit_one(cur, tgt, lo, hi, cap)
+    step = np.clip(tgt, lo, hi) - cur
+    size = np.linalg.norm(step, axis=-1, keepdims=True)
+    reference = np.clip(cur + np.where(size > cap, step * (cap / np.maximum(size, 1e-12)), step), lo, hi)
+    if not np.isfinite(tgt).all():
+        assert fast is None
+    else:
+        assert fast is not None and np.array_equal(fast, reference)
+    assert np.array_equal(limit_target(cur, tgt, lo, hi, cap), reference, equal_nan=True)

@@ -92,3 +92,21 @@ def test_force_on_field_aligned_moment_points_towards_the_magnet() -> None:
 def test_magnet_config_rejects_non_positive_sizes(field_name: str) -> None:
     with pytest.raises(ValueError, match=field_name):
         MagnetConfig(**{field_name: 0.0})
+
+
+@pytest.mark.parametrize("dipoles", [1, 2, 3])
+def test_the_scalar_hot_path_gives_the_vectorised_values_bit_for_bit(dipoles: int) -> None:
+    """The simulator's trajectories (and every number measured on them) stay as they were: the scalar path sums in
+    the vectorised formula's order. (On a machine whose numpy sums a 3-term einsum in another order the
+    vectorised values differ there too; this says where to look.)"""
+    from magvla_data.sim.magnets import _field_and_gradient_vectorised
+
+    rng = np.random.default_rng(dipoles)
+    for n in range(3000):
+        point = rng.normal(0.0, 0.01, 3)
+        sources, moments = rng.normal(0.0, 0.01, (dipoles, 3)), rng.normal(0.0, 1.0, (dipoles, 3))
+        if n % 3 == 0:  # the simulator's case: the robot in the plane, in-plane moments along an axis
+            point[2], moments[:, 0] = 0.0, 0.0
+        b, grad = field_and_gradient_at(point, sources, moments)
+        b_ref, grad_ref = _field_and_gradient_vectorised(point, sources, moments)
+        assert np.array_equal(b, b_ref) and np.array_equal(grad, grad_ref), n

@@ -52,3 +52,16 @@ def test_unknown_task_is_rejected() -> None:
 def test_phantom_config_validates() -> None:
     with pytest.raises(ValueError, match="channel_width_um"):
         PhantomConfig(channel_width_um=-1.0)
+
+
+@pytest.mark.parametrize("task", "ABC")
+def test_project_per_axis_is_the_vectorised_projection_bit_for_bit(task: str) -> None:
+    path = build_phantom(task).centreline
+    rng = np.random.default_rng(0)
+    for p in rng.uniform(-500.0, 9000.0, (2000, 2)):
+        rel = p[None, :] - path.seg_start
+        t = np.minimum(np.maximum(np.einsum("ni,ni->n", rel, path.seg_dir), 0.0), path.seg_len)
+        foot = path.seg_start + path.seg_dir * t[:, None]
+        i = int(np.argmin(np.einsum("ni,ni->n", p - foot, p - foot)))
+        d, r = path.seg_dir[i], p - foot[i]
+        assert path.project(p) == (float(path.s_at_point[i] + t[i]), -float(d[0] * r[1] - d[1] * r[0]))
