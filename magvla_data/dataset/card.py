@@ -37,6 +37,8 @@ def write_side_files(
     left_out: list[dict[str, str]],
     frame_shape: tuple[int, int, int],
 ) -> dict[str, Any]:
+    """split.json (the summary and each episode's split, index, prompt and origin), each split's meta/magvla.json
+    (units, software version) and the dataset card README.md under ``root``; returns the summary."""
     mapping = {}
     for split, episodes in plan.items():
         for i, (source, prompt) in enumerate(episodes):
