@@ -22,33 +22,36 @@ class BuildConfig:
     """A dataset build.
 
     Args:
-        ratio: Share of the episodes in train : val : test (a ratio; see ``split.split_counts`` for rounding).
-        seed: Seed of the split and the prompt assignment.
-        fps: Target rate, Hz.
+        ratio: A ratio, not counts: train:val:test share of the episodes (60:9:6 gives 60/9/6 of 75). Val and
+            test get their rounded share and at least one episode each, so small sessions round: 4 episodes give
+            2/1/1 at 60:9:6, 3:1:1 or 2:1:1. The summary prints the counts.
+        seed: Seed of the split and of the prompt assignment.
+        fps: Target rate, Hz (the camera's 30 Hz divided by a whole number).
         tolerance_s: Largest distance from a grid time to the frame used for it, s.
-        allow_gaps: Build episodes with video gaps (the nearest frame is used) instead of refusing them.
-        vcodec: Video codec (LeRobot encoder name); libsvtav1 by default, chosen by measurement (docs/dataset.md).
-        crf: Video quality; None takes the codec's usual value (libsvtav1 30, h264 23, hevc 28).
+        allow_gaps: Bridge video gaps with the nearest frame instead of refusing the episode.
+        vcodec: Video codec: libsvtav1 (default: smallest files at the same quality), h264, hevc (docs/dataset.md).
+        crf: Video quality; the codec's usual value when not given (libsvtav1 30, h264 23, hevc 28).
         gop: Key-frame interval, frames. LeRobot's default is 2; 10 (one key frame a second at 10 Hz) encodes
-            twice as fast and a third the size at the same quality, for a slower random seek
+            twice as fast at a third of the size at the same quality, for a slower random seek
             (docs/benchmarks.md); magvla's loader decodes each video once, in order, into its frame cache.
-        holdout_prompts: Prompt variants per task kept out of training (val/test use only those).
-        include_recovered: Also use episodes rebuilt after a crash.
-        include_timeout: Also use episodes that ``--max-duration`` ended before success.
-        skip_damaged: Leave out episodes that fail their integrity check (listed in the summary's ``dropped``)
-            instead of refusing the build.
+        holdout_prompts: Prompt variants per task kept out of training (val and test use only those).
+        include_recovered: Also use episodes rebuilt after a crash (magvla recover).
+        include_timeout: Also use episodes that --max-duration ended before success (status timeout).
+        skip_damaged: Leave out episodes that fail their integrity check (listed in the summary) instead of
+            refusing the build.
         overwrite: Replace an existing output (only a magvla dataset folder).
-        select: ``SESSION:RANGES`` specs (``RAW:0-3,7``): a session named here gives only those episodes.
-        exclude: ``SESSION:RANGES`` specs of episodes to leave out.
-        duplicates: Episodes holding the same recording (content hash): ``refuse`` the build, ``drop`` all but
-            the first, or ``keep`` them all in the first one's split (so none can leak from train into test).
+        select: Only these episodes of a session: SESSION:RANGES, e.g. RAW:0-3,7 (repeat for more sessions;
+            sessions not named give all their episodes).
+        exclude: Leave these episodes out: SESSION:RANGES, e.g. RAW:5 (repeatable).
+        duplicates: Episodes holding the same recording (content hash): refuse (default), drop (keep the first),
+            keep (all, in the first one's split, so none can leak from train into test).
         license: License in the card's front matter (an SPDX-style id the hub knows, e.g. cc-by-4.0).
-        train_only: Sessions (paths or folder names) whose episodes all go to train; the split is drawn over the
-            others (extra demonstrations that must not change val and test). Intervention episodes always train.
-        history_s: Of a trimmed episode, the recording's last seconds before the kept span become history-only
-            rows (``history_only`` = 1): the frames and states the first kept samples' history windows reach back
-            to, as a policy in control then saw them (an intervention's lead-in before the takeover), never
-            samples or metric rows themselves. 0 pads those windows with the span's first row instead.
+        train_only: A session (path or folder name) whose episodes all go to train, outside the split (e.g. extra
+            demonstrations that must leave val and test as they were; repeatable). Intervention episodes
+            (rollout --corrections) always do.
+        history_s: Of a trimmed episode (an intervention's takeover, a curation trim), keep this many seconds
+            before the kept span as history-only rows (history_only = 1): the first samples' frame and state
+            history as the policy then saw it, not padded; never samples or metric rows. 0 pads instead.
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
