@@ -3,7 +3,6 @@ behaviour it relies on, pinned so that a LeRobot that changes one fails here by 
 
 import inspect
 import queue
-import subprocess
 import sys
 import threading
 from pathlib import Path
@@ -35,28 +34,26 @@ def test_another_lerobot_is_named_in_one_line() -> None:
     lerobot_compat.check_version("0.6.1")
 
 
-def test_build_dataset_with_another_lerobot_exits_1_naming_it_and_writes_nothing(tmp_path: Path) -> None:
+def test_build_dataset_with_another_lerobot_exits_1_naming_it_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import importlib.metadata
+
+    from cli.main import main
+
     session = Session.open(tmp_path / "raw")
     for i in range(3):
         write_episode(session, "ABC"[i], regular(1.0))
-    fake = tmp_path / "fake_metadata"
-    fake.mkdir()
-    (fake / "sitecustomize.py").write_text(  # this interpreter reports another LeRobot version
-        "import importlib.metadata as m\n_v = m.version\n"
-        "m.version = lambda name: '0.7.0' if name == 'lerobot' else _v(name)\n"
-    )
-    env = {"PYTHONPATH": f"{fake}:{ROOT}", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    result = subprocess.run(
-        [sys.executable, "-m", "cli.main", "build-dataset", str(tmp_path / "raw"), "--out", str(tmp_path / "DS")],
-        capture_output=True, text=True, env=env, timeout=300,
-    )  # fmt: skip
-    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
-    assert result.returncode == 1, result.stderr
-    assert lines == [
+    version = importlib.metadata.version
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.7.0" if name == "lerobot" else version(name))
+    monkeypatch.delitem(sys.modules, "magvla_data.dataset.lerobot_compat")  # imported afresh: checked again
+    code = main(["build-dataset", str(tmp_path / "raw"), "--out", str(tmp_path / "DS")])
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 1 and lines == [
         "magvla: error: lerobot 0.7.0 is installed; magvla's dataset writer is written for lerobot 0.6.1 "
         "(pip install lerobot==0.6.1)"
     ]
-    assert not (tmp_path / "DS").exists() and not list(tmp_path.glob("DS*"))
+    assert not list(tmp_path.glob("DS*")) and not list(tmp_path.glob(".DS*"))
 
 
 def test_lerobots_encoder_has_the_state_and_the_thread_the_build_uses() -> None:
