@@ -130,11 +130,12 @@ def _bookkeeping(data: list, root: Path) -> float:  # type: ignore[type-arg]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s (the suite's run: 2)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="magvla-profile-"))
     try:
-        raw = labelled_session(work / "RAW", args.episodes)  # the session build_dataset.py measures
+        raw = labelled_session(work / "RAW", args.episodes, args.max_duration)  # what build_dataset.py measures
         result = {"machine": f"{platform.machine()}, {os.cpu_count()} cores", "episodes": args.episodes}
         result |= profile(raw, work, BuildConfig(include_timeout=True))
     finally:

@@ -42,6 +42,7 @@ def _median_ms(conv: nn.Module, x: torch.Tensor, repeats: int = 5) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="one JSON object instead of a table")
+    parser.add_argument("--toy", action="store_true", help="inputs a tenth as wide, one repeat: the suite's run")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -50,10 +51,13 @@ def main() -> None:
     fp32.load_state_dict(plain.state_dict())
     rows = []
     for what, shape in INPUTS.items():
+        if args.toy:  # as many patch rows and columns / 10, whole patches
+            shape = (*shape[:2], max(14, shape[2] // 140 * 14), max(14, shape[3] // 140 * 14))
         x = torch.rand(shape).to(torch.bfloat16)
         with torch.no_grad():
             diff = float((plain(x).float() - fp32(x).float()).abs().max())
-        torch_ms, ours_ms = _median_ms(plain, x), _median_ms(fp32, x)
+        repeats = 1 if args.toy else 5
+        torch_ms, ours_ms = _median_ms(plain, x, repeats), _median_ms(fp32, x, repeats)
         rows.append(
             {
                 "input": what,
@@ -64,7 +68,7 @@ def main() -> None:
             }
         )
     if args.json:
-        print(json.dumps({"threads": 1, "rows": rows}))
+        print(json.dumps({"threads": 1, "toy": args.toy, "rows": rows}))
         return
     print("| input | torch bf16 Conv2d | CpuFp32Conv2d | speedup | max abs. difference |")
     print("|---|---:|---:|---:|---:|")

@@ -1,6 +1,6 @@
 """Phase-label accuracy on simulated sessions: every task, every operator style.
 
-    python benchmarks/phase_labels.py [--per-style 3] [--json]
+    python benchmarks/phase_labels.py [--per-style 3] [--max-duration 60] [--json]
 
 Records ``per-style`` episodes for each of the 4 operator styles on each task (36 by default), labels them with
 ``magvla label-phases``'s labeller and compares with the simulator's ground truth: frame accuracy and switch-time
@@ -28,6 +28,8 @@ from magvla_data.sim.operator import STYLES
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--per-style", type=int, default=3)
+    parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s (the suite's run: 3)")
+    parser.add_argument("--tasks", default="ABC", help="the tasks to record (the suite's run: A)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp(prefix="magvla-labels-")) / "RAW"
@@ -35,10 +37,18 @@ def main() -> None:
     try:
         start = time.monotonic()
         seed = 100
-        for task in "ABC":
+        for task in args.tasks:
             for style in STYLES:
                 record_sim_session(
-                    root, SimRecordConfig(task=task, episodes=args.per_style, seed=seed, style=style, jpeg_quality=70)
+                    root,
+                    SimRecordConfig(
+                        task=task,
+                        episodes=args.per_style,
+                        seed=seed,
+                        style=style,
+                        jpeg_quality=70,
+                        max_duration_s=args.max_duration,
+                    ),
                 )
                 seed += args.per_style
         record_s = time.monotonic() - start

@@ -140,3 +140,61 @@ def test_the_build_benchmark_runs_both_paths_at_toy_size() -> None:
     result = json.loads(done.stdout.splitlines()[-1])
     assert result["episodes"] == 3 and result["frames_10hz"] > 0 and result["speedup"] > 0
     assert len(result["codecs"]) == 5 and all(c["psnr_db"] > 20 for c in result["codecs"].values())
+
+
+def _script(script: str, *args: str) -> dict:
+    """``benchmarks/SCRIPT ARGS --json`` at toy size, as a user runs it; its JSON."""
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args, "--json"],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout)
+
+
+# every benchmark script without a test of its own, at toy size: (script, arguments, what its figures must show)
+TOY_RUNS = [
+    ("sim_speed.py", ("--episodes", "1", "--frames", "5"), lambda r: r["physics_steps_per_s"] > 0),
+    (
+        "cpu_conv.py",
+        ("--toy",),
+        lambda r: r["toy"] and len(r["rows"]) == 3 and all(x["speedup"] > 0 for x in r["rows"]),
+    ),
+    ("preprocess_parity.py", ("--frames", "3"), lambda r: r["frames"] == 3 and r["model_input_vs_training_input"]),
+    (
+        "record_loop.py",
+        ("--duration", "1", "--skip-lerobot"),
+        lambda r: r["magvla"]["frames_written"] > 0 and "dropped_frames" in r["magvla"],
+    ),
+    (
+        "phase_labels.py",
+        ("--tasks", "A", "--per-style", "1", "--max-duration", "3"),
+        lambda r: r["overall"]["episodes"] == 4 and 0 <= r["overall"]["frame_accuracy"] <= 1,
+    ),
+    (
+        "build_profile.py",
+        ("--episodes", "3", "--max-duration", "2"),
+        lambda r: r["episodes"] == 3 and r["frames_10hz"] > 0 and r["read_and_check_ms_per_frame"] > 0,
+    ),
+]
+
+
+@pytest.mark.parametrize(("script", "args", "check"), TOY_RUNS, ids=[run[0] for run in TOY_RUNS])
+def test_a_benchmark_script_gives_its_figures_at_toy_size(script: str, args: tuple[str, ...], check) -> None:
+    assert check(_script(script, *args))
+
+
+# the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
+WITHOUT_A_TOY_RUN = {
+    "ab_pipeline.py", "corrections_sim.sh", "corrections_tables.py", "extra_camera.py", "latency_sim.sh",
+    "latency_tables.py", "lerobot_record.py", "loader.py", "paper_scale_sim.sh", "paper_session.sh",
+    "results_tables.py", "tiny_checkpoint.py",
+}  # fmt: skip
+
+
+def test_every_benchmark_script_runs_at_toy_size_here_or_is_listed_without() -> None:
+    scripts = {p.name for p in (ROOT / "benchmarks").iterdir() if p.suffix in (".py", ".sh")}
+    text = Path(__file__).read_text().split("WITHOUT_A_TOY_RUN = {")[0]
+    run = {name for name in scripts if f'"{name}"' in text or f"benchmarks/{name} " in text or name[:-3] in text}
+    run.add("gpu.sh")  # needs CUDA; what it runs (inference.py, train_step.py) runs above on the CPU
+    assert scripts - run == WITHOUT_A_TOY_RUN, sorted((scripts - run) ^ WITHOUT_A_TOY_RUN)
