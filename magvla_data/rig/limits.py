@@ -134,11 +134,6 @@ class SafetyLimits:
         object.__setattr__(self, "arms", tuple(a.arm_limits() for a in self.arms))
 
     @classmethod
-    def same(cls, arm: ArmLimits) -> SafetyLimits:
-        """Both arms with the same limits."""
-        return cls((arm, arm))
-
-    @classmethod
     def of_mappings(cls, mappings: Sequence[ArmLimits]) -> SafetyLimits:
         """The limits of a rig's two teleoperation mappings (left, right), each arm its own."""
         if len(mappings) != 2:

@@ -71,50 +71,18 @@ class MagnetConfig:
         return magnitude * direction
 
 
-def dipole_field(points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray) -> np.ndarray:
-    """Flux density B (N, 3) in tesla at ``points_m`` (N, 3) from a dipole at ``source_m`` (3,)."""
-    r = np.atleast_2d(points_m) - source_m  # (N, 3)
-    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
-    r_norm = np.sqrt(r2)
-    m_dot_r = r @ moment_am2  # (N,)
-    inv_r3 = 1.0 / (r2 * r_norm)
-    return _K * (3.0 * r * (m_dot_r / r2)[:, None] - moment_am2[None, :]) * inv_r3[:, None]
-
-
-def dipole_field_and_gradient(
-    points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """B (N, 3) in T and its Jacobian dB_i/dr_j (N, 3, 3) in T/m from a point dipole."""
-    r = np.atleast_2d(points_m) - source_m  # (N, 3)
-    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
-    r_norm = np.sqrt(r2)
-    m = moment_am2
-    m_dot_r = r @ m  # (N,)
-    inv_r3 = 1.0 / (r2 * r_norm)
-    field = _K * (3.0 * r * (m_dot_r / r2)[:, None] - m[None, :]) * inv_r3[:, None]
-    inv_r5 = inv_r3 / r2
-    eye = np.eye(3)
-    grad = (
-        np.einsum("i,nj->nij", m, r)
-        + np.einsum("ni,j->nij", r, m)
-        + m_dot_r[:, None, None] * eye[None]
-        - 5.0 * (m_dot_r / r2)[:, None, None] * np.einsum("ni,nj->nij", r, r)
-    )
-    return field, 3.0 * _K * inv_r5[:, None, None] * grad
-
-
 def field_and_gradient_at(
     point_m: np.ndarray, sources_m: np.ndarray, moments_am2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Superposed B (3,) and dB/dr (3, 3) at one point from K dipoles (sources (K, 3), moments (K, 3)).
+    """Superposed B (3,) and dB/dr (3, 3) at one point from one or two dipoles (sources (K, 3), moments (K, 3)).
 
     The simulator's hot path (one robot, two magnets, 240 Hz) in scalar arithmetic, as numpy's per-call dispatch
     on 3-vectors cost more than the arithmetic. Each dipole's terms are formed and summed in the order the
     vectorised formula's ``einsum`` takes them (a 3-term dot product as ``(x0 + x2) + x1``), so the values are the
-    vectorised ones bit for bit (tests/sim/test_magnets.py); more than two dipoles take the vectorised formula.
+    vectorised ones bit for bit (tests/sim/test_magnets.py holds that formula and checks it).
     """
-    if len(sources_m) > 2:
-        return _field_and_gradient_vectorised(point_m, sources_m, moments_am2)
+    if len(sources_m) not in (1, 2):
+        raise ValueError(f"field_and_gradient_at takes one or two dipoles (the rig's magnets), got {len(sources_m)}")
     px, py, pz = point_m.tolist()
     fields, grads = [], []
     for (sx, sy, sz), m in zip(sources_m.tolist(), moments_am2.tolist(), strict=True):
@@ -144,31 +112,3 @@ def field_and_gradient_at(
         [((a[i][j] + b[i][j]) + (diagonal if i == j else 0.0)) - 5.0 * e5[i][j] for j in range(3)] for i in range(3)
     ]
     return np.array([_K * x for x in field]), np.array(grad)
-
-
-def _field_and_gradient_vectorised(
-    point_m: np.ndarray, sources_m: np.ndarray, moments_am2: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """``field_and_gradient_at`` over any number of dipoles, vectorised (the formula the scalar path follows)."""
-    r = point_m[None, :] - sources_m  # (K, 3)
-    r2 = np.einsum("ki,ki->k", r, r)  # (K,)
-    inv_r2 = 1.0 / r2
-    inv_r3 = inv_r2 / np.sqrt(r2)
-    m_dot_r = np.einsum("ki,ki->k", moments_am2, r)  # (K,)
-    field = _K * np.einsum("k,ki->i", inv_r3, 3.0 * r * (m_dot_r * inv_r2)[:, None] - moments_am2)
-    w = 3.0 * _K * inv_r3 * inv_r2  # (K,)
-    grad = (
-        np.einsum("k,ki,kj->ij", w, moments_am2, r)
-        + np.einsum("k,ki,kj->ij", w, r, moments_am2)
-        + np.eye(3) * np.dot(w, m_dot_r)
-        - 5.0 * np.einsum("k,ki,kj->ij", w * m_dot_r * inv_r2, r, r)
-    )
-    return field, grad
-
-
-def force_on_moment(moment_am2: np.ndarray, grad_t_per_m: np.ndarray) -> np.ndarray:
-    """Force F = grad(m . B) (3,) in newtons on a fixed moment m (3,) given dB_i/dr_j (3, 3).
-
-    F_j = sum_i m_i dB_i/dr_j.
-    """
-    return moment_am2 @ grad_t_per_m

@@ -92,7 +92,7 @@ def test_the_simulators_clock_and_the_wall_clock_run_the_same_loop(execution: Ex
 
 
 def test_every_action_passes_the_limits_passed_in() -> None:
-    slow = SafetyLimits.same(ArmLimits(max_speed_ticks_s=50.0))  # 5 ticks per 0.1 s step
+    slow = SafetyLimits((ArmLimits(max_speed_ticks_s=50.0),) * 2)  # 5 ticks per 0.1 s step
     rig, controller = Rig(), Controller()
     result = ControlLoop(controller, ChunkExecutor(), slow, rig, _wall(6)).run()  # type: ignore[arg-type]
     assert result.clipped_steps == result.steps == 6

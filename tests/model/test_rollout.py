@@ -38,7 +38,7 @@ def test_policy_actions_pass_the_safety_limits(policy: MagVLAPolicy, monkeypatch
     from magvla_model import rollout as rollout_module
 
     real = rollout_module.limits_of
-    monkeypatch.setattr(rollout_module, "limits_of", lambda rig: SafetyLimits.same(ArmLimits(max_speed_ticks_s=1.0)))
+    monkeypatch.setattr(rollout_module, "limits_of", lambda rig: SafetyLimits((ArmLimits(max_speed_ticks_s=1.0),) * 2))
     trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0), seed=10_000)
     steps = np.array(trial.states_ticks)
     # 1 tick/s allows 0.1 tick per step: the arms barely move and every step was clipped

@@ -47,7 +47,7 @@ def test_no_chunk_or_out_of_order_is_an_error() -> None:
 
 
 def test_safety_limits_clip_speed_and_workspace() -> None:
-    lim = SafetyLimits.same(ArmLimits((500.0, 500.0), (19500.0, 19500.0), max_speed_ticks_s=1000.0))
+    lim = SafetyLimits((ArmLimits((500.0, 500.0), (19500.0, 19500.0), max_speed_ticks_s=1000.0),) * 2)
     pos = np.array([[1000.0, 1000.0], [19400.0, 5000.0]])
     delta = np.array([[300.0, 400.0], [90.0, 0.0]])  # 500 ticks in 0.1 s = 5000 ticks/s: too fast
     out = lim.limit(pos, delta, 0.1)
@@ -96,7 +96,7 @@ def test_each_arm_passes_its_own_mappings_limits() -> None:
 
 
 def test_the_state_envelope_clamps_targets_and_returns_an_arm_outside_it_at_its_speed() -> None:
-    lim = SafetyLimits.same(ArmLimits(max_speed_ticks_s=1000.0))  # 100 ticks per 0.1 s
+    lim = SafetyLimits((ArmLimits(max_speed_ticks_s=1000.0),) * 2)  # 100 ticks per 0.1 s
     env = lim.within(np.array([2000.0, 3000.0, 4000.0, 5000.0]), np.array([9000.0, 9000.0, 9000.0, 9000.0]))
     assert env.arms == lim.arms and lim.envelope_ticks is None  # the arms' own limits stay; lim is unchanged
     inside = np.array([[5000.0, 5000.0], [6000.0, 6000.0]])

@@ -5,13 +5,70 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from magvla_data.sim.magnets import (
-    MagnetConfig,
-    dipole_field,
-    dipole_field_and_gradient,
-    field_and_gradient_at,
-    force_on_moment,
-)
+from magvla_data.sim.magnets import _K, MagnetConfig, field_and_gradient_at
+
+# the reference formulas (module docstring of magvla_data/sim/magnets.py), vectorised: what the simulator's scalar
+# hot path is checked against
+
+
+def dipole_field(points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray) -> np.ndarray:
+    """Flux density B (N, 3) in tesla at ``points_m`` (N, 3) from a dipole at ``source_m`` (3,)."""
+    r = np.atleast_2d(points_m) - source_m  # (N, 3)
+    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
+    r_norm = np.sqrt(r2)
+    m_dot_r = r @ moment_am2  # (N,)
+    inv_r3 = 1.0 / (r2 * r_norm)
+    return _K * (3.0 * r * (m_dot_r / r2)[:, None] - moment_am2[None, :]) * inv_r3[:, None]
+
+
+def dipole_field_and_gradient(
+    points_m: np.ndarray, source_m: np.ndarray, moment_am2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """B (N, 3) in T and its Jacobian dB_i/dr_j (N, 3, 3) in T/m from a point dipole."""
+    r = np.atleast_2d(points_m) - source_m  # (N, 3)
+    r2 = np.einsum("ni,ni->n", r, r)  # (N,)
+    r_norm = np.sqrt(r2)
+    m = moment_am2
+    m_dot_r = r @ m  # (N,)
+    inv_r3 = 1.0 / (r2 * r_norm)
+    field = _K * (3.0 * r * (m_dot_r / r2)[:, None] - m[None, :]) * inv_r3[:, None]
+    inv_r5 = inv_r3 / r2
+    eye = np.eye(3)
+    grad = (
+        np.einsum("i,nj->nij", m, r)
+        + np.einsum("ni,j->nij", r, m)
+        + m_dot_r[:, None, None] * eye[None]
+        - 5.0 * (m_dot_r / r2)[:, None, None] * np.einsum("ni,nj->nij", r, r)
+    )
+    return field, 3.0 * _K * inv_r5[:, None, None] * grad
+
+
+def field_and_gradient_vectorised(
+    point_m: np.ndarray, sources_m: np.ndarray, moments_am2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The superposed field and gradient of K dipoles, vectorised: the formula ``field_and_gradient_at`` follows."""
+    r = point_m[None, :] - sources_m  # (K, 3)
+    r2 = np.einsum("ki,ki->k", r, r)  # (K,)
+    inv_r2 = 1.0 / r2
+    inv_r3 = inv_r2 / np.sqrt(r2)
+    m_dot_r = np.einsum("ki,ki->k", moments_am2, r)  # (K,)
+    field = _K * np.einsum("k,ki->i", inv_r3, 3.0 * r * (m_dot_r * inv_r2)[:, None] - moments_am2)
+    w = 3.0 * _K * inv_r3 * inv_r2  # (K,)
+    grad = (
+        np.einsum("k,ki,kj->ij", w, moments_am2, r)
+        + np.einsum("k,ki,kj->ij", w, r, moments_am2)
+        + np.eye(3) * np.dot(w, m_dot_r)
+        - 5.0 * np.einsum("k,ki,kj->ij", w * m_dot_r * inv_r2, r, r)
+    )
+    return field, grad
+
+
+def force_on_moment(moment_am2: np.ndarray, grad_t_per_m: np.ndarray) -> np.ndarray:
+    """Force F = grad(m . B) (3,) in newtons on a fixed moment m (3,) given dB_i/dr_j (3, 3).
+
+    F_j = sum_i m_i dB_i/dr_j.
+    """
+    return moment_am2 @ grad_t_per_m
 
 
 def _magpylib_cylinder(cfg: MagnetConfig) -> magpy.magnet.Cylinder:
@@ -94,13 +151,11 @@ def test_magnet_config_rejects_non_positive_sizes(field_name: str) -> None:
         MagnetConfig(**{field_name: 0.0})
 
 
-@pytest.mark.parametrize("dipoles", [1, 2, 3])
+@pytest.mark.parametrize("dipoles", [1, 2])
 def test_the_scalar_hot_path_gives_the_vectorised_values_bit_for_bit(dipoles: int) -> None:
     """The simulator's trajectories (and every number measured on them) stay as they were: the scalar path sums in
     the vectorised formula's order. (On a machine whose numpy sums a 3-term einsum in another order the
     vectorised values differ there too; this says where to look.)"""
-    from magvla_data.sim.magnets import _field_and_gradient_vectorised
-
     rng = np.random.default_rng(dipoles)
     for n in range(3000):
         point = rng.normal(0.0, 0.01, 3)
@@ -108,5 +163,10 @@ def test_the_scalar_hot_path_gives_the_vectorised_values_bit_for_bit(dipoles: in
         if n % 3 == 0:  # the simulator's case: the robot in the plane, in-plane moments along an axis
             point[2], moments[:, 0] = 0.0, 0.0
         b, grad = field_and_gradient_at(point, sources, moments)
-        b_ref, grad_ref = _field_and_gradient_vectorised(point, sources, moments)
+        b_ref, grad_ref = field_and_gradient_vectorised(point, sources, moments)
         assert np.array_equal(b, b_ref) and np.array_equal(grad, grad_ref), n
+
+
+def test_more_than_two_dipoles_are_refused() -> None:
+    with pytest.raises(ValueError, match="one or two dipoles"):
+        field_and_gradient_at(np.zeros(3), np.ones((3, 3)), np.ones((3, 3)))
