@@ -95,7 +95,11 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     (entry,) = Session.open(tmp_path / "RAW2").episodes
     episode = read_episode(Session.open(tmp_path / "RAW2").path_of(entry))
     assert episode.meta["intervention"] and episode.meta["takeover"]["trigger"] == "clutch"
-    assert len(episode.frames) > 30 and episode.topics["/haptic/left"]
+    # the camera kept recording through the takeover, past the 1 s lead-in (a CI machine whose two workers are busy
+    # starves the bridge's rendered camera: 16 frames in ~4 s seen, against ~120 when idle; its rate is checked
+    # on its own elsewhere)
+    span_s = (episode.frames[-1].host_ns - episode.frames[0].host_ns) / 1e9
+    assert len(episode.frames) >= 10 and span_s >= 2.0 and episode.topics["/haptic/left"], (len(episode.frames), span_s)
 
 
 @pytest.mark.slow
