@@ -166,9 +166,9 @@ def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_t
     # the recorder in its own process beside this one's simulator and camera: on a loaded 2-core CI machine it ran
     # up to 0.37 s behind the kill, so here the writer's own bound (0.5 s); the 0.25 s of a recorder that keeps up
     # is asserted in tests/record/test_kill.py
-    for topic in ("/command/left", "/command/right", "/haptic/left", "/haptic/right"):  # 120 Hz and the servo's
-        last_ns = max(m["host_ns"] for m in episode.topics[topic])
-        assert killed_ns - last_ns <= 0.5e9, (topic, (killed_ns - last_ns) / 1e9)
+    topics = ("/command/left", "/command/right", "/haptic/left", "/haptic/right")  # 120 Hz and the servo's
+    lost_s = {topic: (killed_ns - max(m["host_ns"] for m in episode.topics[topic])) / 1e9 for topic in topics}
+    assert max(lost_s.values()) <= 0.5, lost_s  # all of them: a starved writer loses every topic alike
     reports = [m["host_ns"] for arm in ("left", "right") for m in episode.topics[f"/manipulator/{arm}"]]
     assert killed_ns - max(reports) <= 0.5e9  # reports come when an arm moves (the moving one's)
     assert killed_ns - episode.frames[-1].host_ns <= 0.5e9 + 1e9 / 30
