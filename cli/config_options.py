@@ -44,15 +44,16 @@ def field_help(cls: type) -> dict[str, str]:
     return out
 
 
-def _option_type(annotation: Any) -> tuple[Any, Callable[[Any], Any]]:
-    """The command-line type of a field's type, and the function from an option's value to the field's."""
+def _option_type(annotation: Any, default: Any) -> tuple[Any, Any, Callable[[Any], Any]]:
+    """The command-line type and default of a field's type and default, and the function from an option's value to
+    the field's."""
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin is tuple and len(args) == 2 and args[1] is Ellipsis:  # tuple[str, ...]: a repeatable option
-        return list[args[0]] | None, lambda v: tuple(v or ())  # type: ignore[valid-type]
+        return list[args[0]] | None, list(default) or None, lambda v: tuple(v or ())  # type: ignore[valid-type]
     if origin in (types.UnionType, typing.Union) and type(None) in args:
-        return annotation, lambda v: v
+        return annotation, default, lambda v: v
     if annotation in (int, float, str, bool):
-        return annotation, lambda v: v
+        return annotation, default, lambda v: v
     raise TypeError(f"no command-line type for a field of type {annotation!r}: give it a convert entry")
 
 
@@ -79,9 +80,8 @@ def config_options(
         if f.name in convert:
             kind, default, to_value = convert[f.name]
         else:
-            kind, to_value = _option_type(hints[f.name])
-            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
-            default = None if isinstance(default, tuple) and not default and kind != hints[f.name] else default
+            value = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
+            kind, default, to_value = _option_type(hints[f.name], value)
         text = help.get(f.name) or documented.get(f.name)
         if text is None:
             raise TypeError(f"{cls.__name__}.{f.name} is not documented under Args: (its option needs a help)")
