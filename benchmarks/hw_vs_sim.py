@@ -124,7 +124,8 @@ def hardware_trial(policies: list[Any], task: str, seed: int, max_duration_s: fl
 
 
 def sim_trial(policies: list[Any], task: str, seed: int, max_duration_s: float, hold_s: float) -> dict:
-    from magvla_model.rollout import RolloutConfig, run_trial
+    from magvla_model.rollout import run_trial
+    from magvla_model.rollout_config import RolloutConfig
 
     config = RolloutConfig(task=task, trials=1, max_duration_s=max_duration_s, hold_s=hold_s)
     t = run_trial(policies, config, seed)

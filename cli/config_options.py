@@ -7,14 +7,16 @@ default, help and check.
 
 Each field becomes ``--kebab-name`` (``names`` renames one), with the field's default and the help its class
 documents under ``Args:`` (``help`` overrides or adds a sentence). ``bool`` fields are flags, ``tuple[str, ...]``
-fields repeatable options, ``X | None`` optional values; ``convert`` gives a field another command-line type (the
-type, its default, and the function from it to the field's value). The command gets ``config``: the class built
-from the options, so its ``__post_init__`` is the one check of every value (a ``ConfigError``: one line, exit 2).
+fields repeatable options, enum fields choices, ``X | None`` optional values; ``convert`` gives a field another
+command-line type (the type, its default, and the function from it to the field's value). The command gets
+``config`` (``param`` renames it): the class built from the options, so its ``__post_init__`` is the one check of
+every value (a ``ConfigError``: one line, exit 2).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import inspect
 import re
@@ -52,7 +54,7 @@ def _option_type(annotation: Any, default: Any) -> tuple[Any, Any, Callable[[Any
         return list[args[0]] | None, list(default) or None, lambda v: tuple(v or ())  # type: ignore[valid-type]
     if origin in (types.UnionType, typing.Union) and type(None) in args:
         return annotation, default, lambda v: v
-    if annotation in (int, float, str, bool):
+    if annotation in (int, float, str, bool) or (isinstance(annotation, type) and issubclass(annotation, enum.Enum)):
         return annotation, default, lambda v: v
     raise TypeError(f"no command-line type for a field of type {annotation!r}: give it a convert entry")
 
@@ -85,6 +87,8 @@ def config_options(
         text = help.get(f.name) or documented.get(f.name)
         if text is None:
             raise TypeError(f"{cls.__name__}.{f.name} is not documented under Args: (its option needs a help)")
+        if default is None:  # "(None: the preset's)" in a dataclass is "(default: the preset's)" on a command line
+            text = re.sub(r"([(;] ?)None: ", r"\1default: ", text)
         flag = "--" + names.get(f.name, f.name).replace("_", "-")
         option = typer.Option(flag, help=text, show_default=kind is not bool or bool(default))
         py_name = names.get(f.name, f.name)

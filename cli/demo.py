@@ -196,7 +196,8 @@ def _run_stages(
     from magvla_model.policy import MagVLAPolicy
     from magvla_model.presets import get_preset
     from magvla_model.replay import phase_timeline_plot, replay, save_rerun
-    from magvla_model.rollout import RolloutConfig, rollout
+    from magvla_model.rollout import rollout
+    from magvla_model.rollout_config import RolloutConfig
     from magvla_model.tables import write_evaluation
     from magvla_model.train import train
 

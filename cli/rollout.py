@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -11,10 +12,11 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
+from cli.config_options import config_options
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.contract import RECORD_QUALITY, TASK_HELP, task_error
-from magvla_data.errors import BadInput
+from magvla_data.contract import RECORD_QUALITY, TASK_HELP
+from magvla_model.rollout_config import FIRST_ROLLOUT_SEED, Execution, RolloutConfig
 
 
 def _load(run: Path):  # type: ignore[no-untyped-def]
@@ -85,13 +87,18 @@ class Backend(StrEnum):
     hardware = "hardware"
 
 
-class ExecutionMode(StrEnum):  # magvla_model.runtime.Execution, without importing torch for --help
-    ensemble = "ensemble"
-    newest = "newest"
-    chunk = "chunk"
-
-
 @user_errors
+@config_options(
+    RolloutConfig,
+    param="rollout_config",
+    names={"max_duration_s": "max_duration", "hold_s": "hold", "decay": "ensemble_decay",
+           "state_envelope_ticks": "state_envelope"},
+    convert={"jpeg_quality": (int, RECORD_QUALITY, lambda quality: quality or None)},
+    help={"task": TASK_HELP, "trials": "Trials (sim: unseen layouts, seeds from --first-seed).",
+          "jpeg_quality": "JPEG quality the training sessions were recorded with: every frame goes "
+          "through it before the policy sees it, as recorded frames did (0: uncompressed frames)."},
+    skip=("first_seed", "control_hz"),  # first_seed's default follows --corrections; the dataset's 10 Hz
+)  # fmt: skip
 def rollout(
     runs: Annotated[
         list[Path],
@@ -99,9 +106,8 @@ def rollout(
             help="Run folder (or saved policy folder). Several: a seed ensemble, every step the mean of their chunks."
         ),
     ],
+    rollout_config: RolloutConfig,
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
-    task: Annotated[str, typer.Option(help=TASK_HELP)] = "A",
-    trials: Annotated[int, typer.Option(help="Trials (sim: unseen layouts, seeds from --first-seed).")] = 20,
     first_seed: Annotated[
         int | None,
         typer.Option(
@@ -109,46 +115,9 @@ def rollout(
             "20000, so that corrections never come from the layouts evaluations use)."
         ),
     ] = None,
-    max_duration: Annotated[float, typer.Option(help="Longest trial, s.")] = 60.0,
     no_ensemble: Annotated[
         bool, typer.Option("--no-ensemble", help="Same as --execution newest: the newest chunk's action only.")
     ] = False,
-    execution: Annotated[
-        ExecutionMode,
-        typer.Option(
-            help="How chunks become actions: ensemble (the paper's temporal ensembling), newest (the newest "
-            "chunk's action for the step), chunk (each chunk's actions in turn, the next inferred as it runs out)."
-        ),
-    ] = ExecutionMode.ensemble,
-    ensemble_decay: Annotated[
-        float,
-        typer.Option(
-            help="Temporal-ensembling lambda of w_i = exp(-lambda i), i the action's index in its chunk: 0.01 (the "
-            "paper's) averages the overlapping chunks almost evenly; larger values lean on the newest chunk."
-        ),
-    ] = 0.01,
-    latency_ms: Annotated[
-        float,
-        typer.Option(
-            help="Simulated inference latency, ms (sim): the action from the observation at t takes effect at "
-            "t + latency, and the next inference starts when the previous one has ended."
-        ),
-    ] = 0.0,
-    jpeg_quality: Annotated[
-        int,
-        typer.Option(
-            help="JPEG quality the training sessions were recorded with: every frame goes through it before the "
-            "policy sees it, as recorded frames did (0: uncompressed frames)."
-        ),
-    ] = RECORD_QUALITY,
-    state_envelope: Annotated[
-        float | None,
-        typer.Option(
-            help="Keep every command within the demonstrations' state range (the policy's train split) widened "
-            "by this many ticks, as well as the rig's workspace: the policy is not followed where it was never "
-            "trained (default: the workspace only; docs/evaluation.md)."
-        ),
-    ] = None,
     videos: Annotated[Path | None, typer.Option(help="Folder for one MP4 per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the results (JSON) here.")] = None,
     config: Annotated[Path | None, typer.Option(help="Rig config (YAML/TOML), for --backend hardware.")] = None,
@@ -183,84 +152,76 @@ def rollout(
       magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
       magvla rollout RUN_SEED0 RUN_SEED1 RUN_SEED2 --backend sim --task C    # a seed ensemble
     """
-    if (why := task_error(task)) is not None:
-        raise UserError(f"--task {why}")
+    cfg = _with_cli_choices(rollout_config, no_ensemble, first_seed, corrections)
     name = " + ".join(map(str, runs))  # the policy in control, recorded with each takeover
-    if no_ensemble and execution is not ExecutionMode.ensemble and execution is not ExecutionMode.newest:
-        raise UserError(f"--no-ensemble and --execution {execution.value} contradict each other: give one")
-    mode = ExecutionMode.newest if no_ensemble else execution
-    if not 0 <= jpeg_quality <= 100:
-        raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
-    quality = jpeg_quality or None
-    if not ensemble_decay >= 0:
-        raise UserError(f"--ensemble-decay must be >= 0, got {ensemble_decay:g}")
-    if state_envelope is not None and not state_envelope >= 0:
-        raise UserError(f"--state-envelope must be >= 0 ticks, got {state_envelope:g}")
     if backend is Backend.hardware:
-        if latency_ms:
+        if cfg.latency_ms:
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
         from cli.rollout_hardware import rollout_hardware
 
         rollout_hardware(
             lambda: _load_all(runs),  # once the rig is open: a missing device is named before a model loads
             config,
-            task,
-            max_duration,
-            mode.value,
-            quality,
-            decay=ensemble_decay,
-            state_envelope_ticks=state_envelope,
+            cfg,
             corrections=corrections,
             lead_in_s=lead_in,
             operator=operator,
             policy_name=name,
         )
         return
-    import numpy as np
+    correction_cfg = None
+    if corrections is not None:
+        from magvla_data.record.corrections import CorrectionConfig
 
-    from magvla_data.record.corrections import FIRST_CORRECTION_SEED, CorrectionConfig, CorrectionRecorder
-    from magvla_data.record.session import SessionBusyError, SessionError
-    from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig
-    from magvla_model.rollout import rollout as run_rollout
+        correction_cfg = CorrectionConfig(
+            out=corrections, lead_in_s=lead_in, stall_s=stall, operator_max_s=takeover_max
+        )
+    summary = _rollout_sim(runs, cfg, correction_cfg, videos)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(summary, indent=1))
+    if as_json:
+        print(json.dumps(summary, indent=1))
+    else:
+        _print_summary(summary, cfg, corrections)
 
-    seeds = range(first_seed, first_seed + trials) if first_seed is not None else range(0)
-    if corrections is not None and set(seeds) & set(range(FIRST_ROLLOUT_SEED, FIRST_CORRECTION_SEED)):
+
+def _with_cli_choices(
+    cfg: RolloutConfig, no_ensemble: bool, first_seed: int | None, corrections: Path | None
+) -> RolloutConfig:
+    """``cfg`` with --no-ensemble and --first-seed applied: --first-seed's default follows --corrections, and
+    corrections never come from the evaluation's layouts."""
+    from magvla_data.record.corrections import FIRST_CORRECTION_SEED
+
+    if no_ensemble and cfg.execution is Execution.chunk:
+        raise UserError("--no-ensemble and --execution chunk contradict each other: give one")
+    if first_seed is None:
+        first_seed = FIRST_CORRECTION_SEED if corrections is not None else FIRST_ROLLOUT_SEED
+    elif corrections is not None and FIRST_ROLLOUT_SEED - cfg.trials < first_seed < FIRST_CORRECTION_SEED:
         raise UserError(
             f"--corrections with --first-seed {first_seed}: layouts {FIRST_ROLLOUT_SEED}-{FIRST_CORRECTION_SEED - 1} "
             "are the evaluation's; corrections recorded there would train on them (use --first-seed "
             f"{FIRST_CORRECTION_SEED} or above)"
         )
-    if first_seed is None:
-        first_seed = FIRST_CORRECTION_SEED if corrections is not None else FIRST_ROLLOUT_SEED
-    try:
-        correction_cfg = None
-        if corrections is not None:
-            correction_cfg = CorrectionConfig(
-                out=corrections, lead_in_s=lead_in, stall_s=stall, operator_max_s=takeover_max
-            )
-        cfg = RolloutConfig(
-            task=task,
-            trials=trials,
-            first_seed=first_seed,
-            max_duration_s=max_duration,
-            execution=mode.value,  # type: ignore[arg-type]  # RolloutConfig turns it into an Execution
-            decay=ensemble_decay,
-            latency_ms=latency_ms,
-            jpeg_quality=quality,
-            state_envelope_ticks=state_envelope,
-        )
-    except BadInput as exc:
-        raise UserError(str(exc)) from None
+    execution = Execution.newest if no_ensemble else cfg.execution
+    return dataclasses.replace(cfg, first_seed=first_seed, execution=execution)  # checked again: --first-seed
+
+
+def _rollout_sim(runs: list[Path], cfg: RolloutConfig, correction_cfg: Any, videos: Path | None) -> dict[str, Any]:
+    """The trials on the simulated rig (with takeovers recorded into ``correction_cfg.out``): the summary."""
+    import numpy as np
+
+    from magvla_data.record.corrections import CorrectionRecorder
+    from magvla_data.record.session import SessionBusyError, SessionError
+    from magvla_model.rollout import rollout as run_rollout
+
     policies = _load_all(runs)
     policy = policies[0]
-    if state_envelope is not None:
-        from magvla_model.runtime import state_envelope as envelope_of
+    if cfg.state_envelope_ticks is not None:
+        from magvla_model.runtime import state_envelope
 
-        try:
-            envelope_of(policy.stats, state_envelope, f"{runs[0]}")
-        except BadInput as exc:
-            raise UserError(str(exc)) from None
-    console = Console(stderr=True)
+        state_envelope(policy.stats, cfg.state_envelope_ticks, f"{runs[0]}")  # the policy has a state range
+    name = " + ".join(map(str, runs))
     with contextlib.ExitStack() as stack:
         recorder = None
         if correction_cfg is not None:
@@ -269,28 +230,27 @@ def rollout(
                 recorder = stack.enter_context(CorrectionRecorder(correction_cfg, name, mean, std))
             except (SessionError, SessionBusyError) as exc:
                 raise UserError(str(exc)) from None
-        bar = stack.enter_context(progress_bar(console))
-        job = bar.add_task(f"rollout task {task}", total=trials)
+        bar = stack.enter_context(progress_bar(Console(stderr=True)))
+        job = bar.add_task(f"rollout task {cfg.task}", total=cfg.trials)
         summary = run_rollout(policies, cfg, videos, on_trial=lambda _t: bar.advance(job), corrections=recorder)
     summary["runs"] = [str(r) for r in runs]
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(summary, indent=1))
-    if as_json:
-        print(json.dumps(summary, indent=1))
-        return
+    return summary
+
+
+def _print_summary(summary: dict[str, Any], cfg: RolloutConfig, corrections: Path | None) -> None:
     timing = summary["inference_ms"]
-    Console().print(
-        f"task {task}, {trials} trials: approach {100 * summary['approach_success_rate']:.0f}%, "
-        f"transport {100 * summary['transport_success_rate']:.0f}% (latency {latency_ms:g} ms; inference "
+    console = Console()
+    console.print(
+        f"task {cfg.task}, {cfg.trials} trials: approach {100 * summary['approach_success_rate']:.0f}%, "
+        f"transport {100 * summary['transport_success_rate']:.0f}% (latency {cfg.latency_ms:g} ms; inference "
         f"{timing.get('p50', float('nan')):.1f} ms p50 over {timing['count']} steps)"
     )
     failed = {kind.replace("_", " "): n for kind, n in summary["failures"].items() if n}
     if failed:
-        Console().print("failures: " + ", ".join(f"{n} {kind}" for kind, n in failed.items()))
+        console.print("failures: " + ", ".join(f"{n} {kind}" for kind, n in failed.items()))
     if corrections is not None:
         done = sum(bool(r["operator_success"]) for r in summary["results"] if r["takeover_s"] is not None)
-        Console().print(
+        console.print(
             f"{summary['takeovers']} takeover(s), {done} finished by the operator, recorded in {corrections} "
             f"(next: magvla label-phases {corrections})"
         )

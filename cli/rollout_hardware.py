@@ -17,22 +17,20 @@ import typer
 
 from cli.errors import UserError
 from magvla_data.contract import RECORD_QUALITY
+from magvla_model.rollout_config import RolloutConfig
 
 
 def rollout_hardware(
     load_policies: Callable[[], list[Any]],
     config_path: Path | None,
-    task: str,
-    max_duration_s: float,
-    execution: str,
-    jpeg_quality: int | None,
+    rollout: RolloutConfig,
     corrections: Path | None = None,
     lead_in_s: float = 1.0,
     operator: str = "unknown",
     policy_name: str = "",
-    decay: float = 0.01,
-    state_envelope_ticks: float | None = None,
 ) -> None:
+    """One episode of ``rollout`` on the rig of ``config_path`` (task, duration, execution, JPEG quality, state
+    envelope; its trials and seeds are the simulator's), a Touch clutch handing an arm over with ``corrections``."""
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
     from magvla_data.record.clutch import ClutchHandover
@@ -49,13 +47,13 @@ def rollout_hardware(
         # the policy (and torch) once the devices answered: a missing one is named in a second, not after a load
         policies = load_policies()  # one, or several (a seed ensemble)
         from magvla_model.hw_rollout import control_loop
-        from magvla_model.runtime import Execution, PolicyController, state_envelope
+        from magvla_model.runtime import PolicyController, state_envelope
 
         limits = SafetyLimits.of_mappings(rig.config.mapping)
-        if state_envelope_ticks is not None:  # the first policy's train split bounds the state envelope
-            limits = limits.within(*state_envelope(policies[0].stats, state_envelope_ticks, policy_name))
-        prompt = assign_prompt(task, "hardware", 0, split="test").text
-        controller = PolicyController(policies, prompt, jpeg_quality=jpeg_quality)
+        if rollout.state_envelope_ticks is not None:  # the first policy's train split bounds the state envelope
+            limits = limits.within(*state_envelope(policies[0].stats, rollout.state_envelope_ticks, policy_name))
+        prompt = assign_prompt(rollout.task, "hardware", 0, split="test").text
+        controller = PolicyController(policies, prompt, jpeg_quality=rollout.jpeg_quality)
         handover = None
         if session is not None:
             handover = ClutchHandover(
@@ -64,10 +62,10 @@ def rollout_hardware(
                 rig.haptics.devices,
                 rig.config.mapping,
                 rig.camera,
-                EpisodeOrigin.hardware(rig.config, task, operator),
+                EpisodeOrigin.hardware(rig.config, rollout.task, operator),
                 policy_name,
                 lead_in_s=lead_in_s,
-                jpeg_quality=jpeg_quality or RECORD_QUALITY,
+                jpeg_quality=rollout.jpeg_quality or RECORD_QUALITY,
             )
             stack.enter_context(handover)
         print("hold SPACE to let the policy move the arms; release to stop; q or ESC: emergency stop", file=sys.stderr)
@@ -80,10 +78,11 @@ def rollout_hardware(
                 controller,
                 limits,
                 keys,
-                max_duration_s,
+                rollout.max_duration_s,
+                control_hz=rollout.control_hz,
                 um_per_tick=rig.config.um_per_tick,
-                execution=Execution(execution),
-                decay=decay,
+                execution=rollout.execution,
+                decay=rollout.decay,
                 handover=handover,
             )
         if handover is not None and result.ended_by == "device_lost":  # the open episode ends aborted

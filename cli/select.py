@@ -10,42 +10,35 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
+from cli.config_options import config_options
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from cli.rollout import ExecutionMode
 from magvla_data.atomic import OutputLock, write_atomic
-from magvla_data.contract import RECORD_QUALITY, TASKS, task_error
+from magvla_data.contract import RECORD_QUALITY, TASKS
+from magvla_model.rollout_config import SelectConfig
 
 
 @user_errors
+@config_options(
+    SelectConfig,
+    names={"tasks": "task", "max_duration_s": "max_duration", "decay": "ensemble_decay"},
+    convert={"jpeg_quality": (int, RECORD_QUALITY, lambda quality: quality or None)},
+    help={
+        "tasks": f"Task to validate on, repeatable (default: {', '.join(TASKS)}).",
+        "first_seed": "Layout seed of the first trial; all must lie in 13000-19999, the selection layouts (not the "
+        "evaluation's 10000-12999 nor the corrections' 20000+).",
+        "jpeg_quality": "JPEG quality the training sessions were recorded with (0: uncompressed frames).",
+    },
+)
 def select(
     runs: Annotated[
         list[Path],
         typer.Argument(help="Run folders (their checkpoints are the candidates) or saved policy folders."),
     ],
-    task: Annotated[
-        list[str] | None, typer.Option(help=f"Task to validate on, repeatable (default: {', '.join(TASKS)}).")
-    ] = None,
-    trials: Annotated[int, typer.Option(help="Validation layouts per task.")] = 10,
-    first_seed: Annotated[
-        int,
-        typer.Option(
-            help="Layout seed of the first trial; all must lie in 13000-19999, the selection layouts (not the "
-            "evaluation's 10000-12999 nor the corrections' 20000+)."
-        ),
-    ] = 13_000,
+    config: SelectConfig,
     step: Annotated[
         list[int] | None, typer.Option(help="Only the checkpoints at this training step, repeatable (default: all).")
     ] = None,
-    max_duration: Annotated[float, typer.Option(help="Longest trial, s.")] = 60.0,
-    execution: Annotated[
-        ExecutionMode, typer.Option(help="How chunks become actions (as in magvla rollout).")
-    ] = ExecutionMode.ensemble,
-    ensemble_decay: Annotated[float, typer.Option(help="Temporal-ensembling lambda (as in magvla rollout).")] = 0.01,
-    latency_ms: Annotated[float, typer.Option(help="Simulated inference latency, ms.")] = 0.0,
-    jpeg_quality: Annotated[
-        int, typer.Option(help="JPEG quality the training sessions were recorded with (0: uncompressed frames).")
-    ] = RECORD_QUALITY,
     jobs: Annotated[int, typer.Option(help="Rollouts run side by side, one process (and one core) each.")] = 1,
     out: Annotated[
         Path | None,
@@ -62,45 +55,44 @@ def select(
       magvla select RUN --trials 10 --jobs 2 --out SELECT.json
       magvla select RUN_SEED0 RUN_SEED1 --step 4000 --step 5000 --task C --plot select.png
     """
-    from magvla_model.select import SelectConfig, SelectError, SelectProgress, candidates
-    from magvla_model.select import select as run_select
-    from magvla_model.tables import selection_chart, selection_table
+    from magvla_model.select import candidates
 
-    tasks = tuple(task or TASKS)
-    for t in tasks:
-        if (why := task_error(t)) is not None:
-            raise UserError(f"--task {why}")
-    if not 0 <= jpeg_quality <= 100:
-        raise UserError(f"--jpeg-quality must be in 0..100 (0: uncompressed frames), got {jpeg_quality}")
     if plot is not None and plot.suffix.lower() != ".png":
         raise UserError(f"{plot}: --plot writes a PNG (name it .png)")
-    try:
-        config = SelectConfig(
-            tasks=tasks,
-            trials=trials,
-            first_seed=first_seed,
-            max_duration_s=max_duration,
-            execution=execution.value,
-            decay=ensemble_decay,
-            latency_ms=latency_ms,
-            jpeg_quality=jpeg_quality or None,
-        )
-        cands = candidates(runs, step)
-        if jobs < 1:
-            raise SelectError(f"--jobs must be >= 1, got {jobs}")
-        for c in cands:  # a broken candidate is named before any rollout runs
-            _check_loads(c.path)
-    except SelectError as exc:
-        raise UserError(str(exc)) from None
+    if jobs < 1:  # before the candidates are read (select() checks it again, for other callers)
+        raise UserError(f"--jobs must be >= 1, got {jobs}")
+    cands = candidates(runs, step)  # a SelectError (bad input) is one line, exit 2
+    for c in cands:  # a broken candidate is named before any rollout runs
+        _check_loads(c.path)
+    result = _run(cands, config, jobs, out)
+    if plot is not None:
+        from magvla_model.tables import selection_chart
+
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        selection_chart(result, plot)
+    if as_json:
+        print(json.dumps(result, indent=1))
+        return
+    from magvla_model.tables import selection_table
+
+    console = Console(soft_wrap=True, markup=False)  # a table and a path to copy: never wrapped
+    console.print(selection_table(result))
+    best: dict[str, Any] = result["selected"]
+    console.print(f"selected {best['name']}: {best['path']} (next: magvla rollout {best['path']} --task T --trials 20)")
+
+
+def _run(cands: list[Any], config: SelectConfig, jobs: int, out: Path | None) -> dict[str, Any]:
+    """Every candidate's rollouts (resumed from OUT.partial, kept there as they finish), ranked; written to OUT."""
+    from magvla_model.select import SelectProgress
+    from magvla_model.select import select as run_select
+
+    tasks = config.tasks
     with contextlib.ExitStack() as stack:
         if out is not None:  # one writer: a second selection into OUT is refused, naming this one
             out.parent.mkdir(parents=True, exist_ok=True)
             stack.enter_context(OutputLock(out, "magvla select"))
         progress = SelectProgress(out, config) if out is not None else None
-        try:
-            done = progress.load() if progress is not None else {}
-        except SelectError as exc:
-            raise UserError(str(exc)) from None
+        done = progress.load() if progress is not None else {}
         paths = {str(c.path) for c in cands}
         done = {key: summary for key, summary in done.items() if key[0] in paths}  # others' rollouts stay unused
         console = Console(stderr=True)
@@ -120,18 +112,7 @@ def select(
             out.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(out, json.dumps(result, indent=1))
             progress.finish()
-        if plot is not None:
-            plot.parent.mkdir(parents=True, exist_ok=True)
-            selection_chart(result, plot)
-        if as_json:
-            print(json.dumps(result, indent=1))
-            return
-        console = Console(soft_wrap=True, markup=False)  # a table and a path to copy: never wrapped
-        console.print(selection_table(result))
-        best: dict[str, Any] = result["selected"]
-        console.print(
-            f"selected {best['name']}: {best['path']} (next: magvla rollout {best['path']} --task T --trials 20)"
-        )
+    return result
 
 
 def _check_loads(path: Path) -> None:

@@ -4,60 +4,24 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
 
+from cli.config_options import config_options
 from cli.errors import UserError, user_errors
 from cli.progress import TrainBar
-from magvla_data.errors import BadInput
-from magvla_model.config import HEADS
-from magvla_model.presets import PRESETS, get_preset
+from magvla_model.presets import PRESETS, TrainOptions
 
 
 @user_errors
+@config_options(TrainOptions, param="options", help={"preset": f"Preset: {', '.join(PRESETS)}."})
 def train(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder DS (with DS/train and DS/val).")],
     out: Annotated[Path, typer.Option(help="Run folder RUN (config, metrics.jsonl, loss.png, checkpoints, policy).")],
-    preset: Annotated[str, typer.Option(help=f"Preset: {', '.join(PRESETS)}.")] = "cpu",
-    head: Annotated[str | None, typer.Option(help=f"Action head: {', '.join(HEADS)} (default: the preset's).")] = None,
-    steps: Annotated[int | None, typer.Option(help="Optimiser steps (default: the preset's).")] = None,
-    batch_size: Annotated[int | None, typer.Option(help="Effective batch, over processes and accumulation.")] = None,
-    micro_batch: Annotated[int | None, typer.Option(help="Samples per process per forward pass.")] = None,
-    lr: Annotated[float | None, typer.Option(help="Peak learning rate.")] = None,
-    image_size: Annotated[int | None, typer.Option(help="Frame side in pixels (multiple of 28).")] = None,
-    model_id: Annotated[str | None, typer.Option(help="Hub id or local path of the backbone's weights.")] = None,
-    eval_every: Annotated[int | None, typer.Option(help="Steps between validations.")] = None,
-    save_every: Annotated[int | None, typer.Option(help="Steps between checkpoints.")] = None,
-    seed: Annotated[
-        int | None, typer.Option(help="Seed of sampling, augmentation, dropout and initialisation.")
-    ] = None,
-    no_augment: Annotated[bool, typer.Option("--no-augment", help="Turn the photometric augmentation off.")] = False,
-    motion_token: Annotated[
-        bool,
-        typer.Option(
-            "--motion-token",
-            help="Give the action decoder the arms' last state steps as one more token (not in the paper; "
-            "docs/results.md).",
-        ),
-    ] = False,
-    motion_token_dropout: Annotated[
-        float,
-        typer.Option(
-            help="With --motion-token: the share of training samples whose motion token is masked out "
-            "(0 keeps it always; e.g. 0.5 against the copycat failure, docs/results.md).",
-        ),
-    ] = 0.0,
-    keyframe_weight: Annotated[
-        float,
-        typer.Option(
-            help="How much the sample draw favours keyframes, where copying the arms' last step is wrong "
-            "(0 uniform, 1 in proportion to that error; against the copycat failure, docs/training.md).",
-        ),
-    ] = 0.0,
+    options: TrainOptions,
     resume: Annotated[bool, typer.Option(help="Continue RUN from its latest checkpoint.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -71,47 +35,7 @@ def train(
       magvla train DS --out RUN --preset cpu --head flow --steps 200
       accelerate launch --num_processes 4 -m cli.main train DS --out RUN --preset magvla-7b
     """
-    try:
-        chosen = get_preset(preset)
-    except BadInput as exc:
-        raise UserError(str(exc)) from None
-    if head is not None and head not in HEADS:
-        raise UserError(f"--head {head!r}: choose one of {', '.join(HEADS)}")
-    policy = chosen.policy
-    if head is not None:
-        policy = replace(policy, head=replace(policy.head, kind=head))
-    if motion_token_dropout and not motion_token:
-        raise UserError("--motion-token-dropout needs --motion-token")
-    if motion_token:
-        try:
-            policy = replace(policy, motion_token=True, motion_token_dropout=motion_token_dropout)
-        except BadInput as exc:
-            raise UserError(f"--motion-token-dropout {motion_token_dropout}: {exc}") from None
-    bb_changes = {k: v for k, v in {"image_size": image_size, "model_id": model_id}.items() if v is not None}
-    if bb_changes:
-        policy = replace(policy, backbone=replace(policy.backbone, **bb_changes))  # type: ignore[arg-type]
-    train_changes: dict[str, object] = {
-        k: v
-        for k, v in {
-            "steps": steps,
-            "batch_size": batch_size,
-            "micro_batch": micro_batch,
-            "lr": lr,
-            "eval_every": eval_every,
-            "save_every": save_every,
-            "seed": seed,
-        }.items()
-        if v is not None
-    }
-    if batch_size is not None and micro_batch is None:
-        train_changes["micro_batch"] = min(chosen.train.micro_batch, batch_size)
-    if no_augment:
-        train_changes["augment"] = None
-    if not 0 <= keyframe_weight <= 1:
-        raise UserError(f"--keyframe-weight {keyframe_weight}: must be in [0, 1]")
-    if keyframe_weight:
-        train_changes["keyframe_weight"] = keyframe_weight
-    cfg = replace(chosen.train, **train_changes)  # type: ignore[arg-type]
+    policy, cfg = options.resolve()
     from magvla_model.data import DataError
     from magvla_model.train import TrainError
     from magvla_model.train import train as run_training
@@ -123,7 +47,7 @@ def train(
             out,
             policy,
             cfg,
-            preset=preset,
+            preset=options.preset,
             resume=resume,
             callback=TrainBar(console, log_validation=not as_json),
         )

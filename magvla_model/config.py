@@ -186,8 +186,8 @@ class PolicyConfig:
         if self.state_dim < 1:
             raise ConfigError("PolicyConfig.state_dim must be >= 1")
         if not 0 <= self.motion_token_dropout < 1:
-            raise ConfigError("PolicyConfig.motion_token_dropout must be in [0, 1)")
+            raise ConfigError(f"PolicyConfig.motion_token_dropout must be in [0, 1), got {self.motion_token_dropout!r}")
         if self.motion_token_dropout > 0 and not self.motion_token:
-            raise ConfigError("PolicyConfig.motion_token_dropout needs motion_token")
+            raise ConfigError("PolicyConfig.motion_token_dropout needs PolicyConfig.motion_token")
         if not self.smooth_l1_beta > 0:
             raise ConfigError("PolicyConfig.smooth_l1_beta must be > 0")

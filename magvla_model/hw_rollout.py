@@ -25,7 +25,8 @@ from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.interfaces import Camera, KeySource, Manipulator
 from magvla_data.rig.limits import SafetyLimits, arm_state_ticks
 from magvla_model.control import ControlLoop, StopMotion, WallTime
-from magvla_model.runtime import ChunkExecutor, Execution, PolicyController
+from magvla_model.rollout_config import Execution
+from magvla_model.runtime import ChunkExecutor, PolicyController
 
 DEADMAN_KEY = " "
 STOP_KEYS = ("q", "\x1b")

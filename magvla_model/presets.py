@@ -9,7 +9,8 @@ rate or warm-up; the presets use 1e-4 with 100 warm-up steps (LoRA fine-tuning's
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass, field, replace
+import re
+from dataclasses import asdict, dataclass, field, fields, replace
 
 from magvla_data.errors import BadInput, ConfigError
 from magvla_model.config import BackboneConfig, HeadConfig, PolicyConfig
@@ -61,7 +62,7 @@ class TrainConfig:
             if getattr(self, name) < 1:
                 raise ConfigError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         if self.batch_size % self.micro_batch:
-            raise ConfigError(f"TrainConfig.batch_size {self.batch_size} must be a multiple of micro_batch")
+            raise ConfigError(f"TrainConfig.batch_size {self.batch_size} must be a multiple of TrainConfig.micro_batch")
         if not self.lr > 0 or self.weight_decay < 0 or self.grad_clip < 0:
             raise ConfigError("TrainConfig.lr must be > 0, weight_decay and grad_clip >= 0")
         if self.warmup_steps < 0:
@@ -158,3 +159,87 @@ def get_preset(name: str) -> Preset:
     close = difflib.get_close_matches(name, PRESETS, n=2, cutoff=0.4)
     hint = f"did you mean {' or '.join(close)}? " if close else ""
     raise PresetError(f"unknown preset {name!r}: {hint}presets are {', '.join(PRESETS)}")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """A preset with single fields overridden: what ``magvla train``'s options choose. Each value is checked by
+    the config it lands in (``PolicyConfig``, ``HeadConfig``, ``BackboneConfig``, ``TrainConfig``); a refusal
+    names the option.
+
+    Args:
+        preset: Preset: the backbone, head and optimisation (magvla train --help lists them).
+        head: Action head: act, mlp, diffusion or flow (None: the preset's).
+        steps: Optimiser steps (None: the preset's).
+        batch_size: Effective batch, over processes and accumulation (None: the preset's; the micro-batch is
+            lowered to it when larger).
+        micro_batch: Samples per process per forward pass (None: the preset's).
+        lr: Peak learning rate (None: the preset's).
+        image_size: Frame side in pixels, a multiple of 28 (None: the preset's).
+        model_id: Hub id or local path of the backbone's weights (None: the preset's).
+        eval_every: Steps between validations (None: the preset's).
+        save_every: Steps between checkpoints (None: the preset's).
+        seed: Seed of sampling, augmentation, dropout and initialisation (None: the preset's).
+        no_augment: Turn the photometric augmentation off.
+        motion_token: Give the action decoder the arms' last state steps as one more token (not in the paper;
+            docs/results.md).
+        motion_token_dropout: With motion_token: the share of training samples whose motion token is masked out
+            (0 keeps it always; e.g. 0.5 against the copycat failure, docs/results.md; None: the preset's).
+        keyframe_weight: How much the sample draw favours keyframes, where copying the arms' last step is wrong
+            (0 uniform, 1 in proportion to that error; against the copycat failure, docs/training.md; None: the
+            preset's).
+    """
+
+    preset: str = "cpu"
+    head: str | None = None
+    steps: int | None = None
+    batch_size: int | None = None
+    micro_batch: int | None = None
+    lr: float | None = None
+    image_size: int | None = None
+    model_id: str | None = None
+    eval_every: int | None = None
+    save_every: int | None = None
+    seed: int | None = None
+    no_augment: bool = False
+    motion_token: bool = False
+    motion_token_dropout: float | None = None
+    keyframe_weight: float | None = None
+
+    def __post_init__(self) -> None:
+        self.resolve()  # every override checked where it lands
+
+    def resolve(self) -> tuple[PolicyConfig, TrainConfig]:
+        """The preset's policy and training configurations with the overrides applied."""
+        chosen = get_preset(self.preset)
+        given = {name: value for name, value in asdict(self).items() if value is not None and value is not False}
+        policy, train = chosen.policy, chosen.train
+        try:
+            if self.head is not None:
+                policy = replace(policy, head=replace(policy.head, kind=self.head))
+            backbone = {k: given[k] for k in ("image_size", "model_id") if k in given}
+            if backbone:
+                policy = replace(policy, backbone=replace(policy.backbone, **backbone))
+            motion = {k: given[k] for k in ("motion_token", "motion_token_dropout") if k in given}
+            if motion:
+                policy = replace(policy, **motion)
+            changes = {k: given[k] for k in _TRAIN_OPTIONS if k in given}
+            if self.batch_size is not None and self.micro_batch is None:
+                changes["micro_batch"] = min(train.micro_batch, self.batch_size)
+            if self.no_augment:
+                changes["augment"] = None
+            train = replace(train, **changes)
+        except ConfigError as exc:  # the config's field named as the option that set it
+            raise ConfigError(_CONFIG_FIELD.sub(_option_of, str(exc))) from None
+        return policy, train
+
+
+_TRAIN_OPTIONS = ("steps", "batch_size", "micro_batch", "lr", "eval_every", "save_every", "seed", "keyframe_weight")
+_CONFIG_FIELD = re.compile(r"\b(?:TrainConfig|PolicyConfig|HeadConfig|BackboneConfig)\.(\w+)")
+
+
+def _option_of(match: re.Match[str]) -> str:
+    """The option of a config field that ``TrainOptions`` sets (``HeadConfig.kind`` is ``--head``), else the field."""
+    name = "head" if match.group(0) == "HeadConfig.kind" else match.group(1)
+    options = {f.name for f in fields(TrainOptions)}
+    return f"--{name.replace('_', '-')}" if name in options else match.group(0)

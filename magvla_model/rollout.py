@@ -30,67 +30,16 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import check_task
-from magvla_data.errors import ConfigError
-from magvla_data.jpeg import RECORD_QUALITY
 from magvla_data.prompts import assign_prompt
 from magvla_data.record.corrections import CorrectionRecorder
 from magvla_data.rig.limits import SafetyLimits, arm_state_ticks
 from magvla_data.sim.rig import TRANSPORT, SimRig, SimRigConfig
 from magvla_model.control import ControlLoop, ControlStep, SimulatedTime
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.runtime import ChunkExecutor, Execution, PolicyController, state_envelope
+from magvla_model.rollout_config import RolloutConfig
+from magvla_model.runtime import ChunkExecutor, PolicyController, state_envelope
 
-FIRST_ROLLOUT_SEED = 10_000
 FAILURES = ("never_engaged", "lost_contact", "in_contact")  # TrialResult.failure, in the summary's order
-
-
-@dataclass(frozen=True)
-class RolloutConfig:
-    """Closed-loop trials on the simulated rig.
-
-    Args:
-        task: A, B or C.
-        trials: Number of trials (seeds first_seed, first_seed + 1, ...).
-        first_seed: Layout seed of the first trial (recordings use small seeds; 10000+ are unseen layouts).
-        control_hz: Policy rate, Hz (the dataset's 10 Hz).
-        max_duration_s: Longest trial, s.
-        hold_s: A trial ends this long after the cargo reaches the goal, s.
-        decay: Temporal-ensembling lambda of w_i = exp(-lambda i), i the action's index in its chunk (>= 0).
-        execution: How chunks become actions: ``ensemble`` (the paper's temporal ensembling), ``newest`` (the
-            newest chunk's action for the step), ``chunk`` (each chunk's actions in turn).
-        prompt_seed: Seed of the prompt drawn per trial (from the task's 70-prompt pool).
-        latency_ms: Simulated inference latency, ms: the action computed from the observation at time t takes
-            effect at t + latency; the next inference starts when the previous one has ended.
-        jpeg_quality: The JPEG quality the training sessions were recorded with (None: uncompressed frames).
-        state_envelope_ticks: Margin, ticks, of the state envelope: every command also stays within the
-            demonstrations' state range (the policy's stats) widened by it (None: the rig's workspace only).
-    """
-
-    task: str = "A"
-    trials: int = 20
-    first_seed: int = FIRST_ROLLOUT_SEED
-    control_hz: float = 10.0
-    max_duration_s: float = 60.0
-    hold_s: float = 0.5
-    decay: float = 0.01
-    execution: Execution = Execution.ensemble
-    prompt_seed: int = 0
-    latency_ms: float = 0.0
-    jpeg_quality: int | None = RECORD_QUALITY
-    state_envelope_ticks: float | None = None
-
-    def __post_init__(self) -> None:
-        check_task(self.task, "RolloutConfig.task")
-        if self.trials < 1 or not self.max_duration_s > 0 or not self.control_hz > 0:
-            raise ConfigError("RolloutConfig.trials must be >= 1, max_duration_s and control_hz > 0")
-        if not self.decay >= 0:
-            raise ConfigError(f"--ensemble-decay must be >= 0, got {self.decay:g}")
-        if not 0 <= self.latency_ms <= 10_000:
-            raise ConfigError(f"--latency-ms must be in 0..10000 ms, got {self.latency_ms:g}")
-        if self.state_envelope_ticks is not None and not self.state_envelope_ticks >= 0:
-            raise ConfigError(f"--state-envelope must be >= 0 ticks, got {self.state_envelope_ticks:g}")
-        object.__setattr__(self, "execution", Execution(self.execution))
 
 
 @dataclass

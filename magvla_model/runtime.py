@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -28,6 +27,7 @@ from magvla_data.jpeg import RECORD_QUALITY
 from magvla_model.cache import FrameFeatureCache
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.preprocess import ObservationConfig
+from magvla_model.rollout_config import Execution
 
 
 class TemporalEnsembler:
@@ -183,14 +183,6 @@ class PolicyController:
         self.last_chunk = np.mean(chunks, axis=0)
         self.last_phase_prob = np.mean(probs, axis=0)
         return self.last_chunk
-
-
-class Execution(StrEnum):
-    """How the chunks the policy predicts become the executed actions."""
-
-    ensemble = "ensemble"  # the paper's temporal ensembling over every chunk that covers the step
-    newest = "newest"  # the newest chunk's action for the step (no ensembling)
-    chunk = "chunk"  # plain chunk execution: one chunk's actions in turn, the next inferred as it runs out
 
 
 class ChunkExecutor:

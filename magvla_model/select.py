@@ -29,22 +29,11 @@ from pathlib import Path
 from typing import Any
 
 from magvla_data.atomic import write_atomic
-from magvla_data.contract import TASKS
-from magvla_data.errors import BadInput
-from magvla_data.jpeg import RECORD_QUALITY
-from magvla_data.record.corrections import FIRST_CORRECTION_SEED
 from magvla_model.evaluate import policy_dir
-from magvla_model.rollout import FIRST_ROLLOUT_SEED, RolloutConfig, rollout
-
-FIRST_VALIDATION_SEED = 13_000  # the evaluation layouts are FIRST_ROLLOUT_SEED (10000) up to it
-VALIDATION_SEEDS = range(FIRST_VALIDATION_SEED, FIRST_CORRECTION_SEED)  # 13000-19999
-
+from magvla_model.rollout import rollout
+from magvla_model.rollout_config import SelectConfig, SelectError
 
 _STEP = re.compile(r"step-\d+")
-
-
-class SelectError(BadInput):
-    """Candidates or a configuration that cannot be selected from; the message names the path or the field."""
 
 
 @dataclass(frozen=True)
@@ -92,59 +81,6 @@ def candidates(runs: Sequence[Path], steps: Sequence[int] | None = None) -> list
     if not found:
         raise SelectError("no candidates: give one or more run folders")
     return found
-
-
-@dataclass(frozen=True)
-class SelectConfig:
-    """The validation rollouts every candidate gets (``RolloutConfig``'s options, the same for all of them).
-
-    Args:
-        tasks: The tasks to roll out, a subset of A, B, C.
-        trials: Trials per task (layout seeds first_seed, first_seed + 1, ...).
-        first_seed: Layout seed of the first trial; every seed must lie in 13000-19999 (``VALIDATION_SEEDS``).
-        max_duration_s: Longest trial, s.
-        execution: ``ensemble``, ``newest`` or ``chunk`` (``RolloutConfig.execution``).
-        decay: Temporal-ensembling lambda (``RolloutConfig.decay``).
-        latency_ms: Simulated inference latency, ms.
-        jpeg_quality: The JPEG quality of the training sessions (None: uncompressed frames).
-    """
-
-    tasks: tuple[str, ...] = TASKS
-    trials: int = 10
-    first_seed: int = FIRST_VALIDATION_SEED
-    max_duration_s: float = 60.0
-    execution: str = "ensemble"
-    decay: float = 0.01
-    latency_ms: float = 0.0
-    jpeg_quality: int | None = RECORD_QUALITY
-
-    def __post_init__(self) -> None:
-        if not self.tasks or any(t not in TASKS for t in self.tasks) or len(set(self.tasks)) != len(self.tasks):
-            raise SelectError(f"SelectConfig.tasks must be distinct tasks of A, B, C, got {list(self.tasks)}")
-        if self.trials < 1:
-            raise SelectError(f"--trials must be >= 1, got {self.trials}")
-        last = self.first_seed + self.trials - 1
-        if self.first_seed not in VALIDATION_SEEDS or last not in VALIDATION_SEEDS:
-            raise SelectError(
-                f"--first-seed {self.first_seed} with --trials {self.trials}: selection layouts must lie in "
-                f"{VALIDATION_SEEDS.start}-{VALIDATION_SEEDS.stop - 1} "
-                f"({FIRST_ROLLOUT_SEED}-{FIRST_VALIDATION_SEED - 1} are the evaluation's, where the chosen policy is "
-                "measured; "
-                f"{FIRST_CORRECTION_SEED} and up the corrections', which later rounds train on)"
-            )
-        self.rollout_config(self.tasks[0])  # RolloutConfig validates the rest
-
-    def rollout_config(self, task: str) -> RolloutConfig:
-        return RolloutConfig(
-            task=task,
-            trials=self.trials,
-            first_seed=self.first_seed,
-            max_duration_s=self.max_duration_s,
-            execution=self.execution,  # type: ignore[arg-type]  # RolloutConfig turns it into an Execution
-            decay=self.decay,
-            latency_ms=self.latency_ms,
-            jpeg_quality=self.jpeg_quality,
-        )
 
 
 @dataclass

@@ -1,6 +1,8 @@
 """Options bound from the config dataclasses (cli/config_options.py): one definition of each option."""
 
 import dataclasses
+import enum
+import re
 from pathlib import Path
 
 import pytest
@@ -10,6 +12,8 @@ from typer.testing import CliRunner
 from cli.config_options import config_options, field_help
 from cli.main import app
 from magvla_data.dataset.config import BuildConfig
+from magvla_model.presets import TrainOptions
+from magvla_model.rollout_config import RolloutConfig, SelectConfig
 
 runner = CliRunner()
 
@@ -20,28 +24,56 @@ def _options(command_name: str) -> dict:
     return {p.name: p for p in command.params if p.param_type_name == "option"}
 
 
-def test_build_datasets_options_are_build_configs_fields_with_its_defaults_and_help() -> None:
-    options = _options("build-dataset")
-    documented = field_help(BuildConfig)
-    renamed = {"ratio": "split", "select": "episodes"}
-    for field in dataclasses.fields(BuildConfig):
-        if field.name in ("fps", "tolerance_s"):
-            assert field.name not in options
+# command -> (its config class, option renames, fields not on the command line, fields with a converted default)
+BOUND = {
+    "build-dataset": (
+        BuildConfig, {"ratio": "split", "select": "episodes"}, ("fps", "tolerance_s"), {"ratio": "60:9:6"}
+    ),
+    "rollout": (
+        RolloutConfig,
+        {"max_duration_s": "max_duration", "hold_s": "hold", "decay": "ensemble_decay",
+         "state_envelope_ticks": "state_envelope"},
+        ("first_seed", "control_hz"),
+        {},
+    ),
+    "select": (SelectConfig, {"tasks": "task", "max_duration_s": "max_duration", "decay": "ensemble_decay"}, (), {}),
+    "train": (TrainOptions, {}, (), {}),
+}  # fmt: skip
+
+
+OWN_HELP = ("task", "tasks", "trials", "first_seed", "jpeg_quality", "preset")
+
+
+@pytest.mark.parametrize("command", sorted(BOUND))
+def test_a_commands_options_are_its_configs_fields_with_their_defaults(command: str) -> None:
+    cls, renamed, skipped, converted = BOUND[command]
+    options = _options(command)
+    documented = field_help(cls)
+    for field in dataclasses.fields(cls):
+        name = renamed.get(field.name, field.name)
+        if field.name in skipped:  # (rollout's --first-seed is the command's own option)
             continue
-        option = options[renamed.get(field.name, field.name)]
-        assert option.help == documented[field.name], field.name
-        if field.name == "ratio":
-            assert option.default == "60:9:6"
+        option = options[name]
+        text = re.sub(r"([(;] ?)None: ", r"\1default: ", documented[field.name]) if field.default is None else None
+        # the class's documentation, or (task, jpeg_quality, ...) the command's own sentence for it
+        assert option.help in (documented[field.name], text) or field.name in OWN_HELP, name
+        if field.name in converted:
+            assert option.default == converted[field.name], name
         elif isinstance(field.default, tuple):
-            assert option.multiple and option.default is None
-        else:
-            assert option.default == field.default, field.name
+            assert option.multiple and option.default == (list(field.default) or None), name
+        elif field.name != "jpeg_quality":  # 0 on the command line is None (uncompressed) in the config
+            assert option.default == field.default, name
 
 
 def test_a_value_the_config_refuses_is_one_line_with_exit_2(tmp_path: Path) -> None:
     result = runner.invoke(app, ["build-dataset", str(tmp_path), "--out", str(tmp_path / "DS"), "--gop", "0"])
     assert result.exit_code == 2 and "--gop must be in 1..300 frames, got 0" in result.output
     assert not (tmp_path / "DS").exists()
+
+
+class _Mode(enum.StrEnum):
+    fast = "fast"
+    slow = "slow"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,12 +85,14 @@ class _Demo:
         names: Who, repeatable.
         limit: A cap, or none.
         quiet: Say nothing.
+        mode: How (None: the usual way).
     """
 
     speed: float = 1.5
     names: tuple[str, ...] = ()
     limit: int | None = None
     quiet: bool = False
+    mode: _Mode | None = None
 
     def __post_init__(self) -> None:
         if self.speed <= 0:
@@ -78,6 +112,11 @@ def test_the_command_gets_the_config_built_from_its_options() -> None:
     assert result.exit_code == 0, result.output
     assert seen == [("here", _Demo(speed=2.0, names=("a", "b"), limit=None, quiet=True), True)]
     assert runner.invoke(demo, ["there"]).exit_code == 0 and seen[-1][1] == _Demo()
+    assert runner.invoke(demo, ["x", "--mode", "slow"]).exit_code == 0 and seen[-1][1].mode is _Mode.slow
+    refused = runner.invoke(demo, ["x", "--mode", "sideways"])
+    assert refused.exit_code == 2 and "'sideways' is not one of 'fast'," in refused.output, refused.output
+    mode = next(p for p in typer.main.get_command(demo).params if p.name == "mode")
+    assert mode.help == "How (default: the usual way)."  # "None:" in the class is the command line's default
 
 
 def test_an_undocumented_field_or_a_clash_is_refused_when_the_command_is_made() -> None:

@@ -1,6 +1,8 @@
 """train / evaluate / replay / rollout from the command line: outputs, JSON keys, one-line errors."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -49,17 +51,23 @@ def test_train_from_the_cli_writes_a_run(sim_ds: Path, tmp_path: Path, monkeypat
     [
         (["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tni"], "did you mean cpu-tiny"),
         (["train", "{tmp}", "--out", "{tmp}/R"], "no train split"),
-        (["train", "{ds}", "--out", "{tmp}/R", "--head", "transformer"], "--head 'transformer'"),
+        (
+            ["train", "{ds}", "--out", "{tmp}/R", "--head", "transformer"],
+            "--head must be one of act, mlp, diffusion, flow, got 'transformer'",
+        ),
         (
             ["train", "{ds}", "--out", "{tmp}/R", "--preset", "cpu-tiny", "--batch-size", "6", "--micro-batch", "4"],
-            "multiple of micro_batch",
+            "--batch-size 6 must be a multiple of --micro-batch",
         ),
         (["train", "{ds}", "--out", "{tmp}/R", "--motion-token-dropout", "0.5"], "needs --motion-token"),
         (
             ["train", "{ds}", "--out", "{tmp}/R", "--motion-token", "--motion-token-dropout", "1"],
             "must be in [0, 1)",
         ),
-        (["train", "{ds}", "--out", "{tmp}/R", "--keyframe-weight", "2"], "--keyframe-weight 2.0: must be in [0, 1]"),
+        (
+            ["train", "{ds}", "--out", "{tmp}/R", "--keyframe-weight", "2"],
+            "--keyframe-weight must be in [0, 1], got 2.0",
+        ),
         (["evaluate", "{tmp}", "--dataset", "{ds}/test"], "not a training run"),
         (["evaluate", "{run}", "--dataset", "{tmp}"], "not a dataset split"),
         (["rollout", "{run}", "--task", "D"], "--task must be one of A, B, C, got 'D'"),
@@ -329,12 +337,36 @@ def test_hardware_rollout_names_a_missing_device_before_it_loads_a_policy(
     assert loads == []
 
 
-def test_the_cli_offers_exactly_the_runtime_execution_modes() -> None:
-    """cli/rollout.py restates the execution names to keep --help free of torch; they must be the library's."""
-    from cli.rollout import ExecutionMode
-    from magvla_model.runtime import Execution
+def test_help_of_the_policy_commands_loads_no_torch() -> None:
+    """rollout and select take their options from RolloutConfig / SelectConfig, which live torch-free
+    (magvla_model/rollout_config.py): --help answers without loading the model side."""
+    code = (
+        "import sys; from typer.testing import CliRunner; from cli.main import app; "
+        "r = [CliRunner().invoke(app, [c, '--help']) for c in ('rollout', 'select')]; "
+        "assert all(x.exit_code == 0 for x in r), [x.output for x in r]; "
+        "assert '--execution' in r[0].output and '--ensemble-decay' in r[1].output; "
+        "print(sorted(m for m in sys.modules if m in ('torch', 'transformers') or m.startswith('magvla_model.') "
+        "and m.split('.')[1] in ('policy', 'runtime', 'rollout', 'select', 'control')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
 
-    assert [m.value for m in ExecutionMode] == [e.value for e in Execution]
+
+def test_rollout_options_are_rollout_configs_fields(tmp_path: Path) -> None:
+    """Each value is checked once, by RolloutConfig: a bad one is its one line, exit 2, before a policy loads."""
+    cases = {
+        ("--task", "D"): "--task must be one of A, B, C, got 'D'",
+        ("--jpeg-quality", "101"): "--jpeg-quality must be in 0..100",
+        ("--ensemble-decay", "-1"): "--ensemble-decay must be >= 0",
+        ("--state-envelope", "-2"): "--state-envelope must be >= 0 ticks",
+        ("--trials", "0"): "--trials must be >= 1",
+        ("--execution", "chunk", "--no-ensemble"): "--no-ensemble and --execution chunk contradict each other",
+        ("--corrections", str(tmp_path / "RAW2"), "--first-seed", "9990"): "layouts 10000-19999 are the evaluation's",
+    }
+    for args, message in cases.items():
+        result = runner.invoke(app, ["rollout", str(tmp_path / "NO_RUN"), *args])
+        assert result.exit_code == 2 and message in result.output, (args, result.output)
+        assert not (tmp_path / "RAW2").exists()
 
 
 def test_hardware_rollout_with_corrections_records_a_clutch_takeover(

@@ -9,7 +9,8 @@ import pytest
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.limits import ArmLimits, SafetyLimits
 from magvla_model.control import ControlLoop, ControlStep, SimulatedTime, StopMotion, WallTime
-from magvla_model.runtime import ChunkExecutor, Execution
+from magvla_model.rollout_config import Execution
+from magvla_model.runtime import ChunkExecutor
 
 
 class Arm:

@@ -18,7 +18,8 @@ from magvla_data.record.session import Session
 from magvla_model.data import SplitData
 from magvla_model.evaluate import policy_dir
 from magvla_model.policy import MagVLAPolicy
-from magvla_model.rollout import RolloutConfig, rollout, run_trial
+from magvla_model.rollout import rollout, run_trial
+from magvla_model.rollout_config import RolloutConfig
 
 MEAN, STD = np.full(4, 10_000.0), np.full(4, 1_000.0)
 

@@ -206,7 +206,7 @@ def test_motion_token_dropout_masks_the_token_in_training_only(batch: dict, tmp_
     assert torch.equal(chunk, policy.predict(*args)[0])
     policy.save(tmp_path / "policy")
     assert MagVLAPolicy.from_pretrained(tmp_path / "policy").config.motion_token_dropout == 0.5
-    with pytest.raises(ValueError, match="needs motion_token"):
+    with pytest.raises(ValueError, match="needs PolicyConfig.motion_token"):
         replace(base.config, motion_token_dropout=0.5)
     with pytest.raises(ValueError, match=r"\[0, 1\)"):
         replace(config, motion_token_dropout=1.0)

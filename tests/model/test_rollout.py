@@ -14,7 +14,8 @@ from magvla_model.evaluate import policy_dir
 from magvla_model.hw_rollout import control_loop
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.replay import phase_timeline_plot, replay, save_rerun
-from magvla_model.rollout import RolloutConfig, rollout, run_trial
+from magvla_model.rollout import rollout, run_trial
+from magvla_model.rollout_config import RolloutConfig
 from magvla_model.runtime import PolicyController
 
 

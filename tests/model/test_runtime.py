@@ -151,7 +151,8 @@ def test_controller_repeats_the_first_frame_and_uses_the_cache() -> None:
 
 
 def test_executor_indexes_late_chunks_by_time_and_holds_when_none_covers_the_step() -> None:
-    from magvla_model.runtime import ChunkExecutor, Execution
+    from magvla_model.rollout_config import Execution
+    from magvla_model.runtime import ChunkExecutor
 
     chunk = np.arange(20.0).reshape(5, 4)  # predicted from the observation at step 3
     for execution in Execution:
@@ -167,7 +168,8 @@ def test_executor_indexes_late_chunks_by_time_and_holds_when_none_covers_the_ste
 
 
 def test_chunk_execution_infers_only_as_the_chunk_runs_out() -> None:
-    from magvla_model.runtime import ChunkExecutor, Execution
+    from magvla_model.rollout_config import Execution
+    from magvla_model.runtime import ChunkExecutor
 
     ex = ChunkExecutor(Execution.chunk)
     assert ex.wants_inference(0, latency_steps=0)

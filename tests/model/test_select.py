@@ -44,7 +44,7 @@ def test_selection_never_uses_an_evaluation_or_a_corrections_layout(first_seed: 
 def test_the_config_refuses_bad_tasks_and_rollout_options() -> None:
     with pytest.raises(SelectError, match="distinct tasks"):
         SelectConfig(tasks=("A", "A"))
-    with pytest.raises(SelectError, match="distinct tasks"):
+    with pytest.raises(ValueError, match="--task must be one of A, B, C, got 'D'"):
         SelectConfig(tasks=("D",))
     with pytest.raises(SelectError, match="--trials must be >= 1"):
         SelectConfig(trials=0)

@@ -610,7 +610,7 @@ def cases() -> list[Case]:
     add(
         "train: unknown head",
         lambda d, fx: [*tr, str(fx.ds), "--out", str(d / "RUN"), "--head", "lstm"],
-        "--head 'lstm'",
+        "--head must be one of act, mlp, diffusion, flow, got 'lstm'",
         absent=("RUN",),
     )
     add(
@@ -633,7 +633,7 @@ def cases() -> list[Case]:
             "--micro-batch",
             "2",
         ],
-        "must be a multiple of micro_batch",
+        "must be a multiple of --micro-batch",
         absent=("RUN",),
     )
     for opt, val in (("--steps", "0"), ("--lr", "nan"), ("--image-size", "100"), ("--batch-size", "0")):
@@ -649,7 +649,7 @@ def cases() -> list[Case]:
                 opt,
                 val,
             ],
-            opt.lstrip("-").replace("-", "_"),
+            opt,  # the refusal names the option
             absent=("RUN",),
         )
     # evaluate / replay / rollout
