@@ -56,6 +56,9 @@ IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export", "select"}
 # lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 10 s episode), reading
 # the commands from the page, so running them here again at a shorter length would only repeat it
 PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
+# lerobot.md's lerobot-eval on the magvla env: tests/plugins/test_lerobot_env.py runs it as written, with the policy
+# that ACT_POLICY stands for (a LeRobot ACT) and two short episodes
+ENV_TOOLS = {"lerobot-eval"}
 
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
@@ -256,6 +259,14 @@ def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> 
     assert {Path(args[0]).name: args[1:] for _, args in shown} == ran and len(shown) == len(ran)
 
 
+def test_the_lerobot_eval_command_is_the_one_the_env_test_runs() -> None:
+    from tests.plugins.test_lerobot_env import documented_eval
+
+    shown = [(d, c) for d, c in documented_commands() if Path(c.split()[0]).name in ENV_TOOLS]
+    assert [d for d, _ in shown] == ["lerobot.md"], "only lerobot.md shows lerobot-eval; the env test runs it"
+    assert shlex.split(shown[0][1])[1:] == documented_eval()
+
+
 PAGE_PARTS = [(d, k) for d in DOCS for k in range(len(page_parts(d))) if page_parts(d)[k][0]]
 
 
@@ -287,7 +298,7 @@ def test_documented_commands_run(
             _time_command(Path(times), doc_name, command)
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
-            if Path(tool).name in PLUGIN_TOOLS:  # tests/plugins/test_lerobot_plugins.py runs these as written
+            if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS:  # tests/plugins/test_lerobot_{plugins,env}.py run these
                 continue
             rest = small_lerobot(Path(tool).name, rest)
             result = subprocess.run(

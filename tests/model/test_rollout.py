@@ -235,3 +235,35 @@ def test_a_trial_that_never_engages_is_classified_so(policy: MagVLAPolicy) -> No
     assert not trial["approach_success"]  # 1 s of an untrained policy does not reach the cargo
     assert trial["failure"] == "never_engaged" and trial["no_contact_after_engage_s"] == 0.0
     assert summary["failures"]["never_engaged"] == 1
+
+
+def test_the_stepped_sim_env_replays_a_rollout_step_for_step(
+    policy: MagVLAPolicy, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """magvla_data/sim/env.py (what lerobot-eval's magvla env steps) has magvla rollout's layouts, timing, limits
+    and success rule: the commands a rollout sent, given to the env as actions, give the same states."""
+    from magvla_data.sim.env import SimEnv, SimEnvConfig
+    from magvla_model import control
+
+    sent: list[tuple[np.ndarray, np.ndarray]] = []
+    real = control.command_arms
+
+    def recorded(manipulators, state, targets, dt_s, um_per_tick) -> None:  # noqa: ANN001
+        sent.append((np.array(state, dtype=float), np.array(targets, dtype=float)))
+        real(manipulators, state, targets, dt_s, um_per_tick)
+
+    monkeypatch.setattr(control, "command_arms", recorded)
+    trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0, jpeg_quality=None), seed=10_000)
+    assert len(sent) == trial.steps == 20
+
+    env = SimEnv(SimEnvConfig(task="B", max_duration_s=2.0, jpeg_quality=None))
+    obs = env.reset(10_000)
+    assert env.prompt == trial.prompt
+    for (state, targets), logged in zip(sent, trial.states_ticks, strict=True):
+        np.testing.assert_allclose(obs.state_ticks, state, atol=1e-3)
+        np.testing.assert_allclose(state, logged)
+        assert env.ended_by is None
+        obs = env.step(targets.reshape(-1) - state)
+    assert env.ended_by == "time" and env.steps == 20
+    assert (env.approach_success, env.transport_success) == (trial.approach_success, trial.transport_success)
+    assert env.clipped_steps == trial.clipped_steps

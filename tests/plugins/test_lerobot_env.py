@@ -1,0 +1,157 @@
+"""lerobot_env_magvla: the simulated rig as LeRobot's ``--env.type=magvla``, in process through LeRobot's own
+factory and pre-processing, and ``lerobot-eval`` on it as docs/lerobot.md shows it (the policy a LeRobot ACT)."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from magvla_data.contract import ACTION_KEY, IMAGE_KEY, STATE_KEY
+from magvla_data.dataset.write import features
+from magvla_data.errors import ConfigError
+from magvla_data.sim.env import SimEnv, SimEnvConfig
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "lerobot.md"
+BIN = Path(sys.executable).parent
+
+
+def _config(**kw):  # noqa: ANN003, ANN202
+    from lerobot.envs.configs import EnvConfig
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    return EnvConfig.get_choice_class("magvla")(**kw)
+
+
+def test_lerobot_makes_the_env_and_its_features_are_a_magvla_datasets() -> None:
+    from lerobot.envs.factory import make_env
+    from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+
+    cfg = _config(task="B", episode_length=3)
+    policy_features = env_to_policy_features(cfg)
+    dataset = features((960, 1280, 3))
+    assert set(policy_features) == {IMAGE_KEY, STATE_KEY, ACTION_KEY}
+    assert policy_features[IMAGE_KEY].shape == (3, *dataset[IMAGE_KEY]["shape"][:2])  # LeRobot's channel first
+    assert list(policy_features[STATE_KEY].shape) == dataset[STATE_KEY]["shape"]
+    assert list(policy_features[ACTION_KEY].shape) == dataset[ACTION_KEY]["shape"]
+
+    vec = make_env(cfg, n_envs=1)["magvla"][0]
+    obs, info = vec.reset(seed=[1000])
+    assert info["layout_seed"][0] == 10_000  # lerobot-eval's default --seed 1000: magvla rollout's first layout
+    sim = SimEnv(SimEnvConfig(task="B"))
+    sim.reset(10_000)
+    assert vec.call("task_description")[0] == sim.prompt  # the layout's prompt, as magvla rollout draws it
+    batch = preprocess_observation(obs)
+    assert batch[IMAGE_KEY].shape == (1, 3, 960, 1280) and batch[STATE_KEY].shape == (1, 4)
+    ended = []
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = vec.step(np.zeros((1, 4), dtype=np.float32))
+        ended.append((bool(terminated[0]), bool(truncated[0])))
+    assert ended == [(False, False), (False, False), (False, True)]  # 3 control steps, then the time is up
+    assert reward[0] == 0.0
+    vec.close()
+
+
+def test_the_env_is_magvla_rollouts_sim_and_its_bad_options_are_named() -> None:
+    from lerobot_env_magvla import MagvlaEnv
+
+    cfg = _config(task="C", episode_length=4, jpeg_quality=0)
+    env = MagvlaEnv(**cfg.gym_kwargs)
+    obs, info = env.reset(seed=1003)
+    sim = SimEnv(SimEnvConfig(task="C", max_duration_s=0.4, jpeg_quality=None))
+    ref = sim.reset(10_003)
+    assert env.task_description == sim.prompt and info["layout_seed"] == 10_003
+    action = np.array([40.0, -25.0, 0.0, 30.0], dtype=np.float32)
+    for _ in range(4):
+        np.testing.assert_array_equal(obs["agent_pos"], ref.state_ticks)
+        np.testing.assert_array_equal(obs["pixels"]["microscope"], ref.frame_rgb)
+        obs, _, terminated, truncated, info = env.step(action)
+        ref = sim.step(action)
+    assert truncated and not terminated and sim.ended_by == "time"
+    assert env.reset()[1]["layout_seed"] == 10_004  # no seed: the next layout
+    for options, says in (
+        ({"task": "D"}, "--env.task must be one of A, B, C, got 'D'"),
+        ({"episode_length": 0}, "--env.episode_length must be >= 1 control steps"),
+        ({"fps": 0}, "--env.fps must be >= 1 Hz"),
+        ({"jpeg_quality": 101}, "--env.jpeg_quality must be in 1..100"),
+        ({"hold_s": -1.0}, "--env.hold_s must be a finite number >= 0"),
+    ):
+        with pytest.raises(ConfigError, match=says):
+            _config(**options)
+
+
+def _random_act_policy(path: Path) -> None:
+    """A LeRobot ACT (random weights, no download) for the env's features, saved with its processors as
+    lerobot-train saves one."""
+    import torch
+    from lerobot.envs.utils import env_to_policy_features
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    torch.manual_seed(0)
+    feats = env_to_policy_features(_config())
+    cfg = ACTConfig(
+        input_features={k: f for k, f in feats.items() if k != ACTION_KEY},
+        output_features={ACTION_KEY: feats[ACTION_KEY]},
+        pretrained_backbone_weights=None,
+        chunk_size=10,
+        n_action_steps=10,
+        dim_model=64,
+        dim_feedforward=128,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        device="cpu",
+    )
+    policy = ACTPolicy(cfg)
+    stats = {
+        STATE_KEY: {"mean": torch.zeros(4), "std": torch.full((4,), 1000.0)},
+        ACTION_KEY: {"mean": torch.zeros(4), "std": torch.full((4,), 10.0)},
+        IMAGE_KEY: {"mean": torch.full((3, 1, 1), 0.5), "std": torch.full((3, 1, 1), 0.25)},
+    }
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    policy.save_pretrained(path)
+    pre.save_pretrained(path)
+    post.save_pretrained(path)
+
+
+def documented_eval() -> list[str]:
+    """docs/lerobot.md's lerobot-eval command (the one that page shows), as the docs test reads it."""
+    from tests.test_docs import documented_commands
+
+    shown = [shlex.split(c) for _, c in documented_commands(docs=[DOC]) if c.startswith(".venv/bin/lerobot-eval ")]
+    assert len(shown) == 1, "docs/lerobot.md shows lerobot-eval once"
+    return shown[0][1:]
+
+
+@pytest.mark.slow
+def test_lerobot_eval_scores_a_lerobot_policy_on_the_env_as_documented(tmp_path: Path) -> None:
+    _random_act_policy(tmp_path / "ACT_POLICY")
+    args = documented_eval()
+    assert "--env.type=magvla" in args and any(a.startswith("--policy.path=") for a in args)
+    small = {"--eval.n_episodes": "2", "--env.episode_length": "3"}  # two 0.3 s episodes
+    args = [f"{a.split('=')[0]}={small[a.split('=')[0]]}" if a.split("=")[0] in small else a for a in args]
+    missing = [f"{k}={v}" for k, v in small.items() if not any(a.startswith(k + "=") for a in args)]
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(
+        [str(BIN / "lerobot-eval"), *args, *missing],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    out = next(a.split("=", 1)[1] for a in args if a.startswith("--output_dir="))
+    info = json.loads((tmp_path / out / "eval_info.json").read_text())
+    episodes = info["per_episode"] if "per_episode" in info else info["per_task"][0]["metrics"]
+    overall = info["overall"]
+    assert overall["n_episodes"] == 2, overall
+    assert 0.0 <= overall["pc_success"] <= 100.0
+    assert episodes is not None
