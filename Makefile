@@ -13,7 +13,7 @@ DEMO_OUT ?= demo
 
 install: $(STAMP)
 
-PLUGINS := plugins/lerobot_robot_magvla plugins/lerobot_teleoperator_magvla plugins/lerobot_env_magvla
+PLUGINS := plugins/lerobot_robot_magvla plugins/lerobot_teleoperator_magvla plugins/lerobot_env_magvla plugins/lerobot_policy_magvla
 
 $(STAMP): pyproject.toml $(addsuffix /pyproject.toml,$(PLUGINS))
 	@if [ ! -x $(BIN)/python ]; then \

@@ -32,6 +32,7 @@ from magvla_model.backbones import build_backbone
 from magvla_model.config import BackboneConfig, HeadConfig, LoRAConfig, PhaseHeadConfig, PolicyConfig
 from magvla_model.heads.action import build_head
 from magvla_model.heads.phase import PhaseHead, StateToken
+from magvla_model.lerobot_files import LEROBOT_TYPE, write_processors
 
 
 @dataclass
@@ -181,7 +182,9 @@ class MagVLAPolicy(nn.Module):
         hf_logging.disable_progress_bar()
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(asdict(self.config), indent=1))
+        # "type": LeRobot reads this folder too (--policy.path, lerobot_policy_magvla), with its processor files
+        (out / "config.json").write_text(json.dumps({"type": LEROBOT_TYPE, **asdict(self.config)}, indent=1))
+        write_processors(out)
         (out / "stats.json").write_text(json.dumps(asdict(self.stats), indent=1))
         heads = {k: v.detach().contiguous() for k, v in self.state_dict().items() if not k.startswith("backbone.")}
         save_file(heads, str(out / "heads.safetensors"))

@@ -56,8 +56,8 @@ IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export", "select"}
 # lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 10 s episode), reading
 # the commands from the page, so running them here again at a shorter length would only repeat it
 PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
-# lerobot.md's lerobot-eval on the magvla env: tests/plugins/test_lerobot_env.py runs it as written, with the policy
-# that ACT_POLICY stands for (a LeRobot ACT) and two short episodes
+# lerobot.md's lerobot-eval commands on the magvla env: tests/plugins/test_lerobot_{env,policy}.py run them as
+# written, with the policies ACT_POLICY (a LeRobot ACT) and RUN/policy (Mag-VLA) stand for, and two short episodes
 ENV_TOOLS = {"lerobot-eval"}
 
 
@@ -259,12 +259,12 @@ def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> 
     assert {Path(args[0]).name: args[1:] for _, args in shown} == ran and len(shown) == len(ran)
 
 
-def test_the_lerobot_eval_command_is_the_one_the_env_test_runs() -> None:
-    from tests.plugins.test_lerobot_env import documented_eval
+def test_the_lerobot_eval_commands_are_the_ones_the_env_and_policy_tests_run() -> None:
+    from tests.plugins.test_lerobot_env import documented_evals
 
     shown = [(d, c) for d, c in documented_commands() if Path(c.split()[0]).name in ENV_TOOLS]
-    assert [d for d, _ in shown] == ["lerobot.md"], "only lerobot.md shows lerobot-eval; the env test runs it"
-    assert shlex.split(shown[0][1])[1:] == documented_eval()
+    assert {d for d, _ in shown} == {"lerobot.md"}, "only lerobot.md shows lerobot-eval; the plugin tests run it"
+    assert sorted(shlex.split(c)[1:] for _, c in shown) == sorted(documented_evals().values())
 
 
 PAGE_PARTS = [(d, k) for d in DOCS for k in range(len(page_parts(d))) if page_parts(d)[k][0]]

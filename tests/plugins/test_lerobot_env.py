@@ -121,37 +121,46 @@ def _random_act_policy(path: Path) -> None:
     post.save_pretrained(path)
 
 
-def documented_eval() -> list[str]:
-    """docs/lerobot.md's lerobot-eval command (the one that page shows), as the docs test reads it."""
+def documented_evals() -> dict[str, list[str]]:
+    """docs/lerobot.md's lerobot-eval commands as the docs test reads them, by the policy they score (the page's
+    placeholder: ACT_POLICY, a LeRobot ACT; RUN/policy, Mag-VLA)."""
     from tests.test_docs import documented_commands
 
-    shown = [shlex.split(c) for _, c in documented_commands(docs=[DOC]) if c.startswith(".venv/bin/lerobot-eval ")]
-    assert len(shown) == 1, "docs/lerobot.md shows lerobot-eval once"
-    return shown[0][1:]
+    shown: dict[str, list[str]] = {}
+    for _, line in documented_commands(docs=[DOC]):
+        if line.startswith(".venv/bin/lerobot-eval "):
+            args = shlex.split(line)[1:]
+            shown[next(a.split("=", 1)[1] for a in args if a.startswith("--policy.path="))] = args
+    assert set(shown) == {"ACT_POLICY", "RUN/policy"}, shown
+    return shown
+
+
+def small_eval(args: list[str], policy: Path) -> list[str]:
+    """A documented lerobot-eval at test size: two 0.3 s episodes, the policy at ``policy``."""
+    small = {"--eval.n_episodes": "2", "--env.episode_length": "3", "--policy.path": str(policy)}
+    flag = [a.split("=", 1)[0] for a in args]
+    out = [f"{f}={small[f]}" if f in small else a for f, a in zip(flag, args, strict=True)]
+    return out + [f"{k}={v}" for k, v in small.items() if k not in flag]
+
+
+def check_eval_info(folder: Path, episodes: int) -> dict:
+    info = json.loads((folder / "eval_info.json").read_text())
+    overall = info["overall"]
+    assert overall["n_episodes"] == episodes and 0.0 <= overall["pc_success"] <= 100.0, overall
+    videos = sorted((folder / "videos").rglob("*.mp4"))  # lerobot-eval renders the episodes (the env's frames)
+    assert videos and all(v.stat().st_size > 0 for v in videos), videos
+    return info
 
 
 @pytest.mark.slow
 def test_lerobot_eval_scores_a_lerobot_policy_on_the_env_as_documented(tmp_path: Path) -> None:
-    _random_act_policy(tmp_path / "ACT_POLICY")
-    args = documented_eval()
-    assert "--env.type=magvla" in args and any(a.startswith("--policy.path=") for a in args)
-    small = {"--eval.n_episodes": "2", "--env.episode_length": "3"}  # two 0.3 s episodes
-    args = [f"{a.split('=')[0]}={small[a.split('=')[0]]}" if a.split("=")[0] in small else a for a in args]
-    missing = [f"{k}={v}" for k, v in small.items() if not any(a.startswith(k + "=") for a in args)]
+    _random_act_policy(tmp_path / "ACT")
+    args = small_eval(documented_evals()["ACT_POLICY"], tmp_path / "ACT")
+    assert "--env.type=magvla" in args
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
     result = subprocess.run(
-        [str(BIN / "lerobot-eval"), *args, *missing],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=env,
+        [str(BIN / "lerobot-eval"), *args], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env
     )
     assert result.returncode == 0, result.stderr[-3000:]
     out = next(a.split("=", 1)[1] for a in args if a.startswith("--output_dir="))
-    info = json.loads((tmp_path / out / "eval_info.json").read_text())
-    episodes = info["per_episode"] if "per_episode" in info else info["per_task"][0]["metrics"]
-    overall = info["overall"]
-    assert overall["n_episodes"] == 2, overall
-    assert 0.0 <= overall["pc_success"] <= 100.0
-    assert episodes is not None
+    check_eval_info(tmp_path / out, 2)

@@ -104,7 +104,8 @@ class MagvlaEnv(gym.Env):
         self.seed_offset = seed_offset
         self.render_mode = "rgb_array"
         self._max_episode_steps = config.max_steps  # what lerobot-eval reads (gym's TimeLimit spelling)
-        self.metadata = {**self.metadata, "render_fps": config.control_hz}
+        fps = config.control_hz  # an int where it is one: LeRobot's video writer (PyAV) takes no float rate
+        self.metadata = {**self.metadata, "render_fps": int(fps) if float(fps).is_integer() else fps}
         self.observation_space = gym.spaces.Dict(
             {
                 "pixels": gym.spaces.Dict(
