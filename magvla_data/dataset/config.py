@@ -52,6 +52,8 @@ class BuildConfig:
         history_s: Of a trimmed episode (an intervention's takeover, a curation trim), keep this many seconds
             before the kept span as history-only rows (history_only = 1): the first samples' frame and state
             history as the policy then saw it, not padded; never samples or metric rows. 0 pads instead.
+        no_language_columns: Leave out LeRobot's language columns (the phases as subtasks, docs/dataset.md): for
+            LeRobot 0.6.1's lerobot-dataset-viz, whose loader cannot batch them.
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -73,6 +75,7 @@ class BuildConfig:
     license: str = "cc-by-4.0"
     train_only: tuple[str, ...] = ()
     history_s: float = 0.5
+    no_language_columns: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.history_s <= 10:

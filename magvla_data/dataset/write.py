@@ -25,6 +25,7 @@ from magvla_data.contract import (
     STATE_NAMES,
 )
 from magvla_data.dataset.config import DEFAULT_CRF, BuildConfig, DatasetBuildError
+from magvla_data.dataset.language import write_language_columns
 from magvla_data.jpeg import decode_jpeg
 from magvla_data.video import quiet_ffmpeg
 
@@ -141,6 +142,8 @@ def write_split(
         raise
     ds.finalize()
     lerobot_compat.order_stats(root / split, list(ds.meta.features))
+    if not config.no_language_columns:
+        write_language_columns(root / split)  # the phases as LeRobot's subtasks too
 
 
 def _write_episode(
