@@ -30,6 +30,11 @@ STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 STATE_NAMES = ["x_left", "y_left", "x_right", "y_right"]  # ticks
 ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]  # ticks per step: next state - state
+# the same as the LeRobot robot and teleoperator plugins name them: LeRobot's tools keep a robot's scalar features
+# only when named *.pos / *.vel (lerobot-rollout), so the state is x_left.pos (ticks), the action x_left.vel (ticks
+# per control step: the delta above)
+ROBOT_STATE_NAMES = [f"{n}.pos" for n in STATE_NAMES]
+ROBOT_ACTION_NAMES = [f"{n}.vel" for n in STATE_NAMES]
 SPLIT_FILE = "split.json"  # a dataset's map of every source episode to its split (build-dataset writes it)
 HISTORY_ONLY_KEY = "history_only"  # 1 on rows kept only as the history of the samples after them (before a trim)
 

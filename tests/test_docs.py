@@ -82,7 +82,7 @@ INPUTS: dict[str, dict[str, str]] = {
 PARTS: dict[str, list[tuple[str, dict[str, str]]]] = {
     "getting-started.md": [("label-phases MY_RAW", {"MY_RAW": "docs_raw"}), ("train MY_DS", {"MY_DS": "docs_ds"})],
     "curation.md": [(".venv/bin/lerobot-edit-dataset", {"CDS": "docs_ds"})],
-    "lerobot.md": [(".venv/bin/lerobot-train", {})],
+    "lerobot.md": [(".venv/bin/lerobot-train", {}), (".venv/bin/lerobot-rollout", {"RUN": "tiny_run"})],
     "training.md": [("train DS --out RUN_7B", {})],
     "evaluation.md": [
         ("select RUN ", {}),
@@ -171,10 +171,12 @@ def small(args: list[str]) -> list[str]:
 
 def small_lerobot(tool: str, args: list[str]) -> list[str]:
     """A documented LeRobot command at test size: ACT's baseline for one step of batch 1 (a step of batch 2 at
-    1280x960 took 26 s on one core; one step goes through the same loading, model and optimiser)."""
-    if tool != "lerobot-train":
+    1280x960 took 26 s on one core; one step goes through the same loading, model and optimiser); a rollout for 2 s
+    of its loop."""
+    sizes = {"lerobot-train": {"--steps": "1", "--batch_size": "1"}, "lerobot-rollout": {"--duration": "2"}}
+    if tool not in sizes:
         return args
-    sized = {"--steps": "1", "--batch_size": "1"}
+    sized = sizes[tool]
     flags = [a.split("=", 1)[0] for a in args]
     return [f"{flag}={sized[flag]}" if flag in sized else a for flag, a in zip(flags, args, strict=True)]
 

@@ -59,7 +59,7 @@ def test_lerobot_discovers_the_plugins_and_builds_every_type() -> None:
     assert {"magvla_scripted", "magvla_touch"} <= set(TeleoperatorConfig.get_known_choices())
     robot = make_robot_from_config(RobotConfig.get_choice_class("magvla_sim")(task="C", seed=4))
     assert type(robot).__name__ == "MagvlaSim" and robot.observation_features["microscope"] == (960, 1280, 3)
-    assert list(robot.action_features) == ["dx_left", "dy_left", "dx_right", "dy_right"]
+    assert list(robot.action_features) == ["x_left.vel", "y_left.vel", "x_right.vel", "y_right.vel"]
     teleop = make_teleoperator_from_config(TeleoperatorConfig.get_choice_class("magvla_scripted")())
     assert type(teleop).__name__ == "MagvlaScripted"
 
@@ -78,7 +78,7 @@ def test_sim_robot_and_scripted_operator_in_process(tmp_path: Path, monkeypatch:
     try:
         obs = robot.get_observation()
         assert obs["microscope"].shape == (960, 1280, 3) and obs["microscope"].dtype == np.uint8
-        start = np.array([obs[k] for k in ("x_left", "y_left", "x_right", "y_right")])
+        start = np.array([obs[k] for k in ("x_left.pos", "y_left.pos", "x_right.pos", "y_right.pos")])
         moved = 0.0
         for _ in range(30):
             action = teleop.get_action()
@@ -88,10 +88,10 @@ def test_sim_robot_and_scripted_operator_in_process(tmp_path: Path, monkeypatch:
             obs = robot.get_observation()
         assert moved > 0  # the scripted operator drives the arms through the plugin pair
         # every action passes the workspace and speed limits: a huge step is cut to max speed x dt
-        sent = robot.send_action({"dx_left": 1e6, "dy_left": 0.0, "dx_right": -1e6, "dy_right": 0.0})
-        assert 0 < sent["dx_left"] <= 1500 * 0.1 + 1e-6 and -1500 * 0.1 - 1e-6 <= sent["dx_right"] < 0
-        with pytest.raises(ValueError, match="lacks dy_right"):
-            robot.send_action({"dx_left": 0, "dy_left": 0, "dx_right": 0})
+        sent = robot.send_action({"x_left.vel": 1e6, "y_left.vel": 0.0, "x_right.vel": -1e6, "y_right.vel": 0.0})
+        assert 0 < sent["x_left.vel"] <= 1500 * 0.1 + 1e-6 and -1500 * 0.1 - 1e-6 <= sent["x_right.vel"] < 0
+        with pytest.raises(ValueError, match="lacks y_right.vel"):
+            robot.send_action({"x_left.vel": 0, "y_left.vel": 0, "x_right.vel": 0})
         assert np.isfinite(start).all()
     finally:
         robot.disconnect()
@@ -109,18 +109,18 @@ def test_rig_robot_over_the_sdk_stand_ins(
     robot.connect()
     try:
         obs = robot.get_observation()
-        assert obs["x_left"] == pytest.approx(10000.0) and obs["microscope"].shape[2] == 3
-        sent = robot.send_action({"dx_left": 5.0, "dy_left": -5.0, "dx_right": 0.0, "dy_right": 0.0})
-        assert sent["dx_left"] == pytest.approx(5.0) and sent["dy_left"] == pytest.approx(-5.0)
+        assert obs["x_left.pos"] == pytest.approx(10000.0) and obs["microscope"].shape[2] == 3
+        sent = robot.send_action({"x_left.vel": 5.0, "y_left.vel": -5.0, "x_right.vel": 0.0, "y_right.vel": 0.0})
+        assert sent["x_left.vel"] == pytest.approx(5.0) and sent["y_left.vel"] == pytest.approx(-5.0)
         assert sensapex_sdk[1].commands(("goto_pos", "take_step")), "the uMp got the move"
-        far = robot.send_action({"dx_left": 0.0, "dy_left": 0.0, "dx_right": 1e7, "dy_right": 0.0})
-        assert far["dx_right"] <= 1500 * 0.1 + 1e-6  # speed-capped; the workspace box holds the target
+        far = robot.send_action({"x_left.vel": 0.0, "y_left.vel": 0.0, "x_right.vel": 1e7, "y_right.vel": 0.0})
+        assert far["x_right.vel"] <= 1500 * 0.1 + 1e-6  # speed-capped; the workspace box holds the target
         sensapex_sdk[2].lost = True
         from magvla_data.rig.interfaces import DeviceLostError
 
         with pytest.raises(DeviceLostError):
             for _ in range(50):
-                robot.send_action({"dx_left": 1.0, "dy_left": 0.0, "dx_right": 1.0, "dy_right": 0.0})
+                robot.send_action({"x_left.vel": 1.0, "y_left.vel": 0.0, "x_right.vel": 1.0, "y_right.vel": 0.0})
                 robot.get_observation()
                 time.sleep(0.02)
     finally:
@@ -151,7 +151,7 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
         openhaptics_sdk.wait_frames()
         total = 0.0
         for _ in range(20):
-            total += teleop.get_action()["dx_left"]
+            total += teleop.get_action()["x_left.vel"]
             time.sleep(0.01)  # >= 0.2 s in all: at the 1500 ticks/s limit the 100 ticks take 67 ms
         assert total == pytest.approx(0.5 * config.mapping[0].scale_ticks_per_mm, rel=0.05)  # 0.5 mm -> 100 ticks
         teleop.send_feedback({"force_right_y": 0.5})
@@ -210,8 +210,8 @@ def test_lerobot_record_drives_the_simulated_rig_and_lerobot_loads_what_it_recor
     assert 4 * episode_s <= ds.meta.total_frames <= (episode_s + 0.5) * 30  # LeRobot paced the loop: 30 fps at most
     features = ds.meta.features
     assert features["observation.images.microscope"]["shape"][:2] in ([960, 1280], (960, 1280))
-    assert features["observation.state"]["names"] == ["x_left", "y_left", "x_right", "y_right"]
-    assert features["action"]["names"] == ["dx_left", "dy_left", "dx_right", "dy_right"]
+    assert features["observation.state"]["names"] == ["x_left.pos", "y_left.pos", "x_right.pos", "y_right.pos"]
+    assert features["action"]["names"] == ["x_left.vel", "y_left.vel", "x_right.vel", "y_right.vel"]
     sample = ds[10]
     assert sample["observation.images.microscope"].shape[0] == 3 and sample["task"].startswith("push the cargo")
     actions = np.stack([ds.hf_dataset[i]["action"].numpy() for i in range(len(ds.hf_dataset))])

@@ -13,7 +13,7 @@ import numpy as np
 from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
-from magvla_data.contract import ACTION_NAMES, STATE_NAMES
+from magvla_data.contract import ROBOT_ACTION_NAMES, ROBOT_STATE_NAMES
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
@@ -23,16 +23,16 @@ from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 
 
 def _features(height: int, width: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    observation: dict[str, Any] = {name: float for name in STATE_NAMES}
+    observation: dict[str, Any] = {name: float for name in ROBOT_STATE_NAMES}
     observation["microscope"] = (height, width, 3)
-    return observation, {name: float for name in ACTION_NAMES}
+    return observation, {name: float for name in ROBOT_ACTION_NAMES}
 
 
 def _action_vector(action: dict[str, Any]) -> np.ndarray:
-    missing = [n for n in ACTION_NAMES if n not in action]
+    missing = [n for n in ROBOT_ACTION_NAMES if n not in action]
     if missing:
-        raise BadInput(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ACTION_NAMES)}, ticks)")
-    return np.array([float(action[n]) for n in ACTION_NAMES])
+        raise BadInput(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ROBOT_ACTION_NAMES)}, ticks)")
+    return np.array([float(action[n]) for n in ROBOT_ACTION_NAMES])
 
 
 class MagvlaSim(live_rigs.Precalibrated, Robot):
@@ -85,13 +85,13 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         state, frame = self.sim.observe()
         if self._trace is not None:
             self._trace.write(f"{time.monotonic_ns()}\n")
-        return {**{n: float(v) for n, v in zip(STATE_NAMES, state, strict=True)}, "microscope": frame}
+        return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame}
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         if self.sim is None:
             raise RuntimeError(f"{self} is not connected")
         applied = self.sim.apply(_action_vector(action))
-        return {n: float(v) for n, v in zip(ACTION_NAMES, applied, strict=True)}
+        return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, applied, strict=True)}
 
     def disconnect(self) -> None:
         if self.sim is not None:
@@ -162,7 +162,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
             raise RuntimeError(f"{self} is not connected")
         state = arm_state_ticks(self.manipulators)
         frame = self.camera.read()
-        return {**{n: float(v) for n, v in zip(STATE_NAMES, state, strict=True)}, "microscope": frame.image}
+        return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame.image}
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         if not self.is_connected:
@@ -179,7 +179,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
                 with contextlib.suppress(Exception):
                     m.stop()
             raise
-        return {n: float(v) for n, v in zip(ACTION_NAMES, applied, strict=True)}
+        return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, applied, strict=True)}
 
     def disconnect(self) -> None:
         live_rigs.unregister(self.config.rig_name)

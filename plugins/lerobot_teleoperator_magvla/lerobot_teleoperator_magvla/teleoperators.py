@@ -11,7 +11,7 @@ import numpy as np
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
-from magvla_data.contract import ACTION_NAMES, ARMS
+from magvla_data.contract import ARMS, ROBOT_ACTION_NAMES
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
@@ -21,7 +21,7 @@ FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ARMS for axis in "xyz")
 
 
 def _action(deltas: np.ndarray) -> dict[str, float]:
-    return {n: float(v) for n, v in zip(ACTION_NAMES, deltas, strict=True)}
+    return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, deltas, strict=True)}
 
 
 class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
@@ -38,7 +38,7 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
 
     @property
     def action_features(self) -> dict[str, type]:
-        return {n: float for n in ACTION_NAMES}
+        return {n: float for n in ROBOT_ACTION_NAMES}
 
     @property
     def feedback_features(self) -> dict[str, type]:
@@ -89,7 +89,7 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
 
     @property
     def action_features(self) -> dict[str, type]:
-        return {n: float for n in ACTION_NAMES}
+        return {n: float for n in ROBOT_ACTION_NAMES}
 
     @property
     def feedback_features(self) -> dict[str, type]:
