@@ -11,7 +11,18 @@ cache, the prompt: the task description LeRobot passes) and ``ChunkExecutor`` (t
 ``--policy.execution=newest|chunk``). Training stays ``magvla train``.
 """
 
+from typing import Any
+
 from lerobot_policy_magvla.configuration_magvla import MagvlaConfig
-from lerobot_policy_magvla.modeling_magvla import MagvlaPolicy
 
 __all__ = ["MagvlaConfig", "MagvlaPolicy"]
+
+
+def __getattr__(name: str) -> Any:
+    """``MagvlaPolicy`` on first use: LeRobot imports this plugin in every tool it starts (its plugin discovery),
+    and the policy side (LeRobot's policies, torch's models) only where a policy runs, from ``modeling_magvla``."""
+    if name == "MagvlaPolicy":
+        from lerobot_policy_magvla.modeling_magvla import MagvlaPolicy
+
+        return MagvlaPolicy
+    raise AttributeError(name)
