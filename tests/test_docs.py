@@ -66,7 +66,7 @@ INPUTS: dict[str, dict[str, str]] = {
     "labels.md": {"RAW": "docs_raw"},
     "prompts.md": {"RAW": "docs_raw"},
     "dataset.md": {"RAW": "docs_raw"},
-    "lerobot.md": {"DS": "docs_ds", "RAW": "docs_raw"},
+    "lerobot.md": {"DS": "docs_ds", "RAW": "docs_raw", "RUN": "tiny_run"},
     "training.md": {"DS": "docs_ds"},
     "evaluation.md": {
         "DS": "docs_ds",
