@@ -4,7 +4,9 @@ without the dataset stack the GPU image lacks."""
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -172,6 +174,11 @@ TOY_RUNS = [
         lambda r: r["overall"]["episodes"] == 4 and 0 <= r["overall"]["frame_accuracy"] <= 1,
     ),
     (
+        "extra_camera.py",
+        ("--frames", "6", "--repeats", "1"),
+        lambda r: r["frames"] == 6 and math.isfinite(r["camera_ms_per_frame"]),
+    ),
+    (
         "build_profile.py",
         ("--episodes", "3", "--max-duration", "2"),
         lambda r: r["episodes"] == 3 and r["frames_10hz"] > 0 and r["read_and_check_ms_per_frame"] > 0,
@@ -184,11 +191,17 @@ def test_a_benchmark_script_gives_its_figures_at_toy_size(script: str, args: tup
     assert check(_script(script, *args))
 
 
+def test_the_loader_benchmark_compares_both_loaders_at_toy_size(docs_ds: Path, tmp_path: Path) -> None:
+    shutil.copytree(docs_ds, tmp_path / "DS")  # the benchmark writes its cache beside the split
+    r = _script("loader.py", "--dataset", str(tmp_path / "DS"), "--samples", "3", "--image-size", "56")
+    assert r["samples"] == 3 and r["train_frames"] > 0 and r["speedup"] > 0 and r["magvla_cache_build_s"] > 0
+    assert not (tmp_path / "DS" / "train" / ".magvla_cache_bench").exists()  # it cleans up after itself
+
+
 # the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
 WITHOUT_A_TOY_RUN = {
-    "ab_pipeline.py", "corrections_sim.sh", "corrections_tables.py", "extra_camera.py", "latency_sim.sh",
-    "latency_tables.py", "lerobot_record.py", "loader.py", "paper_scale_sim.sh", "paper_session.sh",
-    "results_tables.py", "tiny_checkpoint.py",
+    "ab_pipeline.py", "corrections_sim.sh", "corrections_tables.py", "latency_sim.sh", "latency_tables.py",
+    "lerobot_record.py", "paper_scale_sim.sh", "paper_session.sh", "results_tables.py", "tiny_checkpoint.py",
 }  # fmt: skip
 
 
