@@ -26,6 +26,7 @@ def main() -> None:
     parser.add_argument("--family", choices=FAMILIES, required=True)
     parser.add_argument("--out", type=Path, required=True, help="folder to write (created)")
     parser.add_argument("--image-size", type=int, default=112, help="frame side the tiny vision tower expects")
+    parser.add_argument("--json", action="store_true", help="(the summary line is JSON either way)")
     args = parser.parse_args()
     if args.out.exists() and any(args.out.iterdir()):
         parser.error(f"{args.out}: exists and is not empty")

@@ -198,10 +198,18 @@ def test_the_loader_benchmark_compares_both_loaders_at_toy_size(docs_ds: Path, t
     assert not (tmp_path / "DS" / "train" / ".magvla_cache_bench").exists()  # it cleans up after itself
 
 
+def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads(tmp_path: Path) -> None:
+    r = _script("tiny_checkpoint.py", "--family", "qwen2.5-vl", "--out", str(tmp_path / "tiny"), "--image-size", "56")
+    assert r["family"] == "qwen2.5-vl" and r["preset"] == "magvla-7b"
+    from transformers import AutoConfig
+
+    assert AutoConfig.from_pretrained(r["out"]).model_type.startswith("qwen2")
+
+
 # the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
 WITHOUT_A_TOY_RUN = {
     "ab_pipeline.py", "corrections_sim.sh", "corrections_tables.py", "latency_sim.sh", "latency_tables.py",
-    "lerobot_record.py", "paper_scale_sim.sh", "paper_session.sh", "results_tables.py", "tiny_checkpoint.py",
+    "lerobot_record.py", "paper_scale_sim.sh", "paper_session.sh", "results_tables.py",
 }  # fmt: skip
 
 
