@@ -41,14 +41,18 @@ def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_ri
         assert isinstance(rig.manipulators[0], SensapexManipulator) and isinstance(rig.haptics, TouchPair)
         assert isinstance(rig.camera, OpenCVCamera)
         bridge.use_mappings(rig.mappings)  # the scripted operator plans its hands through the rig's mappings
-        # well into transport, and long enough that the pipe's latency on a loaded machine (the frames' content up to
-        # 4 frames behind their read time, seen once) stays within the 2 % the labels may miss
-        cfg = HardwareRecordConfig(task="A", operator="bridge", max_duration_s=12.0, episodes=1)
+        # well into transport, with room for a loaded machine's relay (hands -> Touch -> uMp -> simulator) to be slow
+        cfg = HardwareRecordConfig(task="A", operator="bridge", max_duration_s=15.0, episodes=1)
         session = record_hardware_session(tmp_path / "RAW", rig, cfg, keys, on_status=keys.status)
     entry = session.episodes[0]
     assert entry.status == "timeout", entry
     episode = read_episode(session.path_of(entry))
-    truth = bridge.phase_at(np.array([f.host_ns for f in episode.frames]))
+    # the simulator's phase at what each frame shows (not at its read time: the pipe's latency on a loaded machine put
+    # the frames' content up to 4 frames behind it)
+    shown = bridge.shown_at(np.array([f.seq for f in episode.frames]))
+    read = np.array([f.host_ns for f in episode.frames])
+    assert (shown <= read).all() and (read - shown).max() < 2e9  # each frame shows a scene from before its read
+    truth = bridge.phase_at(shown)
     assert truth[0] == 0 and truth[-1] == 1  # the operator engaged the cargo and pushed it through the real SDKs
     labels = np.array(label_episode(episode).labels)
     assert float(np.mean(labels == truth)) >= 0.98

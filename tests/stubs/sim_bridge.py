@@ -62,6 +62,7 @@ class SimBridge:
         self.sim = LiveSimulator(config, operator=True, role=role)
         self.upt = config.um_per_tick
         self.phases: list[tuple[int, int]] = []
+        self.rendered_ns: list[int] = []  # the master-clock time of the scene each frame written to the pipe shows
         self.positions: list[tuple[int, np.ndarray]] = []  # (master clock ns, (2, 2) arm x, y ticks)
         self.forces: list[np.ndarray] = []
         self._scene = -1
@@ -161,15 +162,22 @@ class SimBridge:
                             float(world.robot.angle),
                             np.array(world.cargo.position),
                         )
+                        shown_ns = self.sim.clock_ns()
                     image = renderer.render(*pose)  # RGB
                     ok, jpeg = cv2.imencode(
                         ".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90]
                     )
                     stream.write(jpeg.tobytes())
+                    self.rendered_ns.append(shown_ns)
                     next_t += period
                     time.sleep(max(0.0, next_t - time.monotonic()))
         except (BrokenPipeError, OSError):
             return  # the camera driver closed the stream
+
+    def shown_at(self, seqs: np.ndarray) -> np.ndarray:
+        """The master-clock time of the scene in each frame the camera driver received (its ``seq``: frames come
+        through the pipe in order, none lost), whatever the pipe's latency on a loaded machine."""
+        return np.asarray(self.rendered_ns, dtype=np.int64)[np.asarray(seqs, dtype=np.int64) - 1]
 
     def phase_at(self, host_ns: np.ndarray) -> np.ndarray:
         """The simulator's phase at each master-clock time."""
