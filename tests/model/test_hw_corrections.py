@@ -90,15 +90,16 @@ def test_a_clutch_press_hands_the_arm_to_the_operator_at_once_and_is_recorded(
         """Steps counted, not seconds: a loaded machine starves the loop, so each stage waits for what it needs.
 
         The policy drives both arms for >= 0.8 s and 6 commands; then the left clutch is held and the hand moves
-        for >= 0.8 s and 5 operator commands; released, the policy has the arm back; then ``q``."""
+        for >= 0.8 s, 5 operator commands and 2 policy commands to the right arm; released, the policy has the arm
+        back; then ``q``."""
         openhaptics_sdk.set("Left Touch", [0.0, 0.0, 0.0], 0)
         t0 = time.monotonic()
         wait(lambda: time.monotonic() - t0 >= 0.8 and count(0, "policy") >= 6)
         times["press"] = press = time.monotonic()
 
-        def moving() -> bool:
+        def moving() -> bool:  # and the policy's ticks go on for the other arm meanwhile (a starved loop runs few)
             openhaptics_sdk.set("Left Touch", [8.0 * (time.monotonic() - press), 0.0, 0.0], 1)
-            return time.monotonic() - press >= 0.8 and count(0, "operator") >= 5
+            return time.monotonic() - press >= 0.8 and count(0, "operator") >= 5 and count(1, "policy", press) >= 2
 
         wait(moving)
         openhaptics_sdk.set("Left Touch", [8.0 * (time.monotonic() - press), 0.0, 0.0], 0)
