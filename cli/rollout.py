@@ -176,7 +176,7 @@ def rollout(
         correction_cfg = CorrectionConfig(
             out=corrections, lead_in_s=lead_in, stall_s=stall, operator_max_s=takeover_max
         )
-    summary = _rollout_sim(runs, cfg, correction_cfg, videos)
+    summary = _rollout_sim(runs, name, cfg, correction_cfg, videos)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(summary, indent=1))
@@ -207,8 +207,11 @@ def _with_cli_choices(
     return dataclasses.replace(cfg, first_seed=first_seed, execution=execution)  # checked again: --first-seed
 
 
-def _rollout_sim(runs: list[Path], cfg: RolloutConfig, correction_cfg: Any, videos: Path | None) -> dict[str, Any]:
-    """The trials on the simulated rig (with takeovers recorded into ``correction_cfg.out``): the summary."""
+def _rollout_sim(
+    runs: list[Path], name: str, cfg: RolloutConfig, correction_cfg: Any, videos: Path | None
+) -> dict[str, Any]:
+    """The trials on the simulated rig (with takeovers recorded into ``correction_cfg.out``, naming the policy
+    ``name``): the summary."""
     import numpy as np
 
     from magvla_data.record.corrections import CorrectionRecorder
@@ -221,7 +224,6 @@ def _rollout_sim(runs: list[Path], cfg: RolloutConfig, correction_cfg: Any, vide
         from magvla_model.runtime import state_envelope
 
         state_envelope(policy.stats, cfg.state_envelope_ticks, f"{runs[0]}")  # the policy has a state range
-    name = " + ".join(map(str, runs))
     with contextlib.ExitStack() as stack:
         recorder = None
         if correction_cfg is not None:
