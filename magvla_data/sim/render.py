@@ -1,10 +1,12 @@
 """Top-down microscope renderer: 1280x960 RGB uint8 in a few milliseconds on one core.
 
 The static part (bright-field illumination with vignetting, substrate texture, channel walls, the goal marking)
-is drawn once per episode; each frame copies it, draws the cargo and the robot with OpenCV's anti-aliased
-primitives at sub-pixel precision, and adds sensor noise taken at a random offset from a pre-drawn noise tile.
-The robot is a dark elongated body with a bright marker on its magnetic north end, so its orientation (including
-polarity) is visible. Pixel = position_um / ``um_per_px`` (the phantom frame is the image frame).
+and the noise tiles are drawn once per phantom and appearance in a process (``_STATIC``: every episode of a task
+shows the same phantom, and drawing them is most of a first frame's time); each frame copies the static part,
+draws the cargo and the robot with OpenCV's anti-aliased primitives at sub-pixel precision, and adds sensor noise
+taken at a random offset from a noise tile. The robot is a dark elongated body with a bright marker on its
+magnetic north end, so its orientation (including polarity) is visible. Pixel = position_um / ``um_per_px``
+(the phantom frame is the image frame).
 """
 
 from __future__ import annotations
@@ -53,6 +55,9 @@ class RenderConfig:
             raise ConfigError(f"RenderConfig.noise_sigma must be >= 0, got {self.noise_sigma!r}")
 
 
+_STATIC: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # Renderer._static_layers
+_STATIC_KEPT = 6  # the three tasks, each with a second appearance (~12 MB a set)
+
 ROBOT_RGB = (52, 40, 34)
 ROBOT_MARK_RGB = (220, 70, 50)
 CARGO_FILL_RGB = (236, 224, 170)
@@ -75,12 +80,25 @@ class Renderer:
         self._robot_half_len_px = robot_length_um / 2.0 / config.um_per_px
         self._robot_half_wid_px = robot_width_um / 2.0 / config.um_per_px
         self._cargo_radius_px = cargo_radius_um / config.um_per_px
-        rng = np.random.default_rng(config.seed)
-        self.background = self._draw_background(rng)
-        self._noise_pos, self._noise_neg = self._noise_tiles(rng)
+        self.background, self._noise_pos, self._noise_neg = self._static_layers()
         self._rng = np.random.default_rng(config.seed + 1)
 
     # -- static part -------------------------------------------------------------------------------------------
+    def _static_layers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(background, positive noise tile, negative noise tile), read-only, shared by every renderer of the same
+        phantom and appearance (they are a function of those alone: ``config.seed`` seeds them)."""
+        key = (self.phantom.task, self.phantom.config, self.config)
+        layers = _STATIC.get(key)
+        if layers is None:
+            rng = np.random.default_rng(self.config.seed)
+            layers = (self._draw_background(rng), *self._noise_tiles(rng))
+            for layer in layers:
+                layer.setflags(write=False)
+            while len(_STATIC) >= _STATIC_KEPT:
+                _STATIC.pop(next(iter(_STATIC)))
+            _STATIC[key] = layers
+        return layers
+
     def _to_px(self, pts_um: np.ndarray) -> np.ndarray:
         return np.round(np.asarray(pts_um) / self.config.um_per_px * _SUB).astype(np.int32)
 
