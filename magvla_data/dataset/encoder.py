@@ -4,10 +4,11 @@ LeRobot's ``StreamingVideoEncoder`` hands every RGB frame to PIL and lets FFmpeg
 inside the encoder thread, a large share of a build's time. OpenCV's ``COLOR_RGB2YUV_I420`` does the same
 conversion (BT.601, limited range, 4:2:0: what swscale does and what a decoder assumes for an untagged stream)
 several times faster (docs/benchmarks.md, "Dataset build"). Everything else is LeRobot's: the encoder options and
-the per-channel image statistics, computed with LeRobot's own ``RunningQuantileStats`` on the same downsampled
-frames. For an episode whose length is known (the build's, ``EncodeAhead``), the statistics take the frames
-LeRobot's default path samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of
-all of them. The test in tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
+the per-channel image statistics, LeRobot's ``RunningQuantileStats`` on the same downsampled frames (computed by
+``lerobot_compat.PixelQuantileStats``: the same numbers, from counts of each channel's 256 levels). For an episode
+whose length is known (the build's, ``EncodeAhead``), the statistics take the frames LeRobot's default path
+samples for them (``sample_indices``: 100 of an episode of up to ~500 frames) instead of all of them. The test in
+tests/dataset/test_build.py checks the decoded frames against the source JPEGs.
 
 The build does not feed frames through ``add_frame``: ``EncodeAhead`` encodes whole episodes on worker threads,
 two at a time and ahead of LeRobot's bookkeeping, and the encoder that ``lerobot_compat`` puts into LeRobot's
@@ -34,7 +35,7 @@ from typing import Any
 import av
 import cv2
 import numpy as np
-from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width, sample_indices
+from lerobot.datasets.compute_stats import auto_downsample_height_width, sample_indices
 
 
 class _ImageStats:
@@ -48,7 +49,9 @@ class _ImageStats:
     """
 
     def __init__(self, frames: int | None = None) -> None:
-        self._stats = RunningQuantileStats()
+        from magvla_data.dataset.lerobot_compat import PixelQuantileStats  # (lerobot_compat imports this module)
+
+        self._stats = PixelQuantileStats()
         self._expected = frames
         self._take = set(sample_indices(frames)) if frames else None
         self._given = 0

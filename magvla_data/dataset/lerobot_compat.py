@@ -11,6 +11,9 @@ magvla builds datasets with LeRobot's public API (``LeRobotDataset.create`` / ``
   MP4 instead of encoding the frames ``add_frame`` was given;
 - ``save_episode`` without its per-row embedding pass when nothing needs embedding
   (``embedding_only_what_needs_it``: ``dataset_writer.embed_images`` swapped while the build writes);
+- the image statistics of an episode (``PixelQuantileStats``): LeRobot's ``RunningQuantileStats``, bit for bit,
+  with its minimum, maximum, mean and histograms counted from each channel's 256 levels (its running state is
+  private);
 - ``meta/stats.json`` in the dataset's feature order (``order_stats``): LeRobot aggregates the statistics over a
   ``set`` of feature names, so the order followed the interpreter's string-hash seed.
 
@@ -34,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from lerobot.datasets.compute_stats import RunningQuantileStats
 from lerobot.datasets.video_utils import StreamingVideoEncoder, _CameraEncoderThread
 
 from magvla_data.dataset.encoder import EncodedEpisode, encode_episode
@@ -66,6 +70,58 @@ def check_version(found: str | None = None) -> None:
 
 
 check_version()
+
+
+class PixelQuantileStats(RunningQuantileStats):
+    """LeRobot's ``RunningQuantileStats`` of uint8 pixels (N, C), the same statistics bit for bit: each update
+    counts every channel's 256 levels once (``np.bincount``), and the minimum, the maximum, the mean and the
+    histograms come from those counts instead of reductions and a sort over every pixel (the mean: a float32 sum
+    of integers below 2**24 is exact in any order, then numpy's own division; the mean of squares is LeRobot's
+    arithmetic). Other inputs go to LeRobot's ``update``. Reads and sets the parent's private running state
+    (``_count``, ``_mean``, ``_mean_of_squares``, ``_min``, ``_max``, ``_histograms``, ``_bin_edges``)."""
+
+    _LEVELS = np.arange(256, dtype=np.float32)  # the values a uint8 pixel becomes in LeRobot's float32
+    _LEVEL_SUM = np.arange(256, dtype=np.int64)
+
+    def update(self, batch: np.ndarray) -> None:
+        if batch.dtype != np.uint8:
+            super().update(batch)
+            return
+        pixels = batch.reshape(-1, batch.shape[-1])
+        counts = [np.bincount(channel, minlength=256) for channel in np.ascontiguousarray(pixels.T)]  # (C,) x (256,)
+        present = [np.flatnonzero(c) for c in counts]
+        new_min = np.array([levels[0] for levels in present], dtype=np.float32)
+        new_max = np.array([levels[-1] for levels in present], dtype=np.float32)
+        values = pixels.astype(np.float32)
+        num_elements, vector_length = values.shape
+        if 255 * num_elements < 2**24:  # np.mean's float32 sum, exact: its division (np.intp count), as numpy does
+            batch_mean = np.array([self._LEVEL_SUM @ c for c in counts], dtype=np.float32)
+            np.true_divide(batch_mean, np.intp(num_elements), out=batch_mean, casting="unsafe")
+        else:
+            batch_mean = np.mean(values, axis=0)
+        batch_mean_of_squares = np.mean(values**2, axis=0)
+        if self._count == 0:  # RunningQuantileStats.update's first batch, step for step
+            self._mean, self._mean_of_squares = batch_mean.copy(), batch_mean_of_squares.copy()
+            self._min, self._max = new_min, new_max
+            self._histograms = [np.zeros(self._num_quantile_bins) for _ in range(vector_length)]
+            self._bin_edges = [
+                np.linspace(self._min[i] - 1e-10, self._max[i] + 1e-10, self._num_quantile_bins + 1)
+                for i in range(vector_length)
+            ]
+        else:
+            if vector_length != self._mean.size:
+                raise ValueError("The length of new vectors does not match the initialized vector length.")
+            grown = np.any(new_max > self._max) or np.any(new_min < self._min)
+            self._max = np.maximum(self._max, new_max)
+            self._min = np.minimum(self._min, new_min)
+            if grown:
+                self._adjust_histograms()
+        self._count += num_elements
+        self._mean += (batch_mean - self._mean) * (num_elements / self._count)
+        self._mean_of_squares += (batch_mean_of_squares - self._mean_of_squares) * (num_elements / self._count)
+        for i, level_counts in enumerate(counts):  # np.histogram of the pixels = of the levels weighted by counts
+            hist, _ = np.histogram(self._LEVELS, bins=self._bin_edges[i], weights=level_counts)
+            self._histograms[i] += hist
 
 
 class _Yuv420EncoderThread(_CameraEncoderThread):

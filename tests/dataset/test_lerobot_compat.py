@@ -137,3 +137,34 @@ def test_episodes_are_written_without_the_per_row_embedding_pass_and_the_same_ta
         images = datasets.Dataset.from_dict({"img": [None]}, features=datasets.Features({"img": datasets.Image()}))
         dataset_writer.embed_images(images)
     assert len(calls) == 4
+
+
+def test_pixel_statistics_are_lerobots_running_quantile_statistics_bit_for_bit() -> None:
+    """PixelQuantileStats against LeRobot's RunningQuantileStats on the same batches: a flat first frame (the range
+    then grows, so the histograms are re-binned), microscope-like frames, a narrow one, a saturated one, and a
+    float batch (LeRobot's own update); the running state after every update and the statistics at the end."""
+    import numpy as np
+    from lerobot.datasets.compute_stats import RunningQuantileStats, auto_downsample_height_width
+
+    rng = np.random.default_rng(0)
+    frames = [np.full((96, 128, 3), 128, np.uint8)]
+    frames += [rng.normal(180, 12, (96, 128, 3)).clip(0, 255).astype(np.uint8) for _ in range(6)]
+    frames += [(frames[1] // 4 + 90).astype(np.uint8), np.where(frames[2] > 190, 255, 0).astype(np.uint8)]
+    frames += [rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)]  # downsampled as LeRobot does
+    ours, theirs = lerobot_compat.PixelQuantileStats(), RunningQuantileStats()
+    for rgb in frames:
+        small = auto_downsample_height_width(rgb.transpose(2, 0, 1))
+        batch = small.transpose(1, 2, 0).reshape(-1, small.shape[0])
+        ours.update(batch)
+        theirs.update(batch)
+        for name in ("_mean", "_mean_of_squares", "_min", "_max"):
+            np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name), err_msg=name)
+        assert ours._count == theirs._count
+    floats = rng.normal(0.5, 0.1, (64, 3))
+    ours.update(floats)
+    theirs.update(floats)
+    expected, got = theirs.get_statistics(), ours.get_statistics()
+    assert set(got) == set(expected)
+    for key in expected:
+        assert got[key].dtype == expected[key].dtype, key
+        np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
