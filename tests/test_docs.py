@@ -59,6 +59,9 @@ PLUGIN_TOOLS = {"lerobot-record", "lerobot-teleoperate", "lerobot-replay"}
 # lerobot.md's lerobot-eval commands on the magvla env: tests/plugins/test_lerobot_{env,policy}.py run them as
 # written, with the policies ACT_POLICY (a LeRobot ACT) and RUN/policy (Mag-VLA) stand for, and two short episodes
 ENV_TOOLS = {"lerobot-eval"}
+# curation.md's lerobot-edit-dataset command: tests/dataset/test_lerobot_tools.py runs it as written on a copy of
+# sim_ds and checks what it left (the page's next command, magvla train, still runs here)
+EDIT_TOOLS = {"lerobot-edit-dataset"}
 
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
@@ -261,6 +264,14 @@ def test_the_lerobot_commands_left_to_the_plugin_test_are_the_ones_it_runs() -> 
     assert {Path(args[0]).name: args[1:] for _, args in shown} == ran and len(shown) == len(ran)
 
 
+def test_the_lerobot_edit_command_is_the_one_the_tools_test_runs() -> None:
+    from tests.dataset.test_lerobot_tools import documented_edit
+
+    shown = [(d, c) for d, c in documented_commands() if Path(c.split()[0]).name in EDIT_TOOLS]
+    assert [d for d, _ in shown] == ["curation.md"], "only curation.md shows lerobot-edit-dataset"
+    assert shlex.split(shown[0][1])[1:] == documented_edit()
+
+
 def test_the_lerobot_eval_commands_are_the_ones_the_env_and_policy_tests_run() -> None:
     from tests.plugins.test_lerobot_env import documented_evals
 
@@ -300,7 +311,7 @@ def test_documented_commands_run(
             _time_command(Path(times), doc_name, command)
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
-            if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS:  # tests/plugins/test_lerobot_{plugins,env}.py run these
+            if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS | EDIT_TOOLS:  # run as written by the tests named above
                 continue
             rest = small_lerobot(Path(tool).name, rest)
             result = subprocess.run(
