@@ -31,7 +31,7 @@ import numpy as np
 
 from magvla_data.pacing import FixedRate
 from magvla_data.rig.interfaces import DeviceLostError
-from magvla_data.rig.limits import SafetyLimits, arm_state_ticks, command_arms
+from magvla_data.rig.limits import SafetyLimits, arm_state_ticks, command_limited
 from magvla_model.runtime import ChunkExecutor, PolicyController
 
 
@@ -227,14 +227,13 @@ class ControlLoop:
                     self.rig.manipulators[i].stop()
                 self._holding = False
             return None, arms, False
-        targets = self.limits.limit(state, action, self.dt)[arms]  # (n, 2)
-        own = state.reshape(2, 2)[arms].reshape(-1)
-        command_arms([self.rig.manipulators[i] for i in arms], own, targets, self.dt, self.rig.um_per_tick)
+        targets, clipped = command_limited(
+            self.rig.manipulators, state, action, self.limits, self.dt, self.rig.um_per_tick, arms
+        )
         if self.on_command is not None:
             self.on_command(state, targets, arms)
         self._holding = True
-        wanted = (state + action).reshape(2, 2)[arms]
-        return targets, arms, not np.allclose(targets, wanted, atol=1e-6)
+        return targets, arms, clipped
 
     def run(self) -> LoopResult:
         """Step until the clock's time is up or ``on_step`` ends the run; every arm stopped on the way out."""

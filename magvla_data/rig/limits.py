@@ -174,3 +174,24 @@ def command_arms(
     for arm, m in enumerate(manipulators):
         distance = float(np.linalg.norm(targets_ticks[arm] - state_ticks[2 * arm : 2 * arm + 2]))
         m.move_absolute(np.array([*targets_ticks[arm], np.nan]), speed_um_s=max(1.0, distance * um_per_tick / dt_s))
+
+
+def command_limited(
+    manipulators: Sequence[Any],
+    state_ticks: np.ndarray,
+    action_ticks: np.ndarray,
+    limits: SafetyLimits,
+    dt_s: float,
+    um_per_tick: float,
+    arms: Sequence[int] = (0, 1),
+) -> tuple[np.ndarray, bool]:
+    """One control step of an action: the targets of ``arms`` for state + ``action_ticks`` (both (4,)) within
+    ``limits`` (n, 2), sent to those arms (``command_arms``); and whether the limits changed them (clipped). The
+    one path from an action to the arms, for the control loop (``magvla_model.control``) and the stepped
+    simulator (``sim.env``)."""
+    chosen = list(arms)
+    targets = limits.limit(state_ticks, action_ticks, dt_s)[chosen]  # (n, 2)
+    own = state_ticks.reshape(2, 2)[chosen].reshape(-1)
+    command_arms([manipulators[i] for i in chosen], own, targets, dt_s, um_per_tick)
+    wanted = (state_ticks + action_ticks).reshape(2, 2)[chosen]
+    return targets, not np.allclose(targets, wanted, atol=1e-6)

@@ -23,7 +23,7 @@ from magvla_data.contract import check_task
 from magvla_data.errors import ConfigError
 from magvla_data.jpeg import RECORD_QUALITY, as_recorded
 from magvla_data.prompts import assign_prompt
-from magvla_data.rig.limits import SafetyLimits, arm_state_ticks, command_arms
+from magvla_data.rig.limits import SafetyLimits, arm_state_ticks, command_limited
 from magvla_data.sim.rig import SimRig, SimRigConfig
 
 
@@ -112,9 +112,10 @@ class SimEnv:
         if not np.isfinite(action).all():
             raise ValueError(f"action must be 4 finite numbers (ticks), got {action.tolist()}")
         state = arm_state_ticks(rig.manipulators)
-        targets = self.limits.limit(state, action, self.dt_s)  # (2, 2)
-        command_arms(rig.manipulators, state, targets, self.dt_s, rig.config.manipulator.um_per_tick)
-        self.clipped_steps += not np.allclose(targets, (state + action).reshape(2, 2), atol=1e-6)
+        _, clipped = command_limited(
+            rig.manipulators, state, action, self.limits, self.dt_s, rig.config.manipulator.um_per_tick
+        )
+        self.clipped_steps += clipped
         self.steps += 1
         physics_hz = rig.world.config.physics_hz
         until = round(self.steps * self.dt_s * physics_hz)

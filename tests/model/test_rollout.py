@@ -242,18 +242,19 @@ def test_the_stepped_sim_env_replays_a_rollout_step_for_step(
 ) -> None:
     """magvla_data/sim/env.py (what lerobot-eval's magvla env steps) has magvla rollout's layouts, timing, limits
     and success rule: the commands a rollout sent, given to the env as actions, give the same states."""
+    from magvla_data.rig import limits
     from magvla_data.sim.env import SimEnv, SimEnvConfig
-    from magvla_model import control
 
     sent: list[tuple[np.ndarray, np.ndarray]] = []
-    real = control.command_arms
+    real = limits.command_arms
 
     def recorded(manipulators, state, targets, dt_s, um_per_tick) -> None:  # noqa: ANN001
         sent.append((np.array(state, dtype=float), np.array(targets, dtype=float)))
         real(manipulators, state, targets, dt_s, um_per_tick)
 
-    monkeypatch.setattr(control, "command_arms", recorded)
-    trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0, jpeg_quality=None), seed=10_000)
+    with monkeypatch.context() as m:  # the rollout's commands (the env steps through the same function below)
+        m.setattr(limits, "command_arms", recorded)
+        trial = run_trial(policy, RolloutConfig(task="B", trials=1, max_duration_s=2.0, jpeg_quality=None), seed=10_000)
     assert len(sent) == trial.steps == 20
 
     env = SimEnv(SimEnvConfig(task="B", max_duration_s=2.0, jpeg_quality=None))
