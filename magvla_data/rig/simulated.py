@@ -364,8 +364,9 @@ class SimulatedCamera:
                 float(rig.world.robot.angle),
                 np.array(rig.world.cargo.position),
             )
-            renderer = rig.renderer
-        image = renderer.render(*pose)  # outside the lock: the physics goes on while the frame is drawn
+        # outside the lock: the physics goes on while the frame is drawn, and while a scene's first frame draws the
+        # renderer's static layers (~0.5 s; under the lock, the arms' reports stopped for that long)
+        image = rig.renderer.render(*pose)
         self._seq += 1
         return CameraFrame(host_ns=self.sim.clock_ns(), seq=self._seq, image=image)
 

@@ -44,6 +44,33 @@ def test_every_device_of_the_example_is_simulated_and_opens_behind_the_device_in
         assert rig.mappings[0].command_ticks == pytest.approx(first.position_ticks[:2])  # starts where the arm is
 
 
+def test_the_physics_goes_on_while_the_camera_draws_a_scenes_first_frame(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A scene's first frame draws the renderer's static layers (~0.5 s, more on a loaded machine): outside the
+    simulator's lock, so the arms' reports keep coming meanwhile. Under the lock, the manipulators' streams stopped
+    for that long (the ~0.95 s of /manipulator messages tests/record/test_kill.py saw lost in some CI runs fits)."""
+    from magvla_data.sim import render
+
+    original = render.Renderer._static_layers
+
+    def slow(self):  # noqa: ANN001, ANN202
+        time.sleep(0.6)
+        return original(self)
+
+    monkeypatch.setattr(render, "_STATIC", {})
+    monkeypatch.setattr(render.Renderer, "_static_layers", slow)
+    with open_rig(SIMULATED) as rig:
+        rig.camera.sim.rig._renderer = None  # this scene's first frame is still to be drawn
+        drawing = threading.Thread(target=rig.camera.read)
+        drawing.start()
+        time.sleep(0.05)
+        seqs = set()
+        while drawing.is_alive():
+            seqs.add(rig.manipulators[0].read().seq)
+            time.sleep(0.005)
+        drawing.join()
+    assert len(seqs) >= 8, f"{len(seqs)} manipulator reports while the first frame was drawn (0.6 s at 40 Hz: ~24)"
+
+
 @pytest.mark.parametrize(
     ("sections", "message"),
     [

@@ -156,14 +156,17 @@ class SimBridge:
                 next_t = time.monotonic()
                 while not self._stop.is_set():
                     with self.sim.lock:
-                        world, renderer = self.sim.rig.world, self.sim.rig.renderer
+                        rig = self.sim.rig
+                        world = rig.world
                         pose = (
                             np.array(world.robot.position),
                             float(world.robot.angle),
                             np.array(world.cargo.position),
                         )
                         shown_ns = self.sim.clock_ns()
-                    image = renderer.render(*pose)  # RGB
+                    image = rig.renderer.render(
+                        *pose
+                    )  # RGB; a scene's first frame draws its static layers outside the lock
                     ok, jpeg = cv2.imencode(
                         ".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90]
                     )
