@@ -96,7 +96,7 @@ def test_without_a_takeover_a_trial_is_the_plain_rollout(policy: MagVLAPolicy, t
 
 @pytest.mark.slow
 def test_a_takeover_is_recorded_labelled_and_built_into_train_only(
-    policy: MagVLAPolicy, sim_raw: Path, sim_ds: Path, tmp_path: Path
+    policy: MagVLAPolicy, docs_raw: Path, docs_ds: Path, tmp_path: Path
 ) -> None:
     raw2 = tmp_path / "RAW2"
     cfg = CorrectionConfig(out=raw2, min_policy_s=1.5, stall_s=1.5, lead_in_s=1.0, operator_max_s=45.0)
@@ -135,10 +135,10 @@ def test_a_takeover_is_recorded_labelled_and_built_into_train_only(
 
     label_file(session.path_of(entry), trim=state.trim)
     out = tmp_path / "DS2"
-    result = build_dataset([sim_raw, raw2], out, BuildConfig(seed=0, include_timeout=True))
+    result = build_dataset([docs_raw, raw2], out, BuildConfig(seed=0, include_timeout=True))  # docs_ds's + RAW2
     split = json.loads((out / "split.json").read_text())["episodes"]
     assert split["RAW2/episode_000000"]["split"] == "train" and split["RAW2/episode_000000"]["intervention"]
-    before_split = json.loads((sim_ds / "split.json").read_text())["episodes"]
+    before_split = json.loads((docs_ds / "split.json").read_text())["episodes"]
     assert {k: v["split"] for k, v in split.items() if k.startswith("RAW/")} == {
         k: v["split"] for k, v in before_split.items()
     }  # val and test are the demonstrations' as before
