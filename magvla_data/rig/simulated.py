@@ -365,7 +365,7 @@ class SimulatedCamera:
                 np.array(rig.world.cargo.position),
             )
         # outside the lock: the physics goes on while the frame is drawn, and while a scene's first frame draws the
-        # renderer's static layers (~0.5 s; under the lock, the arms' reports stopped for that long)
+        # renderer's static layers (under the lock, the arms' reports stopped while they were drawn)
         image = rig.renderer.render(*pose)
         self._seq += 1
         return CameraFrame(host_ns=self.sim.clock_ns(), seq=self._seq, image=image)
