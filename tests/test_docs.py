@@ -326,11 +326,10 @@ def test_documented_commands_run(
                 f"{doc_name}: {command}\n{result.stderr[-2000:]}"
             )
             continue
-        if command.startswith("python:"):
-            result = subprocess.run(
-                [sys.executable, "-c", command[7:]], cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env
-            )
-            assert result.returncode == 0, f"{doc_name}: python example\n{result.stderr[-2000:]}"
+        if command.startswith("python:"):  # in this process, as the magvla commands (a fresh one imports LeRobot)
+            with monkeypatch.context() as m, redirect_stdout(io.StringIO()):
+                m.chdir(tmp_path)
+                exec(compile(command[7:], f"{doc_name} (python example)", "exec"), {"__name__": "__main__"})
             continue
         args = small(shlex.split(command)[1:])
         if args[0] == "demo":  # tests/cli/test_demo_cli.py runs it (the same command at --quick size)
