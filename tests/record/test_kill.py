@@ -95,8 +95,11 @@ def test_sigkill_of_the_hardware_recorder_loses_at_most_a_quarter_second(tmp_pat
     (entry,) = session.episodes
     assert entry.status == "recovered"
     episode = read_episode(session.path_of(entry), with_frames=True)
-    for topic in ("/manipulator/left", "/command/right", "/haptic/left", "/sim/ground_truth"):
-        last_ns = max(m["host_ns"] for m in episode.topics[topic])
-        assert killed_ns - last_ns <= 0.25e9, (topic, (killed_ns - last_ns) / 1e9)
-    assert killed_ns - episode.frames[-1].host_ns <= 0.25e9 + 1e9 / 30  # plus the frame period
+    topics = ("/manipulator/left", "/command/right", "/haptic/left", "/sim/ground_truth")
+    lost_s = {t: (killed_ns - max(m["host_ns"] for m in episode.topics[t])) / 1e9 for t in topics}
+    lost_s["frames"] = (killed_ns - episode.frames[-1].host_ns) / 1e9
+    # every stream's loss in one message (whether one stream stopped or the whole recorder fell behind), and what
+    # the recorder said after the episode started
+    why = f"lost before the kill (s): {lost_s}; the recorder said: {proc.stderr.read()[-1500:]!r}"
+    assert all(lost_s[t] <= 0.25 for t in topics) and lost_s["frames"] <= 0.25 + 1 / 30, why  # + a frame period
     episode.frames[-1].decode()
