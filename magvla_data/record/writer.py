@@ -6,9 +6,10 @@ below and checks every recorded file against them.
 
 File: ``<RAW>/episode_<NNNNNN>.mcap``, MCAP profile ``magvla-raw``, zstd chunks of at most 512 KiB.
 Crash safety: every 0.5 s (wall clock or episode time, whichever comes first; every 0.2 s for a recorder on the wall
-clock: the lab rig, a realtime simulation) the open chunk is closed, written and fsynced, so a kill loses at most
-the last 0.5 s (0.2 s plus what waited in the writer's queue, on the wall clock); ``magvla recover`` rebuilds the
-index of an unfinished file.
+clock: the lab rig, a realtime simulation) the open chunk is closed and written, so a kill loses at most the last
+0.5 s (0.2 s plus what waited in the writer's queue, on the wall clock), and an fsync is asked of a thread of its
+own (``_Fsyncer``: a slow fsync on a busy disk never holds back the next chunk's write); ``magvla recover``
+rebuilds the index of an unfinished file.
 
 Time: the master clock is the host receive time (``time.monotonic_ns()`` on hardware, the simulated clock in the
 simulator); JSON messages carry it as ``host_ns`` (with ``device_time_s`` and ``seq``). ``log_time`` is that time
@@ -53,6 +54,7 @@ import contextlib
 import errno
 import json
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -205,6 +207,40 @@ def log_offset_ns(meta: dict[str, Any]) -> int:
     return int(offsets.get("wall_minus_master_ns") or 0) if isinstance(offsets, dict) else 0
 
 
+class _Fsyncer:
+    """fsync of one open file on a thread of its own, when asked (``request``): the writer has written each chunk by
+    then (the kernel holds it, so a kill loses none of it), and a power loss loses at most what the last fsync had
+    not covered. An fsync's error waits in ``error`` for the writer's next sync."""
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._wanted = threading.Event()
+        self._stopping = False
+        self.error: OSError | None = None
+        self._thread = threading.Thread(target=self._run, name="magvla-fsync", daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        self._wanted.set()
+
+    def _run(self) -> None:
+        while True:
+            self._wanted.wait()
+            self._wanted.clear()
+            if self._stopping:
+                return
+            try:
+                os.fsync(self._fd)
+            except OSError as exc:
+                self.error = exc
+
+    def stop(self) -> None:
+        """After the fsync in progress, if any (the caller then fsyncs for the last time itself)."""
+        self._stopping = True
+        self._wanted.set()
+        self._thread.join()
+
+
 class EpisodeWriter:
     """Append-only writer of one raw episode.
 
@@ -251,6 +287,7 @@ class EpisodeWriter:
         self.frames = 0
         self.bytes_written = 0
         self._closed = False
+        self._fsyncer = _Fsyncer(self._file.fileno())
         self._sync()
 
     # -- writing ---------------------------------------------------------------------------------------------
@@ -305,10 +342,17 @@ class EpisodeWriter:
             raise
 
     def _sync(self) -> None:
-        """Close the open chunk, write it and fsync: everything so far survives a kill or a power loss."""
+        """Close the open chunk and write it (everything so far survives a kill), then ask for an fsync (a power
+        loss); an earlier fsync's error is raised here."""
         self._guard(self._mcap.flush)
-        self._guard(lambda: os.fsync(self._file.fileno()))
+        self._guard(self._fsync_error)
+        self._fsyncer.request()
         self._last_flush_wall = time.monotonic()
+
+    def _fsync_error(self) -> None:
+        error, self._fsyncer.error = self._fsyncer.error, None
+        if error is not None:
+            raise error
 
     def close(self, end: dict[str, Any]) -> None:
         """Write the ``magvla.episode_end`` metadata and the index, fsync, close."""
@@ -319,7 +363,9 @@ class EpisodeWriter:
             raise ValueError(f"episode end metadata lacks {', '.join(missing)}")
         self._guard(lambda: self._mcap.add_metadata("magvla.episode_end", encode_metadata(end, self._version)))
         self._guard(self._mcap.finish)
+        self._fsyncer.stop()
         self._guard(lambda: os.fsync(self._file.fileno()))
+        self._guard(self._fsync_error)
         self._file.close()
         self._closed = True
 
@@ -327,5 +373,6 @@ class EpisodeWriter:
         """Close the file handle without finishing (what is fsynced stays recoverable)."""
         if not self._closed:
             self._closed = True
+            self._fsyncer.stop()
             with contextlib.suppress(OSError):
                 self._file.close()
