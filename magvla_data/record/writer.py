@@ -288,7 +288,11 @@ class EpisodeWriter:
         self.bytes_written = 0
         self._closed = False
         self._fsyncer = _Fsyncer(self._file.fileno())
-        self._sync()
+        try:
+            self._sync()
+        except BaseException:
+            self.abandon()  # no writer comes back to close: its file handle and fsync thread end here
+            raise
 
     # -- writing ---------------------------------------------------------------------------------------------
     def write_frame(self, frame: CameraFrame, jpeg: bytes | None = None, frame_id: str = "microscope") -> None:

@@ -11,6 +11,7 @@ magnetic north end, so its orientation (including polarity) is visible. Pixel = 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -57,6 +58,7 @@ class RenderConfig:
 
 _STATIC: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # Renderer._static_layers
 _STATIC_KEPT = 6  # the three tasks, each with a second appearance (~12 MB a set)
+_STATIC_LOCK = threading.Lock()  # renderers are built on the cameras' threads: one draws, the others wait for it
 
 ROBOT_RGB = (52, 40, 34)
 ROBOT_MARK_RGB = (220, 70, 50)
@@ -88,15 +90,16 @@ class Renderer:
         """(background, positive noise tile, negative noise tile), read-only, shared by every renderer of the same
         phantom and appearance (they are a function of those alone: ``config.seed`` seeds them)."""
         key = (self.phantom.task, self.phantom.config, self.config)
-        layers = _STATIC.get(key)
-        if layers is None:
-            rng = np.random.default_rng(self.config.seed)
-            layers = (self._draw_background(rng), *self._noise_tiles(rng))
-            for layer in layers:
-                layer.setflags(write=False)
-            while len(_STATIC) >= _STATIC_KEPT:
-                _STATIC.pop(next(iter(_STATIC)))
-            _STATIC[key] = layers
+        with _STATIC_LOCK:
+            layers = _STATIC.get(key)
+            if layers is None:
+                rng = np.random.default_rng(self.config.seed)
+                layers = (self._draw_background(rng), *self._noise_tiles(rng))
+                for layer in layers:
+                    layer.setflags(write=False)
+                while len(_STATIC) >= _STATIC_KEPT:
+                    _STATIC.pop(next(iter(_STATIC)))
+                _STATIC[key] = layers
         return layers
 
     def _to_px(self, pts_um: np.ndarray) -> np.ndarray:
