@@ -56,7 +56,10 @@ def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_ri
     assert truth[0] == 0 and truth[-1] == 1  # the operator engaged the cargo and pushed it through the real SDKs
     labels = np.array(label_episode(episode).labels)
     assert float(np.mean(labels == truth)) >= 0.98
-    assert 15 <= len(episode.frames) / entry.duration_s <= 31  # through the pipe at 30 Hz (a loaded CI: fewer)
+    # through the pipe at 30 Hz (a loaded CI: fewer). The frames read in the episode were rendered from its start less
+    # the pipe's backlog then (a loaded CI: 0.7 s, read in a burst) to its end: 470 frames in 15.0 s on one such run
+    backlog_s = (read[0] - shown[0]) / 1e9
+    assert 15 * entry.duration_s <= len(episode.frames) <= 31 * (entry.duration_s + backlog_s)
 
 
 @pytest.mark.slow
