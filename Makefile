@@ -35,8 +35,13 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# the realtime tests (a recorder's or a rollout's wall-clock bounds, e.g. a kill loses <= 0.25 s) run alone after
+# the rest, sharing its seeded sessions and runs (MAGVLA_TEST_COMPUTED): beside two busy workers a 2-core machine
+# starved their processes for up to 0.9 s
 unit: $(STAMP)
-	$(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15
+	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared; \
+	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime" && \
+	 $(BIN)/python -m pytest -q --durations=5 -m realtime
 
 test: $(STAMP)
 	@start=$$(date +%s); $(MAKE) --no-print-directory lint typecheck unit; rc=$$?; \

@@ -74,14 +74,16 @@ def fake_camera(monkeypatch: pytest.MonkeyPatch):
 @pytest.fixture(scope="session")
 def computed_once(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, Callable[[], Any]], Any]:
     """``computed_once(key, compute)``: ``compute()``'s result, computed once per test run for every test and every
-    xdist worker that asks for ``key`` (pickled under the run's shared folder; a worker that asks while another
-    computes it waits). Only for results that are a function of the key alone, such as seeded simulations and the
-    session folders below (a path, made once: ~26 s of CPU for the three, which each worker used to build again on
-    the same two cores; they are read-only to the tests, and a test that changes one works on a copy). A failed
-    computation leaves nothing behind: the next to ask computes it again."""
+    xdist worker that asks for ``key`` (pickled under the run's shared folder, or ``MAGVLA_TEST_COMPUTED`` for every
+    pytest run given it; a worker that asks while another computes it waits). Only for results that are a function of
+    the key alone, such as seeded simulations and the session folders below (a path, made once: ~26 s of CPU for the
+    three, which each worker used to build again on the same two cores; they are read-only to the tests, and a test
+    that changes one works on a copy). A failed computation leaves nothing behind: the next to ask computes it again."""
     memo: dict[str, Any] = {}
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     root = tmp_path_factory.getbasetemp().parent / "shared" / "computed" if worker else None
+    if os.environ.get("MAGVLA_TEST_COMPUTED"):  # `make unit`: its realtime run after the parallel one shares these too
+        root = Path(os.environ["MAGVLA_TEST_COMPUTED"])
 
     def computed(key: str, compute: Callable[[], Any]) -> Any:
         if key in memo:

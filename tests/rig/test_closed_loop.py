@@ -19,6 +19,8 @@ from magvla_data.rig.touch import TouchPair
 from tests.rig.test_simulated import _QuitAfter
 from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
+pytestmark = pytest.mark.realtime  # wall-clock bounds: run alone (Makefile)
+
 
 @pytest.fixture
 def bridged(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sensapex_sdk, openhaptics_sdk):  # noqa: ANN001, ANN201
