@@ -15,7 +15,10 @@ magvla builds datasets with LeRobot's public API (``LeRobotDataset.create`` / ``
   with its minimum, maximum, mean and histograms counted from each channel's 256 levels (its running state is
   private);
 - ``meta/stats.json`` in the dataset's feature order (``order_stats``): LeRobot aggregates the statistics over a
-  ``set`` of feature names, so the order followed the interpreter's string-hash seed.
+  ``set`` of feature names, so the order followed the interpreter's string-hash seed;
+- async inference (``lerobot[async]``, imported only when asked): Mag-VLA in LeRobot's ``PolicyServer``
+  (``magvla_policy_server``, ``serve_policy``: ``magvla-policy-server``), and a ``RobotClient`` that times each
+  chunk's arrival (``timed_robot_client``, for the benchmark).
 
 Importing this module checks the installed version (``check_version``): another LeRobot is named in one line,
 before anything is written. tests/dataset/test_lerobot_compat.py pins each behaviour relied on here, so that a
@@ -25,6 +28,7 @@ LeRobot that changes one fails there, by name.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.metadata
 import json
 import queue
@@ -291,3 +295,104 @@ def order_stats(split_root: Path, keys: list[str]) -> None:
     stats = json.loads(path.read_text())
     order = [k for k in keys if k in stats] + sorted(k for k in stats if k not in keys)
     write_json({k: stats[k] for k in order}, path)
+
+
+# -- async inference (lerobot.async_inference, lerobot[async]) ----------------------------------------------------
+
+
+@functools.cache
+def magvla_policy_server() -> type:
+    """LeRobot's async-inference ``PolicyServer`` serving Mag-VLA (``magvla-policy-server``; imported when asked: it
+    needs ``grpcio``). Three changes, each to a private part of 0.6.1's server:
+
+    - ``magvla`` joins ``constants.SUPPORTED_POLICIES`` (the server refuses a policy type not listed there; the list
+      object is the one ``policy_server`` imported, so the server sees it);
+    - every observation the client sends joins the policy's histories (``_enqueue_observation``), including those
+      the server filters out (a timestep it already predicted, a state within 1 tick of the last one): Mag-VLA's
+      history is one frame per control step, as in training, not one per inference;
+    - an inference takes the chunk from those histories (``_get_action_chunk``: ``MagvlaPolicy.infer_chunk``), not
+      from the observation again; the policy's state is behind a lock (the gRPC threads observe while one infers).
+    """
+    from lerobot.async_inference import constants
+    from lerobot.async_inference.helpers import raw_observation_to_observation
+    from lerobot.async_inference.policy_server import PolicyServer
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    if "magvla" not in constants.SUPPORTED_POLICIES:
+        constants.SUPPORTED_POLICIES.append("magvla")
+
+    class MagvlaPolicyServer(PolicyServer):  # type: ignore[misc]
+        def __init__(self, config: Any) -> None:
+            super().__init__(config)
+            self._policy_lock = threading.Lock()
+
+        def SendPolicyInstructions(self, request: Any, context: Any) -> Any:  # noqa: N802 (gRPC's name)
+            reply = super().SendPolicyInstructions(request, context)
+            config: Any = getattr(self.policy, "config", None)
+            if getattr(self.policy, "name", "") == "magvla" and not config.input_features:
+                # a saved Mag-VLA policy names no input features (its preprocessing is its own): the robot's, so
+                # that the server passes the microscope frame at the robot's size (LeRobot resizes to these)
+                config.input_features = dataset_to_policy_features(self.lerobot_features)
+            return reply
+
+        def _enqueue_observation(self, obs: Any) -> bool:
+            if self.policy is not None and getattr(self.policy, "name", "") == "magvla":
+                batch = raw_observation_to_observation(
+                    obs.get_observation(), self.lerobot_features, self.policy_image_features
+                )
+                with self._policy_lock:
+                    self.policy.config.jpeg_quality = int(getattr(self.config, "jpeg_quality", 0))
+                    self.policy.observe(self.preprocessor(batch))
+            return bool(super()._enqueue_observation(obs))
+
+        def _get_action_chunk(self, observation: dict[str, Any]) -> Any:
+            if getattr(self.policy, "name", "") != "magvla":
+                return super()._get_action_chunk(observation)
+            with self._policy_lock:
+                chunk = self.policy.infer_chunk()
+            return chunk[:, : self.actions_per_chunk, :]
+
+    return MagvlaPolicyServer
+
+
+@functools.cache
+def timed_robot_client() -> type:
+    """LeRobot's async-inference ``RobotClient`` that also keeps, for each action chunk it receives, the seconds from
+    its observation's capture to the chunk's arrival (``chunk_latency_s``; benchmarks/async_inference.py), through
+    the private ``_aggregate_action_queues`` it calls once per chunk with the chunk's ``TimedAction`` list (the
+    first one's timestamp is its observation's capture time, ``time.time()``)."""
+    import time
+
+    from lerobot.async_inference.robot_client import RobotClient
+
+    class TimedRobotClient(RobotClient):  # type: ignore[misc]
+        def __init__(self, config: Any) -> None:
+            super().__init__(config)
+            self.chunk_latency_s: list[float] = []
+
+        def _aggregate_action_queues(self, incoming_actions: list[Any], aggregate_fn: Any = None) -> None:
+            if incoming_actions:
+                self.chunk_latency_s.append(time.time() - incoming_actions[0].get_timestamp())
+            super()._aggregate_action_queues(incoming_actions, aggregate_fn)
+
+    return TimedRobotClient
+
+
+def serve_policy(config: Any) -> None:
+    """``lerobot.async_inference.policy_server.serve`` with ``magvla_policy_server()``: a gRPC server on
+    ``config.host:config.port`` until it is stopped (Ctrl-C)."""
+    from concurrent import futures
+
+    import grpc
+    from lerobot.transport import services_pb2_grpc
+
+    server_impl = magvla_policy_server()(config)
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
+    services_pb2_grpc.add_AsyncInferenceServicer_to_server(server_impl, server)
+    server.add_insecure_port(f"{config.host}:{config.port}")
+    server_impl.logger.info(f"PolicyServer started on {config.host}:{config.port}")
+    server.start()
+    try:
+        server.wait_for_termination()
+    finally:
+        server.stop(grace=None)

@@ -62,13 +62,20 @@ class MagvlaPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
         """Each row's chunk (B, K, 4) ticks from this observation (which joins the histories)."""
-        self._observe(batch)
+        self.observe(batch)
+        return self.infer_chunk()
+
+    @torch.no_grad()
+    def infer_chunk(self) -> Tensor:
+        """Each row's chunk (B, K, 4) ticks from the histories as they are (``observe`` fed them)."""
+        if not self._rows:
+            raise RuntimeError("no observation yet: observe() a control step's batch first")
         return torch.as_tensor(np.stack([c.infer() for c, _ in self._rows]), dtype=torch.float32)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
         """This step's action (B, 4) ticks: the executor's over the chunks so far, a new chunk when it wants one."""
-        self._observe(batch)
+        self.observe(batch)
         actions = []
         for controller, executor in self._rows:
             if executor.wants_inference(self._step, 0):
@@ -78,12 +85,16 @@ class MagvlaPolicy(PreTrainedPolicy):
         self._step += 1
         return torch.as_tensor(np.stack(actions), dtype=torch.float32)
 
-    def _observe(self, batch: dict[str, Tensor]) -> None:
+    def observe(self, batch: dict[str, Tensor]) -> None:
+        """A control step's observation joins each row's history (every step, whether or not a chunk is inferred at
+        it: the history stays at the dataset's 10 Hz). LeRobot's async-inference server calls it for every
+        observation its client sends (``magvla-policy-server``), then ``infer_chunk`` for the ones it runs."""
         frames = _frames_rgb(batch[IMAGE_KEY])  # (B, H, W, 3) uint8
         states = batch[STATE_KEY].detach().float().cpu().numpy()  # (B, 4) ticks
         if not self._rows:
             cfg: MagvlaConfig = self.config  # type: ignore[assignment]
             tasks = batch.get("task") or [""] * len(frames)
+            tasks = [tasks] if isinstance(tasks, str) else tasks  # one observation's, unbatched
             self._rows = [
                 (
                     PolicyController(self.model, str(task), seed=cfg.seed, jpeg_quality=cfg.jpeg_quality or None),
