@@ -11,7 +11,8 @@
 Measured, each way for ``--duration`` s after the first action: the control rate (actions applied per second,
 against ``--fps``) and the action latency (async: from an observation's capture to its chunk's arrival at the
 client, LeRobot's own timestamps; sync: from an observation's capture to its action's application). The async
-client goes on applying queued actions while the server infers: its rate need not drop when inference is slow.
+client goes on applying queued actions while the server infers: its rate need not drop when inference is slow
+(``--inference-ms``: each inference takes at least that long, each way, as a bigger model's would).
 """
 
 from __future__ import annotations
@@ -82,8 +83,8 @@ def _rate_hz(times_s: list[float]) -> float:
     return round((len(times_s) - 1) / (times_s[-1] - times_s[0]), 2) if len(times_s) > 2 else float("nan")
 
 
-def _start_server(port: int, fps: int) -> subprocess.Popen[str]:
-    cmd = [str(BIN / "magvla-policy-server"), *documented_server_args(port, fps)]
+def _start_server(port: int, fps: int, inference_s: float) -> subprocess.Popen[str]:
+    cmd = [str(BIN / "magvla-policy-server"), *documented_server_args(port, fps), f"--inference_latency={inference_s}"]
     server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     assert server.stderr is not None
     said = []
@@ -95,7 +96,7 @@ def _start_server(port: int, fps: int) -> subprocess.Popen[str]:
     raise SystemExit(f"magvla-policy-server did not start: {''.join(said)[-2000:]}")
 
 
-def run_async(policy: Path, duration_s: float, fps: int, task: str) -> dict[str, Any]:
+def run_async(policy: Path, duration_s: float, fps: int, task: str, inference_s: float = 0.0) -> dict[str, Any]:
     import draccus
     import lerobot_robot_magvla  # noqa: F401  (--robot.type=magvla_sim)
     from lerobot.async_inference.configs import RobotClientConfig
@@ -103,7 +104,7 @@ def run_async(policy: Path, duration_s: float, fps: int, task: str) -> dict[str,
     from magvla_data.dataset.lerobot_compat import timed_robot_client
 
     port = _free_port()
-    server = _start_server(port, fps)
+    server = _start_server(port, fps, inference_s)
     try:
         cfg = draccus.parse(RobotClientConfig, args=documented_client_args(policy, port, fps, task))
         client = timed_robot_client()(cfg)
@@ -145,7 +146,7 @@ def run_async(policy: Path, duration_s: float, fps: int, task: str) -> dict[str,
     }
 
 
-def run_sync(policy: Path, duration_s: float, fps: int, task: str) -> dict[str, Any]:
+def run_sync(policy: Path, duration_s: float, fps: int, task: str, inference_s: float = 0.0) -> dict[str, Any]:
     from lerobot.async_inference.helpers import map_robot_keys_to_lerobot_features, raw_observation_to_observation
     from lerobot.utils.feature_utils import dataset_to_policy_features
     from lerobot_policy_magvla.modeling_magvla import MagvlaPolicy
@@ -171,6 +172,7 @@ def run_sync(policy: Path, duration_s: float, fps: int, task: str) -> dict[str, 
             raw["task"] = "push the cargo into the goal"
             batch = raw_observation_to_observation(raw, features, images)
             action = model.select_action(batch)[0]
+            time.sleep(max(0.0, inference_s - (time.monotonic() - t0)))  # --inference-ms: a slower model's step
             robot.send_action({n: float(v) for n, v in zip(names, action.tolist(), strict=True)})
             applied.append(time.monotonic())
             latency.append(applied[-1] - t0)
@@ -186,6 +188,13 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=20.0, help="seconds of control, each way")
     parser.add_argument("--fps", type=int, default=10, help="control rate (Mag-VLA's: its dataset's 10 Hz)")
     parser.add_argument("--task", default="B", choices=("A", "B", "C"), help="the simulated rig's task")
+    parser.add_argument(
+        "--inference-ms",
+        type=float,
+        default=0.0,
+        help="the least time an inference takes, each way (a bigger model on this machine: the server's "
+        "--inference_latency; the synchronous loop waits as long)",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
     if not (args.policy / "config.json").is_file():
@@ -197,8 +206,9 @@ def main() -> None:
         "logs": str(logs / "logs"),
         "fps": args.fps,
         "duration_s": args.duration,
-        "async": run_async(args.policy, args.duration, args.fps, args.task),
-        "sync": run_sync(args.policy, args.duration, args.fps, args.task),
+        "inference_ms_at_least": args.inference_ms,
+        "async": run_async(args.policy, args.duration, args.fps, args.task, args.inference_ms / 1e3),
+        "sync": run_sync(args.policy, args.duration, args.fps, args.task, args.inference_ms / 1e3),
     }
     sync_ms = result["sync"]["step_latency"]["p50_ms"]
     result["async_latency_over_sync"] = round(result["async"]["chunk_latency"]["p50_ms"] / sync_ms, 2)
