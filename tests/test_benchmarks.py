@@ -217,5 +217,7 @@ def test_every_benchmark_script_runs_at_toy_size_here_or_is_listed_without() -> 
     scripts = {p.name for p in (ROOT / "benchmarks").iterdir() if p.suffix in (".py", ".sh")}
     text = Path(__file__).read_text().split("WITHOUT_A_TOY_RUN = {")[0]
     run = {name for name in scripts if f'"{name}"' in text or f"benchmarks/{name} " in text or name[:-3] in text}
+    others = [p for p in (ROOT / "tests").rglob("test_*.py") if p != Path(__file__)]  # a toy run in its own test
+    run |= {name for name in scripts if any(f'"benchmarks" / "{name}"' in p.read_text() for p in others)}
     run.add("gpu.sh")  # needs CUDA; what it runs (inference.py, train_step.py) runs above on the CPU
     assert scripts - run == WITHOUT_A_TOY_RUN, sorted((scripts - run) ^ WITHOUT_A_TOY_RUN)
