@@ -40,8 +40,8 @@ typecheck: $(STAMP)
 # starved their processes for up to 0.9 s
 unit: $(STAMP)
 	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared; \
-	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime" && \
-	 $(BIN)/python -m pytest -q --durations=5 -m realtime
+	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime"; rc=$$?; \
+	 $(BIN)/python -m pytest -q --durations=5 -m realtime || rc=1; exit $$rc
 
 test: $(STAMP)
 	@start=$$(date +%s); $(MAKE) --no-print-directory lint typecheck unit; rc=$$?; \

@@ -173,6 +173,16 @@ TOY_RUNS = [
         ("--tasks", "A", "--per-style", "1", "--max-duration", "3"),
         lambda r: r["overall"]["episodes"] == 4 and 0 <= r["overall"]["frame_accuracy"] <= 1,
     ),
+    (  # seed 8 of task A: the robot came alongside the cargo and took the track (flagged, labels right) before
+        # the tracker's motion prior; a stall across the switch leaves its time unknown by as much: flagged
+        "label_flags.py",
+        ("--tasks", "A", "--episodes", "1", "--seed", "8"),
+        lambda r: (
+            r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
+            and r["stall_far"]["right_flagged"] == 0
+            and r["stall_at_switch"]["right_flagged"] + r["stall_at_switch"]["wrong_flagged"] == 1
+        ),
+    ),
     (
         "extra_camera.py",
         ("--frames", "6", "--repeats", "1"),

@@ -39,7 +39,10 @@ class LabelerConfig:
             reaches 1 at ``good_track_score``. Matches stay near 0.45-0.6 while the robot pushes (it covers part of
             the template and the channel behind the cargo changes), far above a lost track (~0.1-0.2).
         good_track_score: 1st-percentile score that counts as a sound track.
-        max_step_um: Largest plausible cargo motion between two frames, um (a bigger jump means a lost track).
+        max_step_um: Largest plausible cargo motion in a frame period (1/30 s), um: a bigger jump means a lost
+            track (after a gap in the frames, the motion over the gap per period).
+        max_gap_s: A gap in the frames longer than this between the cargo's onset and the confirmed switch (a
+            camera stall) leaves the switch time uncertain by as much: confidence 0, listed for review.
         low_confidence: Episodes below this confidence are listed for review.
     """
 
@@ -54,6 +57,7 @@ class LabelerConfig:
     min_track_score: float = 0.25
     good_track_score: float = 0.4
     max_step_um: float = 80.0
+    max_gap_s: float = 0.5
     low_confidence: float = 0.6
 
     def __post_init__(self) -> None:
@@ -71,8 +75,8 @@ class LabelerConfig:
             raise ConfigError(
                 "LabelerConfig needs 0 <= min_track_score < good_track_score <= 1, low_confidence in [0, 1]"
             )
-        if not self.max_step_um > 0:
-            raise ConfigError("LabelerConfig.max_step_um must be > 0")
+        if not self.max_step_um > 0 or not self.max_gap_s > 0:
+            raise ConfigError("LabelerConfig.max_step_um and max_gap_s must be > 0")
 
 
 # -- arm cue ----------------------------------------------------------------------------------------------------
@@ -137,6 +141,7 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
         positions, scores = track
         d_um = np.linalg.norm(positions - positions[0], axis=1) * SCALE * um_per_px
         decided = n  # frames the decision rests on: all of them, unless a switch is confirmed earlier
+        onset = 0
         for i in np.flatnonzero(d_um >= cfg.move_um):
             later = np.flatnonzero((frame_s > frame_s[i]) & (frame_s <= frame_s[i] + cfg.sustain_s))
             reached_end = frame_s[-1] - frame_s[i] < cfg.sustain_s
@@ -153,7 +158,8 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
         # flag correctly labelled episodes with confidence 0).
         decided = min(decided, n)
         score = float(np.percentile(scores[:decided], 1))
-        steps = np.linalg.norm(np.diff(positions[:decided], axis=0), axis=1)
+        periods = np.maximum(np.diff(frame_s[:decided]) * 30.0, 1.0)  # frame periods between frames (> 1: a gap)
+        steps = np.linalg.norm(np.diff(positions[:decided], axis=0), axis=1) / periods
         max_step = float(steps.max(initial=0.0)) * SCALE * um_per_px
         cues |= {
             "cargo_found": True,
@@ -173,7 +179,12 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
             after = (frame_s >= frame_s[switch]) & (frame_s <= frame_s[switch] + 1.0)
             driving = float(np.mean(arms[after] > cfg.arm_speed_ticks_s)) if after.any() else 0.0
             cues["arms_driving_after_switch"] = round(driving, 3)
-            confidence = min(track_term, driving)
+            # a gap in the frames between the cargo's onset and the confirmed switch (a camera stall): the switch
+            # may lie anywhere in it, and the track had to find the cargo again after it
+            gap_s = float(np.diff(frame_s[onset:decided]).max(initial=0.0))
+            cues["max_gap_at_switch_s"] = round(gap_s, 3)
+            gap_term = 0.0 if gap_s > cfg.max_gap_s else 1.0
+            confidence = min(track_term, driving, gap_term)
     labels = [0] * n if switch is None else [0] * switch + [1] * (n - switch)
     return EpisodeLabels(
         episode=episode.path.name,

@@ -1,7 +1,12 @@
 """The video cue of the phase labeller: find the cargo in the first frame, then track it through the episode.
 
     first frame ──► Hough circle of the cargo's radius ──► template around it
-    every frame ──► normalised template matching in a window around the last position ──► sub-pixel peak
+    every frame ──► normalised template matching in a window around the position the last motion predicts
+                ──► best match less a motion prior (``MOTION_PRIOR``) ──► sub-pixel peak
+
+The motion prior keeps the track on the cargo when the microrobot, a disc much like it, comes alongside: without
+it the match walked from the cargo to the robot at the search window's edge (120 um a frame) in 5 of 12 simulated
+episodes, each of them then flagged for a lost track though its labels were right.
 
 Works on half-resolution grey frames (``SCALE`` = 2: the JPEG decoder reduces while decoding).
 """
@@ -15,6 +20,11 @@ from magvla_data.errors import BadInput
 from magvla_data.record.reader import FrameRecord
 
 SCALE = 2  # track on half-resolution grey frames (JPEG can decode straight to that)
+SEARCH_PX = 12  # the cargo moves < 12 half-pixels (120 um) a frame period
+# match score given up per squared half-pixel between a candidate and the predicted position, per frame period: at
+# the window's edge 0.29, so a match that far must beat the one where the cargo is expected by that much
+MOTION_PRIOR = 0.002
+FRAME_PERIOD_NS = 1e9 / 30
 
 
 def _grey(frame: FrameRecord) -> np.ndarray:
@@ -69,14 +79,16 @@ def track_cargo(frames: list[FrameRecord], radius_px: tuple[float, float]) -> tu
         return None
     template = first[y0 - half : y0 + half + 1, x0 - half : x0 + half + 1]
     cut_offset = centre - np.array([x0, y0])  # the template is cut at whole pixels; positions stay the circle's
-    search = half + 12  # the cargo moves < 12 half-pixels (120 um) between frames
     positions = np.zeros((len(frames), 2))
     scores = np.zeros(len(frames))
     positions[0], scores[0] = centre, 1.0
-    pos = centre.copy()
+    pos, velocity = centre.copy(), np.zeros(2)  # velocity: half-pixels a frame period
     for i in range(1, len(frames)):
         grey = _grey(frames[i])
-        cx, cy = int(round(pos[0])), int(round(pos[1]))
+        periods = max(1.0, (frames[i].host_ns - frames[i - 1].host_ns) / FRAME_PERIOD_NS)  # > 1 after a gap
+        predicted = pos + velocity * periods
+        search = half + int(np.ceil(SEARCH_PX * periods))
+        cx, cy = int(round(predicted[0])), int(round(predicted[1]))
         xa, ya = max(cx - search, 0), max(cy - search, 0)
         xb, yb = min(cx + search + 1, w), min(cy + search + 1, h)
         window = grey[ya:yb, xa:xb]
@@ -84,7 +96,13 @@ def track_cargo(frames: list[FrameRecord], radius_px: tuple[float, float]) -> tu
             positions[i:], scores[i:] = pos, 0.0
             break
         result = cv2.matchTemplate(window, template, cv2.TM_CCOEFF_NORMED)
-        _, best, _, loc = cv2.minMaxLoc(result)
-        pos = _subpixel(result, (int(loc[0]), int(loc[1]))) + np.array([xa + half, ya + half]) + cut_offset
-        positions[i], scores[i] = pos, best
+        origin = np.array([xa + half, ya + half]) + cut_offset  # a result index -> a cargo centre
+        ys, xs = np.indices(result.shape)
+        px, py = predicted - origin
+        prior = result - MOTION_PRIOR / periods**2 * ((xs - px) ** 2 + (ys - py) ** 2)
+        _, _, _, loc = cv2.minMaxLoc(prior.astype(np.float32))
+        new = _subpixel(prior, (int(loc[0]), int(loc[1]))) + origin
+        velocity = 0.5 * velocity + 0.5 * (new - pos) / periods
+        pos = new
+        positions[i], scores[i] = pos, float(result[loc[1], loc[0]])
     return positions, scores

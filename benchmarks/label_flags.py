@@ -1,0 +1,105 @@
+"""Do the labeller's low-confidence flags mean something? Flags on simulated sessions whose labels are right, and
+on the same episodes with a camera stall made on purpose.
+
+    python benchmarks/label_flags.py [--tasks ABC] [--episodes 4] [--seed 7] [--stall-s 1.5] [--json]
+
+For each task, ``--episodes`` episodes (seeds ``--seed``, ``--seed`` + 1, ...) are recorded three ways:
+- ``clean``: as recorded;
+- ``stall_far``: a camera stall of ``--stall-s`` at 1 s, far from the approach/transport switch;
+- ``stall_at_switch``: the same stall from 0.5 s before the simulator's switch (read from the clean episode).
+Each is labelled as ``magvla label-phases`` labels it and compared with the simulator's phases: an episode is
+wrong when its switch is off by more than 0.5 s. Reported per group: episodes, wrong ones, and how many of the
+right and of the wrong ones are flagged.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from magvla_data.labels import label_file
+from magvla_data.record.session import Session
+from magvla_data.record.sim_recorder import FaultPlan, SimRecordConfig, record_sim_session
+
+WRONG_S = 0.5  # a switch off by more than this: labels wrong
+
+
+def _label(session_dir: Path) -> list[dict[str, Any]]:
+    session = Session.open(session_dir)
+    rows = []
+    for entry in session.episodes:
+        labels = label_file(session.path_of(entry))
+        gt = labels.ground_truth or {}
+        error = gt.get("switch_time_error_s")
+        rows.append(
+            {
+                "seed": entry.seed,
+                "flagged": bool(labels.low_confidence),
+                "confidence": labels.confidence,
+                "switch_error_s": error,
+                "wrong": error is None or abs(error) > WRONG_S,
+                "gt_switch_s": gt.get("switch_time_s"),
+            }
+        )
+    return rows
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, int]:
+    right = [r for r in rows if not r["wrong"]]
+    wrong = [r for r in rows if r["wrong"]]
+    return {
+        "episodes": len(rows),
+        "wrong": len(wrong),
+        "right_flagged": sum(r["flagged"] for r in right),
+        "wrong_flagged": sum(r["flagged"] for r in wrong),
+    }
+
+
+def run(tasks: str, episodes: int, seed: int, stall_s: float, max_duration_s: float) -> dict[str, Any]:
+    root = Path(tempfile.mkdtemp(prefix="magvla-flags-"))
+    groups: dict[str, list[dict[str, Any]]] = {"clean": [], "stall_far": [], "stall_at_switch": []}
+    try:
+        for task in tasks:
+            base = dict(task=task, jpeg_quality=85, max_duration_s=max_duration_s)
+            clean = root / f"clean_{task}"
+            record_sim_session(clean, SimRecordConfig(episodes=episodes, seed=seed, **base))  # type: ignore[arg-type]
+            rows = _label(clean)
+            groups["clean"] += rows
+            for k, row in enumerate(rows):
+                for group, at_s in (("stall_far", 1.0), ("stall_at_switch", (row["gt_switch_s"] or 1.5) - 0.5)):
+                    stall = FaultPlan("camera_stall", episode=0, at_s=max(at_s, 0.0), duration_s=stall_s)
+                    out = root / f"{group}_{task}{k}"
+                    cfg = SimRecordConfig(episodes=1, seed=seed + k, faults=(stall,), **base)  # type: ignore[arg-type]
+                    record_sim_session(out, cfg)
+                    groups[group] += _label(out)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    return {group: _summary(rows) for group, rows in groups.items()} | {
+        "all": _summary([r for rows in groups.values() for r in rows])
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", default="ABC", help="the tasks to record")
+    parser.add_argument("--episodes", type=int, default=4, help="episodes a task (seeds --seed, --seed + 1, ...)")
+    parser.add_argument("--seed", type=int, default=7, help="the first episode's seed")
+    parser.add_argument("--stall-s", type=float, default=1.5, help="how long the camera stalls, s")
+    parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args()
+    result = run(args.tasks, args.episodes, args.seed, args.stall_s, args.max_duration)
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"{'group':<18}{'episodes':>9}{'wrong':>7}{'right flagged':>15}{'wrong flagged':>15}")
+    for group, s in result.items():
+        print(f"{group:<18}{s['episodes']:>9}{s['wrong']:>7}{s['right_flagged']:>15}{s['wrong_flagged']:>15}")
+
+
+if __name__ == "__main__":
+    main()
