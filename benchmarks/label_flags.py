@@ -1,12 +1,14 @@
 """Do the labeller's low-confidence flags mean something? Flags on simulated sessions whose labels are right, and
 on the same episodes with a camera stall made on purpose.
 
-    python benchmarks/label_flags.py [--tasks ABC] [--episodes 4] [--seed 7] [--stall-s 1.5] [--json]
+    python benchmarks/label_flags.py [--tasks ABC] [--episodes 4] [--seed 7] [--fault-s 1.5] [--json]
 
-For each task, ``--episodes`` episodes (seeds ``--seed``, ``--seed`` + 1, ...) are recorded three ways:
+For each task, ``--episodes`` episodes (seeds ``--seed``, ``--seed`` + 1, ...) are recorded five ways:
 - ``clean``: as recorded;
-- ``stall_far``: a camera stall of ``--stall-s`` at 1 s, far from the approach/transport switch;
-- ``stall_at_switch``: the same stall from 0.5 s before the simulator's switch (read from the clean episode).
+- ``stall_far``: a camera stall of ``--fault-s`` at 1 s, far from the approach/transport switch;
+- ``stall_at_switch``: the same stall from 0.5 s before the simulator's switch (read from the clean episode);
+- ``occlusion_far`` / ``occlusion_at_switch``: the cargo hidden in the frames (the recorder's ``occlusion``
+  fault: debris or a bubble over it) for ``--fault-s``, at the same two times.
 Each is labelled as ``magvla label-phases`` labels it and compared with the simulator's phases: an episode is
 wrong when its switch is off by more than 0.5 s. Reported per group: episodes, wrong ones, and how many of the
 right and of the wrong ones are flagged.
@@ -26,6 +28,7 @@ from magvla_data.record.session import Session
 from magvla_data.record.sim_recorder import FaultPlan, SimRecordConfig, record_sim_session
 
 WRONG_S = 0.5  # a switch off by more than this: labels wrong
+FAULTS = {"stall": "camera_stall", "occlusion": "occlusion"}
 
 
 def _label(session_dir: Path) -> list[dict[str, Any]]:
@@ -59,9 +62,10 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
-def run(tasks: str, episodes: int, seed: int, stall_s: float, max_duration_s: float) -> dict[str, Any]:
+def run(tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: float) -> dict[str, Any]:
     root = Path(tempfile.mkdtemp(prefix="magvla-flags-"))
-    groups: dict[str, list[dict[str, Any]]] = {"clean": [], "stall_far": [], "stall_at_switch": []}
+    made = [(f"{kind}_{where}", kind, where) for kind in ("stall", "occlusion") for where in ("far", "at_switch")]
+    groups: dict[str, list[dict[str, Any]]] = {"clean": []} | {name: [] for name, _, _ in made}
     try:
         for task in tasks:
             base = dict(task=task, jpeg_quality=85, max_duration_s=max_duration_s)
@@ -70,10 +74,11 @@ def run(tasks: str, episodes: int, seed: int, stall_s: float, max_duration_s: fl
             rows = _label(clean)
             groups["clean"] += rows
             for k, row in enumerate(rows):
-                for group, at_s in (("stall_far", 1.0), ("stall_at_switch", (row["gt_switch_s"] or 1.5) - 0.5)):
-                    stall = FaultPlan("camera_stall", episode=0, at_s=max(at_s, 0.0), duration_s=stall_s)
+                for group, kind, where in made:
+                    at_s = 1.0 if where == "far" else max((row["gt_switch_s"] or 1.5) - 0.5, 0.0)
+                    fault = FaultPlan(FAULTS[kind], episode=0, at_s=at_s, duration_s=fault_s)
                     out = root / f"{group}_{task}{k}"
-                    cfg = SimRecordConfig(episodes=1, seed=seed + k, faults=(stall,), **base)  # type: ignore[arg-type]
+                    cfg = SimRecordConfig(episodes=1, seed=seed + k, faults=(fault,), **base)  # type: ignore[arg-type]
                     record_sim_session(out, cfg)
                     groups[group] += _label(out)
     finally:
@@ -88,11 +93,11 @@ def main() -> None:
     parser.add_argument("--tasks", default="ABC", help="the tasks to record")
     parser.add_argument("--episodes", type=int, default=4, help="episodes a task (seeds --seed, --seed + 1, ...)")
     parser.add_argument("--seed", type=int, default=7, help="the first episode's seed")
-    parser.add_argument("--stall-s", type=float, default=1.5, help="how long the camera stalls, s")
+    parser.add_argument("--fault-s", type=float, default=1.5, help="how long a stall or an occlusion lasts, s")
     parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
-    result = run(args.tasks, args.episodes, args.seed, args.stall_s, args.max_duration)
+    result = run(args.tasks, args.episodes, args.seed, args.fault_s, args.max_duration)
     if args.json:
         print(json.dumps(result))
         return

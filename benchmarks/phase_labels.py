@@ -4,7 +4,7 @@
 
 Records ``per-style`` episodes for each of the 4 operator styles on each task (36 by default), labels them with
 ``magvla label-phases``'s labeller and compares with the simulator's ground truth: frame accuracy and switch-time
-error, per task and per style.
+error, per task and per style, and how many episodes the labeller flags for review.
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ def main() -> None:
                     "accuracy": gt.get("frame_accuracy"),
                     "error_s": gt.get("switch_time_error_s"),
                     "confidence": labels.confidence,
+                    "flagged": bool(labels.low_confidence),
                 }
             )
         label_s = time.monotonic() - start
@@ -81,6 +82,7 @@ def main() -> None:
             "worst_episode_accuracy": round(float(acc.min()), 4),
             "switch_error_median_s": round(float(np.median(err)), 3) if len(err) else None,
             "switch_error_max_s": round(float(err.max()), 3) if len(err) else None,
+            "flagged": sum(r["flagged"] for r in group),
         }
 
     by_task, by_style = defaultdict(list), defaultdict(list)
@@ -97,11 +99,14 @@ def main() -> None:
     if args.json:
         print(json.dumps(result))
         return
-    print(f"{'group':<12}{'episodes':>9}{'frame acc':>11}{'worst ep':>10}{'median err s':>14}{'max err s':>11}")
+    print(
+        f"{'group':<12}{'episodes':>9}{'frame acc':>11}{'worst ep':>10}{'median err s':>14}{'max err s':>11}"
+        f"{'flagged':>9}"
+    )
     for name, s in [("all", result["overall"]), *result["per_task"].items(), *result["per_style"].items()]:
         print(
             f"{name:<12}{s['episodes']:>9}{s['frame_accuracy']:>11.4f}{s['worst_episode_accuracy']:>10.4f}"
-            f"{s['switch_error_median_s']!s:>14}{s['switch_error_max_s']!s:>11}"
+            f"{s['switch_error_median_s']!s:>14}{s['switch_error_max_s']!s:>11}{s['flagged']:>9}"
         )
     print(f"recording {result['record_s']} s; labelling {result['label_s_per_episode']} s per episode")
 

@@ -174,13 +174,18 @@ TOY_RUNS = [
         lambda r: r["overall"]["episodes"] == 4 and 0 <= r["overall"]["frame_accuracy"] <= 1,
     ),
     (  # seed 8 of task A: the robot came alongside the cargo and took the track (flagged, labels right) before
-        # the tracker's motion prior; a stall across the switch leaves its time unknown by as much: flagged
+        # the tracker's motion prior; a stall across the switch leaves its time unknown by as much, an occluded
+        # cargo loses the track (at 1 s the occluder's edge passed for the cargo's motion: labels wrong): flagged
         "label_flags.py",
         ("--tasks", "A", "--episodes", "1", "--seed", "8"),
         lambda r: (
             r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
             and r["stall_far"]["right_flagged"] == 0
-            and r["stall_at_switch"]["right_flagged"] + r["stall_at_switch"]["wrong_flagged"] == 1
+            and all(
+                r[g]["right_flagged"] + r[g]["wrong_flagged"] == 1
+                for g in ("stall_at_switch", "occlusion_far", "occlusion_at_switch")
+            )
+            and r["occlusion_far"]["wrong"] == r["occlusion_far"]["wrong_flagged"] == 1
         ),
     ),
     (

@@ -46,7 +46,8 @@ from magvla_data.sim.episode import EpisodeRunner
 from magvla_data.sim.operator import style_for
 from magvla_data.sim.rig import SimRigConfig
 
-FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "disk_full")
+FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "occlusion", "disk_full")
+OCCLUSION_RADII = 2.2  # an occlusion hides a disc this many cargo radii wide around the cargo (debris, a bubble)
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,7 @@ class FaultPlan:
         episode: Index (within this run) of the episode it hits.
         at_s: Episode time at which it happens, s.
         arm: 0 left, 1 right (device faults).
-        duration_s: How long a camera stall lasts, s.
+        duration_s: How long a camera stall or an occlusion (the cargo hidden in the frames) lasts, s.
     """
 
     kind: str
@@ -76,6 +77,19 @@ class FaultPlan:
             raise ConfigError("FaultPlan.at_s must be a finite number >= 0 and duration_s > 0")
         if self.episode < 0:
             raise ConfigError(f"FaultPlan.episode must be >= 0, got {self.episode!r}")
+
+
+def _occluded(image: np.ndarray, rig: Any) -> np.ndarray:
+    """The frame with the cargo hidden under a disc of the frame's mean colour (``OCCLUSION_RADII`` wide)."""
+    import cv2
+
+    out = np.array(image, copy=True)
+    um_per_px = rig.config.render.um_per_px
+    centre = np.round(np.asarray(rig.world.cargo.position) / um_per_px).astype(int)
+    radius = int(round(OCCLUSION_RADII * rig.config.world.cargo_radius_um / um_per_px))
+    colour = tuple(int(c) for c in out.reshape(-1, out.shape[-1]).mean(axis=0))
+    cv2.circle(out, (int(centre[0]), int(centre[1])), radius, colour, -1, cv2.LINE_AA)
+    return out
 
 
 @dataclass(frozen=True)
@@ -321,6 +335,8 @@ def _record_episode(
                             sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
                         stall_from = None
                     frame = rig.camera.read()
+                    if any(f.kind == "occlusion" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults):
+                        frame = dataclasses.replace(frame, image=_occluded(frame.image, rig))
                     sink.frame(dataclasses.replace(frame, host_ns=host))
             if on_progress is not None and rig.steps % 60 == 0:
                 on_progress(k, rig.t_s, config.max_duration_s)
