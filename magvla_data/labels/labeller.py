@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from magvla_data.contract import ARMS
+from magvla_data.contract import ARMS, CAMERA_FPS
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.labels.sidecar import EpisodeLabels, apply_override, override_path, sidecar_path, write_sidecar
 from magvla_data.labels.tracking import SCALE, track_cargo
@@ -158,7 +158,7 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
         # flag correctly labelled episodes with confidence 0).
         decided = min(decided, n)
         score = float(np.percentile(scores[:decided], 1))
-        periods = np.maximum(np.diff(frame_s[:decided]) * 30.0, 1.0)  # frame periods between frames (> 1: a gap)
+        periods = np.maximum(np.diff(frame_s[:decided]) * CAMERA_FPS, 1.0)  # frame periods apart (> 1: a gap)
         steps = np.linalg.norm(np.diff(positions[:decided], axis=0), axis=1) / periods
         max_step = float(steps.max(initial=0.0)) * SCALE * um_per_px
         cues |= {

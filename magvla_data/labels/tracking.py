@@ -5,8 +5,7 @@
                 ──► best match less a motion prior (``MOTION_PRIOR``) ──► sub-pixel peak
 
 The motion prior keeps the track on the cargo when the microrobot, a disc much like it, comes alongside: without
-it the match walked from the cargo to the robot at the search window's edge (120 um a frame) in 5 of 12 simulated
-episodes, each of them then flagged for a lost track though its labels were right.
+it the match can walk from the cargo to the robot along the search window's edge (docs/labels.md).
 
 Works on half-resolution grey frames (``SCALE`` = 2: the JPEG decoder reduces while decoding).
 """
@@ -16,6 +15,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from magvla_data.contract import CAMERA_FPS
 from magvla_data.errors import BadInput
 from magvla_data.record.reader import FrameRecord
 
@@ -24,7 +24,7 @@ SEARCH_PX = 12  # the cargo moves < 12 half-pixels (120 um) a frame period
 # match score given up per squared half-pixel between a candidate and the predicted position, per frame period: at
 # the window's edge 0.29, so a match that far must beat the one where the cargo is expected by that much
 MOTION_PRIOR = 0.002
-FRAME_PERIOD_NS = 1e9 / 30
+FRAME_PERIOD_NS = 1e9 / CAMERA_FPS
 
 
 def _grey(frame: FrameRecord) -> np.ndarray:
