@@ -177,7 +177,7 @@ TOY_RUNS = [
         # the tracker's motion prior; a stall across the switch leaves its time unknown by as much, an occluded
         # cargo loses the track (at 1 s the occluder's edge passed for the cargo's motion: labels wrong): flagged
         "label_flags.py",
-        ("--tasks", "A", "--episodes", "1", "--seed", "8"),
+        ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "8"),  # the switch at 4.6 s
         lambda r: (
             r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
             and r["stall_far"]["right_flagged"] == 0
