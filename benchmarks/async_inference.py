@@ -85,27 +85,31 @@ def _rate_hz(times_s: list[float]) -> float:
 
 def _start_server(port: int, fps: int, inference_s: float) -> subprocess.Popen[str]:
     cmd = [str(BIN / "magvla-policy-server"), *documented_server_args(port, fps), f"--inference_latency={inference_s}"]
-    server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(server: subprocess.Popen[str]) -> None:
     assert server.stderr is not None
     said = []
     for line in server.stderr:  # LeRobot's logging: the line saying it listens
         said.append(line)
         if "PolicyServer started" in line:
             threading.Thread(target=server.stderr.read, daemon=True).start()  # drain the rest
-            return server
+            return
     raise SystemExit(f"magvla-policy-server did not start: {''.join(said)[-2000:]}")
 
 
 def run_async(policy: Path, duration_s: float, fps: int, task: str, inference_s: float = 0.0) -> dict[str, Any]:
-    import draccus
-    import lerobot_robot_magvla  # noqa: F401  (--robot.type=magvla_sim)
-    from lerobot.async_inference.configs import RobotClientConfig
-
-    from magvla_data.dataset.lerobot_compat import timed_robot_client
-
     port = _free_port()
-    server = _start_server(port, fps, inference_s)
+    server = _start_server(port, fps, inference_s)  # it imports LeRobot while this process does
     try:
+        import draccus
+        import lerobot_robot_magvla  # noqa: F401  (--robot.type=magvla_sim)
+        from lerobot.async_inference.configs import RobotClientConfig
+
+        from magvla_data.dataset.lerobot_compat import timed_robot_client
+
+        _wait_for(server)
         cfg = draccus.parse(RobotClientConfig, args=documented_client_args(policy, port, fps, task))
         client = timed_robot_client()(cfg)
         applied: list[float] = []
