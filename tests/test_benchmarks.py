@@ -3,9 +3,12 @@ without the dataset stack the GPU image lacks."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
+import runpy
 import shutil
 import subprocess
 import sys
@@ -145,13 +148,23 @@ def test_the_build_benchmark_runs_both_paths_at_toy_size() -> None:
 
 
 def _script(script: str, *args: str) -> dict:
-    """``benchmarks/SCRIPT ARGS --json`` at toy size, as a user runs it; its JSON."""
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / script), *args, "--json"],
-        capture_output=True, text=True, timeout=300, cwd=ROOT,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout)
+    """``benchmarks/SCRIPT ARGS --json`` at toy size, as ``python benchmarks/SCRIPT`` runs it (as ``__main__``, its
+    folder on the path) but in this process, which has imported what it imports (a fresh interpreter spent 3-9 s
+    a script importing torch, transformers or LeRobot); its JSON."""
+    path = ROOT / "benchmarks" / script
+    out = io.StringIO()
+    argv, saved_path, saved_env = sys.argv, list(sys.path), dict(os.environ)
+    sys.argv, sys.path[:0] = [str(path), *args, "--json"], [str(path.parent)]
+    try:
+        with contextlib.redirect_stdout(out):
+            runpy.run_path(str(path), run_name="__main__")
+    except SystemExit as exit_:
+        assert exit_.code in (0, None), f"{script} exited {exit_.code}"
+    finally:
+        sys.argv, sys.path[:] = argv, saved_path
+        os.environ.clear()
+        os.environ.update(saved_env)  # a script's setdefault (record_loop.py: HF_HUB_OFFLINE) stays its own
+    return json.loads(out.getvalue())
 
 
 # every benchmark script without a test of its own, at toy size: (script, arguments, what its figures must show)

@@ -303,10 +303,13 @@ def order_stats(split_root: Path, keys: list[str]) -> None:
 @functools.cache
 def magvla_policy_server() -> type:
     """LeRobot's async-inference ``PolicyServer`` serving Mag-VLA (``magvla-policy-server``; imported when asked: it
-    needs ``grpcio``). Three changes, each to a private part of 0.6.1's server:
+    needs ``grpcio``). Four changes, each to a private part of 0.6.1's server (tests/plugins/test_async_inference.py
+    pins them):
 
     - ``magvla`` joins ``constants.SUPPORTED_POLICIES`` (the server refuses a policy type not listed there; the list
       object is the one ``policy_server`` imported, so the server sees it);
+    - a saved Mag-VLA policy names no input features: the robot's are given to it when the client sends its policy
+      instructions (``SendPolicyInstructions``), so that the microscope frame reaches it at the robot's size;
     - every observation the client sends joins the policy's histories (``_enqueue_observation``), including those
       the server filters out (a timestep it already predicted, a state within 1 tick of the last one): Mag-VLA's
       history is one frame per control step, as in training, not one per inference;

@@ -7,6 +7,8 @@ import time
 import cv2
 import numpy as np
 
+BUFFERS = 4  # the frames a V4L2 driver holds for a reader that is late (OpenCV's default buffer count)
+
 
 class FakeCapture:
     instances: list[FakeCapture] = []
@@ -49,7 +51,9 @@ class FakeCapture:
             time.sleep(0.01)
             return False, None
         period = 1.0 / self.props[cv2.CAP_PROP_FPS]
-        self.next_t = max(self.next_t + period, self.stall_until)
+        # a reader that fell behind gets the frames the driver's buffers held, then the live ones: no backlog of its
+        # own beyond BUFFERS (a starved reader used to get every frame it missed, in a burst)
+        self.next_t = max(self.next_t + period, self.stall_until, time.monotonic() - BUFFERS * period)
         delay = self.next_t - time.monotonic()
         if delay > 0:
             time.sleep(delay)

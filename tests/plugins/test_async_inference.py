@@ -45,18 +45,18 @@ def test_the_server_serves_the_policys_own_chunks_with_every_observation_in_its_
     still join Mag-VLA's history, so the chunk it serves is the one the policy in this process gives after the
     same observations."""
     monkeypatch.chdir(tmp_path)  # LeRobot's server module writes logs/ where it is imported
-    from lerobot.async_inference.configs import PolicyServerConfig
     from lerobot.async_inference.helpers import RemotePolicyConfig, raw_observation_to_observation
     from lerobot.transport import services_pb2
     from lerobot.utils.feature_utils import hw_to_dataset_features
     from lerobot_policy_magvla import MagvlaPolicy
+    from lerobot_policy_magvla.server import MagvlaPolicyServerConfig
     from lerobot_robot_magvla.robots import _features as robot_features
 
     from magvla_data.dataset.lerobot_compat import magvla_policy_server
 
     path = policy_dir(tiny_run)
-    server = magvla_policy_server()(PolicyServerConfig(host="127.0.0.1", port=1, fps=10))
-    server.config.jpeg_quality = 85
+    server = magvla_policy_server()(MagvlaPolicyServerConfig(host="127.0.0.1", port=1, fps=10))
+    assert server.config.jpeg_quality == 85  # the recorders' quality, by default
     observed, _ = robot_features(96, 128)  # magvla_sim's, at a small frame size
     features = hw_to_dataset_features(observed, "observation", use_video=False)  # as LeRobot's client sends them
     setup = RemotePolicyConfig("magvla", str(path), features, 5, "cpu")

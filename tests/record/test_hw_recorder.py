@@ -15,6 +15,7 @@ from magvla_data.record.reader import read_episode
 from magvla_data.rig.config import load_rig_config
 from magvla_data.rig.hardware import HardwareRig
 from magvla_data.rig.interfaces import DeviceLostError
+from tests.mocks import fake_cv2_capture
 from tests.record.keys import ScriptedKeys
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
@@ -66,7 +67,7 @@ def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> 
     seqs = np.array([f.seq for f in episode.frames])
     assert episode.end is not None and (np.diff(seqs) > 0).all()
     assert seqs[-1] - seqs[0] + 1 <= len(seqs) + episode.end["dropped_frames"], (seqs, episode.end)
-    assert 5 <= len(episode.frames) <= 30 * span_s + 2
+    assert 5 <= len(episode.frames) <= 30 * span_s + 2 + fake_cv2_capture.BUFFERS  # a late reader: the buffered ones
     assert episode.frames[0].decode().shape == (960, 1280, 3)
     haptic = episode.topics["/haptic/left"]
     seqs = [h["seq"] for h in haptic]
