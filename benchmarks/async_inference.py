@@ -38,32 +38,33 @@ DOCS = ROOT / "docs" / "lerobot.md"
 CLIENT_MODULE = "lerobot.async_inference.robot_client"
 
 
+def _documented_args(starts: str, skip: int, values: dict[str, str]) -> list[str]:
+    """The options of docs/lerobot.md's command line that starts with ``starts`` (after its first ``skip`` words),
+    each named in ``values`` given that value instead."""
+    line = next(ln for ln in DOCS.read_text().splitlines() if ln.startswith(starts))
+    out = []
+    for arg in shlex.split(line)[skip:]:
+        key = arg.split("=", 1)[0]
+        out.append(f"{key}={values[key]}" if key in values else arg)
+    return out
+
+
 def documented_client_args(policy: Path, port: int, fps: int, task: str) -> list[str]:
     """docs/lerobot.md's ``robot_client`` command's options, with this run's policy, port, rate and task."""
-    text = DOCS.read_text()
-    line = next(ln for ln in text.splitlines() if CLIENT_MODULE in ln and ln.lstrip().startswith(".venv"))
-    args = shlex.split(line)[3:]  # after: .venv/bin/python -m lerobot.async_inference.robot_client
     values = {
         "--pretrained_name_or_path": str(policy),
         "--server_address": f"127.0.0.1:{port}",
         "--fps": str(fps),
         "--robot.task": task,
     }
-    out = []
-    for arg in args:
-        key = arg.split("=", 1)[0]
-        out.append(f"{key}={values[key]}" if key in values else arg)
-    return out
+    return _documented_args(f".venv/bin/python -m {CLIENT_MODULE} ", 3, values)
 
 
 def documented_server_args(port: int, fps: int) -> list[str]:
     """docs/lerobot.md's ``magvla-policy-server`` command's options, on this run's port and rate (loopback)."""
-    line = next(ln for ln in DOCS.read_text().splitlines() if ln.startswith(".venv/bin/magvla-policy-server "))
-    values = {"--host": "127.0.0.1", "--port": str(port), "--fps": str(fps)}
-    return [
-        f"{a.split('=', 1)[0]}={values[a.split('=', 1)[0]]}" if a.split("=", 1)[0] in values else a
-        for a in shlex.split(line)[1:]
-    ]
+    return _documented_args(
+        ".venv/bin/magvla-policy-server ", 1, {"--host": "127.0.0.1", "--port": str(port), "--fps": str(fps)}
+    )
 
 
 def _free_port() -> int:

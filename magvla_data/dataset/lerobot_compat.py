@@ -329,27 +329,32 @@ def magvla_policy_server() -> type:
             super().__init__(config)
             self._policy_lock = threading.Lock()
 
+        @property
+        def _serves_magvla(self) -> bool:
+            return getattr(self.policy, "name", "") == "magvla"
+
         def SendPolicyInstructions(self, request: Any, context: Any) -> Any:  # noqa: N802 (gRPC's name)
             reply = super().SendPolicyInstructions(request, context)
-            config: Any = getattr(self.policy, "config", None)
-            if getattr(self.policy, "name", "") == "magvla" and not config.input_features:
-                # a saved Mag-VLA policy names no input features (its preprocessing is its own): the robot's, so
-                # that the server passes the microscope frame at the robot's size (LeRobot resizes to these)
-                config.input_features = dataset_to_policy_features(self.lerobot_features)
+            if self._serves_magvla:
+                config = self.policy.config
+                config.jpeg_quality = int(getattr(self.config, "jpeg_quality", 0))  # the server's --jpeg_quality
+                if not config.input_features:
+                    # a saved Mag-VLA policy names no input features (its preprocessing is its own): the robot's, so
+                    # that the server passes the microscope frame at the robot's size (LeRobot resizes to these)
+                    config.input_features = dataset_to_policy_features(self.lerobot_features)
             return reply
 
         def _enqueue_observation(self, obs: Any) -> bool:
-            if self.policy is not None and getattr(self.policy, "name", "") == "magvla":
+            if self._serves_magvla:
                 batch = raw_observation_to_observation(
                     obs.get_observation(), self.lerobot_features, self.policy_image_features
                 )
                 with self._policy_lock:
-                    self.policy.config.jpeg_quality = int(getattr(self.config, "jpeg_quality", 0))
                     self.policy.observe(self.preprocessor(batch))
             return bool(super()._enqueue_observation(obs))
 
         def _get_action_chunk(self, observation: dict[str, Any]) -> Any:
-            if getattr(self.policy, "name", "") != "magvla":
+            if not self._serves_magvla:
                 return super()._get_action_chunk(observation)
             with self._policy_lock:
                 chunk = self.policy.infer_chunk()

@@ -79,6 +79,11 @@ class FaultPlan:
             raise ConfigError(f"FaultPlan.episode must be >= 0, got {self.episode!r}")
 
 
+def _fault_active(faults: list[FaultPlan], kind: str, t_s: float) -> bool:
+    """Whether a fault of ``kind`` that lasts (a camera stall, an occlusion) is under way at episode time ``t_s``."""
+    return any(f.kind == kind and f.at_s <= t_s < f.at_s + f.duration_s for f in faults)
+
+
 def _occluded(image: np.ndarray, rig: Any) -> np.ndarray:
     """The frame with the cargo hidden under a disc of the frame's mean colour (``OCCLUSION_RADII`` wide)."""
     import cv2
@@ -324,7 +329,7 @@ def _record_episode(
             streams.reports(sink, host)
             ground_truth(sink, rig, host)
             if rig.frame_due:
-                stalled = any(f.kind == "camera_stall" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults)
+                stalled = _fault_active(faults, "camera_stall", rig.t_s)
                 if stalled:
                     stall_from = rig.t_s if stall_from is None else stall_from
                 else:
@@ -335,7 +340,7 @@ def _record_episode(
                             sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
                         stall_from = None
                     frame = rig.camera.read()
-                    if any(f.kind == "occlusion" and f.at_s <= rig.t_s < f.at_s + f.duration_s for f in faults):
+                    if _fault_active(faults, "occlusion", rig.t_s):
                         frame = dataclasses.replace(frame, image=_occluded(frame.image, rig))
                     sink.frame(dataclasses.replace(frame, host_ns=host))
             if on_progress is not None and rig.steps % 60 == 0:
