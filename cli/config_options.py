@@ -29,8 +29,16 @@ import typer
 
 
 def field_help(cls: type) -> dict[str, str]:
-    """The ``Args:`` section of ``cls``'s docstring: field name -> its text (continuation lines joined)."""
-    doc = inspect.getdoc(cls) or ""
+    """The ``Args:`` sections of ``cls``'s docstring and its bases': field name -> its text (continuation lines
+    joined; a class's own text of a field before a base's)."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        out |= _args_section(klass.__dict__.get("__doc__") or "")
+    return out
+
+
+def _args_section(docstring: str) -> dict[str, str]:
+    doc = inspect.cleandoc(docstring)
     _, _, args = doc.partition("Args:\n")
     out: dict[str, str] = {}
     name = None

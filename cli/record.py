@@ -2,23 +2,29 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import asdict
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from cli.config_options import config_options
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
-from magvla_data.contract import RECORD_QUALITY, TASK_HELP
+from magvla_data.contract import TASK_HELP
+from magvla_data.record.episode import RecordConfig
 from magvla_data.record.session import Session, SessionError, episode_files
 from magvla_data.record.sim_recorder import FAULT_KINDS, FaultPlan, SimRecordConfig, record_sim_session
 from magvla_data.record.writer import DiskFullError
+
+if TYPE_CHECKING:
+    from magvla_data.record.hw_recorder import HardwareRecordConfig
 
 
 class Backend(StrEnum):
@@ -49,39 +55,30 @@ def _episodes_table(session: Session, title: str) -> Table:
     return table
 
 
+# the options' names where they differ from SimRecordConfig's fields
+_NAMES = {"max_duration_s": "max_duration", "force_cue_n_per_un": "force_cue", "faults": "inject_fault"}
+
+
+def _parse_faults(texts: list[str] | None) -> tuple[FaultPlan, ...]:
+    return tuple(_parse_fault(text) for text in texts or [])
+
+
 @user_errors
+@config_options(
+    SimRecordConfig,
+    param="request",
+    names=_NAMES,
+    convert={"faults": (list[str] | None, None, _parse_faults)},
+    help={"task": TASK_HELP, "faults": f"Simulate a fault: KIND@SECONDS[:ARM][/EPISODE], KIND one of "
+          f"{', '.join(FAULT_KINDS)}."},
+    skip=("hold_s",),
+)  # fmt: skip
 def record(
     out: Annotated[Path, typer.Option(help="Session folder (created, or appended to).")],
+    request: SimRecordConfig,
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
-    task: Annotated[str, typer.Option(help=TASK_HELP)] = "A",
-    episodes: Annotated[
-        int | None,
-        typer.Option(help="Episodes to record (sim: default 1; hardware: the session ends once this many are kept)."),
-    ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the first simulated episode (episode k uses seed + k).")] = 0,
-    realtime: Annotated[bool, typer.Option(help="Pace the simulation to the wall clock.")] = False,
     config: Annotated[Path | None, typer.Option(help="Rig config file (YAML or TOML), for --backend hardware.")] = None,
-    style: Annotated[
-        str | None, typer.Option(help="Scripted operator style (sim); drawn per episode if omitted.")
-    ] = None,
-    max_duration: Annotated[float, typer.Option(help="Longest episode in seconds.")] = 60.0,
-    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality of the stored microscope frames.")] = RECORD_QUALITY,
-    inject_fault: Annotated[
-        list[str] | None,
-        typer.Option(help=f"Simulate a fault: KIND@SECONDS[:ARM][/EPISODE], KIND one of {', '.join(FAULT_KINDS)}."),
-    ] = None,
-    operator: Annotated[str, typer.Option(help="Who operates (recorded with every episode).")] = "unknown",
     live: Annotated[bool, typer.Option(help="Show a live view in Rerun while recording (hardware).")] = False,
-    force_cue: Annotated[
-        float, typer.Option(help="Sim: haptic cue of the magnetic force on the robot, N per uN (0: off).")
-    ] = 0.0,
-    allow_duplicates: Annotated[
-        bool,
-        typer.Option(
-            help="Sim: record even if an episode repeats a kept one of the session (same task, seed and operator: "
-            "the simulator is deterministic, so it would be the same episode). Refused by default."
-        ),
-    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
 ) -> None:
     """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
@@ -102,30 +99,10 @@ def record(
 
         if config is None:
             raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
-        record_hardware(config, out, task, max_duration, jpeg_quality, operator, live, episodes)
+        record_hardware(config, out, _on_the_lab_rig(request), live)
         return
-    faults = tuple(_parse_fault(f) for f in inject_fault or [])
-    cfg = SimRecordConfig(
-        task=task,
-        episodes=1 if episodes is None else episodes,
-        seed=seed,
-        realtime=realtime,
-        style=style,
-        operator="scripted" if operator == "unknown" else operator,
-        max_duration_s=max_duration,
-        jpeg_quality=jpeg_quality,
-        faults=faults,
-        force_cue_n_per_un=force_cue,
-        allow_duplicates=allow_duplicates,
-    )
-    console = Console(stderr=True)
     try:
-        title = "[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"
-        with progress_bar(console, title, "{task.completed:.0f}/{task.total:.0f} s", elapsed=True) as progress:
-            bar = progress.add_task("rec", total=max_duration, ep=1, n=cfg.episodes)
-            record_sim_session(
-                out, cfg, on_progress=lambda k, t, total: progress.update(bar, completed=t, total=total, ep=k + 1)
-            )
+        _record_sim(out, request)
     except DiskFullError as exc:
         print(
             f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact "
@@ -138,6 +115,29 @@ def record(
         print(json.dumps([asdict(e) for e in session.episodes]))
     else:
         Console().print(_episodes_table(session, f"Session {out}"))
+
+
+def _on_the_lab_rig(request: SimRecordConfig) -> HardwareRecordConfig:
+    """``request``'s recording on the lab rig; an option that only the simulated rig has is refused, named."""
+    from magvla_data.record.hw_recorder import HardwareRecordConfig
+
+    shared = {f.name for f in dataclasses.fields(RecordConfig)}
+    for f in dataclasses.fields(SimRecordConfig):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
+        if f.name not in shared and getattr(request, f.name) != default:
+            flag = "--" + _NAMES.get(f.name, f.name).replace("_", "-")
+            raise UserError(f"{flag} is for --backend sim: the lab rig has no simulator to give it to")
+    return HardwareRecordConfig(**{name: getattr(request, name) for name in shared})
+
+
+def _record_sim(out: Path, request: SimRecordConfig) -> None:
+    """``request``'s episodes on the simulated rig, with a progress bar."""
+    title = "[bold]recording[/] episode {task.fields[ep]}/{task.fields[n]}"
+    with progress_bar(Console(stderr=True), title, "{task.completed:.0f}/{task.total:.0f} s", elapsed=True) as bar:
+        job = bar.add_task("rec", total=request.max_duration_s, ep=1, n=request.episode_count)
+        record_sim_session(
+            out, request, on_progress=lambda k, t, total: bar.update(job, completed=t, total=total, ep=k + 1)
+        )
 
 
 @user_errors

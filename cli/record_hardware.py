@@ -14,19 +14,7 @@ from magvla_data.rig.hardware import open_rig
 from magvla_data.rig.interfaces import DeviceLostError
 
 
-def record_hardware(
-    config_path: Path,
-    out: Path,
-    task: str,
-    max_duration_s: float,
-    jpeg_quality: int,
-    operator: str,
-    live: bool,
-    episodes: int | None = None,
-) -> None:
-    cfg = HardwareRecordConfig(
-        task=task, operator=operator, max_duration_s=max_duration_s, jpeg_quality=jpeg_quality, episodes=episodes
-    )
+def record_hardware(config_path: Path, out: Path, cfg: HardwareRecordConfig, live: bool) -> None:
     with contextlib.ExitStack() as stack:
         rig = stack.enter_context(open_rig(config_path))  # closed on every path: arms stopped, forces zeroed
         view = None

@@ -16,6 +16,7 @@ from cli.config_options import config_options
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from magvla_data.contract import RECORD_QUALITY, TASK_HELP
+from magvla_data.record.corrections import CorrectionConfig
 from magvla_model.rollout_config import FIRST_ROLLOUT_SEED, Execution, RolloutConfig
 
 
@@ -91,13 +92,26 @@ class Backend(StrEnum):
 @config_options(
     RolloutConfig,
     param="rollout_config",
-    names={"max_duration_s": "max_duration", "hold_s": "hold", "decay": "ensemble_decay",
-           "state_envelope_ticks": "state_envelope"},
+    names={
+        "max_duration_s": "max_duration",
+        "hold_s": "hold",
+        "decay": "ensemble_decay",
+        "state_envelope_ticks": "state_envelope",
+    },
     convert={"jpeg_quality": (int, RECORD_QUALITY, lambda quality: quality or None)},
-    help={"task": TASK_HELP, "trials": "Trials (sim: unseen layouts, seeds from --first-seed).",
-          "jpeg_quality": "JPEG quality the training sessions were recorded with: every frame goes "
-          "through it before the policy sees it, as recorded frames did (0: uncompressed frames)."},
+    help={
+        "task": TASK_HELP,
+        "trials": "Trials (sim: unseen layouts, seeds from --first-seed).",
+        "jpeg_quality": "JPEG quality the training sessions were recorded with: every frame goes "
+        "through it before the policy sees it, as recorded frames did (0: uncompressed frames).",
+    },
     skip=("first_seed", "control_hz"),  # first_seed's default follows --corrections; the dataset's 10 Hz
+)
+@config_options(
+    CorrectionConfig,
+    param="correction_config",
+    names={"out": "corrections", "lead_in_s": "lead_in", "stall_s": "stall", "operator_max_s": "takeover_max"},
+    skip=("progress_um", "state_z", "clipped_steps", "min_policy_s", "style", "hold_s"),
 )  # fmt: skip
 def rollout(
     runs: Annotated[
@@ -107,6 +121,7 @@ def rollout(
         ),
     ],
     rollout_config: RolloutConfig,
+    correction_config: CorrectionConfig,
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
     first_seed: Annotated[
         int | None,
@@ -121,24 +136,6 @@ def rollout(
     videos: Annotated[Path | None, typer.Option(help="Folder for one MP4 per trial.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write the results (JSON) here.")] = None,
     config: Annotated[Path | None, typer.Option(help="Rig config (YAML/TOML), for --backend hardware.")] = None,
-    corrections: Annotated[
-        Path | None,
-        typer.Option(
-            help="Session folder (RAW2) for corrections: sim: when the policy stalls, leaves the demonstrations' "
-            "state range or keeps hitting the safety limits, the scripted operator takes over and finishes; "
-            "hardware: pressing a Touch clutch hands that arm to the operator. Each takeover is recorded there as "
-            "an intervention episode (docs/evaluation.md)."
-        ),
-    ] = None,
-    lead_in: Annotated[float, typer.Option(help="Seconds of policy control recorded before each takeover.")] = 1.0,
-    stall: Annotated[float, typer.Option(help="No progress for this long is a stall (--corrections), s.")] = 4.0,
-    takeover_max: Annotated[
-        float,
-        typer.Option(help="Longest simulated takeover (--corrections), s: the intervention episode then ends."),
-    ] = 60.0,
-    operator: Annotated[
-        str, typer.Option(help="Who corrects on the rig (recorded with the intervention episodes).")
-    ] = "unknown",
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
     """Closed-loop control at 10 Hz: each frame through the recorders' JPEG and the loader's resize (the pixels
@@ -152,38 +149,25 @@ def rollout(
       magvla rollout RUN --backend sim --task C --trials 20 --corrections RAW2
       magvla rollout RUN_SEED0 RUN_SEED1 RUN_SEED2 --backend sim --task C    # a seed ensemble
     """
-    cfg = _with_cli_choices(rollout_config, no_ensemble, first_seed, corrections)
+    cfg = _with_cli_choices(rollout_config, no_ensemble, first_seed, correction_config.out)
     name = " + ".join(map(str, runs))  # the policy in control, recorded with each takeover
     if backend is Backend.hardware:
         if cfg.latency_ms:
             raise UserError("--latency-ms simulates latency on --backend sim; on the rig the latency is real")
         from cli.rollout_hardware import rollout_hardware
 
-        rollout_hardware(
-            lambda: _load_all(runs),  # once the rig is open: a missing device is named before a model loads
-            config,
-            cfg,
-            corrections=corrections,
-            lead_in_s=lead_in,
-            operator=operator,
-            policy_name=name,
-        )
+        # the policies load once the rig is open: a missing device is named before a model loads
+        rollout_hardware(lambda: _load_all(runs), config, cfg, correction_config, policy_name=name)
         return
-    correction_cfg = None
-    if corrections is not None:
-        from magvla_data.record.corrections import CorrectionConfig
-
-        correction_cfg = CorrectionConfig(
-            out=corrections, lead_in_s=lead_in, stall_s=stall, operator_max_s=takeover_max
-        )
-    summary = _rollout_sim(runs, name, cfg, correction_cfg, videos)
+    takeovers = correction_config if correction_config.out is not None else None
+    summary = _rollout_sim(runs, name, cfg, takeovers, videos)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(summary, indent=1))
     if as_json:
         print(json.dumps(summary, indent=1))
     else:
-        _print_summary(summary, cfg, corrections)
+        _print_summary(summary, cfg, correction_config.out)
 
 
 def _with_cli_choices(

@@ -17,6 +17,7 @@ import typer
 
 from cli.errors import UserError
 from magvla_data.contract import RECORD_QUALITY
+from magvla_data.record.corrections import CorrectionConfig
 from magvla_model.rollout_config import RolloutConfig
 
 
@@ -24,13 +25,13 @@ def rollout_hardware(
     load_policies: Callable[[], list[Any]],
     config_path: Path | None,
     rollout: RolloutConfig,
-    corrections: Path | None = None,
-    lead_in_s: float = 1.0,
-    operator: str = "unknown",
+    takeovers: CorrectionConfig,
     policy_name: str = "",
 ) -> None:
     """One episode of ``rollout`` on the rig of ``config_path`` (task, duration, execution, JPEG quality, state
-    envelope; its trials and seeds are the simulator's), a Touch clutch handing an arm over with ``corrections``."""
+    envelope; its trials and seeds are the simulator's), a Touch clutch handing an arm over to ``takeovers.operator``
+    when ``takeovers.out`` names a corrections session (the lead-in is ``takeovers.lead_in_s``; the simulated
+    takeovers' triggers do not apply)."""
     from cli import keys as terminal
     from magvla_data.prompts import assign_prompt
     from magvla_data.record.clutch import ClutchHandover
@@ -40,6 +41,7 @@ def rollout_hardware(
 
     if config_path is None:
         raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
+    corrections = takeovers.out
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(_corrections_session(corrections)) if corrections is not None else None
         # the arms and the camera as `record` opens them; the Touch devices too when an operator may take over
@@ -62,9 +64,9 @@ def rollout_hardware(
                 rig.haptics.devices,
                 rig.config.mapping,
                 rig.camera,
-                EpisodeOrigin.hardware(rig.config, rollout.task, operator),
+                EpisodeOrigin.hardware(rig.config, rollout.task, takeovers.operator),
                 policy_name,
-                lead_in_s=lead_in_s,
+                lead_in_s=takeovers.lead_in_s,
                 jpeg_quality=rollout.jpeg_quality or RECORD_QUALITY,
             )
             stack.enter_context(handover)

@@ -53,7 +53,10 @@ class CorrectionConfig:
     """Takeovers during a simulated rollout and the intervention episodes they record.
 
     Args:
-        out: The corrections session folder (RAW2; created, or appended to).
+        out: Session folder (RAW2; created, or appended to) for corrections: sim: when the policy stalls, leaves
+            the demonstrations' state range or keeps hitting the safety limits, the scripted operator takes over
+            and finishes; hardware: pressing a Touch clutch hands that arm to the operator. Each takeover is
+            recorded there as an intervention episode (None: no takeovers).
         stall_s: No progress for this long is a stall, s.
         progress_um: What counts as progress, um (robot towards the cargo, cargo along the channel).
         state_z: An arm further than this many standard deviations from the demonstrations' mean is out of
@@ -61,12 +64,14 @@ class CorrectionConfig:
         clipped_steps: This many control steps in a row with the action clipped by the safety limits.
         min_policy_s: The policy has at least this long before a takeover, s.
         lead_in_s: Policy control recorded before the takeover, s.
-        operator_max_s: Longest takeover, s (the episode ends as ``timeout`` then).
-        style: Operator style of the takeover (None: drawn from the trial's seed).
+        operator_max_s: Longest simulated takeover, s (the intervention episode then ends, a timeout).
+        operator: Who corrects on the lab rig, recorded with its intervention episodes (the simulated rig's
+            takeovers are the scripted operator's).
+        style: Operator style of a simulated takeover (None: drawn from the trial's seed).
         hold_s: The takeover ends this long after the cargo reaches the goal, s.
     """
 
-    out: Path
+    out: Path | None = None
     stall_s: float = 4.0
     progress_um: float = 100.0
     state_z: float = 4.0
@@ -74,6 +79,7 @@ class CorrectionConfig:
     min_policy_s: float = 2.0
     lead_in_s: float = 1.0
     operator_max_s: float = 60.0
+    operator: str = "unknown"
     style: str | None = None
     hold_s: float = 0.5
 
@@ -170,6 +176,8 @@ class CorrectionRecorder:
         self.policy_name = policy_name
         self.state_mean, self.state_std = state_mean, state_std
         self.jpeg_quality = jpeg_quality
+        if config.out is None:
+            raise ValueError("CorrectionRecorder: config.out names no corrections session")
         self.session = Session.open(Path(config.out), backend="sim", owner="magvla rollout --corrections")
         if self.session.backend != "sim":
             self.session.close()

@@ -24,13 +24,15 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import math
 import time
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 from magvla_data import __version__
-from magvla_data.contract import RECORD_QUALITY
+from magvla_data.contract import RECORD_QUALITY, check_task
+from magvla_data.errors import ConfigError
 from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.sink import RecordSink
 from magvla_data.record.writer import (
@@ -42,6 +44,45 @@ from magvla_data.record.writer import (
 )
 from magvla_data.rig.config import RigConfig, rig_config_dict
 from magvla_data.rig.interfaces import DeviceLostError
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """What a recording is asked for on any rig; the simulated rig's and the lab rig's recorders extend it.
+
+    Args:
+        task: The task recorded: A, B or C.
+        episodes: Episodes to record (None: one on the simulated rig; on the lab rig the session ends at q, or once
+            this many are kept: complete or timeout, a re-recorded one does not count).
+        operator: Who operates, recorded with every episode (None: "scripted" on the simulated rig, "unknown" on
+            the lab rig).
+        max_duration_s: Longest episode, s (it then ends by itself, a timeout).
+        jpeg_quality: JPEG quality of the stored microscope frames.
+    """
+
+    DEFAULT_OPERATOR: ClassVar[str] = "unknown"
+
+    task: str = "A"
+    episodes: int | None = None
+    operator: str | None = None
+    max_duration_s: float = 60.0
+    jpeg_quality: int = RECORD_QUALITY
+
+    def __post_init__(self) -> None:
+        check_task(self.task, "task")
+        if self.episodes is not None and self.episodes < 1:
+            raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
+        if self.operator is not None and not self.operator.strip():
+            raise ConfigError("--operator must name someone, got an empty name")
+        if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
+            raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
+
+    @property
+    def operator_name(self) -> str:
+        """The operator recorded: ``operator``, or this rig's default."""
+        return self.operator if self.operator is not None else self.DEFAULT_OPERATOR
 
 
 @dataclass(frozen=True)

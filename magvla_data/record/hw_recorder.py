@@ -20,17 +20,15 @@ any other error ends the episode (``aborted``, the cause named) and stops the ar
 from __future__ import annotations
 
 import contextlib
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from magvla_data.contract import RECORD_QUALITY, check_task
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
-from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
+from magvla_data.record.episode import EpisodeOrigin, RecordConfig, RecordingEpisode
 from magvla_data.record.session import Session
 from magvla_data.record.streams import StreamLogger, SwitchSink, ground_truth
 from magvla_data.rig.camera_thread import CameraThread
@@ -41,39 +39,16 @@ KEYS_HELP = "keys: [s] start  [n] next  [r] re-record  [e] end episode  [q] quit
 
 
 @dataclass(frozen=True)
-class HardwareRecordConfig:
-    """A recording on the lab rig.
-
-    Args:
-        task: "A", "B" or "C".
-        operator: Who operates (recorded).
-        max_duration_s: An episode ends by itself after this long, s.
-        jpeg_quality: JPEG quality of the stored frames.
-        episodes: The session ends once this many episodes are kept (complete or timeout; a re-recorded one does
-            not count); None: at ``q``.
-    """
-
-    task: str = "A"
-    operator: str = "unknown"
-    max_duration_s: float = 120.0
-    jpeg_quality: int = RECORD_QUALITY
-    episodes: int | None = None
-
-    def __post_init__(self) -> None:
-        check_task(self.task, "task")
-        if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
-            raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ConfigError(f"--jpeg-quality must be in 1..100, got {self.jpeg_quality!r}")
-        if self.episodes is not None and self.episodes < 1:
-            raise ConfigError(f"--episodes must be >= 1, got {self.episodes!r}")
+class HardwareRecordConfig(RecordConfig):
+    """A recording on the lab rig: ``RecordConfig``'s fields; the operator defaults to "unknown", and without
+    ``episodes`` the session ends at ``q``."""
 
 
 class _Episode(RecordingEpisode):
     """The episode being recorded, with whether it reached ``--max-duration``."""
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
-        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator)
+        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator_name)
         sim = rig.simulator  # a rig with simulated parts also records the simulator's truth, and its layout seed
         super().__init__(
             session,

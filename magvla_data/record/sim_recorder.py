@@ -27,15 +27,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from magvla_data.contract import RECORD_QUALITY, STALL_S, check_task
+from magvla_data.contract import STALL_S
 from magvla_data.errors import BadInput, ConfigError
 from magvla_data.force import cap
 from magvla_data.record.curation import Curation
-from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
+from magvla_data.record.episode import EpisodeOrigin, RecordConfig, RecordingEpisode
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session
 from magvla_data.record.sink import lag_stats_ms
@@ -98,53 +98,46 @@ def _occluded(image: np.ndarray, rig: Any) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class SimRecordConfig:
-    """An unattended simulated recording.
+class SimRecordConfig(RecordConfig):
+    """An unattended simulated recording: ``RecordConfig``'s fields (one episode and the operator "scripted"
+    unless given), and what only a simulated rig has.
 
     Args:
-        task: "A", "B" or "C".
-        episodes: Number of episodes to record.
-        seed: Seed of the first episode (episode k uses seed + k).
-        realtime: Pace to the wall clock (master clock ``time.monotonic_ns()``, threaded writer).
-        style: Operator style, or None to draw one per episode from its seed.
-        operator: Name recorded as the operator.
+        seed: Seed of the first simulated episode's layout (episode k uses seed + k).
+        realtime: Pace the simulation to the wall clock (the master clock then is the host's monotonic clock, and
+            the writer runs in a thread).
+        style: Scripted operator style (None: drawn per episode from its seed).
         allow_duplicates: Record even when an episode repeats a kept one of the session (same task, seed and
-            operator); refused by default.
-        max_duration_s: Longest episode, s.
+            operator: the simulator is deterministic, so it would be the same episode); refused by default.
         hold_s: The episode ends this long after the cargo enters the goal, s.
-        jpeg_quality: JPEG quality of the stored frames.
         faults: Faults to inject.
         force_cue_n_per_un: Haptic cue on the simulated Touch, N per uN of magnetic force on the robot (0: off;
             capped at 0.5 N), along the hand direction that moves the arm with that force.
     """
 
-    task: str = "A"
-    episodes: int = 1
+    DEFAULT_OPERATOR: ClassVar[str] = "scripted"
+
     seed: int = 0
     realtime: bool = False
     style: str | None = None
-    operator: str = "scripted"
     allow_duplicates: bool = False
-    max_duration_s: float = 60.0
     hold_s: float = 0.5
-    jpeg_quality: int = RECORD_QUALITY
     faults: tuple[FaultPlan, ...] = field(default_factory=tuple)
     force_cue_n_per_un: float = 0.0
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
             raise ConfigError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
-        check_task(self.task, "task")
-        if self.episodes < 1:
-            raise ConfigError(f"episodes must be >= 1, got {self.episodes!r}")
-        if not 1 <= self.jpeg_quality <= 100:
-            raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
-        if not math.isfinite(self.max_duration_s) or self.max_duration_s <= 0:
-            raise ConfigError(f"--max-duration must be a finite number of seconds > 0, got {self.max_duration_s!r}")
         if not math.isfinite(self.hold_s) or self.hold_s < 0:
             raise ConfigError(f"hold_s must be a finite number >= 0, got {self.hold_s!r}")
         if self.style is not None:
             style_for(0, self.style)  # unknown styles are refused before anything is created
+
+    @property
+    def episode_count(self) -> int:
+        """The episodes this recording makes: ``episodes``, or one."""
+        return self.episodes if self.episodes is not None else 1
 
 
 @dataclass
@@ -211,7 +204,7 @@ def record_sim_session(
     on_progress: Callable[[int, float, float], None] | None = None,
     wall_clock: tuple[Callable[[], int], Callable[[float], None]] = (time.monotonic_ns, time.sleep),
 ) -> list[EpisodeResult]:
-    """Record ``config.episodes`` episodes into the session at ``out`` (created or appended to).
+    """Record ``config.episode_count`` episodes into the session at ``out`` (created or appended to).
 
     ``on_progress(episode, t_s, max_duration_s)`` is called every 0.25 s of simulated time, after the data up to
     ``t_s`` has been handed to the writer.
@@ -223,7 +216,7 @@ def record_sim_session(
         if not config.allow_duplicates:
             check_new_seeds(session, config)
         results = []
-        for k in range(config.episodes):
+        for k in range(config.episode_count):
             faults = [f for f in config.faults if f.episode == k]
             results.append(_record_episode(session, config, config.seed + k, k, faults, on_progress, wall_clock))
         return results
@@ -246,9 +239,9 @@ def check_new_seeds(session: Session, config: SimRecordConfig) -> None:
             operator = e.operator if e.operator is not None else _recorded_operator(session, e)
             kept.setdefault((e.task, e.seed, operator), e.index)
     used = {e.seed for e in session.episodes if e.seed is not None}
-    for k in range(config.episodes):
+    for k in range(config.episode_count):
         seed = config.seed + k
-        operator = f"{config.operator}:{style_for(seed, config.style).name}"
+        operator = f"{config.operator_name}:{style_for(seed, config.style).name}"
         earlier = kept.get((config.task, seed, operator))
         if earlier is not None:
             free = max(used) + 1
@@ -291,7 +284,7 @@ def _record_episode(
         _ = rig.renderer  # draw the static scene before the clock starts
         clock.restart()
     origin = EpisodeOrigin.simulated(
-        rig_config, f"{config.operator}:{style.name}", clock.host_ns(), config.realtime, -clock.start_ns()
+        rig_config, f"{config.operator_name}:{style.name}", clock.host_ns(), config.realtime, -clock.start_ns()
     )
     episode = RecordingEpisode(
         session,

@@ -12,6 +12,8 @@ from typer.testing import CliRunner
 from cli.config_options import config_options, field_help
 from cli.main import app
 from magvla_data.dataset.config import BuildConfig
+from magvla_data.record.corrections import CorrectionConfig
+from magvla_data.record.sim_recorder import SimRecordConfig
 from magvla_model.presets import TrainOptions
 from magvla_model.rollout_config import RolloutConfig, SelectConfig
 
@@ -36,18 +38,30 @@ BOUND = {
         ("first_seed", "control_hz"),
         {},
     ),
+    "rollout (its corrections)": (
+        CorrectionConfig,
+        {"out": "corrections", "lead_in_s": "lead_in", "stall_s": "stall", "operator_max_s": "takeover_max"},
+        ("progress_um", "state_z", "clipped_steps", "min_policy_s", "style", "hold_s"),
+        {},
+    ),
+    "record": (
+        SimRecordConfig,
+        {"max_duration_s": "max_duration", "force_cue_n_per_un": "force_cue", "faults": "inject_fault"},
+        ("hold_s",),
+        {"faults": None},
+    ),
     "select": (SelectConfig, {"tasks": "task", "max_duration_s": "max_duration", "decay": "ensemble_decay"}, (), {}),
     "train": (TrainOptions, {}, (), {}),
 }  # fmt: skip
 
 
-OWN_HELP = ("task", "tasks", "trials", "first_seed", "jpeg_quality", "preset")
+OWN_HELP = ("task", "tasks", "trials", "first_seed", "jpeg_quality", "preset", "faults")
 
 
 @pytest.mark.parametrize("command", sorted(BOUND))
 def test_a_commands_options_are_its_configs_fields_with_their_defaults(command: str) -> None:
     cls, renamed, skipped, converted = BOUND[command]
-    options = _options(command)
+    options = _options(command.split()[0])
     documented = field_help(cls)
     for field in dataclasses.fields(cls):
         name = renamed.get(field.name, field.name)
@@ -133,3 +147,22 @@ def test_an_undocumented_field_or_a_clash_is_refused_when_the_command_is_made() 
 
     with pytest.raises(TypeError, match="has no option field"):
         config_options(_Demo, names={"sped": "s"})
+
+
+def test_a_subclass_gets_its_bases_field_help_and_its_own_text_first() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Faster(_Demo):
+        """Faster.
+
+        Args:
+            speed: How fast, faster.
+            burst: Extra.
+        """
+
+        speed: float = 3.0
+        burst: int = 0
+
+    documented = field_help(Faster)
+    assert documented["speed"] == "How fast, faster." and documented["burst"] == "Extra."
+    assert documented["limit"] == field_help(_Demo)["limit"]  # from the base's Args:
+    config_options(Faster)  # every field documented, its own or its base's

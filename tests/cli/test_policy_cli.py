@@ -524,6 +524,7 @@ def test_a_hardware_rollout_runs_on_a_simulated_rig_with_every_executor(
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # the policy's lead-in on the wall clock: a starved loop (1 s without a command) misses it
 def test_a_clutch_takeover_on_the_simulated_rig_records_an_intervention_episode(
     tiny_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

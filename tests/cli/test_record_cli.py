@@ -95,3 +95,26 @@ def test_disk_full_is_one_clear_line(tmp_path: Path) -> None:
     assert result.exit_code == 1
     assert "disk full; the session stopped, earlier episodes are intact" in result.stderr
     assert "Traceback" not in result.output
+
+
+def test_both_rigs_get_the_recording_options_each_with_its_own_defaults(tmp_path: Path, monkeypatch) -> None:
+    """One set of options for both backends: the lab rig's session runs until q and its operator is "unknown"
+    unless given, the simulated rig records one episode of the "scripted" operator; an option only the simulator
+    has is refused on the lab rig, named, before any device opens."""
+    import cli.record_hardware
+    from magvla_data.record.sim_recorder import SimRecordConfig
+
+    asked = []
+    monkeypatch.setattr(cli.record_hardware, "record_hardware", lambda path, out, cfg, live: asked.append(cfg))
+    rig = ["record", "--backend", "hardware", "--config", "rig.yaml", "--out", str(tmp_path / "RAW")]
+    assert runner.invoke(app, [*rig, "--task", "B"]).exit_code == 0
+    assert runner.invoke(app, [*rig, "--episodes", "3", "--operator", "ana", "--max-duration", "90"]).exit_code == 0
+    assert [(c.task, c.episodes, c.operator_name, c.max_duration_s) for c in asked] == [
+        ("B", None, "unknown", 60.0),
+        ("A", 3, "ana", 90.0),
+    ]
+    assert (SimRecordConfig().episode_count, SimRecordConfig().operator_name) == (1, "scripted")
+    for option in (["--seed", "3"], ["--realtime"], ["--inject-fault", "camera_stall@1"], ["--style", "steady"]):
+        result = runner.invoke(app, [*rig, *option])
+        assert result.exit_code == 2 and f"{option[0]} is for --backend sim" in result.stderr, result.output
+    assert len(asked) == 2
