@@ -12,14 +12,13 @@ skips the check and the hash and reads only the manifest and the side files.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from magvla_data.labels import sidecar_path, span_of
+from magvla_data.pool import process_pool
 from magvla_data.record.curation import Curation, content_hash
 from magvla_data.record.reader import DamagedEpisodeError, read_checked
 from magvla_data.record.session import FINISHED, Session
@@ -164,8 +163,7 @@ def _run_checks(
             if on_episode:
                 on_episode()
     else:
-        # forkserver: the caller may run threads (a progress bar), and fork() beside threads can deadlock
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+        with process_pool(workers) as pool:
             futures = [pool.submit(_check, *args) for _, args in jobs]
             results = []
             for f in futures:

@@ -5,9 +5,7 @@ duplicates by content honoured, and everything left out listed with its reason.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,6 +15,7 @@ from magvla_data.dataset.resample import EpisodeDataError, Resampled, resample
 from magvla_data.dataset.write import import_the_writer
 from magvla_data.jpeg import jpeg_shape
 from magvla_data.labels import read_sidecar
+from magvla_data.pool import process_pool
 from magvla_data.record.curation import Curation, CurationError, content_hash, with_history
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
 from magvla_data.record.session import Session, SessionError
@@ -237,8 +236,7 @@ def _read_all(
     workers = min(2, os.cpu_count() or 1) if len(jobs) >= 4 else 1  # a worker takes ~1 s to start
     if workers == 1:
         return [_read_one(*job) for job in jobs]
-    # forkserver: the caller may run threads (a progress bar), and fork() beside threads can deadlock
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+    with process_pool(workers) as pool:
         results = pool.map(_read_one, *zip(*jobs, strict=True))  # submitted now, handed back in order
         import_the_writer()
         return list(results)

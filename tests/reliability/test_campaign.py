@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.reliability.campaign import cases, make_fixtures, report, run_case, run_in_process
+from tests.reliability.campaign import cases, report, run_case, run_in_process
 
 COMMANDS = {"record", "recover", "label-phases", "build-dataset", "inspect", "train", "evaluate", "replay"}
 COMMANDS |= {"rollout", "sim", "demo", "rig", "export"}
@@ -25,8 +25,12 @@ CHUNKS = 4  # the cases in four tests, so that two workers share them (one fixtu
 
 
 @pytest.fixture(scope="session")
-def campaign_fixtures(computed_once, tmp_path_factory: pytest.TempPathFactory):
-    return computed_once("campaign_fixtures", lambda: make_fixtures(tmp_path_factory.mktemp("campaign")))
+def campaign_fixtures(docs_raw: Path, docs_ds: Path, tiny_run: Path):
+    """The suite's shared session, dataset and run (``make_fixtures`` makes the same kinds when run alone): the
+    campaign checks that no case changes them, so it also guards every other test that reads them."""
+    from tests.reliability.campaign import Fixtures
+
+    return Fixtures(docs_raw, docs_ds, tiny_run)
 
 
 @pytest.mark.slow
