@@ -8,6 +8,7 @@ import io
 import json
 import math
 import os
+import re
 import runpy
 import shutil
 import subprocess
@@ -151,10 +152,15 @@ def _script(script: str, *args: str) -> dict:
     """``benchmarks/SCRIPT ARGS --json`` at toy size, as ``python benchmarks/SCRIPT`` runs it (as ``__main__``, its
     folder on the path) but in this process, which has imported what it imports (a fresh interpreter spent 3-9 s
     a script importing torch, transformers or LeRobot); its JSON."""
+    return json.loads(_script_output(script, *args, "--json"))
+
+
+def _script_output(script: str, *args: str) -> str:
+    """What ``python benchmarks/SCRIPT ARGS`` prints, run in this process as ``_script`` runs it."""
     path = ROOT / "benchmarks" / script
     out = io.StringIO()
     argv, saved_path, saved_env = sys.argv, list(sys.path), dict(os.environ)
-    sys.argv, sys.path[:0] = [str(path), *args, "--json"], [str(path.parent)]
+    sys.argv, sys.path[:0] = [str(path), *args], [str(path.parent)]
     try:
         with contextlib.redirect_stdout(out):
             runpy.run_path(str(path), run_name="__main__")
@@ -164,7 +170,7 @@ def _script(script: str, *args: str) -> dict:
         sys.argv, sys.path[:] = argv, saved_path
         os.environ.clear()
         os.environ.update(saved_env)  # a script's setdefault (record_loop.py: HF_HUB_OFFLINE) stays its own
-    return json.loads(out.getvalue())
+    return out.getvalue()
 
 
 # every benchmark script without a test of its own, at toy size: (script, arguments, what its figures must show)
@@ -235,9 +241,60 @@ def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads
 
 
 # the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
+def _magvla(*argv: str) -> str:
+    """``magvla ARGV`` in this process (as the fault campaign runs it); its stdout, failing on a non-zero exit."""
+    from tests.reliability.campaign import run_in_process
+
+    code, out, err = run_in_process(list(argv))
+    assert code == 0, (argv, err)
+    return out
+
+
+@pytest.mark.slow
+def test_the_table_scripts_read_what_the_pipelines_commands_write(
+    docs_raw: Path, docs_ds: Path, tiny_run: Path, tmp_path: Path
+) -> None:
+    """results_tables.py, latency_tables.py and corrections_tables.py over a toy OUT written by the commands their
+    pipelines (the three *_sim.sh scripts) run, under the names those give them: one short trial a task, so that a
+    renamed field or file fails here rather than at the end of a day's run."""
+    out = tmp_path / "OUT"
+    out.mkdir()
+    (out / "build.json").write_text(
+        _magvla("build-dataset", str(docs_raw), "--out", str(tmp_path / "DS"), "--include-timeout", "--json")
+    )
+    (out / "train_act.json").write_text(
+        _magvla("train", str(docs_ds), "--out", str(tmp_path / "RUN"), "--preset", "cpu-tiny", "--steps", "2",
+                "--batch-size", "4", "--eval-every", "2", "--json")
+    )  # fmt: skip
+    _magvla("evaluate", str(tiny_run), "--name", "ACT", "--dataset", str(docs_ds / "test"), "--out", str(out / "eval"))
+    trial = ("--trials", "1", "--max-duration", "2")
+    for task in "ABC":
+        rollout = out / f"rollout_act_{task}.json"
+        _magvla("rollout", str(tiny_run), "--task", task, *trial, "--out", str(rollout))
+        for name in (f"latency_0_ensemble_{task}", f"uncompressed_{task}", f"eval_act2000_{task}"):
+            shutil.copy(rollout, out / f"{name}.json")  # the same command's output under the other pipelines' names
+    takeover = ("--max-duration", "4", "--stall", "1", "--takeover-max", "3", "--corrections", str(out / "CORR1"))
+    _magvla(
+        "rollout", str(tiny_run), "--task", "A", "--trials", "1", *takeover, "--out", str(out / "corrections_1_A.json")
+    )
+
+    results = _script_output("results_tables.py", str(out))
+    assert re.search(r"^\| ACT \| A \| 1 \| \d+% \| \d+% \|", results, re.M), results
+    assert re.search(r"^\| ACT \| 2 \| \d+ \| \d+\.\d\d \|$", results, re.M), results  # the train summary
+    latency = _script_output("latency_tables.py", str(out))
+    assert re.search(
+        r"^\| ensemble \| 0 ms \| \d+% / \d+% \| \d+% / \d+% \| \d+% / \d+% \| \d+\.\d ms \|$", latency, re.M
+    )
+    assert re.search(r"^\| uncompressed \(before\) \| \d+% / \d+%", latency, re.M), latency
+    corrections = _script_output("corrections_tables.py", str(out))
+    assert re.search(r"^\| 1 \| A \| 1 \| \d+% \| 1 \| \w+ 1 \|", corrections, re.M), corrections
+    assert re.search(r"^\| CORR1 \| \d+ \| 0 \| 0 \| 1 \|$", corrections, re.M), corrections
+    assert re.search(r"^\| act2000 \| \d+% / \d+%", corrections, re.M), corrections
+
+
 WITHOUT_A_TOY_RUN = {
-    "ab_pipeline.py", "corrections_sim.sh", "corrections_tables.py", "latency_sim.sh", "latency_tables.py",
-    "lerobot_record.py", "paper_scale_sim.sh", "paper_session.sh", "results_tables.py",
+    "ab_pipeline.py", "corrections_sim.sh", "latency_sim.sh", "lerobot_record.py", "paper_scale_sim.sh",
+    "paper_session.sh",
 }  # fmt: skip
 
 
