@@ -5,13 +5,14 @@
     PYTHONPATH=. python benchmarks/ab_pipeline.py OUT_NEW
 
 Run the two alternately on the same machine (their ratio is the result; the machine's load cancels out).
-Records 2 episodes per task (seeds 300+), labels them and builds the dataset; prints one JSON line.
+Records 2 episodes per task (seeds 300+; --episodes, --max-duration), labels them and builds the dataset into OUT
+(new, or empty); prints one JSON line.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -24,12 +25,22 @@ def main() -> None:
     from magvla_data.record.session import Session
     from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
 
-    out = Path(sys.argv[1])
-    shutil.rmtree(out, ignore_errors=True)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=Path, help="a new (or empty) folder for the session and the dataset")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per task")
+    parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s")
+    parser.add_argument("--json", action="store_true", help="(the one line printed is JSON anyway)")
+    args = parser.parse_args()
+    out: Path = args.out
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        print(f"ab_pipeline.py: error: {out}: not empty; give a new folder (nothing in it is removed)", file=sys.stderr)
+        sys.exit(2)
     raw = out / "RAW"
     start = time.perf_counter()
     for task in "ABC":
-        record_sim_session(raw, SimRecordConfig(task=task, episodes=2, seed=300))
+        record_sim_session(
+            raw, SimRecordConfig(task=task, episodes=args.episodes, seed=300, max_duration_s=args.max_duration)
+        )
     record_s = time.perf_counter() - start
     with Session.open(raw) as session:
         paths = [session.path_of(e) for e in session.episodes]

@@ -232,6 +232,17 @@ def test_the_loader_benchmark_compares_both_loaders_at_toy_size(docs_ds: Path, t
     assert not (tmp_path / "DS" / "train" / ".magvla_cache_bench").exists()  # it cleans up after itself
 
 
+def test_the_ab_pipeline_benchmark_times_record_label_and_build_and_keeps_what_it_finds(tmp_path: Path) -> None:
+    r = _script("ab_pipeline.py", str(tmp_path / "OUT"), "--episodes", "1", "--max-duration", "3")
+    assert r["frames"] > 0 and r["record_x_real_time"] > 0 and r["label_s_per_episode"] > 0
+    assert r["build_ms_per_frame"] > 0 and (tmp_path / "OUT" / "DS" / "split.json").is_file()
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("not the benchmark's")
+    with pytest.raises(AssertionError, match="exited 2"):  # a folder that holds anything is refused, left as it was
+        _script_output("ab_pipeline.py", str(tmp_path / "mine"))
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "not the benchmark's"
+
+
 def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads(tmp_path: Path) -> None:
     r = _script("tiny_checkpoint.py", "--family", "qwen2.5-vl", "--out", str(tmp_path / "tiny"), "--image-size", "56")
     assert r["family"] == "qwen2.5-vl" and r["preset"] == "magvla-7b"
@@ -293,7 +304,7 @@ def test_the_table_scripts_read_what_the_pipelines_commands_write(
 
 
 WITHOUT_A_TOY_RUN = {
-    "ab_pipeline.py", "corrections_sim.sh", "latency_sim.sh", "lerobot_record.py", "paper_scale_sim.sh",
+    "corrections_sim.sh", "latency_sim.sh", "lerobot_record.py", "paper_scale_sim.sh",
     "paper_session.sh",
 }  # fmt: skip
 
