@@ -5,6 +5,9 @@
 # plain demonstrations of the same operator time per task (new seeds, train only), trained alike. Every policy is
 # then evaluated on the unseen layouts 10000+ (TRIALS per task).
 #   bash benchmarks/corrections_sim.sh OUT [TRIALS] [CORRECTION_TRIALS]      then: python benchmarks/corrections_tables.py OUT
+# Sizes: STEPS, ROUNDS, TASKS; TRAIN_ARGS (default --preset cpu), ROLLOUT_ARGS, CORRECTION_ARGS and RECORD_ARGS are
+# added to each train, evaluation rollout, correction rollout and demonstration, BUILD_ARGS to each build (the
+# suite runs it at toy size).
 set -euo pipefail
 OUT=${1:?usage: corrections_sim.sh OUT [TRIALS] [CORRECTION_TRIALS]}
 TRIALS=${2:-20}
@@ -17,7 +20,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 mkdir -p "$OUT"
 source "$(dirname "$0")/paper_session.sh"
 train() {  # DS RUN
-  [ -f "$2/policy/config.json" ] || $M train "$1" --out "$2" --preset cpu --head act --steps "$STEPS" \
+  [ -f "$2/policy/config.json" ] || $M train "$1" --out "$2" ${TRAIN_ARGS:---preset cpu} --head act --steps "$STEPS" \
     --eval-every 1000 --save-every 1000 --json > "$2.train.json"
 }
 train "$OUT/DS" "$OUT/RUN_act$STEPS"
@@ -25,21 +28,20 @@ policy="$OUT/RUN_act$STEPS"
 sessions=("$OUT/RAW")
 for round in $(seq 1 "$ROUNDS"); do
   corr="$OUT/CORR$round"
-  if [ ! -f "$OUT/corrections_${round}_C.json" ]; then
-    for task in A B C; do
-      $M rollout "$policy" --task $task --trials "$CTRIALS" --first-seed $((20000 + 1000 * round)) \
-        --corrections "$corr" --out "$OUT/corrections_${round}_$task.json" > /dev/null
-    done
-    $M label-phases "$corr" --json > "$OUT/labels_corr$round.json"
-  fi
+  for task in ${TASKS:-A B C}; do  # a task whose rollouts finished is not rolled out again (its takeovers are in)
+    [ -f "$OUT/corrections_${round}_$task.json" ] || $M rollout "$policy" --task $task --trials "$CTRIALS" \
+      --first-seed $((20000 + 1000 * round)) --corrections "$corr" ${CORRECTION_ARGS:-} \
+      --out "$OUT/corrections_${round}_$task.json" > /dev/null
+  done
+  [ -f "$OUT/labels_corr$round.json" ] || $M label-phases "$corr" --json > "$OUT/labels_corr$round.json"
   sessions+=("$corr")
-  [ -d "$OUT/DS_corr$round" ] || $M build-dataset "${sessions[@]}" --out "$OUT/DS_corr$round" --json > "$OUT/build_corr$round.json"
+  [ -d "$OUT/DS_corr$round" ] || $M build-dataset "${sessions[@]}" --out "$OUT/DS_corr$round" --json ${BUILD_ARGS:-} > "$OUT/build_corr$round.json"
   train "$OUT/DS_corr$round" "$OUT/RUN_corr$round"
   policy="$OUT/RUN_corr$round"
 done
 # the control: plain demonstrations, as much operator time per task as all the rounds' corrections (kept spans)
 if [ ! -d "$OUT/DS_demo" ]; then
-  for task in A B C; do
+  for task in ${TASKS:-A B C}; do
     need=$($PY - "$task" "${sessions[@]:1}" <<'PY'
 import json, sys
 from pathlib import Path
@@ -58,17 +60,17 @@ PY
 )
     seed=1000
     while $PY -c "import json,sys; from pathlib import Path; p=Path('$OUT/DEMO/session.json'); eps=[e for e in json.loads(p.read_text())['episodes'] if e['task']=='$task'] if p.exists() else []; sys.exit(0 if sum(e['duration_s'] or 0 for e in eps) < $need else 1)"; do
-      $M record --backend sim --task $task --episodes 1 --seed $seed --out "$OUT/DEMO" > /dev/null
+      $M record --backend sim --task $task --episodes 1 --seed $seed --out "$OUT/DEMO" ${RECORD_ARGS:-} > /dev/null
       seed=$((seed + 1))
     done
   done
   $M label-phases "$OUT/DEMO" --json > "$OUT/labels_demo.json"
-  $M build-dataset "$OUT/RAW" "$OUT/DEMO" --train-only "$OUT/DEMO" --out "$OUT/DS_demo" --json > "$OUT/build_demo.json"
+  $M build-dataset "$OUT/RAW" "$OUT/DEMO" --train-only "$OUT/DEMO" --out "$OUT/DS_demo" --json ${BUILD_ARGS:-} > "$OUT/build_demo.json"
 fi
 train "$OUT/DS_demo" "$OUT/RUN_demo"
 for run in "act$STEPS" $(seq -f "corr%g" 1 "$ROUNDS") demo; do
-  for task in A B C; do
-    [ -f "$OUT/eval_${run}_$task.json" ] || $M rollout "$OUT/RUN_$run" --task $task --trials "$TRIALS" \
+  for task in ${TASKS:-A B C}; do
+    [ -f "$OUT/eval_${run}_$task.json" ] || $M rollout "$OUT/RUN_$run" --task $task --trials "$TRIALS" ${ROLLOUT_ARGS:-} \
       --out "$OUT/eval_${run}_$task.json" > /dev/null
   done
 done

@@ -252,61 +252,73 @@ def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads
 
 
 # the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
-def _magvla(*argv: str) -> str:
-    """``magvla ARGV`` in this process (as the fault campaign runs it); its stdout, failing on a non-zero exit."""
-    from tests.reliability.campaign import run_in_process
+# the pipelines at toy size: two 3 s episodes a task, cpu-tiny for 2 steps, task A, one 2 s trial
+TOY_PIPELINE = {
+    "EPISODES": "2", "RECORD_ARGS": "--max-duration 3", "BUILD_ARGS": "--include-timeout", "STEPS": "2",
+    "TRAIN_ARGS": "--preset cpu-tiny --batch-size 4", "TASKS": "A", "HEADS": "act", "LONG_STEPS": "2",
+    "LONG_HEADS": "", "ROLLOUT_ARGS": "--max-duration 2", "LATENCIES": "0", "EXECUTIONS": "ensemble", "ROUNDS": "1",
+    "CORRECTION_ARGS": "--max-duration 4 --stall 1 --takeover-max 3",  # a takeover after the policy's first 2 s
+}  # fmt: skip
 
-    code, out, err = run_in_process(list(argv))
-    assert code == 0, (argv, err)
-    return out
+
+def _pipeline(script: str, out: Path, *args: str) -> list[list[str]]:
+    """``bash benchmarks/SCRIPT OUT ARGS`` at toy size (``TOY_PIPELINE``), its magvla commands served in this process
+    (tests/magvla_server.py); the commands it ran."""
+    from tests.magvla_server import in_process_magvla
+
+    with in_process_magvla(out.parent) as (server_env, served):
+        env = {**os.environ, **server_env, **TOY_PIPELINE, "PYTHON": sys.executable}
+        done = subprocess.run(
+            ["bash", f"benchmarks/{script}", str(out), *args], cwd=ROOT, env=env, capture_output=True, text=True
+        )
+    assert done.returncode == 0, (script, done.stderr[-3000:], served[-3:])
+    return served
+
+
+@pytest.fixture(scope="session")
+def paper_scale_toy(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper_scale_sim.sh's OUT at toy size (with paper_session.sh's session and dataset); read-only to the tests."""
+
+    def run() -> Path:
+        out = tmp_path_factory.mktemp("pipeline") / "OUT"
+        served = _pipeline("paper_scale_sim.sh", out, "1")
+        assert [a[0] for a in served[:5]] == ["record", "record", "record", "label-phases", "build-dataset"]
+        return out
+
+    return computed_once("paper_scale_toy", run)
 
 
 @pytest.mark.slow
-def test_the_table_scripts_read_what_the_pipelines_commands_write(
-    docs_raw: Path, docs_ds: Path, tiny_run: Path, tmp_path: Path
-) -> None:
-    """results_tables.py, latency_tables.py and corrections_tables.py over a toy OUT written by the commands their
-    pipelines (the three *_sim.sh scripts) run, under the names those give them: one short trial a task, so that a
-    renamed field or file fails here rather than at the end of a day's run."""
-    out = tmp_path / "OUT"
-    out.mkdir()
-    (out / "build.json").write_text(
-        _magvla("build-dataset", str(docs_raw), "--out", str(tmp_path / "DS"), "--include-timeout", "--json")
-    )
-    (out / "train_act.json").write_text(
-        _magvla("train", str(docs_ds), "--out", str(tmp_path / "RUN"), "--preset", "cpu-tiny", "--steps", "2",
-                "--batch-size", "4", "--eval-every", "2", "--json")
-    )  # fmt: skip
-    _magvla("evaluate", str(tiny_run), "--name", "ACT", "--dataset", str(docs_ds / "test"), "--out", str(out / "eval"))
-    trial = ("--trials", "1", "--max-duration", "2")
-    for task in "ABC":
-        rollout = out / f"rollout_act_{task}.json"
-        _magvla("rollout", str(tiny_run), "--task", task, *trial, "--out", str(rollout))
-        for name in (f"latency_0_ensemble_{task}", f"uncompressed_{task}", f"eval_act2000_{task}"):
-            shutil.copy(rollout, out / f"{name}.json")  # the same command's output under the other pipelines' names
-    takeover = ("--max-duration", "4", "--stall", "1", "--takeover-max", "3", "--corrections", str(out / "CORR1"))
-    _magvla(
-        "rollout", str(tiny_run), "--task", "A", "--trials", "1", *takeover, "--out", str(out / "corrections_1_A.json")
-    )
-
-    results = _script_output("results_tables.py", str(out))
+def test_the_paper_scale_pipeline_runs_at_toy_size_and_its_table_reads_what_it_wrote(paper_scale_toy: Path) -> None:
+    results = _script_output("results_tables.py", str(paper_scale_toy))
     assert re.search(r"^\| ACT \| A \| 1 \| \d+% \| \d+% \|", results, re.M), results
-    assert re.search(r"^\| ACT \| 2 \| \d+ \| \d+\.\d\d \|$", results, re.M), results  # the train summary
+    assert re.search(r"^- train_act2: 2 steps", results, re.M), results  # the longer ACT (LONG_STEPS)
+
+
+@pytest.mark.slow
+def test_the_latency_pipeline_runs_at_toy_size_and_its_table_reads_what_it_wrote(
+    paper_scale_toy: Path, tmp_path: Path
+) -> None:
+    out = shutil.copytree(paper_scale_toy, tmp_path / "OUT")  # its session and run, as on a day's run
+    _pipeline("latency_sim.sh", out, "1")
     latency = _script_output("latency_tables.py", str(out))
-    assert re.search(
-        r"^\| ensemble \| 0 ms \| \d+% / \d+% \| \d+% / \d+% \| \d+% / \d+% \| \d+\.\d ms \|$", latency, re.M
-    )
-    assert re.search(r"^\| uncompressed \(before\) \| \d+% / \d+%", latency, re.M), latency
-    corrections = _script_output("corrections_tables.py", str(out))
-    assert re.search(r"^\| 1 \| A \| 1 \| \d+% \| 1 \| \w+ 1 \|", corrections, re.M), corrections
-    assert re.search(r"^\| CORR1 \| \d+ \| 0 \| 0 \| 1 \|$", corrections, re.M), corrections
-    assert re.search(r"^\| act2000 \| \d+% / \d+%", corrections, re.M), corrections
+    assert re.search(r"^\| ensemble \| 0 ms \| \d+% / \d+% \| — \| — \|", latency, re.M), latency
 
 
-WITHOUT_A_TOY_RUN = {
-    "corrections_sim.sh", "latency_sim.sh", "lerobot_record.py", "paper_scale_sim.sh",
-    "paper_session.sh",
-}  # fmt: skip
+@pytest.mark.slow
+def test_the_corrections_pipeline_runs_at_toy_size_and_its_table_reads_what_it_wrote(
+    paper_scale_toy: Path, tmp_path: Path
+) -> None:
+    out = shutil.copytree(paper_scale_toy, tmp_path / "OUT")
+    _pipeline("corrections_sim.sh", out, "1", "1")
+    corrections = _script_output("corrections_tables.py", str(out), "2")
+    assert re.search(r"^\| 1 \| A \| 1 \| \d+% \| 1 \|", corrections, re.M), corrections
+    assert re.search(r"^\| DEMO \| \d+ \| 0 \| 0 \| \d+ \|$", corrections, re.M), corrections
+    for run in ("act2", "corr1", "demo"):
+        assert re.search(rf"^\| {run} \| \d+% / \d+% \| — \| — \|", corrections, re.M), corrections
+
+
+WITHOUT_A_TOY_RUN = {"lerobot_record.py"}
 
 
 def test_every_benchmark_script_runs_at_toy_size_here_or_is_listed_without() -> None:
