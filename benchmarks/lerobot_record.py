@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -109,8 +110,13 @@ def lerobot_run(work: Path, duration: float, streaming: bool = False) -> dict[st
     return {"frames": int(ds.meta.total_frames), "expected": int(round(duration * 30)), "jitter": _jitter(t)}
 
 
-def _kill_after(cmd: list[str], env: dict[str, str], seconds: float) -> None:
+def _kill_into_the_episode(cmd: list[str], env: dict[str, str], started: Callable[[], bool], seconds: float) -> None:
+    """Run ``cmd`` and kill -9 it ``seconds`` after ``started()`` first holds (its episode began), whatever its
+    start-up took on this machine."""
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not started() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
     time.sleep(seconds)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -120,7 +126,8 @@ def magvla_kill(work: Path, duration: float, kill_at: float) -> dict[str, object
     from magvla_data.record.session import Session
 
     out = work / "RAW_kill"
-    _kill_after(_magvla_cmd(out, duration), _env(work), kill_at + 1.5)  # ~1.5 s to start the process
+    episode = out / "episode_000000.mcap"  # made as the episode starts
+    _kill_into_the_episode(_magvla_cmd(out, duration), _env(work), episode.is_file, kill_at)
     subprocess.run([str(BIN / "magvla"), "recover", str(out)], check=True, capture_output=True)
     entry = Session.open(out).episodes[0]
     return {"status": entry.status, "kept_s": round(entry.duration_s, 2), "frames": entry.frames}
@@ -129,7 +136,7 @@ def magvla_kill(work: Path, duration: float, kill_at: float) -> dict[str, object
 def lerobot_kill(work: Path, duration: float, kill_at: float, streaming: bool = False) -> dict[str, object]:
     root, trace = work / "LR_kill", work / "trace_kill.txt"
     cmd = _lerobot_cmd(root, duration, streaming)
-    _kill_after(cmd, _env(work, trace), kill_at + 6.0)  # LeRobot takes ~6 s to start
+    _kill_into_the_episode(cmd, _env(work, trace), lambda: trace.is_file() and trace.stat().st_size > 0, kill_at)
     observed_s = 0.0
     if trace.is_file():
         t = np.array([int(x) for x in trace.read_text().split()])
@@ -147,6 +154,7 @@ def lerobot_kill(work: Path, duration: float, kill_at: float, streaming: bool = 
 
 
 def main() -> None:
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # LeRobotDataset on a killed recording: never ask the hub
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--kill-at", type=float, default=8.0)

@@ -212,6 +212,17 @@ TOY_RUNS = [
         ("--frames", "6", "--repeats", "1"),
         lambda r: r["frames"] == 6 and math.isfinite(r["camera_ms_per_frame"]),
     ),
+    (  # both recorders killed 1 s into their episodes (each waited for its own start)
+        "lerobot_record.py",
+        ("--duration", "2", "--kill-at", "1"),
+        lambda r: (
+            r["magvla"]["frames"] > 0
+            and r["lerobot"]["frames"] > 0
+            and r["magvla_kill"]["status"] == "recovered"
+            and r["magvla_kill"]["kept_s"] > 0.5
+            and r["lerobot_kill"]["recorded_before_kill_s"] > 0.5
+        ),
+    ),
     (
         "build_profile.py",
         ("--episodes", "3", "--max-duration", "2"),
@@ -318,12 +329,12 @@ def test_the_corrections_pipeline_runs_at_toy_size_and_its_table_reads_what_it_w
         assert re.search(rf"^\| {run} \| \d+% / \d+% \| — \| — \|", corrections, re.M), corrections
 
 
-WITHOUT_A_TOY_RUN = {"lerobot_record.py"}
+WITHOUT_A_TOY_RUN: set[str] = set()
 
 
 def test_every_benchmark_script_runs_at_toy_size_here_or_is_listed_without() -> None:
     scripts = {p.name for p in (ROOT / "benchmarks").iterdir() if p.suffix in (".py", ".sh")}
-    text = Path(__file__).read_text().split("WITHOUT_A_TOY_RUN = {")[0]
+    text = Path(__file__).read_text().split("WITHOUT_A_TOY_RUN: set[str] =")[0]
     run = {name for name in scripts if f'"{name}"' in text or f"benchmarks/{name} " in text or name[:-3] in text}
     others = [p for p in (ROOT / "tests").rglob("test_*.py") if p != Path(__file__)]  # a toy run in its own test
     run |= {name for name in scripts if any(f'"benchmarks" / "{name}"' in p.read_text() for p in others)}
