@@ -33,11 +33,11 @@ def test_plain_transformers_loads_the_tiny_checkpoints(checkpoints: dict[str, Pa
 @pytest.mark.slow
 @pytest.mark.parametrize("family", FAMILIES)
 def test_train_evaluate_replay_rollout_through_the_hub_path(
-    family: str, checkpoints: dict[str, Path], sim_ds: Path, tmp_path: Path
+    family: str, checkpoints: dict[str, Path], docs_ds: Path, tmp_path: Path
 ) -> None:
     run = tmp_path / "RUN"
     options = ["--model-id", str(checkpoints[family]), "--steps", "2", "--batch-size", "2", "--image-size", "112"]
-    result = runner.invoke(app, train_argv(sim_ds, run, PRESET_OF[family], *options, "--json"))
+    result = runner.invoke(app, train_argv(docs_ds, run, PRESET_OF[family], *options, "--json"))
     assert result.exit_code == 0, result.output
     config = json.loads((run / "config.json").read_text())
     assert config["preset"] == PRESET_OF[family] and config["policy"]["backbone"]["model_id"] == str(
@@ -48,8 +48,8 @@ def test_train_evaluate_replay_rollout_through_the_hub_path(
     assert base["model_id"] == str(checkpoints[family]) and len(base["fingerprint"]) == 32
     assert not (run / "policy" / "backbone.safetensors").exists()  # the base weights stay where they are
     for cmd in (
-        ["evaluate", str(run), "--dataset", str(sim_ds / "test"), "--json"],
-        ["replay", str(run), "--dataset", str(sim_ds / "test"), "--episode", "0", "--json"],
+        ["evaluate", str(run), "--dataset", str(docs_ds / "test"), "--json"],
+        ["replay", str(run), "--dataset", str(docs_ds / "test"), "--episode", "0", "--json"],
         ["rollout", str(run), "--task", "A", "--trials", "1", "--max-duration", "0.5", "--json"],
     ):
         result = runner.invoke(app, cmd)
@@ -58,7 +58,7 @@ def test_train_evaluate_replay_rollout_through_the_hub_path(
 
 @pytest.mark.slow
 def test_other_base_weights_are_refused_with_one_line(
-    checkpoints: dict[str, Path], sim_ds: Path, tmp_path: Path
+    checkpoints: dict[str, Path], docs_ds: Path, tmp_path: Path
 ) -> None:
     import shutil
 
@@ -68,13 +68,13 @@ def test_other_base_weights_are_refused_with_one_line(
     base = tmp_path / "base"
     shutil.copytree(checkpoints["qwen2.5-vl"], base)
     run = tmp_path / "RUN"
-    args = ["train", str(sim_ds), "--out", str(run), "--preset", "magvla-7b", "--model-id", str(base)]
+    args = ["train", str(docs_ds), "--out", str(run), "--preset", "magvla-7b", "--model-id", str(base)]
     assert runner.invoke(app, [*args, "--steps", "1", "--batch-size", "2", "--image-size", "112"]).exit_code == 0
     weights = load_file(str(base / "model.safetensors"))
     name = next(iter(weights))
     weights[name] = weights[name] + torch.ones_like(weights[name])
     save_file(weights, str(base / "model.safetensors"), metadata={"format": "pt"})
-    result = runner.invoke(app, ["evaluate", str(run), "--dataset", str(sim_ds / "test")])
+    result = runner.invoke(app, ["evaluate", str(run), "--dataset", str(docs_ds / "test")])
     assert result.exit_code == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "trained on base weights" in lines[0] and str(base) in lines[0]
@@ -103,10 +103,10 @@ def test_missing_weights_are_one_line_without_a_network_attempt(
 
 
 @pytest.fixture(scope="module")
-def qwen_run(checkpoints: dict[str, Path], sim_ds: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def qwen_run(checkpoints: dict[str, Path], docs_ds: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp_path_factory.mktemp("qwenrun") / "RUN"
     options = ["--model-id", str(checkpoints["qwen2.5-vl"]), "--steps", "3", "--batch-size", "2", "--image-size", "112"]
-    result = runner.invoke(app, train_argv(sim_ds, run, "magvla-7b", *options, "--lr", "0.01"))
+    result = runner.invoke(app, train_argv(docs_ds, run, "magvla-7b", *options, "--lr", "0.01"))
     assert result.exit_code == 0, result.output
     return run
 
@@ -197,9 +197,9 @@ def test_runs_saved_before_the_peft_format_still_load(qwen_run: Path, tmp_path: 
     torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-def test_a_missing_weights_folder_says_what_to_download_into_it(sim_ds: Path, tmp_path: Path) -> None:
+def test_a_missing_weights_folder_says_what_to_download_into_it(docs_ds: Path, tmp_path: Path) -> None:
     missing = tmp_path / "weights" / "Qwen2.5-VL-7B-Instruct"
-    args = ["train", str(sim_ds), "--out", str(tmp_path / "RUN"), "--preset", "magvla-7b", "--model-id", str(missing)]
+    args = ["train", str(docs_ds), "--out", str(tmp_path / "RUN"), "--preset", "magvla-7b", "--model-id", str(missing)]
     result = runner.invoke(app, args)
     assert result.exit_code == 2 and not (tmp_path / "RUN").exists()
     lines = [line for line in result.stderr.splitlines() if line.strip()]
