@@ -50,7 +50,8 @@ HUB_PRESETS = ("magvla-7b", "magvla-3b", "gemma3-4b", "minicpm-v")
 # commands run in the test's own process (cli.main.main, as the console script calls it): a fresh interpreter per
 # command spent 4-6 s importing torch, transformers and LeRobot, most of a page's time. Commands whose outcome
 # depends on what the environment held at import time stay in a subprocess with its own environment: hardware
-# (the libum stand-in), push (HF_HUB_OFFLINE), hub presets (the empty HF cache under HOME), and LeRobot's tools.
+# (the libum stand-in), push (HF_HUB_OFFLINE) and LeRobot's tools. (A hub preset's --model-id ~/weights/... is
+# read at run time: HOME is the page's folder, so the weights are missing in this process too.)
 IN_PROCESS = {"record", "recover", "label-phases", "build-dataset", "train", "evaluate", "replay", "rollout"}
 IN_PROCESS |= {"inspect", "episodes", "report", "sim", "export", "select"}
 # lerobot.md's record / teleoperate / replay block: the plugin test runs it as written (the 10 s episode), reading
@@ -337,7 +338,7 @@ def test_documented_commands_run(
         rehearsal = "rig-simulated.yaml" in args  # the simulated rig: the hardware path runs, and succeeds
         hardware = not rehearsal and ("hardware" in args or args[0] in ("rig", "push"))  # push: no network here
         needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
-        if args[0] in IN_PROCESS and not hardware and not needs_weights:
+        if args[0] in IN_PROCESS and not hardware:
             result = _in_process(args, tmp_path, env, monkeypatch)
         else:
             result = subprocess.run(
