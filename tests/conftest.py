@@ -222,7 +222,6 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
 HEAVIEST = (
     "test_lerobot_record_drives",  # ~25 s, much of it real time (LeRobot's loop paces a 10 s episode)
     "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time
-    "[lerobot_record.py]",  # ~40 s: two lerobot-record and two magvla record processes, two of them killed
     "results.md",  # 45 s
     "over_20_seeds",  # ~12 s each (5 seeds; seeds 0-2 shared with the reduced set)
     "evaluation.md",  # 42 s

@@ -233,7 +233,15 @@ TOY_RUNS = [
 ]
 
 
-@pytest.mark.parametrize(("script", "args", "check"), TOY_RUNS, ids=[run[0] for run in TOY_RUNS])
+# real-time recorders in processes of their own (LeRobot's four threads and magvla's): they run with the realtime
+# tests, alone (Makefile), rather than load the machine under the wall-clock tests of the parallel phase
+REALTIME_TOY_RUNS = {"lerobot_record.py"}
+
+
+@pytest.mark.parametrize(
+    ("script", "args", "check"),
+    [pytest.param(*run, id=run[0], marks=[pytest.mark.realtime] * (run[0] in REALTIME_TOY_RUNS)) for run in TOY_RUNS],
+)
 def test_a_benchmark_script_gives_its_figures_at_toy_size(script: str, args: tuple[str, ...], check) -> None:
     assert check(_script(script, *args))
 

@@ -46,6 +46,7 @@ def rig(sensapex_sdk, openhaptics_sdk, fake_camera):
     rig.close()
 
 
+@pytest.mark.realtime  # its 120 Hz loop's tick accounting is a wall-clock bound: run alone (Makefile)
 def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> None:
     hw, devices, _, _ = rig
     keys = ScriptedKeys([(0.1, "s"), (1.0, "n"), (0.7, "r"), (0.6, "e"), (0.2, "q")])
