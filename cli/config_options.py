@@ -54,6 +54,11 @@ def _args_section(docstring: str) -> dict[str, str]:
     return out
 
 
+def field_default(f: dataclasses.Field[Any]) -> Any:
+    """A dataclass field's default value (its ``default``, or what its ``default_factory`` makes)."""
+    return f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
+
+
 def _option_type(annotation: Any, default: Any) -> tuple[Any, Any, Callable[[Any], Any]]:
     """The command-line type and default of a field's type and default, and the function from an option's value to
     the field's."""
@@ -90,7 +95,7 @@ def config_options(
         if f.name in convert:
             kind, default, to_value = convert[f.name]
         else:
-            value = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
+            value = field_default(f)
             kind, default, to_value = _option_type(hints[f.name], value)
         text = help.get(f.name) or documented.get(f.name)
         if text is None:

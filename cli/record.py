@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.config_options import config_options
+from cli.config_options import config_options, field_default
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from magvla_data.contract import TASK_HELP
@@ -123,8 +123,7 @@ def _on_the_lab_rig(request: SimRecordConfig) -> HardwareRecordConfig:
 
     shared = {f.name for f in dataclasses.fields(RecordConfig)}
     for f in dataclasses.fields(SimRecordConfig):
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc,operator]
-        if f.name not in shared and getattr(request, f.name) != default:
+        if f.name not in shared and getattr(request, f.name) != field_default(f):
             flag = "--" + _NAMES.get(f.name, f.name).replace("_", "-")
             raise UserError(f"{flag} is for --backend sim: the lab rig has no simulator to give it to")
     return HardwareRecordConfig(**{name: getattr(request, name) for name in shared})
