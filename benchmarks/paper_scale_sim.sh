@@ -2,8 +2,9 @@
 # The simulated benchmark of docs/results.md: a paper-scale session (75 episodes, 60:9:6), the cpu preset with
 # each of the four heads, their offline metrics side by side, and closed-loop success on A, B, C.
 #   bash benchmarks/paper_scale_sim.sh OUT [TRIALS]      then: python benchmarks/results_tables.py OUT
-# Sizes: TASKS, HEADS (rolled out), LONG_STEPS, LONG_HEADS; TRAIN_ARGS (default --preset cpu) and ROLLOUT_ARGS (e.g.
-# --max-duration 2) are added to each train and rollout (the suite runs it at toy size, tests/test_benchmarks.py).
+# Sizes: TASKS, HEADS (rolled out), HEAD_STEPS (the four heads' steps; default the preset's), LONG_STEPS, LONG_HEADS;
+# TRAIN_ARGS (default --preset cpu) and ROLLOUT_ARGS (e.g. --max-duration 2) are added to each train and rollout
+# (the suite runs it at toy size, tests/test_benchmarks.py).
 set -euo pipefail
 OUT=${1:?usage: paper_scale_sim.sh OUT [TRIALS]}
 TRIALS=${2:-20}
@@ -11,7 +12,7 @@ M=${MAGVLA:-.venv/bin/magvla}
 mkdir -p "$OUT"
 source "$(dirname "$0")/paper_session.sh"
 for head in act mlp diffusion flow; do
-  [ -f "$OUT/RUN_$head/policy/config.json" ] || $M train "$OUT/DS" --out "$OUT/RUN_$head" ${TRAIN_ARGS:---preset cpu} --head $head ${STEPS:+--steps $STEPS} --json > "$OUT/train_$head.json"
+  [ -f "$OUT/RUN_$head/policy/config.json" ] || $M train "$OUT/DS" --out "$OUT/RUN_$head" ${TRAIN_ARGS:---preset cpu} --head $head ${HEAD_STEPS:+--steps $HEAD_STEPS} --json > "$OUT/train_$head.json"
 done
 $M evaluate "$OUT"/RUN_act "$OUT"/RUN_mlp "$OUT"/RUN_diffusion "$OUT"/RUN_flow --name ACT --name MLP --name Diffusion \
   --name Flow --dataset "$OUT/DS/test" --out "$OUT/eval" > /dev/null

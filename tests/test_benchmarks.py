@@ -276,8 +276,9 @@ def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads
 # the pipelines at toy size: two 3 s episodes a task, cpu-tiny for 2 steps, task A, one 2 s trial
 TOY_PIPELINE = {
     "EPISODES": "2", "RECORD_ARGS": "--max-duration 3", "BUILD_ARGS": "--include-timeout", "STEPS": "2",
-    "TRAIN_ARGS": "--preset cpu-tiny --batch-size 4", "TASKS": "A", "HEADS": "act", "LONG_STEPS": "2",
-    "LONG_HEADS": "", "ROLLOUT_ARGS": "--max-duration 2", "LATENCIES": "0", "EXECUTIONS": "ensemble", "ROUNDS": "1",
+    "HEAD_STEPS": "2", "TRAIN_ARGS": "--preset cpu-tiny --batch-size 4", "TASKS": "A", "HEADS": "act",
+    "LONG_STEPS": "2", "LONG_HEADS": "", "ROLLOUT_ARGS": "--max-duration 2", "LATENCIES": "0", "EXECUTIONS": "ensemble",
+    "ROUNDS": "1",
     "CORRECTION_ARGS": "--max-duration 4 --stall 1 --takeover-max 3",  # a takeover after the policy's first 2 s
 }  # fmt: skip
 
