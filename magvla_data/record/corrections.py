@@ -56,7 +56,7 @@ class CorrectionConfig:
         out: Session folder (RAW2; created, or appended to) for corrections: sim: when the policy stalls, leaves
             the demonstrations' state range or keeps hitting the safety limits, the scripted operator takes over
             and finishes; hardware: pressing a Touch clutch hands that arm to the operator. Each takeover is
-            recorded there as an intervention episode (None: no takeovers).
+            recorded there as an intervention episode (docs/evaluation.md; None: no takeovers).
         stall_s: No progress for this long is a stall, s.
         progress_um: What counts as progress, um (robot towards the cargo, cargo along the channel).
         state_z: An arm further than this many standard deviations from the demonstrations' mean is out of
