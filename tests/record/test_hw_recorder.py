@@ -163,6 +163,7 @@ def test_lost_manipulator_stops_both_arms_and_keeps_the_episode(tmp_path: Path, 
     assert read_episode(session.path_of(session.episodes[0])).complete
 
 
+@pytest.mark.realtime  # the stall marked only where the camera stopped: a starved reader looks like one (run alone)
 def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     hw, _, _, capture_cls = rig
 
