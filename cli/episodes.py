@@ -14,7 +14,8 @@ from typer.core import TyperGroup
 from cli.errors import UserError, user_errors
 from cli.progress import progress_bar
 from magvla_data.episodes import COLUMNS, episode_rows
-from magvla_data.record.curation import Curation, decide
+from magvla_data.labels.override import move_switch
+from magvla_data.record.curation import decide
 from magvla_data.record.session import Session
 
 
@@ -156,8 +157,6 @@ def accept(
     Example: magvla episodes accept RAW --episode 3
     """
     _, durations = _session(raw)
-    if not Curation.load(raw).state(episode).rejected and episode in durations:
-        raise UserError(f"{raw}: episode {episode} is not rejected; nothing to accept")
     _, state = decide(raw, episode, "accept", episodes=durations)
     _report(raw, episode, state, as_json)
 
@@ -182,3 +181,42 @@ def trim(
     _, durations = _session(raw)
     _, state = decide(raw, episode, "trim", episodes=durations, start_s=start, end_s=end)
     _report(raw, episode, state, as_json)
+
+
+@app.command("switch")
+@user_errors
+def switch(
+    raw: Annotated[Path, typer.Argument(help="Session folder.")],
+    episode: _EPISODE,
+    at: Annotated[
+        float | None, typer.Option(help="The switch, s from the episode start (the first frame at or after it).")
+    ] = None,
+    auto: Annotated[bool, typer.Option(help="Remove the override: the automatic switch again.")] = False,
+    as_json: _JSON = False,
+) -> None:
+    """Move an episode's approach -> transport switch by hand, and label it again.
+
+    Writes episode_NNNNNN.labels.override.json (the recording is never touched) and relabels the episode, as
+    magvla review does when its switch is dragged; --auto removes the override.
+
+    Example: magvla episodes switch RAW --episode 2 --at 7.4
+    """
+    if (at is None) == (not auto):
+        raise UserError("give --at SECONDS or --auto")
+    labels = move_switch(raw, episode, None if auto else at)
+    if as_json:
+        print(
+            json.dumps(
+                {
+                    "session": str(raw),
+                    "episode": episode,
+                    "switch_time_s": labels.switch_time_s,
+                    "source": labels.source,
+                }
+            )
+        )
+        return
+    where = (
+        "no switch (approach throughout)" if labels.switch_time_s is None else f"switch at {labels.switch_time_s:.2f} s"
+    )
+    print(f"{raw}: episode {episode}: {where} ({labels.source})")

@@ -22,6 +22,7 @@ from cli import (
     push,
     record,
     report,
+    review,
     rig,
     rollout,
     select,
@@ -77,6 +78,7 @@ app.command("label-phases")(labels.label_phases)
 app.command("build-dataset")(dataset.build)
 app.add_typer(episodes.app, name="episodes")
 app.command("report")(report.report)
+app.command("review")(review.review)
 app.command("push")(push.push)
 app.command("inspect")(inspect.inspect)
 app.command("train")(train.train)

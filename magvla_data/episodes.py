@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from magvla_data.contract import STALL_S
 from magvla_data.labels import sidecar_path, span_of
 from magvla_data.pool import process_pool
 from magvla_data.record.curation import Curation, content_hash
@@ -43,7 +44,7 @@ COLUMNS = (
 )
 
 
-def _check(path: str, frames: int, status: str) -> dict[str, Any]:
+def check_episode(path: str, frames: int, status: str) -> dict[str, Any]:
     """Integrity check and content hash of one episode (runs in a worker process)."""
     try:
         raw = read_checked(Path(path), frames, status)
@@ -86,8 +87,19 @@ def episode_rows(
     ``duplicate_of`` names the first episode (over all the sessions given) with the same content hash.
     Raises SessionError / CurationError (one line naming the file) for a session that cannot be read.
     """
+    rows = manifest_rows(roots)
+    jobs = [(i, check_args(row)) for i, row in enumerate(rows) if not quick and needs_check(row)]
+    if quick:
+        for row in rows:
+            if needs_check(row) and not Path(row["file"]).exists():
+                row["problems"] = [f"missing (the manifest lists it as {row['status']}, {row['frames']} frames)"]
+    _run_checks(rows, jobs, on_episode)
+    return finish_rows(rows)
+
+
+def manifest_rows(roots: list[Path]) -> list[dict[str, Any]]:
+    """The rows as the manifests, the labels and the curation say, before any episode file is read."""
     rows: list[dict[str, Any]] = []
-    jobs: list[tuple[int, tuple[str, int, str]]] = []
     for root in roots:
         session = Session.open(Path(root), create=False)
         curation = Curation.load(session.root)
@@ -131,13 +143,31 @@ def episode_rows(
                 labelled_under = None if not isinstance(span, dict) else {k: span.get(k) for k in ("start_s", "end_s")}
                 if row["labels"] not in ("none", "damaged") and labelled_under != span_of(state.trim):
                     row["labels"] = "stale (the trim changed; run label-phases)"
-                if quick:
-                    if not path.exists():
-                        row["problems"] = [f"missing (the manifest lists it as {e.status}, {e.frames} frames)"]
-                else:
-                    jobs.append((len(rows), (str(path), e.frames, e.status)))
             rows.append(row)
-    _run_checks(rows, jobs, on_episode)
+    return rows
+
+
+def needs_check(row: dict[str, Any]) -> bool:
+    """Whether the row's episode is finished, so its file can be checked in full."""
+    return row["recorded_status"] in FINISHED
+
+
+def check_args(row: dict[str, Any]) -> tuple[str, int, str]:
+    """The arguments of ``check_episode`` for a row."""
+    return row["file"], row["frames"], row["recorded_status"]
+
+
+def apply_check(row: dict[str, Any], result: dict[str, Any]) -> None:
+    """Merge what ``check_episode`` found into the row."""
+    result = dict(result)
+    operator = result.pop("operator", None)
+    row |= result | {"checked": True}
+    if row["operator"] is None:
+        row["operator"] = operator
+
+
+def finish_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Statuses that override the recorded one (damaged, rejected) and ``duplicate_of``, over all the rows."""
     first_of: dict[str, str] = {}
     for row in rows:
         if row["problems"]:
@@ -159,19 +189,44 @@ def _run_checks(
     if workers <= 1:
         results = []
         for _, args in jobs:
-            results.append(_check(*args))
+            results.append(check_episode(*args))
             if on_episode:
                 on_episode()
     else:
         with process_pool(workers) as pool:
-            futures = [pool.submit(_check, *args) for _, args in jobs]
+            futures = [pool.submit(check_episode, *args) for _, args in jobs]
             results = []
             for f in futures:
                 results.append(f.result())
                 if on_episode:
                     on_episode()
     for (i, _), result in zip(jobs, results, strict=True):
-        operator = result.pop("operator", None)
-        rows[i] |= result | {"checked": True}
-        if rows[i]["operator"] is None:
-            rows[i]["operator"] = operator
+        apply_check(rows[i], result)
+
+
+def flags(row: dict[str, Any]) -> list[str]:
+    """Why an episode needs a look (empty when it does not)."""
+    out = []
+    if row["status"] == "damaged":
+        out.append("damaged: " + "; ".join(row["problems"]))
+    if row["status"] == "rejected":
+        out.append(f"rejected: {row['reject_reason']}")
+    if row["recorded_status"] in ("aborted", "recovered", "timeout", "recording"):
+        out.append(f"{row['recorded_status']}" + (f": {row['reason']}" if row.get("reason") else ""))
+    if row.get("low_confidence"):
+        out.append(f"low label confidence ({row['label_confidence']})")
+    if row["recorded_status"] != "aborted" and str(row.get("labels")) in ("none", "damaged"):
+        out.append(f"labels: {row['labels']}")
+    if str(row.get("labels", "")).startswith("stale"):
+        out.append("labels older than the trim")
+    if row.get("dropped_frames"):
+        out.append(f"{row['dropped_frames']} dropped frame(s)")
+    if row.get("camera_stalls"):
+        out.append(f"{row['camera_stalls']} camera stall(s)")
+    if row.get("stalls"):
+        out.append(f"{row['stalls']} recorder stall(s) (no stream recorded for > {STALL_S:g} s)")
+    if row.get("duplicate_of"):
+        out.append(f"duplicate of {row['duplicate_of']}")
+    if row.get("intervention"):
+        out.append("intervention (a correction)")
+    return out

@@ -18,15 +18,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from magvla_data.atomic import OutputLock, folder_output
-from magvla_data.contract import ARMS
-from magvla_data.episodes import episode_rows
+from magvla_data.episodes import episode_rows, flags
 from magvla_data.errors import BadInput
-from magvla_data.labels import ground_truth_phase, sidecar_path
-from magvla_data.record.curation import trimmed
+from magvla_data.labels import ground_truth_phase
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode
+from magvla_data.review.timeline import arm_paths, frame_times_s, label_series, speed_profile
 
 REPORT_MARK = "report.json"
 
@@ -35,60 +32,18 @@ class ReportError(BadInput):
     """An output that cannot be written; the message names the path and the cause."""
 
 
-def flags(row: dict[str, Any]) -> list[str]:
-    """Why an episode needs a look (empty when it does not)."""
-    out = []
-    if row["status"] == "damaged":
-        out.append("damaged: " + "; ".join(row["problems"]))
-    if row["status"] == "rejected":
-        out.append(f"rejected: {row['reject_reason']}")
-    if row["recorded_status"] in ("aborted", "recovered", "timeout", "recording"):
-        out.append(f"{row['recorded_status']}" + (f": {row['reason']}" if row.get("reason") else ""))
-    if row.get("low_confidence"):
-        out.append(f"low label confidence ({row['label_confidence']})")
-    if row["recorded_status"] != "aborted" and str(row.get("labels")) in ("none", "damaged"):
-        out.append(f"labels: {row['labels']}")
-    if str(row.get("labels", "")).startswith("stale"):
-        out.append("labels older than the trim")
-    if row.get("dropped_frames"):
-        out.append(f"{row['dropped_frames']} dropped frame(s)")
-    if row.get("camera_stalls"):
-        out.append(f"{row['camera_stalls']} camera stall(s)")
-    if row.get("stalls"):
-        out.append(f"{row['stalls']} recorder stall(s) (no stream recorded for > 0.5 s)")
-    if row.get("duplicate_of"):
-        out.append(f"duplicate of {row['duplicate_of']}")
-    if row.get("intervention"):
-        out.append("intervention (a correction)")
-    return out
-
-
-def _tick_to_px(meta: dict[str, Any]) -> Callable[[int, np.ndarray], np.ndarray] | None:
-    rig = meta.get("rig_config") or {}
-    try:
-        origin = np.asarray(rig["mount_origin_um"], dtype=float)
-        um_per_tick = float(rig["manipulator"]["um_per_tick"])
-        um_per_px = float((rig.get("render") or rig.get("camera") or {})["um_per_px"])
-    except (KeyError, TypeError, ValueError):
-        return None
-    if origin.shape != (2, 2):
-        return None
-    return lambda arm, ticks: (origin[arm] + ticks * um_per_tick) / um_per_px
-
-
 def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    start = int(episode.meta.get("start_host_ns", 0) or 0)
     fig, axes = plt.subplots(1, 3, figsize=(15, 3.6), gridspec_kw={"width_ratios": [1.3, 1, 1]})
     title = f"{row['key']}  task {row['task']}  {row['status']}"
     fig.suptitle(title + (f"  ({'; '.join(flags(row))})" if flags(row) else ""), fontsize=9)
     # 1. first frame with both arms' paths
     ax = axes[0]
-    to_px = _tick_to_px(episode.meta)
+    paths, in_pixels = arm_paths(episode)
     colours = {"left": "tab:cyan", "right": "tab:orange"}
     if episode.frames:
         try:
@@ -96,15 +51,10 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
             ax.imshow(image, cmap="gray" if image.ndim == 2 else None)
         except RawEpisodeError:
             ax.text(0.5, 0.5, "first frame does not decode", transform=ax.transAxes, ha="center")
-    for i, arm in enumerate(ARMS):
-        reports = episode.topics.get(f"/manipulator/{arm}", [])
-        if not reports:
-            continue
-        xy = np.array([r["position_ticks"][:2] for r in reports], dtype=float)
-        pts = to_px(i, xy) if to_px is not None else xy
+    for arm, (_, pts) in paths.items():
         ax.plot(pts[:, 0], pts[:, 1], color=colours[arm], lw=1.2, label=f"{arm} arm")
         ax.plot(*pts[0], "o", color=colours[arm], ms=4)
-    if to_px is None:
+    if not in_pixels:
         ax.set_title("arm paths (ticks; no tick-to-pixel calibration)", fontsize=8)
     else:
         ax.set_title("first frame, arm paths (magnet positions)", fontsize=8)
@@ -114,10 +64,11 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     ax.set_yticks([])
     # 2. phase timeline
     ax = axes[1]
-    frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
-    labels = _labels(episode, row)
-    if labels is not None and len(labels[1]) == len(labels[0]):
-        ax.step(labels[0], labels[1], where="post", color="tab:blue", label="label")
+    frame_s = frame_times_s(episode)
+    trim = tuple(row["trim"]) if row.get("trim") else None
+    labels = label_series(episode, trim)  # type: ignore[arg-type]
+    if labels is not None:
+        ax.step(labels["t_s"], labels["phase"], where="post", color="tab:blue", label="label")
     gt = ground_truth_phase(episode) if episode.frames else None
     if gt is not None:
         ax.step(frame_s, gt * 0.96 + 0.02, where="post", color="tab:green", ls="--", label="simulator")
@@ -132,16 +83,8 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
         ax.legend(fontsize=7, loc="center right")
     # 3. speed profile
     ax = axes[2]
-    um_per_tick = float(episode.meta.get("um_per_tick") or 1.0)
-    for arm in ARMS:
-        reports = episode.topics.get(f"/manipulator/{arm}", [])
-        if len(reports) < 3:
-            continue
-        t = (np.array([r["host_ns"] for r in reports]) - start) / 1e9
-        xy = np.array([r["position_ticks"][:2] for r in reports], dtype=float) * um_per_tick
-        v = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.maximum(np.diff(t), 1e-6)
-        k = min(9, len(v))
-        ax.plot(t[1:], np.convolve(v, np.ones(k) / k, mode="same"), color=colours[arm], lw=1, label=arm)
+    for arm, (t, v) in speed_profile(episode).items():
+        ax.plot(t, v, color=colours[arm], lw=1, label=arm)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("speed (um/s)")
     ax.set_title("manipulator speed", fontsize=8)
@@ -150,19 +93,6 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     fig.tight_layout()
     fig.savefig(png, dpi=80)
     plt.close(fig)
-
-
-def _labels(episode: RawEpisode, row: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
-    path = sidecar_path(episode.path)
-    try:
-        data = json.loads(path.read_text())
-        values = np.asarray(data["labels"], dtype=float)
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    trim = tuple(row["trim"]) if row.get("trim") else None
-    kept, _ = trimmed(episode, trim if isinstance(data.get("span"), dict) else None)
-    start = int(episode.meta.get("start_host_ns", 0) or 0)
-    return (np.array([f.host_ns for f in kept.frames]) - start) / 1e9, values
 
 
 def write_report(

@@ -44,6 +44,7 @@ __all__ = [
     "Decision",
     "EpisodeState",
     "content_hash",
+    "curation_lock",
     "decide",
     "trimmed",
 ]
@@ -155,7 +156,8 @@ def _checked(d: Decision, path: Path) -> Decision:
 
 
 @contextlib.contextmanager
-def _locked(root: Path) -> Iterator[None]:
+def curation_lock(root: Path) -> Iterator[None]:
+    """Held while a session's decisions (curation.json, label overrides) are written: one writer at a time."""
     fd = os.open(root / ".curation.lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
@@ -188,11 +190,11 @@ def decide(
         raise CurationError(f"{where}: unknown action {action!r}")
     if action == "reject" and not (reason and reason.strip()):
         raise CurationError(f"{where}: a rejection needs --reason (it is listed in the dataset card)")
+    duration = episodes[episode]
+    if duration is None:
+        raise CurationError(f"{where}: still being recorded; decide on it when it is finished")
     span: tuple[float | None, float | None] = (None, None)
     if action == "trim":
-        duration = episodes[episode]
-        if duration is None:
-            raise CurationError(f"{where}: still being recorded; trim it when it is finished")
         start = 0.0 if start_s is None else float(start_s)
         end = duration if end_s is None else float(end_s)
         if not (math.isfinite(start) and math.isfinite(end)):
@@ -207,8 +209,10 @@ def decide(
         span = (None, None) if whole else (round(start, 4), round(min(end, duration), 4))
     at = time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(now()))
     decision = Decision(episode, action, at, reason.strip() if reason else None, *span)
-    with _locked(root):
+    with curation_lock(root):
         curation = Curation.load(root)
+        if action == "accept" and not curation.state(episode).rejected:
+            raise CurationError(f"{where} is not rejected; nothing to accept")
         curation.decisions.append(decision)
         curation.save()
     return decision, curation.state(episode)

@@ -19,11 +19,13 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import lz4.frame
 import numpy as np
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, breakup_chunk
+from mcap.stream_reader import CRCValidationError
 
 from magvla_data.errors import BadInput
 from magvla_data.record.validate import end_problem, message_problem, meta_problem
@@ -183,6 +185,43 @@ class Scan:
     footer: bool = False
 
 
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
+
+
+def chunk_records(chunk: Chunk) -> list[Any]:
+    """The records of a chunk, its uncompressed CRC checked (CRCValidationError); what mcap's ``breakup_chunk``
+    returns, with messages framed by ``struct`` rather than a record at a time through a stream (3x faster)."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.decompress(chunk.data)
+    elif not chunk.compression:
+        data = chunk.data
+    else:
+        raise ValueError(f"unknown chunk compression {chunk.compression!r}")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise CRCValidationError(chunk.uncompressed_crc, zlib.crc32(data), chunk)
+    records: list[Any] = []
+    i, end = 0, len(data)
+    while i < end:
+        if i + 9 > end:
+            raise ValueError("a record overruns the chunk")
+        opcode = data[i]
+        (length,) = struct.unpack_from("<Q", data, i + 1)
+        body, i = i + 9, i + 9 + length
+        if i > end:
+            raise ValueError("a record overruns the chunk")
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEAD.size:
+                raise ValueError("a message record is too short")
+            channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, body)
+            records.append(Message(channel_id, log_time, data[body + _MESSAGE_HEAD.size : i], publish_time, sequence))
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+            reader = Channel if opcode == Opcode.CHANNEL else Schema
+            records.append(reader.read(ReadDataStream(BytesIO(data[body:i]))))
+    return records
+
+
 def iter_records(path: Path, scan: Scan | None = None) -> Iterator[Any]:
     """MCAP records of ``path`` in file order, every chunk checked against its CRC.
 
@@ -235,7 +274,7 @@ def iter_records(path: Path, scan: Scan | None = None) -> Iterator[Any]:
             crc = zlib.crc32(body, zlib.crc32(head, crc))
             if isinstance(record, Chunk):
                 try:
-                    records = breakup_chunk(record, validate_crc=True)
+                    records = chunk_records(record)
                 except Exception as exc:  # noqa: BLE001 - CRC mismatch or undecodable chunk
                     cause = "chunk fails its CRC" if isinstance(exc, CRCValidationError) else f"bad chunk ({exc})"
                     scan.damage.append(Damage(start, cause, record.message_start_time, record.message_end_time))
@@ -252,8 +291,9 @@ def _looks_like_jpeg(data: bytes) -> bool:
     return data[:2] == b"\xff\xd8" and data.rstrip(b"\x00")[-2:] == b"\xff\xd9"
 
 
-def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
-    """Read a raw episode; ``with_frames=False`` skips the image payloads (fast, for metadata and states).
+def read_episode(path: Path, with_frames: bool = True, topics: set[str] | None = None) -> RawEpisode:
+    """Read a raw episode; ``with_frames=False`` skips the image payloads (fast, for metadata and states), and
+    ``topics`` (when given) reads only those message topics besides the frames (the others stay empty).
 
     Damage is never silent: ``episode.scan`` holds what failed its integrity check and ``episode.problems()`` says
     it in words. Raises RawEpisodeError when the file is missing or holds no magvla episode at all.
@@ -310,7 +350,7 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
                     if not _looks_like_jpeg(jpeg):
                         episode.bad_frames += 1
                 episode.frames.append(FrameRecord(host_ns, record.publish_time, record.sequence, jpeg))
-            else:
+            elif topics is None or channel.topic in topics:
                 messages = episode.topics[channel.topic]
                 try:
                     message = json.loads(record.data)
@@ -346,6 +386,39 @@ def read_episode(path: Path, with_frames: bool = True) -> RawEpisode:
             for d in scan.damage
         ]
     return episode
+
+
+def read_first_frame(path: Path) -> FrameRecord | None:
+    """The episode's first stored camera frame, read from the start of the file only (None when it holds none).
+
+    The chunks read on the way are checked as ``read_episode`` checks them; a file that is not an MCAP file, or
+    a frame that is not a whole JPEG, raises RawEpisodeError.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RawEpisodeError(f"{path}: no such raw episode file")
+    scan = Scan()
+    image_channels: set[int] = set()
+    offset_ns = 0
+    for record in iter_records(path, scan):
+        if isinstance(record, Channel) and record.topic == IMAGE_TOPIC:
+            image_channels.add(record.id)
+        elif isinstance(record, Metadata) and record.name == "magvla.episode":
+            try:
+                offset_ns = log_offset_ns(decode_metadata(record.metadata, None))
+            except (ValueError, TypeError):
+                raise RawEpisodeError(f"{path}: its magvla.episode metadata is not valid") from None
+        elif isinstance(record, Message) and record.channel_id in image_channels:
+            try:
+                _, jpeg, _ = decode_compressed_image(record.data)
+            except (RawEpisodeError, IndexError, UnicodeDecodeError):
+                jpeg = b""
+            if not _looks_like_jpeg(jpeg):
+                raise RawEpisodeError(f"{path}: its first frame is not a whole JPEG image")
+            return FrameRecord(record.log_time - offset_ns, record.publish_time, record.sequence, jpeg)
+    if scan.damage and scan.damage[0].offset == 0:
+        raise RawEpisodeError(f"{path}: {scan.damage[0].cause}")
+    return None
 
 
 def read_checked(path: Path, frames: int, status: str) -> RawEpisode:
