@@ -9,7 +9,7 @@ PY312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12
 	if $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1; then echo $$p; break; fi; done)
 DEMO_OUT ?= demo
 
-.PHONY: install test lint typecheck unit demo bench clean
+.PHONY: install browser test lint typecheck unit demo bench clean
 
 install: $(STAMP)
 
@@ -37,13 +37,28 @@ typecheck: $(STAMP)
 
 # the realtime tests (a recorder's or a rollout's wall-clock bounds, e.g. a kill loses <= 0.25 s) run alone after
 # the rest, sharing its seeded sessions and runs (MAGVLA_TEST_COMPUTED): beside two busy workers a 2-core machine
-# starved their processes for up to 0.9 s
+# starved their processes for up to 0.9 s. Both runs keep their folders under one temp folder of their own
+# (--basetemp), which pytest's clean-up of its older runs never touches (another pytest run on the machine between
+# the two deleted the sessions the realtime tests were given); the folder goes when make unit ends
 unit: $(STAMP)
-	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared; \
-	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime"; rc=$$?; \
-	 $(BIN)/python -m pytest -q --durations=5 -m realtime || rc=1; exit $$rc
+	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared/computed; \
+	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime" \
+	   --basetemp="$$shared/parallel"; rc=$$?; \
+	 $(BIN)/python -m pytest -q --durations=5 -m realtime --basetemp="$$shared/realtime" || rc=1; exit $$rc
 
-test: $(STAMP)
+# the review page's browser test drives Debian's Chromium (no browser download): installed here when missing, where
+# apt-get can (root on Debian, as in CI); elsewhere the test is skipped, and says so
+CHROMIUM ?= /usr/bin/chromium
+browser: $(STAMP)
+	@if [ -x $(CHROMIUM) ]; then :; \
+	 elif command -v apt-get > /dev/null && [ "$$(id -u)" = 0 ]; then \
+	   echo "installing Debian's chromium for the review page's browser test (apt-get; its output goes to $(VENV)/apt.log)"; \
+	   { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium; } \
+	     > $(VENV)/apt.log 2>&1 || { echo "make browser: apt-get failed; the end of $(VENV)/apt.log:" >&2; \
+	     tail -n 20 $(VENV)/apt.log >&2; exit 1; }; \
+	 else echo "no $(CHROMIUM): the review page's browser test will be skipped (apt-get install chromium runs it)"; fi
+
+test: $(STAMP) browser
 	@start=$$(date +%s); $(MAKE) --no-print-directory lint typecheck unit; rc=$$?; \
 	 echo "make test: $$(( $$(date +%s) - start )) s wall (lint, typecheck, unit); exit $$rc"; exit $$rc
 

@@ -151,6 +151,8 @@ class ReviewServer:
         self.port = 0
         self._loop = asyncio.new_event_loop()
         self._runner: web.AppRunner | None = None
+        self._thread: threading.Thread | None = None
+        self._stopped = threading.Event()
 
     @property
     def url(self) -> str:
@@ -172,27 +174,40 @@ class ReviewServer:
         await web.SockSite(self._runner, sock).start()
 
     def start(self) -> ReviewServer:
-        """Listen now (BadInput when the port is taken) and serve from a background thread."""
-        self._loop.run_until_complete(self._start())
-        self._thread = threading.Thread(target=self._loop.run_forever, name="magvla-review", daemon=True)
+        """Listen now (BadInput when the port is taken) and serve from a background thread, whose event loop is
+        the server's own (the caller's thread may run another: Playwright's, a notebook's)."""
+        self._thread = threading.Thread(target=self._serve, name="magvla-review", daemon=True)
         self._thread.start()
+        try:
+            asyncio.run_coroutine_threadsafe(self._start(), self._loop).result(timeout=30)
+        except BaseException:
+            self.close()
+            raise
         return self
+
+    def _serve(self) -> None:
+        try:
+            self._loop.run_forever()
+        finally:
+            self._stopped.set()
 
     def wait(self) -> None:
         """Block until the server stops (Ctrl-C raises KeyboardInterrupt here, in the main thread)."""
-        while self._thread.is_alive():
-            self._thread.join(timeout=0.5)
+        while not self._stopped.wait(0.5):
+            pass
 
     def close(self) -> None:
+        """Stop serving (the open connections closed) and stop the state's checker; idempotent."""
         loop = self._loop
         if loop.is_closed():
             return
-        if loop.is_running():
+        if self._thread is not None and not self._stopped.is_set():
+            if self._runner is not None:
+                asyncio.run_coroutine_threadsafe(self._runner.cleanup(), loop).result(timeout=10)
             loop.call_soon_threadsafe(loop.stop)
-            self._thread.join(timeout=5)
-        if self._runner is not None:
-            loop.run_until_complete(self._runner.cleanup())
-        loop.close()
+            self._stopped.wait(10)
+        if not loop.is_running():
+            loop.close()
         self.state.close()
 
     def __enter__(self) -> ReviewServer:
