@@ -253,6 +253,14 @@ def test_the_loader_benchmark_compares_both_loaders_at_toy_size(docs_ds: Path, t
     assert not (tmp_path / "DS" / "train" / ".magvla_cache_bench").exists()  # it cleans up after itself
 
 
+def test_the_review_benchmark_times_the_page_against_reading_the_files(docs_raw: Path) -> None:
+    r = _script("review_speed.py", str(docs_raw), "--episodes", "1", "--seeks", "3")
+    assert r["episodes_in_session"] == 4 and r["episodes_measured"] == 1 and r["seeks_measured"] == 3
+    assert r["list"]["ms"] > 0 and r["list"]["episode_rows_ms"] > 0
+    assert r["first_frame"]["p50_ms"] > 0 and r["first_frame"]["read_episode_p50_ms"] > 0
+    assert set(r["within_goals"]) == {"list", "first_frame", "seek"}
+
+
 def test_the_ab_pipeline_benchmark_times_record_label_and_build_and_keeps_what_it_finds(tmp_path: Path) -> None:
     r = _script("ab_pipeline.py", str(tmp_path / "OUT"), "--episodes", "1", "--max-duration", "3")
     assert r["frames"] > 0 and r["record_x_real_time"] > 0 and r["label_s_per_episode"] > 0

@@ -338,7 +338,9 @@ def test_documented_commands_run(
         rehearsal = "rig-simulated.yaml" in args  # the simulated rig: the hardware path runs, and succeeds
         hardware = not rehearsal and ("hardware" in args or args[0] in ("rig", "push"))  # push: no network here
         needs_weights = args[0] == "train" and "--preset" in args and args[args.index("--preset") + 1] in HUB_PRESETS
-        if args[0] in IN_PROCESS and not hardware:
+        if args[0] == "review":  # a server: as written, until its page answers, then Ctrl-C
+            result = _serve_review(args, tmp_path, env)
+        elif args[0] in IN_PROCESS and not hardware:
             result = _in_process(args, tmp_path, env, monkeypatch)
         else:
             result = subprocess.run(
@@ -364,6 +366,29 @@ def test_documented_commands_run(
             assert len(lines) == 1 or args[0] == "rig", where
         else:
             assert result.returncode == 0, where
+
+
+def _serve_review(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    """A documented ``magvla review`` as written: it prints its URL, the page's list of episodes answers there, and
+    Ctrl-C stops it with exit code 0 (what a user does)."""
+    import json
+    import signal
+    import urllib.request
+
+    child = subprocess.Popen(
+        [*MAGVLA, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    assert child.stdout is not None
+    first = child.stdout.readline()
+    url = re.search(r"http://127\.0\.0\.1:\d+/\?token=\S+", first)
+    if url is not None:
+        try:
+            with urllib.request.urlopen(url.group(0).replace("/?", "/api/episodes?"), timeout=60) as response:
+                assert json.loads(response.read())["episodes"], f"{args}: the page lists no episode"
+        finally:
+            child.send_signal(signal.SIGINT)
+    out, err = child.communicate(timeout=60)
+    return subprocess.CompletedProcess(args, child.returncode, first + out, err)
 
 
 def test_only_arrows_abort_after_the_save_passes_for_a_lerobot_tool() -> None:

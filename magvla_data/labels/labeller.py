@@ -205,8 +205,11 @@ def label_file(
     config: LabelerConfig | None = None,
     expected_frames: int | None = None,
     trim: tuple[float, float] | None = None,
+    override_file: Path | None = None,
 ) -> EpisodeLabels:
     """Label one raw episode file, apply its override if any, compare with ground truth, write the sidecar.
+
+    ``override_file`` is the override to apply (default: the episode's own, ``override_path``, where it exists).
 
     ``expected_frames`` is the manifest's frame count of a finished episode: a file that fails its integrity
     check, or holds another count, raises DamagedEpisodeError and gets no labels. ``trim`` (the curation's kept
@@ -227,8 +230,9 @@ def label_file(
         raise DamagedEpisodeError(f"{episode_path}: damaged: {exc}") from None
     start = episode.meta["start_host_ns"]
     frame_s = (np.array([f.host_ns for f in episode.frames]) - start) / 1e9
-    if override_path(episode_path).exists():
-        labels = apply_override(labels, override_path(episode_path), frame_s, first_frame, len(recorded.frames))
+    override_file = override_file or override_path(episode_path)
+    if override_file.exists():
+        labels = apply_override(labels, override_file, frame_s, first_frame, len(recorded.frames))
     if trim is not None:
         labels.span = {"start_s": trim[0], "end_s": trim[1], "first_frame": first_frame}
     gt = ground_truth_phase(episode)

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 
-from magvla_data.atomic import write_atomic
+from magvla_data.atomic import temp_name, write_atomic
 from magvla_data.labels.labeller import LabelerConfig, label_file
 from magvla_data.labels.sidecar import EpisodeLabels, override_path
 from magvla_data.record.curation import Curation, CurationError, curation_lock
@@ -52,16 +53,24 @@ def move_switch(root: Path, episode: int, at_s: float | None, config: LabelerCon
     path = session.path_of(entry)
     override = override_path(path)
     with curation_lock(root):
+        trim = Curation.load(root).state(episode).trim
         if at_s is None:
             override.unlink(missing_ok=True)
-        else:
-            if not math.isfinite(at_s) or not 0 <= at_s <= entry.duration_s + 1e-6:
-                raise CurationError(
-                    f"{where}: a switch at {at_s:g} s is not inside the episode (0 to {entry.duration_s:.2f} s)"
-                )
-            recorded = read_episode(path, with_frames=False)
-            start = int(recorded.meta.get("start_host_ns", 0) or 0)
-            frame_s = (np.array([f.host_ns for f in recorded.frames], dtype=np.int64) - start) / 1e9
-            write_atomic(override, json.dumps({"ranges": switch_ranges(frame_s, float(at_s))}))
-        trim = Curation.load(root).state(episode).trim
-        return label_file(path, config or LabelerConfig(), expected_frames=entry.frames, trim=trim)
+            return label_file(path, config or LabelerConfig(), expected_frames=entry.frames, trim=trim)
+        if not math.isfinite(at_s) or not 0 <= at_s <= entry.duration_s + 1e-6:
+            raise CurationError(
+                f"{where}: a switch at {at_s:g} s is not inside the episode (0 to {entry.duration_s:.2f} s)"
+            )
+        recorded = read_episode(path, with_frames=False)
+        start = int(recorded.meta.get("start_host_ns", 0) or 0)
+        frame_s = (np.array([f.host_ns for f in recorded.frames], dtype=np.int64) - start) / 1e9
+        # the new override is applied from a temp file and put in place right after the sidecar it made: a reader
+        # never sees a switch in one that the other does not have for longer than a rename
+        pending = temp_name(override, "pending")
+        try:
+            write_atomic(pending, json.dumps({"ranges": switch_ranges(frame_s, float(at_s))}))
+            labels = label_file(path, config or LabelerConfig(), entry.frames, trim, override_file=pending)
+            os.replace(pending, override)
+        finally:
+            pending.unlink(missing_ok=True)
+        return labels

@@ -16,16 +16,18 @@ request. The episode a recorder is writing is read as far as it is written, and 
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
+import logging
 import threading
 from collections import OrderedDict
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from magvla_data.episodes import apply_check, check_args, check_episode, finish_rows, flags, manifest_rows, needs_check
 from magvla_data.errors import BadInput
 from magvla_data.labels.override import move_switch
+from magvla_data.pool import process_pool
 from magvla_data.record.curation import CURATION, CurationError, decide
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode, read_first_frame
 from magvla_data.record.session import MANIFEST, Session
@@ -36,6 +38,7 @@ from magvla_data.review.timeline import timeline
 TOPICS = {"/manipulator/left", "/manipulator/right", "/sim/ground_truth", "/events"}
 CACHED_EPISODES = 4  # episodes kept in memory with their frames (the one on screen and a few visited)
 SIDE_SUFFIXES = (".labels.json", ".labels.override.json")
+log = logging.getLogger("magvla.review")
 
 
 class ReviewError(BadInput):
@@ -63,6 +66,8 @@ class ReviewState:
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._checker: threading.Thread | None = None
+        self._pool: ProcessPoolExecutor | None = None
+        self.check_error: str | None = None
         if check_in_background:
             self._checker = threading.Thread(target=self._check_loop, name="magvla-review-checks", daemon=True)
             self._checker.start()
@@ -99,6 +104,7 @@ class ReviewState:
             "sessions": [str(r) for r in self.roots],
             "episodes": rows,
             "checked": sum(1 for r in rows if r["checked"]),
+            "check_error": self.check_error,
             "to_check": to_check,
             "version": self.version(),
         }
@@ -113,22 +119,39 @@ class ReviewState:
             with self._lock:
                 known = key is None or key in self._checks
             if not known:
-                result = check_episode(*check_args(row))
+                result = self._check(row)
                 with self._lock:
                     self._checks[key] = result  # type: ignore[index]
                 done += 1
         return done
+
+    def _check(self, row: dict[str, Any]) -> dict[str, Any]:
+        """One episode's integrity check: in a worker process from the background thread (reading a file in full
+        would hold this process's interpreter lock from the page's requests), in this thread otherwise."""
+        if threading.current_thread() is not self._checker:
+            return check_episode(*check_args(row))
+        if self._pool is None:
+            self._pool = process_pool(1)
+        return self._pool.submit(check_episode, *check_args(row)).result()
 
     def _check_loop(self) -> None:
         seen = None
         while not self._stop.is_set():
             version = self.version()
             if version != seen:
-                with contextlib.suppress(BadInput, OSError):  # a session that cannot be read now: rows() names it
+                try:
                     self.check_all()
+                except (BadInput, OSError):  # a session that cannot be read now: rows() names it
+                    pass
+                except Exception as exc:  # a bug: the page says the check stopped, the terminal has the traceback
+                    log.exception("magvla review: the integrity check stopped")
+                    self.check_error = f"the integrity check stopped (a bug: {type(exc).__name__}: {exc})"
+                    return
                 seen = version
             self._wake.wait(1.0)
             self._wake.clear()
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
 
     def checked(self) -> int:
         """How many episode files the background thread has checked."""

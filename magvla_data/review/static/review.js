@@ -52,7 +52,10 @@ async function loadRows() {
   list.version = data.version;
   list.checked = data.checked;
   $("sessions").textContent = data.sessions.join(", ");
-  $("progress").textContent = data.checked < data.to_check ? `checking episodes ${data.checked}/${data.to_check}` : `${data.episodes.length} episodes, ${data.episodes.filter((r) => r.flags.length).length} flagged`;
+  const flagged = data.episodes.filter((r) => r.flags.length).length;
+  $("progress").textContent = data.check_error ? data.check_error
+    : data.checked < data.to_check ? `checking episodes ${data.checked}/${data.to_check}`
+    : `${data.episodes.length} episodes, ${flagged} flagged`;
   renderRows();
   return data;
 }
