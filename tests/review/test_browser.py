@@ -126,7 +126,8 @@ def test_review_in_the_browser(browser, docs_raw: Path, tmp_path: Path, capsys: 
         page.mouse.move(box["x"] + x1, y)
         page.mouse.up()
         page.wait_for_function(  # the override, and the labels made with it
-            "Math.abs(view.data.override_switch_s - 1.5) < 0.04 && Math.abs(view.data.labels.switch_time_s - 1.5) < 0.04"
+            "Math.abs(view.data.override_switch_s - 1.5) < 0.04"
+            " && Math.abs(view.data.labels.switch_time_s - 1.5) < 0.04"
         )
         episode_file = Path(rows[trimmed]["file"])
         assert json.loads(override_path(episode_file).read_text())["ranges"][-1][1:] == [-1, 1]
