@@ -149,6 +149,15 @@ def test_the_timeline_of_a_simulated_episode(docs_raw: Path, tmp_path: Path) -> 
     assert state.frame(0, 0, 5) == episode.frames[5].jpeg
 
 
+def test_a_session_without_a_tick_calibration_draws_its_paths_in_ticks(tmp_path: Path) -> None:
+    """As a lab rig's session: no simulator (no phases of its own), no mount origins in the rig config."""
+    raw = _session(tmp_path / "RAW", "A")
+    view = ReviewState([raw], check_in_background=False).timeline(0, 0)
+    assert not view["paths_in_pixels"] and view["ground_truth"] is None
+    assert view["paths"]["left"]["xy"][0] == [1000.0, 2000.0]  # the arm's first report, in ticks
+    assert view["labels"]["changes"] == [[0.0, 0], [1.5, 1]]
+
+
 def test_stalls_and_dropped_frames_are_marked_on_the_timeline(tmp_path: Path) -> None:
     raw = tmp_path / "RAW"
     session = Session.open(raw)
