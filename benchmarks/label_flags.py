@@ -8,7 +8,11 @@ For each task, ``--episodes`` episodes (seeds ``--seed``, ``--seed`` + 1, ...) a
 - ``stall_far``: a camera stall of ``--fault-s`` at 1 s, far from the approach/transport switch;
 - ``stall_at_switch``: the same stall from 0.5 s before the simulator's switch (read from the clean episode);
 - ``occlusion_far`` / ``occlusion_at_switch``: the cargo hidden in the frames (the recorder's ``occlusion``
-  fault: debris or a bubble over it) for ``--fault-s``, at the same two times.
+  fault: debris or a bubble over it) for ``--fault-s``, at the same two times;
+- ``drift_before``: a late engagement: the cargo carried 250 um along the channel (the recorder's
+  ``cargo_drift``, 1 s) from 2 s before the clean episode's switch, so that it moved before the robot engaged it;
+- ``stick_at_switch``: a cargo that slips: held where it is (``cargo_stick``) for ``--fault-s`` from the clean
+  episode's switch on, the robot slipping against it.
 Each is labelled as ``magvla label-phases`` labels it and compared with the simulator's phases: an episode is
 wrong when its switch is off by more than 0.5 s. Reported per group: episodes, wrong ones, and how many of the
 right and of the wrong ones are flagged.
@@ -29,6 +33,8 @@ from magvla_data.record.sim_recorder import FaultPlan, SimRecordConfig, record_s
 
 WRONG_S = 0.5  # a switch off by more than this: labels wrong
 FAULTS = {"stall": "camera_stall", "occlusion": "occlusion"}
+# the cargo faults: (group, recorder fault, start relative to the clean switch s, duration s or None: --fault-s)
+CARGO_FAULTS = [("drift_before", "cargo_drift", -2.0, 1.0), ("stick_at_switch", "cargo_stick", -0.05, None)]
 
 
 def _label(session_dir: Path) -> list[dict[str, Any]]:
@@ -64,8 +70,21 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, int]:
 
 def run(tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: float) -> dict[str, Any]:
     root = Path(tempfile.mkdtemp(prefix="magvla-flags-"))
-    made = [(f"{kind}_{where}", kind, where) for kind in ("stall", "occlusion") for where in ("far", "at_switch")]
-    groups: dict[str, list[dict[str, Any]]] = {"clean": []} | {name: [] for name, _, _ in made}
+    made = [
+        (
+            f"{kind}_{where}",
+            FAULTS[kind],
+            lambda sw, where=where: 1.0 if where == "far" else max(sw - 0.5, 0.0),
+            fault_s,
+        )
+        for kind in ("stall", "occlusion")
+        for where in ("far", "at_switch")
+    ]
+    made += [
+        (group, kind, lambda sw, shift=shift: max(sw + shift, 0.0), fault_s if s is None else s)
+        for group, kind, shift, s in CARGO_FAULTS
+    ]
+    groups: dict[str, list[dict[str, Any]]] = {"clean": []} | {name: [] for name, *_ in made}
     try:
         for task in tasks:
             base = dict(task=task, jpeg_quality=85, max_duration_s=max_duration_s)
@@ -74,9 +93,8 @@ def run(tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: fl
             rows = _label(clean)
             groups["clean"] += rows
             for k, row in enumerate(rows):
-                for group, kind, where in made:
-                    at_s = 1.0 if where == "far" else max((row["gt_switch_s"] or 1.5) - 0.5, 0.0)
-                    fault = FaultPlan(FAULTS[kind], episode=0, at_s=at_s, duration_s=fault_s)
+                for group, kind, at, duration_s in made:
+                    fault = FaultPlan(kind, episode=0, at_s=at(row["gt_switch_s"] or 1.5), duration_s=duration_s)
                     out = root / f"{group}_{task}{k}"
                     cfg = SimRecordConfig(episodes=1, seed=seed + k, faults=(fault,), **base)  # type: ignore[arg-type]
                     record_sim_session(out, cfg)
@@ -93,7 +111,7 @@ def main() -> None:
     parser.add_argument("--tasks", default="ABC", help="the tasks to record")
     parser.add_argument("--episodes", type=int, default=4, help="episodes a task (seeds --seed, --seed + 1, ...)")
     parser.add_argument("--seed", type=int, default=7, help="the first episode's seed")
-    parser.add_argument("--fault-s", type=float, default=1.5, help="how long a stall or an occlusion lasts, s")
+    parser.add_argument("--fault-s", type=float, default=1.5, help="how long a stall, occlusion or stick lasts, s")
     parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()

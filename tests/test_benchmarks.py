@@ -194,7 +194,9 @@ TOY_RUNS = [
     ),
     (  # seed 8 of task A: the robot came alongside the cargo and took the track (flagged, labels right) before
         # the tracker's motion prior; a stall across the switch leaves its time unknown by as much, an occluded
-        # cargo loses the track (at 1 s the occluder's edge passed for the cargo's motion: labels wrong): flagged
+        # cargo loses the track (at 1 s the occluder's edge passed for the cargo's motion: labels wrong): flagged;
+        # a cargo that drifted before the robot came is labelled early and flagged (still while the arms drive),
+        # one that stuck at the switch is flagged (a slow start), its labels right (the simulator's switch waited)
         "label_flags.py",
         ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "8"),  # the switch at 4.6 s
         lambda r: (
@@ -202,9 +204,10 @@ TOY_RUNS = [
             and r["stall_far"]["right_flagged"] == 0
             and all(
                 r[g]["right_flagged"] + r[g]["wrong_flagged"] == 1
-                for g in ("stall_at_switch", "occlusion_far", "occlusion_at_switch")
+                for g in ("stall_at_switch", "occlusion_far", "occlusion_at_switch", "stick_at_switch")
             )
             and r["occlusion_far"]["wrong"] == r["occlusion_far"]["wrong_flagged"] == 1
+            and r["drift_before"]["wrong"] == r["drift_before"]["wrong_flagged"] == 1
         ),
     ),
     (

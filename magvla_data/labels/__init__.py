@@ -7,9 +7,11 @@
 The phase switches when the robot has engaged the cargo and the cargo moves with it: the first time d(t) passes
 ``move_um`` AND keeps growing by ``sustain_um`` within ``sustain_s`` (a bump during the approach does not count),
 but no earlier than ``hold_s`` after the cargo's motion began (``onset_um``). The arm states check the result:
-the arms must be driving in the second after the switch and the track must be good up to the frame that
-confirmed the switch (where the labels depend on it), else the episode's confidence drops and it is listed for
-review. Phases are monotonic: approach, then transport.
+the arms must be driving in the second after the switch, the cargo must follow them in the ``push_check_s``
+after it (still while they drive: the motion was not the robot's push), the motion must not have begun long
+before the switch (a cargo that stuck or crept), and the track must be good up to the frame that confirmed the
+switch (where the labels depend on it), else the episode's confidence drops and it is listed for review.
+Phases are monotonic: approach, then transport.
 
 Labels live next to the recording, never inside it: ``episode_NNNNNN.labels.json`` (written atomically).
 A manual override ``episode_NNNNNN.labels.override.json`` takes precedence over the automatic labels::

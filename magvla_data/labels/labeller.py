@@ -42,7 +42,12 @@ class LabelerConfig:
         max_step_um: Largest plausible cargo motion in a frame period (1/30 s), um: a bigger jump means a lost
             track (after a gap in the frames, the motion over the gap per period).
         max_gap_s: A gap in the frames longer than this between the cargo's onset and the confirmed switch (a
-            camera stall) leaves the switch time uncertain by as much: confidence 0, listed for review.
+            camera stall) leaves the switch time uncertain by as much: confidence 0, listed for review. So does a
+            start that slow (the switch more than ``hold_s`` + this after the onset: the cargo stuck or crept),
+            and the cargo still this long while the arms drive just after the switch (the motion labelled
+            transport was not the robot's push: a drift, a bump, a cargo lost at once).
+        push_check_s: The window after the switch in which the cargo must follow the driving arms, s.
+        still_um_s: Cargo speed (over 0.2 s) under which it counts as still, um/s.
         low_confidence: Episodes below this confidence are listed for review.
     """
 
@@ -58,6 +63,8 @@ class LabelerConfig:
     good_track_score: float = 0.4
     max_step_um: float = 80.0
     max_gap_s: float = 0.5
+    push_check_s: float = 2.0
+    still_um_s: float = 30.0
     low_confidence: float = 0.6
 
     def __post_init__(self) -> None:
@@ -75,8 +82,8 @@ class LabelerConfig:
             raise ConfigError(
                 "LabelerConfig needs 0 <= min_track_score < good_track_score <= 1, low_confidence in [0, 1]"
             )
-        if not self.max_step_um > 0 or not self.max_gap_s > 0:
-            raise ConfigError("LabelerConfig.max_step_um and max_gap_s must be > 0")
+        if not self.max_step_um > 0 or not self.max_gap_s > 0 or not self.push_check_s > 0 or not self.still_um_s > 0:
+            raise ConfigError("LabelerConfig.max_step_um, max_gap_s, push_check_s and still_um_s must be > 0")
 
 
 # -- arm cue ----------------------------------------------------------------------------------------------------
@@ -118,6 +125,32 @@ def _um_per_px(episode: RawEpisode, config: LabelerConfig) -> float:
         if isinstance(section, dict) and section.get("um_per_px"):
             return float(section["um_per_px"])
     return config.um_per_px
+
+
+def d_um_xy(positions: np.ndarray, um_per_px: float) -> np.ndarray:
+    """The tracked cargo positions (N, 2) in um."""
+    return positions * SCALE * um_per_px
+
+
+STILL_WINDOW_S = 0.2  # the cargo's speed is taken over this much time
+
+
+def _still_while_driving_s(
+    frame_s: np.ndarray, cargo_um: np.ndarray, arms: np.ndarray, switch: int, cfg: LabelerConfig
+) -> float:
+    """The longest time (s) in the ``push_check_s`` after the switch that the cargo stayed still while an arm
+    drove: the robot was not pushing it."""
+    lag = np.searchsorted(frame_s, frame_s - STILL_WINDOW_S)  # the frame ~0.2 s before each
+    speed = np.linalg.norm(cargo_um - cargo_um[lag], axis=1) / np.maximum(frame_s - frame_s[lag], 1e-6)
+    window = np.flatnonzero((frame_s >= frame_s[switch]) & (frame_s <= frame_s[switch] + cfg.push_check_s))
+    longest, since = 0.0, None
+    for j in window:
+        if lag[j] < j and speed[j] < cfg.still_um_s and arms[j] > cfg.arm_speed_ticks_s:
+            since = frame_s[j] if since is None else since
+            longest = max(longest, float(frame_s[j] - since))
+        else:
+            since = None
+    return longest
 
 
 def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> EpisodeLabels:
@@ -184,7 +217,14 @@ def label_episode(episode: RawEpisode, config: LabelerConfig | None = None) -> E
             gap_s = float(np.diff(frame_s[onset:decided]).max(initial=0.0))
             cues["max_gap_at_switch_s"] = round(gap_s, 3)
             gap_term = 0.0 if gap_s > cfg.max_gap_s else 1.0
-            confidence = min(track_term, driving, gap_term)
+            # the switch lies between the cargo's onset and the motion that confirmed it: a slow start (a cargo
+            # that stuck under the robot, or crept) leaves it anywhere in between
+            slow_start_s = float(frame_s[switch] - frame_s[onset]) - cfg.hold_s
+            cues["slow_start_s"] = round(max(slow_start_s, 0.0), 3)
+            still_s = _still_while_driving_s(frame_s, d_um_xy(positions, um_per_px), arms, switch, cfg)
+            cues["still_after_switch_s"] = round(still_s, 3)
+            push_term = 0.0 if max(slow_start_s, still_s) > cfg.max_gap_s else 1.0
+            confidence = min(track_term, driving, gap_term, push_term)
     labels = [0] * n if switch is None else [0] * switch + [1] * (n - switch)
     return EpisodeLabels(
         episode=episode.path.name,

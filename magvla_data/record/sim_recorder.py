@@ -13,8 +13,9 @@ On the simulated clock the session runs faster than real time and the files are 
 clock of a real rig) and the writer runs on its own thread, exactly as with hardware.
 
 Faults (``FaultPlan``) are injected at a time of one episode: a lost manipulator or haptic device (all motion stops,
-the episode is kept and marked aborted), a camera stall (marked when longer than 0.5 s) or a full disk (the
-session ends with a clear error; earlier episodes are untouched).
+the episode is kept and marked aborted), a camera stall (marked when longer than 0.5 s), an occlusion of the cargo,
+a cargo that drifts or sticks (episodes whose labels come out wrong, to measure the labeller's flags) or a full
+disk (the session ends with a clear error; earlier episodes are untouched).
 """
 
 from __future__ import annotations
@@ -46,8 +47,17 @@ from magvla_data.sim.episode import EpisodeRunner
 from magvla_data.sim.operator import style_for
 from magvla_data.sim.rig import SimRigConfig
 
-FAULT_KINDS = ("manipulator_lost", "haptic_lost", "camera_stall", "occlusion", "disk_full")
+FAULT_KINDS = (
+    "manipulator_lost",
+    "haptic_lost",
+    "camera_stall",
+    "occlusion",
+    "cargo_drift",
+    "cargo_stick",
+    "disk_full",
+)
 OCCLUSION_RADII = 2.2  # an occlusion hides a disc this many cargo radii wide around the cargo (debris, a bubble)
+DRIFT_UM_S = 250.0  # a cargo drift carries the cargo along the channel this fast (a flow, a bump)
 
 
 @dataclass(frozen=True)
@@ -59,7 +69,10 @@ class FaultPlan:
         episode: Index (within this run) of the episode it hits.
         at_s: Episode time at which it happens, s.
         arm: 0 left, 1 right (device faults).
-        duration_s: How long a camera stall or an occlusion (the cargo hidden in the frames) lasts, s.
+        duration_s: How long a lasting fault lasts, s: a camera stall, an occlusion (the cargo hidden in the
+            frames), a cargo drift (the cargo carried along the channel towards the goal at ``DRIFT_UM_S``, as by
+            a flow or a bump, whatever the robot does: motion the robot did not make) or a cargo stick (the cargo
+            held where it is, as on a rough patch: the robot pushes and slips against it).
     """
 
     kind: str
@@ -82,6 +95,21 @@ class FaultPlan:
 def _fault_active(faults: list[FaultPlan], kind: str, t_s: float) -> bool:
     """Whether a fault of ``kind`` that lasts (a camera stall, an occlusion) is under way at episode time ``t_s``."""
     return any(f.kind == kind and f.at_s <= t_s < f.at_s + f.duration_s for f in faults)
+
+
+def _move_cargo(rig: Any, faults: list[FaultPlan], t_s: float, stuck_at: Any) -> Any:
+    """Before a physics step: a cargo drift sets the cargo moving along the channel, a cargo stick holds it where
+    the stick began (returned, None once it is over)."""
+    cargo = rig.world.cargo
+    if _fault_active(faults, "cargo_drift", t_s):
+        path = rig.phantom.centreline
+        s_um, _ = path.project(np.asarray(cargo.position))
+        cargo.velocity = tuple(path.tangent_at(s_um) * DRIFT_UM_S)
+    if not _fault_active(faults, "cargo_stick", t_s):
+        return None
+    stuck_at = tuple(cargo.position) if stuck_at is None else stuck_at
+    cargo.position, cargo.velocity = stuck_at, (0.0, 0.0)
+    return stuck_at
 
 
 def _occluded(image: np.ndarray, rig: Any) -> np.ndarray:
@@ -279,6 +307,7 @@ def _record_episode(
     cue_n_per_un = config.force_cue_n_per_un
 
     stall_from: float | None = None
+    stuck_at: Any = None  # where a cargo stick holds the cargo
     status, reason = "complete", None
     if config.realtime:
         _ = rig.renderer  # draw the static scene before the clock starts
@@ -310,6 +339,7 @@ def _record_episode(
                     (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
             if disk_full_at is not None and t >= disk_full_at:
                 raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(episode.writer.path))
+            stuck_at = _move_cargo(rig, faults, t, stuck_at)
             tick = runner.advance()
             clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
             host = clock.host_ns()

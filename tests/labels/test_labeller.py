@@ -60,3 +60,17 @@ def test_confident_on_clean_sim_episodes_and_not_after_a_track_jump(sim_raw: Pat
     assert clean.confidence > 0.9 and not clean.low_confidence
     jumpy = label_episode(episode, LabelerConfig(max_step_um=1.0))  # every real motion now looks like a jump
     assert jumpy.low_confidence
+
+
+def test_the_cargo_still_while_the_arms_drive_after_the_switch_is_timed() -> None:
+    from magvla_data.labels.labeller import _still_while_driving_s
+
+    frame_s = np.arange(0, 4, 1 / 30)
+    x = np.where(frame_s < 2.0, 100.0 * frame_s, 200.0)  # pushed at 100 um/s, then still from 2 s
+    cargo_um = np.stack([x, np.zeros_like(x)], axis=1)
+    switch = int(np.searchsorted(frame_s, 1.0))
+    driving = np.full_like(frame_s, 500.0)
+    # still from 2.2 s (the speed is taken over 0.2 s) to the window's end, 1 + push_check_s (2 s) = 3 s
+    assert _still_while_driving_s(frame_s, cargo_um, driving, switch, LabelerConfig()) == pytest.approx(0.8, abs=0.04)
+    resting = np.where(frame_s < 2.0, 500.0, 0.0)  # the arms stopped too (a reclutch): nothing wrong
+    assert _still_while_driving_s(frame_s, cargo_um, resting, switch, LabelerConfig()) == 0.0

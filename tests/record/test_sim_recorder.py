@@ -60,6 +60,35 @@ def test_camera_stall_longer_than_half_a_second_is_marked(tmp_path: Path) -> Non
     assert np.diff(t).max() == pytest.approx(0.8 + 1 / 30, abs=0.04)
 
 
+def _cargo_track(session: Session) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
+    gt = episode.topics["/sim/ground_truth"]
+    t_s = (np.array([g["host_ns"] for g in gt]) - episode.meta["start_host_ns"]) / 1e9
+    return t_s, np.array([g["cargo_xy_um"] for g in gt]), np.array([g["phase"] for g in gt])
+
+
+def test_a_cargo_drift_carries_the_cargo_along_the_channel_before_the_robot_comes(tmp_path: Path) -> None:
+    from magvla_data.record.sim_recorder import DRIFT_UM_S
+
+    session, _ = _record(tmp_path, faults=(FaultPlan("cargo_drift", at_s=0.5, duration_s=1.0),))
+    t_s, cargo, phase = _cargo_track(session)
+    before, after = cargo[np.searchsorted(t_s, 0.5)], cargo[np.searchsorted(t_s, 2.0)]
+    assert np.linalg.norm(after - before) == pytest.approx(DRIFT_UM_S * 1.0, rel=0.15)  # then it rests
+    assert np.linalg.norm(cargo[np.searchsorted(t_s, 2.5)] - after) < 2.0
+    assert (phase[t_s <= 2.5] == 0).all()  # the robot did not push it: still the approach
+
+
+def test_a_cargo_stick_holds_the_cargo_where_it_is(tmp_path: Path) -> None:
+    session, _ = _record(
+        tmp_path,
+        faults=(FaultPlan("cargo_drift", at_s=0.2, duration_s=1.0), FaultPlan("cargo_stick", at_s=0.7, duration_s=1.0)),
+    )
+    t_s, cargo, _ = _cargo_track(session)
+    held = cargo[(t_s >= 0.72) & (t_s < 1.7)]
+    assert len(held) > 10 and np.ptp(held, axis=0).max() < 1e-6  # the drift pushed it, the stick held it
+    assert np.linalg.norm(cargo[np.searchsorted(t_s, 1.2)] - cargo[np.searchsorted(t_s, 0.3)]) > 50
+
+
 def test_disk_full_ends_the_session_with_earlier_episodes_intact(tmp_path: Path) -> None:
     cfg = SimRecordConfig(
         task="A",
