@@ -67,6 +67,14 @@ def test_every_request_needs_the_token_and_a_post_needs_it_in_the_header(served:
     assert status == 200 and json.loads(body)["status"] == "rejected"
 
 
+def test_the_static_files_stay_inside_their_folder(served: ReviewServer) -> None:
+    base = f"http://127.0.0.1:{served.port}"
+    assert _call(f"{base}/static/review.js?token={served.token}")[0] == 200
+    for sneaky in ("/static/..%2fstate.py", "/static/%2e%2e/state.py", "/static/../../record/session.py"):
+        status, body, _ = _call(f"{base}{sneaky}?token={served.token}")
+        assert status in (403, 404) and b"ReviewState" not in body and b"class Session" not in body, sneaky
+
+
 def test_a_page_elsewhere_that_calls_itself_127_0_0_1_is_refused(served: ReviewServer) -> None:
     status, body, _ = _call(served.url, headers={"Host": f"attacker.example:{served.port}"})
     assert status == 403 and b"answers on 127.0.0.1" in body
