@@ -63,6 +63,7 @@ class ReviewState:
         self._lock = threading.Lock()
         self._checks: dict[tuple[str, int, int], dict[str, Any]] = {}
         self._episodes: OrderedDict[tuple[str, int, int], RawEpisode] = OrderedDict()
+        self._files: dict[tuple[int, int], Path] = {}  # (session, index) -> file, as the last rows named it
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._checker: threading.Thread | None = None
@@ -84,6 +85,8 @@ class ReviewState:
         sessions = {str(r): i for i, r in enumerate(self.roots)}
         for row in rows:
             row["session_id"] = sessions[row["session"]]
+            with self._lock:
+                self._files[(row["session_id"], row["index"])] = Path(row["file"])
             key = _stat_key(Path(row["file"])) if needs_check(row) else None
             if needs_check(row) and key is None:
                 row["problems"] = [f"missing (the manifest lists it as {row['status']}, {row['frames']} frames)"]
@@ -182,22 +185,25 @@ class ReviewState:
         row["flags"] = flags(row)
         return row
 
-    def _cached(self, row: dict[str, Any]) -> tuple[tuple[str, int, int], RawEpisode | None]:
-        path = Path(row["file"])
+    def _file(self, session_id: int, index: int) -> Path:
+        """The episode's file, as the last rows read named it (the rows read again when it is not known)."""
+        with self._lock:
+            path = self._files.get((session_id, index))
+        return path if path is not None else Path(self.row(session_id, index)["file"])
+
+    def _cached(self, path: Path) -> tuple[tuple[str, int, int], RawEpisode | None]:
         key = _stat_key(path)
         if key is None:
-            raise ReviewError(f"{path}: missing (the manifest lists it as {row['recorded_status']})")
+            raise ReviewError(f"{path}: missing (the session's manifest lists it)")
         with self._lock:
             episode = self._episodes.get(key)
             if episode is not None:
                 self._episodes.move_to_end(key)
         return key, episode
 
-    def episode(self, session_id: int, index: int) -> tuple[dict[str, Any], RawEpisode]:
-        """The episode's row and its contents (read as far as written, for the one being recorded)."""
-        row = self.row(session_id, index)
-        key, episode = self._cached(row)
-        path = Path(row["file"])
+    def _read(self, path: Path) -> RawEpisode:
+        """The episode at ``path`` (cached by its size and time: one being written is read again as it grows)."""
+        key, episode = self._cached(path)
         if episode is None:
             try:
                 episode = read_episode(path, topics=TOPICS)
@@ -207,7 +213,12 @@ class ReviewState:
                 self._episodes[key] = episode
                 while len(self._episodes) > CACHED_EPISODES:
                     self._episodes.popitem(last=False)
-        return row, episode
+        return episode
+
+    def episode(self, session_id: int, index: int) -> tuple[dict[str, Any], RawEpisode]:
+        """The episode's row and its contents (read as far as written, for the one being recorded)."""
+        row = self.row(session_id, index)
+        return row, self._read(Path(row["file"]))
 
     def timeline(self, session_id: int, index: int) -> dict[str, Any]:
         row, episode = self.episode(session_id, index)
@@ -219,18 +230,16 @@ class ReviewState:
     def frame(self, session_id: int, index: int, k: int) -> bytes:
         """Frame ``k``'s JPEG bytes as recorded (the first from the file's start alone, while the episode is not
         read yet: the page shows it before the timeline arrives)."""
-        if k == 0:
-            row = self.row(session_id, index)
-            _, cached = self._cached(row)
-            if cached is None:
-                try:
-                    first = read_first_frame(Path(row["file"]))
-                except RawEpisodeError as exc:
-                    raise ReviewError(str(exc)) from None
-                if first is None:
-                    raise ReviewError(f"{row['file']}: holds no camera frame yet")
-                return first.jpeg
-        _, episode = self.episode(session_id, index)
+        path = self._file(session_id, index)
+        if k == 0 and self._cached(path)[1] is None:
+            try:
+                first = read_first_frame(path)
+            except RawEpisodeError as exc:
+                raise ReviewError(str(exc)) from None
+            if first is None:
+                raise ReviewError(f"{path}: holds no camera frame yet")
+            return first.jpeg
+        episode = self._read(path)
         if not 0 <= k < len(episode.frames):
             raise ReviewError(f"{episode.path}: no frame {k} (it holds {len(episode.frames)})")
         jpeg = episode.frames[k].jpeg
