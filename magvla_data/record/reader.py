@@ -189,8 +189,9 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publis
 
 
 def chunk_records(chunk: Chunk) -> list[Any]:
-    """The records of a chunk, its uncompressed CRC checked (CRCValidationError); what mcap's ``breakup_chunk``
-    returns, with messages framed by ``struct`` rather than a record at a time through a stream (3x faster)."""
+    """The records of a chunk, its uncompressed CRC checked (CRCValidationError): what mcap's ``breakup_chunk``
+    returns, each message framed by one ``struct`` unpack rather than field by field through a stream (a whole
+    episode reads faster by that much: docs/benchmarks.md)."""
     if chunk.compression == "zstd":
         data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
     elif chunk.compression == "lz4":

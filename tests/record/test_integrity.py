@@ -62,6 +62,20 @@ def _framed_chunk_body(path: Path) -> tuple[int, int]:
     return start + 9, length
 
 
+def test_the_chunk_reader_gives_what_mcaps_own_gives(recorded: Path) -> None:
+    """``chunk_records`` frames the records as mcap's ``breakup_chunk`` does, for every chunk of a real episode."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    from magvla_data.record.reader import chunk_records
+
+    with open(next(recorded.glob("episode_*.mcap")), "rb") as f:
+        chunks = [r for r in StreamReader(f).records if isinstance(r, Chunk)]
+    assert len(chunks) > 3
+    for chunk in chunks:
+        assert chunk_records(chunk) == breakup_chunk(chunk, validate_crc=True)
+
+
 @pytest.mark.parametrize("n_bytes", [1, 64])
 def test_flipped_bytes_mid_file_fail_the_chunk_crc(recorded: Path, tmp_path: Path, n_bytes: int) -> None:
     raw, path = _copy(recorded, tmp_path)
