@@ -70,7 +70,7 @@ def test_the_chunk_reader_gives_what_mcaps_own_gives(recorded: Path) -> None:
     from magvla_data.record.reader import chunk_records
 
     with open(next(recorded.glob("episode_*.mcap")), "rb") as f:
-        chunks = [r for r in StreamReader(f).records if isinstance(r, Chunk)]
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
     assert len(chunks) > 3
     for chunk in chunks:
         assert chunk_records(chunk) == breakup_chunk(chunk, validate_crc=True)
