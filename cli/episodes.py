@@ -191,7 +191,7 @@ def switch(
     at: Annotated[
         float | None, typer.Option(help="The switch, s from the episode start (the first frame at or after it).")
     ] = None,
-    auto: Annotated[bool, typer.Option(help="Remove the override: the automatic switch again.")] = False,
+    auto: Annotated[bool, typer.Option("--auto", help="Remove the override: the automatic switch again.")] = False,
     as_json: _JSON = False,
 ) -> None:
     """Move an episode's approach -> transport switch by hand, and label it again.
