@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from magvla_data.record.session import Session
-from magvla_data.report import _tick_to_px
+from magvla_data.review.timeline import tick_to_px
 from tests.synthetic import regular, write_episode
 
 runner = CliRunner()
@@ -59,7 +59,7 @@ def test_the_simulator_maps_ticks_onto_the_image_and_hardware_sessions_are_drawn
     assert result.exit_code == 0, result.output
     row = json.loads((tmp_path / "QA" / "report.json").read_text())["rows"][0]
     assert "labels: none" in row["flags"] and (tmp_path / "QA" / row["png"]).is_file()
-    assert _tick_to_px(read_episode(path, with_frames=False).meta) is None
+    assert tick_to_px(read_episode(path, with_frames=False).meta) is None
     meta = {
         "rig_config": {
             "mount_origin_um": [[100, 200], [300, 400]],
@@ -67,7 +67,7 @@ def test_the_simulator_maps_ticks_onto_the_image_and_hardware_sessions_are_drawn
             "render": {"um_per_px": 5.0},
         }
     }
-    to_px = _tick_to_px(meta)
+    to_px = tick_to_px(meta)
     assert to_px is not None and list(to_px(1, np.array([10.0, 20.0]))) == [64.0, 88.0]
 
 
