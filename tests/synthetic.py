@@ -105,6 +105,14 @@ def regular(seconds: float, fps: float = 30.0) -> np.ndarray:
     return np.arange(0.0, seconds, 1.0 / fps)
 
 
+def synthetic_session(root: Path, tasks: str = "ABCA", seconds: float = 3.0) -> Path:
+    """A session of one synthetic episode per letter of ``tasks``, each ``seconds`` long at 30 Hz, labelled."""
+    session = Session.open(root)
+    for task in tasks:
+        write_episode(session, task, regular(seconds))
+    return root
+
+
 def record_labelled_session(root: Path, max_duration_s: float, tasks: str = "ABCA", first_seed: int = 10) -> Path:
     """A simulated session of one episode per task (seeds from ``first_seed``), recorded and labelled."""
     from magvla_data.labels import label_file

@@ -15,16 +15,9 @@ from typer.testing import CliRunner
 from cli.main import app
 from magvla_data.record.curation import CURATION, Curation, decide
 from magvla_data.record.session import Session
-from tests.synthetic import regular, write_episode
+from tests.synthetic import synthetic_session
 
 runner = CliRunner()
-
-
-def _session(root: Path, tasks: str = "ABCA", seconds: float = 3.0) -> Path:
-    session = Session.open(root)
-    for task in tasks:
-        write_episode(session, task, regular(seconds))
-    return root
 
 
 def _digests(root: Path) -> dict[str, str]:
@@ -48,7 +41,7 @@ def _build(raw: list[Path], out: Path, *extra: str) -> dict:
 
 
 def test_list_shows_every_column_and_the_plain_table(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW")
+    raw = synthetic_session(tmp_path / "RAW")
     rows = _rows(raw)
     assert [r["index"] for r in rows] == [0, 1, 2, 3] and [r["task"] for r in rows] == list("ABCA")
     for key in (
@@ -75,7 +68,7 @@ def test_list_shows_every_column_and_the_plain_table(tmp_path: Path) -> None:
 
 
 def test_reject_accept_trim_are_logged_beside_the_recordings_which_never_change(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW")
+    raw = synthetic_session(tmp_path / "RAW")
     before = _digests(raw)
     result = runner.invoke(app, ["episodes", "reject", str(raw), "--episode", "1", "--reason", "cargo stuck"])
     assert result.exit_code == 0 and "rejected (cargo stuck)" in result.stdout
@@ -107,7 +100,7 @@ def test_reject_accept_trim_are_logged_beside_the_recordings_which_never_change(
     ],
 )
 def test_bad_decisions_are_one_line_and_write_nothing(tmp_path: Path, args: list[str], message: str) -> None:
-    raw = _session(tmp_path / "RAW", "A")
+    raw = synthetic_session(tmp_path / "RAW", "A")
     # a session of one episode: the list of episodes in the message is "0"
     message = message.replace("episodes 0-3", "episodes 0")
     result = runner.invoke(app, ["episodes", args[0], str(raw), *args[1:]])
@@ -117,7 +110,7 @@ def test_bad_decisions_are_one_line_and_write_nothing(tmp_path: Path, args: list
 
 
 def test_a_damaged_curation_file_is_named(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "ABC")
+    raw = synthetic_session(tmp_path / "RAW", "ABC")
     (raw / CURATION).write_text('{"decisions": [{"episode": 0, "action": "delete", "at": "now"}]}')
     for cmd in (["episodes", str(raw)], ["build-dataset", str(raw), "--out", str(tmp_path / "DS")]):
         result = runner.invoke(app, cmd)
@@ -125,7 +118,7 @@ def test_a_damaged_curation_file_is_named(tmp_path: Path) -> None:
 
 
 def test_decisions_from_many_curators_at_once_are_all_kept(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "AB")
+    raw = synthetic_session(tmp_path / "RAW", "AB")
     durations = {0: 3.0, 1: 3.0}
     threads = [
         threading.Thread(target=decide, args=(raw, i % 2, "reject"), kwargs={"episodes": durations, "reason": str(i)})
@@ -139,7 +132,7 @@ def test_decisions_from_many_curators_at_once_are_all_kept(tmp_path: Path) -> No
 
 
 def test_build_and_labels_honour_the_decisions_and_the_card_says_why(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "ABCAB")
+    raw = synthetic_session(tmp_path / "RAW", "ABCAB")
     runner.invoke(app, ["episodes", "reject", str(raw), "--episode", "1", "--reason", "operator slipped"])
     runner.invoke(app, ["episodes", "trim", str(raw), "--episode", "2", "--start", "1", "--end", "2.5"])
     stale = runner.invoke(app, ["build-dataset", str(raw), "--out", str(tmp_path / "DS")])
@@ -176,7 +169,7 @@ def test_build_and_labels_honour_the_decisions_and_the_card_says_why(tmp_path: P
 
 
 def test_selection_specs(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "ABCAB")
+    raw = synthetic_session(tmp_path / "RAW", "ABCAB")
     built = _build([raw], tmp_path / "DS", "--episodes", "RAW:0-2,4")
     assert built["left_out"] == [{"episode": "RAW/episode_000003", "reason": "not selected (--episodes)"}]
     for spec, message in (
@@ -192,7 +185,7 @@ def test_selection_specs(tmp_path: Path) -> None:
 
 
 def test_identical_recordings_are_refused_dropped_or_kept_together(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "ABCA")
+    raw = synthetic_session(tmp_path / "RAW", "ABCA")
     copy = tmp_path / "COPY"
     shutil.copytree(raw, copy)  # the same recordings under another session name
     rows = _rows(raw, copy)
@@ -209,7 +202,7 @@ def test_identical_recordings_are_refused_dropped_or_kept_together(tmp_path: Pat
 
 
 def test_a_damaged_episode_is_listed_as_damaged(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "AB")
+    raw = synthetic_session(tmp_path / "RAW", "AB")
     path = raw / "episode_000001.mcap"
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF
@@ -222,7 +215,7 @@ def test_a_damaged_episode_is_listed_as_damaged(tmp_path: Path) -> None:
 
 
 def test_every_decision_survives_a_rebuild_byte_identically(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "ABCAB")
+    raw = synthetic_session(tmp_path / "RAW", "ABCAB")
     runner.invoke(app, ["episodes", "reject", str(raw), "--episode", "4", "--reason", "blurred"])
     runner.invoke(app, ["episodes", "trim", str(raw), "--episode", "0", "--start", "0.5"])
     assert runner.invoke(app, ["label-phases", str(raw)]).exit_code == 0

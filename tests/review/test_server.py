@@ -17,19 +17,11 @@ import pytest
 
 from cli.main import main
 from magvla_data.errors import BadInput
-from magvla_data.record.session import Session
 from magvla_data.review.server import COOKIE, HEADER, ReviewServer, ReviewServerConfig
 from magvla_data.review.state import ReviewState
-from tests.synthetic import regular, write_episode
+from tests.synthetic import synthetic_session
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _session(root: Path, tasks: str = "AB") -> Path:
-    session = Session.open(root)
-    for task in tasks:
-        write_episode(session, task, regular(3.0))
-    return root
 
 
 def _call(url: str, body: Any = None, headers: dict[str, str] | None = None) -> tuple[int, bytes, dict[str, str]]:
@@ -44,7 +36,7 @@ def _call(url: str, body: Any = None, headers: dict[str, str] | None = None) -> 
 
 @pytest.fixture
 def served(tmp_path: Path):
-    state = ReviewState([_session(tmp_path / "RAW")], check_in_background=False)
+    state = ReviewState([synthetic_session(tmp_path / "RAW", "AB")], check_in_background=False)
     with ReviewServer(state) as server:
         yield server
 
@@ -114,14 +106,14 @@ def test_a_bug_answers_500_saying_it_is_one(served: ReviewServer, monkeypatch: p
 
 def test_the_command_refuses_what_it_cannot_serve(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["review", str(tmp_path / "nothing")]) == 2
-    assert main(["review", str(_session(tmp_path / "RAW", "A")), "--port", "70000"]) == 2
+    assert main(["review", str(synthetic_session(tmp_path / "RAW", "A")), "--port", "70000"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "no recording session here" in err[0] and "--port must be" in err[1]
 
 
 @pytest.mark.slow
 def test_the_command_prints_its_url_serves_and_stops_on_ctrl_c(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "A")
+    raw = synthetic_session(tmp_path / "RAW", "A")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     child = subprocess.Popen(
         [sys.executable, "-m", "cli.main", "review", str(raw), "--json"],

@@ -23,17 +23,10 @@ from magvla_data.record.reader import read_episode, read_first_frame
 from magvla_data.record.session import Session
 from magvla_data.review.state import ReviewError, ReviewState
 from magvla_data.review.timeline import tick_to_px, timeline
-from tests.synthetic import regular, write_episode
+from tests.synthetic import regular, synthetic_session, write_episode
 
 ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()
-
-
-def _session(root: Path, tasks: str = "ABCA", seconds: float = 3.0) -> Path:
-    session = Session.open(root)
-    for task in tasks:
-        write_episode(session, task, regular(seconds))
-    return root
 
 
 def _cli_rows(raw: Path) -> dict[int, dict]:
@@ -43,7 +36,7 @@ def _cli_rows(raw: Path) -> dict[int, dict]:
 
 
 def test_rows_are_magvla_episodes_rows_with_their_flags_the_flagged_first(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW")
+    raw = synthetic_session(tmp_path / "RAW")
     sidecar_path(raw / "episode_000002.mcap").unlink()  # no labels: a flag
     state = ReviewState([raw], check_in_background=False)
     before = state.rows()
@@ -61,7 +54,7 @@ def test_rows_are_magvla_episodes_rows_with_their_flags_the_flagged_first(tmp_pa
 
 
 def test_a_decision_on_the_page_is_the_clis_and_the_clis_show_on_the_page(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW")
+    raw = synthetic_session(tmp_path / "RAW")
     state = ReviewState([raw], check_in_background=False)
     version = state.version()
     row = state.decide(0, 1, {"action": "reject", "reason": "robot stuck on the wall"})
@@ -91,7 +84,7 @@ def test_a_decision_on_the_page_is_the_clis_and_the_clis_show_on_the_page(tmp_pa
     ],
 )
 def test_a_bad_decision_is_one_line_and_writes_nothing(tmp_path: Path, request_: dict, match: str) -> None:
-    raw = _session(tmp_path / "RAW", "A")
+    raw = synthetic_session(tmp_path / "RAW", "A")
     state = ReviewState([raw], check_in_background=False)
     with pytest.raises(BadInput, match=match) as caught:
         state.decide(0, 0, request_)
@@ -100,7 +93,7 @@ def test_a_bad_decision_is_one_line_and_writes_nothing(tmp_path: Path, request_:
 
 
 def test_the_page_names_sessions_and_episodes_by_number_only(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "A")
+    raw = synthetic_session(tmp_path / "RAW", "A")
     state = ReviewState([raw], check_in_background=False)
     for args in ((1, 0), (-1, 0), (0, 5)):
         with pytest.raises(ReviewError):
@@ -112,7 +105,7 @@ def test_the_page_names_sessions_and_episodes_by_number_only(tmp_path: Path) -> 
 
 
 def test_a_damaged_episode_is_shown_with_what_is_wrong(tmp_path: Path) -> None:
-    raw = _session(tmp_path / "RAW", "AB")
+    raw = synthetic_session(tmp_path / "RAW", "AB")
     path = raw / "episode_000001.mcap"
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte in a chunk
@@ -151,7 +144,7 @@ def test_the_timeline_of_a_simulated_episode(docs_raw: Path, tmp_path: Path) -> 
 
 def test_a_session_without_a_tick_calibration_draws_its_paths_in_ticks(tmp_path: Path) -> None:
     """As a lab rig's session: no simulator (no phases of its own), no mount origins in the rig config."""
-    raw = _session(tmp_path / "RAW", "A")
+    raw = synthetic_session(tmp_path / "RAW", "A")
     view = ReviewState([raw], check_in_background=False).timeline(0, 0)
     assert not view["paths_in_pixels"] and view["ground_truth"] is None
     assert view["paths"]["left"]["xy"][0] == [1000.0, 2000.0]  # the arm's first report, in ticks
