@@ -6,7 +6,9 @@
     curation.json ┘─► rejected / trim (rejected wins over every recorded status)
 
 ``episode_rows`` reads every finished episode in full (the integrity check needs it), over all cores; ``quick``
-skips the check and the hash and reads only the manifest and the side files.
+skips the check and the hash and reads only the manifest and the side files. Its steps (``manifest_rows``,
+``check_episode`` + ``apply_check``, ``finish_rows``) are public for ``magvla review``, which checks in the
+background and shows the rows meanwhile.
 """
 
 from __future__ import annotations
