@@ -71,7 +71,7 @@ def make_app(state: ReviewState, token: str, port: Callable[[], int]) -> web.App
         given = request.headers.get(HEADER) if request.method != "GET" else None
         if request.method == "GET":
             given = request.query.get("token") or request.cookies.get(COOKIE) or request.headers.get(HEADER)
-        if not given or not hmac.compare_digest(given, token):
+        if not given or not hmac.compare_digest(given.encode(), token.encode()):  # bytes: any text compares
             return _json_error(403, "missing or wrong token: open the URL magvla review printed")
         try:
             return await handler(request)

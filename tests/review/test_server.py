@@ -45,6 +45,7 @@ def test_every_request_needs_the_token_and_a_post_needs_it_in_the_header(served:
     base = f"http://127.0.0.1:{served.port}"
     assert _call(f"{base}/api/episodes")[0] == 403
     assert _call(f"{base}/api/episodes?token=wrong-{served.token}")[0] == 403
+    assert _call(f"{base}/api/episodes?token=%C3%A9{served.token[1:]}")[0] == 403  # not ASCII: refused, no bug
     status, body, _ = _call(f"{base}/api/episodes?token={served.token}")
     assert status == 200 and len(json.loads(body)["episodes"]) == 2
     status, page, headers = _call(served.url)
