@@ -243,3 +243,16 @@ def test_record_refuses_to_repeat_a_kept_simulated_episode(tmp_path: Path) -> No
     assert runner.invoke(app, cmd).exit_code == 0  # a rejected episode may be recorded again
     assert runner.invoke(app, [*cmd, "--allow-duplicates"]).exit_code == 0
     assert len(Session.open(raw).episodes) == 3
+
+
+def test_no_decision_is_made_on_an_episode_still_being_recorded(tmp_path: Path) -> None:
+    raw = synthetic_session(tmp_path / "RAW", "A")
+    recorder = Session.open(raw, owner="magvla record")  # holds the session, as a recorder does
+    try:
+        recorder.begin("A", 1, 0)  # episode 1, in flight
+        for argv in (["reject", "--reason", "x"], ["trim", "--start", "0"], ["accept"], ["switch", "--at", "1"]):
+            result = runner.invoke(app, ["episodes", argv[0], str(raw), "--episode", "1", *argv[1:]])
+            assert result.exit_code == 2 and "still being recorded" in result.output, (argv, result.output)
+        assert not (raw / CURATION).exists()
+    finally:
+        recorder.close()
