@@ -38,17 +38,16 @@ def review(
       magvla review RAW
       magvla review RAW RAW2 --port 8765
     """
-    state = ReviewState(raw)
-    server = ReviewServer(state, config)
-    server.start()
-    if as_json:
-        print(json.dumps({"url": server.url, "sessions": [str(r) for r in raw]}), flush=True)
-    else:
-        print(f"magvla review: {len(raw)} session(s) at {server.url}", flush=True)
-        print("  (Ctrl-C stops it)", file=sys.stderr, flush=True)
-    if open_browser:
-        webbrowser.open(server.url)
-    try:
+    server = ReviewServer(ReviewState(raw), config)
+    try:  # Ctrl-C at any moment from here stops it cleanly
+        server.start()
+        if as_json:
+            print(json.dumps({"url": server.url, "sessions": [str(r) for r in raw]}), flush=True)
+        else:
+            print(f"magvla review: {len(raw)} session(s) at {server.url}", flush=True)
+            print("  (Ctrl-C stops it)", file=sys.stderr, flush=True)
+        if open_browser:
+            webbrowser.open(server.url)
         server.wait()
     except KeyboardInterrupt:
         pass

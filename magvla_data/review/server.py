@@ -36,6 +36,7 @@ STATIC = Path(__file__).resolve().parent / "static"
 COOKIE = "magvla_review_token"
 HEADER = "X-Magvla-Token"
 HOST = "127.0.0.1"
+SHUTDOWN_S = 1.0  # how long a stopping server waits for requests under way
 log = logging.getLogger("magvla.review")
 
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
@@ -171,7 +172,8 @@ class ReviewServer:
         self.port = sock.getsockname()[1]
         self._runner = web.AppRunner(make_app(self.state, self.token, lambda: self.port), access_log=None)
         await self._runner.setup()
-        await web.SockSite(self._runner, sock).start()
+        # Ctrl-C does not wait for the page's open connections (a browser keeps its polls alive): 1 s, not 60
+        await web.SockSite(self._runner, sock, shutdown_timeout=SHUTDOWN_S).start()
 
     def start(self) -> ReviewServer:
         """Listen now (BadInput when the port is taken) and serve from a background thread, whose event loop is

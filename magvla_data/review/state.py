@@ -70,14 +70,22 @@ class ReviewState:
         self._pool: ProcessPoolExecutor | None = None
         self.check_error: str | None = None
         if check_in_background:
+            # the worker process starts here, in the caller's thread, before anything is served: a process pool
+            # that starts its worker from a background thread while the program exits (Ctrl-C right after the
+            # start) can leave the exit waiting for it
+            self._pool = process_pool(1)
+            self._pool.submit(int).result()
             self._checker = threading.Thread(target=self._check_loop, name="magvla-review-checks", daemon=True)
             self._checker.start()
 
     def close(self) -> None:
+        """Stop the background check: the check under way finishes, the worker process ends."""
         self._stop.set()
         self._wake.set()
         if self._checker is not None:
             self._checker.join(timeout=5)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
 
     # -- rows --------------------------------------------------------------------------------------------------
     def _rows(self) -> list[dict[str, Any]]:
@@ -131,10 +139,8 @@ class ReviewState:
     def _check(self, row: dict[str, Any]) -> dict[str, Any]:
         """One episode's integrity check: in a worker process from the background thread (reading a file in full
         would hold this process's interpreter lock from the page's requests), in this thread otherwise."""
-        if threading.current_thread() is not self._checker:
+        if threading.current_thread() is not self._checker or self._pool is None:
             return check_episode(*check_args(row))
-        if self._pool is None:
-            self._pool = process_pool(1)
         return self._pool.submit(check_episode, *check_args(row)).result()
 
     def _check_loop(self) -> None:
@@ -153,8 +159,6 @@ class ReviewState:
                 seen = version
             self._wake.wait(1.0)
             self._wake.clear()
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
 
     def checked(self) -> int:
         """How many episode files the background thread has checked."""
