@@ -375,20 +375,21 @@ def _serve_review(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess
     import signal
     import urllib.request
 
-    child = subprocess.Popen(
-        [*MAGVLA, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-    )
-    assert child.stdout is not None
-    first = child.stdout.readline()
-    url = re.search(r"http://127\.0\.0\.1:\d+/\?token=\S+", first)
-    if url is not None:
-        try:
-            with urllib.request.urlopen(url.group(0).replace("/?", "/api/episodes?"), timeout=60) as response:
-                assert json.loads(response.read())["episodes"], f"{args}: the page lists no episode"
-        finally:
-            child.send_signal(signal.SIGINT)
-    out, err = child.communicate(timeout=60)
-    return subprocess.CompletedProcess(args, child.returncode, first + out, err)
+    with open(cwd / ".review-stderr.txt", "w+") as err:  # a file, not a pipe: the exit is the process's alone
+        child = subprocess.Popen([*MAGVLA, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+        assert child.stdout is not None
+        first = child.stdout.readline()
+        url = re.search(r"http://127\.0\.0\.1:\d+/\?token=\S+", first)
+        if url is not None:
+            try:
+                with urllib.request.urlopen(url.group(0).replace("/?", "/api/episodes?"), timeout=60) as response:
+                    assert json.loads(response.read())["episodes"], f"{args}: the page lists no episode"
+            finally:
+                child.send_signal(signal.SIGINT)
+        code = child.wait(timeout=60)
+        child.stdout.close()
+        err.seek(0)
+        return subprocess.CompletedProcess(args, code, first, err.read())
 
 
 def test_only_arrows_abort_after_the_save_passes_for_a_lerobot_tool() -> None:

@@ -2,7 +2,9 @@
 
     rows()        manifest rows (``episodes.manifest_rows``) + the integrity checks done so far + flags, the
                   flagged first; a background thread checks each finished episode once (cached by file, size
-                  and mtime, so an episode rewritten by ``magvla recover`` is checked again)
+                  and mtime, so an episode rewritten by ``magvla recover`` is checked again), in this process:
+                  a worker process's pool, started and stopped with the server, twice left ``magvla review``
+                  waiting at exit after Ctrl-C on a loaded machine
     timeline()    what the page draws for one episode (``timeline.timeline``)
     frame()       one stored JPEG, as recorded
     decide()      reject / accept / trim (``curation.decide``) and the phase switch (``override.move_switch``):
@@ -20,14 +22,12 @@ import hashlib
 import logging
 import threading
 from collections import OrderedDict
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from magvla_data.episodes import apply_check, check_args, check_episode, finish_rows, flags, manifest_rows, needs_check
 from magvla_data.errors import BadInput
 from magvla_data.labels.override import move_switch
-from magvla_data.pool import process_pool
 from magvla_data.record.curation import CURATION, CurationError, decide
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode, read_first_frame
 from magvla_data.record.session import MANIFEST, Session
@@ -67,14 +67,8 @@ class ReviewState:
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._checker: threading.Thread | None = None
-        self._pool: ProcessPoolExecutor | None = None
         self.check_error: str | None = None
         if check_in_background:
-            # the worker process starts here, in the caller's thread, before anything is served: a process pool
-            # that starts its worker from a background thread while the program exits (Ctrl-C right after the
-            # start) can leave the exit waiting for it
-            self._pool = process_pool(1)
-            self._pool.submit(int).result()
             self._checker = threading.Thread(target=self._check_loop, name="magvla-review-checks", daemon=True)
             self._checker.start()
 
@@ -84,8 +78,6 @@ class ReviewState:
         self._wake.set()
         if self._checker is not None:
             self._checker.join(timeout=5)
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
 
     # -- rows --------------------------------------------------------------------------------------------------
     def _rows(self) -> list[dict[str, Any]]:
@@ -130,18 +122,11 @@ class ReviewState:
             with self._lock:
                 known = key is None or key in self._checks
             if not known:
-                result = self._check(row)
+                result = check_episode(*check_args(row))
                 with self._lock:
                     self._checks[key] = result  # type: ignore[index]
                 done += 1
         return done
-
-    def _check(self, row: dict[str, Any]) -> dict[str, Any]:
-        """One episode's integrity check: in a worker process from the background thread (reading a file in full
-        would hold this process's interpreter lock from the page's requests), in this thread otherwise."""
-        if threading.current_thread() is not self._checker or self._pool is None:
-            return check_episode(*check_args(row))
-        return self._pool.submit(check_episode, *check_args(row)).result()
 
     def _check_loop(self) -> None:
         seen = None

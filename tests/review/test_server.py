@@ -118,29 +118,31 @@ def test_the_command_refuses_what_it_cannot_serve(tmp_path: Path, capsys: pytest
 def test_the_command_prints_its_url_serves_and_stops_on_ctrl_c(tmp_path: Path) -> None:
     raw = synthetic_session(tmp_path / "RAW", "A")
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONFAULTHANDLER="1")
-    child = subprocess.Popen(
-        [sys.executable, "-m", "cli.main", "review", str(raw), "--json"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    try:
-        assert child.stdout is not None
-        url = json.loads(child.stdout.readline())["url"]
-        status, body, _ = _call(url.replace("/?", "/api/episodes?"))
-        assert status == 200 and json.loads(body)["episodes"][0]["task"] == "A"
-        # a connection kept open, as a browser's page keeps its polls: Ctrl-C does not wait for it
-        parts = urllib.parse.urlsplit(url)
-        browser = http.client.HTTPConnection(parts.hostname, parts.port, timeout=30)
-        browser.request("GET", f"/api/version?{parts.query}")
-        assert browser.getresponse().read() and browser.sock is not None
-    finally:
-        child.send_signal(signal.SIGINT)
+    with open(tmp_path / "stderr.txt", "w+") as err:  # a file, not a pipe: the exit is the process's alone
+        child = subprocess.Popen(
+            [sys.executable, "-m", "cli.main", "review", str(raw), "--json"],
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+            env=env,
+        )
         try:
-            code = child.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            child.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack on stderr (below)
-            code = None
-        _, err = child.communicate(timeout=30)
-        assert code == 0, err[-4000:]
+            assert child.stdout is not None
+            url = json.loads(child.stdout.readline())["url"]
+            status, body, _ = _call(url.replace("/?", "/api/episodes?"))
+            assert status == 200 and json.loads(body)["episodes"][0]["task"] == "A"
+            # a connection kept open, as a browser's page keeps its polls: Ctrl-C does not wait for it
+            parts = urllib.parse.urlsplit(url)
+            browser = http.client.HTTPConnection(parts.hostname, parts.port, timeout=30)
+            browser.request("GET", f"/api/version?{parts.query}")
+            assert browser.getresponse().read() and browser.sock is not None
+        finally:
+            child.send_signal(signal.SIGINT)
+            try:
+                code = child.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                child.send_signal(signal.SIGABRT)  # PYTHONFAULTHANDLER: every thread's stack in stderr.txt
+                child.wait(timeout=30)
+                code = None
+        err.seek(0)
+        assert code == 0, err.read()[-4000:]
