@@ -375,8 +375,18 @@ def _serve_review(args: list[str], cwd: Path, env: dict[str, str]) -> subprocess
     import signal
     import urllib.request
 
+    from tests.review.test_server import ctrl_c_as_in_a_terminal
+
     with open(cwd / ".review-stderr.txt", "w+") as err:  # a file, not a pipe: the exit is the process's alone
-        child = subprocess.Popen([*MAGVLA, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+        child = subprocess.Popen(
+            [*MAGVLA, *args],
+            cwd=cwd,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+            env=env,
+            preexec_fn=ctrl_c_as_in_a_terminal,  # a test run in the background inherits SIGINT ignored
+        )
         assert child.stdout is not None
         first = child.stdout.readline()
         url = re.search(r"http://127\.0\.0\.1:\d+/\?token=\S+", first)

@@ -114,6 +114,12 @@ def test_the_command_refuses_what_it_cannot_serve(tmp_path: Path, capsys: pytest
     assert len(err) == 2 and "no recording session here" in err[0] and "--port must be" in err[1]
 
 
+def ctrl_c_as_in_a_terminal() -> None:
+    """In the child, before it runs: SIGINT's default action (a process started in the background, as an xdist
+    worker or a CI job may be, inherits SIGINT ignored, and Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 def test_the_command_prints_its_url_serves_and_stops_on_ctrl_c(tmp_path: Path) -> None:
     raw = synthetic_session(tmp_path / "RAW", "A")
@@ -125,6 +131,7 @@ def test_the_command_prints_its_url_serves_and_stops_on_ctrl_c(tmp_path: Path) -
             stderr=err,
             text=True,
             env=env,
+            preexec_fn=ctrl_c_as_in_a_terminal,
         )
         try:
             assert child.stdout is not None
