@@ -10,6 +10,8 @@ from types import TracebackType
 import av
 import numpy as np
 
+from magvla_data.scheduling import SchedulingGuard
+
 
 class VideoWriter:
     """Encode RGB uint8 frames (H, W, 3) to an MP4 at ``path``; ``close()`` renames the finished file into place.
@@ -38,6 +40,7 @@ class VideoWriter:
         if codec == "libx264":
             self._stream.options = {"crf": str(crf), "preset": preset}
         self._opened = False
+        self._scheduling = SchedulingGuard()  # an encoder such as SVT-AV1, as root: magvla_data/scheduling.py
         self.frames = 0
 
     def write(self, frame_rgb: np.ndarray) -> None:
@@ -50,6 +53,8 @@ class VideoWriter:
                 self._container.mux(packet)
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror or "cannot write", str(self.path)) from None
+        if self.frames == 0:  # the codec opened at the first frame, and started its threads
+            self._scheduling.restore()
         self.frames += 1
 
     def close(self) -> None:

@@ -37,6 +37,8 @@ import cv2
 import numpy as np
 from lerobot.datasets.compute_stats import auto_downsample_height_width, sample_indices
 
+from magvla_data.scheduling import ordinary_scheduling
+
 
 class _ImageStats:
     """LeRobot's per-channel image statistics of one episode (``RunningQuantileStats`` over its frames, downsampled
@@ -105,43 +107,48 @@ def encode_episode(
 
     Returns the number of frames and their image statistics (``_ImageStats``; None for fewer than two frames, as
     LeRobot). ``episode_frames``: the episode's length when known (its statistics then take LeRobot's sample).
+    The codec's threads and this one stay on ordinary scheduling (SVT-AV1 run as root would make them
+    real-time: ``magvla_data.scheduling``).
     """
     container: Any = None
     stream: Any = None
     stats = _ImageStats(episode_frames)
     count = 0
-    try:
-        for rgb in frames:
-            if container is None:
-                height, width = rgb.shape[:2]
-                Path(path).parent.mkdir(parents=True, exist_ok=True)
-                container = av.open(str(path), "w")
-                options = rgb_encoder.get_codec_options(threads, as_strings=True)
-                stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
-                stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
-                stream.time_base = Fraction(1, fps)
-            yuv: np.ndarray[Any, np.dtype[np.uint8]] = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420)  # type: ignore[assignment]
-            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
-            frame.pts, frame.time_base = count, Fraction(1, fps)
-            for packet in stream.encode(frame):
-                container.mux(packet)
-            stats.add(rgb)
-            count += 1
-        if stream is not None:
-            for packet in stream.encode():
-                container.mux(packet)
-        if container is not None:
-            container.close()
-            container = None
-        return count, stats.result() if count >= 2 else None
-    finally:
-        stats.close()
-        if container is not None:  # stopped or failed midway: the end of stream still goes to the codec (SVT-AV1
-            with contextlib.suppress(Exception):  # prints an error to the terminal when it does not get one)
-                for _ in stream.encode():
-                    pass
-            with contextlib.suppress(Exception):
+    with ordinary_scheduling() as scheduling:
+        try:
+            for rgb in frames:
+                if container is None:
+                    height, width = rgb.shape[:2]
+                    Path(path).parent.mkdir(parents=True, exist_ok=True)
+                    container = av.open(str(path), "w")
+                    options = rgb_encoder.get_codec_options(threads, as_strings=True)
+                    stream = container.add_stream(rgb_encoder.vcodec, fps, options=options)
+                    stream.pix_fmt, stream.width, stream.height = "yuv420p", width, height
+                    stream.time_base = Fraction(1, fps)
+                yuv: np.ndarray[Any, np.dtype[np.uint8]] = cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420)  # type: ignore[assignment]
+                frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+                frame.pts, frame.time_base = count, Fraction(1, fps)
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+                if count == 0:  # the codec opened at its first frame, and started its threads
+                    scheduling.restore()
+                stats.add(rgb)
+                count += 1
+            if stream is not None:
+                for packet in stream.encode():
+                    container.mux(packet)
+            if container is not None:
                 container.close()
+                container = None
+            return count, stats.result() if count >= 2 else None
+        finally:
+            stats.close()
+            if container is not None:  # stopped or failed midway: the end of stream still goes to the codec
+                with contextlib.suppress(Exception):  # (SVT-AV1 prints an error to the terminal without one)
+                    for _ in stream.encode():
+                        pass
+                with contextlib.suppress(Exception):
+                    container.close()
 
 
 @dataclass(frozen=True)

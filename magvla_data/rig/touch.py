@@ -26,6 +26,7 @@ import numpy as np
 
 from magvla_data.rig.interfaces import DeviceLostError, HapticSample
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing
+from magvla_data.scheduling import device_threads
 
 # what this driver uses of pyOpenHaptics 1.0.1: module functions, constants, and C functions of libHD via _lib_hd
 SDK_NAMES = {
@@ -99,10 +100,11 @@ class TouchPair:
         self._continue, self._done = hd_define.HD_CALLBACK_CONTINUE, hd_define.HD_CALLBACK_DONE
         self._callback = callback_type(self._servo)  # keep a reference: the SDK holds only the pointer
         self._user_data = ctypes.c_void_p()
-        hd.start_scheduler()
-        self._lib.hdScheduleAsynchronous(
-            self._callback, ctypes.byref(self._user_data), hd_define.HD_MAX_SCHEDULER_PRIORITY
-        )
+        with device_threads():  # OpenHaptics' servo thread keeps its priority (magvla_data/scheduling.py)
+            hd.start_scheduler()
+            self._lib.hdScheduleAsynchronous(
+                self._callback, ctypes.byref(self._user_data), hd_define.HD_MAX_SCHEDULER_PRIORITY
+            )
         self.devices = (TouchDevice(self, 0), TouchDevice(self, 1))
         self._wait_for_first_samples(timeout_s=1.0)
 

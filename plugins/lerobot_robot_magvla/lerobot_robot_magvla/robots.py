@@ -19,6 +19,7 @@ from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.rig.teleop import move_arms
+from magvla_data.scheduling import RealtimeWatch
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 
 
@@ -48,6 +49,7 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         # benchmarks/lerobot_record.py: the capture time of every observation (ns, monotonic), one per line
         trace = os.environ.get("MAGVLA_OBSERVATION_TRACE")
         self._trace = open(trace, "a", buffering=1) if trace else None  # noqa: SIM115 - closed in disconnect
+        self._scheduling: RealtimeWatch  # made at connect(): it leaves the threads real-time by then as they are
 
     @cached_property
     def _features(self) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -78,10 +80,12 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
             raise RuntimeError(f"{self} is already connected")
         self.sim = LiveSim(LiveSimConfig(task=self.config.task, seed=self.config.seed, hold_s=self.config.hold_s))
         register(self.config.sim_name, self.sim)
+        self._scheduling = RealtimeWatch()  # LeRobot's encoders, opened after this, as root: magvla_data.scheduling
 
     def get_observation(self) -> dict[str, Any]:
         if self.sim is None:
             raise RuntimeError(f"{self} is not connected")
+        self._scheduling.check()
         state, frame = self.sim.observe()
         if self._trace is not None:
             self._trace.write(f"{time.monotonic_ns()}\n")
@@ -121,6 +125,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
         self.manipulators: tuple[Any, ...] = ()
         self.camera: Any = None
         self._last_action: float | None = None
+        self._scheduling: RealtimeWatch  # made at connect(): it leaves the threads real-time by then as they are
 
     @property
     def cameras(self) -> dict[str, Any]:
@@ -156,10 +161,12 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
             self.manipulators = ()
             raise
         live_rigs.register(self.config.rig_name, self.manipulators)
+        self._scheduling = RealtimeWatch()  # LeRobot's encoders, opened after this, as root: magvla_data.scheduling
 
     def get_observation(self) -> dict[str, Any]:
         if not self.is_connected:
             raise RuntimeError(f"{self} is not connected")
+        self._scheduling.check()
         state = arm_state_ticks(self.manipulators)
         frame = self.camera.read()
         return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame.image}
