@@ -2,9 +2,7 @@
 
     rows()        manifest rows (``episodes.manifest_rows``) + the integrity checks done so far + flags, the
                   flagged first; a background thread checks each finished episode once (cached by file, size
-                  and mtime, so an episode rewritten by ``magvla recover`` is checked again), in this process:
-                  a worker process's pool, started and stopped with the server, twice left ``magvla review``
-                  waiting at exit after Ctrl-C on a loaded machine
+                  and mtime, so an episode rewritten by ``magvla recover`` is checked again), in this process
     timeline()    what the page draws for one episode (``timeline.timeline``)
     frame()       one stored JPEG, as recorded
     decide()      reject / accept / trim (``curation.decide``) and the phase switch (``override.move_switch``):
@@ -73,34 +71,39 @@ class ReviewState:
             self._checker.start()
 
     def close(self) -> None:
-        """Stop the background check: the check under way finishes, the worker process ends."""
+        """Stop the background check (the episode being checked is finished first)."""
         self._stop.set()
         self._wake.set()
         if self._checker is not None:
             self._checker.join(timeout=5)
 
     # -- rows --------------------------------------------------------------------------------------------------
-    def _rows(self) -> list[dict[str, Any]]:
+    def _rows(self) -> list[tuple[dict[str, Any], tuple[str, int, int] | None]]:
+        """Every row with what the checks found so far and its flags, with the key its check is cached under
+        (None for an episode not finished or missing); duplicates are found across all the sessions, so one row
+        needs them all."""
         rows = manifest_rows(self.roots)
         sessions = {str(r): i for i, r in enumerate(self.roots)}
+        keys = []
         for row in rows:
             row["session_id"] = sessions[row["session"]]
-            with self._lock:
-                self._files[(row["session_id"], row["index"])] = Path(row["file"])
             key = _stat_key(Path(row["file"])) if needs_check(row) else None
             if needs_check(row) and key is None:
                 row["problems"] = [f"missing (the manifest lists it as {row['status']}, {row['frames']} frames)"]
             with self._lock:
+                self._files[(row["session_id"], row["index"])] = Path(row["file"])
                 result = self._checks.get(key) if key is not None else None
             if result is not None:
                 apply_check(row, result)
-        return finish_rows(rows)
+            keys.append(key)
+        finish_rows(rows)
+        for row in rows:
+            row["flags"] = flags(row)
+        return list(zip(rows, keys, strict=True))
 
     def rows(self) -> dict[str, Any]:
         """Every episode's row with its flags, the flagged first (then session and index order)."""
-        rows = self._rows()
-        for row in rows:
-            row["flags"] = flags(row)
+        rows = [row for row, _ in self._rows()]
         rows.sort(key=lambda r: (not r["flags"], r["session_id"], r["index"]))
         to_check = sum(1 for r in rows if needs_check(r) and (r["checked"] or not r["problems"]))
         return {
@@ -115,16 +118,17 @@ class ReviewState:
     def check_all(self) -> int:
         """Check every finished episode not checked yet (what the background thread does); how many it checked."""
         done = 0
-        for row in self._rows():
+        for row, key in self._rows():
             if self._stop.is_set():
                 break
-            key = _stat_key(Path(row["file"])) if needs_check(row) else None
+            if key is None:
+                continue
             with self._lock:
-                known = key is None or key in self._checks
+                known = key in self._checks
             if not known:
                 result = check_episode(*check_args(row))
                 with self._lock:
-                    self._checks[key] = result  # type: ignore[index]
+                    self._checks[key] = result
                 done += 1
         return done
 
@@ -168,10 +172,9 @@ class ReviewState:
         if not 0 <= session_id < len(self.roots):
             raise ReviewError(f"no session {session_id} (the page shows {len(self.roots)})")
         root = str(self.roots[session_id])
-        row = next((r for r in self._rows() if r["session"] == root and r["index"] == index), None)
+        row = next((r for r, _ in self._rows() if r["session_id"] == session_id and r["index"] == index), None)
         if row is None:
             raise ReviewError(f"{root}: no episode {index}")
-        row["flags"] = flags(row)
         return row
 
     def _file(self, session_id: int, index: int) -> Path:
