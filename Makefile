@@ -35,16 +35,22 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-# the realtime tests (a recorder's or a rollout's wall-clock bounds, e.g. a kill loses <= 0.25 s) run alone after
-# the rest, sharing its seeded sessions and runs (MAGVLA_TEST_COMPUTED): beside two busy workers a 2-core machine
-# starved their processes for up to 0.9 s. Both runs keep their folders under one temp folder of their own
-# (--basetemp), which pytest's clean-up of its older runs never touches (another pytest run on the machine between
-# the two deleted the sessions the realtime tests were given); the folder goes when make unit ends
+# the realtime tests (a recorder's or a rollout's wall-clock bounds, e.g. a kill loses <= 0.25 s) run after the rest,
+# sharing its seeded sessions and runs (MAGVLA_TEST_COMPUTED): beside two busy workers their processes starved for up
+# to 0.9 s (then, every worker that had encoded AV1 ran at real-time priority: magvla_data/scheduling.py). They run
+# two at a time (they mostly wait on the wall clock), the closed-loop tests over the simulator bridge one after
+# another on one worker (their xdist_group), the lighter ones on the other. Both runs keep their folders under one
+# temp folder of their own (--basetemp), which pytest's clean-up of its older runs never touches (another pytest run
+# on the machine between the two deleted the sessions the realtime tests were given); the folder goes when make unit
+# ends. The realtime run collects only the files that hold realtime tests (collecting all took 12 s);
+# tests/test_layout.py checks that every realtime test is in one of these
+REALTIME_FILES = $(shell grep -rl --include='test_*.py' 'mark\.realtime' tests)
 unit: $(STAMP)
 	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared/computed; \
 	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime" \
 	   --basetemp="$$shared/parallel"; rc=$$?; \
-	 $(BIN)/python -m pytest -q --durations=5 -m realtime --basetemp="$$shared/realtime" || rc=1; exit $$rc
+	 $(BIN)/python -m pytest -n 2 --dist loadgroup -q --durations=5 -m realtime --basetemp="$$shared/realtime" \
+	   $(REALTIME_FILES) || rc=1; exit $$rc
 
 # the review page's browser test drives Debian's Chromium (no browser download): installed here when missing, where
 # apt-get can (root on Debian, as in CI); elsewhere the test is skipped, and says so

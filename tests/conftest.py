@@ -45,6 +45,17 @@ def _never_the_real_libum():
     yield
 
 
+@pytest.fixture(autouse=True)
+def _ordinary_scheduling_after_each_test():
+    """A LeRobot encoder a test ran in this worker (SVT-AV1, as root in CI) leaves the worker's threads SCHED_FIFO
+    99 (``magvla_data.scheduling``): every process a later test starts would inherit it, and starve the machine
+    (a headless Chromium spinning at that priority left ordinary tasks 5 % of the CPU for minutes)."""
+    yield
+    from magvla_data.scheduling import demote, realtime_threads
+
+    demote(realtime_threads())
+
+
 @pytest.fixture
 def sensapex_sdk():
     """The real ``sensapex`` over the stand-in libum: uMp 1 and 2 at (10000, 10000, 5000) um; yields the devices."""
@@ -234,9 +245,15 @@ HEAVIEST = (
 )
 
 
+REALTIME_PATHS = pytest.StashKey[set[Path]]()
+
+
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The heaviest tests first, then the other slow end-to-end ones (stable order otherwise): the workers share
-    them from the start instead of the last of them becoming the suite's tail."""
+    them from the start instead of the last of them becoming the suite's tail. Runs before ``-m`` deselects any,
+    and keeps the files of the realtime tests for tests/test_layout.py (the Makefile's realtime run)."""
+    config.stash[REALTIME_PATHS] = {Path(str(i.path)) for i in items if i.get_closest_marker("realtime")}
 
     def rank(item: pytest.Item) -> tuple[int, int]:
         heavy = next((i for i, name in enumerate(HEAVIEST) if name in item.nodeid), len(HEAVIEST))

@@ -25,27 +25,37 @@ class Block(importlib.abc.MetaPathFinder):
         if name.split(".")[0] in {"mcap", "foxglove", "lerobot", "av", "rerun", "datasets", "typer"}:
             raise ImportError("not on the GPU image: " + name)
 sys.meta_path.insert(0, Block())
-sys.argv = sys.argv[1:]
-runpy.run_path(sys.argv[0], run_name="__main__")
+runs, args = [], []
+for arg in sys.argv[1:] + ["::"]:  # SCRIPT ARGS :: SCRIPT ARGS ...: one after another, in this one interpreter
+    if arg != "::":
+        args.append(arg)
+        continue
+    sys.argv, args = args, []
+    runpy.run_path(sys.argv[0], run_name="__main__")
 """
 
 
-def _run(script: str, *args: str) -> dict:
-    done = subprocess.run(
-        [sys.executable, "-c", BLOCKER, str(ROOT / "benchmarks" / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
+def _run(*runs: tuple[str, ...]) -> list[dict]:
+    """Each ``(script, *args)`` with ``--json``, one after another in one fresh interpreter that cannot import the
+    dataset stack (``BLOCKER``); each one's JSON, in order."""
+    argv = [a for script, *args in runs for a in ("::", str(ROOT / "benchmarks" / script), *args, "--json")][1:]
+    done = subprocess.run([sys.executable, "-c", BLOCKER, *argv], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout)
+    decoder, text, out = json.JSONDecoder(), done.stdout, []
+    while text.strip():
+        result, end = decoder.raw_decode(text.lstrip())
+        out.append(result)
+        text = text.lstrip()[end:]
+    assert len(out) == len(runs), done.stdout[-2000:]
+    return out
 
 
 def test_control_step_and_train_step_benchmarks_run_without_the_dataset_stack() -> None:
-    step = _run("inference.py", "--config", "tiny", "--steps", "4", "--json")
+    step, train = _run(
+        ("inference.py", "--config", "tiny", "--steps", "4"),
+        ("train_step.py", "--config", "tiny", "--batch", "4", "--micro-batch", "2", "--steps", "1"),
+    )
     assert step["cached_ms_median"] > 0 and step["uncached_ms_median"] > 0 and step["image_size"] == 56
-    train = _run("train_step.py", "--config", "tiny", "--batch", "4", "--micro-batch", "2", "--steps", "1", "--json")
     assert train["accumulation"] == 2 and train["data"] == "synthetic" and train["step_s_median"] > 0
     assert 0 < train["trainable_m"] < train["params_m"]  # LoRA: the language model itself stays frozen
 
@@ -133,17 +143,7 @@ def test_the_hardware_against_sim_benchmark_runs_both_backends_on_the_same_layou
 def test_the_build_benchmark_runs_both_paths_at_toy_size() -> None:
     """benchmarks/build_dataset.py end to end on three 2 s episodes: magvla's build and LeRobot's default path write
     the same features (LeRobot's add_frame refuses a frame that lacks one), and the ratio comes out."""
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "build_dataset.py"), "--episodes", "3", "--max-duration", "2"]
-        + ["--codec-frames", "6", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    result = json.loads(done.stdout.splitlines()[-1])
+    result = _script("build_dataset.py", "--episodes", "3", "--max-duration", "2", "--codec-frames", "6")
     assert result["episodes"] == 3 and result["frames_10hz"] > 0 and result["speedup"] > 0
     assert len(result["codecs"]) == 5 and all(c["psnr_db"] > 20 for c in result["codecs"].values())
 
@@ -236,15 +236,7 @@ TOY_RUNS = [
 ]
 
 
-# real-time recorders in processes of their own (LeRobot's four threads and magvla's): they run with the realtime
-# tests, alone (Makefile), rather than load the machine under the wall-clock tests of the parallel phase
-REALTIME_TOY_RUNS = {"lerobot_record.py"}
-
-
-@pytest.mark.parametrize(
-    ("script", "args", "check"),
-    [pytest.param(*run, id=run[0], marks=[pytest.mark.realtime] * (run[0] in REALTIME_TOY_RUNS)) for run in TOY_RUNS],
-)
+@pytest.mark.parametrize(("script", "args", "check"), TOY_RUNS, ids=[run[0] for run in TOY_RUNS])
 def test_a_benchmark_script_gives_its_figures_at_toy_size(script: str, args: tuple[str, ...], check) -> None:
     assert check(_script(script, *args))
 
@@ -359,6 +351,7 @@ def test_every_benchmark_script_runs_at_toy_size_here_or_is_listed_without() -> 
     text = Path(__file__).read_text().split("WITHOUT_A_TOY_RUN: set[str] =")[0]
     run = {name for name in scripts if f'"{name}"' in text or f"benchmarks/{name} " in text or name[:-3] in text}
     others = [p for p in (ROOT / "tests").rglob("test_*.py") if p != Path(__file__)]  # a toy run in its own test
-    run |= {name for name in scripts if any(f'"benchmarks" / "{name}"' in p.read_text() for p in others)}
+    in_others = ('"benchmarks" / "{}"', '_script("{}"')
+    run |= {name for name in scripts if any(f.format(name) in p.read_text() for p in others for f in in_others)}
     run.add("gpu.sh")  # needs CUDA; what it runs (inference.py, train_step.py) runs above on the CPU
     assert scripts - run == WITHOUT_A_TOY_RUN, sorted((scripts - run) ^ WITHOUT_A_TOY_RUN)

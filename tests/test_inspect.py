@@ -1,3 +1,4 @@
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +35,9 @@ def test_raw_episode_recording_has_video_arms_phase_and_prompt(sim_raw: Path, tm
     assert out.stat().st_size < 40e6  # compressed frames, not raw pixels
 
 
-def test_dataset_episode_recording_uses_the_mp4(sim_raw: Path, tmp_path: Path) -> None:
+def test_dataset_episode_recording_uses_the_mp4(sim_ds: Path, tmp_path: Path) -> None:
     ds = tmp_path / "DS"
-    assert runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(ds), "--include-timeout"]).exit_code == 0
+    shutil.copytree(sim_ds, ds)  # sim_raw as build-dataset --include-timeout builds it (the shared one stays as it is)
     out = tmp_path / "ds.rrd"
     result = runner.invoke(app, ["inspect", str(ds / "train"), "--episode", "1", "--save", str(out)])
     assert result.exit_code == 0, result.output
@@ -55,7 +56,7 @@ def test_bad_paths_are_explained(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "choose exactly one" in result.stderr
 
 
-def test_dataset_episode_embeds_only_its_own_span_of_the_video(sim_raw: Path, tmp_path: Path) -> None:
+def test_dataset_episode_embeds_only_its_own_span_of_the_video(sim_ds: Path, tmp_path: Path) -> None:
     """The split's MP4 holds every episode; inspect cuts this episode's span out (packets copied, frames equal)."""
     import av
     import pandas as pd
@@ -64,7 +65,7 @@ def test_dataset_episode_embeds_only_its_own_span_of_the_video(sim_raw: Path, tm
     from magvla_data.inspect import episode_video
 
     ds = tmp_path / "DS"
-    assert runner.invoke(app, ["build-dataset", str(sim_raw), "--out", str(ds), "--include-timeout"]).exit_code == 0
+    shutil.copytree(sim_ds, ds)
     root = ds / "train"
     meta = pd.concat(pd.read_parquet(p) for p in sorted((root / "meta" / "episodes").rglob("*.parquet")))
     assert len(meta) >= 2

@@ -4,6 +4,8 @@ subpackage has its test folder (tests/<name>/ for magvla_data, tests/model/<name
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARIES = {"magvla_data": ROOT / "tests", "magvla_model": ROOT / "tests" / "model"}
 
@@ -112,3 +114,19 @@ def test_no_two_floors_of_a_library_import_each_other() -> None:
 # simulator as rig parts, sits in rig but needs sim (the simulated devices) and record's takeover trigger, and
 # rig/hardware.py opens it; the two belong a floor above rig, sim and record
 KNOWN_LOOPS = {"magvla_data": {("record", "rig"), ("rig", "sim")}}
+
+
+def test_every_realtime_test_is_in_a_file_the_makefiles_realtime_run_collects(request) -> None:  # noqa: ANN001
+    """`make unit` collects the realtime run from the files that spell the realtime marker (the Makefile's
+    REALTIME_FILES): a realtime test elsewhere (marked through a helper or a parametrization) would never run."""
+    makefile = (ROOT / "Makefile").read_text()
+    mark = "mark" + ".realtime"  # spelled apart: this file holds no realtime test, and the grep should not list it
+    assert (
+        "REALTIME_FILES = $(shell grep -rl --include='test_*.py' '" + mark.replace(".", "\\.") + "' tests)" in makefile
+    )
+    from tests.conftest import REALTIME_PATHS
+
+    marked = request.config.stash[REALTIME_PATHS]
+    if not marked:
+        pytest.skip("no realtime test collected in this run (run with the whole suite)")
+    assert all(mark in path.read_text() for path in marked), marked

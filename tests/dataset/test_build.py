@@ -117,11 +117,10 @@ def test_side_files_describe_the_dataset(built: Path) -> None:
     assert "phase" in info["features"] and not any(k.startswith("observation.phase") for k in info["features"])
 
 
-def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, tmp_path: Path) -> None:
+def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, sim_ds: Path) -> None:
     with pytest.raises(DatasetBuildError, match="already exists; pass --overwrite"):
         build_dataset([sim_raw], built, BuildConfig(include_timeout=True))
-    again = tmp_path / "DS2"
-    build_dataset([sim_raw], again, BuildConfig(include_timeout=True))
+    again = sim_ds  # the same session and configuration built again, by the library, in another test's process
     assert _digest(again) == _digest(built)
     assert json.loads((again / "split.json").read_text()) == json.loads((built / "split.json").read_text())
 

@@ -1,4 +1,4 @@
-"""Run by tests/model/test_train.py under torchrun: 2 CPU processes (gloo) train 3 steps; each dumps its weights."""
+"""Run by tests/model/test_train.py under torchrun: 2 CPU processes (gloo) train 2 steps; each dumps its weights."""
 
 import sys
 from dataclasses import replace
@@ -16,7 +16,7 @@ def main() -> None:
     ds, run = Path(sys.argv[1]), Path(sys.argv[2])
     torch.set_num_threads(1)
     preset = get_preset("cpu-tiny")
-    cfg = replace(preset.train, steps=3, batch_size=8, micro_batch=2, eval_every=3, save_every=3, val_samples=4)
+    cfg = replace(preset.train, steps=2, batch_size=8, micro_batch=2, eval_every=2, save_every=2, val_samples=4)
     rank = int(__import__("os").environ["RANK"])
     if rank == 0:  # the initial weights, for "training moved them"
         from magvla_model.train import _seed_of

@@ -4,10 +4,8 @@ on loopback (benchmarks/async_inference.py at toy size, configured by docs/lerob
 
 from __future__ import annotations
 
-import json
 import pickle
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -120,17 +118,11 @@ def test_the_documented_commands_are_the_benchmarks() -> None:
 @pytest.mark.slow
 def test_lerobots_robot_client_drives_magvla_sim_from_the_policy_server(tiny_run: Path) -> None:
     """The benchmark at toy size: the server a process of its own on loopback, LeRobot's RobotClient with the
-    documented options, 3 s of control each way."""
-    done = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "async_inference.py"), "--policy", str(policy_dir(tiny_run))]
-        + ["--duration", "3", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=ROOT,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    result = json.loads(done.stdout)
+    documented options, 3 s of control each way (the benchmark runs in this process, as test_benchmarks runs the
+    others, which has imported LeRobot's client already)."""
+    from tests.test_benchmarks import _script
+
+    result = _script("async_inference.py", "--policy", str(policy_dir(tiny_run)), "--duration", "3")
     for way in ("async", "sync"):  # the rates themselves are the benchmark's figures (a loaded CI: lower)
         assert result[way]["actions"] >= 5 and 0 < result[way]["control_hz"] <= 11, result
     assert result["async"]["chunks"] >= 5 and result["async"]["chunk_latency"]["p50_ms"] > 0, result

@@ -241,20 +241,16 @@ def test_lerobot_teleoperate_and_replay_drive_the_simulated_rig(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("options", "says"),
-    [
-        (["--robot.type=magvla_sim", "--robot.task=D"], "error: `robot.task`: must be one of A, B, C, got 'D'"),
-        (["--robot.type=magvla_rig", "--robot.rig_config=BAD"], "error: `robot.rig_config`: "),
-    ],
-    ids=["task", "bad-rig-config"],
-)
-def test_lerobots_cli_prints_a_bad_plugin_option_in_one_line(tmp_path: Path, options: list[str], says: str) -> None:
+def test_lerobots_cli_prints_a_bad_plugin_option_in_one_line(tmp_path: Path) -> None:
+    """A bad rig config in LeRobot's own CLI: one line naming the option and the cause. Every plugin config raises
+    the same error (the next test, in this process: the task, the seed, a missing or bad rig config...), which
+    LeRobot's parser prints in that one line, so one process shows it for all."""
     bad = tmp_path / "rig.yaml"
     bad.write_text(EXAMPLE.read_text().replace("um_per_tick: 1.0", "um_per_tick: -3", 1))
-    argv = [a.replace("BAD", str(bad)) for a in options]
+    says = "error: `robot.rig_config`: "
     done = subprocess.run(
-        [str(BIN / "lerobot-teleoperate"), *argv, "--teleop.type=magvla_scripted"],
+        [str(BIN / "lerobot-teleoperate"), "--robot.type=magvla_rig", f"--robot.rig_config={bad}"]
+        + ["--teleop.type=magvla_scripted"],
         capture_output=True,
         text=True,
         timeout=300,

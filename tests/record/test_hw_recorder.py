@@ -46,7 +46,7 @@ def rig(sensapex_sdk, openhaptics_sdk, fake_camera):
     rig.close()
 
 
-@pytest.mark.realtime  # its 120 Hz loop's tick accounting is a wall-clock bound: run alone (Makefile)
+@pytest.mark.realtime  # its 120 Hz loop's tick accounting is a wall-clock bound: run apart from the rest (Makefile)
 def test_keyboard_controls_start_next_rerecord_and_quit(tmp_path: Path, rig) -> None:
     hw, devices, _, _ = rig
     keys = ScriptedKeys([(0.1, "s"), (1.0, "n"), (0.7, "r"), (0.6, "e"), (0.2, "q")])
@@ -163,7 +163,7 @@ def test_lost_manipulator_stops_both_arms_and_keeps_the_episode(tmp_path: Path, 
     assert read_episode(session.path_of(session.episodes[0])).complete
 
 
-@pytest.mark.realtime  # the stall marked only where the camera stopped: a starved reader looks like one (run alone)
+@pytest.mark.realtime  # the stall marked only where the camera stopped: a starved reader looks like one (run apart)
 def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     hw, _, _, capture_cls = rig
 

@@ -64,7 +64,7 @@ def test_sigkill_loses_at_most_one_second_of_the_episode_in_flight(tmp_path: Pat
 
 
 @pytest.mark.slow
-@pytest.mark.realtime  # a wall-clock bound: run alone (Makefile)
+@pytest.mark.realtime  # a wall-clock bound: run apart from the rest (Makefile)
 @pytest.mark.parametrize("kill_after_s", [1.3, 2.9])
 def test_sigkill_of_the_hardware_recorder_loses_at_most_a_quarter_second(tmp_path: Path, kill_after_s: float) -> None:
     """`magvla record --backend hardware` (its code path, on the simulated rig) killed with SIGKILL mid-episode: the

@@ -842,15 +842,28 @@ def _cut_cache(d: Path, fx: Fixtures) -> None:
 LEFTOVER_MARKS = (".partial-", ".old-", ".tmp", ".recovering")
 
 
+_HASHED: dict[tuple[str, int, int, int], str] = {}  # (path, inode, size, mtime_ns) -> sha256, over the campaign
+
+
+def _digest(p: Path) -> str:
+    """``p``'s sha256, hashed again only when its inode, size or modification time changed (a command that writes
+    a file changes them): the shared fixtures, which every case reads, are hashed once, not twice a case."""
+    st = p.stat()
+    key = (str(p), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _HASHED:
+        _HASHED[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return _HASHED[key]
+
+
 def _digests(*roots: Path) -> dict[str, str]:
     out = {}
     for root in roots:
         if root.is_file():
-            out[str(root)] = hashlib.sha256(root.read_bytes()).hexdigest()
+            out[str(root)] = _digest(root)
         elif root.is_dir():
             for p in root.rglob("*"):
                 if p.is_file() and ".magvla_cache" not in p.parts and p.name != ".magvla.lock":
-                    out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+                    out[str(p)] = _digest(p)
     return out
 
 

@@ -19,7 +19,7 @@ from magvla_data.rig.touch import TouchPair
 from tests.rig.test_simulated import _QuitAfter
 from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
-pytestmark = pytest.mark.realtime  # wall-clock bounds: run alone (Makefile)
+pytestmark = [pytest.mark.realtime, pytest.mark.xdist_group("sim-bridge")]  # wall-clock bounds (Makefile)
 
 
 @pytest.fixture
