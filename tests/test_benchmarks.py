@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from tests import zygote
+
 ROOT = Path(__file__).resolve().parents[1]
 BLOCKER = """
 import importlib.abc, runpy, sys
@@ -155,14 +157,20 @@ def _script(script: str, *args: str) -> dict:
     return json.loads(_script_output(script, *args, "--json"))
 
 
+# the scripts whose programs (LeRobot's console scripts, magvla's) are forked from a zygote that has imported torch
+# and transformers once (tests/zygote.py): ~5 s of CPU a LeRobot tool, five programs in lerobot_record.py
+FORKED = {"lerobot_record.py", "async_inference.py"}
+
+
 def _script_output(script: str, *args: str) -> str:
     """What ``python benchmarks/SCRIPT ARGS`` prints, run in this process as ``_script`` runs it."""
     path = ROOT / "benchmarks" / script
     out = io.StringIO()
     argv, saved_path, saved_env = sys.argv, list(sys.path), dict(os.environ)
     sys.argv, sys.path[:0] = [str(path), *args], [str(path.parent)]
+    forked = zygote.as_subprocess() if script in FORKED else contextlib.nullcontext()
     try:
-        with contextlib.redirect_stdout(out):
+        with contextlib.redirect_stdout(out), forked:
             runpy.run_path(str(path), run_name="__main__")
     except SystemExit as exit_:
         assert exit_.code in (0, None), f"{script} exited {exit_.code}"

@@ -1,6 +1,7 @@
 """LeRobot's own tools on a magvla dataset: docs/curation.md's lerobot-edit-dataset command, as written (the real
-console script, in a subprocess), deletes an episode in place; the result reloads in LeRobot, and magvla trains on
-it. The docs test leaves that command to this test (tests/test_docs.py, ``EDIT_TOOLS``)."""
+console script, in a process forked from tests/zygote.py), deletes an episode in place; the result reloads in
+LeRobot, and magvla trains on it. The docs test leaves that command to this test (tests/test_docs.py,
+``EDIT_TOOLS``)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import math
 import os
 import shlex
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests import zygote
 
 BIN = Path(sys.executable).parent
 DOC = Path(__file__).resolve().parents[2] / "docs" / "curation.md"
@@ -42,7 +44,7 @@ def test_lerobot_edit_dataset_deletes_an_episode_and_magvla_trains_on_the_result
     assert before.meta.total_episodes == 2
     kept_frames = before.meta.total_frames - int(before.meta.episodes[0]["length"])
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")}
-    done = subprocess.run(
+    done = zygote.run(
         [str(BIN / "lerobot-edit-dataset"), *args], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300
     )
     from tests.test_docs import _arrow_exit_abort

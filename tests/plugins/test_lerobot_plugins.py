@@ -4,13 +4,14 @@ stand-ins), and LeRobot's own console scripts (lerobot-record, -teleoperate, -re
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests import zygote
 
 BIN = Path(sys.executable).parent
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
@@ -176,7 +177,7 @@ def _lerobot_recorded(computed_once, tmp_path_factory: pytest.TempPathFactory) -
         root = tmp_path_factory.mktemp("lerobot_record")
         trace = root / "observations.txt"  # the capture time of every observation (the robot's benchmark hook)
         env = {**_env(root), "MAGVLA_OBSERVATION_TRACE": str(trace)}
-        done = subprocess.run(
+        done = zygote.run(
             [str(BIN / "lerobot-record"), *commands["lerobot-record"]],
             cwd=root,
             env=env,
@@ -229,7 +230,7 @@ def test_lerobot_teleoperate_and_replay_drive_the_simulated_rig(
     if tool == "lerobot-replay":
         root = _lerobot_recorded(computed_once, tmp_path_factory)[0]
         shutil.copytree(root / "LR", tmp_path / "LR")  # the shared recording stays as it was
-    ran = subprocess.run(
+    ran = zygote.run(
         [str(BIN / tool), *documented_tool_commands()[tool]],
         cwd=tmp_path,
         env=_env(tmp_path),
@@ -248,9 +249,10 @@ def test_lerobots_cli_prints_a_bad_plugin_option_in_one_line(tmp_path: Path) -> 
     bad = tmp_path / "rig.yaml"
     bad.write_text(EXAMPLE.read_text().replace("um_per_tick: 1.0", "um_per_tick: -3", 1))
     says = "error: `robot.rig_config`: "
-    done = subprocess.run(
+    done = zygote.run(
         [str(BIN / "lerobot-teleoperate"), "--robot.type=magvla_rig", f"--robot.rig_config={bad}"]
         + ["--teleop.type=magvla_scripted"],
+        env=_env(tmp_path),
         capture_output=True,
         text=True,
         timeout=300,
