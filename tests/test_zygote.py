@@ -1,0 +1,106 @@
+"""tests/zygote.py: a program forked from the zygote behaves as the same program started fresh."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from tests import zygote
+
+PROGRAM = """
+import json, os, sys, numpy
+print(json.dumps({"argv": sys.argv, "cwd": os.getcwd(), "env": os.environ.get("MAGVLA_ZYGOTE_TEST"),
+                  "path0": sys.path[0], "torch": "torch" in sys.modules, "rand": float(numpy.random.rand()),
+                  "pid": os.getpid()}))
+sys.stderr.write("to stderr\\n")
+sys.exit(int(sys.argv[1]))
+"""
+
+
+def _env(**extra: str) -> dict[str, str]:
+    return {**os.environ, "HF_HUB_OFFLINE": "1", **extra}
+
+
+def test_a_forked_program_gets_its_argv_folder_environment_and_exit_code(tmp_path: Path) -> None:
+    import json
+
+    script = tmp_path / "program.py"
+    script.write_text(PROGRAM)
+    runs = [
+        zygote.run(
+            [sys.executable, str(script), str(code)],
+            cwd=tmp_path,
+            env=_env(MAGVLA_ZYGOTE_TEST=str(code)),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        for code in (0, 3)
+    ]
+    said = [json.loads(r.stdout) for r in runs]
+    assert [r.returncode for r in runs] == [0, 3] and all(r.stderr == "to stderr\n" for r in runs)
+    assert [s["argv"] for s in said] == [[str(script), "0"], [str(script), "3"]]
+    assert all(s["cwd"] == str(tmp_path) and s["path0"] == str(tmp_path) for s in said)
+    assert [s["env"] for s in said] == ["0", "3"]
+    assert all(s["torch"] for s in said)  # preloaded: the program did not import it
+    assert said[0]["rand"] != said[1]["rand"]  # numpy seeded afresh in each child, not the zygote's state
+    assert said[0]["pid"] != said[1]["pid"] and os.getpid() not in (said[0]["pid"], said[1]["pid"])
+
+
+def test_kill_9_poll_and_wait_behave_as_a_subprocess(tmp_path: Path) -> None:
+    child = zygote.popen(
+        [sys.executable, "-u", "-c", "import time; print('up', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE,
+        env=_env(),
+        text=True,
+    )
+    assert isinstance(child, subprocess.Popen)  # -c is not forked: an ordinary subprocess
+    child.kill()
+    child.wait()
+    sleeper = tmp_path / "sleep.py"
+    sleeper.write_text("import time\nprint('up', flush=True)\ntime.sleep(60)\n")
+    forked = zygote.popen([sys.executable, "-u", str(sleeper)], stdout=subprocess.PIPE, env=_env(), text=True)
+    assert isinstance(forked, zygote.ForkedProcess)
+    assert forked.stdout is not None and forked.stdout.readline() == "up\n"
+    assert forked.poll() is None
+    try:
+        forked.wait(timeout=0.2)
+        raise AssertionError("wait returned while the program ran")
+    except subprocess.TimeoutExpired:
+        pass
+    forked.send_signal(signal.SIGKILL)
+    assert forked.wait(timeout=30) == -signal.SIGKILL
+    with forked.stdout:
+        assert forked.stdout.read() == ""
+
+
+def test_another_environment_gets_another_zygote_and_other_programs_a_plain_subprocess(tmp_path: Path) -> None:
+    script = tmp_path / "hub.py"
+    script.write_text("import huggingface_hub.constants as c, sys\nprint(c.HF_HUB_OFFLINE)\n")
+    online = {k: v for k, v in os.environ.items() if k != "HF_HUB_OFFLINE"}
+    said = {
+        name: zygote.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120).stdout
+        for name, env in (("offline", _env()), ("online", online))
+    }
+    assert said == {"offline": "True\n", "online": "False\n"}  # read at import, under each one's environment
+    assert zygote._fingerprint(_env()) != zygote._fingerprint(online)
+    assert zygote._fingerprint(_env(HF_LEROBOT_HOME="a")) == zygote._fingerprint(_env(HF_LEROBOT_HOME="b"))
+    shell = zygote.run(["/bin/sh", "-c", "echo $0"], capture_output=True, text=True, timeout=30)
+    assert shell.returncode == 0 and shell.stdout == "/bin/sh\n"
+
+
+def test_a_console_script_runs_from_its_shebang(tmp_path: Path) -> None:
+    """A console script (``#!`` this interpreter) runs as its own ``__main__``, its exit code the program's."""
+    tool = tmp_path / "tool"
+    tool.write_text(
+        f"#!{sys.executable}\nimport sys\nif __name__ == '__main__':\n    sys.exit(sys.argv[1:] == ['x'])\n"
+    )
+    # (the exit code: 1 given x, else 0)
+    tool.chmod(0o755)
+    forked = zygote.popen([str(tool), "x"], env=_env())
+    assert isinstance(forked, zygote.ForkedProcess) and forked.wait(timeout=120) == 1
+    assert zygote.run([str(tool), "x"], env=_env(), timeout=120).returncode == 1
+    assert zygote.run([str(tool)], env=_env(), timeout=120).returncode == 0
