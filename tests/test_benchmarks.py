@@ -223,10 +223,10 @@ TOY_RUNS = [
         ("--frames", "6", "--repeats", "1"),
         lambda r: r["frames"] == 6 and math.isfinite(r["camera_ms_per_frame"]),
     ),
-    (  # both recorders killed 1 s into their own episodes; how much each kept is the figure, not checked here (a
+    (  # both recorders killed 0.5 s into their own episodes; how much each kept is the figure, not checked here (a
         # starved process on a loaded machine keeps less), but each recorded, was killed, and was read back
         "lerobot_record.py",
-        ("--duration", "2", "--kill-at", "1"),
+        ("--duration", "1", "--kill-at", "0.5"),
         lambda r: (
             r["magvla"]["frames"] > 0
             and r["lerobot"]["frames"] > 0

@@ -13,7 +13,7 @@ importing LeRobot and magvla itself, so what LeRobot reads from the environment 
 program's. Only the modules named in PRELOAD were imported under the zygote's environment: a program whose
 environment differs from it in a variable such modules may read at import (PREFIXES) gets a zygote of its own, and
 a command that is not a Python program of this interpreter (or passes interpreter options other than -u) runs as
-an ordinary subprocess.
+an ordinary subprocess, as does every command when MAGVLA_TEST_NO_ZYGOTE is set.
 """
 
 from __future__ import annotations
@@ -91,6 +91,17 @@ class _Zygote:
         assert self.process.stdout is not None
         if self.process.stdout.readline() != b"ready\n":
             raise RuntimeError("the zygote did not start")
+        atexit.register(self.close)
+
+    def close(self) -> None:
+        """End the zygote (its stdin closes) and reap it, so that its CPU time and its children's count as this
+        process's (``time make unit``)."""
+        assert self.process.stdin is not None
+        self.process.stdin.close()
+        try:
+            self.process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
 
     def fork(self, request: dict[str, Any], fds: list[int]) -> tuple[socket.socket, int]:
         conn = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -209,7 +220,7 @@ def popen(
     """``cmd`` forked from the zygote for its environment (module docstring), else ``subprocess.Popen``."""
     args = [os.fspath(a) for a in cmd]
     env = dict(os.environ if env is None else env)
-    plan = _plan(args)
+    plan = None if os.environ.get("MAGVLA_TEST_NO_ZYGOTE") else _plan(args)
     if plan is None or stderr == subprocess.STDOUT:
         return _POPEN(
             args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,

@@ -19,6 +19,7 @@ import selectors
 import signal
 import socket
 import sys
+import warnings
 from typing import Any
 
 
@@ -30,6 +31,10 @@ def _serve(path: str) -> tuple[dict[str, Any], list[int]]:
     sel = selectors.DefaultSelector()
     sel.register(listener, selectors.EVENT_READ, "accept")
     sel.register(sys.stdin.fileno(), selectors.EVENT_READ, "stdin")
+    # torch's and OpenCV's idle native threads make Python 3.12 warn at every fork; the child gets only this thread,
+    # as it would by starting afresh (no pool of theirs has run here: nothing was computed)
+    warnings.filterwarnings("ignore", r"This process \(pid=\d+\) is multi-threaded", DeprecationWarning)
+    fork_warning = warnings.filters[0]
     print("ready", flush=True)
     waiting: dict[int, tuple[int, socket.socket]] = {}  # pidfd -> (pid, the caller's connection)
     while True:
@@ -42,6 +47,7 @@ def _serve(path: str) -> tuple[dict[str, Any], list[int]]:
                 message, fds, _, _ = socket.recv_fds(conn, 1 << 20, 3)
                 pid = os.fork()
                 if pid == 0:
+                    warnings.filters.remove(fork_warning)
                     sel.close()
                     listener.close()
                     for pidfd, (_, other) in waiting.items():
