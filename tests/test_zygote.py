@@ -1,4 +1,6 @@
-"""tests/zygote.py: a program forked from the zygote behaves as the same program started fresh."""
+"""tests/zygote.py: a program forked from the zygote behaves as the same program started fresh. These use a zygote
+that preloads only what they look at (LIGHT; the suite's own preloads torch, ~7 s of CPU to start): the mechanism
+is the same."""
 
 from __future__ import annotations
 
@@ -13,11 +15,14 @@ from tests import zygote
 PROGRAM = """
 import json, os, sys, numpy
 print(json.dumps({"argv": sys.argv, "cwd": os.getcwd(), "env": os.environ.get("MAGVLA_ZYGOTE_TEST"),
-                  "path0": sys.path[0], "torch": "torch" in sys.modules, "rand": float(numpy.random.rand()),
-                  "pid": os.getpid()}))
+                  "path0": sys.path[0], "hub": "huggingface_hub.constants" in sys.modules,
+                  "rand": float(numpy.random.rand()), "pid": os.getpid()}))
 sys.stderr.write("to stderr\\n")
 sys.exit(int(sys.argv[1]))
 """
+
+
+LIGHT = ("numpy", "huggingface_hub.constants")
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -37,6 +42,7 @@ def test_a_forked_program_gets_its_argv_folder_environment_and_exit_code(tmp_pat
             capture_output=True,
             text=True,
             timeout=120,
+            preload=LIGHT,
         )
         for code in (0, 3)
     ]
@@ -45,7 +51,7 @@ def test_a_forked_program_gets_its_argv_folder_environment_and_exit_code(tmp_pat
     assert [s["argv"] for s in said] == [[str(script), "0"], [str(script), "3"]]
     assert all(s["cwd"] == str(tmp_path) and s["path0"] == str(tmp_path) for s in said)
     assert [s["env"] for s in said] == ["0", "3"]
-    assert all(s["torch"] for s in said)  # preloaded: the program did not import it
+    assert all(s["hub"] for s in said)  # preloaded: the program did not import it
     assert said[0]["rand"] != said[1]["rand"]  # numpy seeded afresh in each child, not the zygote's state
     assert said[0]["pid"] != said[1]["pid"] and os.getpid() not in (said[0]["pid"], said[1]["pid"])
 
@@ -56,13 +62,16 @@ def test_kill_9_poll_and_wait_behave_as_a_subprocess(tmp_path: Path) -> None:
         stdout=subprocess.PIPE,
         env=_env(),
         text=True,
+        preload=LIGHT,
     )
     assert isinstance(child, subprocess.Popen)  # -c is not forked: an ordinary subprocess
     child.kill()
     child.wait()
     sleeper = tmp_path / "sleep.py"
     sleeper.write_text("import time\nprint('up', flush=True)\ntime.sleep(60)\n")
-    forked = zygote.popen([sys.executable, "-u", str(sleeper)], stdout=subprocess.PIPE, env=_env(), text=True)
+    forked = zygote.popen(
+        [sys.executable, "-u", str(sleeper)], stdout=subprocess.PIPE, env=_env(), text=True, preload=LIGHT
+    )
     assert isinstance(forked, zygote.ForkedProcess)
     assert forked.stdout is not None and forked.stdout.readline() == "up\n"
     assert forked.poll() is None
@@ -82,7 +91,9 @@ def test_another_environment_gets_another_zygote_and_other_programs_a_plain_subp
     script.write_text("import huggingface_hub.constants as c, sys\nprint(c.HF_HUB_OFFLINE)\n")
     online = {k: v for k, v in os.environ.items() if k != "HF_HUB_OFFLINE"}
     said = {
-        name: zygote.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120).stdout
+        name: zygote.run(
+            [sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=120, preload=LIGHT
+        ).stdout
         for name, env in (("offline", _env()), ("online", online))
     }
     assert said == {"offline": "True\n", "online": "False\n"}  # read at import, under each one's environment
@@ -100,7 +111,6 @@ def test_a_console_script_runs_from_its_shebang(tmp_path: Path) -> None:
     )
     # (the exit code: 1 given x, else 0)
     tool.chmod(0o755)
-    forked = zygote.popen([str(tool), "x"], env=_env())
+    forked = zygote.popen([str(tool), "x"], env=_env(), preload=LIGHT)
     assert isinstance(forked, zygote.ForkedProcess) and forked.wait(timeout=120) == 1
-    assert zygote.run([str(tool), "x"], env=_env(), timeout=120).returncode == 1
-    assert zygote.run([str(tool)], env=_env(), timeout=120).returncode == 0
+    assert zygote.run([str(tool)], env=_env(), timeout=120, preload=LIGHT).returncode == 0

@@ -45,7 +45,7 @@ MAY_DIFFER = {"HF_LEROBOT_HOME", "HF_LEROBOT_CALIBRATION", "PYTHONUNBUFFERED", "
 MAX_ZYGOTES = 3  # per test process; further environments run as ordinary subprocesses
 _POPEN = subprocess.Popen  # the real one, whoever replaces the module's attribute (tests/test_benchmarks.py)
 
-_zygotes: dict[tuple[tuple[str, str], ...], _Zygote] = {}
+_zygotes: dict[tuple[tuple[str, ...], tuple[tuple[str, str], ...]], _Zygote] = {}
 _lock = threading.Lock()
 
 
@@ -77,12 +77,12 @@ def _plan(cmd: list[str]) -> dict[str, Any] | None:
 
 
 class _Zygote:
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], preload: tuple[str, ...]) -> None:
         self.folder = tempfile.mkdtemp(prefix="magvla-zygote-")
         atexit.register(shutil.rmtree, self.folder, True)
         self.path = os.path.join(self.folder, "socket")
         self.process = _POPEN(
-            [sys.executable, str(SERVER), self.path, *PRELOAD],
+            [sys.executable, str(SERVER), self.path, *preload],
             env={k: v for k, v in env.items() if k not in MAY_DIFFER},
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
@@ -216,8 +216,10 @@ def popen(
     env: dict[str, str] | None = None,
     text: bool = False,
     start_new_session: bool = False,
+    preload: tuple[str, ...] = PRELOAD,
 ) -> ForkedProcess | subprocess.Popen[Any]:
-    """``cmd`` forked from the zygote for its environment (module docstring), else ``subprocess.Popen``."""
+    """``cmd`` forked from the zygote for its environment (module docstring), else ``subprocess.Popen``.
+    ``preload``: what that zygote imports (another set, another zygote: tests/test_zygote.py's light one)."""
     args = [os.fspath(a) for a in cmd]
     env = dict(os.environ if env is None else env)
     plan = None if os.environ.get("MAGVLA_TEST_NO_ZYGOTE") else _plan(args)
@@ -226,11 +228,11 @@ def popen(
             args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,
             start_new_session=start_new_session,
         )  # fmt: skip
-    key = _fingerprint(env)
+    key = (preload, _fingerprint(env))
     with _lock:
         zygote = _zygotes.get(key)
         if zygote is None and len(_zygotes) < MAX_ZYGOTES:
-            zygote = _zygotes[key] = _Zygote(env)
+            zygote = _zygotes[key] = _Zygote(env, preload)
     if zygote is None:
         return _POPEN(
             args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,
