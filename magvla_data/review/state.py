@@ -27,6 +27,7 @@ from magvla_data.episodes import apply_check, check_args, check_episode, finish_
 from magvla_data.errors import BadInput
 from magvla_data.labels.override import move_switch
 from magvla_data.record.curation import CURATION, CurationError, decide
+from magvla_data.record.lock import holder
 from magvla_data.record.reader import RawEpisode, RawEpisodeError, read_episode, read_first_frame
 from magvla_data.record.session import MANIFEST, Session
 from magvla_data.review.timeline import timeline
@@ -62,6 +63,7 @@ class ReviewState:
         self._checks: dict[tuple[str, int, int], dict[str, Any]] = {}
         self._episodes: OrderedDict[tuple[str, int, int], RawEpisode] = OrderedDict()
         self._files: dict[tuple[int, int], Path] = {}  # (session, index) -> file, as the last rows named it
+        self._manifest: tuple[str, list[dict[str, Any]]] | None = None  # (its key, manifest_rows) last read
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._checker: threading.Thread | None = None
@@ -82,7 +84,7 @@ class ReviewState:
         """Every row with what the checks found so far and its flags, with the key its check is cached under
         (None for an episode not finished or missing); duplicates are found across all the sessions, so one row
         needs them all."""
-        rows = manifest_rows(self.roots)
+        rows = self._manifest_rows()
         sessions = {str(r): i for i, r in enumerate(self.roots)}
         keys = []
         for row in rows:
@@ -100,6 +102,19 @@ class ReviewState:
         for row in rows:
             row["flags"] = flags(row)
         return list(zip(rows, keys, strict=True))
+
+    def _manifest_rows(self) -> list[dict[str, Any]]:
+        """``manifest_rows`` of the sessions, read again only when ``version()`` or a session's lock holder changed
+        (a recorder that ended or died: reading the session then recovers its orphaned episode); each row a copy
+        (the callers set its keys)."""
+        version = self.version() + repr([holder(root) for root in self.roots])
+        with self._lock:
+            cached = self._manifest
+        if cached is None or cached[0] != version:
+            cached = (version, manifest_rows(self.roots))
+            with self._lock:
+                self._manifest = cached
+        return [dict(row) for row in cached[1]]
 
     def rows(self) -> dict[str, Any]:
         """Every episode's row with its flags, the flagged first (then session and index order)."""

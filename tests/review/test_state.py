@@ -218,3 +218,29 @@ def test_a_session_being_recorded_is_reviewed_and_its_episode_in_flight_is_read_
     finally:
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
+
+
+def test_the_rows_are_read_again_only_when_a_session_changed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each page request builds rows; the manifests and side files are read again only when one of them changed or
+    a session's lock holder did (a recorder that started, ended or died), and a change shows at once."""
+    import magvla_data.review.state as state_module
+    from magvla_data.record.lock import SessionLock
+
+    raw = synthetic_session(tmp_path / "RAW")
+    reads: list[int] = []
+    real = state_module.manifest_rows
+    monkeypatch.setattr(state_module, "manifest_rows", lambda roots: reads.append(1) or real(roots))
+    state = ReviewState([raw], check_in_background=False)
+    for _ in range(3):
+        state.rows()
+        state.row(0, 1)["status"] = "changed by a caller"  # a copy: the next request does not see it
+    assert len(reads) == 1 and state.row(0, 1)["status"] == "complete"
+    runner.invoke(app, ["episodes", "reject", str(raw), "--episode", "1", "--reason", "cargo lost"])  # the CLI
+    assert state.row(0, 1)["status"] == "rejected" and len(reads) == 2
+    lock = SessionLock.acquire(raw, "magvla record")  # a recorder starts: the same files, another holder
+    state.rows()
+    assert len(reads) == 3
+    lock.release()
+    state.rows()
+    state.rows()
+    assert len(reads) == 4
