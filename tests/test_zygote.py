@@ -114,3 +114,20 @@ def test_a_console_script_runs_from_its_shebang(tmp_path: Path) -> None:
     forked = zygote.popen([str(tool), "x"], env=_env(), preload=LIGHT)
     assert isinstance(forked, zygote.ForkedProcess) and forked.wait(timeout=120) == 1
     assert zygote.run([str(tool)], env=_env(), timeout=120, preload=LIGHT).returncode == 0
+
+
+def test_a_program_ends_as_the_interpreter_ends_it(tmp_path: Path) -> None:
+    """An uncaught exception: its traceback and exit code 1; atexit handlers and non-daemon threads still run
+    (the child leaves by os._exit only after them)."""
+    script = tmp_path / "ending.py"
+    script.write_text(
+        "import atexit, sys, threading, time\n"
+        "atexit.register(lambda: print('atexit ran', flush=True))\n"
+        "threading.Thread(target=lambda: (time.sleep(0.3), print('thread ended', flush=True))).start()\n"
+        "raise ValueError('the cause')\n"
+    )
+    done = zygote.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True, preload=LIGHT)
+    assert done.returncode == 1 and done.stderr.strip().endswith("ValueError: the cause"), done.stderr
+    assert done.stdout.splitlines() == ["thread ended", "atexit ran"]
+    fresh = subprocess.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True)
+    assert (fresh.returncode, fresh.stdout) == (done.returncode, done.stdout)  # as a fresh interpreter

@@ -4,10 +4,11 @@
 
 A request (one SOCK_SEQPACKET message on SOCKET, with its stdin, stdout and stderr as file descriptors) names a
 Python program as the interpreter would run it: a script's path or a module (``-m``), its argv, working folder and
-environment. The child takes those, resets the signals the interpreter would have, and runs the program at the top
-level of this file, so it ends as a fresh interpreter would: its exit code, or a traceback and 1, atexit and
-non-daemon threads included. The caller gets {"pid": ...} at once and {"returncode": ...} (negative: the signal)
-when the child has ended. The zygote ends when its stdin closes (the test process went away). Standard library only.
+environment. The child takes those, resets the signals the interpreter would have, runs the program at the top
+level of this file and ends as a fresh interpreter would: its exit code, or a traceback and 1, atexit and
+non-daemon threads included (then ``os._exit``: ``_end``). The caller gets {"pid": ...} at once and
+{"returncode": ...} (negative: the signal) when the child has ended. The zygote ends when its stdin closes (the
+test process went away). Standard library only.
 """
 
 from __future__ import annotations
@@ -97,16 +98,57 @@ def _become(request: dict[str, Any], fds: list[int]) -> None:
     sys.path[0] = os.path.dirname(os.path.realpath(request["script"])) if request["script"] else os.getcwd()
 
 
+def _run(request: dict[str, Any]) -> int:
+    """The program, to its end; its exit code (a traceback printed and 1 for an exception, as the interpreter)."""
+    import runpy
+
+    try:
+        if request["script"]:
+            runpy.run_path(request["script"], run_name="__main__")
+        else:
+            runpy.run_module(request["module"], run_name="__main__", alter_sys=True)
+    except SystemExit as exit_:
+        if exit_.code is None or isinstance(exit_.code, int):
+            return exit_.code or 0
+        print(exit_.code, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        sys.excepthook(*sys.exc_info())
+        return -signal.SIGINT
+    except BaseException:
+        sys.excepthook(*sys.exc_info())
+        return 1
+    return 0
+
+
+def _end(code: int) -> None:
+    """End as the interpreter would (non-daemon threads joined, atexit handlers run, output flushed), then leave
+    by ``os._exit``: the interpreter's own teardown would touch every object the zygote imported, copying each page
+    it shares with the zygote (``magvla --version`` forked took 2.2 s that way, against 0.9 s started fresh)."""
+    import atexit
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.main_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    if code == -signal.SIGINT:  # as the interpreter after an uncaught KeyboardInterrupt: killed by SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
+    os._exit(code & 0xFF)
+
+
 if __name__ == "__main__":
+    import gc
+
     for module_name in sys.argv[2:]:
         with contextlib.suppress(ImportError):
             __import__(module_name)
+    gc.freeze()  # what the zygote imported stays out of the children's collections (their pages stay shared)
     request, descriptors = _serve(sys.argv[1])
     _become(request, descriptors)
     del descriptors
-    import runpy
-
-    if request["script"]:
-        runpy.run_path(request["script"], run_name="__main__")
-    else:
-        runpy.run_module(request["module"], run_name="__main__", alter_sys=True)
+    _end(_run(request))
