@@ -8,7 +8,10 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 from tests import zygote
 
@@ -23,6 +26,14 @@ sys.exit(int(sys.argv[1]))
 
 
 LIGHT = ("numpy", "huggingface_hub.constants")
+
+
+@pytest.fixture(autouse=True)
+def _light_zygotes_end() -> Iterator[None]:
+    """The light zygotes end with each test (a test process keeps MAX_ZYGOTES at most, for the suite's own)."""
+    yield
+    for key in [k for k in zygote._zygotes if k[0] == LIGHT]:
+        zygote._zygotes.pop(key).close()
 
 
 def _env(**extra: str) -> dict[str, str]:
