@@ -142,3 +142,14 @@ def test_a_program_ends_as_the_interpreter_ends_it(tmp_path: Path) -> None:
     assert done.stdout.splitlines() == ["thread ended", "atexit ran"]
     fresh = subprocess.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True)
     assert (fresh.returncode, fresh.stdout) == (done.returncode, done.stdout)  # as a fresh interpreter
+
+
+def test_relative_paths_are_the_childs(tmp_path: Path) -> None:
+    """``python script.py`` with cwd=FOLDER runs FOLDER/script.py, as a fresh interpreter started there does."""
+    (tmp_path / "here.py").write_text("import os, sys\nprint(sys.argv[0], os.getcwd())\n")
+    done = zygote.run(
+        [sys.executable, "here.py"], cwd=tmp_path, env=_env(), capture_output=True, text=True, preload=LIGHT
+    )
+    assert done.returncode == 0 and done.stdout == f"here.py {tmp_path}\n", done.stderr
+    assert zygote._plan([sys.executable, "here.py"], str(tmp_path / "elsewhere")) is None  # no such script there
+    assert zygote._plan(["python3", "here.py"], str(tmp_path)) is None  # a name on PATH: a plain subprocess

@@ -53,21 +53,29 @@ def _fingerprint(env: dict[str, str]) -> tuple[tuple[str, str], ...]:
     return tuple(sorted((k, v) for k, v in env.items() if k.startswith(PREFIXES) and k not in MAY_DIFFER))
 
 
-def _plan(cmd: list[str]) -> dict[str, Any] | None:
-    """How the zygote would run ``cmd`` (script or module, argv, -u), or None when it cannot."""
+def _plan(cmd: list[str], cwd: str) -> dict[str, Any] | None:
+    """How the zygote would run ``cmd`` in ``cwd`` (script or module, argv, -u), or None when it cannot. Relative
+    paths are the child's: relative to ``cwd`` (the child runs the script from there, as given, as a fresh
+    interpreter started there would)."""
     exe = os.path.realpath(sys.executable)
     head, *rest = cmd
-    if os.path.realpath(head) == exe:
+
+    def at(path: str) -> str:
+        return os.path.join(cwd, path)  # (an absolute path stays as it is)
+
+    if "/" in head and os.path.realpath(at(head)) == exe:
         unbuffered = False
         while rest and rest[0] == "-u":
             unbuffered, rest = True, rest[1:]
         if rest[:1] == ["-m"] and len(rest) >= 2:
             return {"script": None, "module": rest[1], "argv": [rest[1], *rest[2:]], "unbuffered": unbuffered}
-        if rest and not rest[0].startswith("-") and Path(rest[0]).is_file():
+        if rest and not rest[0].startswith("-") and os.path.isfile(at(rest[0])):
             return {"script": rest[0], "module": None, "argv": rest, "unbuffered": unbuffered}
         return None
+    if "/" not in head:  # a name found on PATH: left to subprocess
+        return None
     try:
-        with open(head, "rb") as f:
+        with open(at(head), "rb") as f:
             first = f.readline(256)
     except OSError:
         return None
@@ -222,7 +230,8 @@ def popen(
     ``preload``: what that zygote imports (another set, another zygote: tests/test_zygote.py's light one)."""
     args = [os.fspath(a) for a in cmd]
     env = dict(os.environ if env is None else env)
-    plan = None if os.environ.get("MAGVLA_TEST_NO_ZYGOTE") else _plan(args)
+    cwd = os.path.abspath(cwd or os.getcwd())
+    plan = None if os.environ.get("MAGVLA_TEST_NO_ZYGOTE") else _plan(args, cwd)
     if plan is None or stderr == subprocess.STDOUT:
         return _POPEN(
             args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,
@@ -244,7 +253,7 @@ def popen(
         fds.append(fd)
         pipes[name] = pipe
         close += to_close
-    request = {**plan, "cwd": os.path.abspath(cwd or os.getcwd()), "env": env, "new_session": start_new_session}
+    request = {**plan, "cwd": cwd, "env": env, "new_session": start_new_session}
     try:
         conn, pid = zygote.fork(request, fds)
     finally:
