@@ -80,11 +80,11 @@ class ReviewState:
             self._checker.join(timeout=5)
 
     # -- rows --------------------------------------------------------------------------------------------------
-    def _rows(self) -> list[tuple[dict[str, Any], tuple[str, int, int] | None]]:
-        """Every row with what the checks found so far and its flags, with the key its check is cached under
-        (None for an episode not finished or missing); duplicates are found across all the sessions, so one row
-        needs them all."""
-        rows = self._manifest_rows()
+    def _rows(self) -> tuple[str, list[tuple[dict[str, Any], tuple[str, int, int] | None]]]:
+        """(the ``version()`` the rows were read at, every row with what the checks found so far and its flags,
+        with the key its check is cached under: None for an episode not finished or missing); duplicates are
+        found across all the sessions, so one row needs them all."""
+        version, rows = self._manifest_rows()
         sessions = {str(r): i for i, r in enumerate(self.roots)}
         keys = []
         for row in rows:
@@ -101,24 +101,26 @@ class ReviewState:
         finish_rows(rows)
         for row in rows:
             row["flags"] = flags(row)
-        return list(zip(rows, keys, strict=True))
+        return version, list(zip(rows, keys, strict=True))
 
-    def _manifest_rows(self) -> list[dict[str, Any]]:
-        """``manifest_rows`` of the sessions, read again only when ``version()`` or a session's lock holder changed
-        (a recorder that ended or died: reading the session then recovers its orphaned episode); each row a copy
-        (the callers set its keys)."""
-        version = self.version() + repr([holder(root) for root in self.roots])
+    def _manifest_rows(self) -> tuple[str, list[dict[str, Any]]]:
+        """(``version()``, ``manifest_rows`` of the sessions), read again only when the version or a session's lock
+        holder changed (a recorder that ended or died: reading the session then recovers its orphaned episode);
+        each row a copy (the callers set its keys)."""
+        version = self.version()
+        key = version + repr([holder(root) for root in self.roots])
         with self._lock:
             cached = self._manifest
-        if cached is None or cached[0] != version:
-            cached = (version, manifest_rows(self.roots))
+        if cached is None or cached[0] != key:
+            cached = (key, manifest_rows(self.roots))
             with self._lock:
                 self._manifest = cached
-        return [dict(row) for row in cached[1]]
+        return version, [dict(row) for row in cached[1]]
 
     def rows(self) -> dict[str, Any]:
         """Every episode's row with its flags, the flagged first (then session and index order)."""
-        rows = [row for row, _ in self._rows()]
+        version, pairs = self._rows()
+        rows = [row for row, _ in pairs]
         rows.sort(key=lambda r: (not r["flags"], r["session_id"], r["index"]))
         to_check = sum(1 for r in rows if needs_check(r) and (r["checked"] or not r["problems"]))
         return {
@@ -127,13 +129,13 @@ class ReviewState:
             "checked": sum(1 for r in rows if r["checked"]),
             "check_error": self.check_error,
             "to_check": to_check,
-            "version": self.version(),
+            "version": version,  # the one the rows were read at: a change after them shows as a newer one
         }
 
     def check_all(self) -> int:
         """Check every finished episode not checked yet (what the background thread does); how many it checked."""
         done = 0
-        for row, key in self._rows():
+        for row, key in self._rows()[1]:
             if self._stop.is_set():
                 break
             if key is None:
@@ -187,7 +189,7 @@ class ReviewState:
         if not 0 <= session_id < len(self.roots):
             raise ReviewError(f"no session {session_id} (the page shows {len(self.roots)})")
         root = str(self.roots[session_id])
-        row = next((r for r, _ in self._rows() if r["session_id"] == session_id and r["index"] == index), None)
+        row = next((r for r, _ in self._rows()[1] if r["session_id"] == session_id and r["index"] == index), None)
         if row is None:
             raise ReviewError(f"{root}: no episode {index}")
         return row
