@@ -232,21 +232,22 @@ def popen(
     env = dict(os.environ if env is None else env)
     cwd = os.path.abspath(cwd or os.getcwd())
     plan = None if os.environ.get("MAGVLA_TEST_NO_ZYGOTE") else _plan(args, cwd)
-    if plan is None or stderr == subprocess.STDOUT:
+
+    def plain() -> subprocess.Popen[Any]:
         return _POPEN(
             args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,
             start_new_session=start_new_session,
         )  # fmt: skip
+
+    if plan is None or stderr == subprocess.STDOUT:
+        return plain()
     key = (preload, _fingerprint(env))
     with _lock:
         zygote = _zygotes.get(key)
         if zygote is None and len(_zygotes) < MAX_ZYGOTES:
             zygote = _zygotes[key] = _Zygote(env, preload)
     if zygote is None:
-        return _POPEN(
-            args, stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=text,
-            start_new_session=start_new_session,
-        )  # fmt: skip
+        return plain()
     fds, pipes, close = [], {}, []
     for name, spec, default, mode in (("stdin", stdin, 0, "w"), ("stdout", stdout, 1, "r"), ("stderr", stderr, 2, "r")):
         fd, pipe, to_close = _descriptor(spec, default, mode, text)
