@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +22,17 @@ settings.register_profile("magvla", derandomize=True)
 settings.load_profile("magvla")
 
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENCV_FOR_THREADS_NUM")
+
+# Nothing a test runs asks the hub, nor reads or writes the user's Hugging Face cache (their tokens, their
+# downloaded weights: a test of "the weights are missing" must not find them there). Set here, before any test
+# module imports huggingface_hub (which reads both once, at import), and the same for every process of the run:
+# xdist's workers inherit the first process's folder, and the programs the tests start see the values their own
+# test process saw (so they share its zygote, tests/zygote.py). A test that needs another value sets its own.
+os.environ["HF_HUB_OFFLINE"] = "1"
+if "MAGVLA_TEST_HF_HOME" not in os.environ:  # the first pytest process of the run: the folder, removed at its exit
+    os.environ["MAGVLA_TEST_HF_HOME"] = tempfile.mkdtemp(prefix="magvla-test-hf-")
+    atexit.register(shutil.rmtree, os.environ["MAGVLA_TEST_HF_HOME"], True)
+os.environ["HF_HOME"] = os.environ["MAGVLA_TEST_HF_HOME"]
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # One compute thread per worker (and per process a test starts: they inherit the environment). With -n 2 on

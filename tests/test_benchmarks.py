@@ -158,9 +158,9 @@ def _script(script: str, *args: str) -> dict:
 
 
 # the scripts whose programs (LeRobot's console scripts, magvla's) are forked from a zygote that has imported torch
-# and transformers once (tests/zygote.py): ~5 s of CPU a LeRobot tool, five programs in lerobot_record.py, in the
-# plugin tests' environment (async_inference.py's one server, in another, would start a zygote for itself alone)
-FORKED = {"lerobot_record.py"}
+# and transformers once (tests/zygote.py): ~5 s of CPU a program; five in lerobot_record.py, async_inference.py's
+# policy server; in the test process's environment, which the plugin tests' programs share (tests/conftest.py)
+FORKED = {"lerobot_record.py", "async_inference.py"}
 
 
 def _script_output(script: str, *args: str) -> str:

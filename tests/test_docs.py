@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 
+from tests import zygote
 from tests.conftest import THREAD_VARS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,6 +208,14 @@ def _arrow_exit_abort(result: subprocess.CompletedProcess) -> bool:
     )
 
 
+def _program_env(env: dict[str, str]) -> dict[str, str]:
+    """The environment of a command a page runs as a program of its own (LeRobot's tools, magvla's hardware
+    commands): the page's, over the test process's HOME, PATH and PYTHONPATH (its commands name no ``~`` path, and
+    magvla is installed), so that it is forked from the zygote that imported torch and transformers for this
+    process's programs (tests/zygote.py) instead of spending ~4-7 s of CPU importing them afresh."""
+    return {**os.environ, **{k: v for k, v in env.items() if k not in ("HOME", "PATH", "PYTHONPATH")}}
+
+
 def _in_process(args: list[str], cwd: Path, env: dict[str, str], monkeypatch: pytest.MonkeyPatch):
     """``magvla ARGS`` run by ``cli.main.main`` in this process, in ``cwd`` with ``env``; a CompletedProcess."""
     from cli.main import main
@@ -315,13 +324,14 @@ def test_documented_commands_run(
             if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS | EDIT_TOOLS:  # run as written by the tests named above
                 continue
             rest = small_lerobot(Path(tool).name, rest)
-            result = subprocess.run(
+            assert "~" not in command, f"{doc_name}: {command}: a ~ path needs the page's HOME (_program_env)"
+            result = zygote.run(
                 [str(Path(sys.executable).parent / Path(tool).name), *rest],
                 cwd=tmp_path,
                 capture_output=True,
                 text=True,
                 timeout=600,
-                env=env,
+                env=_program_env(env),
             )
             assert result.returncode == 0 or _arrow_exit_abort(result), (
                 f"{doc_name}: {command}\n{result.stderr[-2000:]}"
@@ -343,13 +353,14 @@ def test_documented_commands_run(
         elif args[0] in IN_PROCESS and not hardware:
             result = _in_process(args, tmp_path, env, monkeypatch)
         else:
-            result = subprocess.run(
+            assert "~" not in command, f"{doc_name}: {command}: a ~ path needs the page's HOME (_program_env)"
+            result = zygote.run(
                 [*MAGVLA, *args],
                 cwd=tmp_path,
                 capture_output=True,
                 text=True,
                 timeout=600,
-                env=env,
+                env=_program_env(env),
                 stdin=subprocess.DEVNULL,
             )
         where = f"{doc_name}: {command}\n{result.stderr[-2000:]}"

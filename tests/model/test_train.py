@@ -2,7 +2,6 @@
 
 import json
 import os
-import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -14,6 +13,7 @@ from safetensors.torch import load_file
 
 from magvla_model.presets import PRESETS, PresetError, TrainConfig, get_preset
 from magvla_model.train import TrainError, keyframe_probabilities, step_rows, train
+from tests import zygote
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -119,7 +119,7 @@ def test_an_existing_run_is_not_overwritten_or_resumed_with_another_policy(tiny_
 @pytest.mark.slow
 def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path: Path) -> None:
     worker = ROOT / "tests" / "model" / "ddp_worker.py"
-    env = os.environ | {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    env = os.environ | {"OMP_NUM_THREADS": "1"}
     cmd = [
         sys.executable,
         "-m",
@@ -130,7 +130,7 @@ def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path
         str(sim_ds),
         str(tmp_path / "RUN"),
     ]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    done = zygote.run(cmd, env=env, capture_output=True, text=True, timeout=600)  # the launcher; its workers start afresh
     assert done.returncode == 0, done.stderr[-3000:]
     r0, r1 = (load_file(str(tmp_path / f"rank{r}.safetensors")) for r in (0, 1))
     assert r0.keys() == r1.keys() and len(r0) > 10
@@ -202,10 +202,10 @@ def test_kill_9_at_every_stage_then_resume_ends_as_an_uninterrupted_run(sim_ds: 
 
     args = ["--preset", "cpu-tiny", "--steps", "6", "--batch-size", "4", "--micro-batch", "2"]
     args += ["--eval-every", "3", "--save-every", "1"]
-    env = os.environ | {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    env = os.environ | {"OMP_NUM_THREADS": "1"}
     helper = ROOT / "tests" / "model" / "_kill_train.py"
     full, cut = tmp_path / "full", tmp_path / "cut"
-    done = subprocess.run(
+    done = zygote.run(  # forked from the zygote that has imported torch and transformers (tests/zygote.py)
         [sys.executable, str(helper), str(sim_ds), str(full), str(cut), json.dumps(args)],
         env=env,
         capture_output=True,

@@ -4,8 +4,8 @@ factory and pre-processing, and ``lerobot-eval`` on it as docs/lerobot.md shows 
 from __future__ import annotations
 
 import json
+import os
 import shlex
-import subprocess
 import sys
 from pathlib import Path
 
@@ -16,6 +16,7 @@ from magvla_data.contract import ACTION_KEY, IMAGE_KEY, STATE_KEY
 from magvla_data.dataset.write import features
 from magvla_data.errors import ConfigError
 from magvla_data.sim.env import SimEnv, SimEnvConfig
+from tests import zygote
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "lerobot.md"
 BIN = Path(sys.executable).parent
@@ -157,8 +158,8 @@ def test_lerobot_eval_scores_a_lerobot_policy_on_the_env_as_documented(tmp_path:
     _random_act_policy(tmp_path / "ACT")
     args = small_eval(documented_evals()["ACT_POLICY"], tmp_path / "ACT")
     assert "--env.type=magvla" in args
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run(
+    env = {**os.environ, "HF_LEROBOT_HOME": str(tmp_path / "lerobot_home")}  # forked from the plugin tests' zygote
+    result = zygote.run(
         [str(BIN / "lerobot-eval"), *args], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env
     )
     assert result.returncode == 0, result.stderr[-3000:]
