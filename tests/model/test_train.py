@@ -130,7 +130,8 @@ def test_two_processes_hold_identical_weights_after_steps(sim_ds: Path, tmp_path
         str(sim_ds),
         str(tmp_path / "RUN"),
     ]
-    done = zygote.run(cmd, env=env, capture_output=True, text=True, timeout=600)  # the launcher; its workers start afresh
+    # the launcher forked from the zygote (tests/zygote.py); the two workers it starts are fresh interpreters
+    done = zygote.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     r0, r1 = (load_file(str(tmp_path / f"rank{r}.safetensors")) for r in (0, 1))
     assert r0.keys() == r1.keys() and len(r0) > 10
