@@ -18,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from magvla_data.atomic import OutputLock, folder_output
 from magvla_data.episodes import episode_rows, flags
 from magvla_data.errors import BadInput
@@ -30,6 +32,17 @@ REPORT_MARK = "report.json"
 
 class ReportError(BadInput):
     """An output that cannot be written; the message names the path and the cause."""
+
+
+STRIP_FRAME_PX = 320  # the first frame is drawn from every k-th pixel, k = its width // this
+STRIP_MARGINS = {"left": 0.01, "right": 0.99, "bottom": 0.15, "top": 0.85, "wspace": 0.22}  # a 15 x 3.6 in strip
+
+
+def _pixel_extent(image: np.ndarray) -> tuple[float, float, float, float]:
+    """imshow's extent that puts a subsampled ``image``'s pixels at the full frame's pixel coordinates (the arm
+    paths are drawn in those)."""
+    height, width = image.shape[:2]
+    return (-0.5, width - 0.5, height - 0.5, -0.5)
 
 
 def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
@@ -48,7 +61,8 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     if episode.frames:
         try:
             image = episode.frames[0].decode()
-            ax.imshow(image, cmap="gray" if image.ndim == 2 else None)
+            step = max(1, image.shape[1] // STRIP_FRAME_PX)  # the panel is ~350 px wide: drawn from a quarter
+            ax.imshow(image[::step, ::step], cmap="gray" if image.ndim == 2 else None, extent=_pixel_extent(image))
         except RawEpisodeError:
             ax.text(0.5, 0.5, "first frame does not decode", transform=ax.transAxes, ha="center")
     for arm, (_, pts) in paths.items():
@@ -90,7 +104,7 @@ def _strip(episode: RawEpisode, row: dict[str, Any], png: Path) -> None:
     ax.set_title("manipulator speed", fontsize=8)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(**STRIP_MARGINS)  # fixed: tight_layout drew the whole figure once more to measure it
     fig.savefig(png, dpi=80)
     plt.close(fig)
 

@@ -16,6 +16,7 @@ from magvla_data.dataset.write import import_the_writer
 from magvla_data.jpeg import jpeg_shape
 from magvla_data.labels import read_sidecar
 from magvla_data.pool import process_pool
+from magvla_data.prompts import held_out_prompts
 from magvla_data.record.curation import Curation, CurationError, content_hash, with_history
 from magvla_data.record.reader import DamagedEpisodeError, RawEpisode, read_checked
 from magvla_data.record.session import Session, SessionError
@@ -142,6 +143,8 @@ def collect(
                 leave_out(key, f"rejected: {state.reason} ({state.decided_at})", (n, entry.index))
                 continue
             reads.append((n, entry.index, key, session.path_of(entry), entry, state.trim))
+    for task in sorted({entry.task for *_, entry, _ in reads}) if config.holdout_prompts else ():
+        held_out_prompts(task, config.holdout_prompts, config.seed)  # a count a task cannot spare: before reading
     for (n, index, key, path, entry, trim), result in zip(reads, _read_all(reads, config), strict=True):
         if isinstance(result, DamagedEpisodeError):
             if not config.skip_damaged:

@@ -295,3 +295,18 @@ def test_history_s_is_checked_and_reaches_the_build(tmp_path: Path) -> None:
         BuildConfig(history_s=-1)
     result = runner.invoke(app, ["build-dataset", str(tmp_path), "--out", str(tmp_path / "DS"), "--history-s", "11"])
     assert result.exit_code == 2 and "--history-s must be in 0..10 s" in result.output
+
+
+def test_a_holdout_count_a_task_cannot_spare_is_refused_before_any_episode_is_read(
+    sim_raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Task A has 30 prompt variants, B and C 20: 25 held out suits a session of A alone, not sim_raw (A, B, C, A).
+    The count is checked against the tasks the manifests name, before the episodes are read (seconds of work)."""
+    import magvla_data.dataset.collect as collect
+    from magvla_data.errors import BadInput
+
+    monkeypatch.setattr(collect, "_read_all", lambda *_: pytest.fail("episodes were read"))
+    for count, task in ((25, "B"), (99, "A")):
+        with pytest.raises(BadInput, match=rf"^--holdout-prompts must be in 0\.\.\d+ for task {task}, got {count}$"):
+            build_dataset([sim_raw], tmp_path / "DS", BuildConfig(holdout_prompts=count, include_timeout=True))
+    assert not (tmp_path / "DS").exists()
