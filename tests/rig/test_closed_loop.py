@@ -19,7 +19,9 @@ from magvla_data.rig.touch import TouchPair
 from tests.rig.test_simulated import _QuitAfter
 from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
-pytestmark = [pytest.mark.realtime, pytest.mark.xdist_group("sim-bridge")]  # wall-clock bounds (Makefile)
+# wall-clock bounds (Makefile); the recorder's tests one after another on one worker, the policy's on the other
+pytestmark = pytest.mark.realtime
+RECORDER, POLICY = pytest.mark.xdist_group("sim-bridge-recorder"), pytest.mark.xdist_group("sim-bridge-policy")
 
 
 @pytest.fixture
@@ -36,6 +38,7 @@ def bridged(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sensapex_sdk, openh
 
 
 @pytest.mark.slow
+@RECORDER
 def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_right(tmp_path: Path, bridged) -> None:  # noqa: ANN001
     config, bridge = bridged
     keys = _QuitAfter(episodes=1, deadline_s=90)
@@ -65,6 +68,7 @@ def test_the_real_sdks_over_the_simulator_record_an_episode_the_labeller_gets_ri
 
 
 @pytest.mark.slow
+@POLICY
 def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
@@ -112,6 +116,7 @@ def test_a_policy_in_closed_loop_over_the_real_sdks_and_a_clutch_takeover(
 
 
 @pytest.mark.slow
+@RECORDER
 def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_the_arms_stop(tmp_path: Path) -> None:
     """`magvla record --backend hardware` in its own process, over the real SDK packages whose stand-ins share their
     devices with this process (the simulator moves them): SIGKILL while an arm moves loses at most the writer's
@@ -194,6 +199,7 @@ def test_sigkill_of_the_recorder_over_the_real_sdks_loses_a_quarter_second_and_t
 
 
 @pytest.mark.slow
+@POLICY
 def test_sigkill_of_a_hardware_rollout_stops_the_arms_within_a_control_tick(tmp_path: Path, tiny_run: Path) -> None:
     """`magvla rollout --backend hardware` in its own process, at a real terminal (a pty: the operator holds SPACE,
     the terminal repeating it), over the real SDK packages whose stand-ins share their devices with this process:
