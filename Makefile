@@ -39,10 +39,10 @@ typecheck: $(STAMP)
 # sharing its seeded sessions and runs (MAGVLA_TEST_COMPUTED): beside two busy workers their processes starved for up
 # to 0.9 s (then, every worker that had encoded AV1 ran at real-time priority: magvla_data/scheduling.py). They run
 # two at a time (they mostly wait on the wall clock), the closed-loop tests over the simulator bridge in two
-# xdist_groups (the recorder's, the policy's: one of each at a time; 45 -> 37 s), the lighter ones between them. Both runs keep their folders under one
-# temp folder of their own (--basetemp), which pytest's clean-up of its older runs never touches (another pytest run
-# on the machine between the two deleted the sessions the realtime tests were given); the folder goes when make unit
-# ends. The realtime run collects only the files that hold realtime tests (collecting all took 12 s);
+# xdist_groups (the recorder's, the policy's: one of each at a time; 45 -> 37 s), the lighter ones between them.
+# Both runs keep their folders under one temp folder of their own (--basetemp), which pytest's clean-up of its older
+# runs never touches (another pytest run on the machine between the two deleted the sessions the realtime tests were
+# given); the folder goes when make unit ends. The realtime run collects only the files that hold realtime tests (collecting all took 12 s);
 # tests/test_layout.py checks that every realtime test is in one of these
 REALTIME_FILES = $(shell grep -rl --include='test_*.py' 'mark\.realtime' tests)
 unit: $(STAMP)
