@@ -101,8 +101,9 @@ def test_a_takeover_is_recorded_labelled_and_built_into_train_only(
     raw2 = tmp_path / "RAW2"
     cfg = CorrectionConfig(out=raw2, min_policy_s=1.5, stall_s=1.5, lead_in_s=1.0, operator_max_s=45.0)
     mean, std = np.asarray(policy.stats.state_mean), np.asarray(policy.stats.state_std)
+    # layout 20004: the scripted operator alone delivers in 16 s (20000: 25 s), a shorter intervention to record
     with CorrectionRecorder(cfg, "tiny-run", mean, std) as rec:
-        summary = rollout(policy, RolloutConfig(task="A", trials=1, first_seed=20_000), corrections=rec)
+        summary = rollout(policy, RolloutConfig(task="A", trials=1, first_seed=20_004), corrections=rec)
     trial = summary["results"][0]
     assert summary["takeovers"] == 1 and trial["takeover_s"] >= 1.5 and trial["trigger"] is not None
     assert trial["transport_success"] is False  # the policy did not finish it: the operator did
@@ -111,7 +112,7 @@ def test_a_takeover_is_recorded_labelled_and_built_into_train_only(
 
     session = Session.open(raw2)
     (entry,) = session.episodes
-    assert entry.status == "complete" and entry.seed == 20_000 and entry.operator.startswith("scripted:")
+    assert entry.status == "complete" and entry.seed == 20_004 and entry.operator.startswith("scripted:")
     episode = read_checked(session.path_of(entry), entry.frames, entry.status)
     meta = episode.meta
     assert meta["intervention"] is True and meta["takeover"]["trigger"] == trial["trigger"]
