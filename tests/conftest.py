@@ -243,19 +243,27 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
     return computed_once("tiny_run", make)
 
 
-# the longest tests (seconds on the idle 2-core machine, `make unit` durations), started first in this order
+# the longest tests (seconds in a `make unit` run on the 2-core machine, 2026-12-25, `--durations`), started first
+# in this order; a test that first asks for a shared fixture pays for it (the pipelines' ~20 s paper_scale_toy)
 HEAVIEST = (
-    "test_lerobot_record_drives",  # ~25 s, much of it real time (LeRobot's loop paces a 10 s episode)
+    "test_the_corrections_pipeline",  # 22 s, after paper_scale_toy
+    "lerobot_record.py",  # 23 s: the benchmark's five programs, its recordings paced in real time
+    "test_quick_demo",  # 20 s
+    "test_select_in_worker_processes",  # 19 s: two spawned workers import torch
+    "hardware.md",  # 18 s
+    "test_kill_9_at_every_stage",  # 18 s
+    "test_lerobot_record_drives",  # 18 s, much of it real time (LeRobot's loop paces a 10 s episode)
     "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time
-    "results.md",  # 45 s
-    "over_20_seeds",  # ~12 s each (5 seeds; seeds 0-2 shared with the reduced set)
-    "evaluation.md",  # 42 s
-    "getting-started.md",  # 36 s
-    "test_every_bad_input_and_fault",  # 33 s
-    "curation.md",  # 32 s
-    "lerobot.md",  # 32 s (lerobot-dataset-viz and lerobot-train; its record block is the plugin test's)
-    "test_quick_demo",  # 27 s
-    "test_a_takeover_is_recorded",  # 25 s
+    "label_flags.py",  # 17 s
+    "over_20_seeds",  # 4-11 s each, 12 of them
+    "curation.md",  # 17 s
+    "test_two_processes",  # 16 s
+    "lerobot.md",  # 10-15 s a part
+    "results.md",  # 6-9 s a part
+    "evaluation.md",
+    "getting-started.md",
+    "test_every_bad_input_and_fault",  # 8-11 s a part
+    "test_a_takeover_is_recorded",  # 10-17 s
 )
 
 

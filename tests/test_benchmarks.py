@@ -207,7 +207,7 @@ TOY_RUNS = [
         # a cargo that drifted before the robot came is labelled early and flagged (still while the arms drive),
         # one that stuck at the switch is flagged (a slow start), its labels right (the simulator's switch waited)
         "label_flags.py",
-        ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "8"),  # the switch at 4.6 s
+        ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "6.5"),  # switch 4.6 s, stick to 6.1
         lambda r: (
             r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
             and r["stall_far"]["right_flagged"] == 0

@@ -153,3 +153,16 @@ def test_relative_paths_are_the_childs(tmp_path: Path) -> None:
     assert done.returncode == 0 and done.stdout == f"here.py {tmp_path}\n", done.stderr
     assert zygote._plan([sys.executable, "here.py"], str(tmp_path / "elsewhere")) is None  # no such script there
     assert zygote._plan(["python3", "here.py"], str(tmp_path)) is None  # a name on PATH: a plain subprocess
+
+
+def test_every_process_of_the_run_is_offline_on_a_hugging_face_home_of_its_own() -> None:
+    """tests/conftest.py: the run's HF_HOME is a folder of its own (not the user's cache, their tokens, their
+    weights), the hub is off, and a program a test starts sees the same (the zygotes' fingerprint stays one)."""
+    import huggingface_hub.constants as hub
+
+    home = Path(os.environ["HF_HOME"])
+    assert home == Path(os.environ["MAGVLA_TEST_HF_HOME"]) and home.is_dir() and home.name.startswith("magvla-test-hf-")
+    assert home != Path.home() / ".cache" / "huggingface" and str(home) == hub.HF_HOME and hub.HF_HUB_OFFLINE
+    script = "import huggingface_hub.constants as c; print(c.HF_HOME, c.HF_HUB_OFFLINE)"
+    done = zygote.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, preload=LIGHT)
+    assert done.returncode == 0 and done.stdout.split() == [str(home), "True"], done.stderr
