@@ -246,9 +246,10 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
 # the longest tests (seconds in a `make unit` run on the 2-core machine, 2026-12-25, `--durations`), started first
 # in this order; a test that first asks for a shared fixture pays for it (the pipelines' ~20 s paper_scale_toy)
 HEAVIEST = (
-    "test_the_corrections_pipeline",  # 22 s, after paper_scale_toy
+    "test_the_paper_scale_pipeline",  # ~1 s, after paper_scale_toy (22 s, here rather than in a long test's item)
     "lerobot_record.py",  # 23 s: the benchmark's five programs, its recordings paced in real time
     "test_quick_demo",  # 20 s
+    "test_the_corrections_pipeline",  # 17-22 s, once paper_scale_toy is made (not waiting on it)
     "test_select_in_worker_processes",  # 19 s: two spawned workers import torch
     "hardware.md",  # 18 s
     "test_kill_9_at_every_stage",  # 18 s
