@@ -143,8 +143,9 @@ def collect(
                 leave_out(key, f"rejected: {state.reason} ({state.decided_at})", (n, entry.index))
                 continue
             reads.append((n, entry.index, key, session.path_of(entry), entry, state.trim))
-    for task in sorted({entry.task for *_, entry, _ in reads}) if config.holdout_prompts else ():
-        held_out_prompts(task, config.holdout_prompts, config.seed)  # a count a task cannot spare: before reading
+    if config.holdout_prompts:  # a count that a task of these sessions cannot spare: refused before any reading
+        for task in sorted({entry.task for *_, entry, _ in reads}):
+            held_out_prompts(task, config.holdout_prompts, config.seed)
     for (n, index, key, path, entry, trim), result in zip(reads, _read_all(reads, config), strict=True):
         if isinstance(result, DamagedEpisodeError):
             if not config.skip_damaged:
