@@ -11,6 +11,7 @@ line naming the problem.
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import shlex
@@ -336,6 +337,11 @@ def test_documented_commands_run(
             assert result.returncode == 0 or _arrow_exit_abort(result), (
                 f"{doc_name}: {command}\n{result.stderr[-2000:]}"
             )
+            if Path(tool).name == "lerobot-rollout":  # a recording strategy: the dataset it names, with an episode
+                root = next((a.split("=", 1)[1] for a in rest if a.startswith("--dataset.root=")), None)
+                if root is not None:
+                    info = json.loads((tmp_path / root / "meta" / "info.json").read_text())
+                    assert info["total_episodes"] >= 1 and info["total_frames"] > 0, (doc_name, command, info)
             continue
         if command.startswith("python:"):  # in this process, as the magvla commands (a fresh one imports LeRobot)
             with monkeypatch.context() as m, redirect_stdout(io.StringIO()):
