@@ -209,11 +209,13 @@ def _arrow_exit_abort(result: subprocess.CompletedProcess) -> bool:
     )
 
 
-def _program_env(env: dict[str, str]) -> dict[str, str]:
-    """The environment of a command a page runs as a program of its own (LeRobot's tools, magvla's hardware
-    commands): the page's, over the test process's HOME, PATH and PYTHONPATH (its commands name no ``~`` path, and
-    magvla is installed), so that it is forked from the zygote that imported torch and transformers for this
-    process's programs (tests/zygote.py) instead of spending ~4-7 s of CPU importing them afresh."""
+def _program_env(env: dict[str, str], doc: str, command: str) -> dict[str, str]:
+    """The environment of ``command`` of page ``doc`` run as a program of its own (LeRobot's tools, magvla's
+    hardware commands): the page's, over the test process's HOME, PATH and PYTHONPATH (magvla is installed; a
+    command naming a ``~`` path would need the page's HOME, and fails the test), so that it is forked from the
+    zygote that imported torch and transformers for this process's programs (tests/zygote.py) instead of spending
+    ~4-7 s of CPU importing them afresh."""
+    assert "~" not in command, f"{doc}: {command}: a ~ path needs the page's HOME (_program_env)"
     return {**os.environ, **{k: v for k, v in env.items() if k not in ("HOME", "PATH", "PYTHONPATH")}}
 
 
@@ -325,14 +327,13 @@ def test_documented_commands_run(
             if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS | EDIT_TOOLS:  # run as written by the tests named above
                 continue
             rest = small_lerobot(Path(tool).name, rest)
-            assert "~" not in command, f"{doc_name}: {command}: a ~ path needs the page's HOME (_program_env)"
             result = zygote.run(
                 [str(Path(sys.executable).parent / Path(tool).name), *rest],
                 cwd=tmp_path,
                 capture_output=True,
                 text=True,
                 timeout=600,
-                env=_program_env(env),
+                env=_program_env(env, doc_name, command),
             )
             assert result.returncode == 0 or _arrow_exit_abort(result), (
                 f"{doc_name}: {command}\n{result.stderr[-2000:]}"
@@ -359,14 +360,13 @@ def test_documented_commands_run(
         elif args[0] in IN_PROCESS and not hardware:
             result = _in_process(args, tmp_path, env, monkeypatch)
         else:
-            assert "~" not in command, f"{doc_name}: {command}: a ~ path needs the page's HOME (_program_env)"
             result = zygote.run(
                 [*MAGVLA, *args],
                 cwd=tmp_path,
                 capture_output=True,
                 text=True,
                 timeout=600,
-                env=_program_env(env),
+                env=_program_env(env, doc_name, command),
                 stdin=subprocess.DEVNULL,
             )
         where = f"{doc_name}: {command}\n{result.stderr[-2000:]}"

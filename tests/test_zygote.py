@@ -37,7 +37,7 @@ def _light_zygotes_end() -> Iterator[None]:
 
 
 def _env(**extra: str) -> dict[str, str]:
-    return {**os.environ, "HF_HUB_OFFLINE": "1", **extra}
+    return {**os.environ, **extra}  # offline, tests/conftest.py
 
 
 def test_a_forked_program_gets_its_argv_folder_environment_and_exit_code(tmp_path: Path) -> None:

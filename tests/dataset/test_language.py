@@ -20,9 +20,7 @@ def test_an_episode_gets_one_subtask_row_where_each_phase_begins() -> None:
 
 def test_lerobot_loads_resolves_and_renders_the_phases_of_a_built_split(sim_ds: Path) -> None:
     import json
-    import os
 
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from lerobot.configs.recipe import MessageTurn, TrainingRecipe
     from lerobot.datasets.language import LANGUAGE_EVENTS, LANGUAGE_PERSISTENT
     from lerobot.datasets.language_render import active_at, render_sample

@@ -43,7 +43,7 @@ def test_lerobot_edit_dataset_deletes_an_episode_and_magvla_trains_on_the_result
     before = load_split(ds, "train")
     assert before.meta.total_episodes == 2
     kept_frames = before.meta.total_frames - int(before.meta.episodes[0]["length"])
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")}
+    env = {**os.environ, "HF_LEROBOT_HOME": str(tmp_path / "home")}  # offline, tests/conftest.py
     done = zygote.run(
         [str(BIN / "lerobot-edit-dataset"), *args], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=300
     )

@@ -41,8 +41,7 @@ def documented_tool_commands() -> dict[str, list[str]]:
 
 def _env(tmp_path: Path) -> dict[str, str]:
     return {
-        **os.environ,
-        "HF_HUB_OFFLINE": "1",
+        **os.environ,  # offline, tests/conftest.py
         "HF_LEROBOT_HOME": str(tmp_path / "lerobot_home"),
         "HF_LEROBOT_CALIBRATION": str(tmp_path / "calibration"),
     }
