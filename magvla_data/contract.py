@@ -35,8 +35,22 @@ ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]  # ticks per step:
 # per control step: the delta above)
 ROBOT_STATE_NAMES = [f"{n}.pos" for n in STATE_NAMES]
 ROBOT_ACTION_NAMES = [f"{n}.vel" for n in STATE_NAMES]
+
 SPLIT_FILE = "split.json"  # a dataset's map of every source episode to its split (build-dataset writes it)
 HISTORY_ONLY_KEY = "history_only"  # 1 on rows kept only as the history of the samples after them (before a trim)
+
+
+class RobotAction(StrEnum):
+    """What the action of magvla's LeRobot robots, teleoperators and policy means (``--robot.action=...``)."""
+
+    DELTA = "delta"  # x_left.vel, ...: ticks per control step (next state - state), as magvla datasets' action
+    POSITION = "position"  # x_left.pos, ...: the arms' target position, ticks (as LeRobot's own arms send): sent
+    # again, it holds the arms where they are, which LeRobot's dagger and return-to-start rely on
+
+
+def robot_action_names(action: RobotAction | str) -> list[str]:
+    """The action names of ``action``'s kind: ``ROBOT_ACTION_NAMES`` (delta) or ``ROBOT_STATE_NAMES`` (position)."""
+    return list(ROBOT_STATE_NAMES if RobotAction(action) is RobotAction.POSITION else ROBOT_ACTION_NAMES)
 
 
 def task_error(task: object) -> str | None:

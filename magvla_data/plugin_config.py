@@ -13,10 +13,10 @@ from typing import Any
 
 from draccus.utils import DecodingError
 
-from magvla_data.contract import task_error
+from magvla_data.contract import RobotAction, task_error
 from magvla_data.errors import BadInput
 
-__all__ = ["PluginConfigError", "check_rig_config", "check_task"]
+__all__ = ["PluginConfigError", "check_action", "check_rig_config", "check_task"]
 
 
 class PluginConfigError(DecodingError):
@@ -29,6 +29,12 @@ class PluginConfigError(DecodingError):
 def check_task(group: str, task: Any) -> None:
     if (why := task_error(task)) is not None:
         raise PluginConfigError(group, "task", why)
+
+
+def check_action(group: str, action: Any) -> None:
+    """``action`` names one of ``RobotAction``'s kinds (delta, position)."""
+    if action not in set(RobotAction):
+        raise PluginConfigError(group, "action", f"must be one of {', '.join(RobotAction)}, got {action!r}")
 
 
 def check_positive(group: str, field: str, value: Any) -> None:

@@ -99,6 +99,59 @@ def test_sim_robot_and_scripted_operator_in_process(tmp_path: Path, monkeypatch:
         teleop.get_action()  # the robot is gone
 
 
+POS = ("x_left.pos", "y_left.pos", "x_right.pos", "y_right.pos")
+
+
+def test_position_actions_on_the_sim_robot_hold_when_sent_again(tmp_path: Path) -> None:
+    """``action=position``: targets through the same limits; the same target sent again holds the arms (what
+    LeRobot's dagger sends while paused, and its return to the start pose), where a delta sent again keeps moving."""
+    from lerobot_robot_magvla import MagvlaSim, MagvlaSimConfig
+    from lerobot_teleoperator_magvla import MagvlaScripted, MagvlaScriptedConfig
+
+    robot = MagvlaSim(MagvlaSimConfig(task="B", seed=2, action="position", calibration_dir=tmp_path))
+    assert list(robot.action_features) == list(POS)
+    teleop = MagvlaScripted(MagvlaScriptedConfig(action="position", calibration_dir=tmp_path))
+    assert list(teleop.action_features) == list(POS)
+    robot.connect()
+    teleop.connect()
+    try:
+        assert robot.sim is not None
+        now = [robot.sim.clock()]
+        robot.sim.clock = lambda: now[0]  # the simulator on a stepped clock: 0.1 s a control step
+
+        def step(action: dict[str, float]) -> tuple[np.ndarray, dict[str, float]]:
+            now[0] += 0.1
+            obs = robot.get_observation()
+            return np.array([obs[k] for k in POS]), robot.send_action(action)
+
+        state, _ = step({k: 0.0 for k in ("x_left.vel", "y_left.vel", "x_right.vel", "y_right.vel")})
+        target = {k: v + 120.0 for k, v in zip(POS, state, strict=True)}
+        for _ in range(5):
+            state, sent = step(target)
+        for _ in range(20):  # the same target again and again: the arms stay where it put them
+            held, sent = step(target)
+        assert np.abs(held - state).max() < 1.0 and np.abs(held - np.array(list(target.values()))).max() < 2.0
+        assert set(sent) == set(POS)
+        # a far target is cut to max speed x dt like any delta (1500 ticks/s over 0.1 s), the workspace box holds it
+        before, sent = step({k: v + 1e6 for k, v in zip(POS, held, strict=True)})
+        assert 0 < sent["x_left.pos"] - before[0] <= 1500 * 0.1 + 1e-6
+        # the other kind is taken as well (a delta teleoperator on a position robot); neither kind whole: one line
+        before, sent = step({"x_left.vel": 10.0, "y_left.vel": 0.0, "x_right.vel": 0.0, "y_right.vel": 0.0})
+        assert sent["x_left.pos"] - before[0] == pytest.approx(10.0)
+        for _ in range(3):  # a delta sent again moves again: what made LeRobot's dagger unsafe on delta robots
+            after, _ = step({"x_left.vel": 10.0, "y_left.vel": 0.0, "x_right.vel": 0.0, "y_right.vel": 0.0})
+        assert after[0] - before[0] >= 25.0
+        with pytest.raises(ValueError, match="lacks y_right.pos .*or x_left.pos"):
+            robot.send_action({"x_left.pos": 0, "y_left.pos": 0, "x_right.pos": 0})
+        # the scripted operator's target: where the arms are plus its hands' move
+        action = teleop.get_action()
+        assert set(action) == set(POS)
+        here = robot.sim.state_ticks()
+        assert np.abs(np.array([action[k] for k in POS]) - here).max() <= 1500 * 0.1 + 1e-6
+    finally:
+        robot.disconnect()
+
+
 def test_rig_robot_over_the_sdk_stand_ins(
     sensapex_sdk, fake_camera, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -126,6 +179,25 @@ def test_rig_robot_over_the_sdk_stand_ins(
     finally:
         robot.disconnect()
     assert not robot.is_connected
+
+
+def test_rig_robot_takes_position_targets_over_the_sdk_stand_ins(sensapex_sdk, fake_camera, tmp_path: Path) -> None:
+    from lerobot_robot_magvla import MagvlaRig, MagvlaRigConfig
+
+    robot = MagvlaRig(MagvlaRigConfig(rig_config=str(EXAMPLE), action="position", calibration_dir=tmp_path))
+    assert list(robot.action_features) == list(POS)
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        state = np.array([obs[k] for k in POS])
+        target = state + np.array([5.0, -5.0, 0.0, 0.0])
+        sent = robot.send_action(dict(zip(POS, target, strict=True)))
+        assert np.array([sent[k] for k in POS]) == pytest.approx(target)  # the target actually commanded
+        assert sensapex_sdk[1].commands(("goto_pos", "take_step")), "the uMp got the move"
+        far = robot.send_action(dict(zip(POS, state + np.array([0.0, 0.0, 1e7, 0.0]), strict=True)))
+        assert far["x_right.pos"] - state[2] <= 1500 * 0.1 + 1e-6  # speed-capped like a delta
+    finally:
+        robot.disconnect()
 
 
 def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Path) -> None:
@@ -160,6 +232,29 @@ def test_touch_teleoperator_over_the_sdk_stand_ins(openhaptics_sdk, tmp_path: Pa
         assert openhaptics_sdk.rendered_force("Right Touch")[1] == pytest.approx(0.5, abs=1e-6)
         with pytest.raises(ValueError, match="finite"):
             teleop.send_feedback({"force_left_x": float("nan")})
+    finally:
+        teleop.disconnect()
+
+
+def test_touch_teleoperator_gives_position_targets(openhaptics_sdk, tmp_path: Path) -> None:
+    """``action=position`` without a magvla_rig robot in the process: the mapping's own commanded position plus the
+    hands' move (the middle of the workspace while the clutch is released)."""
+    from lerobot_teleoperator_magvla import MagvlaTouch, MagvlaTouchConfig
+
+    from magvla_data.rig.config import load_rig_config
+
+    mapping = load_rig_config(EXAMPLE).mapping
+    path = tmp_path / "rig.yaml"
+    path.write_text(EXAMPLE.read_text() + "haptic_timeout_s: 2.0\n")
+    teleop = MagvlaTouch(MagvlaTouchConfig(rig_config=str(path), action="position", calibration_dir=tmp_path))
+    assert list(teleop.action_features) == list(POS)
+    for name in ("Left Touch", "Right Touch"):
+        openhaptics_sdk.set(name, [0.0, 0.0, 0.0], 0)
+    teleop.connect()
+    try:
+        openhaptics_sdk.wait_frames()
+        middle = [(np.asarray(m.workspace_min_ticks) + np.asarray(m.workspace_max_ticks)) / 2 for m in mapping]
+        assert np.array([teleop.get_action()[k] for k in POS]) == pytest.approx(np.concatenate(middle))
     finally:
         teleop.disconnect()
 
@@ -279,6 +374,10 @@ def test_every_plugin_config_names_its_bad_field(tmp_path: Path) -> None:
         (lambda: MagvlaRigConfig(rig_config=str(bad)), "um_per_tick"),
         (lambda: MagvlaScriptedConfig(style="wild"), "`teleop.style`: must be one of steady"),
         (lambda: MagvlaTouchConfig(rig_config=str(bad)), "`teleop.rig_config`: "),
+        (lambda: MagvlaSimConfig(action="velocity"), "`robot.action`: must be one of delta, position"),
+        (lambda: MagvlaRigConfig(rig_config=str(EXAMPLE), action="pos"), "`robot.action`: must be one of delta"),
+        (lambda: MagvlaScriptedConfig(action=""), "`teleop.action`: must be one of delta, position"),
+        (lambda: MagvlaTouchConfig(rig_config=str(EXAMPLE), action="abs"), "`teleop.action`: must be one of"),
     ]
     for make, says in cases:
         with pytest.raises(PluginConfigError) as info:

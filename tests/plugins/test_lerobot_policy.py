@@ -55,6 +55,34 @@ def test_a_saved_magvla_policy_folder_is_a_lerobot_policy_folder(tiny_run: Path)
     MagVLAPolicy.from_pretrained(folder)  # magvla still reads what it saved (the "type" key is LeRobot's)
 
 
+def test_position_actions_are_the_observed_state_plus_the_deltas(tiny_run: Path) -> None:
+    """``--policy.action=position`` (for a robot with ``--robot.action=position``): each step's target is the
+    observed state plus the step's delta; a chunk's targets add its deltas up from the latest state."""
+    import dataclasses
+
+    import torch
+    from lerobot_policy_magvla import MagvlaPolicy
+
+    delta = MagvlaPolicy.from_pretrained(policy_dir(tiny_run))
+    config = dataclasses.replace(delta.config, action="position")
+    position = MagvlaPolicy.from_pretrained(policy_dir(tiny_run), config=config)
+    rng = np.random.default_rng(0)
+    for step in range(4):
+        state = torch.tensor(rng.uniform(2000, 14000, (2, 4)), dtype=torch.float32)
+        batch = {
+            IMAGE_KEY: torch.rand(2, 3, 96, 128, generator=torch.Generator().manual_seed(step)),
+            STATE_KEY: state,
+            "task": ["push the cargo", "push the cargo"],
+        }
+        step_delta, step_target = delta.select_action(batch), position.select_action(batch)
+        np.testing.assert_allclose(step_target.numpy(), (state + step_delta).numpy(), rtol=0, atol=1e-2)
+    chunk_delta, chunk_target = delta.infer_chunk(), position.infer_chunk()  # (2, K, 4)
+    expected = state[:, None, :] + torch.cumsum(chunk_delta, dim=1)
+    np.testing.assert_allclose(chunk_target.numpy(), expected.numpy(), rtol=0, atol=1e-2)
+    with pytest.raises(ValueError, match="--policy.action must be one of delta, position"):
+        dataclasses.replace(delta.config, action="velocity")
+
+
 @pytest.mark.slow
 def test_lerobots_eval_loop_on_the_env_chooses_magvla_rollouts_actions(
     tiny_run: Path, monkeypatch: pytest.MonkeyPatch

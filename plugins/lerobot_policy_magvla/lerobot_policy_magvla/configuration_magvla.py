@@ -7,6 +7,7 @@ from typing import Any
 
 from lerobot.configs import PreTrainedConfig
 
+from magvla_data.contract import RobotAction
 from magvla_data.errors import ConfigError
 from magvla_model.rollout_config import Execution
 
@@ -33,6 +34,9 @@ class MagvlaConfig(PreTrainedConfig):
         jpeg_quality: JPEG quality each frame goes through before the policy sees it (0: frames as given; the
             magvla env's frames are already as recorded; a live magvla_sim robot's are not: 85 there).
         seed: Seed of a generative head's sampling.
+        action: What an action is: ``delta`` (ticks per step, as magvla datasets' action and ``--env.type=magvla``)
+            or ``position`` (the observed state plus the delta: target ticks, for a robot with
+            ``--robot.action=position``; a chunk's targets add its deltas up).
     """
 
     backbone: dict[str, Any] = field(default_factory=dict)
@@ -46,6 +50,7 @@ class MagvlaConfig(PreTrainedConfig):
     decay: float = 0.01
     jpeg_quality: int = 0
     seed: int = 0
+    action: str = "delta"
     push_to_hub: bool = False
 
     def __post_init__(self) -> None:
@@ -54,6 +59,8 @@ class MagvlaConfig(PreTrainedConfig):
             raise ConfigError(f"--policy.execution must be one of {', '.join(Execution)}, got {self.execution!r}")
         if not self.decay >= 0:
             raise ConfigError(f"--policy.decay must be >= 0, got {self.decay!r}")
+        if self.action not in set(RobotAction):
+            raise ConfigError(f"--policy.action must be one of {', '.join(RobotAction)}, got {self.action!r}")
         if not 0 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--policy.jpeg_quality must be in 0..100 (0: frames as given), got {self.jpeg_quality}")
 

@@ -4,6 +4,7 @@
         ──► per batch row: PolicyController.observe(frame (H, W, 3) uint8, state)   (the loader's resize, history)
         ──► ChunkExecutor wants a chunk? PolicyController.infer() ──► ChunkExecutor.add(step, chunk)
         ──► ChunkExecutor.action(step): (B, 4) ticks, the delta for this step
+        ──► --policy.action=position: + observation.state, the target for this step (a chunk: its running sum)
 
 As ``magvla rollout --backend sim`` runs it with no simulated latency: the env applies the limits.
 """
@@ -19,7 +20,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor
 
 from lerobot_policy_magvla.configuration_magvla import MagvlaConfig
-from magvla_data.contract import IMAGE_KEY, STATE_KEY
+from magvla_data.contract import IMAGE_KEY, STATE_KEY, RobotAction
 from magvla_model.policy import MagVLAPolicy
 from magvla_model.rollout_config import Execution
 from magvla_model.runtime import ChunkExecutor, PolicyController
@@ -37,6 +38,7 @@ class MagvlaPolicy(PreTrainedPolicy):
             raise ValueError("MagvlaPolicy loads a saved Mag-VLA policy: --policy.path=RUN/policy")
         self.model = model.eval()
         self._rows: list[tuple[PolicyController, ChunkExecutor]] = []
+        self._states = np.zeros((0, 4))  # (B, 4) ticks: each row's latest observed state
         self._step = 0
 
     @classmethod
@@ -51,7 +53,7 @@ class MagvlaPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         """A new episode: fresh histories, caches and executors."""
-        self._rows, self._step = [], 0
+        self._rows, self._states, self._step = [], np.zeros((0, 4)), 0
 
     def get_optim_params(self) -> dict:
         raise NotImplementedError("Mag-VLA trains with magvla train (docs/training.md), not lerobot-train")
@@ -67,14 +69,19 @@ class MagvlaPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def infer_chunk(self) -> Tensor:
-        """Each row's chunk (B, K, 4) ticks from the histories as they are (``observe`` fed them)."""
+        """Each row's chunk (B, K, 4) ticks from the histories as they are (``observe`` fed them): deltas, or with
+        ``action=position`` the targets they lead to from the latest observed state."""
         if not self._rows:
             raise RuntimeError("no observation yet: observe() a control step's batch first")
-        return torch.as_tensor(np.stack([c.infer() for c, _ in self._rows]), dtype=torch.float32)
+        chunks = np.stack([c.infer() for c, _ in self._rows])  # (B, K, 4) deltas
+        if self.config.action == RobotAction.POSITION:  # type: ignore[attr-defined]
+            chunks = self._states[:, None, :] + np.cumsum(chunks, axis=1)
+        return torch.as_tensor(chunks, dtype=torch.float32)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
-        """This step's action (B, 4) ticks: the executor's over the chunks so far, a new chunk when it wants one."""
+        """This step's action (B, 4) ticks: the executor's over the chunks so far, a new chunk when it wants one (the
+        delta; with ``action=position`` the observed state plus it)."""
         self.observe(batch)
         actions = []
         for controller, executor in self._rows:
@@ -83,7 +90,10 @@ class MagvlaPolicy(PreTrainedPolicy):
             action = executor.action(self._step)
             actions.append(np.zeros(4) if action is None else action)
         self._step += 1
-        return torch.as_tensor(np.stack(actions), dtype=torch.float32)
+        deltas = np.stack(actions)
+        if self.config.action == RobotAction.POSITION:  # type: ignore[attr-defined]
+            return torch.as_tensor(self._states + deltas, dtype=torch.float32)
+        return torch.as_tensor(deltas, dtype=torch.float32)
 
     def observe(self, batch: dict[str, Tensor]) -> None:
         """A control step's observation joins each row's history (every step, whether or not a chunk is inferred at
@@ -106,6 +116,7 @@ class MagvlaPolicy(PreTrainedPolicy):
             raise ValueError(f"the batch changed size inside an episode ({len(self._rows)} -> {len(frames)} rows)")
         for (controller, _), frame, state in zip(self._rows, frames, states, strict=True):
             controller.observe(frame, state)
+        self._states = states.astype(float)
 
 
 def _frames_rgb(images: Tensor) -> np.ndarray:

@@ -6,8 +6,10 @@
 
 Observation: ``x_left.pos, y_left.pos, x_right.pos, y_right.pos`` (ticks; LeRobot gathers them into
 ``observation.state``) and ``microscope`` (H, W, 3) RGB (``observation.images.microscope``). Action:
-``x_left.vel, y_left.vel, x_right.vel, y_right.vel``, ticks per step (a delta, like magvla datasets' ``action``),
-through the rig's workspace and speed limits; the action returned by ``send_action`` is the one actually commanded.
+``x_left.vel, y_left.vel, x_right.vel, y_right.vel``, ticks per step (a delta, like magvla datasets' ``action``), or
+with ``--robot.action=position`` ``x_left.pos, ...``, the target ticks (sent again, it holds the arms: LeRobot's
+dagger pauses that way); either through the rig's workspace and speed limits; the action returned by
+``send_action`` is the one actually commanded.
 LeRobot's names (``*.pos``, ``*.vel``): the only scalar features its lerobot-rollout passes to a policy.
 """
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from collections.abc import Callable
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,7 @@ import numpy as np
 from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
-from magvla_data.contract import ROBOT_ACTION_NAMES, ROBOT_STATE_NAMES
+from magvla_data.contract import ROBOT_ACTION_NAMES, ROBOT_STATE_NAMES, RobotAction, robot_action_names
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
@@ -23,17 +24,35 @@ from magvla_data.scheduling import RealtimeWatch
 from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 
 
-def _features(height: int, width: int) -> tuple[dict[str, Any], dict[str, Any]]:
+def _features(height: int, width: int, action: str) -> tuple[dict[str, Any], dict[str, Any]]:
     observation: dict[str, Any] = {name: float for name in ROBOT_STATE_NAMES}
     observation["microscope"] = (height, width, 3)
-    return observation, {name: float for name in ROBOT_ACTION_NAMES}
+    return observation, {name: float for name in robot_action_names(action)}
 
 
-def _action_vector(action: dict[str, Any]) -> np.ndarray:
-    missing = [n for n in ROBOT_ACTION_NAMES if n not in action]
-    if missing:
-        raise BadInput(f"magvla action lacks {', '.join(missing)} (expects {', '.join(ROBOT_ACTION_NAMES)}, ticks)")
-    return np.array([float(action[n]) for n in ROBOT_ACTION_NAMES])
+def _action_delta(action: dict[str, Any], kind: str, state_ticks: Callable[[], np.ndarray]) -> np.ndarray:
+    """The move (4,) ticks ``action`` asks for: its deltas, or its targets less where the arms are (``state_ticks``).
+
+    The robot's own kind first; an action of the other kind is taken too (a delta teleoperator on a position robot).
+    """
+    kinds = sorted(RobotAction, key=lambda k: k != kind)
+    for k in kinds:
+        names = robot_action_names(k)
+        if all(n in action for n in names):
+            values = np.array([float(action[n]) for n in names])
+            return values - state_ticks() if k is RobotAction.POSITION else values
+    names = robot_action_names(kind)
+    missing = [n for n in names if n not in action]
+    raise BadInput(
+        f"magvla action lacks {', '.join(missing)} (expects {', '.join(ROBOT_ACTION_NAMES)}, ticks per step, "
+        f"or {', '.join(ROBOT_STATE_NAMES)}, target ticks)"
+    )
+
+
+def _sent(kind: str, state_ticks: np.ndarray, applied_ticks: np.ndarray) -> dict[str, float]:
+    """What was commanded, in the robot's kind: the move, or the target it leads to."""
+    values = state_ticks + applied_ticks if kind == RobotAction.POSITION else applied_ticks
+    return {n: float(v) for n, v in zip(robot_action_names(kind), values, strict=True)}
 
 
 class MagvlaSim(live_rigs.Precalibrated, Robot):
@@ -56,7 +75,7 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         from magvla_data.sim.render import RenderConfig
 
         render = RenderConfig()
-        return _features(render.height_px, render.width_px)
+        return _features(render.height_px, render.width_px, self.config.action)
 
     @property
     def cameras(self) -> dict[str, Any]:
@@ -94,8 +113,10 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         if self.sim is None:
             raise RuntimeError(f"{self} is not connected")
-        applied = self.sim.apply(_action_vector(action))
-        return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, applied, strict=True)}
+        sim = self.sim
+        state = sim.state_ticks()
+        applied = sim.apply(_action_delta(action, self.config.action, lambda: state))
+        return _sent(self.config.action, state, applied)
 
     def disconnect(self) -> None:
         if self.sim is not None:
@@ -134,11 +155,11 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
 
     @property
     def observation_features(self) -> dict[str, Any]:
-        return _features(self.rig_config.camera.height, self.rig_config.camera.width)[0]
+        return _features(self.rig_config.camera.height, self.rig_config.camera.width, self.config.action)[0]
 
     @property
     def action_features(self) -> dict[str, Any]:
-        return _features(self.rig_config.camera.height, self.rig_config.camera.width)[1]
+        return _features(self.rig_config.camera.height, self.rig_config.camera.width, self.config.action)[1]
 
     @property
     def is_connected(self) -> bool:
@@ -180,13 +201,15 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
         from magvla_data.rig.interfaces import DeviceLostError
 
         try:
-            applied = move_arms(self.manipulators, self.rig_config.mapping, _action_vector(action), dt)
+            state = arm_state_ticks(self.manipulators)
+            delta = _action_delta(action, self.config.action, lambda: state)
+            applied = move_arms(self.manipulators, self.rig_config.mapping, delta, dt)
         except DeviceLostError:
             for m in self.manipulators:
                 with contextlib.suppress(Exception):
                     m.stop()
             raise
-        return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, applied, strict=True)}
+        return _sent(self.config.action, state, applied)
 
     def disconnect(self) -> None:
         live_rigs.unregister(self.config.rig_name)

@@ -11,17 +11,20 @@ import numpy as np
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
-from magvla_data.contract import ARMS, ROBOT_ACTION_NAMES
+from magvla_data.contract import ARMS, RobotAction, robot_action_names
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
+from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.sim.live import ScriptedHands, lookup
 
 FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ARMS for axis in "xyz")
 
 
-def _action(deltas: np.ndarray) -> dict[str, float]:
-    return {n: float(v) for n, v in zip(ROBOT_ACTION_NAMES, deltas, strict=True)}
+def _action(kind: str, deltas_ticks: np.ndarray, state_ticks: np.ndarray | None) -> dict[str, float]:
+    """The hands' move (4,) ticks as ``kind`` says: the move, or the target it leads to from ``state_ticks``."""
+    values = deltas_ticks if kind == RobotAction.DELTA else np.asarray(state_ticks) + deltas_ticks
+    return {n: float(v) for n, v in zip(robot_action_names(kind), values, strict=True)}
 
 
 class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
@@ -38,7 +41,7 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
 
     @property
     def action_features(self) -> dict[str, type]:
-        return {n: float for n in ROBOT_ACTION_NAMES}
+        return {n: float for n in robot_action_names(self.config.action)}
 
     @property
     def feedback_features(self) -> dict[str, type]:
@@ -60,7 +63,8 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
             )
         if self.hands is None or self.hands.sim is not sim:
             self.hands = ScriptedHands(sim, self.config.style)
-        return _action(self.hands.action())
+        deltas = self.hands.action()
+        return _action(self.config.action, deltas, sim.state_ticks() if self.config.action == "position" else None)
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         """The scripted operator needs no feedback."""
@@ -89,7 +93,7 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
 
     @property
     def action_features(self) -> dict[str, type]:
-        return {n: float for n in ROBOT_ACTION_NAMES}
+        return {n: float for n in robot_action_names(self.config.action)}
 
     @property
     def feedback_features(self) -> dict[str, type]:
@@ -129,15 +133,21 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
         dt = caller_dt_s(now, self._last, first_s=1 / self.rig_config.camera.fps)
         self._last = now
         deltas = np.zeros((2, 2))
+        commanded = np.zeros((2, 2))
         for i, device in enumerate(self.touch.devices):
             sample = device.read()  # a lost Touch raises DeviceLostError: LeRobot's loop stops
             cmd = self.mappings[i].update(sample.position_mm, sample.buttons, dt)
             if cmd.engaged:
                 deltas[i] = cmd.delta_ticks
+            commanded[i] = cmd.target_ticks - deltas[i]
             wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if cmd.engaged else np.zeros(3)
             force = self.forces[i].update(wall, sample.position_mm, cmd.engaged, now) + self._feedback[i]
             device.set_force(force)
-        return _action(deltas.reshape(4))
+        state = None
+        if self.config.action == "position":  # from where the arms are (the policy may have moved them), else the
+            arms = live_rigs.lookup(self.config.rig_name)  # mapping's own last command
+            state = arm_state_ticks(arms) if arms is not None else commanded.reshape(4)
+        return _action(self.config.action, deltas.reshape(4), state)
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         """Extra force (N) per device, added to the workspace walls: ``force_{left,right}_{x,y,z}``."""
