@@ -106,7 +106,7 @@ def lerobot_run(work: Path, duration: float, streaming: bool = False) -> dict[st
     cmd = _lerobot_cmd(root, duration, streaming)
     subprocess.run(cmd, check=True, capture_output=True, env=_env(work, trace))
     ds = LeRobotDataset("local/bench", root=root, video_backend="pyav")
-    t = np.array([int(x) for x in trace.read_text().split()])
+    t = np.array([int(line.split()[0]) for line in trace.read_text().splitlines()])
     return {"frames": int(ds.meta.total_frames), "expected": int(round(duration * 30)), "jitter": _jitter(t)}
 
 
@@ -139,7 +139,7 @@ def lerobot_kill(work: Path, duration: float, kill_at: float, streaming: bool = 
     _kill_into_the_episode(cmd, _env(work, trace), lambda: trace.is_file() and trace.stat().st_size > 0, kill_at)
     observed_s = 0.0
     if trace.is_file():
-        t = np.array([int(x) for x in trace.read_text().split()])
+        t = np.array([int(line.split()[0]) for line in trace.read_text().splitlines()])
         observed_s = (t[-1] - t[0]) / 1e9 if len(t) > 1 else 0.0
     try:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset

@@ -19,6 +19,7 @@ from cli import (
     export,
     inspect,
     labels,
+    lerobot_import,
     push,
     record,
     report,
@@ -75,6 +76,7 @@ app.add_typer(rig.app, name="rig")
 app.command("record")(record.record)
 app.command("recover")(record.recover)
 app.command("label-phases")(labels.label_phases)
+app.command("import-lerobot")(lerobot_import.import_lerobot_command)
 app.command("build-dataset")(dataset.build)
 app.add_typer(episodes.app, name="episodes")
 app.command("report")(report.report)

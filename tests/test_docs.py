@@ -66,6 +66,15 @@ ENV_TOOLS = {"lerobot-eval"}
 # sim_ds and checks what it left (the page's next command, magvla train, still runs here)
 EDIT_TOOLS = {"lerobot-edit-dataset"}
 
+# lerobot.md's dagger command and the magvla commands on what it records: tests/plugins/test_lerobot_dagger.py runs
+# them (the dagger under a pseudo-terminal, its keys timed; here it would run without keys and record nothing)
+DAGGER_FOLDERS = ("DAGGER", "RAW2", "DS2")
+
+
+def run_by_the_dagger_test(doc: str, command: str) -> bool:
+    words = shlex.split(command)
+    return doc == "lerobot.md" and ("--strategy.type=dagger" in words or bool(set(words) & set(DAGGER_FOLDERS)))
+
 
 # what a page uses that an earlier page made: folder name -> the session fixture that stands in for it
 INPUTS: dict[str, dict[str, str]] = {
@@ -322,6 +331,8 @@ def test_documented_commands_run(
     for command in commands:
         if times:
             _time_command(Path(times), doc_name, command)
+        if run_by_the_dagger_test(doc_name, command):
+            continue
         if command.startswith(".venv/bin/lerobot-"):  # LeRobot's own tools on magvla datasets, as documented
             tool, *rest = shlex.split(command)
             if Path(tool).name in PLUGIN_TOOLS | ENV_TOOLS | EDIT_TOOLS:  # run as written by the tests named above

@@ -79,8 +79,9 @@ def resample(
     if np.any(steps < 0):
         raise EpisodeDataError(f"{key}: frame timestamps are not monotonic")
     rate = 1e9 / float(np.median(steps))
-    if abs(rate - CAMERA_FPS) > 0.1 * CAMERA_FPS:
-        raise EpisodeDataError(f"{key}: camera runs at {rate:.1f} Hz, expected {CAMERA_FPS:.0f} Hz")
+    expected = float(episode.meta.get("camera_fps") or CAMERA_FPS)  # an imported LeRobot dataset's: its fps
+    if abs(rate - expected) > 0.1 * expected:
+        raise EpisodeDataError(f"{key}: camera runs at {rate:.1f} Hz, expected {expected:g} Hz")
     period_ns = round(1e9 / fps)
     grid = np.arange(frames_ns[0], frames_ns[-1] + 1, period_ns, dtype=np.int64)
     right = np.clip(np.searchsorted(frames_ns, grid), 1, len(frames_ns) - 1)

@@ -59,6 +59,7 @@ class InterventionEpisode(RecordingEpisode):
         seed: The layout seed (simulated rig).
         threaded: Write on the sink's own thread (real time; frames may be dropped, counted) instead of the
             caller's (simulated time, deterministic files).
+        extra_meta: Further ``magvla.episode`` fields (an imported episode's origin).
     """
 
     def __init__(
@@ -71,11 +72,13 @@ class InterventionEpisode(RecordingEpisode):
         with_ground_truth: bool,
         seed: int | None = None,
         threaded: bool = False,
+        extra_meta: dict[str, Any] | None = None,
     ) -> None:
         start_ns = buffer.start_ns if buffer.start_ns is not None else takeover.host_ns
         self.takeover = takeover
         at_s = (takeover.host_ns - start_ns) / 1e9
         extra = {
+            **(extra_meta or {}),
             "intervention": True,
             "takeover": {**dataclasses.asdict(takeover), "arms": list(takeover.arms), "at_s": round(at_s, 4)},
         }

@@ -55,7 +55,7 @@ def test_the_server_serves_the_policys_own_chunks_with_every_observation_in_its_
     path = policy_dir(tiny_run)
     server = magvla_policy_server()(MagvlaPolicyServerConfig(host="127.0.0.1", port=1, fps=10))
     assert server.config.jpeg_quality == 85  # the recorders' quality, by default
-    observed, _ = robot_features(96, 128)  # magvla_sim's, at a small frame size
+    observed, _ = robot_features(96, 128, "delta")  # magvla_sim's, at a small frame size
     features = hw_to_dataset_features(observed, "observation", use_video=False)  # as LeRobot's client sends them
     setup = RemotePolicyConfig("magvla", str(path), features, 5, "cpu")
     server.SendPolicyInstructions(services_pb2.PolicySetup(data=pickle.dumps(setup)), _Peer())

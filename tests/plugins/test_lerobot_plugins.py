@@ -299,7 +299,7 @@ def test_lerobot_record_drives_the_simulated_rig_and_lerobot_loads_what_it_recor
     # observation, never faster than LeRobot's 30 fps. How many frames a second LeRobot's loop manages is the
     # machine's (its default PNG writer alone keeps more than one of two cores busy; benchmarks/lerobot_record.py
     # measures it): here only that the loop ran (4 fps or more; loaded 2-core CI machines gave 14.5 and less).
-    seen_ns = np.array([int(line) for line in trace.split()])
+    seen_ns = np.array([int(line.split()[0]) for line in trace.splitlines()])
     assert episode_s - 3.0 <= (seen_ns[-1] - seen_ns[0]) / 1e9 <= episode_s + 0.5
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == len(seen_ns)
     assert 4 * episode_s <= ds.meta.total_frames <= (episode_s + 0.5) * 30  # LeRobot paced the loop: 30 fps at most

@@ -65,7 +65,8 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         super().__init__(config)
         self.config = config
         self.sim: LiveSim | None = None
-        # benchmarks/lerobot_record.py: the capture time of every observation (ns, monotonic), one per line
+        # benchmarks/lerobot_record.py and the dagger test: every observation's capture time (ns, monotonic) and the
+        # arms' state (ticks), one observation a line
         trace = os.environ.get("MAGVLA_OBSERVATION_TRACE")
         self._trace = open(trace, "a", buffering=1) if trace else None  # noqa: SIM115 - closed in disconnect
         self._scheduling: RealtimeWatch  # made at connect(): it leaves the threads real-time by then as they are
@@ -107,7 +108,7 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         self._scheduling.check()
         state, frame = self.sim.observe()
         if self._trace is not None:
-            self._trace.write(f"{time.monotonic_ns()}\n")
+            self._trace.write(" ".join([str(time.monotonic_ns()), *(f"{v:.1f}" for v in state)]) + "\n")
         return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame}
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
