@@ -34,8 +34,10 @@ from magvla_data.contract import (
     STATE_KEY,
     check_task,
 )
+from magvla_data.dataset.videos import video_file
 from magvla_data.dataset.write import quiet_lerobot
 from magvla_data.errors import BadInput, ConfigError
+from magvla_data.paths import inside
 from magvla_data.record.episode import EpisodeOrigin, RecordingEpisode
 from magvla_data.record.intervention import InterventionEpisode, Takeover
 from magvla_data.record.session import Session
@@ -107,10 +109,6 @@ def _features(root: Path) -> tuple[dict[str, Any], str, int]:
         features, robot, fps = info["features"], str(info.get("robot_type") or ""), int(info["fps"])
     except (ValueError, KeyError, TypeError) as exc:
         raise LeRobotImportError(f"{info_path}: not LeRobot dataset metadata ({exc})") from None
-    for key in ("data_path", "video_path"):  # LeRobot's file-name templates: under the folder, nowhere else
-        template = info.get(key)
-        if template is not None and (not isinstance(template, str) or Path(template).is_absolute() or ".." in template):
-            raise LeRobotImportError(f"{info_path}: {key} {template!r} leads outside the dataset's folder")
     if str(info.get("codebase_version", "")) != "v3.0":
         raise LeRobotImportError(f"{info_path}: LeRobot dataset format {info.get('codebase_version')!r}, not v3.0")
     names = {key: (features.get(key) or {}).get("names") for key in (STATE_KEY, ACTION_KEY)}
@@ -157,9 +155,11 @@ class LeRobotSource:
         self.root = Path(root)
         self.features, self.robot_type, self.fps = _features(self.root)
         quiet_lerobot()
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
-        self.dataset = LeRobotDataset(f"local/{self.root.name}", root=self.root, video_backend="pyav")
+        repo_id = f"local/{self.root.name}"
+        self._check_files(LeRobotDatasetMetadata(repo_id, root=self.root))
+        self.dataset = LeRobotDataset(repo_id, root=self.root, video_backend="pyav")
         table = self.dataset.hf_dataset.with_format("numpy")
         self.state_ticks = np.asarray(table[STATE_KEY], dtype=float)  # (N, 4)
         self.action = np.asarray(table[ACTION_KEY], dtype=float)  # (N, 4)
@@ -172,6 +172,24 @@ class LeRobotSource:
         for name, values in ((STATE_KEY, self.state_ticks), (ACTION_KEY, self.action)):
             if not np.isfinite(values).all():
                 raise LeRobotImportError(f"{self.root}: NaN or Inf in {name}")
+
+    def _check_files(self, meta: Any) -> None:
+        """Every data and video file LeRobot will open stays inside the folder (its templates and each episode's
+        chunk and file index, as LeRobot fills them in)."""
+        where = f"{self.root / 'meta' / 'info.json'}: data_path"
+        template = meta.info.get("data_path")
+        for episode in meta.episodes:
+            try:
+                relative = str(template).format(
+                    chunk_index=int(episode["data/chunk_index"]), file_index=int(episode["data/file_index"])
+                )
+            except (KeyError, IndexError, ValueError, TypeError) as exc:
+                raise LeRobotImportError(
+                    f"{where}: {template!r} is not LeRobot's data path template ({exc!r})"
+                ) from None
+            inside(self.root, relative, where)
+            if self.features[IMAGE_KEY].get("dtype") == "video":
+                video_file(self.root, meta.info, episode)
 
     def targets_ticks(self, row: int) -> np.ndarray:
         """Row ``row``'s commanded target (4,) ticks: the action, or the state plus the action's delta."""

@@ -117,7 +117,7 @@ def test_a_dataset_of_deltas_imports_whole_episodes(tmp_path: Path, capsys) -> N
         ("missing", "LR: no such folder"),
         ("not-a-dataset", "not a LeRobot dataset (no meta/info.json)"),
         ("broken-info", "not LeRobot dataset metadata"),
-        ("escaping-paths", "data_path '../../elsewhere/{chunk_index}.parquet' leads outside the dataset's folder"),
+        ("escaping-paths", "info.json: data_path: '../elsewhere/0.parquet' leads outside"),
         ("another-robot", "observation.state is ['shoulder.pos'"),
         ("rig-without-config", "recorded on magvla_rig, not magvla_sim: give the lab rig's config (--rig-config"),
         ("slow", "recorded at 5 fps, below the 10 Hz of training"),
@@ -135,7 +135,7 @@ def test_what_it_refuses_in_one_line(case: str, says: str, tmp_path: Path, capsy
     elif case == "escaping-paths":
         make_dataset(root, [[True] * 10])
         info = json.loads((root / "meta" / "info.json").read_text())
-        info["data_path"] = "../../elsewhere/{chunk_index}.parquet"
+        info["data_path"] = "../elsewhere/{chunk_index}.parquet"
         (root / "meta" / "info.json").write_text(json.dumps(info))
     elif case == "another-robot":
         make_dataset(root, [[True] * 10], state_names=["shoulder.pos", "elbow.pos", "wrist.pos", "grip.pos"])
