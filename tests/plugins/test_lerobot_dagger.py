@@ -23,8 +23,8 @@ from tests import zygote
 BIN = Path(sys.executable).parent
 DOC = Path(__file__).resolve().parents[2] / "docs" / "lerobot.md"
 READY = "Using terminal keyboard input"  # LeRobot's key listener is up: the loop starts
-# after READY: 2 s autonomous, then paused 2 s, then a 3.5 s correction (its first ~1 s the handover's slide)
-KEYS = ((2.0, " "), (4.0, "\t"), (7.5, "\t"), (8.5, "\x1b"))
+# after READY: 1.5 s autonomous, then paused 1.5 s, then a 3 s correction (its first ~1 s the handover's slide)
+KEYS = ((1.5, " "), (3.0, "\t"), (6.0, "\t"), (6.3, "\x1b"))
 
 
 def documented_dagger() -> list[str]:
@@ -109,7 +109,7 @@ def dagger(tiny_run: Path, computed_once, tmp_path_factory: pytest.TempPathFacto
 @pytest.mark.slow
 def test_dagger_holds_the_arms_while_paused_and_records_the_correction(dagger) -> None:
     root, sent, observed, log = dagger
-    pause, correct, done = sent[" 2.0"], sent["\t4.0"], sent["\t7.5"]
+    pause, correct, done = sent[" 1.5"], sent["\t3.0"], sent["\t6.0"]
     assert "Phase transition: autonomous -> paused" in log and "Correction 1/" in log, log[-3000:]
     t, state = observed[:, 0], observed[:, 1:]
     autonomous = state[t < pause]
@@ -118,7 +118,7 @@ def test_dagger_holds_the_arms_while_paused_and_records_the_correction(dagger) -
     # a tick of the first; LeRobot sends the last target again, which holds (a delta sent again kept moving:
     # ~3,000 ticks in 4 s, docs/lerobot.md)
     held = state[(t > pause + 0.3) & (t < correct)]
-    assert len(held) >= 10 and np.abs(held - held[0]).max() <= 1.0, np.abs(held - held[0]).max()
+    assert len(held) >= 6 and np.abs(held - held[0]).max() <= 1.0, np.abs(held - held[0]).max()
     corrected = state[(t > correct) & (t < done)]
     assert np.abs(corrected[-1] - corrected[0]).max() > 20  # the operator moved them
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
