@@ -252,6 +252,7 @@ HEAVIEST = (
     "test_the_corrections_pipeline",  # 17-22 s, once paper_scale_toy is made (not waiting on it)
     "test_select_in_worker_processes",  # 19 s: two spawned workers import torch
     "hardware.md",  # 18 s
+    "test_dagger_holds",  # 17-20 s: LeRobot's dagger, its keys on the wall clock, then import, build and train
     "test_kill_9_at_every_stage",  # 18 s
     "test_lerobot_record_drives",  # 18 s, much of it real time (LeRobot's loop paces a 10 s episode)
     "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time

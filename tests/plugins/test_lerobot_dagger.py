@@ -99,16 +99,15 @@ def _run_dagger(work: Path, policy: Path) -> tuple[Path, dict[str, float], np.nd
     return work / root, sent, observed, text
 
 
-@pytest.fixture(scope="module")
-def dagger(tiny_run: Path, computed_once, tmp_path_factory: pytest.TempPathFactory):
-    return computed_once(
-        "lerobot-dagger", lambda: _run_dagger(tmp_path_factory.mktemp("dagger"), policy_dir(tiny_run).resolve())
-    )
-
-
 @pytest.mark.slow
-def test_dagger_holds_the_arms_while_paused_and_records_the_correction(dagger) -> None:
-    root, sent, observed, log = dagger
+def test_dagger_holds_the_arms_while_paused_and_its_correction_imports_labels_builds_and_trains(
+    tiny_run: Path, docs_raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The documented dagger, then lerobot.md's commands after it (import-lerobot, label-phases, build-dataset with
+    the demonstrations, train), as the docs test runs a page's commands (tests/test_docs.py's sizes): the
+    correction becomes an intervention episode in train. One test: the recording is this test's alone (a second
+    test sharing it would wait for it on the other worker)."""
+    root, sent, observed, log = _run_dagger(tmp_path, policy_dir(tiny_run).resolve())
     pause, correct, done = sent[" 1.5"], sent["\t3.0"], sent["\t6.0"]
     assert "Phase transition: autonomous -> paused" in log and "Correction 1/" in log, log[-3000:]
     t, state = observed[:, 0], observed[:, 1:]
@@ -128,22 +127,18 @@ def test_dagger_holds_the_arms_while_paused_and_records_the_correction(dagger) -
     assert ds.meta.total_episodes == 1 and ds.meta.fps == 10
     flags = np.asarray(ds.hf_dataset.with_format("numpy")["intervention"]).reshape(-1)
     assert flags.all() and len(flags) >= 10  # corrections only: the operator's frames, tagged
+    assert root == tmp_path / "DAGGER"
+    _import_label_build_and_train(tmp_path, docs_raw, monkeypatch)
 
 
-@pytest.mark.slow
-def test_its_corrections_import_label_build_and_train_as_documented(
-    dagger, docs_raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """lerobot.md's commands after the dagger (import-lerobot, label-phases, build-dataset with the demonstrations,
-    train), as the docs test runs a page's commands (tests/test_docs.py's sizes): the correction becomes an
-    intervention episode in train."""
+def _import_label_build_and_train(tmp_path: Path, docs_raw: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """In ``tmp_path``, where the dagger recorded DAGGER: the page's commands after it, and what they made."""
     import shutil
 
     from cli.main import main
     from magvla_data.record.reader import read_episode
     from tests.test_docs import small
 
-    shutil.copytree(dagger[0], tmp_path / "DAGGER")
     shutil.copytree(docs_raw, tmp_path / "RAW", ignore=shutil.ignore_patterns(".magvla*"))
     monkeypatch.chdir(tmp_path)
     commands = documented_after_dagger()
