@@ -43,11 +43,15 @@ typecheck: $(STAMP)
 # Both runs keep their folders under one temp folder of their own (--basetemp), which pytest's clean-up of its older
 # runs never touches (another pytest run on the machine between the two deleted the sessions the realtime tests were
 # given); the folder goes when make unit ends. The realtime run collects only the files that hold realtime tests (collecting all took 12 s);
-# tests/test_layout.py checks that every realtime test is in one of these
+# tests/test_layout.py checks that every realtime test is in one of these. The rest run in three workers on the
+# two cores: a dozen of them wait on the wall clock (LeRobot's loops, real-time recordings, a dagger's keys), and a
+# third worker uses the core a waiting one leaves idle (2026-12-25, same code, this machine: 457 s with two, 422 s
+# with three, the same CPU-seconds; each worker keeps one compute thread, tests/conftest.py)
+PARALLEL_WORKERS ?= 3
 REALTIME_FILES = $(shell grep -rl --include='test_*.py' 'mark\.realtime' tests)
 unit: $(STAMP)
 	@shared=$$(mktemp -d); trap 'rm -rf "$$shared"' EXIT; export MAGVLA_TEST_COMPUTED=$$shared/computed; \
-	 set -x; $(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15 -m "not realtime" \
+	 set -x; $(BIN)/python -m pytest -n $(PARALLEL_WORKERS) --dist worksteal -q --durations=15 -m "not realtime" \
 	   --basetemp="$$shared/parallel"; rc=$$?; \
 	 $(BIN)/python -m pytest -n 2 --dist loadgroup -q --durations=5 -m realtime --basetemp="$$shared/realtime" \
 	   $(REALTIME_FILES) || rc=1; exit $$rc
