@@ -33,6 +33,14 @@ if "MAGVLA_TEST_HF_HOME" not in os.environ:  # the first pytest process of the r
     os.environ["MAGVLA_TEST_HF_HOME"] = tempfile.mkdtemp(prefix="magvla-test-hf-")
     atexit.register(shutil.rmtree, os.environ["MAGVLA_TEST_HF_HOME"], True)
 os.environ["HF_HOME"] = os.environ["MAGVLA_TEST_HF_HOME"]
+# The same for the temp folder: what a test, a program it starts or a library they use leaves there (LeRobot writes a
+# config copy to it at every policy load and never removes it; a benchmark keeps its logs) goes to the run's own
+# folder, removed at the run's exit, instead of piling up in the machine's /tmp run after run.
+if "MAGVLA_TEST_TMPDIR" not in os.environ:
+    os.environ["MAGVLA_TEST_TMPDIR"] = tempfile.mkdtemp(prefix="magvla-test-tmp-")
+    atexit.register(shutil.rmtree, os.environ["MAGVLA_TEST_TMPDIR"], True)
+os.environ["TMPDIR"] = os.environ["MAGVLA_TEST_TMPDIR"]
+tempfile.tempdir = None  # tempfile reads TMPDIR again at its next call
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # One compute thread per worker (and per process a test starts: they inherit the environment). With -n 2 on

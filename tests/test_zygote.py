@@ -166,3 +166,16 @@ def test_every_process_of_the_run_is_offline_on_a_hugging_face_home_of_its_own()
     script = "import huggingface_hub.constants as c; print(c.HF_HOME, c.HF_HUB_OFFLINE)"
     done = zygote.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, preload=LIGHT)
     assert done.returncode == 0 and done.stdout.split() == [str(home), "True"], done.stderr
+
+
+def test_every_process_of_the_run_keeps_its_temp_files_in_the_runs_folder() -> None:
+    """tests/conftest.py: the temp folder of this process and of a program a test starts is the run's own (removed
+    when the run ends), so what LeRobot leaves in a temp folder does not pile up in /tmp."""
+    import tempfile
+
+    folder = os.environ["MAGVLA_TEST_TMPDIR"]
+    assert Path(folder).name.startswith("magvla-test-tmp-") and Path(folder).is_dir()
+    assert tempfile.gettempdir() == folder == os.environ["TMPDIR"]
+    script = "import tempfile; print(tempfile.gettempdir())"
+    done = zygote.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, preload=LIGHT)
+    assert done.returncode == 0 and done.stdout.strip() == folder, done.stderr

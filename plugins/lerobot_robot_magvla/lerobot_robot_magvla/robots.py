@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import os
 import time
-from collections.abc import Callable
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,7 @@ def _features(height: int, width: int, action: str) -> tuple[dict[str, Any], dic
     return observation, {name: float for name in robot_action_names(action)}
 
 
-def _action_delta(action: dict[str, Any], kind: str, state_ticks: Callable[[], np.ndarray]) -> np.ndarray:
+def _action_delta(action: dict[str, Any], kind: str, state_ticks: np.ndarray) -> np.ndarray:
     """The move (4,) ticks ``action`` asks for: its deltas, or its targets less where the arms are (``state_ticks``).
 
     The robot's own kind first; an action of the other kind is taken too (a delta teleoperator on a position robot).
@@ -40,7 +39,7 @@ def _action_delta(action: dict[str, Any], kind: str, state_ticks: Callable[[], n
         names = robot_action_names(k)
         if all(n in action for n in names):
             values = np.array([float(action[n]) for n in names])
-            return values - state_ticks() if k is RobotAction.POSITION else values
+            return values - state_ticks if k is RobotAction.POSITION else values
     names = robot_action_names(kind)
     missing = [n for n in names if n not in action]
     raise BadInput(
@@ -116,7 +115,7 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
             raise RuntimeError(f"{self} is not connected")
         sim = self.sim
         state = sim.state_ticks()
-        applied = sim.apply(_action_delta(action, self.config.action, lambda: state))
+        applied = sim.apply(_action_delta(action, self.config.action, state))
         return _sent(self.config.action, state, applied)
 
     def disconnect(self) -> None:
@@ -203,7 +202,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
 
         try:
             state = arm_state_ticks(self.manipulators)
-            delta = _action_delta(action, self.config.action, lambda: state)
+            delta = _action_delta(action, self.config.action, state)
             applied = move_arms(self.manipulators, self.rig_config.mapping, delta, dt)
         except DeviceLostError:
             for m in self.manipulators:
