@@ -45,7 +45,7 @@ typecheck: $(STAMP)
 # given); the folder goes when make unit ends. The realtime run collects only the files that hold realtime tests (collecting all took 12 s);
 # tests/test_layout.py checks that every realtime test is in one of these. The rest run in three workers on the
 # two cores: a dozen of them wait on the wall clock (LeRobot's loops, real-time recordings, a dagger's keys), and a
-# third worker uses the core a waiting one leaves idle (2026-12-25, same code, this machine: 457 s with two, 422 s
+# third worker uses the core a waiting one leaves idle (2026-12-25, one fresh clone, this machine: 456 s with two, 399 s
 # with three, the same CPU-seconds; each worker keeps one compute thread, tests/conftest.py)
 PARALLEL_WORKERS ?= 3
 REALTIME_FILES = $(shell grep -rl --include='test_*.py' 'mark\.realtime' tests)
