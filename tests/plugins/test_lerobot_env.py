@@ -76,12 +76,22 @@ def test_the_env_is_magvla_rollouts_sim_and_its_bad_options_are_named() -> None:
         ref = sim.step(action)
     assert truncated and not terminated and sim.ended_by == "time"
     assert env.reset()[1]["layout_seed"] == 10_004  # no seed: the next layout
+    # --env.action=position: each action a target, the same moves as the deltas from where the arms were observed
+    targets = MagvlaEnv(**_config(task="C", episode_length=4, jpeg_quality=0, action="position").gym_kwargs)
+    obs, _ = targets.reset(seed=1003)
+    ref = sim.reset(10_003)
+    for _ in range(4):
+        np.testing.assert_array_equal(obs["agent_pos"], ref.state_ticks)
+        obs, *_ = targets.step(obs["agent_pos"] + action)
+        ref = sim.step(action)
+    np.testing.assert_allclose(obs["agent_pos"], ref.state_ticks)
     for options, says in (
         ({"task": "D"}, "--env.task must be one of A, B, C, got 'D'"),
         ({"episode_length": 0}, "--env.episode_length must be >= 1 control steps"),
         ({"fps": 0}, "--env.fps must be >= 1 Hz"),
         ({"jpeg_quality": 101}, "--env.jpeg_quality must be in 1..100"),
         ({"hold_s": -1.0}, "--env.hold_s must be a finite number >= 0"),
+        ({"action": "velocity"}, "--env.action must be one of delta, position"),
     ):
         with pytest.raises(ConfigError, match=says):
             _config(**options)

@@ -12,7 +12,8 @@ layouts of ``magvla rollout`` (``--first-seed 10000``). ``is_success`` is transp
 Observation: ``pixels.microscope`` (H, W, 3) uint8 RGB through the recorders' JPEG (LeRobot's
 ``observation.images.microscope``) and ``agent_pos`` x_left, y_left, x_right, y_right ticks
 (``observation.state``), the features of a magvla dataset; action: dx_left, dy_left, dx_right, dy_right, ticks
-per step (the datasets' ``action``); the task description is the layout's prompt (one of the task's 70).
+per step (the datasets' ``action``), or with ``--env.action=position`` the target ticks (a policy trained on a
+dataset recorded with position actions); the task description is the layout's prompt (one of the task's 70).
 """
 
 from lerobot_env_magvla.env import MagvlaEnv, MagvlaEnvConfig

@@ -11,7 +11,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from magvla_data.contract import DATASET_FPS, IMAGE_KEY, RECORD_QUALITY
+from magvla_data.contract import DATASET_FPS, IMAGE_KEY, RECORD_QUALITY, RobotAction
 from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import FRAME_HEIGHT_PX, FRAME_WIDTH_PX
 from magvla_data.sim.env import SimEnv, SimEnvConfig
@@ -34,6 +34,9 @@ class MagvlaEnvConfig(EnvConfig):
             evaluation layouts, 10000 and up.
         jpeg_quality: JPEG quality of the observed frames, as the recorders store them (0: rendered frames).
         prompt_seed: Seed of the prompt drawn per layout (as magvla rollout's --prompt-seed).
+        action: What an action is: ``delta`` (ticks per step, magvla datasets' action) or ``position`` (target
+            ticks, as a dataset recorded with ``--robot.action=position`` has them: LeRobot's dagger), either way
+            through the rig's limits.
     """
 
     task: str | None = "A"
@@ -43,6 +46,7 @@ class MagvlaEnvConfig(EnvConfig):
     seed_offset: int = 9000
     jpeg_quality: int = RECORD_QUALITY
     prompt_seed: int = 0
+    action: str = "delta"
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
@@ -60,6 +64,8 @@ class MagvlaEnvConfig(EnvConfig):
             raise ConfigError(f"--env.episode_length must be >= 1 control steps, got {self.episode_length}")
         if self.fps < 1:
             raise ConfigError(f"--env.fps must be >= 1 Hz, got {self.fps}")
+        if self.action not in set(RobotAction):
+            raise ConfigError(f"--env.action must be one of {', '.join(RobotAction)}, got {self.action!r}")
         try:
             self.sim_config()
         except ConfigError as exc:
@@ -77,7 +83,7 @@ class MagvlaEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict[str, Any]:
-        return {"config": self.sim_config(), "seed_offset": self.seed_offset}
+        return {"config": self.sim_config(), "seed_offset": self.seed_offset, "action": self.action}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """``{"magvla": {0: VectorEnv}}`` of ``n_envs`` envs (no gym registry: the envs are made here)."""
@@ -98,10 +104,12 @@ class MagvlaEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": DATASET_FPS}
 
-    def __init__(self, config: SimEnvConfig, seed_offset: int = 9000) -> None:
+    def __init__(self, config: SimEnvConfig, seed_offset: int = 9000, action: str = "delta") -> None:
         super().__init__()
         self.sim = SimEnv(config)
         self.seed_offset = seed_offset
+        self.action_kind = RobotAction(action)
+        self._state: np.ndarray = np.zeros(4)  # (4,) ticks: the last observation's
         self.render_mode = "rgb_array"
         self._max_episode_steps = config.max_steps  # what lerobot-eval reads (gym's TimeLimit spelling)
         fps = config.control_hz  # an int where it is one: LeRobot's video writer (PyAV) takes no float rate
@@ -134,7 +142,10 @@ class MagvlaEnv(gym.Env):
         return self._observation(self.sim.reset(layout)), {"layout_seed": layout, "is_success": False}
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        obs = self.sim.step(np.asarray(action, dtype=float))
+        move = np.asarray(action, dtype=float)
+        if self.action_kind is RobotAction.POSITION:  # a target: the move from where the arms were observed
+            move = move - self._state
+        obs = self.sim.step(move)
         success = self.sim.transport_success
         info = {
             "is_success": success,
@@ -151,4 +162,5 @@ class MagvlaEnv(gym.Env):
 
     def _observation(self, obs: Any) -> dict[str, Any]:
         self._frame = obs.frame_rgb
+        self._state = np.asarray(obs.state_ticks, dtype=float)
         return {"pixels": {CAMERA: obs.frame_rgb}, "agent_pos": obs.state_ticks}
