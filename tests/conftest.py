@@ -252,9 +252,11 @@ def tiny_run(sim_ds, computed_once, tmp_path_factory: pytest.TempPathFactory):
 
 
 # the longest tests (seconds in a `make unit` run on the 2-core machine, 2026-12-25, `--durations`), started first
-# in this order; a test that first asks for a shared fixture pays for it (the pipelines' ~20 s paper_scale_toy)
+# in this order; a test that first asks for a shared fixture pays for it (the pipelines' paper_session_toy and
+# paper_scale_toy, ~12 s each)
 HEAVIEST = (
-    "test_the_paper_scale_pipeline",  # ~1 s, after paper_scale_toy (22 s, here rather than in a long test's item)
+    "test_the_paper_session",  # ~1 s, after paper_session_toy (~12 s: the pipelines' session and dataset)
+    "test_the_paper_scale_pipeline",  # ~1 s, after paper_scale_toy (~12 s more: its trainings and rollouts)
     "lerobot_record.py",  # 23 s: the benchmark's five programs, its recordings paced in real time
     "test_quick_demo",  # 20 s
     "test_the_corrections_pipeline",  # 17-22 s, once paper_scale_toy is made (not waiting on it)

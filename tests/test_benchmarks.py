@@ -298,28 +298,57 @@ TOY_PIPELINE = {
 def _pipeline(script: str, out: Path, *args: str) -> list[list[str]]:
     """``bash benchmarks/SCRIPT OUT ARGS`` at toy size (``TOY_PIPELINE``), its magvla commands served in this process
     (tests/magvla_server.py); the commands it ran."""
+    return _served(["bash", f"benchmarks/{script}", str(out), *args], out)
+
+
+def _served(command: list[str], out: Path) -> list[list[str]]:
+    """``command`` (a benchmark script) at toy size, its magvla commands served in this process; the ones it ran."""
     from tests.magvla_server import in_process_magvla
 
     with in_process_magvla(out.parent) as (server_env, served):
         env = {**os.environ, **server_env, **TOY_PIPELINE, "PYTHON": sys.executable}
-        done = subprocess.run(
-            ["bash", f"benchmarks/{script}", str(out), *args], cwd=ROOT, env=env, capture_output=True, text=True
-        )
-    assert done.returncode == 0, (script, done.stderr[-3000:], served[-3:])
+        done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, (command, done.stderr[-3000:], served[-3:])
     return served
 
 
 @pytest.fixture(scope="session")
-def paper_scale_toy(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """paper_scale_sim.sh's OUT at toy size (with paper_session.sh's session and dataset); read-only to the tests."""
+def paper_session_toy(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper_session.sh's session and dataset at toy size (OUT/RAW, OUT/DS, labels.json, build.json), which every
+    pipeline script starts from; read-only to the tests. Made in a test of its own: with the pipeline after it, one
+    test's item took 29-35 s."""
 
     def run() -> Path:
-        out = tmp_path_factory.mktemp("pipeline") / "OUT"
+        out = tmp_path_factory.mktemp("session") / "OUT"
+        out.mkdir()
+        source = 'OUT="$1"; M="$MAGVLA"; source benchmarks/paper_session.sh'
+        served = _served(["bash", "-c", source, "paper_session.sh", str(out)], out)
+        assert [a[0] for a in served] == ["record", "record", "record", "label-phases", "build-dataset"]
+        return out
+
+    return computed_once("paper_session_toy", run)
+
+
+@pytest.fixture(scope="session")
+def paper_scale_toy(paper_session_toy: Path, computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper_scale_sim.sh's OUT at toy size, from paper_session.sh's session and dataset; read-only to the tests."""
+
+    def run() -> Path:
+        out = shutil.copytree(paper_session_toy, tmp_path_factory.mktemp("pipeline") / "OUT")
         served = _pipeline("paper_scale_sim.sh", out, "1")
-        assert [a[0] for a in served[:5]] == ["record", "record", "record", "label-phases", "build-dataset"]
+        assert served[0][0] == "train"  # the session and dataset were there: the script went on from them
         return out
 
     return computed_once("paper_scale_toy", run)
+
+
+@pytest.mark.slow
+def test_the_paper_session_is_recorded_labelled_and_built_at_toy_size(paper_session_toy: Path) -> None:
+    """paper_session.sh: every task's episodes recorded, labelled (against the simulator's phases) and built."""
+    labels = json.loads((paper_session_toy / "labels.json").read_text())
+    build = json.loads((paper_session_toy / "build.json").read_text())
+    assert len(labels["episodes"]) == 6 and labels["frame_accuracy"] >= 0.95, labels
+    assert sum(build["episodes"].values()) == 6 and set(build["tasks"]["train"]) == {"A", "B", "C"}, build
 
 
 @pytest.mark.slow
