@@ -68,7 +68,7 @@ class ImportConfig:
         operator: Who drove it, recorded with every episode (default: ``lerobot``).
     """
 
-    task: str = "A"
+    task: str | None = None
     rig_config: Path | None = None
     all_frames: bool = False
     min_frames: int = 10
@@ -76,6 +76,8 @@ class ImportConfig:
     operator: str | None = None
 
     def __post_init__(self) -> None:
+        if self.task is None:
+            raise ConfigError("--task is needed: the task the dataset was recorded on (A, B or C)")
         check_task(self.task, "task")
         if isinstance(self.min_frames, bool) or not isinstance(self.min_frames, int) or self.min_frames < 2:
             raise ConfigError(f"min_frames must be an integer >= 2, got {self.min_frames!r}")
@@ -211,13 +213,13 @@ class LeRobotSource:
 
 def _origin(source: LeRobotSource, config: ImportConfig) -> tuple[EpisodeOrigin, str]:
     """The episodes' origin (the simulator's or the lab rig's scales) and the session's backend."""
-    operator = config.operator or "lerobot"
+    operator, task = config.operator or "lerobot", str(config.task)  # (checked: one of A, B, C)
     if source.robot_type == SIMULATED_ROBOT:
         from magvla_data.sim.rig import SimRigConfig
 
-        rig = SimRigConfig(task=config.task)
+        rig = SimRigConfig(task=task)
         origin = EpisodeOrigin(
-            task=config.task,
+            task=task,
             operator=operator,
             backend="sim-realtime",
             um_per_tick=rig.manipulator.um_per_tick,
@@ -234,7 +236,7 @@ def _origin(source: LeRobotSource, config: ImportConfig) -> tuple[EpisodeOrigin,
 
     rig_config = load_rig_config(config.rig_config)
     origin = EpisodeOrigin(
-        task=config.task,
+        task=task,
         operator=operator,
         backend="hardware",
         um_per_tick=rig_config.um_per_tick,

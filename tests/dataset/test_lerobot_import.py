@@ -123,6 +123,7 @@ def test_a_dataset_of_deltas_imports_whole_episodes(tmp_path: Path, capsys) -> N
         ("slow", "recorded at 5 fps, below the 10 Hz of training"),
         ("hardware-session", "a hardware session; this dataset's episodes are sim"),
         ("bad-task", "task must be one of A, B, C, got 'D'"),
+        ("no-task", "--task is needed: the task the dataset was recorded on (A, B or C)"),
     ],
 )
 def test_what_it_refuses_in_one_line(case: str, says: str, tmp_path: Path, capsys) -> None:
@@ -146,11 +147,12 @@ def test_what_it_refuses_in_one_line(case: str, says: str, tmp_path: Path, capsy
     elif case == "hardware-session":
         make_dataset(root, [[True] * 10])
         Session.open(tmp_path / "RAW", backend="hardware")
-    elif case == "bad-task":
+    elif case in ("bad-task", "no-task"):
         make_dataset(root, [[True] * 10])
-        task = "D"
+        task = "D" if case == "bad-task" else ""
     capsys.readouterr()  # what making the dataset printed
-    assert main(["import-lerobot", str(root), "--out", str(tmp_path / "RAW"), "--task", task]) == 2
+    task_args = ["--task", task] if task else []
+    assert main(["import-lerobot", str(root), "--out", str(tmp_path / "RAW"), *task_args]) == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and says in lines[0], lines
     if case != "hardware-session":
