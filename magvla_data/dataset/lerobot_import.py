@@ -32,6 +32,7 @@ from magvla_data.contract import (
     ROBOT_ACTION_NAMES,
     ROBOT_STATE_NAMES,
     STATE_KEY,
+    TASKS,
     check_task,
 )
 from magvla_data.dataset.videos import video_file
@@ -77,7 +78,7 @@ class ImportConfig:
 
     def __post_init__(self) -> None:
         if self.task is None:
-            raise ConfigError("--task is needed: the task the dataset was recorded on (A, B or C)")
+            raise ConfigError(f"--task is needed: the task the dataset was recorded on ({', '.join(TASKS)})")
         check_task(self.task, "task")
         if isinstance(self.min_frames, bool) or not isinstance(self.min_frames, int) or self.min_frames < 2:
             raise ConfigError(f"min_frames must be an integer >= 2, got {self.min_frames!r}")

@@ -123,7 +123,7 @@ def test_a_dataset_of_deltas_imports_whole_episodes(tmp_path: Path, capsys) -> N
         ("slow", "recorded at 5 fps, below the 10 Hz of training"),
         ("hardware-session", "a hardware session; this dataset's episodes are sim"),
         ("bad-task", "task must be one of A, B, C, got 'D'"),
-        ("no-task", "--task is needed: the task the dataset was recorded on (A, B or C)"),
+        ("no-task", "--task is needed: the task the dataset was recorded on (A, B, C)"),
     ],
 )
 def test_what_it_refuses_in_one_line(case: str, says: str, tmp_path: Path, capsys) -> None:
