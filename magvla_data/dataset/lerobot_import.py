@@ -112,9 +112,11 @@ def _features(root: Path) -> tuple[dict[str, Any], str, int]:
         features, robot, fps = info["features"], str(info.get("robot_type") or ""), int(info["fps"])
     except (ValueError, KeyError, TypeError) as exc:
         raise LeRobotImportError(f"{info_path}: not LeRobot dataset metadata ({exc})") from None
+    if not isinstance(features, dict) or not all(isinstance(v, dict) for v in features.values()):
+        raise LeRobotImportError(f"{info_path}: features is not LeRobot's map of feature name to its description")
     if str(info.get("codebase_version", "")) != "v3.0":
         raise LeRobotImportError(f"{info_path}: LeRobot dataset format {info.get('codebase_version')!r}, not v3.0")
-    names = {key: (features.get(key) or {}).get("names") for key in (STATE_KEY, ACTION_KEY)}
+    names = {key: features.get(key, {}).get("names") for key in (STATE_KEY, ACTION_KEY)}
     if names[STATE_KEY] != ROBOT_STATE_NAMES:
         raise LeRobotImportError(
             f"{root}: {STATE_KEY} is {names[STATE_KEY]}, not magvla's {', '.join(ROBOT_STATE_NAMES)} "

@@ -117,6 +117,7 @@ def test_a_dataset_of_deltas_imports_whole_episodes(tmp_path: Path, capsys) -> N
         ("missing", "LR: no such folder"),
         ("not-a-dataset", "not a LeRobot dataset (no meta/info.json)"),
         ("broken-info", "not LeRobot dataset metadata"),
+        ("features-a-list", "features is not LeRobot's map of feature name to its description"),
         ("escaping-paths", "info.json: data_path: '../elsewhere/0.parquet' leads outside"),
         ("another-robot", "observation.state is ['shoulder.pos'"),
         ("rig-without-config", "recorded on magvla_rig, not magvla_sim: give the lab rig's config (--rig-config"),
@@ -133,6 +134,9 @@ def test_what_it_refuses_in_one_line(case: str, says: str, tmp_path: Path, capsy
     elif case == "broken-info":
         (root / "meta").mkdir(parents=True)
         (root / "meta" / "info.json").write_text("{not json")
+    elif case == "features-a-list":
+        (root / "meta").mkdir(parents=True)
+        (root / "meta" / "info.json").write_text(json.dumps({"features": ["action"], "fps": 10}))
     elif case == "escaping-paths":
         make_dataset(root, [[True] * 10])
         info = json.loads((root / "meta" / "info.json").read_text())
