@@ -113,11 +113,11 @@ def test_dagger_holds_the_arms_while_paused_and_its_correction_imports_labels_bu
     t, state = observed[:, 0], observed[:, 1:]
     autonomous = state[t < pause]
     assert np.abs(np.diff(autonomous, axis=0)).sum() > 0  # the policy moved the arms
-    # paused (from the next control step after the key, 10 Hz, to the correction's key): every observation within
-    # a tick of the first; LeRobot sends the last target again, which holds (a delta sent again kept moving:
-    # ~3,000 ticks in 4 s, docs/lerobot.md)
-    held = state[(t > pause + 0.3) & (t < correct)]
-    assert len(held) >= 6 and np.abs(held - held[0]).max() <= 1.0, np.abs(held - held[0]).max()
+    # paused (from 0.5 s after the key: the loop's next step, and the arms' last move done, to the correction's
+    # key): every observation within a tick of the first; LeRobot sends the last target again, which holds (a delta
+    # sent again kept moving: ~3,000 ticks in 4 s, docs/lerobot.md)
+    held = state[(t > pause + 0.5) & (t < correct)]
+    assert len(held) >= 5 and np.abs(held - held[0]).max() <= 1.0, np.abs(held - held[0]).max()
     corrected = state[(t > correct) & (t < done)]
     assert np.abs(corrected[-1] - corrected[0]).max() > 20  # the operator moved them
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
