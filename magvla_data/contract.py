@@ -6,6 +6,7 @@ Define a literal of the contract here and import it; a test checks that no other
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Any
 
 from magvla_data.errors import ConfigError
 
@@ -35,7 +36,6 @@ ACTION_NAMES = ["dx_left", "dy_left", "dx_right", "dy_right"]  # ticks per step:
 # per control step: the delta above)
 ROBOT_STATE_NAMES = [f"{n}.pos" for n in STATE_NAMES]
 ROBOT_ACTION_NAMES = [f"{n}.vel" for n in STATE_NAMES]
-
 SPLIT_FILE = "split.json"  # a dataset's map of every source episode to its split (build-dataset writes it)
 HISTORY_ONLY_KEY = "history_only"  # 1 on rows kept only as the history of the samples after them (before a trim)
 
@@ -51,6 +51,22 @@ class RobotAction(StrEnum):
 def robot_action_names(action: RobotAction | str) -> list[str]:
     """The action names of ``action``'s kind: ``ROBOT_ACTION_NAMES`` (delta) or ``ROBOT_STATE_NAMES`` (position)."""
     return list(ROBOT_STATE_NAMES if RobotAction(action) is RobotAction.POSITION else ROBOT_ACTION_NAMES)
+
+
+def robot_action(action: RobotAction | str, state_ticks: Any, move_ticks: Any) -> dict[str, float]:
+    """A move (4,) ticks from the arms' state (4,) ticks as an action of ``action``'s kind: the move itself
+    (``x_left.vel``, ...; the state is not used, may be None), or the target it leads to (``x_left.pos``, ...:
+    state + move)."""
+    kind = RobotAction(action)
+    values = [float(m) for m in move_ticks]
+    if kind is RobotAction.POSITION:
+        values = [float(s) + m for s, m in zip(state_ticks, values, strict=True)]
+    return dict(zip(robot_action_names(kind), values, strict=True))
+
+
+def action_error(action: object) -> str | None:
+    """None for one of ``RobotAction``'s kinds; else why not: "must be one of delta, position, got 'x'"."""
+    return None if action in set(RobotAction) else f"must be one of {', '.join(RobotAction)}, got {action!r}"
 
 
 def task_error(task: object) -> str | None:

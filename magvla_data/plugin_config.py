@@ -13,7 +13,7 @@ from typing import Any
 
 from draccus.utils import DecodingError
 
-from magvla_data.contract import RobotAction, task_error
+from magvla_data.contract import action_error, task_error
 from magvla_data.errors import BadInput
 
 __all__ = ["PluginConfigError", "check_action", "check_rig_config", "check_task"]
@@ -33,8 +33,8 @@ def check_task(group: str, task: Any) -> None:
 
 def check_action(group: str, action: Any) -> None:
     """``action`` names one of ``RobotAction``'s kinds (delta, position)."""
-    if action not in set(RobotAction):
-        raise PluginConfigError(group, "action", f"must be one of {', '.join(RobotAction)}, got {action!r}")
+    if (why := action_error(action)) is not None:
+        raise PluginConfigError(group, "action", why)
 
 
 def check_positive(group: str, field: str, value: Any) -> None:

@@ -170,6 +170,9 @@ class LeRobotSource:
         self.action = np.asarray(table[ACTION_KEY], dtype=float)  # (N, 4)
         self.timestamp_s = np.asarray(table["timestamp"], dtype=float)
         self.episode_index = np.asarray(table["episode_index"], dtype=np.int64)
+        self.task_index = np.asarray(table["task_index"], dtype=np.int64)
+        tasks = self.dataset.meta.tasks  # task string -> its task_index
+        self.tasks = {int(i): str(text) for text, i in zip(tasks.index, tasks["task_index"], strict=True)}
         self.intervention = (
             np.asarray(table[INTERVENTION_KEY]).reshape(-1).astype(bool) if INTERVENTION_KEY in self.features else None
         )
@@ -211,42 +214,28 @@ class LeRobotSource:
         return image.clamp(0, 1).mul(255).round().byte().permute(1, 2, 0).contiguous().numpy()
 
     def task_text(self, row: int) -> str:
-        return str(self.dataset[row]["task"])
+        """Row ``row``'s task string, from LeRobot's task table (no frame decoded)."""
+        return self.tasks[int(self.task_index[row])]
 
 
 def _origin(source: LeRobotSource, config: ImportConfig) -> tuple[EpisodeOrigin, str]:
     """The episodes' origin (the simulator's or the lab rig's scales) and the session's backend."""
     operator, task = config.operator or "lerobot", str(config.task)  # (checked: one of A, B, C)
+    clock = {"master_clock": "LeRobot timestamps (frame_index / fps)"}  # the recorders' clocks are not known here
     if source.robot_type == SIMULATED_ROBOT:
         from magvla_data.sim.rig import SimRigConfig
 
-        rig = SimRigConfig(task=task)
-        origin = EpisodeOrigin(
-            task=task,
-            operator=operator,
-            backend="sim-realtime",
-            um_per_tick=rig.manipulator.um_per_tick,
-            rig_config=dataclasses.asdict(rig),
-            clock_offsets={"master_clock": "LeRobot timestamps (frame_index / fps)"},
-        )
-        return origin, "sim"
+        simulated = EpisodeOrigin.simulated(SimRigConfig(task=task), operator, master_ns=0, realtime=True)
+        return dataclasses.replace(simulated, clock_offsets=clock), "sim"
     if config.rig_config is None:
         raise LeRobotImportError(
             f"{source.root}: recorded on {source.robot_type or 'an unnamed robot'}, not {SIMULATED_ROBOT}: "
             "give the lab rig's config (--rig-config rig.yaml) for its scales"
         )
-    from magvla_data.rig.config import load_rig_config, rig_config_dict
+    from magvla_data.rig.config import load_rig_config
 
-    rig_config = load_rig_config(config.rig_config)
-    origin = EpisodeOrigin(
-        task=task,
-        operator=operator,
-        backend="hardware",
-        um_per_tick=rig_config.um_per_tick,
-        rig_config=rig_config_dict(rig_config),
-        clock_offsets={"master_clock": "LeRobot timestamps (frame_index / fps)"},
-    )
-    return origin, "hardware"
+    hardware = EpisodeOrigin.hardware(load_rig_config(config.rig_config), task, operator)
+    return dataclasses.replace(hardware, clock_offsets=clock), "hardware"
 
 
 def _write(session: Session, source: LeRobotSource, run: Run, origin: EpisodeOrigin, config: ImportConfig) -> int:

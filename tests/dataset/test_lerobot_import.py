@@ -84,6 +84,8 @@ def test_corrections_become_intervention_episodes_frame_for_frame(tmp_path: Path
     episode = read_episode(session.path_of(session.episodes[0]))
     assert episode.meta["intervention"] and episode.meta["task"] == "C" and episode.meta["camera_fps"] == 10
     assert episode.meta["imported_from"]["rows"] == [3, 14] and episode.meta["operator"] == "lerobot"
+    assert episode.meta["imported_from"]["task"] == "push the cargo into the goal"
+    assert episode.meta["backend"] == "sim-realtime" and episode.meta["rig_config"]["task"] == "C"
     assert [round((f.host_ns - episode.frames[0].host_ns) / 1e8) for f in episode.frames] == list(range(12))
     right = np.array([r["position_ticks"][:2] for r in episode.topics["/manipulator/right"]])
     np.testing.assert_allclose(right, [_state(k)[2:] for k in range(3, 15)])
@@ -109,6 +111,19 @@ def test_a_dataset_of_deltas_imports_whole_episodes(tmp_path: Path, capsys) -> N
     assert main(["import-lerobot", str(dagger), "--out", str(tmp_path / "ALL"), "--task", "A", "--all-frames"]) == 0
     [whole] = Session.open(tmp_path / "ALL").episodes
     assert whole.frames == 11
+    # a dataset of the lab rig: a hardware session, with the rig config's scales
+    rig = make_dataset(tmp_path / "RIG", [[True] * 10], robot_type="magvla_rig")
+    example = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rig.yaml"
+    assert (
+        main(["import-lerobot", str(rig), "--out", str(tmp_path / "HW"), "--task", "B", "--rig-config", str(example)])
+        == 0
+    )
+    hardware = Session.open(tmp_path / "HW")
+    meta = read_episode(hardware.path_of(hardware.episodes[0])).meta
+    assert hardware.backend == "hardware" and meta["backend"] == "hardware" and meta["intervention"]
+    from magvla_data.rig.config import load_rig_config
+
+    assert meta["um_per_tick"] == load_rig_config(example).um_per_tick
 
 
 @pytest.mark.parametrize(

@@ -11,7 +11,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from magvla_data.contract import DATASET_FPS, IMAGE_KEY, RECORD_QUALITY, RobotAction
+from magvla_data.contract import DATASET_FPS, IMAGE_KEY, RECORD_QUALITY, RobotAction, action_error
 from magvla_data.errors import ConfigError
 from magvla_data.rig.interfaces import FRAME_HEIGHT_PX, FRAME_WIDTH_PX
 from magvla_data.sim.env import SimEnv, SimEnvConfig
@@ -64,8 +64,8 @@ class MagvlaEnvConfig(EnvConfig):
             raise ConfigError(f"--env.episode_length must be >= 1 control steps, got {self.episode_length}")
         if self.fps < 1:
             raise ConfigError(f"--env.fps must be >= 1 Hz, got {self.fps}")
-        if self.action not in set(RobotAction):
-            raise ConfigError(f"--env.action must be one of {', '.join(RobotAction)}, got {self.action!r}")
+        if (why := action_error(self.action)) is not None:
+            raise ConfigError(f"--env.action {why}")
         try:
             self.sim_config()
         except ConfigError as exc:

@@ -7,7 +7,7 @@ from typing import Any
 
 from lerobot.configs import PreTrainedConfig
 
-from magvla_data.contract import RobotAction
+from magvla_data.contract import action_error
 from magvla_data.errors import ConfigError
 from magvla_model.rollout_config import Execution
 
@@ -59,8 +59,8 @@ class MagvlaConfig(PreTrainedConfig):
             raise ConfigError(f"--policy.execution must be one of {', '.join(Execution)}, got {self.execution!r}")
         if not self.decay >= 0:
             raise ConfigError(f"--policy.decay must be >= 0, got {self.decay!r}")
-        if self.action not in set(RobotAction):
-            raise ConfigError(f"--policy.action must be one of {', '.join(RobotAction)}, got {self.action!r}")
+        if (why := action_error(self.action)) is not None:
+            raise ConfigError(f"--policy.action {why}")
         if not 0 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--policy.jpeg_quality must be in 0..100 (0: frames as given), got {self.jpeg_quality}")
 

@@ -13,7 +13,13 @@ import numpy as np
 from lerobot.robots.robot import Robot
 
 from lerobot_robot_magvla.config_magvla import MagvlaRigConfig, MagvlaSimConfig
-from magvla_data.contract import ROBOT_ACTION_NAMES, ROBOT_STATE_NAMES, RobotAction, robot_action_names
+from magvla_data.contract import (
+    ROBOT_ACTION_NAMES,
+    ROBOT_STATE_NAMES,
+    RobotAction,
+    robot_action,
+    robot_action_names,
+)
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
@@ -46,12 +52,6 @@ def _action_delta(action: dict[str, Any], kind: str, state_ticks: np.ndarray) ->
         f"magvla action lacks {', '.join(missing)} (expects {', '.join(ROBOT_ACTION_NAMES)}, ticks per step, "
         f"or {', '.join(ROBOT_STATE_NAMES)}, target ticks)"
     )
-
-
-def _sent(kind: str, state_ticks: np.ndarray, applied_ticks: np.ndarray) -> dict[str, float]:
-    """What was commanded, in the robot's kind: the move, or the target it leads to."""
-    values = state_ticks + applied_ticks if kind == RobotAction.POSITION else applied_ticks
-    return {n: float(v) for n, v in zip(robot_action_names(kind), values, strict=True)}
 
 
 class MagvlaSim(live_rigs.Precalibrated, Robot):
@@ -116,7 +116,7 @@ class MagvlaSim(live_rigs.Precalibrated, Robot):
         sim = self.sim
         state = sim.state_ticks()
         applied = sim.apply(_action_delta(action, self.config.action, state))
-        return _sent(self.config.action, state, applied)
+        return robot_action(self.config.action, state, applied)  # what was commanded, in the robot's kind
 
     def disconnect(self) -> None:
         if self.sim is not None:
@@ -209,7 +209,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
                 with contextlib.suppress(Exception):
                     m.stop()
             raise
-        return _sent(self.config.action, state, applied)
+        return robot_action(self.config.action, state, applied)  # what was commanded, in the robot's kind
 
     def disconnect(self) -> None:
         live_rigs.unregister(self.config.rig_name)

@@ -11,7 +11,7 @@ import numpy as np
 from lerobot.teleoperators.teleoperator import Teleoperator
 
 from lerobot_teleoperator_magvla.config_magvla import MagvlaScriptedConfig, MagvlaTouchConfig
-from magvla_data.contract import ARMS, RobotAction, robot_action_names
+from magvla_data.contract import ARMS, RobotAction, robot_action, robot_action_names
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
@@ -19,12 +19,6 @@ from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.sim.live import ScriptedHands, lookup
 
 FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ARMS for axis in "xyz")
-
-
-def _action(kind: str, deltas_ticks: np.ndarray, state_ticks: np.ndarray | None) -> dict[str, float]:
-    """The hands' move (4,) ticks as ``kind`` says: the move, or the target it leads to from ``state_ticks``."""
-    values = deltas_ticks if kind == RobotAction.DELTA else np.asarray(state_ticks) + deltas_ticks
-    return {n: float(v) for n, v in zip(robot_action_names(kind), values, strict=True)}
 
 
 class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
@@ -63,8 +57,9 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
             )
         if self.hands is None or self.hands.sim is not sim:
             self.hands = ScriptedHands(sim, self.config.style)
-        deltas = self.hands.action()
-        return _action(self.config.action, deltas, sim.state_ticks() if self.config.action == "position" else None)
+        move = self.hands.action()
+        start = sim.state_ticks() if self.config.action == RobotAction.POSITION else None  # a target: start + move
+        return robot_action(self.config.action, start, move)
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         """The scripted operator needs no feedback."""
@@ -132,22 +127,23 @@ class MagvlaTouch(live_rigs.Precalibrated, Teleoperator):
         now = time.monotonic()
         dt = caller_dt_s(now, self._last, first_s=1 / self.rig_config.camera.fps)
         self._last = now
+        start = self._move_start_ticks() if self.config.action == RobotAction.POSITION else None  # a target: + move
         deltas = np.zeros((2, 2))
-        commanded = np.zeros((2, 2))
         for i, device in enumerate(self.touch.devices):
             sample = device.read()  # a lost Touch raises DeviceLostError: LeRobot's loop stops
             cmd = self.mappings[i].update(sample.position_mm, sample.buttons, dt)
             if cmd.engaged:
                 deltas[i] = cmd.delta_ticks
-            commanded[i] = cmd.target_ticks - deltas[i]
             wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if cmd.engaged else np.zeros(3)
             force = self.forces[i].update(wall, sample.position_mm, cmd.engaged, now) + self._feedback[i]
             device.set_force(force)
-        state = None
-        if self.config.action == "position":  # from where the arms are (the policy may have moved them), else the
-            arms = live_rigs.lookup(self.config.rig_name)  # mapping's own last command
-            state = arm_state_ticks(arms) if arms is not None else commanded.reshape(4)
-        return _action(self.config.action, deltas.reshape(4), state)
+        return robot_action(self.config.action, start, deltas.reshape(4))
+
+    def _move_start_ticks(self) -> np.ndarray:
+        """Where the hands' move starts (4,) ticks: the arms of the magvla_rig robot in this process (the policy may
+        have moved them), else the mappings' own last commands."""
+        arms = live_rigs.lookup(self.config.rig_name)
+        return arm_state_ticks(arms) if arms is not None else np.concatenate([m.command_ticks for m in self.mappings])
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
         """Extra force (N) per device, added to the workspace walls: ``force_{left,right}_{x,y,z}``."""
