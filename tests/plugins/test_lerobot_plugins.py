@@ -259,6 +259,42 @@ def test_touch_teleoperator_gives_position_targets(openhaptics_sdk, tmp_path: Pa
         teleop.disconnect()
 
 
+def test_touch_position_targets_start_where_the_rig_robots_arms_are(
+    sensapex_sdk, openhaptics_sdk, fake_camera, tmp_path: Path
+) -> None:
+    """``action=position`` beside a magvla_rig robot in the process (LeRobot's dagger on the lab rig): the target is
+    where the robot's arms are (the policy may have moved them away from the mapping's last command), held while
+    the clutch is released; both over the real SDK packages on their stand-ins."""
+    from lerobot_robot_magvla import MagvlaRig, MagvlaRigConfig
+    from lerobot_teleoperator_magvla import MagvlaTouch, MagvlaTouchConfig
+
+    path = tmp_path / "rig.yaml"
+    path.write_text(EXAMPLE.read_text() + "haptic_timeout_s: 2.0\n")
+    robot = MagvlaRig(MagvlaRigConfig(rig_config=str(path), action="position", calibration_dir=tmp_path))
+    teleop = MagvlaTouch(MagvlaTouchConfig(rig_config=str(path), action="position", calibration_dir=tmp_path))
+    for name in ("Left Touch", "Right Touch"):
+        openhaptics_sdk.set(name, [0.0, 0.0, 0.0], 0)
+    robot.connect()
+    try:
+        teleop.connect()
+        try:
+            openhaptics_sdk.wait_frames()
+            start = np.array([robot.get_observation()[k] for k in POS])
+            robot.send_action({"x_left.vel": 50.0, "y_left.vel": 0.0, "x_right.vel": 0.0, "y_right.vel": 0.0})
+            deadline = time.monotonic() + 5.0  # the policy moved the left arm; the mapping's command stayed
+            while (arms := np.array([robot.get_observation()[k] for k in POS]))[0] < start[0] + 50:
+                assert time.monotonic() < deadline, (start, arms)
+                time.sleep(0.02)
+            action = teleop.get_action()
+            assert np.array([action[k] for k in POS]) == pytest.approx(arms)  # the clutch released: hold here
+            sent = robot.send_action(action)
+            assert np.array([sent[k] for k in POS]) == pytest.approx(arms)
+        finally:
+            teleop.disconnect()
+    finally:
+        robot.disconnect()
+
+
 def _lerobot_recorded(computed_once, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, str, str]:
     """lerobot.md's record command as written (a 10 s episode), run once for the tests below: (its folder, the
     episode's length, s, LeRobot's stderr, the observation trace)."""
