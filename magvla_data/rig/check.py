@@ -124,8 +124,8 @@ def check_rig(
     else:
         camera = _open(failed, "camera", "camera", lambda: OpenCVCamera(config.camera))
     opened = [d for d in (*manipulators, touch, camera) if d is not None]
-    try:
-        reports = _measure(config, manipulators, touch, camera, seconds)
+    try:  # nothing opened: nothing to read, so no waiting out ``seconds``
+        reports = _measure(config, manipulators, touch, camera, seconds) if opened else []
         if jog is not None:
             _jog(manipulators, reports, jog, jog_ticks)
     finally:

@@ -1,16 +1,17 @@
-"""What the LeRobot plugins share: the opened manipulators of a rig, by name, for a teleoperator in the same
-process (the ``magvla_touch`` teleoperator starts its mapping where the ``magvla_rig`` robot's arms are), and the
-calibration hooks of devices that LeRobot has nothing to calibrate on (``Precalibrated``)."""
+"""What the LeRobot plugins share: the opened manipulators of a rig (and its simulator, where it has one), by name,
+for a teleoperator in the same process (the ``magvla_touch`` teleoperator starts its mapping where the robot's arms
+are; ``magvla_scripted`` moves the simulator's hands), and the calibration hooks of devices that LeRobot has nothing
+to calibrate on (``Precalibrated``)."""
 
 from __future__ import annotations
 
 from typing import Any
 
-_RIGS: dict[str, tuple[Any, ...]] = {}
+_RIGS: dict[str, tuple[tuple[Any, ...], Any]] = {}
 
 
-def register(name: str, manipulators: tuple[Any, ...]) -> None:
-    _RIGS[name] = manipulators
+def register(name: str, manipulators: tuple[Any, ...], simulator: Any = None) -> None:
+    _RIGS[name] = (manipulators, simulator)
 
 
 def unregister(name: str) -> None:
@@ -18,7 +19,13 @@ def unregister(name: str) -> None:
 
 
 def lookup(name: str) -> tuple[Any, ...] | None:
-    return _RIGS.get(name)
+    """The manipulators of the rig named ``name`` in this process."""
+    return _RIGS[name][0] if name in _RIGS else None
+
+
+def simulator(name: str) -> Any:
+    """The simulator (``rig.simulated.LiveSimulator``) of the rig named ``name`` in this process, or None."""
+    return _RIGS[name][1] if name in _RIGS else None
 
 
 class Precalibrated:

@@ -10,7 +10,14 @@ place of the uMp drivers, the Touch devices or the camera, and every loop on the
            takeover  (a rollout with corrections) hands off, it watches the policy; when the task makes no
                      progress for ``takeover_stall_s`` (``TakeoverTrigger``) it presses both clutches, finishes the
                      task through mappings anchored as the clutch handover anchors its own, and lets go
-    SimulatedCamera: the microscope rendered at 30 Hz on the wall clock, blocking like a camera
+    SimulatedCamera: the microscope rendered at 30 Hz on the wall clock, blocking like a camera (or, ``paced``
+      False, the scene as it is now: for a caller that paces itself)
+
+Without its thread the simulator is stepped by its caller (``catch_up``: the physics follows the wall clock up to
+now): LeRobot's ``magvla_sim`` robot drives it so from ``get_observation``, through the same devices, and its
+``magvla_scripted`` teleoperator is ``ScriptedHands`` (the scripted operator at the caller's rate, through the rig's
+own teleop mappings); there a scene that ``next_scene_after_s`` has held the cargo in the goal makes way for the
+next layout (one layout an episode).
 
 Every reading is stamped with the master clock (``time.monotonic_ns``) as the real drivers stamp theirs. One lock
 keeps the simulator's state whole between the physics thread and the rig's loops. A rig whose manipulators are
@@ -34,8 +41,9 @@ import numpy as np
 
 from magvla_data.contract import ARMS, CAMERA_FPS
 from magvla_data.errors import BadInput
+from magvla_data.pacing import caller_dt_s
 from magvla_data.record.corrections import CorrectionConfig, TakeoverTrigger, task_progress_um
-from magvla_data.rig.config import RigConfig
+from magvla_data.rig.config import CameraConfig, HapticConfig, ManipulatorConfig, RigConfig, SimulatorConfig
 from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSample, ManipulatorState
 from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.rig.teleop import ArmMapping
@@ -57,6 +65,8 @@ class LiveSimulator:
         operator: Whether the scripted operator holds the (simulated) Touch devices.
         role: ``record`` or ``takeover`` (module docstring).
         clock_ns: The master clock.
+        next_scene_after_s: Without the scripted operator: lay out the next scene once the cargo has been in the
+            goal this long, s (None: one scene, as long as the rig is open).
     """
 
     def __init__(
@@ -65,10 +75,14 @@ class LiveSimulator:
         operator: bool,
         role: str = "record",
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        next_scene_after_s: float | None = None,
     ) -> None:
         if role not in ROLES:
             raise BadInput(f"the scripted operator's role must be one of {', '.join(ROLES)}, got {role!r}")
+        if next_scene_after_s is not None and not next_scene_after_s > 0:
+            raise BadInput(f"next_scene_after_s must be > 0, got {next_scene_after_s!r}")
         self.config, self.operator_on, self.role, self.clock_ns = config, operator, role, clock_ns
+        self.next_scene_after_s = next_scene_after_s
         self.takeovers = 0
         self.servos: list[Callable[[], None]] = []  # called after every advance (the simulated Touch servo loops)
         self.lock = threading.RLock()
@@ -135,6 +149,11 @@ class LiveSimulator:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
 
+    def catch_up(self) -> None:
+        """Advance to the master clock's now: the simulator stepped by its caller instead of its thread."""
+        with self.lock:
+            self.advance_to(self.clock_ns())
+
     def _run(self) -> None:
         while not self._stop.is_set():
             with self.lock:
@@ -159,7 +178,7 @@ class LiveSimulator:
                 else:
                     self._take_over_when_stalled(rig, dt_control)
             rig.step()
-        if self.operator_on and self.role == "record" and self._scene_done(rig):
+        if self._scene_done(rig):
             self.scene += 1
             self._new_scene()
 
@@ -224,8 +243,12 @@ class LiveSimulator:
         rig.mappings = tuple(m if m is not None else rig.mappings[i] for i, m in enumerate(self._mirror))
 
     def _scene_done(self, rig: SimRig) -> bool:
-        """The operator pressed the button to end its episode and let go: lay out the next scene."""
-        return self._ended
+        """Lay out the next scene: the scripted operator pressed the button to end its episode and let go, or, without
+        it, the cargo has been in the goal for ``next_scene_after_s``."""
+        if self.operator_on:
+            return self.role == "record" and self._ended
+        hold = self.next_scene_after_s
+        return hold is not None and rig.ground_truth.held_in_goal(rig.t_s, hold)
 
 
 class SimulatedManipulator:
@@ -336,10 +359,11 @@ class SimulatedTouchPair:
 
 
 class SimulatedCamera:
-    """The simulator's microscope on the wall clock: ``read`` blocks until the next frame time (30 Hz)."""
+    """The simulator's microscope on the wall clock: ``read`` blocks until the next frame time (30 Hz), or, ``paced``
+    False, draws the scene as it is now (a caller that paces itself, as LeRobot's loop does)."""
 
-    def __init__(self, sim: LiveSimulator, fps: float = CAMERA_FPS) -> None:
-        self.sim, self.fps, self.name = sim, fps, "microscope"
+    def __init__(self, sim: LiveSimulator, fps: float = CAMERA_FPS, paced: bool = True) -> None:
+        self.sim, self.fps, self.name, self.paced = sim, fps, "microscope", paced
         self._period_ns = round(1e9 / fps)
         self._next_ns = sim.clock_ns()
         self._seq = 0
@@ -349,13 +373,14 @@ class SimulatedCamera:
     def read(self) -> CameraFrame:
         if self._closed:
             raise DeviceLostError("camera 'microscope' closed")
-        delay = (self._next_ns - self.sim.clock_ns()) / 1e9
-        if delay > 0:
-            time.sleep(delay)
-        late = (self.sim.clock_ns() - self._next_ns) // self._period_ns
-        if late > 0:
-            self.dropped_frames += int(late)
-        self._next_ns = max(self._next_ns + self._period_ns, self.sim.clock_ns())
+        if self.paced:
+            delay = (self._next_ns - self.sim.clock_ns()) / 1e9
+            if delay > 0:
+                time.sleep(delay)
+            late = (self.sim.clock_ns() - self._next_ns) // self._period_ns
+            if late > 0:
+                self.dropped_frames += int(late)
+            self._next_ns = max(self._next_ns + self._period_ns, self.sim.clock_ns())
         with self.sim.lock:
             self.sim.advance_to(self.sim.clock_ns())  # the frame shows the scene as it is now
             rig = self.sim.rig
@@ -396,4 +421,63 @@ def simulated_parts(config: RigConfig, haptics: bool = True, role: str = "record
         arms,
         SimulatedTouchPair(sim) if operator else None,
         SimulatedCamera(sim) if config.camera.simulated else None,
+    )
+
+
+class ScriptedHands:
+    """The scripted operator as a teleoperator at its caller's rate (LeRobot's ``magvla_scripted``): the arms' move
+    (4,) ticks per call.
+
+    It moves the simulated Touch devices like the operator of ``magvla record``, and the rig's teleop mappings
+    (clutch, gain, deadband, workspace and speed limits) turn the hands into the arms' moves. A new scene (new
+    layout) gets a new operator. ``clock`` is in seconds.
+    """
+
+    def __init__(
+        self, sim: LiveSimulator, style: str | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.sim, self.style_name, self.clock = sim, style, clock
+        self._rig: SimRig | None = None
+        self._operator: ScriptedOperator | None = None
+        self._last: float | None = None
+
+    def action(self) -> np.ndarray:
+        with self.sim.lock:
+            rig = self.sim.rig
+            if rig is not self._rig:  # a new scene
+                self._rig = rig
+                self._operator = ScriptedOperator(rig, self.sim.seed, style_for(self.sim.seed, self.style_name))
+                self._last = None
+            now = self.clock()
+            dt = caller_dt_s(now, self._last, first_s=1 / CAMERA_FPS)
+            self._last = now
+            assert self._operator is not None
+            self._operator.act(dt)
+            out = np.zeros((2, 2))
+            for arm, (haptic, mapping) in enumerate(zip(rig.haptics, rig.mappings, strict=True)):
+                sample = haptic.read()
+                cmd = mapping.update(sample.position_mm, sample.buttons, dt)
+                if cmd.engaged:
+                    out[arm] = cmd.delta_ticks
+        return out.reshape(4)
+
+
+def simulated_rig_config(task: str, seed: int = 0, hold_s: float = 0.5) -> RigConfig:
+    """A rig config whose every device is the simulator's, with the simulated rig's own defaults (``SimRigConfig``:
+    its manipulators' speed and acceleration, its teleop mappings): the rig ``magvla record --backend sim``
+    simulates, behind the hardware devices' interfaces."""
+    sim = SimRigConfig()
+    arm = ManipulatorConfig(
+        simulated=True,
+        max_speed_um_s=sim.manipulator.max_speed_um_s,
+        max_acceleration_um_s2=sim.manipulator.max_acceleration_um_s2,
+        workspace_max_ticks=(sim.manipulator.travel_ticks,) * 3,
+    )
+    return RigConfig(
+        manipulators=(arm, arm),
+        haptics=(HapticConfig(simulated=True), HapticConfig(simulated=True)),
+        mapping=sim.mapping,
+        camera=CameraConfig(simulated=True, width=sim.render.width_px, height=sim.render.height_px),
+        um_per_tick=sim.manipulator.um_per_tick,
+        simulator=SimulatorConfig(task=task, seed=seed, hold_s=hold_s),
     )

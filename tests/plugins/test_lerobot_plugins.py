@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from magvla_data.rig.limits import arm_state_ticks
 from tests import zygote
 
 BIN = Path(sys.executable).parent
@@ -115,12 +116,13 @@ def test_position_actions_on_the_sim_robot_hold_when_sent_again(tmp_path: Path) 
     robot.connect()
     teleop.connect()
     try:
-        assert robot.sim is not None
-        now = [robot.sim.clock()]
-        robot.sim.clock = lambda: now[0]  # the simulator on a stepped clock: 0.1 s a control step
+        sim = robot.simulator
+        assert sim is not None and sim._thread.ident is None  # stepped from get_observation, no thread of its own
+        now = [sim.clock_ns()]
+        sim.clock_ns = lambda: now[0]  # the rig's master clock stepped: 0.1 s a control step
 
         def step(action: dict[str, float]) -> tuple[np.ndarray, dict[str, float]]:
-            now[0] += 0.1
+            now[0] += 100_000_000
             obs = robot.get_observation()
             return np.array([obs[k] for k in POS]), robot.send_action(action)
 
@@ -146,7 +148,7 @@ def test_position_actions_on_the_sim_robot_hold_when_sent_again(tmp_path: Path) 
         # the scripted operator's target: where the arms are plus its hands' move
         action = teleop.get_action()
         assert set(action) == set(POS)
-        here = robot.sim.state_ticks()
+        here = arm_state_ticks(robot.manipulators)
         assert np.abs(np.array([action[k] for k in POS]) - here).max() <= 1500 * 0.1 + 1e-6
     finally:
         robot.disconnect()
@@ -179,6 +181,42 @@ def test_rig_robot_over_the_sdk_stand_ins(
     finally:
         robot.disconnect()
     assert not robot.is_connected
+
+
+def test_rig_robot_over_a_simulated_rig_config_runs_the_same_code_path_on_the_simulators_devices(
+    tmp_path: Path,
+) -> None:
+    """``magvla_rig`` over rig-simulated.yaml: the simulator's manipulators and microscope (in its own thread, on the
+    wall clock) behind the rig's interfaces, the same limits; the scripted teleoperator finds that simulator too."""
+    from lerobot_robot_magvla import MagvlaRig, MagvlaRigConfig
+    from lerobot_teleoperator_magvla import MagvlaScripted, MagvlaScriptedConfig
+
+    from magvla_data.rig.simulated import SimulatedCamera, SimulatedManipulator
+
+    simulated = EXAMPLE.with_name("rig-simulated.yaml")
+    robot = MagvlaRig(MagvlaRigConfig(rig_config=str(simulated), rig_name="rehearsal", calibration_dir=tmp_path))
+    teleop = MagvlaScripted(MagvlaScriptedConfig(sim_name="rehearsal", calibration_dir=tmp_path))
+    robot.connect()
+    teleop.connect()
+    try:
+        assert all(isinstance(m, SimulatedManipulator) for m in robot.manipulators)
+        assert isinstance(robot.camera, SimulatedCamera) and robot.camera.paced  # blocks like a camera
+        assert robot.simulator is not None and robot.simulator._thread.is_alive()
+        obs = robot.get_observation()
+        assert obs["microscope"].shape == (960, 1280, 3)
+        far = robot.send_action({"x_left.vel": 1e7, "y_left.vel": 0.0, "x_right.vel": 0.0, "y_right.vel": 0.0})
+        assert 0 < far["x_left.vel"] <= 1500 * 0.1 + 1e-6  # speed-capped like the uMp's
+        moved = np.zeros(4)
+        for _ in range(30):  # 1 s: the scripted operator reaches for the cargo
+            robot.get_observation()
+            sent = robot.send_action(teleop.get_action())
+            moved += np.abs([sent[k] for k in ("x_left.vel", "y_left.vel", "x_right.vel", "y_right.vel")])
+        assert moved.sum() > 0
+        thread = robot.simulator._thread
+    finally:
+        robot.disconnect()
+        teleop.disconnect()
+    assert not robot.is_connected and not thread.is_alive()  # the simulator closed with the robot
 
 
 def test_rig_robot_takes_position_targets_over_the_sdk_stand_ins(sensapex_sdk, fake_camera, tmp_path: Path) -> None:

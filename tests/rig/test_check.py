@@ -70,3 +70,21 @@ def test_the_cli_reports_as_json(sensapex_sdk, openhaptics_sdk, fake_camera) -> 
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["ok"] and len(report["devices"]) == 5 and isinstance(report["wall_minus_master_ns"], int)
+
+
+def test_a_rig_with_no_device_reachable_is_reported_without_waiting_out_the_seconds(
+    sensapex_sdk, openhaptics_sdk, fake_camera
+) -> None:
+    import time
+
+    for dev in (1, 2):
+        sensapex_sdk[dev].lost = True
+    config = dataclasses.replace(
+        _config(),
+        camera=dataclasses.replace(_config().camera, source=7),
+        haptics=tuple(dataclasses.replace(h, name=f"Other Touch {i}") for i, h in enumerate(_config().haptics)),
+    )
+    started = time.monotonic()
+    report = check_rig(config, seconds=60.0)  # nothing to read: it must not sit out the minute
+    assert time.monotonic() - started < 30.0
+    assert not report.ok and all(not d.ok and d.error for d in report.devices) and len(report.devices) == 5

@@ -1,11 +1,13 @@
-"""The two robots: thin over ``magvla_data.sim.live`` (simulated) and magvla's rig drivers (hardware)."""
+"""The two robots, one code path: the devices of a magvla rig behind its interfaces (``magvla_data.rig``), the
+simulator's (``magvla_sim``: stepped from ``get_observation``) or a rig config's (``magvla_rig``: the uMp drivers and
+the camera, or the simulator's devices where rig.yaml says ``simulated``), every action through the rig's workspace
+and speed limits."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import time
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +25,18 @@ from magvla_data.contract import (
 from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
+from magvla_data.rig.config import RigConfig
+from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.limits import arm_state_ticks
+from magvla_data.rig.simulated import (
+    LiveSimulator,
+    SimulatedCamera,
+    SimulatedManipulator,
+    simulated_parts,
+    simulated_rig_config,
+)
 from magvla_data.rig.teleop import move_arms
 from magvla_data.scheduling import RealtimeWatch
-from magvla_data.sim.live import LiveSim, LiveSimConfig, register, unregister
 
 
 def _features(height: int, width: int, action: str) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -54,99 +64,34 @@ def _action_delta(action: dict[str, Any], kind: str, state_ticks: np.ndarray) ->
     )
 
 
-class MagvlaSim(live_rigs.Precalibrated, Robot):
-    """The simulated rig (``--robot.type=magvla_sim``)."""
+class _RigRobot(live_rigs.Precalibrated, Robot):
+    """What both robots are: two arms and the microscope of a rig config, opened by ``_open``.
 
-    config_class = MagvlaSimConfig
-    name = "magvla_sim"
-
-    def __init__(self, config: MagvlaSimConfig) -> None:
-        super().__init__(config)
-        self.config = config
-        self.sim: LiveSim | None = None
-        # benchmarks/lerobot_record.py and the dagger test: every observation's capture time (ns, monotonic) and the
-        # arms' state (ticks), one observation a line
-        trace = os.environ.get("MAGVLA_OBSERVATION_TRACE")
-        self._trace = open(trace, "a", buffering=1) if trace else None  # noqa: SIM115 - closed in disconnect
-        self._scheduling: RealtimeWatch  # made at connect(): it leaves the threads real-time by then as they are
-
-    @cached_property
-    def _features(self) -> tuple[dict[str, Any], dict[str, Any]]:
-        from magvla_data.sim.render import RenderConfig
-
-        render = RenderConfig()
-        return _features(render.height_px, render.width_px, self.config.action)
-
-    @property
-    def cameras(self) -> dict[str, Any]:
-        """The microscope (LeRobot sizes its image writers by the number of cameras)."""
-        return {"microscope": self.sim.rig.camera if self.sim is not None else None}
-
-    @property
-    def observation_features(self) -> dict[str, Any]:
-        return self._features[0]
-
-    @property
-    def action_features(self) -> dict[str, Any]:
-        return self._features[1]
-
-    @property
-    def is_connected(self) -> bool:
-        return self.sim is not None
-
-    def connect(self, calibrate: bool = True) -> None:
-        if self.sim is not None:
-            raise RuntimeError(f"{self} is already connected")
-        self.sim = LiveSim(LiveSimConfig(task=self.config.task, seed=self.config.seed, hold_s=self.config.hold_s))
-        register(self.config.sim_name, self.sim)
-        self._scheduling = RealtimeWatch()  # LeRobot's encoders, opened after this, as root: magvla_data.scheduling
-
-    def get_observation(self) -> dict[str, Any]:
-        if self.sim is None:
-            raise RuntimeError(f"{self} is not connected")
-        self._scheduling.check()
-        state, frame = self.sim.observe()
-        if self._trace is not None:
-            self._trace.write(" ".join([str(time.monotonic_ns()), *(f"{v:.1f}" for v in state)]) + "\n")
-        return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame}
-
-    def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
-        if self.sim is None:
-            raise RuntimeError(f"{self} is not connected")
-        sim = self.sim
-        state = sim.state_ticks()
-        applied = sim.apply(_action_delta(action, self.config.action, state))
-        return robot_action(self.config.action, state, applied)  # what was commanded, in the robot's kind
-
-    def disconnect(self) -> None:
-        if self.sim is not None:
-            unregister(self.config.sim_name, self.sim)
-            self.sim = None
-        if self._trace is not None:
-            self._trace.close()
-            self._trace = None
-
-
-class MagvlaRig(live_rigs.Precalibrated, Robot):
-    """The lab rig (``--robot.type=magvla_rig``): both uMp and the microscope camera, from a magvla rig config.
-
-    Every action passes the rig's workspace and speed limits (each arm's mapping in the rig config); a lost
-    device stops both arms and raises.
+    Every action passes the rig's workspace and speed limits (each arm's mapping in the rig config); a lost device
+    stops both arms and raises. ``MAGVLA_OBSERVATION_TRACE`` (benchmarks/lerobot_record.py, the dagger test): a file
+    that gets every observation's capture time (ns, monotonic) and the arms' state (ticks), a line each.
     """
 
-    config_class = MagvlaRigConfig
-    name = "magvla_rig"
+    rig_config: RigConfig
 
-    def __init__(self, config: MagvlaRigConfig) -> None:
+    def __init__(self, config: Any) -> None:
         super().__init__(config)
         self.config = config
-        from magvla_data.rig.config import load_rig_config
-
-        self.rig_config = load_rig_config(Path(config.rig_config))
         self.manipulators: tuple[Any, ...] = ()
         self.camera: Any = None
+        self.simulator: LiveSimulator | None = None
         self._last_action: float | None = None
+        self._trace: Any = None
         self._scheduling: RealtimeWatch  # made at connect(): it leaves the threads real-time by then as they are
+
+    @property
+    def _name(self) -> str:
+        """The name a teleoperator in this process finds this rig by."""
+        raise NotImplementedError
+
+    def _open(self) -> None:
+        """Open the devices: ``manipulators``, ``camera`` and (where any is simulated) ``simulator``."""
+        raise NotImplementedError
 
     @property
     def cameras(self) -> dict[str, Any]:
@@ -166,40 +111,34 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
         return bool(self.manipulators) and self.camera is not None
 
     def connect(self, calibrate: bool = True) -> None:
-        from magvla_data.rig.opencv_camera import OpenCVCamera
-        from magvla_data.rig.sensapex_uMp import open_manipulators
-
-        cfg = self.rig_config
-        opened: list[Any] = []
+        if self.is_connected:
+            raise RuntimeError(f"{self} is already connected")
         try:
-            self.manipulators = open_manipulators(cfg)
-            opened.extend(self.manipulators)
-            self.camera = OpenCVCamera(cfg.camera)
+            self._open()
         except BaseException:
-            for device in opened:
-                with contextlib.suppress(Exception):
-                    device.close()
-            self.manipulators = ()
+            self._close_devices()
             raise
-        live_rigs.register(self.config.rig_name, self.manipulators)
+        live_rigs.register(self._name, self.manipulators, self.simulator)
+        trace = os.environ.get("MAGVLA_OBSERVATION_TRACE")
+        self._trace = open(trace, "a", buffering=1) if trace else None  # noqa: SIM115 - closed in disconnect
         self._scheduling = RealtimeWatch()  # LeRobot's encoders, opened after this, as root: magvla_data.scheduling
 
     def get_observation(self) -> dict[str, Any]:
         if not self.is_connected:
             raise RuntimeError(f"{self} is not connected")
         self._scheduling.check()
-        state = arm_state_ticks(self.manipulators)
-        frame = self.camera.read()
+        frame = self.camera.read()  # the simulator's: the physics caught up with the wall clock first
+        state = arm_state_ticks(self.manipulators)  # the arms as the frame shows them (or newer)
+        if self._trace is not None:
+            self._trace.write(" ".join([str(time.monotonic_ns()), *(f"{v:.1f}" for v in state)]) + "\n")
         return {**{n: float(v) for n, v in zip(ROBOT_STATE_NAMES, state, strict=True)}, "microscope": frame.image}
 
     def send_action(self, action: dict[str, Any]) -> dict[str, Any]:
         if not self.is_connected:
             raise RuntimeError(f"{self} is not connected")
-        now = time.monotonic()
-        dt = caller_dt_s(now, self._last_action, first_s=1 / self.rig_config.camera.fps)
+        now = (self.simulator.clock_ns() if self.simulator is not None else time.monotonic_ns()) / 1e9  # the rig's
+        dt = caller_dt_s(now, self._last_action, first_s=1 / self.rig_config.camera.fps)  # master clock
         self._last_action = now
-        from magvla_data.rig.interfaces import DeviceLostError
-
         try:
             state = arm_state_ticks(self.manipulators)
             delta = _action_delta(action, self.config.action, state)
@@ -211,8 +150,7 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
             raise
         return robot_action(self.config.action, state, applied)  # what was commanded, in the robot's kind
 
-    def disconnect(self) -> None:
-        live_rigs.unregister(self.config.rig_name)
+    def _close_devices(self) -> None:
         for m in self.manipulators:
             with contextlib.suppress(Exception):
                 m.stop()
@@ -220,4 +158,71 @@ class MagvlaRig(live_rigs.Precalibrated, Robot):
             if device is not None:
                 with contextlib.suppress(Exception):
                     device.close()
-        self.manipulators, self.camera = (), None
+        if self.simulator is not None:
+            self.simulator.close()
+        self.manipulators, self.camera, self.simulator = (), None, None
+
+    def disconnect(self) -> None:
+        live_rigs.unregister(self._name)
+        self._close_devices()
+        if self._trace is not None:
+            self._trace.close()
+            self._trace = None
+
+
+class MagvlaSim(_RigRobot):
+    """The simulated rig (``--robot.type=magvla_sim``): the simulator's devices, stepped from ``get_observation``
+    (the physics follows the wall clock), the next layout (seed + 1) ``hold_s`` after each success."""
+
+    config_class = MagvlaSimConfig
+    name = "magvla_sim"
+
+    def __init__(self, config: MagvlaSimConfig) -> None:
+        super().__init__(config)
+        self.rig_config = simulated_rig_config(config.task, config.seed, config.hold_s)
+
+    @property
+    def _name(self) -> str:
+        return self.config.sim_name
+
+    def _open(self) -> None:
+        sim = LiveSimulator(self.rig_config, operator=False, next_scene_after_s=self.config.hold_s)
+        self.simulator = sim
+        self.manipulators = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1))
+        self.camera = SimulatedCamera(sim, paced=False)  # LeRobot's loop paces the observations
+
+
+class MagvlaRig(_RigRobot):
+    """The lab rig (``--robot.type=magvla_rig``): both uMp and the microscope camera, from a magvla rig config; where
+    rig.yaml says ``simulated``, the simulator's (on the wall clock, in its own thread)."""
+
+    config_class = MagvlaRigConfig
+    name = "magvla_rig"
+
+    def __init__(self, config: MagvlaRigConfig) -> None:
+        super().__init__(config)
+        from magvla_data.rig.config import load_rig_config
+
+        self.rig_config = load_rig_config(Path(config.rig_config))
+
+    @property
+    def _name(self) -> str:
+        return self.config.rig_name
+
+    def _open(self) -> None:
+        cfg = self.rig_config
+        parts = simulated_parts(cfg, haptics=False)  # the robot reads no Touch: the teleoperator does
+        if parts is not None:
+            self.simulator = parts.simulator.start()
+        if parts is not None and parts.manipulators is not None:
+            self.manipulators = parts.manipulators
+        else:
+            from magvla_data.rig.sensapex_uMp import open_manipulators
+
+            self.manipulators = open_manipulators(cfg)
+        if parts is not None and parts.camera is not None:
+            self.camera = parts.camera
+        else:
+            from magvla_data.rig.opencv_camera import OpenCVCamera
+
+            self.camera = OpenCVCamera(cfg.camera)

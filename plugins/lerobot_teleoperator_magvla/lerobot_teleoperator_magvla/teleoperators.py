@@ -1,4 +1,5 @@
-"""The two teleoperators: thin over ``magvla_data.sim.live`` (scripted) and magvla's Touch driver and mapping."""
+"""The two teleoperators: the scripted operator of the simulator (``magvla_data.rig.simulated.ScriptedHands``) and
+magvla's Touch driver and mapping."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from magvla_data.errors import BadInput
 from magvla_data.pacing import caller_dt_s
 from magvla_data.rig import live_rigs
 from magvla_data.rig.limits import arm_state_ticks
-from magvla_data.sim.live import ScriptedHands, lookup
+from magvla_data.rig.simulated import ScriptedHands
 
 FEEDBACK_NAMES = tuple(f"force_{arm}_{axis}" for arm in ARMS for axis in "xyz")
 
@@ -49,7 +50,7 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
         self._connected = True  # the simulated rig is found at the first action (the robot may connect later)
 
     def get_action(self) -> dict[str, float]:
-        sim = lookup(self.config.sim_name)
+        sim = live_rigs.simulator(self.config.sim_name)
         if sim is None:
             raise RuntimeError(
                 f"magvla_scripted drives the magvla_sim robot named {self.config.sim_name!r} in this process; "
@@ -58,7 +59,9 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
         if self.hands is None or self.hands.sim is not sim:
             self.hands = ScriptedHands(sim, self.config.style)
         move = self.hands.action()
-        start = sim.state_ticks() if self.config.action == RobotAction.POSITION else None  # a target: start + move
+        arms = live_rigs.lookup(self.config.sim_name)
+        assert arms is not None  # registered with the simulator
+        start = arm_state_ticks(arms) if self.config.action == RobotAction.POSITION else None  # a target: start + move
         return robot_action(self.config.action, start, move)
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
