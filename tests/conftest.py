@@ -160,12 +160,14 @@ def _labelled_session(computed_once, tmp_path_factory: pytest.TempPathFactory, k
 
 
 def _built(computed_once, tmp_path_factory: pytest.TempPathFactory, key: str, raw: Path) -> Path:
-    """``raw`` built into a dataset (train 2, val 1, test 1 episodes; its short episodes end as timeouts), once."""
+    """``raw`` built into a dataset (train 2, val 1, test 1 episodes; its short episodes end as timeouts), once; its
+    videos x264 ultrafast (``FAST_VIDEO``: the default codec's own tests are tests/dataset/test_build.py's)."""
     from magvla_data.dataset.build import BuildConfig, build_dataset
+    from tests.synthetic import FAST_VIDEO
 
     def build() -> Path:
         out = tmp_path_factory.mktemp(key) / "DS"
-        build_dataset([raw], out, BuildConfig(seed=0, include_timeout=True))
+        build_dataset([raw], out, BuildConfig(seed=0, include_timeout=True, **FAST_VIDEO))
         return out
 
     return computed_once(key, build)
@@ -215,7 +217,7 @@ def history_ds(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from magvla_data.labels import label_file
     from magvla_data.record.curation import decide
     from magvla_data.record.session import Session
-    from tests.synthetic import regular, write_episode
+    from tests.synthetic import FAST_VIDEO, regular, write_episode
 
     def build() -> Path:
         root = tmp_path_factory.mktemp("history")
@@ -226,7 +228,7 @@ def history_ds(computed_once, tmp_path_factory: pytest.TempPathFactory) -> Path:
         path = write_episode(raw2, "B", regular(4.0), state_fn=history_state)
         _, state = decide(root / "RAW2", 0, "trim", episodes={0: raw2.episodes[0].duration_s}, start_s=TRIM_S)
         label_file(path, trim=state.trim)
-        build_dataset([root / "RAW", root / "RAW2"], root / "DS", BuildConfig(train_only=("RAW2",)))
+        build_dataset([root / "RAW", root / "RAW2"], root / "DS", BuildConfig(train_only=("RAW2",), **FAST_VIDEO))
         return root / "DS"
 
     return computed_once("history_ds", build)

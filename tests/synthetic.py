@@ -14,6 +14,11 @@ from magvla_data.record.session import Session
 from magvla_data.record.writer import EPISODE_META_KEYS, EpisodeWriter
 from magvla_data.rig.interfaces import CameraFrame
 
+# a build whose videos only need to exist (the test is not about the codec): x264's fastest preset instead of the
+# default libsvtav1, a fraction of the encoding time, the same dataset otherwise (docs/dataset.md, "Video codec")
+FAST_VIDEO = {"vcodec": "h264", "preset": "ultrafast"}
+FAST_VIDEO_ARGS = ("--vcodec", "h264", "--preset", "ultrafast")
+
 _JPEG = cv2.imencode(".jpg", np.full((960, 1280, 3), 128, np.uint8))[1].tobytes()
 
 

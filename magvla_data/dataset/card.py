@@ -68,6 +68,7 @@ def write_side_files(
         "seed": config.seed,
         "fps": config.fps,
         "vcodec": config.vcodec,
+        "preset": config.preset,
         "gop": config.gop,
         "notes": notes,
         "dropped": dropped,
@@ -100,7 +101,8 @@ def write_side_files(
         "# magvla dataset",
         "",
         f"Built by magvla {__version__} from {sum(counts.values())} raw episodes; LeRobot v3 format, "
-        f"{config.fps} Hz, video codec {config.vcodec} (key frame every {config.gop} frames).",
+        f"{config.fps} Hz, video codec {config.vcodec}{f', preset {config.preset}' if config.preset else ''} "
+        f"(key frame every {config.gop} frames).",
         "",
         "| split | episodes | frames | tasks |",
         "|---|---|---|---|",

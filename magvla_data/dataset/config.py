@@ -10,6 +10,8 @@ from magvla_data.errors import BadInput, ConfigError
 FPS = DATASET_FPS
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
 DEFAULT_CRF = {"h264": 23, "libsvtav1": 30, "hevc": 28}
+_X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+PRESETS = {"libsvtav1": tuple(str(p) for p in range(14)), "h264": _X264_PRESETS, "hevc": _X264_PRESETS}
 DUPLICATES = ("refuse", "drop", "keep")
 
 
@@ -31,6 +33,9 @@ class BuildConfig:
         allow_gaps: Bridge video gaps with the nearest frame instead of refusing the episode.
         vcodec: Video codec: libsvtav1 (default: smallest files at the same quality), h264, hevc (docs/dataset.md).
         crf: Video quality; the codec's usual value when not given (libsvtav1 30, h264 23, hevc 28).
+        preset: Encoder speed against file size at the same crf: libsvtav1 0-13 (None: LeRobot's 12), h264 and
+            hevc ultrafast ... veryslow (None: the codec's medium): h264 ultrafast builds in a fraction of
+            libsvtav1's time, into larger files (docs/dataset.md has the measured trade-off).
         gop: Key-frame interval, frames. LeRobot's default is 2; 10 (one key frame a second at 10 Hz) encodes
             twice as fast at a third of the size at the same quality, for a slower random seek
             (docs/benchmarks.md); magvla's loader decodes each video once, in order, into its frame cache.
@@ -63,6 +68,7 @@ class BuildConfig:
     allow_gaps: bool = False
     vcodec: str = "libsvtav1"
     crf: int | None = None
+    preset: str | None = None
     gop: int = 10
     holdout_prompts: int = 0
     include_recovered: bool = False
@@ -84,6 +90,10 @@ class BuildConfig:
             raise ConfigError(f"--duplicates must be one of {', '.join(DUPLICATES)}, got {self.duplicates!r}")
         if self.vcodec not in VIDEO_CODECS:
             raise ConfigError(f"--vcodec must be one of {', '.join(VIDEO_CODECS)}, got {self.vcodec!r}")
+        if self.preset is not None and self.preset not in PRESETS[self.vcodec]:
+            raise ConfigError(
+                f"--preset for {self.vcodec} must be one of {', '.join(PRESETS[self.vcodec])}, got {self.preset!r}"
+            )
         if not 1 <= self.gop <= 300:
             raise ConfigError(f"--gop must be in 1..300 frames, got {self.gop!r}")
         if self.fps < 1 or 30 % self.fps:

@@ -85,7 +85,11 @@ def encoder_config(config: BuildConfig) -> Any:
     """LeRobot's encoder settings for ``config`` (an ``RGBEncoderConfig``)."""
     from lerobot.configs.video import RGBEncoderConfig
 
-    return RGBEncoderConfig(vcodec=config.vcodec, crf=config.crf or DEFAULT_CRF[config.vcodec], g=config.gop)
+    preset: int | str | None = config.preset
+    if preset is not None and config.vcodec == "libsvtav1":
+        preset = int(preset)
+    crf = config.crf or DEFAULT_CRF[config.vcodec]
+    return RGBEncoderConfig(vcodec=config.vcodec, crf=crf, g=config.gop, preset=preset)
 
 
 def grid_frames(source: SourceEpisode) -> Callable[[], Iterator[np.ndarray]]:

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from magvla_data.record.curation import CURATION, Curation, decide
 from magvla_data.record.session import Session
-from tests.synthetic import synthetic_session
+from tests.synthetic import FAST_VIDEO_ARGS, synthetic_session
 
 runner = CliRunner()
 
@@ -35,7 +35,8 @@ def _rows(*raw: Path) -> list[dict]:
 
 
 def _build(raw: list[Path], out: Path, *extra: str) -> dict:
-    result = runner.invoke(app, ["build-dataset", *map(str, raw), "--out", str(out), "--json", *extra])
+    args = ["build-dataset", *map(str, raw), "--out", str(out), "--json", *FAST_VIDEO_ARGS, *extra]
+    result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     return json.loads(result.stdout)
 

@@ -12,7 +12,7 @@ from cli.main import app
 from magvla_data.dataset.build import BuildConfig, DatasetBuildError, build_dataset, load_split
 from magvla_data.labels import read_sidecar
 from magvla_data.record.session import Session
-from tests.synthetic import regular, write_episode
+from tests.synthetic import FAST_VIDEO, FAST_VIDEO_ARGS, regular, write_episode
 
 runner = CliRunner()
 DELTAS = {"observation.images.microscope": [-0.3, -0.2, -0.1, 0.0], "action": [0.0, 0.1, 0.2, 0.3, 0.4]}
@@ -20,6 +20,7 @@ DELTAS = {"observation.images.microscope": [-0.3, -0.2, -0.1, 0.0], "action": [0
 
 @pytest.fixture(scope="module")
 def built(sim_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``sim_raw`` built through the CLI with the default codec (libsvtav1): what this module checks the videos of."""
     out = tmp_path_factory.mktemp("ds") / "DS"
     result = runner.invoke(
         app, ["build-dataset", str(sim_raw), "--out", str(out), "--seed", "0", "--include-timeout", "--json"]
@@ -117,12 +118,16 @@ def test_side_files_describe_the_dataset(built: Path) -> None:
     assert "phase" in info["features"] and not any(k.startswith("observation.phase") for k in info["features"])
 
 
-def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, sim_ds: Path) -> None:
+def test_rebuild_is_identical_and_needs_overwrite(built: Path, sim_raw: Path, sim_ds: Path, tmp_path: Path) -> None:
     with pytest.raises(DatasetBuildError, match="already exists; pass --overwrite"):
         build_dataset([sim_raw], built, BuildConfig(include_timeout=True))
-    again = sim_ds  # the same session and configuration built again, by the library, in another test's process
-    assert _digest(again) == _digest(built)
-    assert json.loads((again / "split.json").read_text()) == json.loads((built / "split.json").read_text())
+    # the shared sim_ds (the library, in another test's process) built again through the CLI, in this one
+    again = tmp_path / "DS"
+    args = ["build-dataset", str(sim_raw), "--out", str(again), "--seed", "0", "--include-timeout", *FAST_VIDEO_ARGS]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert _digest(again) == _digest(sim_ds)
+    assert json.loads((again / "split.json").read_text()) == json.loads((sim_ds / "split.json").read_text())
 
 
 def test_stats_are_written_in_the_feature_order(built: Path) -> None:
@@ -134,8 +139,8 @@ def test_stats_are_written_in_the_feature_order(built: Path) -> None:
         assert list(stats) == [k for k in features if k in stats] and len(stats) >= 6
 
 
-@pytest.mark.parametrize("after_frames", [50, 250])  # after the first episode is saved; in the second split
-def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path, after_frames: int) -> None:
+@pytest.mark.parametrize("after_frames", [30, 60])  # after the first episode is saved; in the second split
+def test_a_build_that_dies_midway_leaves_no_output(docs_raw: Path, tmp_path: Path, after_frames: int) -> None:
     """Nothing is left behind: not the partial folder, nor what LeRobot's writers would flush into it later."""
     out = tmp_path / "DS"
 
@@ -144,7 +149,7 @@ def test_a_build_that_dies_midway_leaves_no_output(sim_raw: Path, tmp_path: Path
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        build_dataset([sim_raw], out, BuildConfig(include_timeout=True), on_progress=die)
+        build_dataset([docs_raw], out, BuildConfig(include_timeout=True, **FAST_VIDEO), on_progress=die)
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 

@@ -12,7 +12,7 @@ from cli.main import app
 from magvla_data.record.reader import read_episode
 from magvla_data.record.session import QUARANTINE, Session
 from magvla_data.record.sim_recorder import SimRecordConfig, record_sim_session
-from tests.synthetic import regular, write_episode
+from tests.synthetic import FAST_VIDEO_ARGS, regular, write_episode
 
 runner = CliRunner()
 
@@ -160,7 +160,8 @@ def test_build_refuses_a_damaged_episode_unless_told_to_skip_it(tmp_path: Path) 
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "episode_000002.mcap: damaged" in lines[0] and "--skip-damaged" in lines[0]
     assert not (tmp_path / "DS").exists()
-    result = runner.invoke(app, ["build-dataset", str(raw), "--out", str(tmp_path / "DS"), "--skip-damaged", "--json"])
+    args = ["build-dataset", str(raw), "--out", str(tmp_path / "DS"), "--skip-damaged", "--json", *FAST_VIDEO_ARGS]
+    result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert [d["episode"] for d in summary["dropped"]] == ["raw/episode_000002"]

@@ -961,11 +961,11 @@ def make_fixtures(work: Path) -> Fixtures:
     from magvla_data.dataset.build import BuildConfig, build_dataset
     from magvla_model.presets import get_preset
     from magvla_model.train import train
-    from tests.synthetic import record_labelled_session
+    from tests.synthetic import FAST_VIDEO, record_labelled_session
 
     raw = record_labelled_session(work / "fixtures" / "RAW", max_duration_s=4.0)
     ds = work / "fixtures" / "DS"
-    build_dataset([raw], ds, BuildConfig(seed=0, include_timeout=True))
+    build_dataset([raw], ds, BuildConfig(seed=0, include_timeout=True, **FAST_VIDEO))
     preset = get_preset("cpu-tiny")
     run = work / "fixtures" / "RUN"
     cfg = replace(preset.train, steps=2, batch_size=4, micro_batch=4, eval_every=2, save_every=2, val_samples=8)
