@@ -129,7 +129,10 @@ def demo(
     seed: Annotated[int, typer.Option(help="Seed of the first recorded episode.")] = 0,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     quick: Annotated[
-        bool, typer.Option(help="Tiny sizes (1 short episode per task, 2 steps, 2 s trials): a check.")
+        bool,
+        typer.Option(
+            help="Tiny sizes (1 short episode per task, 2 steps, 2 s trials, x264 ultrafast videos): a check."
+        ),
     ] = False,
 ) -> None:
     """Run the whole pipeline on the simulated rig — record, label, build the dataset, train the cpu preset,
@@ -210,9 +213,10 @@ def _run_stages(
     with Session.open(raw) as session:
         recorded = [asdict(e) for e in session.episodes]
     labels = stages.run("label phases", ["label-phases", str(raw)], lambda: label_sessions([raw]))
-    keep_short = ["--include-timeout"] if quick else []  # --quick's 8 s episodes end at --max-duration
-    build = BuildConfig(include_timeout=quick)
-    command = ["build-dataset", str(raw), "--out", str(ds), *keep_short]
+    # --quick's 8 s episodes end at --max-duration; a check, so its videos take x264's fastest preset
+    quick_build = ["--include-timeout", "--vcodec", "h264", "--preset", "ultrafast"] if quick else []
+    build = BuildConfig(include_timeout=True, vcodec="h264", preset="ultrafast") if quick else BuildConfig()
+    command = ["build-dataset", str(raw), "--out", str(ds), *quick_build]
     dataset = stages.run("build dataset", command, lambda: build_dataset([raw], ds, build))
     preset = get_preset("cpu")
     train_config = replace(preset.train, steps=steps)

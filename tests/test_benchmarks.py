@@ -285,9 +285,11 @@ def test_the_tiny_checkpoint_script_writes_a_checkpoint_plain_transformers_loads
 
 
 # the scripts the tests above do not run yet (each needs a toy size of its own); a new script must not join them
-# the pipelines at toy size: two 3 s episodes a task, cpu-tiny for 2 steps, task A, one 2 s trial
+# the pipelines at toy size: two 3 s episodes a task (built with x264 ultrafast), cpu-tiny for 2 steps, task A, one 2 s
+# trial
 TOY_PIPELINE = {
-    "EPISODES": "2", "RECORD_ARGS": "--max-duration 3", "BUILD_ARGS": "--include-timeout", "STEPS": "2",
+    "EPISODES": "2", "RECORD_ARGS": "--max-duration 3", "STEPS": "2",
+    "BUILD_ARGS": "--include-timeout --vcodec h264 --preset ultrafast",
     "HEAD_STEPS": "2", "TRAIN_ARGS": "--preset cpu-tiny --batch-size 4", "TASKS": "A", "HEADS": "act",
     "LONG_STEPS": "2", "LONG_HEADS": "", "ROLLOUT_ARGS": "--max-duration 2", "LATENCIES": "0", "EXECUTIONS": "ensemble",
     "ROUNDS": "1",

@@ -162,8 +162,6 @@ def small(args: list[str]) -> list[str]:
     args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
     if "rig-simulated.yaml" in args and args[0] == "record":  # a rehearsal: well into the transport is enough
         return _set(args, "--max-duration", "9")
-    if args[:2] == ["rig", "check"]:  # a second of reading each device says it works as well as the default 3
-        return _set(args, "--seconds", "1")
     if "hardware" in args:
         return args
     if args[0] == "record":  # 3 s episodes (5 s where a fault is injected at 3 s: it must happen)
