@@ -63,7 +63,7 @@ def main() -> None:
                 "input": what,
                 "torch_bf16_ms": round(torch_ms, 2),
                 "fp32_on_cpu_ms": round(ours_ms, 2),
-                "speedup": round(torch_ms / ours_ms, 1),
+                "speedup": float(f"{torch_ms / ours_ms:.3g}"),  # 3 significant digits: a slowdown is not 0.0
                 "max_abs_diff": diff,
             }
         )

@@ -1,7 +1,7 @@
 """Do the labeller's low-confidence flags mean something? Flags on simulated sessions whose labels are right, and
 on the same episodes with a camera stall made on purpose.
 
-    python benchmarks/label_flags.py [--tasks ABC] [--episodes 4] [--seed 7] [--fault-s 1.5] [--json]
+    python benchmarks/label_flags.py [--tasks ABC] [--episodes 4] [--seed 7] [--fault-s 1.5] [--groups G,...] [--json]
 
 For each task, ``--episodes`` episodes (seeds ``--seed``, ``--seed`` + 1, ...) are recorded five ways:
 - ``clean``: as recorded;
@@ -68,7 +68,13 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
-def run(tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: float) -> dict[str, Any]:
+GROUPS = ("stall_far", "stall_at_switch", "occlusion_far", "occlusion_at_switch", *(g for g, *_ in CARGO_FAULTS))
+
+
+def run(
+    tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: float, only: tuple[str, ...] = GROUPS
+) -> dict[str, Any]:
+    """The clean episodes and the fault groups in ``only`` (``GROUPS``), each summarised (``_summary``)."""
     root = Path(tempfile.mkdtemp(prefix="magvla-flags-"))
     made = [
         (
@@ -84,6 +90,7 @@ def run(tasks: str, episodes: int, seed: int, fault_s: float, max_duration_s: fl
         (group, kind, lambda sw, shift=shift: max(sw + shift, 0.0), fault_s if s is None else s)
         for group, kind, shift, s in CARGO_FAULTS
     ]
+    made = [m for m in made if m[0] in only]
     groups: dict[str, list[dict[str, Any]]] = {"clean": []} | {name: [] for name, *_ in made}
     try:
         for task in tasks:
@@ -113,9 +120,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7, help="the first episode's seed")
     parser.add_argument("--fault-s", type=float, default=1.5, help="how long a stall, occlusion or stick lasts, s")
     parser.add_argument("--max-duration", type=float, default=60.0, help="longest episode, s")
+    parser.add_argument(
+        "--groups", default=",".join(GROUPS), help="the fault groups to record beside the clean one, comma-separated"
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
-    result = run(args.tasks, args.episodes, args.seed, args.fault_s, args.max_duration)
+    groups = tuple(g for g in args.groups.split(",") if g)
+    unknown = sorted(set(groups) - set(GROUPS))
+    if unknown:
+        parser.error(f"--groups: unknown {', '.join(unknown)} (known: {', '.join(GROUPS)})")
+    result = run(args.tasks, args.episodes, args.seed, args.fault_s, args.max_duration, groups)
     if args.json:
         print(json.dumps(result))
         return

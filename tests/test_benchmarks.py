@@ -182,6 +182,8 @@ def _script_output(script: str, *args: str) -> str:
     return out.getvalue()
 
 
+FLAGS_TOY = ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "6.5")  # label_flags.py's episode
+
 # every benchmark script without a test of its own, at toy size: (script, arguments, what its figures must show)
 TOY_RUNS = [
     ("sim_speed.py", ("--episodes", "1", "--frames", "5"), lambda r: r["physics_steps_per_s"] > 0),
@@ -204,19 +206,30 @@ TOY_RUNS = [
     (  # seed 8 of task A: the robot came alongside the cargo and took the track (flagged, labels right) before
         # the tracker's motion prior; a stall across the switch leaves its time unknown by as much, an occluded
         # cargo loses the track (at 1 s the occluder's edge passed for the cargo's motion: labels wrong): flagged;
-        # a cargo that drifted before the robot came is labelled early and flagged (still while the arms drive),
-        # one that stuck at the switch is flagged (a slow start), its labels right (the simulator's switch waited)
+        # (the groups in two runs, each with the clean episode, so that neither nears the 30 s a test may take)
         "label_flags.py",
-        ("--tasks", "A", "--episodes", "1", "--seed", "8", "--max-duration", "6.5"),  # switch 4.6 s, stick to 6.1
+        (*FLAGS_TOY, "--groups", "stall_far,stall_at_switch,occlusion_far,occlusion_at_switch"),
         lambda r: (
             r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
             and r["stall_far"]["right_flagged"] == 0
             and all(
                 r[g]["right_flagged"] + r[g]["wrong_flagged"] == 1
-                for g in ("stall_at_switch", "occlusion_far", "occlusion_at_switch", "stick_at_switch")
+                for g in ("stall_at_switch", "occlusion_far", "occlusion_at_switch")
             )
             and r["occlusion_far"]["wrong"] == r["occlusion_far"]["wrong_flagged"] == 1
+            and "drift_before" not in r
+        ),
+    ),
+    (  # the same episode: a cargo that drifted before the robot came is labelled early and flagged (still while
+        # the arms drive), one that stuck at the switch is flagged (a slow start), its labels right (the simulator's
+        # switch waited); switch at 4.6 s, the stick to 6.1 s
+        "label_flags.py",
+        (*FLAGS_TOY, "--groups", "drift_before,stick_at_switch"),
+        lambda r: (
+            r["clean"]["wrong"] == 0
+            and r["stick_at_switch"]["right_flagged"] + r["stick_at_switch"]["wrong_flagged"] == 1
             and r["drift_before"]["wrong"] == r["drift_before"]["wrong_flagged"] == 1
+            and "stall_far" not in r
         ),
     ),
     (
@@ -245,7 +258,13 @@ TOY_RUNS = [
 ]
 
 
-@pytest.mark.parametrize(("script", "args", "check"), TOY_RUNS, ids=[run[0] for run in TOY_RUNS])
+def _toy_ids() -> list[str]:
+    """Each run's script, numbered where a script has several runs (label_flags.py-0, label_flags.py-1)."""
+    scripts = [run[0] for run in TOY_RUNS]
+    return [s if scripts.count(s) == 1 else f"{s}-{scripts[:i].count(s)}" for i, s in enumerate(scripts)]
+
+
+@pytest.mark.parametrize(("script", "args", "check"), TOY_RUNS, ids=_toy_ids())
 def test_a_benchmark_script_gives_its_figures_at_toy_size(script: str, args: tuple[str, ...], check) -> None:
     assert check(_script(script, *args))
 
