@@ -68,7 +68,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, int]:
     }
 
 
-GROUPS = ("stall_far", "stall_at_switch", "occlusion_far", "occlusion_at_switch", *(g for g, *_ in CARGO_FAULTS))
+PLACES = ("far", "at_switch")  # a camera fault at 1 s, or from 0.5 s before the clean episode's switch
+GROUPS = (*(f"{kind}_{where}" for kind in FAULTS for where in PLACES), *(group for group, *_ in CARGO_FAULTS))
 
 
 def run(
@@ -83,8 +84,8 @@ def run(
             lambda sw, where=where: 1.0 if where == "far" else max(sw - 0.5, 0.0),
             fault_s,
         )
-        for kind in ("stall", "occlusion")
-        for where in ("far", "at_switch")
+        for kind in FAULTS
+        for where in PLACES
     ]
     made += [
         (group, kind, lambda sw, shift=shift: max(sw + shift, 0.0), fault_s if s is None else s)

@@ -214,8 +214,8 @@ def _run_stages(
         recorded = [asdict(e) for e in session.episodes]
     labels = stages.run("label phases", ["label-phases", str(raw)], lambda: label_sessions([raw]))
     # --quick's 8 s episodes end at --max-duration; a check, so its videos take x264's fastest preset
-    quick_build = ["--include-timeout", "--vcodec", "h264", "--preset", "ultrafast"] if quick else []
     build = BuildConfig(include_timeout=True, vcodec="h264", preset="ultrafast") if quick else BuildConfig()
+    quick_build = ["--include-timeout", "--vcodec", build.vcodec, "--preset", str(build.preset)] if quick else []
     command = ["build-dataset", str(raw), "--out", str(ds), *quick_build]
     dataset = stages.run("build dataset", command, lambda: build_dataset([raw], ds, build))
     preset = get_preset("cpu")

@@ -268,7 +268,7 @@ HEAVIEST = (
     "test_kill_9_at_every_stage",  # 18 s
     "test_lerobot_record_drives",  # 18 s, much of it real time (LeRobot's loop paces a 10 s episode)
     "test_lerobot_teleoperate_and_replay",  # the replay waits for that recording, then replays it in real time
-    "label_flags.py",  # 12-15 s each of its two runs
+    "label_flags.py",  # 6-15 s each of its two runs
     "over_20_seeds",  # 4-11 s each, 12 of them
     "curation.md",  # 17 s
     "test_two_processes",  # 16 s

@@ -226,7 +226,7 @@ TOY_RUNS = [
         "label_flags.py",
         (*FLAGS_TOY, "--groups", "drift_before,stick_at_switch"),
         lambda r: (
-            r["clean"]["wrong"] == 0
+            r["clean"] == {"episodes": 1, "wrong": 0, "right_flagged": 0, "wrong_flagged": 0}
             and r["stick_at_switch"]["right_flagged"] + r["stick_at_switch"]["wrong_flagged"] == 1
             and r["drift_before"]["wrong"] == r["drift_before"]["wrong_flagged"] == 1
             and "stall_far" not in r

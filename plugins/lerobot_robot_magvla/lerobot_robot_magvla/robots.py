@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -98,13 +99,18 @@ class _RigRobot(live_rigs.Precalibrated, Robot):
         """The microscope (LeRobot sizes its image writers by the number of cameras)."""
         return {"microscope": self.camera}
 
+    @cached_property
+    def _feature_maps(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(observation, action) features: of the rig config's camera and the action kind, fixed at construction."""
+        return _features(self.rig_config.camera.height, self.rig_config.camera.width, self.config.action)
+
     @property
     def observation_features(self) -> dict[str, Any]:
-        return _features(self.rig_config.camera.height, self.rig_config.camera.width, self.config.action)[0]
+        return self._feature_maps[0]
 
     @property
     def action_features(self) -> dict[str, Any]:
-        return _features(self.rig_config.camera.height, self.rig_config.camera.width, self.config.action)[1]
+        return self._feature_maps[1]
 
     @property
     def is_connected(self) -> bool:

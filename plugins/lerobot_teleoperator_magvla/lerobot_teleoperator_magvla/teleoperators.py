@@ -59,9 +59,11 @@ class MagvlaScripted(live_rigs.Precalibrated, Teleoperator):
         if self.hands is None or self.hands.sim is not sim:
             self.hands = ScriptedHands(sim, self.config.style)
         move = self.hands.action()
-        arms = live_rigs.lookup(self.config.sim_name)
-        assert arms is not None  # registered with the simulator
-        start = arm_state_ticks(arms) if self.config.action == RobotAction.POSITION else None  # a target: start + move
+        start = None
+        if self.config.action == RobotAction.POSITION:  # a target: where the arms are + the move
+            arms = live_rigs.lookup(self.config.sim_name)
+            assert arms is not None  # registered with the simulator
+            start = arm_state_ticks(arms)
         return robot_action(self.config.action, start, move)
 
     def send_feedback(self, feedback: dict[str, Any]) -> None:
