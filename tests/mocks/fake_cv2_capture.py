@@ -57,7 +57,7 @@ class FakeCapture:
         delay = self.next_t - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        self.stamp_ms = time.monotonic() * 1e3
+        self.stamp_ms = self.next_t * 1e3  # the driver stamps a frame when it is captured, not when it is read
         self.count += 1
         h, w = int(self.props[cv2.CAP_PROP_FRAME_HEIGHT]), int(self.props[cv2.CAP_PROP_FRAME_WIDTH])
         frame = np.full((h, w, 3), self.count % 255, np.uint8)

@@ -23,6 +23,22 @@ def test_frames_are_rgb_1280x960_with_driver_timestamps(fake_camera) -> None:
     cam.close()
 
 
+def test_a_reader_late_within_the_drivers_buffers_drops_nothing_and_beyond_them_counts_the_lost(fake_camera) -> None:
+    # the driver stamps each frame when it is captured: a reader that a loaded machine schedules a few frames late
+    # gets the buffered frames with their own times (no drop), one later than the buffers hold loses the overwritten
+    from tests.mocks.fake_cv2_capture import BUFFERS
+
+    cam = OpenCVCamera(CameraConfig(source=0))
+    cam.read()
+    time.sleep((BUFFERS - 1.5) / 30)
+    stamps = [cam.read().device_time_s for _ in range(BUFFERS)]
+    assert cam.dropped_frames == 0 and all(abs(b - a - 1 / 30) < 1e-6 for a, b in zip(stamps, stamps[1:], strict=False))
+    time.sleep((BUFFERS + 6) / 30)
+    cam.read()
+    assert cam.dropped_frames >= 5
+    cam.close()
+
+
 def test_device_path_and_unavailable_mode(fake_camera) -> None:
     OpenCVCamera(CameraConfig(source="/dev/video0")).close()
     with pytest.raises(DeviceLostError, match="could not be opened"):
