@@ -32,6 +32,11 @@ class Backend(StrEnum):
     hardware = "hardware"
 
 
+class Clock(StrEnum):
+    wall = "wall"
+    simulated = "simulated"
+
+
 def _parse_fault(text: str) -> FaultPlan:
     """KIND@SECONDS[:ARM][/EPISODE], e.g. manipulator_lost@3.5:1 or camera_stall@2/1."""
     try:
@@ -79,6 +84,14 @@ def record(
     backend: Annotated[Backend, typer.Option(help="sim: the simulated rig; hardware: the lab rig.")] = Backend.sim,
     config: Annotated[Path | None, typer.Option(help="Rig config file (YAML or TOML), for --backend hardware.")] = None,
     live: Annotated[bool, typer.Option(help="Show a live view in Rerun while recording (hardware).")] = False,
+    clock: Annotated[
+        Clock,
+        typer.Option(
+            help="--backend hardware: the loop's master clock. simulated: a rig config whose every device is "
+            "`simulated` runs the same loop in simulated time, as fast as the CPU goes and the same every run "
+            "(needs --episodes)."
+        ),
+    ] = Clock.wall,
     as_json: Annotated[bool, typer.Option("--json", help="Print the session's episodes as JSON.")] = False,
 ) -> None:
     """Record teleoperated episodes: haptic input, manipulator states, commands and microscope video.
@@ -93,23 +106,26 @@ def record(
     Examples:
       magvla record --backend sim --task A --episodes 3 --seed 0 --out RAW
       magvla record --backend hardware --config rig.yaml --task B --out RAW
+      magvla record --backend hardware --config rig-simulated.yaml --clock simulated --episodes 2 --out RAW
     """
     if backend is Backend.hardware:
         from cli.record_hardware import record_hardware
 
         if config is None:
             raise UserError("--backend hardware needs --config RIG.yaml (see docs/hardware.md)")
-        record_hardware(config, out, _on_the_lab_rig(request), live)
-        return
-    try:
-        _record_sim(out, request)
-    except DiskFullError as exc:
-        print(
-            f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact "
-            f"(free some space, then run: magvla recover {out})",
-            file=sys.stderr,
-        )
-        raise typer.Exit(1) from None
+        record_hardware(config, out, _on_the_lab_rig(request), live, simulated_clock=clock is Clock.simulated)
+    elif clock is not Clock.wall:
+        raise UserError("--clock is for --backend hardware (--backend sim runs in simulated time unless --realtime)")
+    else:
+        try:
+            _record_sim(out, request)
+        except DiskFullError as exc:
+            print(
+                f"magvla: error: {exc.filename}: disk full; the session stopped, earlier episodes are intact "
+                f"(free some space, then run: magvla recover {out})",
+                file=sys.stderr,
+            )
+            raise typer.Exit(1) from None
     session = Session.open(out)
     if as_json:
         print(json.dumps([asdict(e) for e in session.episodes]))

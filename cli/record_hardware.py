@@ -9,14 +9,18 @@ from pathlib import Path
 import typer
 
 from cli import keys as terminal
+from magvla_data.pacing import SimulatedClock
 from magvla_data.record.hw_recorder import HardwareRecordConfig, record_hardware_session
 from magvla_data.rig.hardware import open_rig
 from magvla_data.rig.interfaces import DeviceLostError
 
 
-def record_hardware(config_path: Path, out: Path, cfg: HardwareRecordConfig, live: bool) -> None:
+def record_hardware(
+    config_path: Path, out: Path, cfg: HardwareRecordConfig, live: bool, simulated_clock: bool = False
+) -> None:
     with contextlib.ExitStack() as stack:
-        rig = stack.enter_context(open_rig(config_path))  # closed on every path: arms stopped, forces zeroed
+        clock = SimulatedClock() if simulated_clock else None
+        rig = stack.enter_context(open_rig(config_path, clock=clock))  # closed on every path: arms stopped, forces 0
         view = None
         if live:
             from magvla_data.record.live_view import RerunLiveView

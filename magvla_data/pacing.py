@@ -11,6 +11,11 @@ next tick, and after a stall resumes at the nominal rate from the present.
 A loop paced by its caller (LeRobot's record loop calling a plugin, a simulated rig stepped to the wall clock)
 measures its step instead: ``caller_dt_s`` is the time since the previous call, bounded so that a stalled caller
 never makes one step cover a long gap (the speed limits apply per step).
+
+A loop's master clock is a ``now_ns`` and a ``sleep``: the wall's (``WallClock``: ``time.monotonic_ns``,
+``time.sleep``), or, on a rig whose every part is the simulator's, a ``SimulatedClock`` whose ``sleep`` moves simulated
+time on at once and steps what follows it (the simulator, its camera): the same loop then runs as fast as the CPU
+goes, deterministically, with no thread.
 """
 
 from __future__ import annotations
@@ -19,6 +24,43 @@ import time
 from collections.abc import Callable
 
 from magvla_data.errors import BadInput
+
+
+class WallClock:
+    """The master clock of a real rig: ``time.monotonic_ns`` (``CLOCK_MONOTONIC``, which the drivers stamp with)."""
+
+    stepped = False
+
+    @staticmethod
+    def now_ns() -> int:
+        return time.monotonic_ns()
+
+    @staticmethod
+    def sleep(seconds: float) -> None:
+        time.sleep(seconds)
+
+
+class SimulatedClock:
+    """Simulated time for a loop over simulated devices: ``sleep`` advances it by the time asked (rounded to the ns)
+    and then calls each follower (``follow``), which steps the simulator to the new now."""
+
+    stepped = True
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now_ns = int(start_ns)
+        self._followers: list[Callable[[], None]] = []
+
+    def now_ns(self) -> int:
+        return self._now_ns
+
+    def sleep(self, seconds: float) -> None:
+        self._now_ns += max(0, round(seconds * 1e9))
+        for follower in self._followers:
+            follower()
+
+    def follow(self, follower: Callable[[], None]) -> None:
+        """Call ``follower`` after every advance (in the order they were added)."""
+        self._followers.append(follower)
 
 
 class FixedRate:

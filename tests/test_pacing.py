@@ -86,3 +86,19 @@ def test_a_caller_paced_step_is_the_time_since_the_last_call_within_bounds() -> 
     assert caller_dt_s(5.0, 4.96, first_s=1 / 30) == pytest.approx(0.04)
     assert caller_dt_s(5.0, 2.0, first_s=1 / 30) == MAX_CALLER_DT_S  # a stalled caller: one bounded step
     assert caller_dt_s(5.0, 5.0, first_s=1 / 30) == MIN_CALLER_DT_S  # two calls at once: never a zero step
+
+
+def test_a_simulated_clock_moves_on_when_a_loop_sleeps_and_steps_its_followers_in_order() -> None:
+    from magvla_data.pacing import SimulatedClock
+
+    clock, seen = SimulatedClock(start_ns=5), []
+    clock.follow(lambda: seen.append(("sim", clock.now_ns())))
+    clock.follow(lambda: seen.append(("camera", clock.now_ns())))
+    rate = FixedRate(PERIOD_NS, clock.now_ns, clock.sleep)
+    for _ in range(3):
+        rate.wait()
+    assert clock.now_ns() == 5 + 2 * PERIOD_NS and rate.dropped == 0  # the first tick is now, no sleep
+    assert seen == [("sim", 5 + PERIOD_NS), ("camera", 5 + PERIOD_NS), ("sim", 5 + 2 * PERIOD_NS),
+                    ("camera", 5 + 2 * PERIOD_NS)]  # fmt: skip
+    clock.sleep(-1.0)  # never backwards
+    assert clock.now_ns() == 5 + 2 * PERIOD_NS

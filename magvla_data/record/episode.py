@@ -124,8 +124,13 @@ class EpisodeOrigin:
         )
 
     @classmethod
-    def hardware(cls, config: RigConfig, task: str, operator: str | None) -> EpisodeOrigin:
-        """An episode of the lab rig: master clock ``time.monotonic_ns``, camera stamps on CLOCK_MONOTONIC."""
+    def hardware(
+        cls, config: RigConfig, task: str, operator: str | None, master_ns: int | None = None
+    ) -> EpisodeOrigin:
+        """An episode of the lab rig: master clock ``time.monotonic_ns``, camera stamps on CLOCK_MONOTONIC; or, with
+        ``master_ns`` (a rig of simulated parts on a simulated clock), the simulated clock's now."""
+        simulated = master_ns is not None
+        master = master_ns if master_ns is not None else time.monotonic_ns()
         return cls(
             task=task,
             operator=operator,
@@ -133,9 +138,9 @@ class EpisodeOrigin:
             um_per_tick=config.um_per_tick,
             rig_config=rig_config_dict(config),
             clock_offsets={
-                "wall_minus_master_ns": time.time_ns() - time.monotonic_ns(),
-                "master_clock": "time.monotonic_ns",
-                "camera_clock": "CLOCK_MONOTONIC",
+                "wall_minus_master_ns": time.time_ns() - master,
+                "master_clock": "simulated" if simulated else "time.monotonic_ns",
+                "camera_clock": "simulated" if simulated else "CLOCK_MONOTONIC",
             },
         )
 

@@ -1,6 +1,7 @@
 """``magvla record --backend hardware``: teleoperation on the lab rig, recorded crash-safely.
 
-Threads (one master clock, ``time.monotonic_ns()``):
+Threads (one master clock, ``time.monotonic_ns()``; or, on a rig whose every part is simulated, a
+``SimulatedClock``: no thread, the simulator and its camera stepped by the loop's own waits, as fast as the CPU goes):
 
     Touch servo (SDK, ~1 kHz)  ─► samples kept per device ─┐
     CameraThread (30 Hz)       ─► frames ──────────────────┼─► StreamLogger ─► RecordSink (writer thread) ─► .mcap
@@ -20,7 +21,6 @@ any other error ends the episode (``aborted``, the cause named) and stops the ar
 from __future__ import annotations
 
 import contextlib
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,15 +48,16 @@ class _Episode(RecordingEpisode):
     """The episode being recorded, with whether it reached ``--max-duration``."""
 
     def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
-        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator_name)
+        now = rig.clock.now_ns()
+        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator_name, now if rig.stepped else None)
         sim = rig.simulator  # a rig with simulated parts also records the simulator's truth, and its layout seed
         super().__init__(
             session,
             origin,
-            time.monotonic_ns(),
+            now,
             seed=sim.seed if sim is not None else None,
             jpeg_quality=cfg.jpeg_quality,
-            threaded=True,
+            threaded=not rig.stepped,  # in simulated time the writer keeps the loop's pace: nothing is dropped
             with_ground_truth=sim is not None,
         )
         self.timed_out = False
@@ -87,6 +88,8 @@ def record_hardware_session(
 
     The session is locked while the loop runs: another recorder, ``recover`` or ``label-phases`` is refused.
     """
+    if rig.stepped and cfg.episodes is None:
+        raise ConfigError("a rig on a simulated clock records a given number of episodes: give --episodes")
     if rig.simulator is not None and rig.simulator.config.simulator.task != cfg.task:
         simulated = rig.simulator.config.simulator.task
         raise ConfigError(f"the rig config simulates task {simulated}, not --task {cfg.task}: give --task {simulated}")
@@ -122,19 +125,21 @@ def _record_loop(
         if live is not None:
             live.frame(frame)
 
-    rate = FixedRate(period_ns)  # after a stall, the missed ticks are dropped, never sent back to back
+    clock = rig.clock
+    # after a stall, the missed ticks are dropped, never sent back to back
+    rate = FixedRate(period_ns, clock.now_ns, clock.sleep)
     dropped_seen = 0
     button_was_down = False
     episode: _Episode | None = None
     kept = 0
     # the open episode ends itself on every path (ExitStack); the camera thread stops first
-    with contextlib.ExitStack() as open_episode, CameraThread(rig.camera, on_frame) as camera:
+    with contextlib.ExitStack() as open_episode, CameraThread(rig.camera, on_frame, stepped=rig.stepped) as camera:
         on_status(KEYS_HELP)
         while True:
             rate.wait()
             camera.check()
             tick = teleop.tick(period_ns / 1e9)
-            host = time.monotonic_ns()
+            host = clock.now_ns()
             key = keys.poll()
             button = rig.config.episode_button
             down = bool(button and any(s.buttons & button for s in tick.haptic))
@@ -162,7 +167,7 @@ def _record_loop(
                 if episode.timed_out and key == "n":
                     status, reason = "timeout", f"--max-duration {cfg.max_duration_s:g} s reached"
                 sink.switch(nowhere)
-                episode.finish(status, reason, time.monotonic_ns())
+                episode.finish(status, reason, clock.now_ns())
                 open_episode.close()
                 on_status(f"episode {episode.entry.index} {status} ({episode.writer.frames} frames)")
                 episode = None

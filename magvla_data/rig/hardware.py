@@ -8,7 +8,6 @@ with open_rig(config_path, haptics=True) as rig:   # every device, or one line n
 from __future__ import annotations
 
 import contextlib
-import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -17,6 +16,7 @@ import numpy as np
 
 from magvla_data.errors import BadInput
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
+from magvla_data.pacing import SimulatedClock, WallClock
 from magvla_data.rig.config import RigConfig, load_rig_config
 from magvla_data.rig.interfaces import DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
@@ -31,13 +31,23 @@ class HardwareRig:
     their teleop mappings and force feedback. ``magvla record`` and ``magvla rollout`` open the rig with it; a
     rollout without corrections opens no Touch (``haptics=False``)."""
 
-    def __init__(self, config: RigConfig, haptics: bool = True, operator_role: str = "record") -> None:
+    def __init__(
+        self,
+        config: RigConfig,
+        haptics: bool = True,
+        operator_role: str = "record",
+        clock: WallClock | SimulatedClock | None = None,
+    ) -> None:
         self.config = config
+        self.clock = clock if clock is not None else WallClock()
+        if self.clock.stepped and not _all_simulated(config, haptics):
+            raise BadInput("a simulated clock needs a rig whose every device is simulated (rig.yaml: `simulated`)")
         self._closed = False
         self.touch: TouchPair | SimulatedTouchPair | None = None
         self.teleop: TeleopLoop | None = None
         opened: list[Any] = []
-        parts = simulated_parts(config, haptics, operator_role)  # where rig.yaml says simulated (rig/simulated.py)
+        # where rig.yaml says simulated (rig/simulated.py)
+        parts = simulated_parts(config, haptics, operator_role, self.clock.now_ns)
         sim = self.simulator = parts.simulator if parts is not None else None
         try:
             if parts is not None and parts.manipulators is not None:
@@ -71,7 +81,15 @@ class HardwareRig:
             self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
         if sim is not None:
             sim.use_mappings(self.mappings)  # the scripted operator plans its hands through the rig's mappings
-            sim.start()
+            if isinstance(self.clock, SimulatedClock):
+                self.clock.follow(sim.catch_up)  # simulated time: the simulator follows the clock, no thread
+            else:
+                sim.start()
+
+    @property
+    def stepped(self) -> bool:
+        """Whether the rig runs on a simulated clock (its loops then poll the camera instead of a thread)."""
+        return self.clock.stepped
 
     @property
     def haptics(self) -> TouchPair | SimulatedTouchPair:
@@ -83,7 +101,7 @@ class HardwareRig:
     def render_forces(self, tick: Any, recording: bool) -> list[tuple[np.ndarray, np.ndarray]]:
         """Send each Touch its force for this tick (zero unless an episode is recording); (force, wall) per arm."""
         out = []
-        t_s = time.monotonic_ns() / 1e9
+        t_s = self.clock.now_ns() / 1e9
         for i in range(2):
             sample, command = tick.haptic[i], tick.commands[i]
             wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
@@ -130,19 +148,29 @@ class HardwareRig:
             self.simulator.close()
 
 
+def _all_simulated(config: RigConfig, haptics: bool) -> bool:
+    return config.manipulators[0].simulated and config.camera.simulated and (not haptics or config.haptics[0].simulated)
+
+
 class RigOpenError(BadInput):
     """A device of the rig config did not open (missing, not answering, its SDK not installed); names the file."""
 
 
-def open_rig(config_path: Path, haptics: bool = True, operator_role: str = "record") -> HardwareRig:
+def open_rig(
+    config_path: Path,
+    haptics: bool = True,
+    operator_role: str = "record",
+    clock: WallClock | SimulatedClock | None = None,
+) -> HardwareRig:
     """The rig of ``config_path`` opened, or RigOpenError naming the file and the device (nothing left open).
 
     ``operator_role``: what a simulated operator at the Touch devices' place does (``rig/simulated.py``): ``record``
-    (``magvla record``) or ``takeover`` (a rollout with corrections)."""
+    (``magvla record``) or ``takeover`` (a rollout with corrections). ``clock``: the master clock (the wall's; a
+    ``SimulatedClock`` only for a config whose every device is simulated)."""
     config = load_rig_config(config_path)
     try:
-        return HardwareRig(config, haptics=haptics, operator_role=operator_role)
+        return HardwareRig(config, haptics=haptics, operator_role=operator_role, clock=clock)
     except HardwareSDKMissing as exc:
         raise RigOpenError(str(exc)) from None
-    except DeviceLostError as exc:
+    except (DeviceLostError, BadInput) as exc:
         raise RigOpenError(f"{config_path}: {exc}") from None

@@ -13,11 +13,12 @@ place of the uMp drivers, the Touch devices or the camera, and every loop on the
     SimulatedCamera: the microscope rendered at 30 Hz on the wall clock, blocking like a camera (or, ``paced``
       False, the scene as it is now: for a caller that paces itself)
 
-Without its thread the simulator is stepped by its caller (``catch_up``: the physics follows the wall clock up to
-now): LeRobot's ``magvla_sim`` robot drives it so from ``get_observation``, through the same devices, and its
-``magvla_scripted`` teleoperator is ``ScriptedHands`` (the scripted operator at the caller's rate, through the rig's
-own teleop mappings); there a scene that ``next_scene_after_s`` has held the cargo in the goal makes way for the
-next layout (one layout an episode).
+Without its thread the simulator is stepped by its caller (``catch_up``: the physics follows the master clock up to
+now). On a ``SimulatedClock`` (``pacing.py``) the rig's own loops step it by their waits, in simulated time, and
+read the camera when a frame is due (``due``). LeRobot's ``magvla_sim`` robot steps it from ``get_observation``,
+through the same devices, and its ``magvla_scripted`` teleoperator is ``ScriptedHands`` (the scripted operator at
+the caller's rate, through the rig's own teleop mappings); there a scene that ``next_scene_after_s`` has held the
+cargo in the goal makes way for the next layout (one layout an episode).
 
 Every reading is stamped with the master clock (``time.monotonic_ns``) as the real drivers stamp theirs. One lock
 keeps the simulator's state whole between the physics thread and the rig's loops. A rig whose manipulators are
@@ -150,16 +151,16 @@ class LiveSimulator:
             self._thread.join(timeout=2.0)
 
     def catch_up(self) -> None:
-        """Advance to the master clock's now: the simulator stepped by its caller instead of its thread."""
+        """Advance to the master clock's now, then sample the simulated Touch servos: what the thread does each
+        servo period, for a caller that steps the simulator itself (a simulated clock, LeRobot's loop)."""
         with self.lock:
             self.advance_to(self.clock_ns())
+            for servo in self.servos:
+                servo()
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            with self.lock:
-                self.advance_to(self.clock_ns())
-                for servo in self.servos:
-                    servo()
+            self.catch_up()
             time.sleep(SERVO_PERIOD_S)
 
     def advance_to(self, now_ns: int) -> None:
@@ -370,6 +371,10 @@ class SimulatedCamera:
         self._closed = False
         self.dropped_frames = 0  # frames whose time passed while the last one was drawn (the driver counts its own)
 
+    def due(self) -> bool:
+        """Whether the next frame's time has come (a loop on a simulated clock reads the camera when it has)."""
+        return self.sim.clock_ns() >= self._next_ns
+
     def read(self) -> CameraFrame:
         if self._closed:
             raise DeviceLostError("camera 'microscope' closed")
@@ -409,12 +414,15 @@ class SimulatedParts:
     camera: SimulatedCamera | None
 
 
-def simulated_parts(config: RigConfig, haptics: bool = True, role: str = "record") -> SimulatedParts | None:
-    """The simulated devices of ``config`` (None when it has none); the simulator is started by the caller."""
+def simulated_parts(
+    config: RigConfig, haptics: bool = True, role: str = "record", clock_ns: Callable[[], int] = time.monotonic_ns
+) -> SimulatedParts | None:
+    """The simulated devices of ``config`` on the master clock ``clock_ns`` (None when it has none); the simulator
+    is started (or stepped) by the caller."""
     if not config.simulated:
         return None
     operator = haptics and config.haptics[0].simulated
-    sim = LiveSimulator(config, operator=operator, role=role)
+    sim = LiveSimulator(config, operator=operator, role=role, clock_ns=clock_ns)
     arms = (SimulatedManipulator(sim, 0), SimulatedManipulator(sim, 1)) if config.manipulators[0].simulated else None
     return SimulatedParts(
         sim,

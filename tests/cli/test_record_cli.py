@@ -102,10 +102,16 @@ def test_both_rigs_get_the_recording_options_each_with_its_own_defaults(tmp_path
     unless given, the simulated rig records one episode of the "scripted" operator; an option only the simulator
     has is refused on the lab rig, named, before any device opens."""
     import cli.record_hardware
+    from magvla_data.record.session import Session
     from magvla_data.record.sim_recorder import SimRecordConfig
 
     asked = []
-    monkeypatch.setattr(cli.record_hardware, "record_hardware", lambda path, out, cfg, live: asked.append(cfg))
+
+    def record_hardware(path, out, cfg, live, simulated_clock) -> None:  # noqa: ANN001 - the rig's part, not run
+        asked.append(cfg)
+        Session.open(out, backend="hardware").close()
+
+    monkeypatch.setattr(cli.record_hardware, "record_hardware", record_hardware)
     rig = ["record", "--backend", "hardware", "--config", "rig.yaml", "--out", str(tmp_path / "RAW")]
     assert runner.invoke(app, [*rig, "--task", "B"]).exit_code == 0
     assert runner.invoke(app, [*rig, "--episodes", "3", "--operator", "ana", "--max-duration", "90"]).exit_code == 0
@@ -118,3 +124,26 @@ def test_both_rigs_get_the_recording_options_each_with_its_own_defaults(tmp_path
         result = runner.invoke(app, [*rig, *option])
         assert result.exit_code == 2 and f"{option[0]} is for --backend sim" in result.stderr, result.output
     assert len(asked) == 2
+    result = runner.invoke(app, ["record", "--clock", "simulated", "--out", str(tmp_path / "SIM")])
+    assert result.exit_code == 2 and "--clock is for --backend hardware" in result.stderr, result.output
+
+
+def test_a_simulated_rig_config_records_on_a_simulated_clock(tmp_path: Path) -> None:
+    """``--clock simulated`` over rig-simulated.yaml: the hardware recorder's loop in simulated time (no device is
+    real: nothing waits on the wall), one episode per scene from the config's seed, the session's table printed;
+    refused, in one line, for a rig config with a real device and without --episodes."""
+    examples = Path(__file__).resolve().parents[2] / "docs" / "examples"
+    rig = ["record", "--backend", "hardware", "--clock", "simulated", "--config"]
+    out = tmp_path / "RAW"
+    result = runner.invoke(app, [*rig, str(examples / "rig-simulated.yaml"), "--episodes", "1", "--out", str(out),
+                                 "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    [episode] = json.loads(result.stdout)
+    assert episode["status"] == "complete" and episode["seed"] == 0 and episode["frames"] > 300
+    for config, extra, message in [
+        (examples / "rig.yaml", ["--episodes", "1"], "rig.yaml: a simulated clock needs a rig whose every device"),
+        (examples / "rig-simulated.yaml", [], "give --episodes"),
+    ]:
+        result = runner.invoke(app, [*rig, str(config), *extra, "--out", str(tmp_path / "other")])
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert result.exit_code == 2 and len(lines) == 1 and message in lines[0], result.output

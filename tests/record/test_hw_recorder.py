@@ -207,28 +207,23 @@ def test_a_stopped_hardware_recorder_records_the_gap(tmp_path: Path, rig, monkey
     """The hardware recorder's master clock jumps 1.2 s between two loop ticks (the process was stopped, a USB read
     hung): the gap is a ``stall`` event with its length, counted in the end record, and the episode's duration is
     the span of its file. The jump stays under the devices' lost-device timeouts, so the episode goes on."""
-    import magvla_data.record.hw_recorder as hw_recorder
+    from magvla_data.pacing import WallClock
 
     hw, _, _, _ = rig
-    real = time.monotonic_ns
     jump: dict[str, int | None] = {"at": None, "ns": 0}
 
     first_file = tmp_path / "raw" / "episode_000000.mcap"
 
-    class _Clock:
-        @staticmethod
-        def monotonic_ns() -> int:
-            now = real()
+    class _JumpingClock(WallClock):  # the rig's master clock, injected
+        def now_ns(self) -> int:  # type: ignore[override]
+            now = time.monotonic_ns()
             if jump["at"] is None and first_file.exists():
                 jump["at"] = now + 600_000_000  # 0.6 s into the episode, however late a loaded machine starts it
             if jump["at"] is not None and now >= jump["at"]:
                 jump["ns"] = 1_200_000_000
             return now + jump["ns"]
 
-        def __getattr__(self, name: str) -> object:
-            return getattr(time, name)
-
-    monkeypatch.setattr(hw_recorder, "time", _Clock())
+    monkeypatch.setattr(hw, "clock", _JumpingClock())
     keys = ScriptedKeys([(0.1, "s"), (1.5, "e"), (0.2, "q")])
     session = record_hardware_session(tmp_path / "raw", hw, HardwareRecordConfig(task="B", operator="ana"), keys)
     entry = session.episodes[0]
@@ -238,3 +233,68 @@ def test_a_stopped_hardware_recorder_records_the_gap(tmp_path: Path, rig, monkey
     assert 1.0 <= stalls[0]["detail"]["duration_s"] <= 1.5 and episode.end is not None and episode.end["stalls"] == 1
     span_s = (episode.last_log_ns - int(episode.meta["start_host_ns"])) / 1e9
     assert entry.duration_s == pytest.approx(span_s, abs=0.1)
+
+
+class _NoKeys:
+    def poll(self) -> None:
+        return None
+
+
+def _record_in_simulated_time(out: Path, episodes: int, threads: set[str], max_duration_s: float = 60.0) -> None:
+    from magvla_data.pacing import SimulatedClock
+    from magvla_data.rig.simulated import simulated_rig_config
+
+    def on_status(_msg: str) -> None:
+        threads.update(t.name for t in threading.enumerate())
+
+    with HardwareRig(simulated_rig_config("B", seed=3), clock=SimulatedClock()) as rig:
+        assert rig.stepped and not rig.simulator._thread.is_alive()
+        cfg = HardwareRecordConfig(task="B", episodes=episodes, max_duration_s=max_duration_s)
+        record_hardware_session(out, rig, cfg, _NoKeys(), on_status)
+
+
+def test_on_a_simulated_clock_the_same_loop_records_the_simulators_scenes_deterministically_with_no_thread(
+    tmp_path: Path,
+) -> None:
+    """The hardware recorder over an all-simulated rig on a ``SimulatedClock``: the scripted operator's button starts
+    and ends each episode, each a scene of its own (seed 3, then 4), labelled as the simulator's phases say; the
+    simulator, its camera and the writer all step in the loop's thread, and a second run records the same streams."""
+    from magvla_data.labels.labeller import label_file
+    from magvla_data.record.session import Session
+
+    threads: set[str] = set()
+    _record_in_simulated_time(tmp_path / "a", 2, threads)
+    assert not {"magvla-simulator", "magvla-camera", "magvla-writer"} & threads, threads
+    session = Session.open(tmp_path / "a")
+    assert [(e.status, e.seed) for e in session.episodes] == [("complete", 3), ("complete", 4)]
+    episodes = [read_episode(session.path_of(e)) for e in session.episodes]
+    for entry, episode in zip(session.episodes, episodes, strict=True):
+        assert episode.meta["clock_offsets"]["master_clock"] == "simulated" and episode.end["dropped_frames"] == 0
+        frame_ns = np.array([f.host_ns for f in episode.frames])
+        np.testing.assert_allclose(np.diff(frame_ns), 1e9 / 30, atol=1e6)  # 30 Hz of simulated time, none lost
+        assert 10 < (frame_ns[-1] - frame_ns[0]) / 1e9 < 60 and episode.topics["/sim/ground_truth"]
+        labels = label_file(session.path_of(entry), expected_frames=entry.frames)  # intact, and labelled right
+        assert labels.ground_truth is not None and labels.ground_truth["frame_accuracy"] >= 0.98
+    _record_in_simulated_time(tmp_path / "b", 1, threads, max_duration_s=4.0)  # the first 4 s again
+    again = Session.open(tmp_path / "b")
+    assert again.episodes[0].status == "timeout"
+    first = read_episode(again.path_of(again.episodes[0]))
+    n = len(first.frames)
+    assert n >= 110 and [(f.host_ns, f.jpeg) for f in first.frames] == [
+        (f.host_ns, f.jpeg) for f in episodes[0].frames[:n]
+    ]
+    for topic in ("/command/left", "/manipulator/right", "/haptic/left"):
+        assert first.topics[topic] == episodes[0].topics[topic][: len(first.topics[topic])], topic
+
+
+def test_a_simulated_clock_needs_every_device_simulated_and_a_number_of_episodes(tmp_path: Path) -> None:
+    from magvla_data.errors import BadInput, ConfigError
+    from magvla_data.pacing import SimulatedClock
+    from magvla_data.rig.simulated import simulated_rig_config
+
+    config = simulated_rig_config("A")
+    real_camera = dataclasses.replace(config, camera=dataclasses.replace(config.camera, simulated=False))
+    with pytest.raises(BadInput, match="every device is simulated"):
+        HardwareRig(real_camera, clock=SimulatedClock())
+    with HardwareRig(config, clock=SimulatedClock()) as rig, pytest.raises(ConfigError, match="--episodes"):
+        record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A"), _NoKeys())

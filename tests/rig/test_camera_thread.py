@@ -78,3 +78,35 @@ def test_no_frame_in_time_is_a_lost_camera() -> None:
 
     with CameraThread(Silent()) as camera, pytest.raises(DeviceLostError, match="no frame in 0.05 s"):
         camera.latest(timeout_s=0.05)
+
+
+class DueCamera(Camera):
+    """A camera on a simulated clock: a frame is due every 5 ms of ``clock`` (ns)."""
+
+    def __init__(self, clock: list[int]) -> None:
+        super().__init__()
+        self.clock, self.next_ns = clock, 0
+
+    def due(self) -> bool:
+        return self.clock[0] >= self.next_ns
+
+    def read(self) -> CameraFrame:
+        self.next_ns += 5_000_000
+        self.seq += 1
+        return CameraFrame(self.clock[0], self.seq, np.zeros((4, 4, 3), np.uint8))
+
+
+def test_stepped_it_reads_in_the_loops_thread_exactly_the_frames_that_are_due() -> None:
+    clock, seen = [0], []
+    before = threading.active_count()
+    with CameraThread(
+        DueCamera(clock), on_frame=lambda f: seen.append((f.seq, threading.get_ident())), stepped=True
+    ) as camera:  # noqa: E501
+        assert threading.active_count() == before  # no thread
+        assert camera.latest().seq == 1  # the frame due at 0
+        clock[0] = 12_000_000  # 12 ms later: the frames of 5 and 10 ms
+        camera.check()
+        assert camera.latest().seq == 3 and camera.frames == 3
+    assert seen == [(1, threading.get_ident()), (2, threading.get_ident()), (3, threading.get_ident())]
+    with pytest.raises(TypeError, match="no due"):
+        CameraThread(Camera(), stepped=True)
