@@ -61,7 +61,7 @@ def bench_magvla(duration_s: float, workdir: Path) -> dict[str, object]:
         "frame_interval_jitter_ms": _jitter_ms(frames_t),
         "control_loop_hz": round(float((len(commands) - 1) / ((commands[-1] - commands[0]) / 1e9)), 1),
         "writer_lag_ms": {k: round(v, 2) for k, v in result.frame_lag_ms.items()},
-        "loop_overruns_over_5ms": result.loop_overruns,
+        "control_ticks_dropped": result.dropped_ticks,
         "file_mb": round((out / "episode_000000.mcap").stat().st_size / 1e6, 1),
         "wall_s": round(wall, 1),
     }

@@ -15,7 +15,8 @@ never makes one step cover a long gap (the speed limits apply per step).
 A loop's master clock is a ``now_ns`` and a ``sleep``: the wall's (``WallClock``: ``time.monotonic_ns``,
 ``time.sleep``), or, on a rig whose every part is the simulator's, a ``SimulatedClock`` whose ``sleep`` moves simulated
 time on at once and steps what follows it (the simulator, its camera): the same loop then runs as fast as the CPU
-goes, deterministically, with no thread.
+goes, deterministically, with no thread. A ``SteppedClock`` steps them the same way on the wall's time (a simulated
+rig paced to the wall, in one thread).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class WallClock:
     """The master clock of a real rig: ``time.monotonic_ns`` (``CLOCK_MONOTONIC``, which the drivers stamp with)."""
 
     stepped = False
+    simulated = False
 
     @staticmethod
     def now_ns() -> int:
@@ -40,27 +42,47 @@ class WallClock:
         time.sleep(seconds)
 
 
-class SimulatedClock:
-    """Simulated time for a loop over simulated devices: ``sleep`` advances it by the time asked (rounded to the ns)
-    and then calls each follower (``follow``), which steps the simulator to the new now."""
+class SteppedClock:
+    """A master clock whose waits step what follows it (``follow``: the simulator, then its camera, in one thread):
+    the wall's time (``now_ns``, ``sleep``; injectable) for a simulated rig paced to the wall."""
 
     stepped = True
+    simulated = False
 
-    def __init__(self, start_ns: int = 0) -> None:
-        self._now_ns = int(start_ns)
+    def __init__(
+        self, now_ns: Callable[[], int] = time.monotonic_ns, sleep: Callable[[float], None] = time.sleep
+    ) -> None:
+        self._now, self._sleep = now_ns, sleep
         self._followers: list[Callable[[], None]] = []
 
     def now_ns(self) -> int:
-        return self._now_ns
+        return self._now()
 
     def sleep(self, seconds: float) -> None:
-        self._now_ns += max(0, round(seconds * 1e9))
+        self._sleep(seconds)
         for follower in self._followers:
             follower()
 
     def follow(self, follower: Callable[[], None]) -> None:
-        """Call ``follower`` after every advance (in the order they were added)."""
+        """Call ``follower`` after every wait (in the order they were added)."""
         self._followers.append(follower)
+
+
+class SimulatedClock(SteppedClock):
+    """Simulated time: ``sleep`` advances it at once by the time asked (rounded to the ns), then steps the
+    followers. A loop on it runs as fast as the CPU goes and the same on every run."""
+
+    simulated = True
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now_ns = int(start_ns)
+        super().__init__(self._read, self._advance)
+
+    def _read(self) -> int:
+        return self._now_ns
+
+    def _advance(self, seconds: float) -> None:
+        self._now_ns += max(0, round(seconds * 1e9))
 
 
 class FixedRate:

@@ -29,7 +29,7 @@ from typing import Any
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordConfig, RecordingEpisode
-from magvla_data.record.session import Session
+from magvla_data.record.session import EpisodeEntry, Session
 from magvla_data.record.streams import StreamLogger, SwitchSink, ground_truth
 from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.hardware import HardwareRig
@@ -44,23 +44,50 @@ class HardwareRecordConfig(RecordConfig):
     ``episodes`` the session ends at ``q``."""
 
 
-class _Episode(RecordingEpisode):
-    """The episode being recorded, with whether it reached ``--max-duration``."""
+class RecordedEpisode(RecordingEpisode):
+    """An episode the loop records: whether it reached ``--max-duration``, and the control ticks a stalled loop
+    dropped while it was open."""
 
-    def __init__(self, session: Session, rig: HardwareRig, cfg: HardwareRecordConfig) -> None:
+    def __init__(self, session: Session, rig: HardwareRig, cfg: RecordConfig) -> None:
         now = rig.clock.now_ns()
-        origin = EpisodeOrigin.hardware(rig.config, cfg.task, cfg.operator_name, now if rig.stepped else None)
         sim = rig.simulator  # a rig with simulated parts also records the simulator's truth, and its layout seed
+        self.rig, self.dropped_ticks, self.timed_out = rig, 0, False
+        detail: dict[str, Any] = {}
+        if session.backend.startswith("sim") and sim is not None:  # magvla record --backend sim
+            style = sim.operator.style.name
+            origin = EpisodeOrigin.simulated(
+                sim.rig.config, f"{cfg.operator_name}:{style}", now, not rig.clock.simulated, sim.rig.clock.now_ns - now
+            )
+            detail = {"seed": sim.seed, "style": style}
+        else:
+            origin = EpisodeOrigin.hardware(
+                rig.config, cfg.task, cfg.operator_name, now if rig.clock.simulated else None
+            )
         super().__init__(
             session,
             origin,
             now,
             seed=sim.seed if sim is not None else None,
             jpeg_quality=cfg.jpeg_quality,
-            threaded=not rig.stepped,  # in simulated time the writer keeps the loop's pace: nothing is dropped
+            threaded=not rig.clock.simulated,  # in simulated time the writer keeps the loop's pace: nothing dropped
             with_ground_truth=sim is not None,
+            start_detail=detail,
         )
-        self.timed_out = False
+
+    def finish(
+        self,
+        status: str,
+        reason: str | None,
+        end_host_ns: int,
+        duration_s: float | None = None,
+        summary: dict[str, Any] | None = None,
+    ) -> EpisodeEntry:
+        """End the episode (``RecordingEpisode.finish``); a rig with a simulator adds its summary of the scene."""
+        sim = self.rig.simulator
+        if summary is None and sim is not None:
+            with sim.lock:
+                summary = sim.summary(self.frames)
+        return super().finish(status, reason, end_host_ns, duration_s, summary)
 
 
 class _Nowhere:
@@ -88,29 +115,53 @@ def record_hardware_session(
 
     The session is locked while the loop runs: another recorder, ``recover`` or ``label-phases`` is refused.
     """
+    _check(rig, cfg)  # before the session is made
+    with Session.open(out, backend="hardware", owner="magvla record") as session:
+        try:
+            record_episodes(session, rig, cfg, keys, on_status, live)
+        except DeviceLostError as exc:
+            on_status(f"stopped: {exc}")
+            raise
+        return session
+
+
+def record_episodes(
+    session: Session,
+    rig: HardwareRig,
+    cfg: RecordConfig,
+    keys: KeySource,
+    on_status: Callable[[str], None] = lambda _msg: None,
+    live: Any = None,
+    episodes: list[RecordedEpisode] | None = None,
+) -> list[RecordedEpisode]:
+    """The recording loop on ``rig`` into the open ``session`` until ``q``, ``cfg.episodes`` kept, or a lost device
+    (DeviceLostError, the episode kept as aborted). Both arms are stopped on every path. Returns the episodes
+    (appended to ``episodes`` as each starts, so a caller that catches the error has them too)."""
+    _check(rig, cfg)
+    episodes = [] if episodes is None else episodes
+    try:
+        _record_loop(session, rig, cfg, keys, on_status, live, episodes)
+    finally:
+        rig.stop_motion()
+    return episodes
+
+
+def _check(rig: HardwareRig, cfg: RecordConfig) -> None:
     if rig.stepped and cfg.episodes is None:
         raise ConfigError("a rig on a simulated clock records a given number of episodes: give --episodes")
     if rig.simulator is not None and rig.simulator.config.simulator.task != cfg.task:
         simulated = rig.simulator.config.simulator.task
         raise ConfigError(f"the rig config simulates task {simulated}, not --task {cfg.task}: give --task {simulated}")
-    with Session.open(out, backend="hardware", owner="magvla record") as session:
-        try:
-            _record_loop(session, rig, cfg, keys, on_status, live)
-        except DeviceLostError as exc:
-            on_status(f"stopped: {exc}")
-            raise
-        finally:
-            rig.stop_motion()
-        return session
 
 
 def _record_loop(
     session: Session,
     rig: HardwareRig,
-    cfg: HardwareRecordConfig,
+    cfg: RecordConfig,
     keys: KeySource,
     on_status: Callable[[str], None],
     live: Any,
+    episodes: list[RecordedEpisode],
 ) -> None:
     touch = rig.haptics  # the Touch devices drive the arms: a rig opened without them is refused here
     teleop = rig.teleop
@@ -130,7 +181,7 @@ def _record_loop(
     rate = FixedRate(period_ns, clock.now_ns, clock.sleep)
     dropped_seen = 0
     button_was_down = False
-    episode: _Episode | None = None
+    episode: RecordedEpisode | None = None
     kept = 0
     # the open episode ends itself on every path (ExitStack); the camera thread stops first
     with contextlib.ExitStack() as open_episode, CameraThread(rig.camera, on_frame, stepped=rig.stepped) as camera:
@@ -138,7 +189,7 @@ def _record_loop(
         while True:
             rate.wait()
             camera.check()
-            tick = teleop.tick(period_ns / 1e9)
+            tick = teleop.tick(1.0 / rig.config.control_hz)
             host = clock.now_ns()
             key = keys.poll()
             button = rig.config.episode_button
@@ -150,6 +201,7 @@ def _record_loop(
             if episode is not None:
                 if rate.dropped > dropped_seen:  # the loop stalled: say how many commands were never sent
                     sink.event(host, "control_stall", dropped_ticks=rate.dropped - dropped_seen)
+                    episode.dropped_ticks += rate.dropped - dropped_seen
                 streams.teleop(sink, tick, host, forces)
                 streams.reports(sink, host)
                 if rig.simulator is not None:
@@ -176,7 +228,8 @@ def _record_loop(
                     on_status(f"{kept} episode(s) recorded")
                     return
             if key in ("s", "n", "r") and episode is None:
-                episode = open_episode.enter_context(_Episode(session, rig, cfg))
+                episode = open_episode.enter_context(RecordedEpisode(session, rig, cfg))
+                episodes.append(episode)
                 streams.resend_reports()  # the new file starts with both arms' reports
                 sink.switch(episode.sink)
                 on_status(f"recording episode {episode.entry.index} (task {cfg.task})")

@@ -1,21 +1,23 @@
 """``magvla record --backend sim``: unattended recording of the scripted operator on the simulated rig.
 
-Per episode (seed = session seed + episode index):
+It is the lab rig's recording loop (``hw_recorder.record_episodes``) over the simulator's devices
+(``rig/simulated.py``), one rig per episode (seed = session seed + episode index):
 
-    EpisodeRunner.advance()            one physics step (operator + teleop loop on control ticks)
-      ├─ control tick  -> /haptic/{left,right}, /command/{left,right}
-      ├─ new manipulator report (25 ms) -> /manipulator/{left,right}
-      ├─ every step    -> /sim/ground_truth
-      └─ frame due (30 Hz) -> /microscope/image (JPEG)
+    SimulatedClock (or, --realtime, the wall clock) ──► the loop's 120 Hz waits step the simulator
+      the scripted operator at the Touch devices' place presses the episode button at the layout and again
+      ``hold_s`` after the cargo reached the goal; the rig's teleop mappings drive the arms
+      the loop logs /haptic, /command, /manipulator, /microscope/image (a frame when one is due),
+      /sim/ground_truth, and each episode's summary from the simulator's truth
 
-On the simulated clock the session runs faster than real time and the files are deterministic; with
-``realtime=True`` the loop is paced to the wall clock, host times come from ``time.monotonic_ns()`` (the master
-clock of a real rig) and the writer runs on its own thread, exactly as with hardware.
+On the simulated clock the session runs faster than real time and the streams are the same on every run, and the
+physics is step for step that of ``sim.episode.run_episode``; with ``realtime=True`` the same loop waits on the
+wall clock (host times from ``time.monotonic_ns()``, the writer on its own thread, as with hardware), the simulator
+following it.
 
 Faults (``FaultPlan``) are injected at a time of one episode: a lost manipulator or haptic device (all motion stops,
-the episode is kept and marked aborted), a camera stall (marked when longer than 0.5 s), an occlusion of the cargo,
-a cargo that drifts or sticks (episodes whose labels come out wrong, to measure the labeller's flags) or a full
-disk (the session ends with a clear error; earlier episodes are untouched).
+the episode is kept and marked aborted, the session goes on with the next layout), a camera stall (marked when longer
+than 0.5 s), an occlusion of the cargo, a cargo that drifts or sticks (episodes whose labels come out wrong, to
+measure the labeller's flags) or a full disk (the session ends with a clear error; earlier episodes are untouched).
 """
 
 from __future__ import annotations
@@ -32,20 +34,20 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from magvla_data.contract import STALL_S
 from magvla_data.errors import BadInput, ConfigError
-from magvla_data.force import cap
+from magvla_data.pacing import SimulatedClock, SteppedClock
 from magvla_data.record.curation import Curation
-from magvla_data.record.episode import EpisodeOrigin, RecordConfig, RecordingEpisode
+from magvla_data.record.episode import RecordConfig
+from magvla_data.record.hw_recorder import RecordedEpisode, record_episodes
 from magvla_data.record.reader import RawEpisodeError, read_episode
 from magvla_data.record.session import FINISHED, EpisodeEntry, Session
 from magvla_data.record.sink import lag_stats_ms
-from magvla_data.record.streams import StreamLogger, ground_truth
 from magvla_data.record.writer import DiskFullError
-from magvla_data.rig.interfaces import DeviceLostError
-from magvla_data.sim.episode import EpisodeRunner
+from magvla_data.rig.config import SimulatorConfig
+from magvla_data.rig.hardware import HardwareRig
+from magvla_data.rig.interfaces import CameraFrame, DeviceLostError
+from magvla_data.rig.simulated import simulated_rig_config
 from magvla_data.sim.operator import style_for
-from magvla_data.sim.rig import SimRigConfig
 
 FAULT_KINDS = (
     "manipulator_lost",
@@ -155,12 +157,20 @@ class SimRecordConfig(RecordConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not math.isfinite(self.force_cue_n_per_un) or self.force_cue_n_per_un < 0:
-            raise ConfigError(f"--force-cue must be a finite number >= 0, got {self.force_cue_n_per_un!r}")
-        if not math.isfinite(self.hold_s) or self.hold_s < 0:
-            raise ConfigError(f"hold_s must be a finite number >= 0, got {self.hold_s!r}")
+        self.simulator()  # the simulator's fields are checked where they are defined, before anything is created
         if self.style is not None:
             style_for(0, self.style)  # unknown styles are refused before anything is created
+
+    def simulator(self, seed: int = 0) -> SimulatorConfig:
+        """The simulated rig's ``simulator`` section for the episode of layout ``seed`` (it starts at the layout)."""
+        return SimulatorConfig(
+            task=self.task,
+            seed=seed,
+            style=self.style,
+            settle_s=0.0,
+            hold_s=self.hold_s,
+            force_cue_n_per_un=self.force_cue_n_per_un,
+        )
 
     @property
     def episode_count(self) -> int:
@@ -172,58 +182,7 @@ class SimRecordConfig(RecordConfig):
 class EpisodeResult:
     entry: EpisodeEntry
     frame_lag_ms: dict[str, float]
-    loop_overruns: int
-
-
-class _Clock:
-    """Master clock: the simulated clock, or the wall clock that the simulation is paced to.
-
-    ``now_ns`` and ``sleep`` are the wall clock's (``time.monotonic_ns``, ``time.sleep``); a test injects its own.
-    """
-
-    def __init__(
-        self,
-        runner: EpisodeRunner,
-        realtime: bool,
-        now_ns: Callable[[], int] = time.monotonic_ns,
-        sleep: Callable[[float], None] = time.sleep,
-    ) -> None:
-        self.runner = runner
-        self.realtime = realtime
-        self.now_ns, self.sleep = now_ns, sleep
-        self.t0_ns = now_ns()
-        self.overruns = 0
-
-    def restart(self) -> None:
-        """Start pacing now (after the set-up work of the episode)."""
-        self.t0_ns = self.now_ns() - self.runner.rig.clock.now_ns
-
-    def host_ns(self) -> int:
-        return self.now_ns() if self.realtime else self.runner.rig.clock.now_ns
-
-    def start_ns(self) -> int:
-        return self.t0_ns if self.realtime else 0
-
-    def pace(self) -> None:
-        """Wait until the wall clock reaches the current simulated time.
-
-        A loop that fell behind by more than ``_MAX_LAG_NS`` does not race to catch up (that would deliver frames
-        faster than a camera can): like a real rig it loses that time, re-anchors and carries on at 30 Hz.
-        """
-        if not self.realtime:
-            return
-        target = self.t0_ns + self.runner.rig.clock.now_ns
-        lag = target - self.now_ns()
-        if lag < -self._MAX_LAG_NS:
-            self.overruns += 1
-            self.t0_ns -= lag
-            return
-        if lag > 200_000:
-            self.sleep((lag - 100_000) / 1e9)  # sleep coarse, spin the last 0.1 ms
-        while self.now_ns() < target:
-            pass
-
-    _MAX_LAG_NS = 5_000_000
+    dropped_ticks: int  # control ticks the loop dropped after it stalled
 
 
 def record_sim_session(
@@ -288,6 +247,36 @@ def _recorded_operator(session: Session, entry: EpisodeEntry) -> str:
         return "?"
 
 
+class _NoKeys:
+    """The terminal of an unattended recording: the scripted operator's button starts and ends the episode."""
+
+    def poll(self) -> None:
+        return None
+
+
+class _FaultyCamera:
+    """The simulated microscope with the episode's camera faults: no frame during a stall (those frames are lost,
+    as a camera's), the cargo hidden during an occlusion."""
+
+    def __init__(self, camera: Any, sim: Any, faults: list[FaultPlan]) -> None:
+        self.camera, self.sim, self.faults = camera, sim, faults
+        self.name, self.fps = camera.name, camera.fps
+
+    def due(self) -> bool:
+        while self.camera.due() and _fault_active(self.faults, "camera_stall", self.sim.rig.t_s):
+            self.camera.skip()
+        return bool(self.camera.due())
+
+    def read(self) -> CameraFrame:
+        frame = self.camera.read()
+        if _fault_active(self.faults, "occlusion", self.sim.rig.t_s):
+            frame = dataclasses.replace(frame, image=_occluded(frame.image, self.sim.rig))
+        return frame
+
+    def close(self) -> None:
+        self.camera.close()
+
+
 def _record_episode(
     session: Session,
     config: SimRecordConfig,
@@ -297,118 +286,56 @@ def _record_episode(
     on_progress: Callable[[int, float, float], None] | None,
     wall_clock: tuple[Callable[[], int], Callable[[float], None]],
 ) -> EpisodeResult:
-    rig_config = SimRigConfig(task=config.task, seed=seed)
-    style = style_for(seed, config.style)
-    runner = EpisodeRunner(rig_config, style, config.max_duration_s, config.hold_s)
-    rig = runner.rig
-    clock = _Clock(runner, config.realtime, *wall_clock)
-    disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
-    streams = StreamLogger(rig.manipulators, rig.haptics, restamp=True)
-    cue_n_per_un = config.force_cue_n_per_un
-
-    stall_from: float | None = None
-    stuck_at: Any = None  # where a cargo stick holds the cargo
-    status, reason = "complete", None
-    if config.realtime:
-        _ = rig.renderer  # draw the static scene before the clock starts
-        clock.restart()
-    origin = EpisodeOrigin.simulated(
-        rig_config, f"{config.operator_name}:{style.name}", clock.host_ns(), config.realtime, -clock.start_ns()
-    )
-    episode = RecordingEpisode(
-        session,
-        origin,
-        clock.host_ns(),
-        seed=seed,
+    rig_config = dataclasses.replace(simulated_rig_config(config.task), simulator=config.simulator(seed))
+    clock = SteppedClock(*wall_clock) if config.realtime else SimulatedClock()
+    episode_cfg = RecordConfig(
+        task=config.task,
+        episodes=1,
+        operator=config.operator_name,
+        max_duration_s=config.max_duration_s,
         jpeg_quality=config.jpeg_quality,
-        threaded=config.realtime,
-        with_ground_truth=True,
-        start_detail={"seed": seed, "style": style.name},
     )
-    sink = episode.sink
-    if config.realtime:
-        clock.restart()  # pace from here: the set-up work of the episode is done
-    switch_interval = sys.getswitchinterval()
-    if config.realtime:  # hand the GIL back to the capture loop quickly when the writer thread holds it
-        sys.setswitchinterval(0.0005)
-    try:
-        while not runner.done:
-            t = rig.t_s
-            for f in faults:
-                if f.kind in ("manipulator_lost", "haptic_lost") and t >= f.at_s:
-                    (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
-            if disk_full_at is not None and t >= disk_full_at:
-                raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(episode.writer.path))
-            stuck_at = _move_cargo(rig, faults, t, stuck_at)
-            tick = runner.advance()
-            clock.pace()  # wait until the wall clock reaches the time just simulated; then stamp it
-            host = clock.host_ns()
-            if tick is not None:
-                cues = [
-                    _force_cue(rig, arm, tick.haptic[arm].position_mm, tick.commands[arm].engaged, cue_n_per_un)
-                    for arm in (0, 1)
-                ]
-                streams.teleop(sink, tick, host, cues)
-            streams.reports(sink, host)
-            ground_truth(sink, rig, host)
-            if rig.frame_due:
-                stalled = _fault_active(faults, "camera_stall", rig.t_s)
-                if stalled:
-                    stall_from = rig.t_s if stall_from is None else stall_from
-                else:
-                    if stall_from is not None:
-                        gap = rig.t_s - stall_from
-                        if gap > STALL_S:
-                            episode.camera_stalls += 1
-                            sink.event(host, "camera_stall", duration_s=round(gap, 3), from_s=round(stall_from, 3))
-                        stall_from = None
-                    frame = rig.camera.read()
-                    if _fault_active(faults, "occlusion", rig.t_s):
-                        frame = dataclasses.replace(frame, image=_occluded(frame.image, rig))
-                    sink.frame(dataclasses.replace(frame, host_ns=host))
-            if on_progress is not None and rig.steps % 60 == 0:
-                on_progress(k, rig.t_s, config.max_duration_s)
-    except DeviceLostError as exc:
-        rig.teleop.stop_all()
-        status, reason = "aborted", str(exc)
-        episode.abort(clock.host_ns(), reason)
-    except DiskFullError:
-        episode.abandon()
-        episode.mark_disk_full()
-        raise
-    except BaseException:
-        episode.abandon()  # the file stays 'recording'; the next open recovers it
-        raise
-    finally:
-        sys.setswitchinterval(switch_interval)
-    summary = runner.summary(episode.frames).to_dict()
-    if status == "complete" and not summary["transport_success"]:
-        status, reason = (
-            "timeout",
-            f"--max-duration {config.max_duration_s:g} s reached before the cargo reached the goal",
-        )
-    # paced to the wall clock, the episode lasts as long as its file spans (a stopped recorder included)
-    duration_s = None if config.realtime else rig.t_s
-    entry = episode.finish(status, reason, clock.host_ns(), duration_s=duration_s, summary=summary)
-    return EpisodeResult(entry, lag_stats_ms(sink.frame_lag_s), clock.overruns)
+    with HardwareRig(rig_config, clock=clock) as rig:
+        sim = rig.simulator
+        assert sim is not None  # every part is the simulator's
+        rig.camera = _FaultyCamera(rig.camera, sim, faults)
+        sim.before_step.append(_fault_injector(session, sim, faults, k, on_progress, config.max_duration_s))
+        switch_interval = sys.getswitchinterval()
+        if config.realtime:  # hand the GIL back to the loop quickly when the writer thread holds it
+            sys.setswitchinterval(0.0005)
+        episodes: list[RecordedEpisode] = []
+        try:
+            record_episodes(session, rig, episode_cfg, _NoKeys(), episodes=episodes)
+        except DeviceLostError:  # the episode is kept, aborted; the session goes on with the next layout
+            pass
+        finally:
+            sys.setswitchinterval(switch_interval)
+    [episode] = episodes
+    assert episode.entry is not None
+    return EpisodeResult(episode.entry, lag_stats_ms(episode.sink.frame_lag_s), episode.dropped_ticks)
 
 
-def _force_cue(rig: Any, arm: int, hand_mm: Any, engaged: bool, n_per_un: float) -> tuple[Any, Any]:
-    """The simulated Touch's force (3,) N and the hand's wall overshoot (3,) mm at this control tick.
+def _fault_injector(
+    session: Session,
+    sim: Any,
+    faults: list[FaultPlan],
+    k: int,
+    on_progress: Callable[[int, float, float], None] | None,
+    max_duration_s: float,
+) -> Callable[[Any], None]:
+    """Before each physics step: the episode's device and cargo faults, the full disk, and the progress."""
+    state: dict[str, Any] = {"stuck_at": None}
+    disk_full_at = next((f.at_s for f in faults if f.kind == "disk_full"), None)
 
-    With ``n_per_un`` > 0 the hand feels the magnetic force on the robot (uN), along the hand direction that drives
-    the arm that way, while the clutch is held; the simulated device keeps what it was sent.
-    """
-    mapping = rig.teleop.mappings[arm]
-    wall = mapping.wall_overshoot_mm(hand_mm) if engaged else np.zeros(3)
-    force = np.zeros(3)
-    f_un = np.asarray(rig.world.force_n, dtype=float) * 1e6
-    if n_per_un > 0 and engaged and np.linalg.norm(f_un) > 0:
-        direction = mapping.config.hand_per_tick @ f_un
-        force = cap(
-            direction / max(float(np.linalg.norm(direction)), 1e-12) * n_per_un * float(np.linalg.norm(f_un)), 0.5
-        )
-    set_force = getattr(rig.haptics[arm], "set_force", None)
-    if set_force is not None:
-        set_force(force)
-    return force, wall
+    def before_step(rig: Any) -> None:
+        t = rig.t_s
+        for f in faults:
+            if f.kind in ("manipulator_lost", "haptic_lost") and t >= f.at_s:
+                (rig.manipulators if f.kind == "manipulator_lost" else rig.haptics)[f.arm].lose()
+        if disk_full_at is not None and t >= disk_full_at:
+            raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(session.root))
+        state["stuck_at"] = _move_cargo(rig, faults, t, state["stuck_at"])
+        if on_progress is not None and rig.steps % 60 == 0:
+            on_progress(k, t, max_duration_s)
+
+    return before_step

@@ -160,6 +160,8 @@ class SimulatorConfig:
         hold_s: ... and again this long after the cargo entered the goal, s (the episode's end).
         takeover_stall_s: In a rollout with corrections the scripted operator watches the policy and takes both
             arms over (the clutches) when the task made no progress for this long, s (``TakeoverTrigger``).
+        force_cue_n_per_un: A haptic cue on the Touch devices while recording, N per uN of magnetic force on the
+            robot (0: off; capped at 0.5 N), along the hand direction that moves the arm with that force.
     """
 
     task: str = "A"
@@ -168,9 +170,14 @@ class SimulatorConfig:
     settle_s: float = 0.5
     hold_s: float = 0.5
     takeover_stall_s: float = 4.0
+    force_cue_n_per_un: float = 0.0
 
     def __post_init__(self) -> None:
         check_task(self.task, "task")
+        if not (math.isfinite(self.force_cue_n_per_un) and self.force_cue_n_per_un >= 0):
+            raise ConfigError(
+                f"force_cue_n_per_un (--force-cue) must be a finite number >= 0, got {self.force_cue_n_per_un!r}"
+            )
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed!r}")
         if not (math.isfinite(self.settle_s) and math.isfinite(self.hold_s)) or self.settle_s < 0 or self.hold_s < 0:

@@ -16,9 +16,9 @@ import numpy as np
 
 from magvla_data.errors import BadInput
 from magvla_data.force import TOUCH_CONTINUOUS_N, HapticForce
-from magvla_data.pacing import SimulatedClock, WallClock
+from magvla_data.pacing import SteppedClock, WallClock
 from magvla_data.rig.config import RigConfig, load_rig_config
-from magvla_data.rig.interfaces import DeviceLostError
+from magvla_data.rig.interfaces import Camera, DeviceLostError
 from magvla_data.rig.opencv_camera import OpenCVCamera
 from magvla_data.rig.sensapex_uMp import HardwareSDKMissing, open_manipulators
 from magvla_data.rig.simulated import SimulatedTouchPair, simulated_parts
@@ -36,12 +36,12 @@ class HardwareRig:
         config: RigConfig,
         haptics: bool = True,
         operator_role: str = "record",
-        clock: WallClock | SimulatedClock | None = None,
+        clock: WallClock | SteppedClock | None = None,
     ) -> None:
         self.config = config
         self.clock = clock if clock is not None else WallClock()
         if self.clock.stepped and not _all_simulated(config, haptics):
-            raise BadInput("a simulated clock needs a rig whose every device is simulated (rig.yaml: `simulated`)")
+            raise BadInput("a stepped clock needs a rig whose every device is simulated (rig.yaml: `simulated`)")
         self._closed = False
         self.touch: TouchPair | SimulatedTouchPair | None = None
         self.teleop: TeleopLoop | None = None
@@ -66,7 +66,7 @@ class HardwareRig:
                 )
                 opened.append(self.touch)
             simulated_camera = parts.camera if parts is not None else None
-            self.camera = simulated_camera if simulated_camera is not None else OpenCVCamera(config.camera)
+            self.camera: Camera = simulated_camera if simulated_camera is not None else OpenCVCamera(config.camera)
             opened.append(self.camera)
         except BaseException:
             for device in reversed(opened):
@@ -81,14 +81,15 @@ class HardwareRig:
             self.teleop = TeleopLoop(self.touch.devices, self.manipulators, self.mappings)  # type: ignore[arg-type]
         if sim is not None:
             sim.use_mappings(self.mappings)  # the scripted operator plans its hands through the rig's mappings
-            if isinstance(self.clock, SimulatedClock):
-                self.clock.follow(sim.catch_up)  # simulated time: the simulator follows the clock, no thread
+            if isinstance(self.clock, SteppedClock):
+                self.clock.follow(sim.catch_up)  # the simulator follows the loop's waits, no thread of its own
             else:
                 sim.start()
 
     @property
     def stepped(self) -> bool:
-        """Whether the rig runs on a simulated clock (its loops then poll the camera instead of a thread)."""
+        """Whether the rig's simulator is stepped by its loop's waits (the loop then reads the camera when a frame is
+        due, with no camera thread)."""
         return self.clock.stepped
 
     @property
@@ -105,7 +106,11 @@ class HardwareRig:
         for i in range(2):
             sample, command = tick.haptic[i], tick.commands[i]
             wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
-            if recording:
+            cue = self.simulator is not None and self.simulator.config.simulator.force_cue_n_per_un > 0
+            if recording and cue:  # the simulated rig's cue of the magnetic force
+                with self.simulator.lock:  # type: ignore[union-attr]
+                    force = self.simulator.force_cue(i, sample.position_mm, command.engaged)  # type: ignore[union-attr]
+            elif recording:
                 force = self.forces[i].update(wall, sample.position_mm, command.engaged, t_s)
             else:
                 self.forces[i].reset()
@@ -160,13 +165,13 @@ def open_rig(
     config_path: Path,
     haptics: bool = True,
     operator_role: str = "record",
-    clock: WallClock | SimulatedClock | None = None,
+    clock: WallClock | SteppedClock | None = None,
 ) -> HardwareRig:
     """The rig of ``config_path`` opened, or RigOpenError naming the file and the device (nothing left open).
 
     ``operator_role``: what a simulated operator at the Touch devices' place does (``rig/simulated.py``): ``record``
     (``magvla record``) or ``takeover`` (a rollout with corrections). ``clock``: the master clock (the wall's; a
-    ``SimulatedClock`` only for a config whose every device is simulated)."""
+    ``SteppedClock`` only for a config whose every device is simulated)."""
     config = load_rig_config(config_path)
     try:
         return HardwareRig(config, haptics=haptics, operator_role=operator_role, clock=clock)

@@ -42,6 +42,7 @@ import numpy as np
 
 from magvla_data.contract import ARMS, CAMERA_FPS
 from magvla_data.errors import BadInput
+from magvla_data.force import ForceFeedbackConfig, cap
 from magvla_data.pacing import caller_dt_s
 from magvla_data.record.corrections import CorrectionConfig, TakeoverTrigger, task_progress_um
 from magvla_data.rig.config import CameraConfig, HapticConfig, ManipulatorConfig, RigConfig, SimulatorConfig
@@ -54,6 +55,7 @@ from magvla_data.sim.rig import SimRig, SimRigConfig
 
 MAX_CATCH_UP_S = 0.25  # a stalled simulator loses time rather than making the physics jump
 SERVO_PERIOD_S = 0.002  # the simulated Touch servo samples at ~500 Hz (the real one at 1 kHz)
+DUE_WITHIN_NS = 1_000_000  # a stepped loop reads a frame at the tick that reaches its time to within 1 ms
 BUTTON_HOLD_S = 0.4  # how long the scripted operator holds a button (a loop starved for a moment still sees it)
 ROLES = ("record", "takeover")
 
@@ -86,6 +88,7 @@ class LiveSimulator:
         self.next_scene_after_s = next_scene_after_s
         self.takeovers = 0
         self.servos: list[Callable[[], None]] = []  # called after every advance (the simulated Touch servo loops)
+        self.before_step: list[Callable[[SimRig], None]] = []  # called before every physics step (faults, progress)
         self.lock = threading.RLock()
         self.scene = 0
         self.mappings: Sequence[Any] | None = None  # the rig's teleop mappings, once the rig has made them
@@ -130,15 +133,23 @@ class LiveSimulator:
             for mapping, device in zip(self.mappings, self.rig.manipulators, strict=True):
                 mapping.restart(device.read().position_ticks)
             self.use_mappings(self.mappings)
+            self._operate(self.rig)  # the control tick at the layout: the hands move before the first teleop tick
 
     def restart_clock(self) -> None:
         """The simulated time goes on from now (nothing happened while the simulator was held)."""
         self._t0_ns = self.clock_ns() - self.rig.clock.now_ns
 
     def use_mappings(self, mappings: Sequence[Any]) -> None:
-        """The rig's teleop mappings drive the arms: the scripted operator plans its hands through them."""
+        """The rig's teleop mappings drive the arms: the scripted operator plans its hands through them (and, on the
+        first scene, makes its move of the layout's control tick)."""
+        first = self.mappings is None
         self.mappings = mappings
         self.rig.mappings = tuple(mappings)
+        if first:
+            with self.lock:
+                self._operate(self.rig)
+                for servo in self.servos:  # the Touch devices read the hands where they moved them
+                    servo()
 
     # -- the thread ------------------------------------------------------------------------------------------
     def start(self) -> LiveSimulator:
@@ -170,18 +181,57 @@ class LiveSimulator:
         if target_ns - rig.clock.now_ns > MAX_CATCH_UP_S * 1e9:  # stalled: lose the time, do not jump
             self._t0_ns += target_ns - rig.clock.now_ns - round(MAX_CATCH_UP_S * 1e9)
             target_ns = rig.clock.now_ns + round(MAX_CATCH_UP_S * 1e9)
-        dt_control = rig.steps_per_control * rig.world.dt_s
-        while rig.clock.now_ns + rig.world.dt_s * 1e9 <= target_ns:
-            if self.operator_on and rig.control_due:
-                if self.role == "record":
-                    self.operator.act(dt_control)
-                    self._episode_button(rig)
-                else:
-                    self._take_over_when_stalled(rig, dt_control)
+        step_ns = rig.world.dt_s * 1e9
+        steps_left = round(MAX_CATCH_UP_S * 1e9) // round(step_ns)  # the steps' ns as the simulated clock counts them
+        # to the physics step nearest to now (a stepped loop's tick lands on one), at most MAX_CATCH_UP_S of them
+        while steps_left > 0 and rig.clock.now_ns + step_ns <= target_ns + step_ns / 2:
+            steps_left -= 1
+            for hook in self.before_step:
+                hook(rig)
             rig.step()
+            self._operate(rig)
         if self._scene_done(rig):
             self.scene += 1
             self._new_scene()
+
+    def _operate(self, rig: SimRig) -> None:
+        """The scripted operator at a control tick, after the physics step that reached it (so the rig's teleop
+        loop reads the hands it just moved, as in ``sim.episode.EpisodeRunner``)."""
+        if not (self.operator_on and rig.control_due):
+            return
+        dt_control = rig.steps_per_control * rig.world.dt_s
+        if self.role == "record":
+            self.operator.act(dt_control)
+            self._episode_button(rig)
+        else:
+            self._take_over_when_stalled(rig, dt_control)
+
+    def summary(self, frames: int) -> dict[str, Any]:
+        """The scene so far as ``sim.episode.EpisodeSummary`` (the simulator's truth: engaged, delivered, when)."""
+        rig, gt = self.rig, self.rig.ground_truth
+        return {
+            "task": rig.config.task,
+            "seed": rig.config.seed,
+            "style": self.operator.style.name,
+            "approach_success": gt.approach_success,
+            "transport_success": gt.transport_success,
+            "approach_time_s": gt.approach_time_s,
+            "transport_time_s": gt.transport_time_s,
+            "duration_s": rig.t_s,
+            "frames": frames,
+            "physics_steps": rig.steps,
+        }
+
+    def force_cue(self, arm: int, hand_mm: np.ndarray, engaged: bool) -> np.ndarray:
+        """The haptic cue of ``simulator.force_cue_n_per_un`` (3,) N: the magnetic force on the robot (uN) felt in
+        the hand, along the hand direction that drives the arm that way, while the clutch is held; capped at 0.5 N."""
+        n_per_un = self.config.simulator.force_cue_n_per_un
+        f_un = np.asarray(self.rig.world.force_n, dtype=float) * 1e6
+        if not (n_per_un > 0 and engaged and np.linalg.norm(f_un) > 0):
+            return np.zeros(3)
+        direction = self.rig.mappings[arm].config.hand_per_tick @ f_un
+        unit = direction / max(float(np.linalg.norm(direction)), 1e-12)
+        return cap(unit * n_per_un * float(np.linalg.norm(f_un)), 0.5)
 
     def _episode_button(self, rig: SimRig) -> None:
         """Press the episode button to start (after ``settle_s``) and to end (``hold_s`` in the goal)."""
@@ -273,7 +323,8 @@ class SimulatedManipulator:
             report = self._device().read()
             # a new scene starts its own sequence: keep ours increasing across scenes
             seq = report.seq + 1_000_000 * self.sim.scene
-        return dataclasses.replace(report, host_ns=self.sim.clock_ns(), seq=seq, device_time_s=None)
+            made_ns = report.host_ns + self.sim._t0_ns  # when the simulated uMp made it, on the master clock
+        return dataclasses.replace(report, host_ns=min(made_ns, self.sim.clock_ns()), seq=seq, device_time_s=None)
 
     def move_relative(self, delta_ticks: np.ndarray, speed_um_s: float) -> None:
         with self.sim.lock:
@@ -372,8 +423,13 @@ class SimulatedCamera:
         self.dropped_frames = 0  # frames whose time passed while the last one was drawn (the driver counts its own)
 
     def due(self) -> bool:
-        """Whether the next frame's time has come (a loop on a simulated clock reads the camera when it has)."""
-        return self.sim.clock_ns() >= self._next_ns
+        """Whether the next frame's time has come (a loop on a stepped clock reads the camera when it has), to within
+        ``DUE_WITHIN_NS``: a 120 Hz tick of whole nanoseconds lands 1 ns before every fourth 30 Hz frame time."""
+        return self.sim.clock_ns() + DUE_WITHIN_NS >= self._next_ns
+
+    def skip(self) -> None:
+        """Lose the frame that is due (a camera that stalled)."""
+        self._next_ns += self._period_ns
 
     def read(self) -> CameraFrame:
         if self._closed:
@@ -383,9 +439,10 @@ class SimulatedCamera:
             if delay > 0:
                 time.sleep(delay)
             late = (self.sim.clock_ns() - self._next_ns) // self._period_ns
-            if late > 0:
+            if late > 0:  # the frames of a stall are lost; the camera keeps its beat
                 self.dropped_frames += int(late)
-            self._next_ns = max(self._next_ns + self._period_ns, self.sim.clock_ns())
+                self._next_ns += int(late) * self._period_ns
+            self._next_ns += self._period_ns
         with self.sim.lock:
             self.sim.advance_to(self.sim.clock_ns())  # the frame shows the scene as it is now
             rig = self.sim.rig
@@ -473,7 +530,7 @@ class ScriptedHands:
 def simulated_rig_config(task: str, seed: int = 0, hold_s: float = 0.5) -> RigConfig:
     """A rig config whose every device is the simulator's, with the simulated rig's own defaults (``SimRigConfig``:
     its manipulators' speed and acceleration, its teleop mappings): the rig ``magvla record --backend sim``
-    simulates, behind the hardware devices' interfaces."""
+    records, behind the hardware devices' interfaces."""
     sim = SimRigConfig()
     arm = ManipulatorConfig(
         simulated=True,
@@ -481,9 +538,10 @@ def simulated_rig_config(task: str, seed: int = 0, hold_s: float = 0.5) -> RigCo
         max_acceleration_um_s2=sim.manipulator.max_acceleration_um_s2,
         workspace_max_ticks=(sim.manipulator.travel_ticks,) * 3,
     )
+    hand = HapticConfig(simulated=True, force_feedback=ForceFeedbackConfig(walls=False, detent_n=0.0))  # no walls
     return RigConfig(
         manipulators=(arm, arm),
-        haptics=(HapticConfig(simulated=True), HapticConfig(simulated=True)),
+        haptics=(hand, hand),
         mapping=sim.mapping,
         camera=CameraConfig(simulated=True, width=sim.render.width_px, height=sim.render.height_px),
         um_per_tick=sim.manipulator.um_per_tick,

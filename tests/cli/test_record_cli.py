@@ -141,7 +141,7 @@ def test_a_simulated_rig_config_records_on_a_simulated_clock(tmp_path: Path) -> 
     [episode] = json.loads(result.stdout)
     assert episode["status"] == "complete" and episode["seed"] == 0 and episode["frames"] > 300
     for config, extra, message in [
-        (examples / "rig.yaml", ["--episodes", "1"], "rig.yaml: a simulated clock needs a rig whose every device"),
+        (examples / "rig.yaml", ["--episodes", "1"], "rig.yaml: a stepped clock needs a rig whose every device"),
         (examples / "rig-simulated.yaml", [], "give --episodes"),
     ]:
         result = runner.invoke(app, [*rig, str(config), *extra, "--out", str(tmp_path / "other")])

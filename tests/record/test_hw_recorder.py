@@ -240,51 +240,37 @@ class _NoKeys:
         return None
 
 
-def _record_in_simulated_time(out: Path, episodes: int, threads: set[str], max_duration_s: float = 60.0) -> None:
+def test_on_a_simulated_clock_the_same_loop_records_the_simulators_scenes_in_its_own_thread(tmp_path: Path) -> None:
+    """The hardware recorder over an all-simulated rig on a ``SimulatedClock`` (``magvla record --backend sim`` is
+    this loop; tests/record/test_sim_recorder.py pins its physics to the simulation alone): the scripted operator's
+    button starts and ends each episode, each a scene of its own (seed 5, then 6), labelled as the simulator's phases
+    say; the simulator, its camera and the writer all step in the loop's thread."""
+    from magvla_data.labels.labeller import label_file
     from magvla_data.pacing import SimulatedClock
+    from magvla_data.record.session import Session
     from magvla_data.rig.simulated import simulated_rig_config
+
+    threads: set[str] = set()
 
     def on_status(_msg: str) -> None:
         threads.update(t.name for t in threading.enumerate())
 
-    with HardwareRig(simulated_rig_config("B", seed=3), clock=SimulatedClock()) as rig:
+    with HardwareRig(simulated_rig_config("A", seed=5), clock=SimulatedClock()) as rig:
         assert rig.stepped and not rig.simulator._thread.is_alive()
-        cfg = HardwareRecordConfig(task="B", episodes=episodes, max_duration_s=max_duration_s)
-        record_hardware_session(out, rig, cfg, _NoKeys(), on_status)
-
-
-def test_on_a_simulated_clock_the_same_loop_records_the_simulators_scenes_deterministically_with_no_thread(
-    tmp_path: Path,
-) -> None:
-    """The hardware recorder over an all-simulated rig on a ``SimulatedClock``: the scripted operator's button starts
-    and ends each episode, each a scene of its own (seed 3, then 4), labelled as the simulator's phases say; the
-    simulator, its camera and the writer all step in the loop's thread, and a second run records the same streams."""
-    from magvla_data.labels.labeller import label_file
-    from magvla_data.record.session import Session
-
-    threads: set[str] = set()
-    _record_in_simulated_time(tmp_path / "a", 2, threads)
+        record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A", episodes=2), _NoKeys(), on_status)
     assert not {"magvla-simulator", "magvla-camera", "magvla-writer"} & threads, threads
-    session = Session.open(tmp_path / "a")
-    assert [(e.status, e.seed) for e in session.episodes] == [("complete", 3), ("complete", 4)]
-    episodes = [read_episode(session.path_of(e)) for e in session.episodes]
-    for entry, episode in zip(session.episodes, episodes, strict=True):
+    session = Session.open(tmp_path / "raw")
+    assert [(e.status, e.seed) for e in session.episodes] == [("complete", 5), ("complete", 6)]
+    for entry in session.episodes:
+        episode = read_episode(session.path_of(entry))
         assert episode.meta["clock_offsets"]["master_clock"] == "simulated" and episode.end["dropped_frames"] == 0
         frame_ns = np.array([f.host_ns for f in episode.frames])
         np.testing.assert_allclose(np.diff(frame_ns), 1e9 / 30, atol=1e6)  # 30 Hz of simulated time, none lost
         assert 10 < (frame_ns[-1] - frame_ns[0]) / 1e9 < 60 and episode.topics["/sim/ground_truth"]
-        labels = label_file(session.path_of(entry), expected_frames=entry.frames)  # intact, and labelled right
-        assert labels.ground_truth is not None and labels.ground_truth["frame_accuracy"] >= 0.98
-    _record_in_simulated_time(tmp_path / "b", 1, threads, max_duration_s=4.0)  # the first 4 s again
-    again = Session.open(tmp_path / "b")
-    assert again.episodes[0].status == "timeout"
-    first = read_episode(again.path_of(again.episodes[0]))
-    n = len(first.frames)
-    assert n >= 110 and [(f.host_ns, f.jpeg) for f in first.frames] == [
-        (f.host_ns, f.jpeg) for f in episodes[0].frames[:n]
-    ]
-    for topic in ("/command/left", "/manipulator/right", "/haptic/left"):
-        assert first.topics[topic] == episodes[0].topics[topic][: len(first.topics[topic])], topic
+        assert entry.summary is not None and entry.summary["transport_success"]  # the simulator's own account
+    first = session.episodes[0]
+    labels = label_file(session.path_of(first), expected_frames=first.frames)  # intact, and labelled right
+    assert labels.ground_truth is not None and labels.ground_truth["frame_accuracy"] >= 0.98
 
 
 def test_a_simulated_clock_needs_every_device_simulated_and_a_number_of_episodes(tmp_path: Path) -> None:

@@ -23,7 +23,12 @@ def test_recording_does_not_change_the_simulation(tmp_path: Path, computed_once)
     plain = computed_once("operator-A-4", lambda: run_episode(SimRigConfig(task="A", seed=4))).to_dict()
     recorded = session.episodes[0].summary
     assert recorded is not None
-    assert {k: recorded[k] for k in plain if k != "frames"} == {k: v for k, v in plain.items() if k != "frames"}
+    # the same physics step for step (the rig's loop drives the simulator's devices); the loop ends the episode at
+    # its control tick, at most one physics step after the simulation alone would
+    ending = ("frames", "duration_s", "physics_steps")
+    assert {k: recorded[k] for k in plain if k not in ending} == {k: v for k, v in plain.items() if k not in ending}
+    assert 0 <= recorded["physics_steps"] - plain["physics_steps"] <= 1
+    assert recorded["duration_s"] == pytest.approx(plain["duration_s"], abs=1 / 240 + 1e-9)
     assert recorded["transport_success"]
 
 
@@ -54,10 +59,11 @@ def test_camera_stall_longer_than_half_a_second_is_marked(tmp_path: Path) -> Non
     )
     episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
     stalls = [e for e in episode.topics["/events"] if e["kind"] == "camera_stall"]
-    assert len(stalls) == 1 and stalls[0]["detail"]["duration_s"] == pytest.approx(0.8, abs=0.04)
-    assert episode.end is not None and episode.end["camera_stalls"] == 1
-    t = np.array([f.host_ns for f in episode.frames]) / 1e9
-    assert np.diff(t).max() == pytest.approx(0.8 + 1 / 30, abs=0.04)
+    assert len(stalls) == 1 and episode.end is not None and episode.end["camera_stalls"] == 1
+    frame_ns = np.array([f.host_ns for f in episode.frames])
+    since = stalls[0]["detail"]["since_ns"]  # the last frame before it; the next one came 0.8 s of frames later
+    assert since in frame_ns and (frame_ns[frame_ns > since][0] - since) / 1e9 == pytest.approx(0.8 + 1 / 30, abs=0.04)
+    assert np.diff(frame_ns).max() / 1e9 == pytest.approx(0.8 + 1 / 30, abs=0.04)
 
 
 def _cargo_track(session: Session) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -159,13 +165,18 @@ class _WallClock:
 
 
 def test_realtime_pacing_on_an_injected_clock_keeps_30_hz_and_loses_a_stall_without_a_burst(tmp_path: Path) -> None:
+    """The loop stalls 0.2 s once (a starved process): the simulated world goes on meanwhile (the simulator follows
+    the wall clock), the missed control ticks are dropped and counted, the frames of the stall are lost like a
+    camera's, and afterwards frames and ticks come on their beat again, never in a burst."""
     clock = _WallClock(stall_at_s=0.6, stall_s=0.2)
     cfg = SimRecordConfig(task="A", episodes=1, seed=0, max_duration_s=1.5, jpeg_quality=50, realtime=True)
     results = record_sim_session(tmp_path / "raw", cfg, wall_clock=(clock.now_ns, clock.sleep))
     session = Session.open(tmp_path / "raw")
     episode = read_episode(session.path_of(session.episodes[0]), with_frames=False)
     gaps_ms = np.diff([f.host_ns for f in episode.frames]) / 1e6
-    assert len(gaps_ms) == 44 and results[0].loop_overruns == 1  # 45 frames; the stall counted once
+    stalls = [e for e in episode.topics["/events"] if e["kind"] == "control_stall"]
+    assert len(stalls) == 1 and results[0].dropped_ticks == stalls[0]["detail"]["dropped_ticks"] == 24  # 0.2 s
+    assert len(gaps_ms) == 44 - 6  # 1.5 s of 30 Hz frames (45) less the six the stall took
     late = np.flatnonzero(gaps_ms > 40)
     assert len(late) == 1 and 200 < gaps_ms[late[0]] < 240  # the stall is lost once, like a camera's gap
     on_time = np.delete(gaps_ms, late)

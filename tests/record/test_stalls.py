@@ -86,7 +86,10 @@ def test_a_stopped_realtime_recorder_records_the_gap_and_the_files_span(tmp_path
     frozen = [e for e in stalls if 1.8 <= e["detail"]["duration_s"] <= 4.0]
     assert len(frozen) == 1 and all(e["detail"]["duration_s"] < 1.8 for e in stalls if e not in frozen), stalls
     span_s = (episode.last_log_ns - int(episode.meta["start_host_ns"])) / 1e9
-    assert entry.duration_s == pytest.approx(span_s, abs=0.1) and entry.duration_s > 4 + 1.8
+    # --max-duration is the master clock's (the wall's), the frozen time included, as on the lab rig; the simulator
+    # went on from where it was (a stall beyond its 0.25 s catch-up is lost to it, not made up in a jump)
+    assert entry.duration_s == pytest.approx(span_s, abs=0.1) and 4.0 <= entry.duration_s < 4.0 + 1.0
+    assert entry.summary is not None and entry.summary["duration_s"] < entry.duration_s - 1.0
     rows = json.loads(
         subprocess.run([*cmd[:3], "episodes", str(raw), "--json"], env=env, capture_output=True, text=True).stdout
     )["episodes"]

@@ -65,7 +65,7 @@ def test_streams_have_their_native_rates_and_monotonic_times(recorded: Path) -> 
     assert len(episode.frames) == pytest.approx(30 * duration_s, abs=1)
     assert len(episode.topics["/haptic/left"]) == pytest.approx(120 * duration_s, abs=2)
     assert len(episode.topics["/manipulator/left"]) == pytest.approx(40 * duration_s, abs=2)
-    assert len(episode.topics["/sim/ground_truth"]) == pytest.approx(240 * duration_s, abs=2)
+    assert len(episode.topics["/sim/ground_truth"]) == pytest.approx(120 * duration_s, abs=2)  # at control ticks
     for topic in ("/haptic/left", "/manipulator/right", "/sim/ground_truth"):
         t = np.array([m["host_ns"] for m in episode.topics[topic]])
         assert (np.diff(t) > 0).all(), topic

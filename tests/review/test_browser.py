@@ -118,7 +118,8 @@ def test_review_in_the_browser(browser, docs_raw: Path, tmp_path: Path, capsys: 
         box = page.locator("#timeline").bounding_box()  # where it is now (the episode's flags may move it)
         assert box is not None
         scale = page.evaluate("$('timeline').getBoundingClientRect().width / $('timeline').width")
-        x0, x1 = (page.evaluate(f"xOf($('timeline'), {t})") * scale for t in (2.0, 1.5))
+        switch_s = page.evaluate("view.data.labels.switch_time_s")  # 2 s, on the frame the key put it on
+        x0, x1 = (page.evaluate(f"xOf($('timeline'), {t})") * scale for t in (switch_s, 1.5))
         y = box["y"] + 27 * scale
         page.mouse.move(box["x"] + x0, y)
         page.mouse.down()

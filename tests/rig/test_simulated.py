@@ -32,15 +32,16 @@ def _rig_yaml(tmp_path: Path, **sections: object) -> Path:
 def test_every_device_of_the_example_is_simulated_and_opens_behind_the_device_interfaces() -> None:
     config = load_rig_config(SIMULATED)
     assert config.simulated and all(m.simulated for m in config.manipulators) and config.camera.simulated
+    before = time.monotonic_ns()
     with open_rig(SIMULATED) as rig:
         assert all(isinstance(m, SimulatedManipulator) for m in rig.manipulators)
         assert all(isinstance(d, SimulatedTouch) for d in rig.haptics.devices)
         assert isinstance(rig.camera, SimulatedCamera)
-        before = time.monotonic_ns()
         first = rig.manipulators[0].read()
         frame = rig.camera.read()
         assert frame.image.shape == (960, 1280, 3)
-        assert before <= first.host_ns <= frame.host_ns <= time.monotonic_ns()  # stamped with the master clock
+        # stamped with the master clock: a report when the simulated uMp made it, a frame when it was drawn
+        assert before <= first.host_ns <= frame.host_ns <= time.monotonic_ns()
         assert rig.mappings[0].command_ticks == pytest.approx(first.position_ticks[:2])  # starts where the arm is
 
 
