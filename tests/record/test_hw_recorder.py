@@ -242,9 +242,9 @@ class _NoKeys:
 
 def test_on_a_simulated_clock_the_same_loop_records_the_simulators_scenes_in_its_own_thread(tmp_path: Path) -> None:
     """The hardware recorder over an all-simulated rig on a ``SimulatedClock`` (``magvla record --backend sim`` is
-    this loop; tests/record/test_sim_recorder.py pins its physics to the simulation alone): the scripted operator's
-    button starts and ends each episode, each a scene of its own (seed 5, then 6), labelled as the simulator's phases
-    say; the simulator, its camera and the writer all step in the loop's thread."""
+    this loop, one rig an episode; tests/record/test_sim_recorder.py pins its physics to the simulation alone, and
+    tests/rig/test_stepped.py the next scene after one): the scripted operator's button starts and ends the episode,
+    labelled as the simulator's phases say; the simulator, its camera and the writer all step in the loop's thread."""
     from magvla_data.labels.labeller import label_file
     from magvla_data.pacing import SimulatedClock
     from magvla_data.record.session import Session
@@ -257,19 +257,18 @@ def test_on_a_simulated_clock_the_same_loop_records_the_simulators_scenes_in_its
 
     with HardwareRig(simulated_rig_config("A", seed=5), clock=SimulatedClock()) as rig:
         assert rig.stepped and not rig.simulator._thread.is_alive()
-        record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A", episodes=2), _NoKeys(), on_status)
+        record_hardware_session(tmp_path / "raw", rig, HardwareRecordConfig(task="A", episodes=1), _NoKeys(), on_status)
     assert not {"magvla-simulator", "magvla-camera", "magvla-writer"} & threads, threads
     session = Session.open(tmp_path / "raw")
-    assert [(e.status, e.seed) for e in session.episodes] == [("complete", 5), ("complete", 6)]
-    for entry in session.episodes:
-        episode = read_episode(session.path_of(entry))
-        assert episode.meta["clock_offsets"]["master_clock"] == "simulated" and episode.end["dropped_frames"] == 0
-        frame_ns = np.array([f.host_ns for f in episode.frames])
-        np.testing.assert_allclose(np.diff(frame_ns), 1e9 / 30, atol=1e6)  # 30 Hz of simulated time, none lost
-        assert 10 < (frame_ns[-1] - frame_ns[0]) / 1e9 < 60 and episode.topics["/sim/ground_truth"]
-        assert entry.summary is not None and entry.summary["transport_success"]  # the simulator's own account
-    first = session.episodes[0]
-    labels = label_file(session.path_of(first), expected_frames=first.frames)  # intact, and labelled right
+    [entry] = session.episodes
+    assert (entry.status, entry.seed) == ("complete", 5)
+    episode = read_episode(session.path_of(entry))
+    assert episode.meta["clock_offsets"]["master_clock"] == "simulated" and episode.end["dropped_frames"] == 0
+    frame_ns = np.array([f.host_ns for f in episode.frames])
+    np.testing.assert_allclose(np.diff(frame_ns), 1e9 / 30, atol=1e6)  # 30 Hz of simulated time, none lost
+    assert 10 < (frame_ns[-1] - frame_ns[0]) / 1e9 < 60 and episode.topics["/sim/ground_truth"]
+    assert entry.summary is not None and entry.summary["transport_success"]  # the simulator's own account
+    labels = label_file(session.path_of(entry), expected_frames=entry.frames)  # intact, and labelled right
     assert labels.ground_truth is not None and labels.ground_truth["frame_accuracy"] >= 0.98
 
 
