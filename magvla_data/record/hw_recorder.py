@@ -29,7 +29,7 @@ from typing import Any
 from magvla_data.errors import ConfigError
 from magvla_data.pacing import FixedRate
 from magvla_data.record.episode import EpisodeOrigin, RecordConfig, RecordingEpisode
-from magvla_data.record.session import EpisodeEntry, Session
+from magvla_data.record.session import Session
 from magvla_data.record.streams import StreamLogger, SwitchSink, ground_truth
 from magvla_data.rig.camera_thread import CameraThread
 from magvla_data.rig.hardware import HardwareRig
@@ -74,20 +74,13 @@ class RecordedEpisode(RecordingEpisode):
             start_detail=detail,
         )
 
-    def finish(
-        self,
-        status: str,
-        reason: str | None,
-        end_host_ns: int,
-        duration_s: float | None = None,
-        summary: dict[str, Any] | None = None,
-    ) -> EpisodeEntry:
-        """End the episode (``RecordingEpisode.finish``); a rig with a simulator adds its summary of the scene."""
+    def _end_summary(self, summary: dict[str, Any] | None) -> dict[str, Any] | None:
+        """A rig with a simulator adds its summary of the scene (engaged, delivered, when) to the end record."""
         sim = self.rig.simulator
-        if summary is None and sim is not None:
-            with sim.lock:
-                summary = sim.summary(self.frames)
-        return super().finish(status, reason, end_host_ns, duration_s, summary)
+        if summary is not None or sim is None:
+            return summary
+        with sim.lock:
+            return sim.summary(self.frames)
 
 
 class _Nowhere:
