@@ -1,7 +1,9 @@
-"""``magvla record --backend hardware``: teleoperation on the lab rig, recorded crash-safely.
+"""``magvla record``'s one recording loop (``record_episodes``): teleoperation on the lab rig, recorded crash-safely;
+``--backend sim`` runs the same loop over the simulator's devices (``sim_recorder.py``).
 
-Threads (one master clock, ``time.monotonic_ns()``; or, on a rig whose every part is simulated, a
-``SimulatedClock``: no thread, the simulator and its camera stepped by the loop's own waits, as fast as the CPU goes):
+Threads (one master clock, ``time.monotonic_ns()``; or, on a rig whose every part is simulated, a ``SteppedClock``:
+no simulator or camera thread, both stepped by the loop's own waits, on the wall's time or, ``SimulatedClock``, in
+simulated time as fast as the CPU goes):
 
     Touch servo (SDK, ~1 kHz)  ─► samples kept per device ─┐
     CameraThread (30 Hz)       ─► frames ──────────────────┼─► StreamLogger ─► RecordSink (writer thread) ─► .mcap

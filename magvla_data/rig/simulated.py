@@ -50,6 +50,7 @@ from magvla_data.rig.interfaces import CameraFrame, DeviceLostError, HapticSampl
 from magvla_data.rig.limits import arm_state_ticks
 from magvla_data.rig.teleop import ArmMapping
 from magvla_data.sim.devices import SimManipulatorConfig
+from magvla_data.sim.episode import EpisodeSummary
 from magvla_data.sim.operator import ScriptedOperator, style_for
 from magvla_data.sim.rig import SimRig, SimRigConfig
 
@@ -209,18 +210,22 @@ class LiveSimulator:
     def summary(self, frames: int) -> dict[str, Any]:
         """The scene so far as ``sim.episode.EpisodeSummary`` (the simulator's truth: engaged, delivered, when)."""
         rig, gt = self.rig, self.rig.ground_truth
-        return {
-            "task": rig.config.task,
-            "seed": rig.config.seed,
-            "style": self.operator.style.name,
-            "approach_success": gt.approach_success,
-            "transport_success": gt.transport_success,
-            "approach_time_s": gt.approach_time_s,
-            "transport_time_s": gt.transport_time_s,
-            "duration_s": rig.t_s,
-            "frames": frames,
-            "physics_steps": rig.steps,
-        }
+        return EpisodeSummary(
+            task=rig.config.task,
+            seed=rig.config.seed,
+            style=self.operator.style.name,
+            approach_success=gt.approach_success,
+            transport_success=gt.transport_success,
+            approach_time_s=gt.approach_time_s,
+            transport_time_s=gt.transport_time_s,
+            duration_s=rig.t_s,
+            frames=frames,
+            physics_steps=rig.steps,
+        ).to_dict()
+
+    def master_ns(self, sim_ns: int) -> int:
+        """A time of the current scene's simulated clock on the master clock."""
+        return sim_ns + self._t0_ns
 
     def force_cue(self, arm: int, hand_mm: np.ndarray, engaged: bool) -> np.ndarray:
         """The haptic cue of ``simulator.force_cue_n_per_un`` (3,) N: the magnetic force on the robot (uN) felt in
@@ -323,7 +328,7 @@ class SimulatedManipulator:
             report = self._device().read()
             # a new scene starts its own sequence: keep ours increasing across scenes
             seq = report.seq + 1_000_000 * self.sim.scene
-            made_ns = report.host_ns + self.sim._t0_ns  # when the simulated uMp made it, on the master clock
+            made_ns = self.sim.master_ns(report.host_ns)  # when the simulated uMp made it
         return dataclasses.replace(report, host_ns=min(made_ns, self.sim.clock_ns()), seq=seq, device_time_s=None)
 
     def move_relative(self, delta_ticks: np.ndarray, speed_um_s: float) -> None:

@@ -1,7 +1,8 @@
 """Run one simulated episode with the scripted operator and summarise it.
 
-``EpisodeRunner`` advances one physics step at a time (the recorder drives it and logs what it needs);
-``run_episode`` runs it to the end with optional callbacks.
+``EpisodeRunner`` advances one physics step at a time: the simulation alone, with no rig around it (the operator
+checks and the benchmarks run it); ``run_episode`` runs it to the end with optional callbacks. ``magvla record
+--backend sim`` records the same physics step for step through the rig's own loop (``record/sim_recorder.py``).
 """
 
 from __future__ import annotations
