@@ -288,13 +288,7 @@ def _record_episode(
 ) -> EpisodeResult:
     rig_config = dataclasses.replace(simulated_rig_config(config.task), simulator=config.simulator(seed))
     clock = SteppedClock(*wall_clock) if config.realtime else SimulatedClock()
-    episode_cfg = RecordConfig(
-        task=config.task,
-        episodes=1,
-        operator=config.operator_name,
-        max_duration_s=config.max_duration_s,
-        jpeg_quality=config.jpeg_quality,
-    )
+    episode_cfg = dataclasses.replace(config, episodes=1)  # the loop records this one episode
     with HardwareRig(rig_config, clock=clock) as rig:
         sim = rig.simulator
         assert sim is not None  # every part is the simulator's

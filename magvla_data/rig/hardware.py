@@ -103,13 +103,14 @@ class HardwareRig:
         """Send each Touch its force for this tick (zero unless an episode is recording); (force, wall) per arm."""
         out = []
         t_s = self.clock.now_ns() / 1e9
+        sim = self.simulator
+        cue = sim is not None and sim.config.simulator.force_cue_n_per_un > 0  # the magnetic force, not the walls
         for i in range(2):
             sample, command = tick.haptic[i], tick.commands[i]
             wall = self.mappings[i].wall_overshoot_mm(sample.position_mm) if command.engaged else np.zeros(3)
-            cue = self.simulator is not None and self.simulator.config.simulator.force_cue_n_per_un > 0
-            if recording and cue:  # the simulated rig's cue of the magnetic force
-                with self.simulator.lock:  # type: ignore[union-attr]
-                    force = self.simulator.force_cue(i, sample.position_mm, command.engaged)  # type: ignore[union-attr]
+            if recording and cue and sim is not None:
+                with sim.lock:
+                    force = sim.force_cue(i, sample.position_mm, command.engaged)
             elif recording:
                 force = self.forces[i].update(wall, sample.position_mm, command.engaged, t_s)
             else:
