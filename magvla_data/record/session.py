@@ -330,14 +330,15 @@ class Session:
                 episode = read_episode(path, with_frames=False)
             end = episode.end or {}
             start = int(episode.meta.get("start_host_ns", entry.start_host_ns))
+            last_ns = max(episode.last_log_ns, start)  # a file killed before its first message reached the disk
             why = entry.reason or "recorder interrupted (crash or kill)"
             self.finish(
                 entry,
                 "recovered",
                 f"{why}; kept everything that reached the disk",
                 frames=len(episode.frames),
-                end_host_ns=end.get("end_host_ns", episode.last_log_ns),
-                duration_s=(episode.last_log_ns - start) / 1e9,
+                end_host_ns=end.get("end_host_ns", last_ns),
+                duration_s=(last_ns - start) / 1e9,
             )
             done.append(entry)
         return done
@@ -384,7 +385,7 @@ def _rebuild(path: Path, tmp: Path) -> None:
     """Write an unfinished MCAP file's records again, as a finished file with an index, to ``tmp``."""
     last_ns = 0
     frames = 0
-    version, offset_ns = 1, 0
+    version, offset_ns, start_ns = 1, 0, 0
     with open(tmp, "wb") as out:
         writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start(profile=PROFILE, library=f"magvla {__version__} (recovered)")
@@ -406,6 +407,7 @@ def _rebuild(path: Path, tmp: Path) -> None:
                     with contextlib.suppress(ValueError, TypeError):
                         meta = decode_metadata(record.metadata)
                         version, offset_ns = int(meta.get("format_version") or 1), log_offset_ns(meta)
+                        start_ns = int(meta.get("start_host_ns") or 0)
             elif isinstance(record, Message) and record.channel_id in channel_map:
                 writer.add_message(
                     channel_map[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence
@@ -417,7 +419,7 @@ def _rebuild(path: Path, tmp: Path) -> None:
         end = {
             "status": "recovered",
             "reason": "recorder interrupted (crash or kill)",
-            "end_host_ns": last_ns - offset_ns if last_ns else 0,
+            "end_host_ns": last_ns - offset_ns if last_ns else start_ns,  # no message: it ended where it began
             "frames": frames,
             "dropped_frames": None,
             "camera_stalls": None,

@@ -193,7 +193,7 @@ def record_sim_session(
 ) -> list[EpisodeResult]:
     """Record ``config.episode_count`` episodes into the session at ``out`` (created or appended to).
 
-    ``on_progress(episode, t_s, max_duration_s)`` is called every 0.25 s of simulated time, after the data up to
+    ``on_progress(episode, t_s, max_duration_s)`` is called every 0.25 s of simulated time, once the data before
     ``t_s`` has been handed to the writer.
     The session is locked for the whole run (another recorder or ``recover`` is refused).
     Raises DiskFullError when the disk fills; the in-flight episode is left for ``magvla recover``.
@@ -329,7 +329,7 @@ def _fault_injector(
         if disk_full_at is not None and t >= disk_full_at:
             raise DiskFullError(errno.ENOSPC, "disk full (injected)", str(session.root))
         state["stuck_at"] = _move_cargo(rig, faults, t, state["stuck_at"])
-        if on_progress is not None and rig.steps % 60 == 0:
+        if on_progress is not None and rig.steps % 60 == 0 and rig.steps > 0:  # the ticks before t are logged
             on_progress(k, t, max_duration_s)
 
     return before_step

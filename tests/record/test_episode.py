@@ -91,6 +91,21 @@ def test_an_abandoned_episode_stays_recording_and_is_recovered(tmp_path: Path) -
     reopened.close()
 
 
+def test_an_episode_killed_before_its_first_message_reached_the_disk_is_recovered_empty(tmp_path: Path) -> None:
+    """A recorder killed within its first flush interval (the episode started 5 s into the master clock): the file
+    holds its metadata and no message; recovery gives an empty episode of 0 s, never a negative length that the
+    session would then refuse to read."""
+    session = Session.open(tmp_path / "RAW", owner="test")
+    episode = RecordingEpisode(session, ORIGINS["sim"](), 5_000_000_000, seed=4)
+    episode.abandon()
+    session.close()
+    reopened = Session.open(tmp_path / "RAW", owner="test")
+    [entry] = reopened.episodes
+    assert (entry.status, entry.frames, entry.duration_s) == ("recovered", 0, 0.0)
+    reopened.close()
+    assert Session.open(tmp_path / "RAW").episodes[0].end_host_ns == 5_000_000_000  # and the manifest reads again
+
+
 def test_a_disk_that_fills_at_the_end_leaves_the_episode_recoverable(tmp_path: Path, monkeypatch) -> None:
     session = Session.open(tmp_path / "RAW", owner="test")
     episode = RecordingEpisode(session, ORIGINS["sim"](), 0, seed=4)
