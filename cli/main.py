@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections.abc import Sequence
 from typing import Annotated, Any
@@ -112,13 +113,20 @@ def one_line(exc: Exception) -> str:
     return f"{where}: {message} (see {where} --help)"
 
 
+@functools.cache
+def command() -> Any:
+    """The click command of ``app``, built once a process (typer derives it from every command's signature and
+    type hints; a process that runs several command lines, as the tests do, reuses it)."""
+    built = typer.main.get_command(app)
+    _keep_examples(built)
+    return built
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; every error is one line on stderr, with the exit code of its cause (cli/errors.py)."""
     errors.command_line = list(argv) if argv is not None else sys.argv[1:]
-    command = typer.main.get_command(app)
-    _keep_examples(command)
     try:
-        code = command.main(args=list(argv) if argv is not None else None, prog_name="magvla", standalone_mode=False)
+        code = command().main(args=list(argv) if argv is not None else None, prog_name="magvla", standalone_mode=False)
     except _NO_ARGS as exc:  # bare `magvla` or `magvla sim`: the help, as click would show it
         print(exc.format_message())
         code = 2

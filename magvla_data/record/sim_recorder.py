@@ -122,7 +122,8 @@ def _occluded(image: np.ndarray, rig: Any) -> np.ndarray:
     um_per_px = rig.config.render.um_per_px
     centre = np.round(np.asarray(rig.world.cargo.position) / um_per_px).astype(int)
     radius = int(round(OCCLUSION_RADII * rig.config.world.cargo_radius_um / um_per_px))
-    colour = tuple(int(c) for c in out.reshape(-1, out.shape[-1]).mean(axis=0))
+    pixels = out.shape[0] * out.shape[1]  # numpy's mean, from cv2's exact integer sums
+    colour = tuple(int(c / pixels) for c in cv2.sumElems(out)[: out.shape[-1]])
     cv2.circle(out, (int(centre[0]), int(centre[1])), radius, colour, -1, cv2.LINE_AA)
     return out
 
