@@ -21,12 +21,14 @@ a quiet machine: one process, about one core).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +70,21 @@ class _HeldUntilDone:
         return "q" if done else " "
 
 
+@contextlib.contextmanager
+def _environment(name: str, value: str) -> Iterator[None]:
+    """``name`` set to ``value`` for the block, then as it was: OpenCV reads its FFmpeg options at every open, and
+    the bridge's (a live MJPEG stream) would make a later open of a video file in this process read no frame."""
+    before = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
+
+
 def hardware_trial(policies: list[Any], task: str, seed: int, max_duration_s: float, hold_s: float) -> dict:
     """One trial through the lab rig's code path (module docstring)."""
     from magvla_data.prompts import assign_prompt
@@ -79,8 +96,10 @@ def hardware_trial(policies: list[Any], task: str, seed: int, max_duration_s: fl
     from tests.stubs import TouchStand, UmpStand
     from tests.stubs.sim_bridge import FFMPEG_OPTIONS, SimBridge, bridged_rig_yaml
 
-    os.environ["OPENCV_FFMPEG_CAPTURE_OPTIONS"] = FFMPEG_OPTIONS
-    with tempfile.TemporaryDirectory(prefix="magvla-hw-vs-sim-") as tmp:
+    with (
+        _environment("OPENCV_FFMPEG_CAPTURE_OPTIONS", FFMPEG_OPTIONS),
+        tempfile.TemporaryDirectory(prefix="magvla-hw-vs-sim-") as tmp,
+    ):
         simulator = {"task": task, "seed": seed, "takeover_stall_s": 1e6}  # the hands stay off
         path, fifo = bridged_rig_yaml(Path(tmp), simulator=simulator)
         config = load_rig_config(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import atexit
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -12,6 +13,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+import typer
+import typer.main
+import typer.testing
 from hypothesis import settings
 
 from tests.mocks import fake_cv2_capture
@@ -41,6 +45,20 @@ if "MAGVLA_TEST_TMPDIR" not in os.environ:
     atexit.register(shutil.rmtree, os.environ["MAGVLA_TEST_TMPDIR"], True)
 os.environ["TMPDIR"] = os.environ["MAGVLA_TEST_TMPDIR"]
 tempfile.tempdir = None  # tempfile reads TMPDIR again at its next call
+
+# typer's CliRunner builds the click command of the app it is given at every invoke, evaluating every command's
+# type hints again; the suite invokes magvla's app hundreds of times a run: each app's command is built once here (as
+# cli.main.main does for a process), the app kept so that its id stays its own
+_COMMANDS: dict[int, tuple[typer.Typer, Any]] = {}
+
+
+def _command_once(app: typer.Typer) -> Any:
+    if id(app) not in _COMMANDS:
+        _COMMANDS[id(app)] = (app, typer.main.get_command(app))
+    return _COMMANDS[id(app)][1]
+
+
+typer.testing._get_command = _command_once  # the name typer.testing.CliRunner.invoke calls
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # One compute thread per worker (and per process a test starts: they inherit the environment). With -n 2 on
@@ -76,6 +94,52 @@ def _ordinary_scheduling_after_each_test():
     from magvla_data.scheduling import demote, realtime_threads
 
     demote(realtime_threads())
+
+
+# Who set each environment variable last: the file of the code that called ``os.environ[...] = ...`` (or its
+# setdefault, update, pop, del). A test must leave the environment as it found it, but only what code of this
+# repository set counts: libraries set names for themselves when first imported or used (PyGame's prompt, torch's
+# compiler cache), whichever test comes first
+_REPO = str(Path(__file__).resolve().parents[1])
+_SET_BY: dict[str, str] = {}
+_STDLIB_FRAMES = ("/os.py", "/_collections_abc.py", "<frozen os>", "<frozen _collections_abc>")
+
+
+def _caller() -> str:
+    frame = sys._getframe(2)
+    while frame is not None and frame.f_code.co_filename.endswith(_STDLIB_FRAMES):
+        frame = frame.f_back
+    return frame.f_code.co_filename if frame is not None else ""
+
+
+def _tracked(method: Callable[..., Any]) -> Callable[..., Any]:
+    def call(self: Any, key: str, *args: Any) -> Any:
+        _SET_BY[key] = _caller()
+        return method(self, key, *args)
+
+    return call
+
+
+os._Environ.__setitem__ = _tracked(os._Environ.__setitem__)  # type: ignore[method-assign]
+os._Environ.__delitem__ = _tracked(os._Environ.__delitem__)  # type: ignore[method-assign]
+# what magvla's libraries set for their whole process on purpose (os.environ.setdefault at first use)
+PROCESS_WIDE_ENV = {"SVT_LOG", "HF_HUB_OFFLINE", "HF_DATASETS_DISABLE_PROGRESS_BARS"}
+
+
+def _ours(key: str) -> bool:
+    where = _SET_BY.get(key, "")
+    return where.startswith(_REPO) and "/.venv/" not in where and key not in PROCESS_WIDE_ENV
+
+
+@pytest.fixture(autouse=True)
+def _environment_as_it_was():
+    """A test leaves the environment as it found it: a value left behind changes what later tests in the same
+    worker see (the bridge's FFmpeg options left in it made a video file read no frame in another test)."""
+    before = dict(os.environ)
+    yield
+    keys = set(before) | set(os.environ)
+    changed = sorted(k for k in keys if before.get(k) != os.environ.get(k) and _ours(k))
+    assert not changed, f"the test left the environment changed: {changed} (monkeypatch.setenv restores a value)"
 
 
 @pytest.fixture

@@ -127,7 +127,11 @@ def test_the_hardware_against_sim_benchmark_runs_both_backends_on_the_same_layou
         sys.path.remove(str(ROOT / "benchmarks"))
     assert wilson(16, 20) == pytest.approx((0.5840, 0.9193), abs=1e-4)  # the textbook 80 % of 20
     assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0
+    options = os.environ.get("OPENCV_FFMPEG_CAPTURE_OPTIONS")
     runs = {b: run_backend(tiny_run, b, "B", 1, 10003, 2.0, 0.5) for b in ("sim", "hardware")}
+    # the bridge's FFmpeg options (a live MJPEG stream) were the trial's only: a video file opened later in this
+    # process still reads (tests/rig/test_camera.py read no frame after them)
+    assert os.environ.get("OPENCV_FFMPEG_CAPTURE_OPTIONS") == options
     sim, hw = runs["sim"]["results"][0], runs["hardware"]["results"][0]
     assert sim["seed"] == hw["seed"] == 10003 and sim["steps"] == 20  # 2 s at 10 Hz, simulated
     assert hw["ended_by"] == "emergency_stop" and hw["duration_s"] >= 2.0  # the simulator's clock ended it
