@@ -25,6 +25,7 @@ import pytest
 
 from tests import zygote
 from tests.conftest import THREAD_VARS
+from tests.synthetic import FAST_VIDEO_ARGS
 
 ROOT = Path(__file__).resolve().parents[1]
 # the order a newcomer reads them in: later pages use what earlier ones made (RAW before DS)
@@ -158,7 +159,8 @@ def _set(args: list[str], flag: str, value: str) -> list[str]:
 
 
 def small(args: list[str]) -> list[str]:
-    """A documented command at test size: short episodes, few of them, a few training steps, short trials."""
+    """A documented command at test size: short episodes, few of them, fast videos, a few training steps, short
+    trials."""
     args = [a for a in args if not a.startswith("[")]  # optional flags shown as [--live]
     if "rig-simulated.yaml" in args and args[0] == "record":  # a rehearsal: well into the transport is enough
         return _set(args, "--max-duration", "9")
@@ -169,8 +171,11 @@ def small(args: list[str]) -> list[str]:
         args = _set(_set(args, "--max-duration", seconds), "--jpeg-quality", "60")
         if "--episodes" in args:
             args = _set(args, "--episodes", str(min(3, int(args[args.index("--episodes") + 1]))))
-    if args[0] == "build-dataset" and "--include-timeout" not in args:
-        args = [*args, "--include-timeout"]  # the shortened recordings above end at --max-duration
+    if args[0] == "build-dataset":
+        if "--include-timeout" not in args:
+            args = [*args, "--include-timeout"]  # the shortened recordings above end at --max-duration
+        if "--vcodec" not in args:  # the videos need only exist (the default codec's own tests:
+            args = [*args, *FAST_VIDEO_ARGS]  # tests/dataset/test_build.py), as in the shared datasets
     if args[:2] == ["sim", "preview"]:
         args = _set(args, "--max-duration", "3")
     if args[0] == "train":
