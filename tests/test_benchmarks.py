@@ -154,6 +154,76 @@ def test_the_build_benchmark_runs_both_paths_at_toy_size() -> None:
     assert len(result["codecs"]) == 5 and all(c["psnr_db"] > 20 for c in result["codecs"].values())
 
 
+def _entry_point(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> float:
+    """``cmd`` (a console script of this environment: magvla, lerobot-train, lerobot-eval) through its entry point
+    in this process, its output in ``log``: what the program does, without a new interpreter's imports (~6 s of
+    CPU a LeRobot program). LeRobot's logging handlers are put back as they were after it."""
+    import logging
+    import time
+    from importlib.metadata import entry_points
+
+    (point,) = entry_points(group="console_scripts", name=Path(cmd[0]).name)
+    root, argv = logging.getLogger(), sys.argv
+    handlers, level = list(root.handlers), root.level
+    start = time.perf_counter()
+    with log.open("w") as out, contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        sys.argv = [cmd[0], *cmd[1:]]
+        try:
+            code = point.load()()
+        except SystemExit as exit_:
+            code = exit_.code
+        finally:
+            sys.argv = argv
+            root.handlers[:], root.level = handlers, level
+    assert env is None or all(os.environ.get(k) == v for k, v in env.items())  # (the suite's threads: one)
+    assert code in (0, None), f"{cmd[0]} exited {code}: {log.read_text()[-3000:]}"
+    return time.perf_counter() - start
+
+
+def test_the_peer_benchmark_trains_and_scores_each_policy_through_lerobots_tools(
+    docs_raw: Path, tmp_path: Path
+) -> None:
+    """benchmarks/peers.py at toy size: a session built at the benchmark's frame size, each policy trained (Mag-VLA
+    by magvla train, ACT and Diffusion by lerobot-train) and scored by lerobot-eval --env.type=magvla on the same
+    layout; the tables come from the results files alone, and a second run trains and scores nothing again."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import peers
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    out = tmp_path / "peers"
+    toy = [
+        *(str(out), "--raw", str(docs_raw), "--image-width", "64", "--image-height", "48"),
+        *("--build-args=--include-timeout --preset ultrafast", "--seeds", "0", "--tasks", "B", "--layouts", "1"),
+        *("--episode-length", "2", "--magvla-preset", "cpu-tiny", "--num-workers", "0", "--jobs", "1"),
+        *("--steps", "magvla=1,act=1,diffusion=1", "--act-args=--policy.dim_model=32 --policy.dim_feedforward=64"),
+        "--diffusion-args=--policy.down_dims=[16,32] --policy.diffusion_step_embed_dim=16",
+        f"--eval-threads={os.environ.get('OMP_NUM_THREADS', '1')}",
+    ]
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert peers.main([*toy, "--json"], run=_entry_point) == 0
+    result = json.loads(printed.getvalue())
+    assert set(result) == {"magvla", "act", "diffusion"}
+    for policy, cells in result.items():
+        cell = cells["B"]
+        assert cell["n"] == 1 and cell["same_layouts"] and cell["seeds"]["0"]["layouts"] == [10_000], policy
+        assert cell["seeds"]["0"]["steps"] == 1 and 0 <= cell["rate"] <= 1
+    info = json.loads((out / "DS" / "train" / "meta" / "info.json").read_text())
+    assert info["features"]["observation.images.microscope"]["shape"] == [48, 64, 3]
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
+    assert len(stamps) == 3
+
+    def nothing_again(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> float:
+        raise AssertionError(f"resumed, yet {cmd[0]} ran again")
+
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert peers.main(toy, run=nothing_again) == 0  # resumed: every stage's output is there
+    assert "| LeRobot ACT | 0 | 1 |" in printed.getvalue()
+    assert {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")} == stamps
+
+
 def _script(script: str, *args: str) -> dict:
     """``benchmarks/SCRIPT ARGS --json`` at toy size, as ``python benchmarks/SCRIPT`` runs it (as ``__main__``, its
     folder on the path) but in this process, which has imported what it imports (a fresh interpreter spent 3-9 s

@@ -36,6 +36,7 @@ from typing import IO, Any
 ROOT = Path(__file__).resolve().parents[1]
 SERVER = ROOT / "tests" / "zygote_server.py"
 PRELOAD = ("torch", "torchvision", "transformers", "peft", "pandas", "av")  # ~5 s of a LeRobot tool's ~6.5 s of imports
+PRELOAD += ("diffusers.optimization",)  # what lerobot.optim imports where diffusers is installed (lerobot[diffusion])
 # environment variables that the preloaded modules (or the interpreter itself) may read when imported: a program
 # whose values differ from a zygote's gets another zygote. HF_LEROBOT_* is read by LeRobot, imported by the child.
 PREFIXES = ("HF_", "HUGGINGFACE", "TRANSFORMERS", "TORCH", "PYTORCH", "PEFT", "ACCELERATE", "SAFETENSORS", "OMP_")

@@ -99,7 +99,13 @@ def _build_locked(
         if on_progress is not None and done[0] % 10 == 0:
             on_progress(done[0], total)
 
-    frame_shape = sources[0].frame_shape  # every episode's (collect checked it)
+    recorded = sources[0].frame_shape  # every episode's (collect checked it)
+    frame_shape = config.stored_shape(recorded)
+    if frame_shape[0] > recorded[0] or frame_shape[1] > recorded[1]:
+        raise DatasetBuildError(
+            f"--image-width/--image-height: {frame_shape[1]}x{frame_shape[0]} px is larger than {sources[0].key}'s "
+            f"recorded {recorded[1]}x{recorded[0]} px frames (the build only makes frames smaller)"
+        )
     import_the_writer()  # LeRobot (seconds to import: only when writing), its version checked before any write
     from magvla_data.dataset.encoder import EncodeAhead
 
@@ -107,7 +113,9 @@ def _build_locked(
         encoding = partial / ".encoding"
         with EncodeAhead(config.fps, encoder_config(config), encoding) as ahead:
             videos = {  # every split's, in writing order: the next split's start while this one finishes
-                split: [ahead.submit(grid_frames(src), len(src.data.frame_indices)) for src, _ in plan[split]]
+                split: [
+                    ahead.submit(grid_frames(src, frame_shape), len(src.data.frame_indices)) for src, _ in plan[split]
+                ]
                 for split in SPLITS
             }
             for split in SPLITS:

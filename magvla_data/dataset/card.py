@@ -70,6 +70,7 @@ def write_side_files(
         "vcodec": config.vcodec,
         "preset": config.preset,
         "gop": config.gop,
+        "image_size_px": [frame_shape[1], frame_shape[0]],  # (width, height) of the stored frames
         "notes": notes,
         "dropped": dropped,
         "left_out": left_out,
@@ -96,6 +97,7 @@ def write_side_files(
     used_prompts = sorted({p for eps in plan.values() for _, p in eps})
     n_interventions = sum(src.intervention for eps in plan.values() for src, _ in eps)
     height, width, channels = frame_shape
+    resized = ", the recorded frames resized (INTER_AREA)" if config.image_width is not None else ""
     lines = [
         front_matter(config.license).rstrip("\n"),
         "# magvla dataset",
@@ -123,7 +125,8 @@ def write_side_files(
             if n_interventions
             else []
         ),
-        f"Features: `observation.images.microscope` ({height}x{width}x{channels} video), `observation.state` "
+        f"Features: `observation.images.microscope` ({height}x{width}x{channels} video"
+        f"{resized}), `observation.state` "
         "(float32, 4: "
         f"{', '.join(STATE_NAMES)}; ticks), `action` (float32, 4: {', '.join(ACTION_NAMES)}; ticks per step), "
         "`phase` (0 approach, 1 transport), `capture_time_s` (real capture time), `history_only` (1 on the rows "

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from magvla_data.contract import DATASET_FPS
 from magvla_data.errors import BadInput, ConfigError
+from magvla_data.frames import frame_size_error
 
 FPS = DATASET_FPS
 VIDEO_CODECS = ("h264", "libsvtav1", "hevc")
@@ -59,6 +60,10 @@ class BuildConfig:
             history as the policy then saw it, not padded; never samples or metric rows. 0 pads instead.
         no_language_columns: Leave out LeRobot's language columns (the phases as subtasks, docs/dataset.md): for
             LeRobot 0.6.1's lerobot-dataset-viz, whose loader cannot batch them.
+        image_width: Store the frames this many pixels wide (with image_height; None: as recorded), resized with
+            INTER_AREA as ``--env.image_width`` observes them: for policies that take the frame as it is, such as
+            LeRobot's ACT (docs/results.md, the peer benchmark).
+        image_height: Store the frames this many pixels high (with image_width; None: as recorded).
     """
 
     ratio: tuple[int, int, int] = (60, 9, 6)
@@ -82,8 +87,12 @@ class BuildConfig:
     train_only: tuple[str, ...] = ()
     history_s: float = 0.5
     no_language_columns: bool = False
+    image_width: int | None = None
+    image_height: int | None = None
 
     def __post_init__(self) -> None:
+        if (why := frame_size_error(self.image_width, self.image_height)) is not None:
+            raise ConfigError(f"--image-width/--image-height: {why}")
         if not 0 <= self.history_s <= 10:
             raise ConfigError(f"--history-s must be in 0..10 s, got {self.history_s!r}")
         if self.duplicates not in DUPLICATES:
@@ -100,3 +109,9 @@ class BuildConfig:
             raise ConfigError(f"fps must divide the camera's 30 Hz, got {self.fps!r}")
         if not 0 < self.tolerance_s < 0.5 / self.fps:
             raise ConfigError(f"tolerance_s must be in (0, {0.5 / self.fps}) s")
+
+    def stored_shape(self, recorded: tuple[int, int, int]) -> tuple[int, int, int]:
+        """(H, W, 3) of the dataset's frames, for episodes recorded at ``recorded`` (H, W, 3)."""
+        if self.image_width is None or self.image_height is None:
+            return recorded
+        return (self.image_height, self.image_width, recorded[2])

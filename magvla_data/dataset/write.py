@@ -26,6 +26,7 @@ from magvla_data.contract import (
 )
 from magvla_data.dataset.config import DEFAULT_CRF, BuildConfig, DatasetBuildError
 from magvla_data.dataset.language import write_language_columns
+from magvla_data.frames import resize_frame
 from magvla_data.jpeg import decode_jpeg
 from magvla_data.video import quiet_ffmpeg
 
@@ -92,16 +93,18 @@ def encoder_config(config: BuildConfig) -> Any:
     return RGBEncoderConfig(vcodec=config.vcodec, crf=crf, g=config.gop, preset=preset)
 
 
-def grid_frames(source: SourceEpisode) -> Callable[[], Iterator[np.ndarray]]:
-    """The RGB frames of ``source``'s 10 Hz grid in order, decoded as they are taken (on the encoding thread:
-    OpenCV releases the GIL while it decodes)."""
+def grid_frames(source: SourceEpisode, frame_shape: tuple[int, int, int]) -> Callable[[], Iterator[np.ndarray]]:
+    """The RGB frames of ``source``'s 10 Hz grid in order, at ``frame_shape`` (H, W, 3: ``frames.resize_frame``
+    where it is not the recorded one), decoded as they are taken (on the encoding thread: OpenCV releases the GIL
+    while it decodes)."""
+    height, width = frame_shape[:2]
 
     def frames() -> Iterator[np.ndarray]:
         for idx in source.data.frame_indices:
             rgb = decode_jpeg(source.raw.frames[int(idx)].jpeg)
             if rgb is None:
                 raise DatasetBuildError(f"{source.path}: damaged: frame {int(idx)} is not a decodable JPEG")
-            yield rgb
+            yield resize_frame(rgb, width, height)
 
     return frames
 

@@ -1,5 +1,6 @@
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -252,6 +253,46 @@ def test_a_camera_mode_other_than_1280x960_is_built_at_its_own_shape(tmp_path: P
     frame = load_split(out, "train")[0]["observation.images.microscope"]
     assert tuple(frame.shape) == (3, 480, 640)  # LeRobot decodes the video at the recorded size
     assert "(480x640x3 video)" in (out / "README.md").read_text()
+
+
+def test_image_size_stores_the_frames_resized_as_the_env_observes_them(tmp_path: Path) -> None:
+    """--image-width/--image-height: the videos hold the recorded frames through ``frames.resize_frame`` (what
+    ``--env.image_width`` gives a policy in closed loop), the features, card and summary say the size; a size larger
+    than the recording or given by one side is refused in one line, exit 2, before anything is written."""
+    from magvla_data.frames import resize_frame
+    from magvla_data.jpeg import decode_jpeg
+    from magvla_data.record.reader import read_episode
+
+    session = Session.open(tmp_path / "raw")
+    for task in "ABC":
+        write_episode(session, task, regular(1.5))
+    out = tmp_path / "ds"
+    args = ["build-dataset", str(tmp_path / "raw"), "--out", str(out), *FAST_VIDEO_ARGS, "--json"]
+    result = runner.invoke(app, [*args, "--image-width", "160", "--image-height", "120"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["image_size_px"] == [160, 120]
+    info = json.loads((out / "test" / "meta" / "info.json").read_text())
+    assert info["features"]["observation.images.microscope"]["shape"] == [120, 160, 3]
+    assert "(120x160x3 video, the recorded frames resized (INTER_AREA))" in (out / "README.md").read_text()
+    key = next(k for k, v in json.loads((out / "split.json").read_text())["episodes"].items() if v["split"] == "test")
+    raw = read_episode(
+        Session.open(tmp_path / "raw").path_of(next(e for e in session.episodes if key.endswith(Path(e.file).stem)))
+    )
+    decoded = (load_split(out, "test")[0]["observation.images.microscope"].numpy() * 255).transpose(1, 2, 0)
+    rgb = decode_jpeg(raw.frames[0].jpeg)
+    assert rgb is not None and rgb.shape == (960, 1280, 3)
+    expected = resize_frame(rgb, 160, 120).astype(np.float64)
+    mse = float(np.mean((decoded.astype(np.float64) - expected) ** 2))
+    assert 10 * np.log10(255**2 / max(mse, 1e-9)) > 30.0  # the resized recorded frame, to within the codec's loss
+    for more, says in (
+        (["--image-width", "1600", "--image-height", "1200"], "1600x1200 px is larger than .* recorded 1280x960"),
+        (["--image-width", "160"], "--image-width/--image-height: needs both the width and the height"),
+        (["--image-width", "161", "--image-height", "120"], "width must be an even number of pixels >= 16, got 161"),
+    ):
+        refused = runner.invoke(app, [*args[:3], str(tmp_path / "ds2"), *args[4:], *more])
+        assert refused.exit_code == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.output
+        assert re.search(says, refused.stderr), refused.stderr
+        assert not (tmp_path / "ds2").exists()
 
 
 def test_two_camera_modes_in_one_build_are_refused_naming_the_episode(tmp_path: Path) -> None:

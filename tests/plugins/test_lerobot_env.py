@@ -92,9 +92,37 @@ def test_the_env_is_magvla_rollouts_sim_and_its_bad_options_are_named() -> None:
         ({"jpeg_quality": 101}, "--env.jpeg_quality must be in 1..100"),
         ({"hold_s": -1.0}, "--env.hold_s must be a finite number >= 0"),
         ({"action": "velocity"}, "--env.action must be one of delta, position"),
+        ({"image_width": 0, "image_height": 120}, "--env.image_width/--env.image_height: width must be an even"),
+        ({"image_width": 2560, "image_height": 1920}, "2560x1920 px is larger than the microscope's 1280x960"),
+        ({"image_width": 160, "image_height": 9}, "height must be an even number of pixels >= 16, got 9"),
     ):
         with pytest.raises(ConfigError, match=says):
             _config(**options)
+
+
+def test_smaller_frames_are_the_full_ones_resized_as_a_dataset_built_at_that_size_stores_them() -> None:
+    """--env.image_width/--env.image_height: each observation (and render) is the full observation through
+    ``frames.resize_frame`` (build-dataset --image-width's resize), and LeRobot's features have the size."""
+    from lerobot.envs.utils import env_to_policy_features
+    from lerobot_env_magvla import MagvlaEnv
+
+    from magvla_data.frames import resize_frame
+
+    small_cfg = _config(task="A", episode_length=3, image_width=160, image_height=120)
+    assert env_to_policy_features(small_cfg)[IMAGE_KEY].shape == (3, 120, 160)
+    small, full = MagvlaEnv(**small_cfg.gym_kwargs), MagvlaEnv(**_config(task="A", episode_length=3).gym_kwargs)
+    assert small.observation_space["pixels"]["microscope"].shape == (120, 160, 3)
+    pairs = [(small.reset(seed=1001)[0], full.reset(seed=1001)[0])]
+    for _ in range(2):
+        action = np.array([30.0, 10.0, -20.0, 0.0], dtype=np.float32)
+        pairs.append((small.step(action)[0], full.step(action)[0]))
+    for ours, theirs in pairs:
+        np.testing.assert_array_equal(ours["agent_pos"], theirs["agent_pos"])
+        np.testing.assert_array_equal(
+            ours["pixels"]["microscope"], resize_frame(theirs["pixels"]["microscope"], 160, 120)
+        )
+    rendered = small.render()
+    assert rendered is not None and rendered.shape == (120, 160, 3)
 
 
 def _random_act_policy(path: Path) -> None:

@@ -13,6 +13,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from magvla_data.contract import DATASET_FPS, IMAGE_KEY, RECORD_QUALITY, RobotAction, action_error
 from magvla_data.errors import ConfigError
+from magvla_data.frames import frame_size_error, resize_frame
 from magvla_data.rig.interfaces import FRAME_HEIGHT_PX, FRAME_WIDTH_PX
 from magvla_data.sim.env import SimEnv, SimEnvConfig
 
@@ -37,6 +38,9 @@ class MagvlaEnvConfig(EnvConfig):
         action: What an action is: ``delta`` (ticks per step, magvla datasets' action) or ``position`` (target
             ticks, as a dataset recorded with ``--robot.action=position`` has them: LeRobot's dagger), either way
             through the rig's limits.
+        image_width: Width of the observed frames, px: the recorded 1280, or smaller as a dataset built with
+            ``build-dataset --image-width`` stores them (the same resize, after the JPEG).
+        image_height: Height of the observed frames, px (the recorded 960, or as the dataset's --image-height).
     """
 
     task: str | None = "A"
@@ -47,6 +51,8 @@ class MagvlaEnvConfig(EnvConfig):
     jpeg_quality: int = RECORD_QUALITY
     prompt_seed: int = 0
     action: str = "delta"
+    image_width: int = FRAME_WIDTH_PX
+    image_height: int = FRAME_HEIGHT_PX
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,)),
@@ -66,6 +72,14 @@ class MagvlaEnvConfig(EnvConfig):
             raise ConfigError(f"--env.fps must be >= 1 Hz, got {self.fps}")
         if (why := action_error(self.action)) is not None:
             raise ConfigError(f"--env.action {why}")
+        if (why := frame_size_error(self.image_width, self.image_height)) is not None:
+            raise ConfigError(f"--env.image_width/--env.image_height: {why}")
+        if self.image_width > FRAME_WIDTH_PX or self.image_height > FRAME_HEIGHT_PX:
+            raise ConfigError(
+                f"--env.image_width/--env.image_height: {self.image_width}x{self.image_height} px is larger than the "
+                f"microscope's {FRAME_WIDTH_PX}x{FRAME_HEIGHT_PX}"
+            )
+        self.features[CAMERA] = PolicyFeature(type=FeatureType.VISUAL, shape=(self.image_height, self.image_width, 3))
         try:
             self.sim_config()
         except ConfigError as exc:
@@ -83,7 +97,12 @@ class MagvlaEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict[str, Any]:
-        return {"config": self.sim_config(), "seed_offset": self.seed_offset, "action": self.action}
+        return {
+            "config": self.sim_config(),
+            "seed_offset": self.seed_offset,
+            "action": self.action,
+            "image_size_px": (self.image_width, self.image_height),
+        }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """``{"magvla": {0: VectorEnv}}`` of ``n_envs`` envs (no gym registry: the envs are made here)."""
@@ -104,8 +123,15 @@ class MagvlaEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": DATASET_FPS}
 
-    def __init__(self, config: SimEnvConfig, seed_offset: int = 9000, action: str = "delta") -> None:
+    def __init__(
+        self,
+        config: SimEnvConfig,
+        seed_offset: int = 9000,
+        action: str = "delta",
+        image_size_px: tuple[int, int] = (FRAME_WIDTH_PX, FRAME_HEIGHT_PX),
+    ) -> None:
         super().__init__()
+        self.image_size_px = image_size_px  # (width, height) of the observed frames
         self.sim = SimEnv(config)
         self.seed_offset = seed_offset
         self.action_kind = RobotAction(action)
@@ -117,7 +143,7 @@ class MagvlaEnv(gym.Env):
         self.observation_space = gym.spaces.Dict(
             {
                 "pixels": gym.spaces.Dict(
-                    {CAMERA: gym.spaces.Box(0, 255, (FRAME_HEIGHT_PX, FRAME_WIDTH_PX, 3), dtype=np.uint8)}
+                    {CAMERA: gym.spaces.Box(0, 255, (image_size_px[1], image_size_px[0], 3), dtype=np.uint8)}
                 ),
                 "agent_pos": gym.spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32),
             }
@@ -161,6 +187,6 @@ class MagvlaEnv(gym.Env):
         return self._frame
 
     def _observation(self, obs: Any) -> dict[str, Any]:
-        self._frame = obs.frame_rgb
+        self._frame = resize_frame(obs.frame_rgb, *self.image_size_px)
         self._state = np.asarray(obs.state_ticks, dtype=float)
-        return {"pixels": {CAMERA: obs.frame_rgb}, "agent_pos": obs.state_ticks}
+        return {"pixels": {CAMERA: self._frame}, "agent_pos": obs.state_ticks}
