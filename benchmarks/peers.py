@@ -39,15 +39,20 @@ LABELS = {"magvla": "Mag-VLA (cpu preset)", "act": "LeRobot ACT", "diffusion": "
 FIRST_LAYOUT = 10_000  # lerobot-eval's --seed 1000 + the env's seed_offset 9000: magvla rollout's unseen layouts
 # What each policy is told beyond LeRobot's defaults, and why: at the dataset's 10 Hz, ACT's chunk of 100 would be
 # 10 s of open-loop motion (its paper's 100 steps are 2 s at 50 Hz), so 20 steps with the paper's temporal
-# ensembling (one inference a step, as Mag-VLA's executor); Diffusion Policy with its paper's 10 Hz (Push-T)
-# horizon 16, 2 observations, 8 actions a chunk, sampled with 10 DDIM steps (as Mag-VLA's diffusion head); no
-# pretrained ResNet weights (offline, and Mag-VLA's cpu preset starts from random weights too).
+# ensembling (one inference a step, as Mag-VLA's executor), and a learning rate of 1e-4 (its default 1e-5 is for
+# 100k steps from ImageNet weights); Diffusion Policy with its paper's 10 Hz (Push-T) horizon 16, 2 observations,
+# 8 actions a chunk, sampled with 10 DDIM steps (as Mag-VLA's diffusion head), its warm-up a tenth of the run (the
+# default 500 steps is longer than a run here), its U-Net half as wide as LeRobot's default (256, 512, 1024: a
+# quarter of the FLOPs a denoising step; at the default's ~1.6 s a chunk on one core, its 150 evaluation trials
+# would take ~6 h); no pretrained ResNet weights (offline, and Mag-VLA's cpu preset starts from random weights too).
 LEROBOT_POLICY_ARGS = {
     "act": [
         "--policy.type=act",
         "--policy.chunk_size=20",
         "--policy.n_action_steps=1",
         "--policy.temporal_ensemble_coeff=0.01",
+        "--policy.optimizer_lr=1e-4",
+        "--policy.optimizer_lr_backbone=1e-4",
     ],
     "diffusion": [
         "--policy.type=diffusion",
@@ -57,6 +62,7 @@ LEROBOT_POLICY_ARGS = {
         "--policy.drop_n_last_frames=7",
         "--policy.noise_scheduler_type=DDIM",
         "--policy.num_inference_steps=10",
+        "--policy.down_dims=[256,512,1024]",
     ],
 }
 BATCH = {"magvla": None, "act": 8, "diffusion": 16}  # None: the preset's (32); LeRobot's ACT 8, Diffusion 16-64
@@ -145,7 +151,7 @@ def data(args: argparse.Namespace) -> Path:
 def _train_command(policy: str, ds: Path, run: Path, seed: int, steps: int, args: argparse.Namespace) -> list[str]:
     if policy == "magvla":
         batch = ["--batch-size", str(BATCH[policy])] if BATCH[policy] else []
-        every = str(max(1, steps // 4))
+        every = str(steps)  # one validation, at the end: the same share of a run's time at any length
         return [
             str(BIN / "magvla"),
             "train",
@@ -176,6 +182,7 @@ def _train_command(policy: str, ds: Path, run: Path, seed: int, steps: int, args
         "--policy.pretrained_backbone_weights=null",
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
+        *([f"--policy.scheduler_warmup_steps={max(1, steps // 10)}"] if policy == "diffusion" else []),
         *getattr(args, f"{policy}_args").split(),
         f"--steps={steps}",
         f"--batch_size={BATCH[policy]}",
@@ -399,7 +406,7 @@ def main(argv: list[str] | None = None, run: Any = None) -> int:
     parser.add_argument("--episode-length", type=int, default=600, help="Control steps a trial (600: 60 s).")
     parser.add_argument("--budget-s", type=float, default=600.0, help="Training wall time a run, s (default 600).")
     parser.add_argument("--steps", type=_steps, default={}, help="POLICY=N,...: fixed steps instead of the budget.")
-    parser.add_argument("--calibration-steps", type=int, nargs=2, default=[10, 60], metavar=("SHORT", "LONG"))
+    parser.add_argument("--calibration-steps", type=int, nargs=2, default=[10, 110], metavar=("SHORT", "LONG"))
     parser.add_argument("--image-width", type=int, default=160, help="Frame width the dataset and env use, px.")
     parser.add_argument("--image-height", type=int, default=120, help="Frame height the dataset and env use, px.")
     parser.add_argument("--episodes", type=int, default=25, help="Recorded episodes a task (default 25: 75).")
