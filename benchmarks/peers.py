@@ -145,6 +145,30 @@ def data(args: argparse.Namespace) -> Path:
     return ds
 
 
+def dataset_digest(ds: Path) -> str:
+    """SHA-256 over every split's data and video files (names and bytes): a rebuild of the same session is
+    byte-identical (tests/dataset/test_build.py), so results measured on another day share it or are refused."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for path in sorted(p for p in ds.rglob("*") if p.is_file() and p.suffix in (".parquet", ".mp4")):
+        digest.update(str(path.relative_to(ds)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def same_dataset(ds: Path, args: argparse.Namespace) -> None:
+    """The results folder's dataset is this one: its digest is written with the first results, checked after."""
+    path = args.results / "dataset.json"
+    here = {"digest": dataset_digest(ds), "image_size_px": [args.image_width, args.image_height]}
+    if not path.exists():
+        _write_json(path, here)
+    elif (there := json.loads(path.read_text())) != here:
+        sys.exit(
+            f"peers.py: {ds} is not the dataset the results in {args.results} were measured on ({there} != {here})"
+        )
+
+
 # ------------------------------------------------------------------------------------------------------ training
 
 
@@ -425,6 +449,7 @@ def main(argv: list[str] | None = None, run: Any = None) -> int:
     args.results = args.results or args.out / "results"
     if not args.table:
         ds = data(args)
+        same_dataset(ds, args)
         from concurrent.futures import ThreadPoolExecutor
 
         for policy in args.policies:  # every trainer measured first, on a quiet machine

@@ -211,7 +211,7 @@ def test_the_peer_benchmark_trains_and_scores_each_policy_through_lerobots_tools
         assert cell["seeds"]["0"]["steps"] == 1 and 0 <= cell["rate"] <= 1
     info = json.loads((out / "DS" / "train" / "meta" / "info.json").read_text())
     assert info["features"]["observation.images.microscope"]["shape"] == [48, 64, 3]
-    stamps = {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "results").glob("*_s0_B.json")}
     assert len(stamps) == 3
 
     def nothing_again(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> float:
@@ -221,7 +221,12 @@ def test_the_peer_benchmark_trains_and_scores_each_policy_through_lerobots_tools
     with contextlib.redirect_stdout(printed):
         assert peers.main(toy, run=nothing_again) == 0  # resumed: every stage's output is there
     assert "| LeRobot ACT | 0 | 1 |" in printed.getvalue()
-    assert {p: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")} == stamps
+    assert {p: p.stat().st_mtime_ns for p in (out / "results").glob("*_s0_B.json")} == stamps
+    # results measured on another dataset are not added to: a rebuild of the same session is byte-identical
+    recorded = json.loads((out / "results" / "dataset.json").read_text())
+    (out / "results" / "dataset.json").write_text(json.dumps({**recorded, "digest": "0" * 64}))
+    with pytest.raises(SystemExit, match="is not the dataset the results in .* were measured on"):
+        peers.main(toy, run=nothing_again)
 
 
 def _script(script: str, *args: str) -> dict:
