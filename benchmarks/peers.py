@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from hw_vs_sim import wilson  # the 95 % Wilson interval of a success rate (benchmarks/ is the script's folder)
 
 BIN = Path(sys.executable).parent
 POLICIES = ("magvla", "act", "diffusion")
@@ -66,16 +67,6 @@ LEROBOT_POLICY_ARGS = {
     ],
 }
 BATCH = {"magvla": None, "act": 8, "diffusion": 16}  # None: the preset's (32); LeRobot's ACT 8, Diffusion 16-64
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a success rate."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def _subprocess(cmd: list[str], log: Path, env: dict[str, str] | None = None) -> float:
