@@ -272,10 +272,6 @@ def evaluate(policy: str, seed: int, task: str, run: Path, args: argparse.Namesp
     if result_path.exists():
         return json.loads(result_path.read_text())
     out = args.out / "eval" / name
-    if out.exists():
-        import shutil
-
-        shutil.rmtree(out)
     cmd = [
         str(BIN / "lerobot-eval"),
         "--env.type=magvla",
@@ -292,8 +288,16 @@ def evaluate(policy: str, seed: int, task: str, run: Path, args: argparse.Namesp
     ]
     threads = {"OMP_NUM_THREADS": str(args.eval_threads), "MKL_NUM_THREADS": str(args.eval_threads)}
     env = None if all(os.environ.get(k) == v for k, v in threads.items()) else {**os.environ, **threads}
-    wall = _run(cmd, args.out / "logs" / f"eval_{name}.log", env=env)
-    successes = _successes(json.loads((out / "eval_info.json").read_text()))
+    info = out / "eval_info.json"  # lerobot-eval writes it last: one there whole is a finished evaluation
+    successes = _successes(json.loads(info.read_text())) if info.exists() else []
+    wall: float | None = None  # (unknown for a finished evaluation read back)
+    if len(successes) != args.layouts:
+        if out.exists():
+            import shutil
+
+            shutil.rmtree(out)
+        wall = _run(cmd, args.out / "logs" / f"eval_{name}.log", env=env)
+        successes = _successes(json.loads(info.read_text()))
     episodes = [{"layout": FIRST_LAYOUT + i, "success": s} for i, s in enumerate(successes)]
     train_info = json.loads((run / "train.json").read_text())
     result = {

@@ -222,6 +222,12 @@ def test_the_peer_benchmark_trains_and_scores_each_policy_through_lerobots_tools
         assert peers.main(toy, run=nothing_again) == 0  # resumed: every stage's output is there
     assert "| LeRobot ACT | 0 | 1 |" in printed.getvalue()
     assert {p: p.stat().st_mtime_ns for p in (out / "results").glob("*_s0_B.json")} == stamps
+    # an evaluation that finished but whose result was not written (the benchmark killed between) is read back
+    (out / "results" / "act_s0_B.json").unlink()
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert peers.main(toy, run=nothing_again) == 0
+    read_back = json.loads((out / "results" / "act_s0_B.json").read_text())
+    assert read_back["episodes"] == [{"layout": 10_000, "success": False}] and read_back["eval_wall_s"] is None
     # results measured on another dataset are not added to: a rebuild of the same session is byte-identical
     recorded = json.loads((out / "results" / "dataset.json").read_text())
     (out / "results" / "dataset.json").write_text(json.dumps({**recorded, "digest": "0" * 64}))
