@@ -321,6 +321,47 @@ def _successes(info: dict) -> list[bool]:
     return [bool(s) for s in task["metrics"]["successes"]]
 
 
+def progress_successes(log: Path) -> list[bool]:
+    """Each finished episode's success from lerobot-eval's own progress line in ``log``, for an evaluation stopped
+    before it wrote eval_info.json: its bar shows ``k/N ... running_success_rate=R%``, and the first line at count
+    k carries the rate over the first k episodes (the next episode's rate is posted before the count moves on)."""
+    import re
+
+    text = log.read_text(errors="replace").replace("\r", "\n")
+    first: dict[int, float] = {}
+    for count, rate in re.findall(
+        r"Stepping through eval batches:.*?\|\s*(\d+)/\d+ .*?running_success_rate=([\d.]+)%", text
+    ):
+        first.setdefault(int(count), float(rate))
+    wins = [round(first[k] * k / 100) for k in range(1, max(first, default=0) + 1) if k in first]
+    if len(wins) != max(first, default=0):
+        raise ValueError(f"{log}: the progress line skips a count")
+    return [b > a for a, b in zip([0, *wins], wins, strict=False)]
+
+
+def salvage(policy: str, seed: int, task: str, run: Path, args: argparse.Namespace) -> None:
+    """--salvage: the finished episodes of an evaluation that was stopped (the session's time ran out) as a result
+    marked partial, from its log; a later run without --salvage evaluates it whole."""
+    name = f"{policy}_s{seed}_{task}"
+    if (args.results / f"{name}.json").exists():
+        return
+    successes = progress_successes(args.out / "logs" / f"eval_{name}.log")
+    train_info = json.loads((run / "train.json").read_text())
+    _write_json(
+        args.results / f"{name}.json",
+        {
+            "policy": policy,
+            "seed": seed,
+            "task": task,
+            "steps": train_info["steps"],
+            "train_wall_s": train_info["wall_s"],
+            "eval_wall_s": None,
+            "partial": f"{len(successes)} of {args.layouts} layouts, from lerobot-eval's progress line",
+            "episodes": [{"layout": FIRST_LAYOUT + i, "success": ok} for i, ok in enumerate(successes)],
+        },
+    )
+
+
 # -------------------------------------------------------------------------------------------------------- tables
 
 
@@ -339,6 +380,7 @@ def tables(results: Path) -> dict:
             "steps": r["steps"],
             "train_wall_s": r["train_wall_s"],
             "layouts": [e["layout"] for e in r["episodes"]],
+            "partial": bool(r.get("partial")),
         }
     for cells in rows.values():
         for cell in cells.values():
@@ -352,6 +394,7 @@ def tables(results: Path) -> dict:
                 mean_of_seeds=sum(s["rate"] for s in seeds) / len(seeds),
                 worst_seed=min(s["rate"] for s in seeds),
                 same_layouts=len({tuple(s["layouts"]) for s in seeds}) == 1,
+                partial=any(s["partial"] for s in seeds),
             )
     return rows
 
@@ -368,7 +411,8 @@ def markdown(rows: dict) -> str:
                 cells.append("—")
                 continue
             lo, hi = c["interval"]
-            cells.append(f"{c['rate']:.0%} ({c['successes']}/{c['n']}, {lo:.0%}–{hi:.0%})")
+            mark = " (partial)" if c["partial"] else ""
+            cells.append(f"{c['rate']:.0%} ({c['successes']}/{c['n']}, {lo:.0%}–{hi:.0%}){mark}")
         lines.append(f"| {LABELS[policy]} | " + " | ".join(cells) + " |")
     lines += ["", "| policy | seed | steps | training | " + " | ".join(f"task {t}" for t in tasks) + " |"]
     lines.append("|---|---:|---:|---:|" + "---:|" * len(tasks))
@@ -383,7 +427,8 @@ def markdown(rows: dict) -> str:
                     cells.append("—")
                 else:
                     lo, hi = s["interval"]
-                    cells.append(f"{s['rate']:.0%} [{lo:.0%}–{hi:.0%}]")
+                    mark = f" ({s['n']} layouts)" if s["partial"] else ""
+                    cells.append(f"{s['rate']:.0%} [{lo:.0%}–{hi:.0%}]{mark}")
             lines.append(
                 f"| {LABELS[policy]} | {seed} | {some['steps']} | {some['train_wall_s']:.0f} s | "
                 + " | ".join(cells)
@@ -416,6 +461,9 @@ def main(argv: list[str] | None = None, run: Any = None) -> int:
     )
     parser.add_argument("out", type=Path, help="Working folder (resumable).")
     parser.add_argument("--table", action="store_true", help="Only print the tables of what is in the results.")
+    parser.add_argument(
+        "--salvage", action="store_true", help="Record the finished episodes of stopped evaluations, marked partial."
+    )
     parser.add_argument("--json", action="store_true", help="Print the tables as JSON.")
     parser.add_argument("--results", type=Path, help="Where the per-run results go (default OUT/results).")
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
@@ -442,7 +490,12 @@ def main(argv: list[str] | None = None, run: Any = None) -> int:
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     args.results = args.results or args.out / "results"
-    if not args.table:
+    if args.salvage:
+        for seed in args.seeds:
+            for policy in args.policies:
+                for task in args.tasks:
+                    salvage(policy, seed, task, args.out / "runs" / f"{policy}_s{seed}", args)
+    elif not args.table:
         ds = data(args)
         same_dataset(ds, args)
         from concurrent.futures import ThreadPoolExecutor

@@ -235,6 +235,38 @@ def test_the_peer_benchmark_trains_and_scores_each_policy_through_lerobots_tools
         peers.main(toy, run=nothing_again)
 
 
+def test_a_stopped_evaluation_keeps_its_finished_episodes_from_lerobot_evals_progress_line(tmp_path: Path) -> None:
+    """peers.py --salvage reads each finished episode's success back from lerobot-eval's tqdm bar (as its log
+    holds it, carriage returns and all): the first line at count k carries the rate over k episodes."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import peers
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    bar = "Stepping through eval batches:  {p}%|##  | {k}/50 [01:00<10:00, 60.0s/it, running_success_rate={r}%]"
+    # episodes 1-2 fail, 3 succeeds, 4 fails, 5 succeeds: 0/1 0/2 1/3 1/4 2/5, each rate posted before the count moves
+    shown = [(0, "0.0"), (1, "0.0"), (1, "0.0"), (2, "0.0"), (2, "33.3"), (3, "33.3"), (3, "25.0"), (4, "25.0")]
+    shown += [(4, "40.0"), (5, "40.0")]
+    log = tmp_path / "eval.log"
+    log.write_text("Running rollout\r" + "\r".join(bar.format(p=2 * k, k=k, r=r) for k, r in shown) + "\n")
+    assert peers.progress_successes(log) == [False, False, True, False, True]
+
+
+def test_the_peer_table_in_the_results_page_is_the_committed_results() -> None:
+    """docs/results.md's peer table is what ``peers.py --table`` prints from benchmarks/results/peers/ (the
+    measured runs, one JSON each): the page cannot drift from the measurements, nor they from one dataset."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import peers
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    results = ROOT / "benchmarks" / "results" / "peers"
+    rows = peers.tables(results)
+    assert rows and all(c["same_layouts"] and c["n"] >= 50 for cells in rows.values() for c in cells.values())
+    assert peers.markdown(rows) in (ROOT / "docs" / "results.md").read_text()
+    assert len(json.loads((results / "dataset.json").read_text())["digest"]) == 64
+
+
 def _script(script: str, *args: str) -> dict:
     """``benchmarks/SCRIPT ARGS --json`` at toy size, as ``python benchmarks/SCRIPT`` runs it (as ``__main__``, its
     folder on the path) but in this process, which has imported what it imports (a fresh interpreter spent 3-9 s
