@@ -203,6 +203,7 @@ def test_camera_stall_is_marked(tmp_path: Path, rig) -> None:
     assert injected, (stalls, gaps_s)
 
 
+@pytest.mark.realtime  # on the wall clock: a loaded machine's late tick adds to the 1.2 s gap (1.87 s seen)
 def test_a_stopped_hardware_recorder_records_the_gap(tmp_path: Path, rig, monkeypatch) -> None:
     """The hardware recorder's master clock jumps 1.2 s between two loop ticks (the process was stopped, a USB read
     hung): the gap is a ``stall`` event with its length, counted in the end record, and the episode's duration is
