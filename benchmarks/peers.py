@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -117,8 +118,6 @@ def data(args: argparse.Namespace) -> Path:
         def record(task: str) -> None:
             raw = args.out / f"RAW_{task}"
             if raw.exists():  # an earlier try's: recorded again whole, so that the dataset is always the same
-                import shutil
-
                 shutil.rmtree(raw)
             cmd = [magvla, "record", "--backend", "sim", "--task", task, "--episodes", str(args.episodes)]
             _run(
@@ -224,8 +223,6 @@ def calibrate(policy: str, ds: Path, args: argparse.Namespace) -> dict[str, floa
     for steps in (short, long):
         run = args.out / "calibration" / f"{policy}_{steps}"
         if run.exists():
-            import shutil
-
             shutil.rmtree(run)
         cmd = _train_command(policy, ds, run, 0, steps, args)
         times[steps] = _run(cmd, args.out / "logs" / f"calibrate_{policy}_{steps}.log")
@@ -254,8 +251,6 @@ def train(policy: str, seed: int, ds: Path, args: argparse.Namespace) -> Path:
         return run
     steps = steps_for(policy, ds, args)
     if run.exists():  # an earlier try that did not finish: lerobot-train refuses an existing output folder
-        import shutil
-
         shutil.rmtree(run)
     cmd = _train_command(policy, ds, run, seed, steps, args)
     wall = _run(cmd, args.out / "logs" / f"train_{policy}_s{seed}.log")
@@ -293,8 +288,6 @@ def evaluate(policy: str, seed: int, task: str, run: Path, args: argparse.Namesp
     wall: float | None = None  # (unknown for a finished evaluation read back)
     if len(successes) != args.layouts:
         if out.exists():
-            import shutil
-
             shutil.rmtree(out)
         wall = _run(cmd, args.out / "logs" / f"eval_{name}.log", env=env)
         successes = _successes(json.loads(info.read_text()))
